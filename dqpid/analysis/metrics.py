@@ -1,0 +1,140 @@
+"""Tracking metrics of a run, computed from per-tick arrays (the same code for every source).
+
+Inputs are the control-tick samples of one run: the set point in force and a measurement per
+DOF. `dqpid sim` feeds them from memory, `dqpid report` from the MCAP file alone, so both give
+the same numbers. Definitions (per DOF, units of the DOF):
+- RMSE and mean Euclidean distance over every tick (the original prints RMSE as "mse");
+- IAE = Σ|e|·T over every tick;
+- segments: maximal runs of ticks with one set point; per segment IAE, RMSE, settling time
+  (first time after which |e| stays ≤ band, band = max(band_rel·|ref|, band_abs)) and overshoot
+  (largest excursion past the new set point, as a fraction of the step size);
+- whole-run settling time: mean over segments, an unsettled segment counting as its length;
+- Mahalanobis: the original's figure, reported for comparison only (always ≤ √2).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+Array = NDArray[np.float64]
+DOF_NAMES = ("v_x", "w_z")
+
+
+def segment_bounds(ref: Array) -> list[tuple[int, int]]:
+    """[start, end) tick ranges over which the set point is constant."""
+    n = len(ref)
+    if n == 0:
+        return []
+    change = np.flatnonzero(np.any(np.diff(ref, axis=0) != 0, axis=1)) + 1
+    edges = [0, *change.tolist(), n]
+    return list(zip(edges[:-1], edges[1:], strict=True))
+
+
+def settling_time(err: Array, band: float, dt_s: float) -> float | None:
+    """Seconds from the segment start after which |e| stays within band (None if never)."""
+    outside = np.flatnonzero(np.abs(err) > band)
+    if len(outside) == 0:
+        return 0.0
+    last = int(outside[-1])
+    if last == len(err) - 1:
+        return None
+    return (last + 1) * dt_s
+
+
+def overshoot(y: Array, ref: float, y_before: float) -> float:
+    """Excursion past ref in the direction of the step, as a fraction of |ref − y_before|."""
+    step = ref - y_before
+    if abs(step) < 1e-9:
+        return 0.0
+    past = np.max(np.sign(step) * (y - ref))
+    return float(max(0.0, past) / abs(step))
+
+
+def _segment_metrics(
+    t_s: Array, ref: Array, y: Array, dt_s: float, band_rel: float, band_abs: float
+) -> list[dict[str, Any]]:
+    out: list[dict[str, Any]] = []
+    for a, b in segment_bounds(ref):
+        seg: dict[str, Any] = {"t_start_s": float(t_s[a]), "duration_s": (b - a) * dt_s}
+        for d, name in enumerate(DOF_NAMES):
+            e = ref[a:b, d] - y[a:b, d]
+            band = max(band_rel * abs(float(ref[a, d])), band_abs)
+            y0 = float(y[a - 1, d]) if a > 0 else 0.0
+            seg[name] = {
+                "ref": float(ref[a, d]),
+                "iae": float(np.sum(np.abs(e)) * dt_s),
+                "rmse": float(np.sqrt(np.mean(e**2))),
+                "settling_time_s": settling_time(e, band, dt_s),
+                "overshoot": overshoot(y[a:b, d], float(ref[a, d]), y0),
+            }
+        out.append(seg)
+    return out
+
+
+def mahalanobis_mean(err: Array) -> float:
+    """The original's figure: mean √(dᵀC⁻¹d) with C built from the errors themselves."""
+    if len(err) < 3:
+        return float("nan")
+    cov = err.T @ err / (len(err) - 1)
+    inv = np.linalg.pinv(cov)
+    md2 = np.einsum("ij,jk,ik->i", err, inv, err)
+    return float(np.mean(np.sqrt(np.maximum(md2, 0.0))))
+
+
+def tracking_metrics(
+    t_s: Array,
+    ref: Array,
+    y: Array,
+    dt_s: float,
+    band_rel: float = 0.05,
+    band_abs: float = 0.02,
+) -> dict[str, Any]:
+    """All tracking metrics of one signal against its set point (see module docstring)."""
+    t_s, ref, y = np.asarray(t_s, float), np.asarray(ref, float), np.asarray(y, float)
+    if len(t_s) == 0:
+        raise ValueError("no control ticks to compute metrics on")
+    e = ref - y
+    n_final = max(1, len(e) // 4)
+    segments = _segment_metrics(t_s, ref, y, dt_s, band_rel, band_abs)
+    metrics: dict[str, Any] = {
+        "rmse": _per_dof(np.sqrt(np.mean(e**2, axis=0))),
+        "rmse_final": _per_dof(np.sqrt(np.mean(e[-n_final:] ** 2, axis=0))),
+        "iae": _per_dof(np.sum(np.abs(e), axis=0) * dt_s),
+        "iae_final": _per_dof(np.sum(np.abs(e[-n_final:]), axis=0) * dt_s),
+        "mean_euclidean": float(np.mean(np.linalg.norm(e, axis=1))),
+        "settling_time_s": {},
+        "settled_fraction": {},
+        "overshoot": {},
+        "segments": segments,
+        "mahalanobis_original": mahalanobis_mean(e),
+    }
+    for name in DOF_NAMES:
+        times = [s[name]["settling_time_s"] for s in segments]
+        durations = [s["duration_s"] for s in segments]
+        filled = [t if t is not None else dur for t, dur in zip(times, durations, strict=True)]
+        metrics["settling_time_s"][name] = float(np.mean(filled))
+        metrics["settled_fraction"][name] = sum(t is not None for t in times) / len(times)
+        metrics["overshoot"][name] = float(np.mean([s[name]["overshoot"] for s in segments]))
+    return metrics
+
+
+def _per_dof(values: Array) -> dict[str, float]:
+    return {name: float(v) for name, v in zip(DOF_NAMES, values, strict=True)}
+
+
+def depth_reached_times(t_s: Array, depth: Array) -> dict[str, float]:
+    """Simulated time at which each depth was first reached (keys are depths as strings)."""
+    out: dict[str, float] = {}
+    for d in range(1, int(np.max(depth)) + 1 if len(depth) else 1):
+        hit = np.flatnonzero(depth >= d)
+        if len(hit):
+            out[str(d)] = float(t_s[hit[0]])
+    return out
+
+
+def finite_or_none(x: float) -> float | None:
+    return None if not math.isfinite(x) else x

@@ -1,0 +1,84 @@
+"""Per-tick and per-step arrays of one run, and the summary computed from them.
+
+A `RunTrace` is what every analysis needs: the in-process runner fills it from memory, the
+report fills it from an MCAP file. `summarize` turns it into the `summary.json` dictionary, so
+`dqpid sim`, `dqpid run` and `dqpid report` compute their metrics with the same code.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dqpid.analysis.metrics import depth_reached_times, tracking_metrics
+
+Array = NDArray[np.float64]
+
+TICK_FIELDS = ("t_s", "ref", "y_raw", "y_filt", "u", "pose", "gains", "depth")
+STEP_FIELDS = ("step_t_s", "reward", "epsilon", "max_depth", "tables", "centroids")
+
+
+@dataclass
+class RunTrace:
+    """Column arrays of a run; append with `add_ticks`/`add_step`, then `freeze`."""
+
+    ticks: dict[str, list[Array]] = field(default_factory=lambda: {k: [] for k in TICK_FIELDS})
+    steps: dict[str, list[Any]] = field(default_factory=lambda: {k: [] for k in STEP_FIELDS})
+
+    def add_ticks(self, **cols: Array) -> None:
+        for key in TICK_FIELDS:
+            self.ticks[key].append(np.asarray(cols[key], dtype=np.float64))
+
+    def add_step(self, **vals: Any) -> None:
+        for key in STEP_FIELDS:
+            self.steps[key].append(vals[key])
+
+    def arrays(self) -> dict[str, Array]:
+        out: dict[str, Array] = {}
+        for key, chunks in self.ticks.items():
+            out[key] = np.concatenate(chunks) if chunks else np.zeros((0,))
+        for key, vals in self.steps.items():
+            out[key] = np.asarray(vals, dtype=np.float64)
+        return out
+
+    def save(self, path: Path) -> None:
+        np.savez_compressed(path, **self.arrays())
+
+
+def summarize(
+    arrays: dict[str, Array],
+    *,
+    dt_s: float,
+    band_rel: float,
+    band_abs: float,
+    header: dict[str, Any],
+    agent: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """The summary dictionary: run header, metrics on filtered and raw signal, agent facts."""
+    t_s, ref = arrays["t_s"], arrays["ref"]
+    summary: dict[str, Any] = dict(header)
+    summary["sim_time_s"] = float(len(t_s) * dt_s)
+    summary["metrics"] = tracking_metrics(t_s, ref, arrays["y_filt"], dt_s, band_rel, band_abs)
+    summary["metrics_raw"] = tracking_metrics(t_s, ref, arrays["y_raw"], dt_s, band_rel, band_abs)
+    gains = arrays["gains"]
+    depth = arrays["depth"]
+    info: dict[str, Any] = dict(agent or {})
+    if len(gains):
+        info.setdefault("initial_gains", gains[0].tolist())
+        info.setdefault("final_gains", gains[-1].tolist())
+        info["gain_travel"] = (gains[-1] - gains[0]).tolist()
+    if len(depth):
+        info.setdefault("max_depth", int(np.max(depth)))
+        info["depth_reached_s"] = depth_reached_times(t_s, depth)
+    reward = arrays.get("reward")
+    if reward is not None and len(reward):
+        r = reward.reshape(len(reward), -1).mean(axis=1)
+        q = max(1, len(r) // 4)
+        info["reward_first_quarter"] = float(np.mean(r[:q]))
+        info["reward_last_quarter"] = float(np.mean(r[-q:]))
+    summary["agent"] = info
+    return summary

@@ -1,0 +1,83 @@
+"""The `dqpid` command: one entry point, one sub-command per task.
+
+Every sub-command is `main`-style: it returns an exit code, prints results to stdout and one
+clear line to stderr for a user error (exit 2), never a traceback for bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from dqpid.cli_common import fail, format_summary, scenario_with_args, write_json
+from dqpid.errors import DQPIDError
+
+
+def _add_run_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scenario", help="scenario TOML file, e.g. scenarios/husky.toml")
+    p.add_argument("--out", type=Path, default=None, help="output folder (default runs/<name>)")
+    p.add_argument("--seed", type=int, default=None, help="override the scenario's seed")
+    p.add_argument("--steps", type=int, default=None, help="override the number of learning steps")
+    p.add_argument(
+        "--preset", choices=["original", "recommended"], default=None, help="learner preset"
+    )
+
+
+def cmd_sim(args: argparse.Namespace) -> int:
+    from dqpid.inprocess import run_inprocess  # noqa: PLC0415 (keeps --help fast)
+
+    scenario = scenario_with_args(args.scenario, args.seed, args.steps, args.preset)
+    out: Path = args.out or Path("runs") / f"{scenario.name}-sim"
+    every = max(1, scenario.steps // 10)
+
+    def progress(step: int, info: dict[str, object]) -> None:
+        if not args.quiet and ((step + 1) % every == 0 or step + 1 == scenario.steps):
+            print(
+                f"  step {step + 1:>5}/{scenario.steps}  reward {sum(info['reward']) / len(info['reward']):+.3f}"  # type: ignore[arg-type]
+                f"  eps {info['epsilon']:.3f}  depth {info['max_depth']}  tables {info['tables']}",
+                flush=True,
+            )
+
+    print(f"dqpid sim {args.scenario} -> {out}", flush=True)
+    result = run_inprocess(scenario, baseline=args.baseline, progress=progress)
+    out.mkdir(parents=True, exist_ok=True)
+    write_json(out / "summary.json", result.summary)
+    result.trace.save(out / "trace.npz")
+    print(format_summary(result.summary))
+    print(f"wrote {out / 'summary.json'} and {out / 'trace.npz'}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="dqpid", description="Double Q-PID: online RL tuning of PID controllers"
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    p = sub.add_parser("sim", help="run a scenario in one process (plant + PID + learner)")
+    _add_run_args(p)
+    p.add_argument(
+        "--baseline",
+        choices=["fixed-initial", "fixed-tuned", "fixed-autotune"],
+        default=None,
+        help="hold gains fixed (the learner's random initial gains, or tuned gains); no learning",
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.set_defaults(func=cmd_sim)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        code: int = args.func(args)
+    except DQPIDError as exc:
+        return fail(str(exc))
+    except KeyboardInterrupt:
+        return fail("interrupted", 130)
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,137 @@
+"""Every constant and option of the learner as one frozen msgspec Struct, and the two presets.
+
+`original` reproduces the paper and the authors' code (with their bugs fixed). `recommended` is
+the combination chosen by measurement (see docs/results.md for the sweep that chose it). A preset
+is a complete `AgentParams`; a scenario may override single fields on top of it.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import msgspec
+
+GainForm = Literal["pi", "pid"]
+StateKind = Literal["velocity", "error"]
+RewardKind = Literal["joint", "per_dof", "iae", "rel"]
+RewardWindow = Literal["end", "mean"]
+QInit = Literal["pessimistic", "optimistic"]
+UpdateRule = Literal["van_hasselt", "cross_max", "single"]
+EpsilonReset = Literal["global", "table", "none"]
+Factoring = Literal["joint", "per_dof"]
+StateSpace = Literal["centroids", "single"]
+GridKind = Literal["additive", "multiplicative"]
+MemoryKey = Literal["table_state_action", "table_action"]
+PresetName = Literal["original", "recommended"]
+
+
+class AgentParams(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """Learner settings. Defaults are the `original` preset (the paper's constants)."""
+
+    # --- Double-Q update
+    rule: UpdateRule = "van_hasselt"  # van_hasselt | cross_max (authors' code) | single (IQ-PID)
+    alpha: float = 0.2  # learning rate
+    gamma: float = 0.95  # discount factor
+    q_init: QInit = "pessimistic"  # pessimistic: U(-1, -0.5]; optimistic: r_max / (1 - gamma)
+    # --- exploration: eps = epsilon0 + epsilon1 * exp(-c / epsilon_tau)
+    epsilon0: float = 0.02
+    epsilon1: float = 0.3
+    epsilon_tau: float = 60.0  # learning steps
+    epsilon_reset: EpsilonReset = "global"  # global: one counter reset on refinement; table: per table
+    # --- gains and their grids
+    gain_form: GainForm = "pi"  # pi: (kp, ki) per DOF; pid: (kp, ki, kd) per DOF
+    k_min: float = 0.0  # root gain centre drawn uniformly in [k_min, k_max] per gain
+    k_max: float = 2.0
+    k_step: float = 0.3  # root grid step s(1) (additive) or factor 1 + s(1) (multiplicative)
+    grid: GridKind = "additive"  # additive {c-s, c, c+s} | multiplicative {c/f, c, c*f}
+    gain_floor: float = 0.01  # multiplicative grid: a zero centre is lifted to this value
+    gain_max: float = 50.0  # ceiling for every gain (grids are clipped to [0, gain_max])
+    recentre: bool = False  # an edge action moves the grid (same step) instead of zooming
+    l_max: int = 8  # maximum table depth
+    # --- state
+    state: StateKind = "velocity"  # velocity: filtered (v_x, w_z); error: ref - filtered
+    state_space: StateSpace = "centroids"  # centroids (original) | single: one state per table
+    state_scale: tuple[float, ...] = (1.0, 1.0)  # per-DOF divisor before distances (units)
+    rho_root: float = 0.1  # state radius of the root table
+    rho_min: float = 0.005  # state radius at depth l_max
+    factoring: Factoring = "joint"  # joint: one learner for all gains; per_dof: one tree per DOF
+    # --- reward
+    reward: RewardKind = "joint"
+    reward_window: RewardWindow = "end"  # end: state at step end; mean: mean over the step's ticks
+    sigma: float = 0.035  # joint Gaussian width
+    sigma_dof: tuple[float, ...] = (0.035, 0.035)  # per_dof Gaussian width per DOF (m/s, rad/s)
+    band_rel: float = 0.05  # settling band = max(band_rel * |ref|, band_abs)
+    band_abs: float = 0.02
+    # --- temporal memory and learning
+    n_invariance: int = 8  # equal consecutive memory comparisons that trigger refinement
+    memory_key: MemoryKey = "table_state_action"
+    warmup_steps: int = 8  # first steps only grow and update the root (no invariance check)
+    learn_gate: bool = False  # skip learning on steps that start inside the settling band
+    # --- replay
+    minibatch: int = 32
+    replay_capacity: int = 10_000
+    cer: bool = False  # combined experience replay: the newest transition is always in a batch
+
+
+ORIGINAL = AgentParams()
+
+# Measured best framework (see docs/results.md): one tree per DOF over its own gains, a single
+# state per table, learning only from excited steps, the relative window reward, a recentring
+# multiplicative grid, gamma 0.5, invariance on (table, action) with N = 4.
+RECOMMENDED = AgentParams(
+    rule="van_hasselt",
+    gamma=0.5,
+    q_init="pessimistic",
+    k_step=1.0,
+    grid="multiplicative",
+    recentre=True,
+    state="error",
+    state_space="single",
+    factoring="per_dof",
+    reward="rel",
+    reward_window="mean",
+    n_invariance=4,
+    memory_key="table_action",
+    learn_gate=True,
+)
+
+PRESETS: dict[str, AgentParams] = {"original": ORIGINAL, "recommended": RECOMMENDED}
+
+
+def preset(name: str) -> AgentParams:
+    """The named preset; unknown names raise ValueError listing the known ones."""
+    try:
+        return PRESETS[name]
+    except KeyError:
+        raise ValueError(f"unknown preset {name!r}; expected one of {sorted(PRESETS)}") from None
+
+
+def validate(params: AgentParams, n_dof: int) -> list[str]:
+    """Problems with a parameter set as 'field: message' strings (empty when valid)."""
+    problems: list[str] = []
+
+    def need(ok: bool, field: str, msg: str) -> None:
+        if not ok:
+            problems.append(f"{field}: {msg}")
+
+    need(0 < params.alpha <= 1, "alpha", f"must be in (0, 1], got {params.alpha}")
+    need(0 <= params.gamma < 1, "gamma", f"must be in [0, 1), got {params.gamma}")
+    need(params.epsilon0 >= 0 and params.epsilon1 >= 0, "epsilon0", "epsilons must be >= 0")
+    need(params.epsilon0 + params.epsilon1 <= 1, "epsilon1", "epsilon0 + epsilon1 must be <= 1")
+    need(params.epsilon_tau > 0, "epsilon_tau", f"must be > 0, got {params.epsilon_tau}")
+    need(0 <= params.k_min <= params.k_max, "k_min", "need 0 <= k_min <= k_max")
+    need(params.k_max <= params.gain_max, "k_max", "must be <= gain_max")
+    need(params.k_step > 0, "k_step", f"must be > 0, got {params.k_step}")
+    need(params.gain_floor > 0, "gain_floor", f"must be > 0, got {params.gain_floor}")
+    need(1 <= params.l_max <= 64, "l_max", f"must be in [1, 64], got {params.l_max}")
+    need(0 < params.rho_min <= params.rho_root, "rho_min", "need 0 < rho_min <= rho_root")
+    need(len(params.state_scale) == n_dof, "state_scale", f"needs {n_dof} values")
+    need(all(s > 0 for s in params.state_scale), "state_scale", "values must be > 0")
+    need(len(params.sigma_dof) == n_dof, "sigma_dof", f"needs {n_dof} values")
+    need(all(s > 0 for s in params.sigma_dof) and params.sigma > 0, "sigma", "widths must be > 0")
+    need(params.band_rel >= 0 and params.band_abs > 0, "band_abs", "band must be > 0")
+    need(params.n_invariance >= 1, "n_invariance", "must be >= 1")
+    need(params.warmup_steps >= 0, "warmup_steps", "must be >= 0")
+    need(params.minibatch >= 0, "minibatch", "must be >= 0")
+    need(params.replay_capacity >= 1, "replay_capacity", "must be >= 1")
+    return problems

@@ -1,0 +1,1 @@
+"""Every wire message and the scenario configuration, as msgspec Structs (import dqpid.schemas)."""

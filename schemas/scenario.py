@@ -1,0 +1,136 @@
+"""The scenario: one TOML file that says what to run, decoded into a strict Struct tree.
+
+Unknown keys and bad values raise `ConfigError` naming the file and the key path
+(`$.agent.gamma`). The `[agent]` table overrides single fields of the chosen preset, so every
+learner constant is a scenario key with the preset's value as its default.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+from typing import Any, Literal
+
+import msgspec
+
+from dqpid.core.params import PRESETS, AgentParams, validate
+from dqpid.errors import ConfigError
+from dqpid.schemas.plant import PlantConfig
+
+Mode = Literal["lockstep", "realtime"]
+
+
+class SetPointSegment(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    t_s: float  # start of this segment, simulated seconds from the start of learning
+    v_x: float  # forward velocity set point, m/s
+    w_z: float  # yaw-rate set point, rad/s
+
+
+class SetPoint(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """A constant set point (v_x, w_z), or a schedule of segments that replaces it."""
+
+    v_x: float = 0.0
+    w_z: float = 0.0
+    schedule: tuple[SetPointSegment, ...] = ()
+
+    def segments(self) -> tuple[SetPointSegment, ...]:
+        return self.schedule or (SetPointSegment(t_s=0.0, v_x=self.v_x, w_z=self.w_z),)
+
+
+class Timing(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    control_dt_s: float = 0.1  # low-level PID period T
+    ticks_per_step: int = 10  # control ticks per learning step (Teval = 1 s)
+    u_max: tuple[float, float] = (0.8, 0.8)  # PID output clamp per DOF
+    filter_alpha: float = 0.1  # measurement filter y <- (1 - a) y + a meas
+    time_scale: float = 1.0  # realtime mode: simulated seconds per wall second
+
+
+class Scenario(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    name: str
+    description: str = ""
+    preset: Literal["original", "recommended"] = "recommended"
+    seed: int = 1234
+    steps: int = 400  # learning steps
+    mode: Mode = "lockstep"
+    plant: PlantConfig = PlantConfig()
+    setpoint: SetPoint = SetPoint()
+    timing: Timing = Timing()
+    agent: AgentParams = AgentParams()
+    # Gains held fixed for a `fixed-tuned` baseline; empty means "search and cache them".
+    tuned_gains: tuple[float, ...] = ()
+    # Gains the plant holds when no learner is reachable (empty: keep the last good gains).
+    safe_gains: tuple[float, ...] = ()
+
+    @property
+    def step_s(self) -> float:
+        return self.timing.control_dt_s * self.timing.ticks_per_step
+
+
+def _check(scenario: Scenario, where: str) -> None:
+    problems = [f"$.agent.{p}" for p in validate(scenario.agent, 2)]
+    segs = scenario.setpoint.segments()
+    if segs[0].t_s != 0.0:
+        problems.append("$.setpoint.schedule[0].t_s: the first segment must start at 0")
+    for i in range(1, len(segs)):
+        if segs[i].t_s <= segs[i - 1].t_s:
+            problems.append(f"$.setpoint.schedule[{i}].t_s: must increase")
+    if scenario.steps < 1:
+        problems.append(f"$.steps: must be >= 1, got {scenario.steps}")
+    if scenario.timing.control_dt_s <= 0 or scenario.timing.ticks_per_step < 1:
+        problems.append("$.timing: control_dt_s must be > 0 and ticks_per_step >= 1")
+    if any(u <= 0 for u in scenario.timing.u_max):
+        problems.append("$.timing.u_max: values must be > 0")
+    if not 0 < scenario.timing.filter_alpha <= 1:
+        problems.append("$.timing.filter_alpha: must be in (0, 1]")
+    if scenario.timing.time_scale <= 0:
+        problems.append("$.timing.time_scale: must be > 0")
+    gains = 2 * (2 if scenario.agent.gain_form == "pi" else 3)
+    for key in ("tuned_gains", "safe_gains"):
+        vals = getattr(scenario, key)
+        if vals and (len(vals) != gains or any(not (v >= 0) for v in vals)):
+            problems.append(f"$.{key}: needs {gains} finite gains >= 0")
+    if problems:
+        raise ConfigError(f"{where}: {problems[0]}" + (f" (+{len(problems) - 1} more)" if len(problems) > 1 else ""))
+
+
+def scenario_from_dict(raw: dict[str, Any], where: str = "<scenario>") -> Scenario:
+    """Decode a parsed TOML table; the `[agent]` table overrides the preset's fields."""
+    data = dict(raw)
+    name = data.get("preset", "recommended")
+    if name not in PRESETS:
+        raise ConfigError(f"{where}: $.preset: expected one of {sorted(PRESETS)}, got {name!r}")
+    overrides = data.get("agent", {})
+    if not isinstance(overrides, dict):
+        raise ConfigError(f"{where}: $.agent: expected a table")
+    data["agent"] = {**msgspec.to_builtins(PRESETS[name]), **overrides}
+    try:
+        scenario = msgspec.convert(data, Scenario)
+    except msgspec.ValidationError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
+    _check(scenario, where)
+    return scenario
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario TOML file."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(f"{p}: scenario file not found") from None
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot read: {exc.strerror}") from None
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{p}: not valid TOML: {exc}") from None
+    return scenario_from_dict(raw, str(p))
+
+
+def with_overrides(scenario: Scenario, **fields: Any) -> Scenario:
+    """A copy with top-level fields replaced (seed, steps, preset...), re-validated."""
+    raw = msgspec.to_builtins(scenario)
+    if "preset" in fields and fields["preset"] != scenario.preset:
+        raw["agent"] = {}  # a new preset replaces the old preset's values
+    raw.update({k: v for k, v in fields.items() if v is not None})
+    return scenario_from_dict(raw, f"<{scenario.name}>")
