@@ -20,7 +20,7 @@ test: $(STAMP)
 
 lint: $(STAMP)
 	$(BIN)/ruff check dqpid schemas services tests
-	$(BIN)/mypy dqpid schemas services
+	cd "$$(.ci/typecheck-tree.sh)" && $(CURDIR)/$(BIN)/mypy --config-file $(CURDIR)/pyproject.toml -p dqpid
 
 clean:
 	rm -rf runs .pytest_cache .mypy_cache .ruff_cache

@@ -10,6 +10,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from dqpid.cli_common import fail, format_summary, scenario_with_args, write_json
 from dqpid.errors import DQPIDError
@@ -26,16 +27,17 @@ def _add_run_args(p: argparse.ArgumentParser) -> None:
 
 
 def cmd_sim(args: argparse.Namespace) -> int:
-    from dqpid.inprocess import run_inprocess  # noqa: PLC0415 (keeps --help fast)
+    from dqpid.inprocess import run_inprocess
 
     scenario = scenario_with_args(args.scenario, args.seed, args.steps, args.preset)
     out: Path = args.out or Path("runs") / f"{scenario.name}-sim"
     every = max(1, scenario.steps // 10)
 
-    def progress(step: int, info: dict[str, object]) -> None:
+    def progress(step: int, info: dict[str, Any]) -> None:
         if not args.quiet and ((step + 1) % every == 0 or step + 1 == scenario.steps):
+            reward = sum(info["reward"]) / len(info["reward"])
             print(
-                f"  step {step + 1:>5}/{scenario.steps}  reward {sum(info['reward']) / len(info['reward']):+.3f}"  # type: ignore[arg-type]
+                f"  step {step + 1:>5}/{scenario.steps}  reward {reward:+.3f}"
                 f"  eps {info['epsilon']:.3f}  depth {info['max_depth']}  tables {info['tables']}",
                 flush=True,
             )
@@ -47,6 +49,31 @@ def cmd_sim(args: argparse.Namespace) -> int:
     result.trace.save(out / "trace.npz")
     print(format_summary(result.summary))
     print(f"wrote {out / 'summary.json'} and {out / 'trace.npz'}")
+    return 0
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    from dqpid.analysis.compare import (
+        STANDARD_VARIANTS,
+        aggregate,
+        markdown_table,
+        resolve_variants,
+        run_compare,
+    )
+
+    scenario = scenario_with_args(args.scenario, None, args.steps, None)
+    names = args.variants.split(",") if args.variants else list(STANDARD_VARIANTS)
+    variants = resolve_variants(names)
+    seeds = range(args.seed_start, args.seed_start + args.seeds)
+    out: Path = args.out or Path("runs") / f"{scenario.name}-compare"
+    print(f"dqpid compare {scenario.name}: {len(variants)} variants x {args.seeds} seeds")
+    results = run_compare(scenario, variants, seeds, steps=args.steps, workers=args.workers)
+    agg = aggregate(results)
+    for signal, label in (("metrics", "filtered signal"), ("metrics_raw", "raw signal")):
+        print(f"\n{scenario.name}, {label} (mean ± std over seeds {seeds.start}..{seeds.stop - 1})")
+        print(markdown_table(agg, signal))
+    write_json(out / "compare.json", {"scenario": scenario.name, "aggregate": agg, "runs": results})
+    print(f"\nwrote {out / 'compare.json'}")
     return 0
 
 
@@ -65,6 +92,18 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=cmd_sim)
+
+    p = sub.add_parser("compare", help="compare presets and baselines over seeds (in-process)")
+    p.add_argument("scenario", help="scenario TOML file")
+    p.add_argument("--seeds", type=int, default=5, help="number of seeds")
+    p.add_argument("--seed-start", type=int, default=1, help="first seed")
+    p.add_argument("--variants", default=None,
+                   help="comma-separated variant names (default: the standard set; "
+                        "see `dqpid compare --list`)")
+    p.add_argument("--steps", type=int, default=None, help="override the learning steps")
+    p.add_argument("--workers", type=int, default=None, help="parallel processes (default: cores)")
+    p.add_argument("--out", type=Path, default=None, help="output folder for compare.json")
+    p.set_defaults(func=cmd_compare)
     return parser
 
 

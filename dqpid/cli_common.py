@@ -10,7 +10,9 @@ from typing import Any
 from dqpid.schemas.scenario import Scenario, load_scenario, with_overrides
 
 
-def scenario_with_args(path: str, seed: int | None, steps: int | None, preset: str | None) -> Scenario:
+def scenario_with_args(
+    path: str, seed: int | None, steps: int | None, preset: str | None
+) -> Scenario:
     """Load a scenario file and apply the command-line overrides (validated again)."""
     scenario = load_scenario(path)
     return with_overrides(scenario, seed=seed, steps=steps, preset=preset)

@@ -26,3 +26,21 @@ class BusError(DQPIDError):
 
 class RecordingError(DQPIDError):
     """An MCAP recording cannot be read as a DQPID run."""
+
+
+class MessageError(DQPIDError):
+    """A wire message was rejected at the edge; `reason` says why.
+
+    reason is one of: malformed (not a decodable message), wrong_type (a valid message of another
+    type than expected), non_finite (a NaN or infinity), oversized (too many bytes or items),
+    out_of_range (a value outside its declared bounds, pattern or choices).
+    """
+
+    def __init__(self, reason: str, detail: str) -> None:
+        super().__init__(f"{reason}: {detail}")
+        self.reason = reason
+        self.detail = detail
+
+
+class LearnerError(DQPIDError):
+    """The learner's API was used out of order (e.g. learn() without a pending act())."""

@@ -45,10 +45,10 @@ def make_agent(scenario: Scenario, index: int = 0) -> Agent:
 def baseline_gains(scenario: Scenario, baseline: Baseline) -> np.ndarray:
     """The fixed gains a baseline holds for the whole run."""
     if baseline == "fixed-initial":
-        return make_agent(scenario).initial_gains()
-    from dqpid.services.plant.tuning import cached_gains  # noqa: PLC0415 (simulator search)
+        return make_agent(scenario).root_gains.copy()
+    from dqpid.services.plant.tuning import cached_gains
 
-    method = "grid" if baseline == "fixed-tuned" else "relay"
+    method: Literal["grid", "relay"] = "grid" if baseline == "fixed-tuned" else "relay"
     if baseline == "fixed-tuned" and scenario.tuned_gains:
         return np.asarray(scenario.tuned_gains, dtype=np.float64)
     return cached_gains(scenario, method)

@@ -1,31 +1,66 @@
-"""Plant configuration: which robot, its measurement noise and the plant changes of a scenario."""
+"""Plant configuration: which robot, its measurement noise and the plant changes of a scenario.
+
+Limits live in the types (msgspec `Meta`) and in `__post_init__`, so a bad `[plant]` table fails
+when the scenario is decoded, with the key path, not in the middle of a run.
+"""
 
 from __future__ import annotations
 
-from typing import Literal
+import math
+from typing import Annotated, Literal
 
 import msgspec
 
 PlantKind = Literal["husky", "quadrotor"]
 ChangeKind = Literal["friction", "torque_derate", "delay", "payload"]
 
+MAX_DELAY_TICKS = 50  # longest command delay a change may ask for (5 s at 10 Hz)
+
+NonNegative = Annotated[float, msgspec.Meta(ge=0.0)]
+Positive = Annotated[float, msgspec.Meta(gt=0.0)]
+
 
 class PlantChange(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
-    """A change of the plant at a given time (a disturbance the learner must adapt to)."""
+    """A change of the plant at a given time (a disturbance the learner must adapt to).
 
-    t_s: float  # simulated time at which the change applies
-    kind: ChangeKind  # friction: ground friction factor; torque_derate: actuator torque factor;
-    # delay: command delay in control ticks; payload: added mass fraction of the chassis
+    Values are absolute, relative to the nominal plant: a later change of the same kind replaces
+    an earlier one (friction 0.5 then friction 1.0 restores the nominal ground).
+    """
+
+    t_s: NonNegative  # simulated time from the start of learning at which the change applies
+    kind: ChangeKind  # what changes; the meaning of `value` per kind:
+    # friction: ground friction factor (quadrotor: aerodynamic drag factor), > 0
+    # torque_derate: actuator torque range factor (quadrotor: thrust per command), in (0, 1.5]
+    # delay: command delay in whole control ticks, 0 … MAX_DELAY_TICKS
+    # payload: added chassis mass (and inertia) as a fraction of the chassis, > -1
     value: float
+
+    def __post_init__(self) -> None:
+        v = self.value
+        if not math.isfinite(v):
+            raise ValueError(f"{self.kind} value must be finite, got {v}")
+        if self.kind == "friction" and not v > 0:
+            raise ValueError(f"friction factor must be > 0, got {v}")
+        if self.kind == "torque_derate" and not 0 < v <= 1.5:
+            raise ValueError(f"torque_derate factor must be in (0, 1.5], got {v}")
+        if self.kind == "delay" and not (v == int(v) and 0 <= v <= MAX_DELAY_TICKS):
+            raise ValueError(f"delay must be whole ticks in 0..{MAX_DELAY_TICKS}, got {v}")
+        if self.kind == "payload" and not v > -1:
+            raise ValueError(f"payload fraction must be > -1, got {v}")
 
 
 class PlantConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
     """Options of the simulated robot."""
 
     kind: PlantKind = "husky"
-    model_version: int = 1  # MJCF file husky_v1.xml / quadrotor_v1.xml
-    noise_v_mps: float = 0.005  # std of the measurement noise on v_x
-    noise_w_radps: float = 0.01  # std of the measurement noise on w_z
-    hover_s: float = 3.0  # quadrotor: take-off and hover before learning starts
-    hover_z_m: float = 1.0  # quadrotor: hover altitude
+    model_version: Annotated[int, msgspec.Meta(ge=1)] = 1  # MJCF husky_v1.xml / quadrotor_v1.xml
+    # Measurement noise std per control tick (white, Gaussian). 0.005 rad/s is the gyro noise
+    # Clearpath's Gazebo descriptions give their IMU (hector_gazebo_ros_imu rateGaussianNoise
+    # 0.005); 0.005 m/s is the same order for wheel odometry, whose encoder quantisation alone
+    # would be ~3e-5 m/s at 10 Hz. (diff_drive_controller's declared twist covariance, 0.03 m/s
+    # and 0.17 rad/s std, is a deliberately pessimistic EKF weight, not a noise level.)
+    noise_v_mps: NonNegative = 0.005  # std of the measurement noise on v_x
+    noise_w_radps: NonNegative = 0.005  # std of the measurement noise on w_z
+    hover_s: NonNegative = 3.0  # quadrotor: take-off and hover before learning starts
+    hover_z_m: Positive = 1.0  # quadrotor: hover altitude
     changes: tuple[PlantChange, ...] = ()

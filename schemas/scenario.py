@@ -90,7 +90,8 @@ def _check(scenario: Scenario, where: str) -> None:
         if vals and (len(vals) != gains or any(not (v >= 0) for v in vals)):
             problems.append(f"$.{key}: needs {gains} finite gains >= 0")
     if problems:
-        raise ConfigError(f"{where}: {problems[0]}" + (f" (+{len(problems) - 1} more)" if len(problems) > 1 else ""))
+        more = f" (+{len(problems) - 1} more)" if len(problems) > 1 else ""
+        raise ConfigError(f"{where}: {problems[0]}{more}")
 
 
 def scenario_from_dict(raw: dict[str, Any], where: str = "<scenario>") -> Scenario:

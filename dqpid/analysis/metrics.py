@@ -15,6 +15,7 @@ the same numbers. Definitions (per DOF, units of the DOF):
 from __future__ import annotations
 
 import math
+from itertools import pairwise
 from typing import Any
 
 import numpy as np
@@ -31,7 +32,7 @@ def segment_bounds(ref: Array) -> list[tuple[int, int]]:
         return []
     change = np.flatnonzero(np.any(np.diff(ref, axis=0) != 0, axis=1)) + 1
     edges = [0, *change.tolist(), n]
-    return list(zip(edges[:-1], edges[1:], strict=True))
+    return list(pairwise(edges))
 
 
 def settling_time(err: Array, band: float, dt_s: float) -> float | None:

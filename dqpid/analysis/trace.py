@@ -46,7 +46,7 @@ class RunTrace:
         return out
 
     def save(self, path: Path) -> None:
-        np.savez_compressed(path, **self.arrays())
+        np.savez_compressed(path, allow_pickle=False, **self.arrays())
 
 
 def summarize(

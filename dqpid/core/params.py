@@ -37,7 +37,8 @@ class AgentParams(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fiel
     epsilon0: float = 0.02
     epsilon1: float = 0.3
     epsilon_tau: float = 60.0  # learning steps
-    epsilon_reset: EpsilonReset = "global"  # global: one counter reset on refinement; table: per table
+    # global: one counter reset on refinement; table: per-table counters; none: never reset
+    epsilon_reset: EpsilonReset = "global"
     # --- gains and their grids
     gain_form: GainForm = "pi"  # pi: (kp, ki) per DOF; pid: (kp, ki, kd) per DOF
     k_min: float = 0.0  # root gain centre drawn uniformly in [k_min, k_max] per gain
@@ -73,7 +74,8 @@ class AgentParams(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fiel
     cer: bool = False  # combined experience replay: the newest transition is always in a batch
 
 
-ORIGINAL = AgentParams()
+# The paper as its code ran it: cross_max was the update the authors actually implemented.
+ORIGINAL = AgentParams(rule="cross_max")
 
 # Measured best framework (see docs/results.md): one tree per DOF over its own gains, a single
 # state per table, learning only from excited steps, the relative window reward, a recentring

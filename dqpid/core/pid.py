@@ -32,11 +32,13 @@ def pid_coefficients(kp: Array, ki: Array, kd: Array, dt_s: float) -> tuple[Arra
 
 
 def split_gains(gains: ArrayLike, n_dof: int, gain_form: GainForm) -> tuple[Array, Array, Array]:
-    """Split a flat gain vector laid out per DOF ([kp_0, ki_0, (kd_0), kp_1, ...]) into kp, ki, kd."""
+    """Split a flat gain vector laid out per DOF ([kp_0, ki_0, (kd_0), kp_1, ...]) into kp/ki/kd."""
     g = gains_per_dof(gain_form)
     arr = np.asarray(gains, dtype=np.float64)
     if arr.shape != (n_dof * g,):
-        raise ValueError(f"expected {n_dof * g} gains for {n_dof} DOF ({gain_form}), got {arr.shape}")
+        raise ValueError(
+            f"expected {n_dof * g} gains for {n_dof} DOF ({gain_form}), got {arr.shape}"
+        )
     per = arr.reshape(n_dof, g)
     kd = per[:, 2].copy() if g == 3 else np.zeros(n_dof)
     return per[:, 0].copy(), per[:, 1].copy(), kd
@@ -96,5 +98,6 @@ class MeasurementFilter:
         self.y = np.zeros_like(self.y) if value is None else np.asarray(value, float).copy()
 
     def update(self, measurement: ArrayLike) -> Array:
-        self.y = (1.0 - self.alpha) * self.y + self.alpha * np.asarray(measurement, dtype=np.float64)
+        meas = np.asarray(measurement, dtype=np.float64)
+        self.y = (1.0 - self.alpha) * self.y + self.alpha * meas
         return self.y.copy()

@@ -1,0 +1,175 @@
+"""Run several learner variants and baselines on the same scenario and seeds, side by side.
+
+A variant is a preset plus agent-field overrides, or a fixed-gain baseline. Runs are in-process
+(`dqpid.inprocess`), spread over the machine's cores in spawned worker processes. The table
+reports mean ± std over seeds and, per DOF, the ratio of seed means of whole-run IAE against
+the fixed random initial gains and against the tuned fixed PI, on the filtered and raw signal.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from multiprocessing import get_context
+from typing import Any
+
+import msgspec
+import numpy as np
+
+from dqpid.errors import ConfigError
+from dqpid.schemas.scenario import Scenario, scenario_from_dict
+
+
+@dataclass(frozen=True)
+class Variant:
+    """One thing to compare: a learner preset with overrides, or a fixed-gain baseline."""
+
+    name: str
+    preset: str = "recommended"
+    agent: dict[str, Any] = field(default_factory=dict)
+    baseline: str | None = None
+    about: str = ""
+
+
+STANDARD_VARIANTS: dict[str, Variant] = {
+    v.name: v
+    for v in (
+        Variant("recommended", about="our preset"),
+        Variant("original", preset="original", about="the paper's DQPID (cross_max, as coded)"),
+        Variant("iq-pid", preset="original", agent={"rule": "single"}, about="IQ-PID (single Q)"),
+        Variant("fixed-initial", baseline="fixed-initial", about="the random initial gains, fixed"),
+        Variant("fixed-tuned", baseline="fixed-tuned", about="grid-searched fixed PI"),
+        Variant("fixed-autotune", baseline="fixed-autotune", about="relay autotune + ZN PI"),
+    )
+}
+
+def _rec(name: str, about: str, **agent: Any) -> Variant:
+    return Variant(name, preset="recommended", agent=agent, about=about)
+
+
+# Option sets around the recommended preset, measured to choose it (docs/results.md).
+SWEEP_VARIANTS: dict[str, Variant] = {
+    v.name: v
+    for v in (
+        _rec("rec-no-gate", "recommended without the learning gate", learn_gate=False),
+        _rec("rec-no-recentre", "recommended without recentring", recentre=False),
+        _rec("rec-additive", "additive grid, K 0.3", grid="additive", k_step=0.3),
+        _rec("rec-joint", "one joint learner (81 actions)", factoring="joint"),
+        _rec("rec-centroids", "state centroids instead of one state", state_space="centroids"),
+        _rec("rec-gamma095", "gamma 0.95", gamma=0.95),
+        _rec("rec-n8", "invariance N 8", n_invariance=8),
+        _rec("rec-iae", "iae reward", reward="iae"),
+        _rec("rec-optimistic", "optimistic Q init", q_init="optimistic"),
+        _rec("rec-cross-max", "cross_max update", rule="cross_max"),
+    )
+}
+
+ALL_VARIANTS = {**STANDARD_VARIANTS, **SWEEP_VARIANTS}
+
+
+def resolve_variants(names: Sequence[str]) -> list[Variant]:
+    """Variants by name; ValueError naming the unknown ones and listing the known."""
+    unknown = [n for n in names if n not in ALL_VARIANTS]
+    if unknown:
+        raise ConfigError(f"unknown variant(s) {unknown}; known: {sorted(ALL_VARIANTS)}")
+    return [ALL_VARIANTS[n] for n in names]
+
+
+METRIC_KEYS = ("iae", "rmse", "rmse_final", "settling_time_s", "overshoot")
+
+
+def scenario_for(base: Scenario, variant: Variant, seed: int, steps: int | None) -> Scenario:
+    raw = msgspec.to_builtins(base)
+    raw["preset"] = variant.preset
+    raw["agent"] = dict(variant.agent)
+    raw["seed"] = seed
+    if steps is not None:
+        raw["steps"] = steps
+    return scenario_from_dict(raw, f"<{base.name}:{variant.name}>")
+
+
+def _run_one(job: tuple[Scenario, str | None]) -> dict[str, Any]:
+    from dqpid.inprocess import run_inprocess
+
+    scenario, baseline = job
+    return run_inprocess(scenario, baseline=baseline).summary  # type: ignore[arg-type]
+
+
+def run_compare(
+    base: Scenario,
+    variants: Sequence[Variant],
+    seeds: Iterable[int],
+    steps: int | None = None,
+    workers: int | None = None,
+) -> dict[str, list[dict[str, Any]]]:
+    """Summaries per variant name, one per seed, in seed order."""
+    seeds = list(seeds)
+    jobs = [
+        (scenario_for(base, v, s, steps), v.baseline) for v in variants for s in seeds
+    ]
+    workers = workers or os.cpu_count() or 1
+    if workers == 1:
+        results = [_run_one(j) for j in jobs]
+    else:
+        with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
+            results = list(pool.map(_run_one, jobs))
+    out: dict[str, list[dict[str, Any]]] = {}
+    for i, v in enumerate(variants):
+        out[v.name] = results[i * len(seeds) : (i + 1) * len(seeds)]
+    return out
+
+
+def _values(summaries: list[dict[str, Any]], signal: str, key: str, dof: str) -> np.ndarray:
+    return np.array([s[signal][key][dof] for s in summaries], dtype=float)
+
+
+def aggregate(results: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
+    """Mean/std per variant, metric, signal and DOF, plus IAE ratios of seed means."""
+    agg: dict[str, Any] = {}
+    ref_init = results.get("fixed-initial")
+    ref_tuned = results.get("fixed-tuned")
+    for name, runs in results.items():
+        entry: dict[str, Any] = {"seeds": [r["seed"] for r in runs]}
+        for signal in ("metrics", "metrics_raw"):
+            block: dict[str, Any] = {}
+            for key in METRIC_KEYS:
+                for dof in ("v_x", "w_z"):
+                    vals = _values(runs, signal, key, dof)
+                    block[f"{key}.{dof}"] = {"mean": float(vals.mean()), "std": float(vals.std())}
+            for label, ref in (("vs_initial", ref_init), ("vs_tuned", ref_tuned)):
+                if ref is None:
+                    continue
+                for dof in ("v_x", "w_z"):
+                    num = _values(runs, signal, "iae", dof).mean()
+                    den = _values(ref, signal, "iae", dof).mean()
+                    block[f"iae_ratio_{label}.{dof}"] = float(num / den) if den > 0 else None
+            entry[signal] = block
+        agg[name] = entry
+    return agg
+
+
+def markdown_table(agg: dict[str, Any], signal: str = "metrics") -> str:
+    """One row per variant: IAE and RMSE mean ± std per DOF, and IAE ratios."""
+    head = (
+        "| variant | IAE v_x | IAE w_z | RMSE v_x | RMSE w_z | settling v / w [s] "
+        "| IAE / fixed-initial (v / w) | IAE / fixed-tuned (v / w) |"
+    )
+    lines = [head, "|" + "---|" * 8]
+    for name, entry in agg.items():
+        b = entry[signal]
+
+        def ms(key: str, b: dict[str, Any] = b) -> str:
+            return f"{b[key]['mean']:.3f} ± {b[key]['std']:.3f}"
+
+        def ratio(label: str, b: dict[str, Any] = b) -> str:
+            v, w = b.get(f"iae_ratio_{label}.v_x"), b.get(f"iae_ratio_{label}.w_z")
+            return "–" if v is None or w is None else f"{v:.2f} / {w:.2f}"
+
+        settle = f"{b['settling_time_s.v_x']['mean']:.1f} / {b['settling_time_s.w_z']['mean']:.1f}"
+        lines.append(
+            f"| {name} | {ms('iae.v_x')} | {ms('iae.w_z')} | {ms('rmse.v_x')} | {ms('rmse.w_z')} "
+            f"| {settle} | {ratio('vs_initial')} | {ratio('vs_tuned')} |"
+        )
+    return "\n".join(lines)

@@ -1,0 +1,214 @@
+"""Every Zenoh key expression of a DQPID run; the only place where keys are built.
+
+All keys live under `dqpid/<run>/`. Ids (`<run>`, `<plant>`, `<agent>`, `<service>`, `<id>`) are
+1-64 characters of `[A-Za-z0-9_.-]` starting with a letter or digit, so a key never contains
+'/', '*', '$', '?' or '#' from an id.
+
+| key under dqpid/<run>/ | payload | rate | publisher → subscribers | QoS |
+|---|---|---|---|---|
+| plant/<plant>/state | PlantState | each tick | plant → logger | BLOCK reliable |
+| plant/<plant>/step | StepResult | each step | plant → agent, logger | BLOCK reliable |
+| plant/<plant>/pose | foxglove.PoseInFrame | each tick | logger → MCAP | MCAP only |
+| agent/<agent>/gains | GainCommand | each step | agent → plant, logger | BLOCK reliable |
+| agent/<agent>/status | AgentStatus | each step | agent → logger, supervisor | BLOCK reliable |
+| replay/insert | ReplayInsert | each step | agent → replay, logger | BLOCK reliable |
+| replay/sample | SampleRequest/SampleReply | each step | agent → replay | query BLOCK |
+| replay/stats | ReplayStats | 1 Hz wall | replay → logger, supervisor | BLOCK reliable |
+| lifecycle/<service>/<id> | Lifecycle | on change | any → supervisor, logger | BLOCK reliable |
+| heartbeat/<service>/<id> | Heartbeat | 1 Hz wall | any → supervisor | DROP best_effort |
+| control | RunControl | on demand | supervisor → all | BLOCK reliable |
+| meta | RunMetadata | once | supervisor → logger | BLOCK reliable |
+| alive/<service>/<id> | - | while alive | any → supervisor | liveliness |
+| ** | - | - | - → logger | wildcard |
+
+Notes on the table:
+- "each tick" is the control period (0.1 s simulated by default), "each step" a learning step
+  (10 ticks). In lockstep mode these rates are as fast as the loop runs, so everything that must
+  arrive uses CongestionControl.BLOCK: Zenoh's default DROP lost 35-46 % of a fast stream here.
+  Only heartbeats use DROP; liveliness tokens, not heartbeats, decide whether a service is alive.
+- `agent/<agent>/gains` is addressed to the plant named in the GainCommand; in lockstep mode it
+  also tells that plant to run the next learning step.
+- `replay/sample` is a queryable: the agent's `get` carries a SampleRequest, the replay service
+  replies with one SampleReply. Queries are not seen by subscribers, so the logger does not
+  record samples (inserts and stats are recorded).
+- `plant/<plant>/pose` is never published on the bus: the recorder derives it from PlantState so
+  that Foxglove's 3D panel can draw the trajectory.
+- The logger subscribes to `**` (every key of the run); liveliness tokens are not samples and do
+  not reach it.
+
+`TOPICS` holds this table as data; a test checks that the two agree.
+"""
+
+from __future__ import annotations
+
+import re
+from typing import Literal
+
+import msgspec
+
+from dqpid.errors import BusError
+from dqpid.schemas.messages import ID_PATTERN
+
+Kind = Literal["pubsub", "query", "recording", "liveliness", "wildcard"]
+PREFIX = "dqpid/<run>/"
+_ID = re.compile(ID_PATTERN)
+_PLACEHOLDER = re.compile(r"<(\w+)>")
+
+
+class TopicSpec(msgspec.Struct, frozen=True, kw_only=True):
+    """One row of the topic table."""
+
+    key: str  # pattern, placeholders in <angle brackets>
+    payload: str  # message tag(s) in dqpid.schemas.messages ('/' between request and reply)
+    rate: str
+    publisher: str
+    subscribers: str
+    kind: Kind = "pubsub"
+    congestion: Literal["block", "drop"] = "block"
+    reliability: Literal["reliable", "best_effort"] = "reliable"
+
+    def qos(self) -> str:
+        if self.kind == "pubsub":
+            return f"{self.congestion.upper()} {self.reliability}"
+        if self.kind == "query":
+            return f"query {self.congestion.upper()}"
+        return {"recording": "MCAP only", "liveliness": "liveliness"}.get(self.kind, self.kind)
+
+    def row(self) -> str:
+        rel = self.key.removeprefix(PREFIX)
+        return (f"| {rel} | {self.payload} | {self.rate} | {self.publisher} → {self.subscribers}"
+                f" | {self.qos()} |")
+
+
+def _t(
+    key: str, payload: str, rate: str, pub: str, subs: str, *, kind: Kind = "pubsub",
+    congestion: Literal["block", "drop"] = "block",
+    reliability: Literal["reliable", "best_effort"] = "reliable",
+) -> TopicSpec:
+    return TopicSpec(key=PREFIX + key, payload=payload, rate=rate, publisher=pub,
+                     subscribers=subs, kind=kind, congestion=congestion, reliability=reliability)
+
+
+PLANT_STATE = _t("plant/<plant>/state", "PlantState", "each tick", "plant", "logger")
+PLANT_STEP = _t("plant/<plant>/step", "StepResult", "each step", "plant", "agent, logger")
+PLANT_POSE = _t("plant/<plant>/pose", "foxglove.PoseInFrame", "each tick", "logger", "MCAP",
+                kind="recording")
+AGENT_GAINS = _t("agent/<agent>/gains", "GainCommand", "each step", "agent", "plant, logger")
+AGENT_STATUS = _t("agent/<agent>/status", "AgentStatus", "each step", "agent",
+                  "logger, supervisor")
+REPLAY_INSERT = _t("replay/insert", "ReplayInsert", "each step", "agent", "replay, logger")
+REPLAY_SAMPLE = _t("replay/sample", "SampleRequest/SampleReply", "each step", "agent", "replay",
+                   kind="query")
+REPLAY_STATS = _t("replay/stats", "ReplayStats", "1 Hz wall", "replay", "logger, supervisor")
+LIFECYCLE = _t("lifecycle/<service>/<id>", "Lifecycle", "on change", "any",
+               "supervisor, logger")
+HEARTBEAT = _t("heartbeat/<service>/<id>", "Heartbeat", "1 Hz wall", "any", "supervisor",
+               congestion="drop", reliability="best_effort")
+CONTROL = _t("control", "RunControl", "on demand", "supervisor", "all")
+META = _t("meta", "RunMetadata", "once", "supervisor", "logger")
+ALIVE = _t("alive/<service>/<id>", "-", "while alive", "any", "supervisor", kind="liveliness")
+ALL = _t("**", "-", "-", "-", "logger", kind="wildcard")
+
+TOPICS: tuple[TopicSpec, ...] = (
+    PLANT_STATE, PLANT_STEP, PLANT_POSE, AGENT_GAINS, AGENT_STATUS, REPLAY_INSERT,
+    REPLAY_SAMPLE, REPLAY_STATS, LIFECYCLE, HEARTBEAT, CONTROL, META, ALIVE, ALL,
+)
+
+
+def check_id(value: str, what: str = "id") -> str:
+    """`value` if it is a safe key chunk, else BusError naming the rule."""
+    if not isinstance(value, str) or not _ID.fullmatch(value):
+        raise BusError(f"{what} must match {ID_PATTERN} (no '/', '*', '$', '?', '#'), "
+                       f"got {value!r}")
+    return value
+
+
+def _build(spec: TopicSpec, **parts: str) -> str:
+    def fill(m: re.Match[str]) -> str:
+        return check_id(parts[m.group(1)], m.group(1))
+
+    return _PLACEHOLDER.sub(fill, spec.key)
+
+
+def plant_state(run: str, plant_id: str) -> str:
+    return _build(PLANT_STATE, run=run, plant=plant_id)
+
+
+def plant_step(run: str, plant_id: str) -> str:
+    return _build(PLANT_STEP, run=run, plant=plant_id)
+
+
+def plant_pose(run: str, plant_id: str) -> str:
+    return _build(PLANT_POSE, run=run, plant=plant_id)
+
+
+def agent_gains(run: str, agent_id: str) -> str:
+    return _build(AGENT_GAINS, run=run, agent=agent_id)
+
+
+def agent_status(run: str, agent_id: str) -> str:
+    return _build(AGENT_STATUS, run=run, agent=agent_id)
+
+
+def replay_insert(run: str) -> str:
+    return _build(REPLAY_INSERT, run=run)
+
+
+def replay_sample(run: str) -> str:
+    return _build(REPLAY_SAMPLE, run=run)
+
+
+def replay_stats(run: str) -> str:
+    return _build(REPLAY_STATS, run=run)
+
+
+def lifecycle(run: str, service: str, service_id: str) -> str:
+    return _build(LIFECYCLE, run=run, service=service, id=service_id)
+
+
+def heartbeat(run: str, service: str, service_id: str) -> str:
+    return _build(HEARTBEAT, run=run, service=service, id=service_id)
+
+
+def control(run: str) -> str:
+    return _build(CONTROL, run=run)
+
+
+def meta(run: str) -> str:
+    return _build(META, run=run)
+
+
+def alive(run: str, service: str, service_id: str) -> str:
+    return _build(ALIVE, run=run, service=service, id=service_id)
+
+
+def alive_all(run: str) -> str:
+    """Every liveliness token of the run (for the supervisor's liveliness subscriber)."""
+    return f"dqpid/{check_id(run, 'run')}/alive/**"
+
+
+def lifecycle_all(run: str) -> str:
+    """Every lifecycle key of the run (for the supervisor)."""
+    return f"dqpid/{check_id(run, 'run')}/lifecycle/**"
+
+
+def everything(run: str) -> str:
+    """Every key of the run (the logger's subscription)."""
+    return _build(ALL, run=run)
+
+
+def _regex(spec: TopicSpec) -> re.Pattern[str]:
+    # Patterns hold only [a-z/_] besides placeholders, so no escaping is needed.
+    return re.compile(_PLACEHOLDER.sub(lambda m: f"(?P<{m.group(1)}>[^/]+)", spec.key))
+
+
+_MATCHERS = tuple((spec, _regex(spec)) for spec in TOPICS if spec.kind != "wildcard")
+
+
+def match(key: str) -> tuple[TopicSpec, dict[str, str]]:
+    """The table row a concrete key belongs to and its filled placeholders; BusError if none."""
+    for spec, rx in _MATCHERS:
+        m = rx.fullmatch(key)
+        if m and all(_ID.fullmatch(v) for v in m.groupdict().values()):
+            return spec, m.groupdict()
+    raise BusError(f"key {key!r} is not a DQPID topic (see dqpid.topics.TOPICS)")

@@ -1,0 +1,129 @@
+"""What every DQPID service process shares: arguments, Zenoh session, liveliness, shutdown.
+
+A service is `main(argv) -> int` around a body `(ctx: ServiceContext) -> int`. `run_service`
+parses the common arguments, turns SIGTERM/SIGINT into `ctx.stop` (a threading.Event the body's
+loop polls), opens the session in a with-block (an unclosed session hangs the interpreter),
+declares the liveliness token the supervisor waits for, publishes lifecycle events and always
+reports `stopped` or `failed` on the way out. Bad input never raises out of a callback; bodies
+count it in `ctx.rejects`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import FrameType
+
+import zenoh
+
+from dqpid import topics
+from dqpid.bus import Publisher, RejectCounter, declare_alive, open_session, zenoh_config
+from dqpid.errors import DQPIDError
+from dqpid.schemas.messages import Lifecycle
+from dqpid.schemas.scenario import Scenario, load_scenario
+
+log = logging.getLogger("dqpid.service")
+
+
+@dataclass
+class ServiceContext:
+    """Handles a service body works with."""
+
+    name: str
+    args: argparse.Namespace
+    session: zenoh.Session
+    stop: threading.Event
+    scenario: Scenario | None
+    rejects: RejectCounter = field(default_factory=RejectCounter)
+    _lifecycle: Publisher | None = None
+
+    @property
+    def run(self) -> str:
+        return str(self.args.run)
+
+    @property
+    def id(self) -> str:
+        return str(self.args.id)
+
+    def lifecycle(self, state: str, detail: str = "") -> None:
+        if self._lifecycle is not None:
+            self._lifecycle.put(
+                Lifecycle(
+                    service=self.name, id=self.id, state=state, detail=detail,  # type: ignore[arg-type]
+                    wall_t_ns=time.time_ns(),
+                )
+            )
+
+
+def common_parser(name: str, description: str) -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog=f"dqpid service {name}", description=description)
+    p.add_argument("--run", default="run", help="run id: the key prefix dqpid/<run>/...")
+    p.add_argument("--id", default=f"{name}0", help="this instance's id")
+    p.add_argument("--scenario", type=Path, default=None, help="scenario TOML file")
+    p.add_argument("--mode", choices=["peer", "client", "router"], default="peer",
+                   help="Zenoh session mode")
+    p.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
+                   help="Zenoh endpoint to listen on, e.g. tcp/127.0.0.1:7447 (repeatable)")
+    p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
+                   help="Zenoh endpoint to connect to, e.g. tcp/10.0.0.2:7447 (repeatable)")
+    p.add_argument("--user", default=None, help="Zenoh user name (usrpwd authentication)")
+    p.add_argument("--password", default=None, help="Zenoh password (usrpwd authentication)")
+    p.add_argument("--log-level", default="INFO", help="logging level")
+    return p
+
+
+def install_stop_handlers(stop: threading.Event) -> None:
+    def handler(signum: int, frame: FrameType | None) -> None:
+        log.info("signal %s: stopping", signal.Signals(signum).name)
+        stop.set()
+
+    signal.signal(signal.SIGTERM, handler)
+    signal.signal(signal.SIGINT, handler)
+
+
+Body = Callable[[ServiceContext], int]
+
+
+def run_service(
+    name: str, parser: argparse.ArgumentParser, body: Body, argv: Sequence[str] | None
+) -> int:
+    """Parse, connect, run the body until it returns or a stop signal; exit code out."""
+    args = parser.parse_args(argv)
+    logging.basicConfig(
+        level=args.log_level.upper(), stream=sys.stderr,
+        format=f"%(asctime)s {name}[{args.id}] %(levelname)s %(message)s",
+    )
+    stop = threading.Event()
+    install_stop_handlers(stop)
+    try:
+        scenario = load_scenario(args.scenario) if args.scenario else None
+        cfg = zenoh_config(args.mode, args.listen, args.connect,
+                           user=args.user, password=args.password)
+        topics.check_id(args.run, "run id")
+        topics.check_id(args.id, "service id")
+    except DQPIDError as exc:
+        print(f"dqpid service {name}: {exc}", file=sys.stderr)
+        return 2
+    with open_session(cfg) as session, declare_alive(session, args.run, name, args.id), \
+            Publisher(session, topics.lifecycle(args.run, name, args.id)) as lifecycle:
+        ctx = ServiceContext(name, args, session, stop, scenario, _lifecycle=lifecycle)
+        ctx.lifecycle("starting")
+        try:
+            code = body(ctx)
+        except DQPIDError as exc:
+            log.error("%s", exc)
+            ctx.lifecycle("failed", str(exc))
+            return 1
+        except Exception as exc:  # a bug: report it, then exit non-zero with the traceback
+            log.exception("unexpected error")
+            ctx.lifecycle("failed", f"{type(exc).__name__}: {exc}")
+            return 1
+        ctx.lifecycle("stopped" if code == 0 else "failed", f"exit code {code}")
+        return code

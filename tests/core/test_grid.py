@@ -1,0 +1,99 @@
+"""Gain grids and depth schedules, by hand."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dqpid.core.grid import build_grid, grid_bounds, nearest_action, radius_at, step_at
+
+
+@pytest.mark.parametrize(
+    "depth, step",
+    [(1, 0.3), (2, 0.1), (3, 0.3 / 6.75), (4, 0.025), (5, 0.016), (8, 0.00625)],
+)
+def test_step_schedule(depth: int, step: float) -> None:
+    assert step_at(depth, 0.3) == pytest.approx(step)
+
+
+@pytest.mark.parametrize(
+    "depth, rho",
+    [
+        (1, 0.1),
+        (2, 0.07625),
+        (3, 0.064375),
+        (4, 0.0525),
+        (5, 0.040625),
+        (6, 0.02875),
+        (7, 0.016875),
+        (8, 0.005),
+    ],
+)
+def test_radius_schedule(depth: int, rho: float) -> None:
+    assert radius_at(depth, 0.1, 0.005, 8) == pytest.approx(rho)
+
+
+def test_schedules_reject_depth_zero() -> None:
+    with pytest.raises(ValueError):
+        step_at(0, 0.3)
+    with pytest.raises(ValueError):
+        radius_at(0, 0.1, 0.005, 8)
+
+
+def test_additive_grid_first_gain_fastest() -> None:
+    grid, c = build_grid([0.5, 1.0], 0.3, "additive", 0.01, 50.0)
+    expected = [[g0, g1] for g1 in (0.7, 1.0, 1.3) for g0 in (0.2, 0.5, 0.8)]
+    np.testing.assert_allclose(grid, expected)
+    np.testing.assert_array_equal(c, [0.5, 1.0])
+    np.testing.assert_allclose(grid[4], [0.5, 1.0])  # index 4 = all centre
+
+
+def test_four_gains_make_81_actions_with_40_the_centre() -> None:
+    grid, _ = build_grid([0.5, 0.51, 0.5, 0.51], 0.3, "additive", 0.01, 50.0)
+    assert grid.shape == (81, 4)
+    np.testing.assert_allclose(grid[40], [0.5, 0.51, 0.5, 0.51])
+    np.testing.assert_allclose(grid[1 + 3 * 2], [0.5, 0.81, 0.2, 0.21])
+
+
+def test_zero_centre_rule() -> None:
+    grid, _ = build_grid([0.0], 0.3, "additive", 0.01, 50.0)
+    np.testing.assert_allclose(grid[:, 0], [0.0, 0.3, 0.6])
+
+
+def test_negative_values_clip_to_zero() -> None:
+    grid, _ = build_grid([0.1], 0.3, "additive", 0.01, 50.0)
+    np.testing.assert_allclose(grid[:, 0], [0.0, 0.1, 0.4])
+
+
+def test_duplicates_removed_after_clipping_keep_first_and_order() -> None:
+    grid, _ = build_grid([2.0, 1.0], 0.5, "additive", 0.01, 2.0)
+    # gain 0 values {1.5, 2, 2.5 -> 2}: the third column of every row duplicates the second
+    expected = [[1.5, 0.5], [2.0, 0.5], [1.5, 1.0], [2.0, 1.0], [1.5, 1.5], [2.0, 1.5]]
+    np.testing.assert_allclose(grid, expected)
+    assert len(np.unique(grid, axis=0)) == len(grid)
+
+
+def test_multiplicative_grid_lifts_zero_to_the_floor() -> None:
+    grid, c = build_grid([1.0, 0.0], 1.0, "multiplicative", 0.01, 50.0)
+    expected = [[g0, g1] for g1 in (0.005, 0.01, 0.02) for g0 in (0.5, 1.0, 2.0)]
+    np.testing.assert_allclose(grid, expected)
+    np.testing.assert_allclose(c, [1.0, 0.01])
+
+
+def test_multiplicative_ceiling() -> None:
+    grid, _ = build_grid([40.0], 0.5, "multiplicative", 0.01, 50.0)
+    np.testing.assert_allclose(grid[:, 0], [40.0 / 1.5, 40.0, 50.0])
+
+
+def test_bounds_and_nearest_action() -> None:
+    grid, _ = build_grid([0.5, 1.0], 0.3, "additive", 0.01, 50.0)
+    lo, hi = grid_bounds(grid)
+    np.testing.assert_allclose(lo, [0.2, 0.7])
+    np.testing.assert_allclose(hi, [0.8, 1.3])
+    assert nearest_action(grid, np.array([0.75, 0.76])) == 2  # (0.8, 0.7)
+    assert nearest_action(grid, np.array([0.5, 1.0])) == 4
+
+
+def test_bad_centre() -> None:
+    with pytest.raises(ValueError, match="finite"):
+        build_grid([np.nan], 0.3, "additive", 0.01, 50.0)

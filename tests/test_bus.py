@@ -1,0 +1,252 @@
+"""The bus helpers against real Zenoh: two peer sessions in this process on 127.0.0.1.
+
+Multicast scouting is off and each test gets its own port, so parallel runs never meet. Every
+session is closed by its with-block; every wait has a deadline.
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+import threading
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import msgspec.structs as ms
+import pytest
+import zenoh
+
+from dqpid import topics
+from dqpid.bus import (
+    Delivery,
+    LivelinessWatch,
+    Publisher,
+    QueryServer,
+    Subscription,
+    declare_alive,
+    free_tcp_port,
+    loopback,
+    open_session,
+    request,
+    wait_alive,
+    zenoh_config,
+)
+from dqpid.errors import BusError
+from dqpid.schemas.examples import example_messages, example_plant_state, example_transition
+from dqpid.schemas.messages import (
+    GainCommand,
+    Message,
+    PlantState,
+    SampleReply,
+    SampleRequest,
+    encode_message,
+    tag_of,
+)
+
+RUN = "r1"
+Pair = tuple[zenoh.Session, zenoh.Session]
+
+
+def eventually(cond: Callable[[], object], what: str, timeout_s: float = 10.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not cond():
+        if time.monotonic() > deadline:
+            pytest.fail(f"not within {timeout_s} s: {what}")
+        time.sleep(0.01)
+
+
+@pytest.fixture
+def pair() -> Iterator[Pair]:
+    """(listener, connector), connected to each other."""
+    endpoint = loopback(free_tcp_port())
+    with open_session(zenoh_config(listen=[endpoint])) as a, \
+            open_session(zenoh_config(connect=[endpoint])) as b:
+        eventually(lambda: a.info.peers_zid() and b.info.peers_zid(), "peers connected")
+        yield a, b
+
+
+def test_config_has_explicit_endpoints_and_no_multicast() -> None:
+    cfg = zenoh_config(listen=["tcp/127.0.0.1:7447"], connect=["tcp/127.0.0.1:7448"],
+                       user="alice", password="pw")
+    assert json.loads(cfg.get_json("mode")) == "peer"
+    assert json.loads(cfg.get_json("scouting/multicast/enabled")) is False
+    assert json.loads(cfg.get_json("listen/endpoints")) == ["tcp/127.0.0.1:7447"]
+    assert json.loads(cfg.get_json("connect/endpoints")) == ["tcp/127.0.0.1:7448"]
+    assert json.loads(cfg.get_json("transport/auth/usrpwd/user")) == "alice"
+    assert json.loads(zenoh_config(multicast_scouting=True)
+                      .get_json("scouting/multicast/enabled")) is True
+    with pytest.raises(BusError, match="both user and password"):
+        zenoh_config(user="alice")
+
+
+def test_a_session_that_cannot_listen_is_a_bus_error() -> None:
+    endpoint = loopback(free_tcp_port())
+    with open_session(zenoh_config(listen=[endpoint])), \
+            pytest.raises(BusError, match="cannot open"), \
+            open_session(zenoh_config(listen=[endpoint])):
+        pass
+
+
+def _topic_for(msg: Message) -> str:
+    keys = {
+        "PlantState": topics.plant_state(RUN, "p1"), "StepResult": topics.plant_step(RUN, "p1"),
+        "GainCommand": topics.agent_gains(RUN, "a1"), "AgentStatus": topics.agent_status(RUN, "a1"),
+        "ReplayInsert": topics.replay_insert(RUN), "ReplayStats": topics.replay_stats(RUN),
+        "Heartbeat": topics.heartbeat(RUN, "agent", "a1"),
+        "Lifecycle": topics.lifecycle(RUN, "agent", "a1"), "RunControl": topics.control(RUN),
+        "RunMetadata": topics.meta(RUN),
+    }
+    return keys[tag_of(type(msg))]
+
+
+PUBSUB = [m for m in example_messages(RUN)
+          if tag_of(type(m)) not in ("Transition", "SampleRequest", "SampleReply")]
+
+
+@pytest.mark.parametrize("msg", PUBSUB, ids=lambda m: type(m).__name__)
+def test_pub_sub_round_trip(pair: Pair, msg: Message) -> None:
+    a, b = pair
+    key = _topic_for(msg)
+    with Subscription(a, key, type(msg)) as sub, Publisher(b, key) as pub:
+        assert pub.wait_matched(10.0)
+        pub.put(msg)
+        got = sub.inbox.get(timeout=10.0)
+    assert (got.key, got.message) == (key, msg)
+    assert got.received_wall_ns > 0 and sub.rejects.total() == 0
+
+
+def test_publisher_enforces_the_table(pair: Pair) -> None:
+    _, b = pair
+    with Publisher(b, topics.heartbeat(RUN, "agent", "a1")) as beat:
+        assert beat.congestion_control == zenoh.CongestionControl.DROP
+    with Publisher(b, topics.plant_state(RUN, "p1")) as pub, \
+            pytest.raises(BusError, match="carries PlantState, not GainCommand"):
+        pub.put(GainCommand(agent_id="a1", plant_id="p1", step=0, gains=(), t_ns=0))
+    with pytest.raises(BusError, match="query key"):
+        Publisher(b, topics.replay_sample(RUN))
+    with pytest.raises(BusError, match="not a DQPID topic"):
+        Publisher(b, "dqpid/r1/somewhere")
+
+
+def test_rejected_payloads_are_counted_not_raised(pair: Pair) -> None:
+    a, b = pair
+    key = topics.plant_state(RUN, "p1")
+    good = example_plant_state(tick=5)
+    with Subscription(a, key, PlantState) as sub, Publisher(b, key) as pub:
+        assert pub.wait_matched(10.0)
+        b.put(key, b"\xc1 not msgpack")
+        pub.put(ms.replace(good, yaw_rad=float("nan")))
+        b.put(key, encode_message(GainCommand(agent_id="a1", plant_id="p1", step=0, gains=(),
+                                              t_ns=0)))
+        pub.put(good)
+        eventually(lambda: sub.rejects.total() == 3, "three rejects counted")
+        assert sub.inbox.get(timeout=10.0).message == good
+    assert sub.rejects.snapshot() == {"malformed": 1, "non_finite": 1, "wrong_type": 1}
+    assert sub.inbox.empty()
+
+
+def test_a_full_inbox_is_counted(pair: Pair) -> None:
+    a, b = pair
+    key = topics.plant_state(RUN, "p1")
+    inbox: queue.Queue[Delivery[PlantState]] = queue.Queue(maxsize=1)
+    with Subscription(a, key, PlantState, inbox=inbox) as sub, Publisher(b, key) as pub:
+        assert pub.wait_matched(10.0)
+        for tick in range(3):
+            pub.put(example_plant_state(tick))
+        eventually(lambda: sub.rejects.total() == 2, "two overflows counted")
+    assert sub.rejects.snapshot() == {"queue_full": 2}
+    assert inbox.get_nowait().message.tick == 0
+
+
+def test_fast_stream_with_block_arrives_complete_and_in_order(pair: Pair) -> None:
+    a, b = pair
+    key = topics.plant_state(RUN, "p1")
+    n = 5000
+    with Subscription(a, key, PlantState) as sub, Publisher(b, key) as pub:
+        assert pub.congestion_control == zenoh.CongestionControl.BLOCK
+        assert pub.wait_matched(10.0)
+        for tick in range(n):
+            pub.put(example_plant_state(tick))
+        ticks = [sub.inbox.get(timeout=30.0).message.tick for _ in range(n)]
+    assert ticks == list(range(n))
+    assert sub.rejects.total() == 0
+
+
+def _serve(server: QueryServer[SampleRequest], stop: threading.Event) -> None:
+    while not stop.is_set():
+        try:
+            pending = server.inbox.get(timeout=0.05)
+        except queue.Empty:
+            continue
+        req = pending.message
+        batch = tuple(example_transition(seq=i, source=req.learner_id) for i in range(req.n))
+        pending.reply(SampleReply(learner_id=req.learner_id, transitions=batch, stored=5))
+
+
+def test_query_request_and_reply(pair: Pair) -> None:
+    a, b = pair
+    key = topics.replay_sample(RUN)
+    stop = threading.Event()
+    with QueryServer(a, key, SampleRequest) as server:
+        worker = threading.Thread(target=_serve, args=(server, stop))
+        worker.start()
+        try:
+            replies: list[SampleReply] = []
+
+            def ask() -> bool:
+                try:
+                    replies.append(request(b, key, SampleRequest(learner_id="a2", n=2, seed=1),
+                                           SampleReply, timeout_s=2.0))
+                except BusError:
+                    return False  # the queryable is not known to b yet
+                return True
+
+            eventually(ask, "a reply to the sample request")
+            bad = GainCommand(agent_id="a1", plant_id="p1", step=0, gains=(), t_ns=0)
+            with pytest.raises(BusError, match="expected a SampleReply"):
+                request(b, key, bad, SampleReply, timeout_s=5.0)
+        finally:
+            stop.set()
+            worker.join(timeout=10.0)
+    assert replies[0].learner_id == "a2" and replies[0].stored == 5
+    assert [t.seq for t in replies[0].transitions] == [0, 1]
+    assert {t.source for t in replies[0].transitions} == {"a2"}
+    assert server.rejects.snapshot() == {"wrong_type": 1}
+
+
+def test_query_without_queryable_is_a_bus_error(pair: Pair) -> None:
+    _, b = pair
+    with pytest.raises(BusError, match="no reply"):
+        request(b, topics.replay_sample(RUN), SampleRequest(learner_id="a1", n=1, seed=0),
+                SampleReply, timeout_s=0.5)
+
+
+def test_liveliness_tokens_are_awaited_and_their_loss_is_seen(pair: Pair) -> None:
+    a, b = pair
+    plant, agent = topics.alive(RUN, "plant", "p1"), topics.alive(RUN, "agent", "a1")
+    with LivelinessWatch(a, topics.alive_all(RUN)) as watch:
+        with declare_alive(b, RUN, "plant", "p1"):
+            token = declare_alive(b, RUN, "agent", "a1")
+            wait_alive(a, RUN, [plant, agent], timeout_s=10.0)
+            assert watch.wait_for([plant, agent], timeout_s=10.0) == frozenset()
+            with pytest.raises(BusError, match="replay"):
+                wait_alive(a, RUN, [plant, topics.alive(RUN, "replay", "r0")], timeout_s=0.3)
+            token.undeclare()
+            eventually(lambda: agent not in watch.alive(), "agent token gone")
+            assert plant in watch.alive()
+        eventually(lambda: not watch.alive(), "every token gone")
+
+
+def test_credentials_gate_the_connection(tmp_path: Path) -> None:
+    creds = tmp_path / "credentials.txt"
+    creds.write_text("alice:secret\n")
+    key = topics.control(RUN)
+    for password, connects in (("secret", True), ("wrong", False)):
+        endpoint = loopback(free_tcp_port())
+        with open_session(zenoh_config(listen=[endpoint], user="alice", password="secret",
+                                       credentials_file=str(creds))) as a, \
+                open_session(zenoh_config(connect=[endpoint], user="alice",
+                                          password=password)) as b, \
+                Subscription(a, key), Publisher(b, key) as pub:
+            assert pub.wait_matched(3.0 if connects else 0.5) is connects
