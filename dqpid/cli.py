@@ -52,6 +52,37 @@ def cmd_sim(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_run(args: argparse.Namespace) -> int:
+    from dqpid.schemas.scenario import with_overrides
+    from dqpid.services.supervisor.run import run_and_summarise
+
+    scenario = scenario_with_args(args.scenario, args.seed, args.steps, args.preset)
+    if args.mode:
+        scenario = with_overrides(scenario, mode=args.mode)
+    out: Path = args.out or Path("runs") / scenario.name
+    print(f"dqpid run {args.scenario} ({scenario.mode}) -> {out}", flush=True)
+    code, summary = run_and_summarise(scenario, out, progress=not args.quiet)
+    write_json(out / "summary.json", summary)
+    if "metrics" in summary:
+        print(format_summary(summary))
+    services = ", ".join(
+        f"{k} exit {v['exit_code']} restarts {v['restarts']}"
+        for k, v in summary["services"].items()
+    )
+    print(f"  services: {services}")
+    if "recording" in summary:
+        rec = summary["recording"]
+        print(
+            f"  recorded {sum(rec['messages_per_topic'].values())} messages, "
+            f"dropped {sum(rec['dropped'].values())}, rejected {sum(summary['rejected'].values())}"
+        )
+    print(
+        f"wrote {out / 'summary.json'}"
+        + (f" and {out / 'run.mcap'}" if "recording" in summary else "")
+    )
+    return code
+
+
 def cmd_compare(args: argparse.Namespace) -> int:
     from dqpid.analysis.compare import (
         STANDARD_VARIANTS,
@@ -77,6 +108,33 @@ def cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
+SERVICES = ("plant", "agent", "replay", "logger", "router")
+
+
+def cmd_service(args: argparse.Namespace) -> int:
+    """Forward the remaining arguments to `dqpid.services.<name>.service.main`."""
+    import importlib
+
+    try:
+        module = importlib.import_module(f"dqpid.services.{args.name}.service")
+    except ImportError as exc:
+        return fail(f"service {args.name!r} is not available: {exc}")
+    code: int = module.main(list(args.args))
+    return code
+
+
+def _add_service_parser(sub: Any) -> None:
+    p = sub.add_parser(
+        "service",
+        help="run one service of a distributed run (what the supervisor starts)",
+        description="Run one DQPID service process: " + ", ".join(SERVICES) + ". "
+        "`dqpid service NAME --help` shows that service's options.",
+    )
+    p.add_argument("name", choices=SERVICES, metavar="NAME", help=" | ".join(SERVICES))
+    p.add_argument("args", nargs=argparse.REMAINDER, help="the service's own arguments")
+    p.set_defaults(func=cmd_service)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="dqpid", description="Double Q-PID: online RL tuning of PID controllers"
@@ -93,17 +151,32 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=cmd_sim)
 
+    p = sub.add_parser("run", help="run a scenario as separate processes over Zenoh")
+    _add_run_args(p)
+    p.add_argument(
+        "--mode",
+        choices=["lockstep", "realtime"],
+        default=None,
+        help="lockstep: the plant waits for the learner; realtime: its own clock",
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.set_defaults(func=cmd_run)
+
     p = sub.add_parser("compare", help="compare presets and baselines over seeds (in-process)")
     p.add_argument("scenario", help="scenario TOML file")
     p.add_argument("--seeds", type=int, default=5, help="number of seeds")
     p.add_argument("--seed-start", type=int, default=1, help="first seed")
-    p.add_argument("--variants", default=None,
-                   help="comma-separated variant names (default: the standard set; "
-                        "see `dqpid compare --list`)")
+    p.add_argument(
+        "--variants",
+        default=None,
+        help="comma-separated variant names (default: the standard set; "
+        "see `dqpid compare --list`)",
+    )
     p.add_argument("--steps", type=int, default=None, help="override the learning steps")
     p.add_argument("--workers", type=int, default=None, help="parallel processes (default: cores)")
     p.add_argument("--out", type=Path, default=None, help="output folder for compare.json")
     p.set_defaults(func=cmd_compare)
+    _add_service_parser(sub)
     return parser
 
 

@@ -42,5 +42,9 @@ class MessageError(DQPIDError):
         self.detail = detail
 
 
+class ReplayError(DQPIDError):
+    """The replay service's segment files cannot be used (not ours, or used out of order)."""
+
+
 class LearnerError(DQPIDError):
     """The learner's API was used out of order (e.g. learn() without a pending act())."""

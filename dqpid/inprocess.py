@@ -10,19 +10,38 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any, Literal, Protocol
 
 import numpy as np
 
 from dqpid import __version__
 from dqpid.analysis.trace import RunTrace, summarize
 from dqpid.core.agent import Agent
+from dqpid.core.observation import StepObservation, Transition
 from dqpid.schemas.scenario import Scenario
 from dqpid.seeding import stream
 from dqpid.services.plant.loop import ControlLoop, StepResult
 
 Baseline = Literal["fixed-initial", "fixed-tuned", "fixed-autotune"]
 Progress = Callable[[int, dict[str, Any]], None]
+
+
+class StepObserver(Protocol):
+    """Sees the run at the points where the distributed services publish (e.g. a recorder)."""
+
+    def decided(self, step: int, obs: StepObservation, agent: Agent) -> None:
+        """The agent chose step `step`'s gains answering `obs` (never called without agent)."""
+
+    def stepped(self, step: int, res: StepResult, transition: Transition | None) -> None:
+        """Step `step` ran and the agent (if any) learned from it."""
+
+
+class _NoObserver:
+    def decided(self, step: int, obs: StepObservation, agent: Agent) -> None:
+        pass
+
+    def stepped(self, step: int, res: StepResult, transition: Transition | None) -> None:
+        pass
 
 
 @dataclass
@@ -74,8 +93,10 @@ def run_inprocess(
     *,
     baseline: Baseline | None = None,
     progress: Progress | None = None,
+    observer: StepObserver | None = None,
 ) -> InprocessResult:
     """Run a scenario for `scenario.steps` learning steps and summarise it."""
+    seen: StepObserver = observer if observer is not None else _NoObserver()
     loop = ControlLoop(scenario, seed=stream(scenario.seed, "plant"))
     agent = make_agent(scenario) if baseline is None else None
     fixed = None if baseline is None else baseline_gains(scenario, baseline)
@@ -87,14 +108,17 @@ def run_inprocess(
             assert fixed is not None
             res = loop.step(fixed)
             record_step(trace, res, 0, _fixed_step_extra(fixed))
+            seen.stepped(step, res, None)
             obs = res.observation()
             continue
         gains = agent.act(obs)
-        depth = agent.status().max_depth
+        seen.decided(step, obs, agent)
+        depth = max(agent.status().depth)  # depth of the tables this step's action came from
         res = loop.step(gains)
         obs = res.observation()
         transition = agent.observe(obs)
         agent.learn(transition)
+        seen.stepped(step, res, transition)
         status = agent.status()
         extra = {
             "reward": list(transition.reward),

@@ -24,6 +24,8 @@ reader recovers them and stops at the first incomplete record. `write` flushes w
 `flush_interval_s` has passed; an owner that may sit idle calls `maybe_flush()` from its loop.
 With `part_bytes`, a flush that finds the file larger finishes it and continues in
 `<stem>.part1.mcap`, `<stem>.part2.mcap`, ... (each part is a complete, self-describing MCAP).
+`first_part` starts at a later part (a restarted logger continues its run's recording after the
+part its predecessor left unfinished; the reader goes on past an unfinished part).
 
 Not thread-safe: one owner (the logger's loop) calls every method.
 """
@@ -144,7 +146,7 @@ class McapRecorder:
 
     def __init__(
         self, path: str | Path, metadata: RunMetadata, *, flush_interval_s: float = 1.0,
-        chunk_size: int = 1024 * 1024, part_bytes: int | None = None,
+        chunk_size: int = 1024 * 1024, part_bytes: int | None = None, first_part: int = 0,
         clock_ns: Callable[[], int] = time.time_ns,
     ) -> None:
         self.path = Path(path)
@@ -158,7 +160,8 @@ class McapRecorder:
         self._parts: list[Path] = []
         self._finished = False
         self._payloads: dict[str, frozenset[str]] = {}  # topic -> tags the table allows
-        self._part = self._open_part(0)
+        self._index = first_part
+        self._part = self._open_part(first_part)
         self._last_flush = time.monotonic()
 
     @property
@@ -241,7 +244,8 @@ class McapRecorder:
         self._last_flush = time.monotonic()
         if self._part_bytes is not None and self._part.file.tell() >= self._part_bytes:
             self._part.close(self._dropped)
-            self._part = self._open_part(len(self._parts))
+            self._index += 1
+            self._part = self._open_part(self._index)
 
     def finish(self) -> None:
         """Write counts, summary and footer and close the file; later calls do nothing."""

@@ -192,6 +192,11 @@ def lifecycle_all(run: str) -> str:
     return f"dqpid/{check_id(run, 'run')}/lifecycle/**"
 
 
+def agent_status_all(run: str) -> str:
+    """Every agent's status key of the run (for the supervisor's progress display)."""
+    return f"dqpid/{check_id(run, 'run')}/agent/*/status"
+
+
 def everything(run: str) -> str:
     """Every key of the run (the logger's subscription)."""
     return _build(ALL, run=run)

@@ -51,6 +51,7 @@ Gains = Annotated[tuple[Finite, ...], msgspec.Meta(max_length=MAX_GAINS)]
 PerLearner = Annotated[tuple[Finite, ...], msgspec.Meta(max_length=MAX_LEARNERS)]
 IntPerLearner = Annotated[tuple[Count, ...], msgspec.Meta(max_length=MAX_LEARNERS)]
 Probability = Annotated[float, msgspec.Meta(ge=0.0, le=1.0)]
+ReasonName = Annotated[str, msgspec.Meta(max_length=64)]  # a reject reason in a count map
 ServiceState = Literal["starting", "ready", "running", "stopping", "stopped", "failed"]
 Reason = Literal["malformed", "wrong_type", "non_finite", "oversized", "out_of_range"]
 REASONS: tuple[str, ...] = get_args(Reason)
@@ -246,6 +247,11 @@ class ReplayStats(_Wire, frozen=True, tag="ReplayStats"):
     rejected: Count = 0  # messages rejected at the edge since start
     per_source: Annotated[dict[Id, Count], msgspec.Meta(max_length=256)] = {}
     wall_t_ns: TimeNs = 0
+    recovered: Count = 0  # transitions read back from the data directory at start
+    persisted: Count = 0  # transitions fsynced to the data directory (recovered included)
+    waiting: Count = 0  # sample requests deferred until their min_seq arrives
+    late: Count = 0  # deferred requests answered at their deadline without their min_seq
+    rejected_by_reason: Annotated[dict[ReasonName, Count], msgspec.Meta(max_length=64)] = {}
 
 
 class Heartbeat(_Wire, frozen=True, tag="Heartbeat"):
@@ -347,7 +353,13 @@ _RANGE = re.compile(r"Expected `(int|float)` [<>]=? |matching regex|Invalid enum
 
 def _reason_for(error: str, data: Bytes) -> str:
     """Classify a msgspec ValidationError (only reached on the rejection path)."""
-    if _has_non_finite(msgspec.msgpack.decode(data)):
+    try:
+        raw = msgspec.msgpack.decode(data)
+    except msgspec.DecodeError:
+        # Typed decoding can fail validation before it reaches bytes that do not decode at
+        # all (e.g. trailing garbage after a valid prefix): such a payload is malformed.
+        return "malformed"
+    if _has_non_finite(raw):
         return "non_finite"
     if "of length <=" in error:
         return "oversized"

@@ -45,6 +45,22 @@ class Timing(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=Tr
     time_scale: float = 1.0  # realtime mode: simulated seconds per wall second
 
 
+class ServicesConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """Which processes a distributed run starts and how the supervisor treats them."""
+
+    plants: int = 1  # plant + agent pairs; agent i controls plant i
+    replay: bool = True  # start the shared replay-memory service
+    replay_scope: Literal["own", "all"] = "own"  # all: learners also replay each other's steps
+    logger: bool = True  # record the run to DIR/run.mcap
+    restart: Literal["never", "on-failure"] = "on-failure"  # agent, replay, logger restarts
+    max_restarts: int = 3  # per service, per run
+    startup_timeout_s: float = 60.0  # until every service is alive and ready
+    stop_timeout_s: float = 10.0  # SIGTERM grace before SIGKILL
+    step_timeout_s: float = 60.0  # lockstep: longest wait for the next learning step
+    checkpoint_every: int = 50  # agent checkpoint period, learning steps
+    host: str = "127.0.0.1"  # address the supervisor and its services listen on
+
+
 class Scenario(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
     name: str
     description: str = ""
@@ -56,6 +72,7 @@ class Scenario(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=
     setpoint: SetPoint = SetPoint()
     timing: Timing = Timing()
     agent: AgentParams = AgentParams()
+    services: ServicesConfig = ServicesConfig()
     # Gains held fixed for a `fixed-tuned` baseline; empty means "search and cache them".
     tuned_gains: tuple[float, ...] = ()
     # Gains the plant holds when no learner is reachable (empty: keep the last good gains).
@@ -82,6 +99,10 @@ def _check(scenario: Scenario, where: str) -> None:
         problems.append("$.timing.u_max: values must be > 0")
     if not 0 < scenario.timing.filter_alpha <= 1:
         problems.append("$.timing.filter_alpha: must be in (0, 1]")
+    if not 1 <= scenario.services.plants <= 16:
+        problems.append("$.services.plants: must be in [1, 16]")
+    if scenario.services.max_restarts < 0 or scenario.services.checkpoint_every < 1:
+        problems.append("$.services: max_restarts must be >= 0 and checkpoint_every >= 1")
     if scenario.timing.time_scale <= 0:
         problems.append("$.timing.time_scale: must be > 0")
     gains = 2 * (2 if scenario.agent.gain_form == "pi" else 3)
@@ -126,6 +147,14 @@ def load_scenario(path: str | Path) -> Scenario:
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{p}: not valid TOML: {exc}") from None
     return scenario_from_dict(raw, str(p))
+
+
+def scenario_to_toml(scenario: Scenario) -> str:
+    """The complete scenario as TOML (every key explicit); loads back to an equal Scenario."""
+    import tomli_w
+
+    raw = msgspec.to_builtins(scenario)
+    return str(tomli_w.dumps(raw))
 
 
 def with_overrides(scenario: Scenario, **fields: Any) -> Scenario:

@@ -11,6 +11,7 @@ count it in `ctx.rejects`.
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import signal
 import sys
@@ -42,6 +43,8 @@ class ServiceContext:
     stop: threading.Event
     scenario: Scenario | None
     rejects: RejectCounter = field(default_factory=RejectCounter)
+    # Service-specific figures reported when the service stops (e.g. replay_skipped).
+    counters: dict[str, int] = field(default_factory=dict)
     _lifecycle: Publisher | None = None
 
     @property
@@ -77,6 +80,22 @@ def common_parser(name: str, description: str) -> argparse.ArgumentParser:
     p.add_argument("--password", default=None, help="Zenoh password (usrpwd authentication)")
     p.add_argument("--log-level", default="INFO", help="logging level")
     return p
+
+
+def positive_int(text: str) -> int:
+    """argparse type: an integer > 0 (the message names what was given)."""
+    value = int(text)
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"must be an integer > 0, got {text}")
+    return value
+
+
+def positive_float(text: str) -> float:
+    """argparse type: a finite number > 0."""
+    value = float(text)
+    if not 0 < value < float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text}")
+    return value
 
 
 def install_stop_handlers(stop: threading.Event) -> None:
@@ -125,5 +144,13 @@ def run_service(
             log.exception("unexpected error")
             ctx.lifecycle("failed", f"{type(exc).__name__}: {exc}")
             return 1
-        ctx.lifecycle("stopped" if code == 0 else "failed", f"exit code {code}")
+        ctx.lifecycle("stopped" if code == 0 else "failed", final_report(ctx, code))
         return code
+
+
+def final_report(ctx: ServiceContext, code: int) -> str:
+    """The detail of the last lifecycle event: exit code, rejects by reason, counters (JSON)."""
+    return json.dumps(
+        {"exit_code": code, "rejected": ctx.rejects.snapshot(), "counters": ctx.counters},
+        sort_keys=True,
+    )

@@ -266,3 +266,17 @@ def test_software_versions_name_the_installed_distributions() -> None:
     assert set(versions) == {"dqpid", "numpy", "msgspec", "eclipse-zenoh", "mujoco", "mcap"}
     assert versions["msgspec"] == msgspec.__version__
     assert versions["mcap"] == mcap.__version__
+
+
+def test_first_part_continues_a_recording_left_unfinished(tmp_path: Path) -> None:
+    path = tmp_path / "run.mcap"
+    first = McapRecorder(path, META)
+    write_states(first, range(3))
+    first.flush()  # then "killed": never finished
+    with McapRecorder(path, META, first_part=1) as rec:
+        write_states(rec, range(3, 5))
+        assert rec.parts == (part_path(path, 1),)
+    run = read_run(path)
+    assert run.parts == (path, part_path(path, 1)) and not run.complete
+    assert [m.tick for m in run.messages(STATE)] == [0, 1, 2, 3, 4]  # type: ignore[attr-defined]
+    first.finish()

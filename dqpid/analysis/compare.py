@@ -9,6 +9,7 @@ the fixed random initial gains and against the tuned fixed PI, on the filtered a
 from __future__ import annotations
 
 import os
+import tomllib
 from collections.abc import Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
@@ -69,12 +70,30 @@ SWEEP_VARIANTS: dict[str, Variant] = {
 ALL_VARIANTS = {**STANDARD_VARIANTS, **SWEEP_VARIANTS}
 
 
+def parse_variant(spec: str) -> Variant:
+    """A known variant name, or `base+key=value+key=value` (agent overrides, TOML values).
+
+    Example: `recommended+grid=additive+k_step=0.5`.
+    """
+    base_name, *assignments = spec.split("+")
+    base = ALL_VARIANTS.get(base_name)
+    if base is None or (base.baseline is not None and assignments):
+        raise ConfigError(f"unknown variant {base_name!r}; known: {sorted(ALL_VARIANTS)}")
+    agent = dict(base.agent)
+    for item in assignments:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise ConfigError(f"variant {spec!r}: expected key=value, got {item!r}")
+        try:
+            agent[key] = tomllib.loads(f"v = {value}")["v"]
+        except tomllib.TOMLDecodeError:
+            agent[key] = value  # a bare word such as additive
+    return Variant(spec, preset=base.preset, agent=agent, baseline=base.baseline, about=base.about)
+
+
 def resolve_variants(names: Sequence[str]) -> list[Variant]:
-    """Variants by name; ValueError naming the unknown ones and listing the known."""
-    unknown = [n for n in names if n not in ALL_VARIANTS]
-    if unknown:
-        raise ConfigError(f"unknown variant(s) {unknown}; known: {sorted(ALL_VARIANTS)}")
-    return [ALL_VARIANTS[n] for n in names]
+    """Variants by name or `base+key=value` spec; ConfigError naming an unknown one."""
+    return [parse_variant(n) for n in names]
 
 
 METRIC_KEYS = ("iae", "rmse", "rmse_final", "settling_time_s", "overshoot")

@@ -96,6 +96,18 @@ def test_malformed_payloads() -> None:
     raw = msgspec.to_builtins(example_plant_state())
     raw["tick"] = "three"
     assert reason_of(msgspec.msgpack.encode(raw)) == "malformed"
+    # A valid prefix that fails validation, then trailing garbage (random bytes do this).
+    assert reason_of(b"\x93\x01\x02 not a message") == "malformed"
+    assert reason_of(bytes(range(256))) == "malformed"
+
+
+@settings(max_examples=200, deadline=None)
+@given(data=st.binary(max_size=64))
+def test_any_bytes_decode_or_raise_a_message_error(data: bytes) -> None:
+    try:
+        decode_message(data)
+    except MessageError as exc:
+        assert exc.reason in wire.REASONS
 
 
 def test_wrong_type_when_another_message_was_expected() -> None:

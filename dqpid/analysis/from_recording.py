@@ -1,0 +1,124 @@
+"""Rebuild a run's trace and summary from its MCAP recording alone.
+
+The per-tick columns come from `PlantState` (one per control tick), the per-step columns from
+`AgentStatus`: the status an agent publishes for step k is taken after it learned from step
+k − 1 and chose the gains of step k, so step k's reward, ε and table counts are those of
+status k + 1, and the depth beside step k's ticks is status k's. With these alignments the
+summary equals the in-process one for the same scenario and seed.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dqpid.analysis.recording import RunRecording, read_run
+from dqpid.analysis.trace import RunTrace, summarize
+from dqpid.errors import RecordingError
+from dqpid.schemas.messages import AgentStatus, PlantState
+from dqpid.schemas.scenario import Scenario, scenario_from_dict
+
+
+def scenario_of(rec: RunRecording) -> Scenario:
+    """The scenario recorded in the run metadata."""
+    import tomllib
+
+    try:
+        raw = tomllib.loads(rec.metadata.scenario_toml)
+    except tomllib.TOMLDecodeError as exc:
+        raise RecordingError(
+            f"{rec.parts[0]}: recorded scenario is not valid TOML: {exc}"
+        ) from None
+    return scenario_from_dict(raw, f"{rec.parts[0]} (recorded scenario)")
+
+
+def trace_from_recording(
+    rec: RunRecording, plant_id: str = "plant0", agent_id: str = "agent0"
+) -> RunTrace:
+    """Columns of one plant/agent pair, in tick and step order."""
+    states = sorted(
+        (m for m in rec.of_type(PlantState) if m.plant_id == plant_id), key=lambda m: m.tick
+    )
+    if not states:
+        raise RecordingError(f"{rec.parts[0]}: no PlantState of {plant_id!r} recorded")
+    status = {m.step: m for m in _statuses(rec) if m.agent_id == agent_id}
+    ticks_per_step = scenario_of(rec).timing.ticks_per_step
+    trace = RunTrace()
+    for k in range(len(states) // ticks_per_step):
+        chunk = states[k * ticks_per_step : (k + 1) * ticks_per_step]
+        now, after = status.get(k), status.get(k + 1)
+        depth = float(max(now.depth)) if now is not None and now.depth else 0.0
+        trace.add_ticks(
+            t_s=np.array([s.t_ns for s in chunk]) / 1e9,
+            ref=np.array([s.ref for s in chunk]),
+            y_raw=np.array([s.y_raw for s in chunk]),
+            y_filt=np.array([s.y_filt for s in chunk]),
+            u=np.array([s.u for s in chunk]),
+            pose=np.array([(s.x_m, s.y_m, s.z_m, s.yaw_rad) for s in chunk]),
+            gains=np.array([s.gains for s in chunk]),
+            depth=np.full(len(chunk), depth),
+        )
+        if after is not None:
+            trace.add_step(
+                step_t_s=chunk[-1].t_ns / 1e9,
+                reward=list(after.reward),
+                epsilon=float(np.mean(after.epsilon)) if after.epsilon else 0.0,
+                max_depth=max(after.max_depth, default=0),
+                tables=sum(after.tables),
+                centroids=sum(after.centroids),
+            )
+    return trace
+
+
+def _statuses(rec: RunRecording) -> list[AgentStatus]:
+    try:
+        return rec.of_type(AgentStatus)
+    except RecordingError:
+        return []  # a fixed-gain run has no agent
+
+
+def summary_from_recording(path: Path, wall_time_s: float | None = None) -> dict[str, Any]:
+    """The summary dictionary of a recorded run (same keys and code as `dqpid sim`)."""
+    rec = read_run(path)
+    scenario = scenario_of(rec)
+    trace = trace_from_recording(rec)
+    arrays = trace.arrays()
+    last = max(
+        (s for s in _statuses(rec) if s.agent_id == "agent0"), key=lambda s: s.step, default=None
+    )
+    info: dict[str, Any] = {}
+    if last is not None:
+        info = {
+            "max_depth": max(last.max_depth, default=0),
+            "tables": sum(last.tables),
+            "centroids": sum(last.centroids),
+        }
+    header = {
+        "scenario": scenario.name,
+        "seed": scenario.seed,
+        "steps": scenario.steps,
+        "preset": scenario.preset,
+        "baseline": None,
+        "wall_time_s": wall_time_s if wall_time_s is not None else float("nan"),
+        "version": rec.metadata.versions.get("dqpid", ""),
+    }
+    summary = summarize(
+        arrays,
+        dt_s=scenario.timing.control_dt_s,
+        band_rel=scenario.agent.band_rel,
+        band_abs=scenario.agent.band_abs,
+        header=header,
+        agent=info,
+    )
+    summary["recording"] = {
+        "messages_per_topic": dict(Counter({k: v for k, v in rec.counts.items()})),
+        "dropped": rec.dropped,
+        "undecodable": rec.undecodable,
+        "complete": rec.complete,
+        "lost_bytes": rec.lost_bytes,
+        "parts": [str(p) for p in rec.parts],
+    }
+    return summary

@@ -1,0 +1,455 @@
+"""The agent service: one Double Q-PID learner on the bus (protocol §3).
+
+The learner is built exactly as `dqpid.inprocess.make_agent` builds it, but with
+`local_replay=False`: per StepResult(step=k) from its plant it observes and learns (k > 0),
+drawing `next_sample_seed()` every learning step exactly as `Agent.learn` does with a local
+buffer; stores the transition in the replay service when `agent.stores(tr)`; samples through
+the `replay/sample` query; then (k < steps) acts and publishes GainCommand(step=k) and
+AgentStatus(step=k). With the replay service answering in scope "own", a lockstep run is
+bit-identical to `dqpid sim`. At k == steps it publishes the final AgentStatus, checkpoints and
+publishes Lifecycle "stopping"/"done".
+
+Invariants:
+- The robot never waits for replay: an unreachable or failing replay service means
+  `learn(tr, batch=[])`, counted as "replay_skipped".
+- Every StepResult is checked (plant id, step number, shapes) before it reaches the learner;
+  anything else is counted in ctx.rejects and ignored.
+- Checkpoints (`<dir>/<agent id>-<step>.npz`, atomic, newest three kept) are taken after the
+  learning update of every `--checkpoint-every`-th step, before the next decision, at the end
+  and on stop. The file's step is `agent.step`, the plant step the learner has seen.
+
+Re-synchronisation (lockstep, also after a restart with `--resume`):
+- The plant answers a GainCommand for any step but its current one by re-publishing its newest
+  StepResult. A resumed agent therefore re-sends the command of its pending decision (a
+  checkpoint taken on stop holds one), or a command for step `agent.step - 1` (certainly run),
+  or, without any checkpoint (killed before the first one: it starts a fresh learner), for
+  step `steps` (never run), and gets the plant's current StepResult(m).
+- If m is the step its pending decision was waiting for, learning continues as if nothing
+  happened (a stop/restart at a step boundary is bit-identical to an uninterrupted run). If the
+  plant is further ahead (the agent was killed after its last checkpoint), the stale decision is
+  dropped, the learner's step counter is moved to m (transition seqs stay increasing, so the
+  replay service never sees a duplicate seq) and it acts on the plant's current observation.
+- While waiting, the agent re-sends its last command every `--resend-s`; a lost command or a
+  lost StepResult is recovered the same way.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import queue
+import re
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dqpid import topics
+from dqpid.bus import Delivery, Publisher, Subscription, request
+from dqpid.core.agent import Agent
+from dqpid.core.checkpoint import load_checkpoint, save_checkpoint
+from dqpid.core.observation import Transition as CoreTransition
+from dqpid.errors import BusError, ConfigError
+from dqpid.schemas.messages import (
+    AgentStatus,
+    GainCommand,
+    Refinement,
+    ReplayInsert,
+    RunControl,
+    SampleReply,
+    SampleRequest,
+    StepResult,
+    Transition,
+)
+from dqpid.schemas.scenario import Scenario
+from dqpid.seeding import stream
+from dqpid.services.runtime import ServiceContext, common_parser, run_service
+
+log = logging.getLogger("dqpid.agent")
+POLL_S = 0.05
+MATCH_WAIT_S = 5.0
+N_DOF = 2
+KEEP_CHECKPOINTS = 3
+Inbox = queue.Queue[Delivery[Any]]
+
+
+def build_parser(index: int = 0) -> argparse.ArgumentParser:
+    p = common_parser("agent", "A Double Q-PID learner that tunes one plant's PID gains.")
+    p.set_defaults(id=f"agent{index}")
+    p.add_argument("--index", type=int, default=index,
+                   help="agent index I: seeds stream(seed, 'agent', I); default id agent<I>")
+    p.add_argument("--plant-id", default=None, help="the plant this agent controls (plant<I>)")
+    p.add_argument("--replay-scope", choices=["own", "all"], default=None,
+                   help="sample only this learner's transitions (own) or the fleet's (all); "
+                        "default scenario.services.replay_scope (own)")
+    p.add_argument("--replay-timeout-s", type=float, default=2.0,
+                   help="wait this long for a replay minibatch before learning without one")
+    p.add_argument("--checkpoint-dir", type=Path, default=None,
+                   help="write checkpoints here (every --checkpoint-every steps and at exit)")
+    p.add_argument("--checkpoint-every", type=int, default=None,
+                   help="steps between checkpoints (default scenario.services.checkpoint_every, "
+                        "50)")
+    p.add_argument("--resume", action="store_true",
+                   help="continue from the newest checkpoint in --checkpoint-dir")
+    p.add_argument("--steps", type=int, default=None,
+                   help="learning steps of the run (default scenario.steps)")
+    p.add_argument("--replay-wait-s", type=float, default=5.0,
+                   help="at start, wait this long for the replay service to answer a probe")
+    p.add_argument("--resend-s", type=float, default=2.0,
+                   help="re-send the last GainCommand after this long without a StepResult")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return run_service("agent", build_parser(_pre_index(argv)), body, argv)
+
+
+def _pre_index(argv: Sequence[str] | None) -> int:
+    """The --index value, read before the full parse so that the default id can follow it."""
+    pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument("--index", type=int, default=0)
+    known, _ = pre.parse_known_args(argv)
+    return max(int(known.index), 0)
+
+
+def body(ctx: ServiceContext) -> int:
+    if ctx.scenario is None:
+        raise ConfigError("the agent service needs --scenario FILE")
+    args, services = ctx.args, ctx.scenario.services
+    args.replay_scope = args.replay_scope or services.replay_scope
+    args.checkpoint_every = args.checkpoint_every or services.checkpoint_every
+    check_args(args)
+    service = AgentService(ctx, ctx.scenario, initial_agent(ctx, ctx.scenario))
+    with service:
+        service.wait_for_replay()
+        ctx.lifecycle("ready", f"resumed at step {service.agent.step}" if ctx.args.resume else "")
+        try:
+            code = service.serve()
+        finally:
+            service.at_exit()
+    return code
+
+
+def check_args(args: argparse.Namespace) -> None:
+    if args.index < 0 or args.checkpoint_every < 1:
+        raise ConfigError("--index must be >= 0 and --checkpoint-every >= 1")
+    if args.steps is not None and args.steps < 1:
+        raise ConfigError(f"--steps must be >= 1, got {args.steps}")
+    if not (args.replay_timeout_s > 0 and args.resend_s > 0 and args.replay_wait_s >= 0):
+        raise ConfigError("--replay-timeout-s and --resend-s must be > 0, --replay-wait-s >= 0")
+    if args.resume and args.checkpoint_dir is None:
+        raise ConfigError("--resume needs --checkpoint-dir DIR")
+
+
+def initial_agent(ctx: ServiceContext, scenario: Scenario) -> Agent:
+    """A fresh learner (as make_agent builds it, no local replay) or the newest checkpoint."""
+    if not ctx.args.resume:
+        return Agent(scenario.agent, n_dof=N_DOF, seed=stream(scenario.seed, "agent",
+                     ctx.args.index), learner_id=ctx.id, local_replay=False)
+    path = newest_checkpoint(ctx.args.checkpoint_dir, ctx.id)
+    if path is None:  # killed before its first checkpoint: a fresh learner joins the run
+        log.warning("--resume: no checkpoint of %s in %s; starting a fresh learner", ctx.id,
+                    ctx.args.checkpoint_dir)
+        return Agent(scenario.agent, n_dof=N_DOF, seed=stream(scenario.seed, "agent",
+                     ctx.args.index), learner_id=ctx.id, local_replay=False)
+    agent = load_checkpoint(path)
+    if agent.learner_id != ctx.id or agent.params != scenario.agent or agent.local_replay:
+        raise ConfigError(f"{path}: a checkpoint of learner {agent.learner_id!r} "
+                          f"(local_replay={agent.local_replay}) with other parameters; expected "
+                          f"{ctx.id!r} with the scenario's agent parameters and no local replay")
+    log.info("resumed from %s at step %d (pending decision: %s)", path, agent.step,
+             agent.pending is not None)
+    return agent
+
+
+def checkpoint_path(directory: Path, agent_id: str, step: int) -> Path:
+    return directory / f"{agent_id}-{step:08d}.npz"
+
+
+def checkpoints(directory: Path, agent_id: str) -> list[tuple[int, Path]]:
+    """This agent's checkpoint files in `directory`, oldest step first."""
+    pattern = re.compile(re.escape(agent_id) + r"-(\d{8,})\.npz")
+    found = []
+    for path in directory.glob(f"{agent_id}-*.npz") if directory.is_dir() else ():
+        m = pattern.fullmatch(path.name)
+        if m:
+            found.append((int(m.group(1)), path))
+    return sorted(found)
+
+
+def newest_checkpoint(directory: Path, agent_id: str) -> Path | None:
+    found = checkpoints(directory, agent_id)
+    return found[-1][1] if found else None
+
+
+def step_problem(msg: StepResult) -> str:
+    """Why a StepResult cannot be an observation of a 2-DOF plant ("" if it can)."""
+    if not len(msg.y) == len(msg.ref) == len(msg.ref_step) == len(msg.e_start) == N_DOF:
+        return "wrong_shape"
+    if any(len(row) != N_DOF for row in msg.e_ticks):
+        return "wrong_shape"
+    if msg.step > 0 and not msg.e_ticks:
+        return "no_ticks"
+    return ""
+
+
+class AgentService:
+    """The learner, its publishers and subscriptions, and the per-step protocol."""
+
+    def __init__(self, ctx: ServiceContext, scenario: Scenario, agent: Agent) -> None:
+        args = ctx.args
+        self.ctx, self.scenario, self.agent = ctx, scenario, agent
+        self.agent_id: str = ctx.id
+        self.plant_id: str = topics.check_id(args.plant_id or f"plant{args.index}", "plant id")
+        self.steps: int = args.steps or scenario.steps
+        self.expect = agent.step  # the StepResult number the agent waits for
+        self.resyncing: bool = bool(args.resume)
+        self.last_stored_seq = -1
+        self.last_command: GainCommand | None = None
+        self.last_progress = time.monotonic()
+        self.done = False
+        # Reported in the final lifecycle event (runtime.final_report).
+        self.counts = ctx.counters
+        self.counts.update(replay_skipped=0, replay_samples=0, resent=0, gap_steps=0,
+                           resynced=0, checkpoints=0)
+        self.inbox: Inbox = queue.Queue()
+        self._open: list[Any] = []
+
+    def __enter__(self) -> AgentService:
+        s, run, rej = self.ctx.session, self.ctx.run, self.ctx.rejects
+        self.gains_pub = Publisher(s, topics.agent_gains(run, self.agent_id))
+        self.status_pub = Publisher(s, topics.agent_status(run, self.agent_id))
+        self.insert_pub = Publisher(s, topics.replay_insert(run))
+        self._open = [
+            self.gains_pub, self.status_pub, self.insert_pub,
+            Subscription(s, topics.control(run), RunControl, inbox=self.inbox, rejects=rej),
+            Subscription(s, topics.plant_step(run, self.plant_id), StepResult,
+                         inbox=self.inbox, rejects=rej),
+        ]
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for entity in reversed(self._open):
+            entity.close()
+
+    def wait_for_replay(self) -> bool:
+        """Probe `replay/sample` until the replay service answers (or --replay-wait-s passes).
+
+        The first ReplayInsert must not be published before this session knows the replay's
+        subscription (a put nobody is known to want is dropped, and scope "own" would then
+        differ from the local buffer). The replay declares that subscription before its
+        queryable, over the same link, so an answered probe means the insert route exists.
+        """
+        probe = SampleRequest(learner_id=self.agent_id, n=0, seed=0,
+                              scope=self.ctx.args.replay_scope)
+        deadline = time.monotonic() + self.ctx.args.replay_wait_s
+        while not self.ctx.stop.is_set():
+            try:
+                request(self.ctx.session, topics.replay_sample(self.ctx.run), probe, SampleReply,
+                        timeout_s=self.ctx.args.replay_timeout_s)
+                return True
+            except BusError as exc:
+                if time.monotonic() >= deadline:
+                    log.warning("no replay service answers (%s); learning without it until "
+                                "it does", exc)
+                    return False
+            time.sleep(0.1)
+        return False
+
+    # --- loop ------------------------------------------------------------------------------
+    def serve(self) -> int:
+        log.info("%s controls %s for %d steps (replay scope %s)", self.agent_id, self.plant_id,
+                 self.steps, self.ctx.args.replay_scope)
+        if self.resyncing:
+            self.send_resync()
+        while not self.ctx.stop.is_set() and not self.done:
+            try:
+                items = self._drain()
+            except queue.Empty:
+                self.maybe_resend()
+                continue
+            newest: StepResult | None = None
+            for item in items:
+                msg = item.message
+                if isinstance(msg, RunControl) and msg.run_id == self.ctx.run \
+                        and msg.action == "stop":
+                    log.info("RunControl stop: %s", msg.detail)
+                    return 0
+                if isinstance(msg, StepResult) and (newest is None or msg.step >= newest.step):
+                    newest = msg  # realtime: a backlog is answered at its newest step only
+            if newest is not None:
+                self.on_step(newest)
+        return 0
+
+    def _drain(self) -> list[Delivery[Any]]:
+        items = [self.inbox.get(timeout=POLL_S)]
+        while True:
+            try:
+                items.append(self.inbox.get_nowait())
+            except queue.Empty:
+                return items
+
+    def maybe_resend(self) -> None:
+        """Lockstep recovery: no StepResult for --resend-s, so re-send the last command."""
+        if self.last_command is None or self.done:
+            return
+        if time.monotonic() - self.last_progress < self.ctx.args.resend_s:
+            return
+        self.counts["resent"] += 1
+        self.gains_pub.put(self.last_command)
+        self.last_progress = time.monotonic()
+
+    def send_resync(self) -> None:
+        """After --resume: ask the plant for its newest StepResult (see the module docstring)."""
+        p, step = self.agent.pending, self.agent.step
+        if p is not None:
+            k, gains = p.seq, p.gains
+        else:  # step - 1 was certainly run; with nothing known, a step past the run's end
+            k, gains = (step - 1 if step > 0 else self.steps), self.agent.gains
+        self.gains_pub.wait_matched(MATCH_WAIT_S)
+        self.send_command(k, gains, round(k * self.scenario.step_s * 1e9))
+
+    def send_command(self, step: int, gains: np.ndarray, t_ns: int) -> None:
+        cmd = GainCommand(agent_id=self.agent_id, plant_id=self.plant_id, step=step,
+                          gains=_floats(gains), t_ns=t_ns, wall_t_ns=time.time_ns())
+        if self.last_command is None:
+            self.gains_pub.wait_matched(MATCH_WAIT_S)
+        self.last_command = cmd
+        self.last_progress = time.monotonic()
+        self.gains_pub.put(cmd)
+
+    # --- one step --------------------------------------------------------------------------
+    def on_step(self, msg: StepResult) -> None:
+        problem = "wrong_plant" if msg.plant_id != self.plant_id else step_problem(msg)
+        if problem:
+            self.ctx.rejects.add(problem)
+            return
+        if self.resyncing and not self.resync(msg.step):
+            return
+        k = msg.step
+        if k < self.expect:
+            self.ctx.rejects.add("old_step")
+            return
+        self.counts["gap_steps"] += k - self.expect
+        self.last_progress = time.monotonic()
+        obs = msg.observation()
+        tr, refinements = self.learn(obs) if self.agent.pending is not None else (None, ())
+        if k >= self.steps:
+            self.finish(msg, tr, refinements)
+            return
+        if tr is not None and k % self.ctx.args.checkpoint_every == 0:
+            self.checkpoint()
+        gains = self.agent.act(obs)
+        self.send_command(k, gains, msg.t_ns)
+        self.publish_status(k, msg.t_ns, tr, refinements)
+        self.expect = k + 1
+
+    def resync(self, m: int) -> bool:
+        """Align a resumed learner with the plant's step m; False: not the StepResult we need."""
+        p = self.agent.pending
+        if m < (p.seq + 1 if p is not None else self.agent.step):
+            self.ctx.rejects.add("old_step")
+            return False
+        self.resyncing = False
+        self.counts["resynced"] += 1
+        if p is not None and m == p.seq + 1:
+            self.expect = m
+        else:  # the plant is ahead of the checkpoint: drop the stale decision, act at m
+            if p is not None:
+                log.warning("dropping the checkpoint's pending decision of step %d", p.seq)
+            self.agent.pending = None
+            self.agent.step = self.expect = m
+        log.info("re-synchronised with %s at step %d", self.plant_id, m)
+        return True
+
+    def learn(self, obs: Any) -> tuple[CoreTransition, tuple[Refinement, ...]]:
+        """observe → seed → store → sample → learn; the transition and the tables it made."""
+        tables_before = [len(s.tree.tables) for s in self.agent.subs]
+        tr = self.agent.observe(obs)
+        seed = self.agent.next_sample_seed()  # every step, as Agent.learn does locally
+        if self.agent.stores(tr):
+            self.insert_pub.put(ReplayInsert(source=self.agent_id,
+                                             transitions=(Transition.from_core(tr),)))
+            self.last_stored_seq = tr.seq
+        self.agent.learn(tr, batch=self.sample(seed))
+        return tr, self.refinements_since(tables_before)
+
+    def sample(self, seed: int) -> list[CoreTransition]:
+        prm = self.agent.params
+        req = SampleRequest(learner_id=self.agent_id, n=prm.minibatch, seed=seed,
+                            scope=self.ctx.args.replay_scope, min_seq=self.last_stored_seq,
+                            cer=prm.cer)
+        try:
+            reply = request(self.ctx.session, topics.replay_sample(self.ctx.run), req,
+                            SampleReply, timeout_s=self.ctx.args.replay_timeout_s)
+        except BusError as exc:
+            if self.counts["replay_skipped"] == 0:
+                log.warning("replay unavailable, learning without a minibatch: %s", exc)
+            self.counts["replay_skipped"] += 1
+            return []
+        if reply.learner_id != self.agent_id:
+            self.ctx.rejects.add("replay_wrong_learner")
+            self.counts["replay_skipped"] += 1
+            return []
+        self.counts["replay_samples"] += 1
+        log.debug("sample seed %d min_seq %d -> %s", seed, self.last_stored_seq,
+                  [t.seq for t in reply.transitions])
+        return [t.to_core() for t in reply.transitions]
+
+    def refinements_since(self, before: list[int]) -> tuple[Refinement, ...]:
+        """Tables the last learning step created (zoom/move), as Refinement events."""
+        events = []
+        for i, (sub, n) in enumerate(zip(self.agent.subs, before, strict=True)):
+            for t in sub.tree.tables[n:]:
+                events.append(Refinement(learner=i, parent=max(t.parent, 0), child=t.id,
+                                         depth=t.depth, centre=_floats(t.centre)))
+        return tuple(events)
+
+    def publish_status(self, k: int, t_ns: int, tr: CoreTransition | None,
+                       refinements: tuple[Refinement, ...] = ()) -> None:
+        st, subs = self.agent.status(), self.agent.subs
+        reward = tuple(float(r) for r in tr.reward) if tr is not None else ()
+        self.status_pub.put(AgentStatus(
+            agent_id=self.agent_id, step=k,
+            reward=reward if all(math.isfinite(r) for r in reward) else (),
+            epsilon=tuple(min(max(e, 0.0), 1.0) for e in st.epsilon),
+            depth=st.depth, max_depth=tuple(s.tree.max_depth() for s in subs),
+            tables=tuple(len(s.tree.tables) for s in subs),
+            centroids=tuple(s.tree.centroid_count() for s in subs),
+            actions=tuple(max(a, 0) for a in st.last_action), gains=st.gains,
+            refinements=refinements, skipped_foreign=st.skipped_foreign, t_ns=t_ns,
+            wall_t_ns=time.time_ns(),
+        ))
+
+    def finish(self, msg: StepResult, tr: CoreTransition | None,
+               refinements: tuple[Refinement, ...]) -> None:
+        self.publish_status(msg.step, msg.t_ns, tr, refinements)
+        self.done = True
+        self.last_command = None
+        log.info("done after step %d: counters %s, rejected %s", msg.step,
+                 json.dumps(self.counts), json.dumps(self.ctx.rejects.snapshot()))
+
+    # --- checkpoints and exit --------------------------------------------------------------
+    def checkpoint(self) -> None:
+        directory: Path | None = self.ctx.args.checkpoint_dir
+        if directory is None:
+            return
+        directory.mkdir(parents=True, exist_ok=True)
+        save_checkpoint(self.agent, checkpoint_path(directory, self.agent_id, self.agent.step))
+        self.counts["checkpoints"] += 1
+        for _, old in checkpoints(directory, self.agent_id)[:-KEEP_CHECKPOINTS]:
+            old.unlink(missing_ok=True)
+
+    def at_exit(self) -> None:
+        """Checkpoint, then "stopping"/"done" if the run was completed."""
+        self.checkpoint()
+        if self.done:
+            self.ctx.lifecycle("stopping", "done")
+
+
+def _floats(a: Any) -> tuple[float, ...]:
+    return tuple(float(x) for x in np.asarray(a, dtype=np.float64).ravel())

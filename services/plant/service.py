@@ -1,0 +1,401 @@
+"""The plant service: one `ControlLoop` on the bus (protocol §2, §4 and the realtime mode).
+
+Lockstep (reproduces `dqpid sim` bit for bit): on RunControl "start" the loop is reset with
+`stream(seed, "plant", index)` and StepResult(step=0) is published; each GainCommand(step=k) from
+its agent for the plant's current step k runs learning step k (`loop.step`), publishes one
+PlantState per tick, then StepResult(step=k+1). Never more than `steps` steps are run.
+
+Realtime: after "start" the plant ticks on its own clock (one tick every control_dt_s /
+time_scale wall seconds), applies the newest valid GainCommand at the next tick boundary and
+publishes a StepResult every ticks_per_step ticks whatever the agent does. After
+`--command-timeout-steps` steps without a command it holds scenario.safe_gains (or the last good
+gains) and marks the gap with a Lifecycle "running" event; a later command ends the gap.
+
+Invariants:
+- Gains that are wrongly sized, non-finite, negative, above scenario.agent.gain_max or that
+  `ControlLoop.check_gains` refuses never reach the actuators: they are counted by reason in
+  ctx.rejects and the last good gains stay in force (in lockstep the addressed step still runs,
+  with those held gains, so a bad command never stalls the robot).
+- In lockstep a GainCommand for any other step than the plant's current one (a step already
+  run, a future step, or one past `steps`) is counted by reason, never applied, and makes the
+  plant re-publish its newest StepResult: that is how an agent that missed a result, or was
+  restarted (from a checkpoint or from nothing), re-synchronises.
+- A PlantError of the simulator (non-finite state) propagates: run_service publishes Lifecycle
+  "failed" with its message and the process exits 1.
+- Simulation, PID and observations come only from `ControlLoop`; this module only moves them
+  between the loop and the bus.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import queue
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import msgspec
+import numpy as np
+
+from dqpid import topics
+from dqpid.bus import Delivery, Publisher, Subscription
+from dqpid.errors import ConfigError, PlantError
+from dqpid.schemas.messages import GainCommand, PlantState, RunControl, StepResult
+from dqpid.schemas.scenario import Scenario
+from dqpid.seeding import stream
+from dqpid.services.plant.loop import ControlLoop
+from dqpid.services.plant.loop import StepResult as LoopStep
+from dqpid.services.runtime import ServiceContext, common_parser, run_service
+
+log = logging.getLogger("dqpid.plant")
+POLL_S = 0.05
+MATCH_WAIT_S = 5.0
+Inbox = queue.Queue[Delivery[Any]]
+
+
+def build_parser(index: int = 0) -> argparse.ArgumentParser:
+    p = common_parser("plant", "A simulated robot with its 10 Hz PID loop, on the bus.")
+    p.set_defaults(id=f"plant{index}")
+    p.add_argument("--index", type=int, default=index,
+                   help="plant index I: seeds stream(seed, 'plant', I); default id plant<I>")
+    p.add_argument("--agent-id", default=None, help="whose GainCommands to accept (agent<I>)")
+    p.add_argument("--mode-timing", choices=["lockstep", "realtime"], default=None,
+                   help="lockstep (wait for each command) or realtime (default: scenario.mode)")
+    p.add_argument("--time-scale", type=float, default=None,
+                   help="realtime: simulated seconds per wall second (scenario.timing.time_scale)")
+    p.add_argument("--command-timeout-steps", type=int, default=3,
+                   help="realtime: steps without a GainCommand before the gap is marked and the "
+                        "safe (or last good) gains are held")
+    p.add_argument("--steps", type=int, default=None,
+                   help="lockstep: at most this many learning steps (default scenario.steps)")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return run_service("plant", build_parser(_pre_index(argv)), body, argv)
+
+
+def _pre_index(argv: Sequence[str] | None) -> int:
+    """The --index value, read before the full parse so that the default id can follow it."""
+    pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument("--index", type=int, default=0)
+    known, _ = pre.parse_known_args(argv)
+    return max(int(known.index), 0)
+
+
+def body(ctx: ServiceContext) -> int:
+    if ctx.scenario is None:
+        raise ConfigError("the plant service needs --scenario FILE")
+    args = ctx.args
+    if args.index < 0 or args.command_timeout_steps < 1:
+        raise ConfigError("--index must be >= 0 and --command-timeout-steps >= 1")
+    if args.time_scale is not None and not args.time_scale > 0:
+        raise ConfigError(f"--time-scale must be > 0, got {args.time_scale}")
+    with PlantService(ctx, ctx.scenario) as plant:
+        ctx.lifecycle("ready")
+        try:
+            return plant.serve()
+        finally:
+            log.info("%d steps, %d ticks; counters %s; rejected %s", ctx.counters["steps"],
+                     ctx.counters["ticks"], json.dumps(ctx.counters),
+                     json.dumps(ctx.rejects.snapshot()))
+
+
+def check_command(
+    cmd: GainCommand, loop: ControlLoop, gain_max: float
+) -> tuple[np.ndarray | None, str]:
+    """(gains, "") if the command's gains may reach the actuators, else (None, reason)."""
+    arr = np.asarray(cmd.gains, dtype=np.float64)
+    if arr.shape != (loop.n_gains,):
+        return None, "gains_wrong_length"
+    if not np.all(np.isfinite(arr)):
+        return None, "gains_non_finite"
+    if np.any(arr < 0):
+        return None, "gains_negative"
+    if np.any(arr > gain_max):
+        return None, "gains_above_max"
+    try:
+        return loop.check_gains(arr), ""
+    except PlantError:
+        return None, "gains_invalid"
+
+
+def tick_states(res: LoopStep, plant_id: str, first_tick: int) -> list[PlantState]:
+    """One PlantState per tick of a loop step (rows in tick order)."""
+    now = time.time_ns()
+    return [
+        PlantState(
+            plant_id=plant_id, tick=first_tick + j, t_ns=_ns(res.t_s[j]), wall_t_ns=now,
+            ref=_floats(res.ref[j]), y_raw=_floats(res.y_raw[j]), y_filt=_floats(res.y_filt[j]),
+            u=_floats(res.u[j]), x_m=float(res.pose[j, 0]), y_m=float(res.pose[j, 1]),
+            z_m=float(res.pose[j, 2]), yaw_rad=float(res.pose[j, 3]),
+            gains=_floats(res.gains[j]),
+        )
+        for j in range(len(res.t_s))
+    ]
+
+
+def merge_ticks(parts: Sequence[LoopStep], step: int) -> LoopStep:
+    """Single-tick loop steps joined into one learning step (what a multi-tick step returns)."""
+    columns = ("t_s", "ref", "y_raw", "y_true", "y_filt", "u", "u_applied", "pose", "gains")
+    merged = {c: np.concatenate([getattr(p, c) for p in parts]) for c in columns}
+    return LoopStep(step=step, e_start=parts[0].e_start, ref_next=parts[-1].ref_next,
+                    changes=tuple(c for p in parts for c in p.changes), **merged)
+
+
+class PlantService:
+    """The loop, its publishers and subscriptions, and the lockstep/realtime drivers."""
+
+    def __init__(self, ctx: ServiceContext, scenario: Scenario) -> None:
+        args = ctx.args
+        self.ctx, self.scenario = ctx, scenario
+        self.plant_id: str = ctx.id
+        self.agent_id: str = topics.check_id(args.agent_id or f"agent{args.index}", "agent id")
+        self.mode: str = args.mode_timing or scenario.mode
+        self.max_steps: int = scenario.steps if args.steps is None else args.steps
+        self.time_scale: float = args.time_scale or scenario.timing.time_scale
+        self.timeout_steps: int = args.command_timeout_steps
+        self.seed = stream(scenario.seed, "plant", args.index)
+        # Realtime needs a tick boundary for new gains: the same loop, stepped one tick a call.
+        timing = msgspec.structs.replace(scenario.timing, ticks_per_step=1)
+        loop_scenario = (scenario if self.mode == "lockstep"
+                         else msgspec.structs.replace(scenario, timing=timing))
+        self.loop = ControlLoop(loop_scenario, seed=self.seed)
+        self.started = False
+        self.last_result: StepResult | None = None
+        # Reported in the final lifecycle event (runtime.final_report).
+        self.counts = ctx.counters
+        self.counts.update(steps=0, ticks=0, gaps=0, republished=0)
+        self.inbox: Inbox = queue.Queue()
+        self._open: list[Any] = []
+
+    def __enter__(self) -> PlantService:
+        s, run, rej = self.ctx.session, self.ctx.run, self.ctx.rejects
+        self.state_pub = Publisher(s, topics.plant_state(run, self.plant_id))
+        self.step_pub = Publisher(s, topics.plant_step(run, self.plant_id))
+        self._open = [
+            self.state_pub, self.step_pub,
+            Subscription(s, topics.control(run), RunControl, inbox=self.inbox, rejects=rej),
+            Subscription(s, topics.agent_gains(run, self.agent_id), GainCommand,
+                         inbox=self.inbox, rejects=rej),
+        ]
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for entity in reversed(self._open):
+            entity.close()
+
+    @property
+    def steps_done(self) -> int:
+        return self.counts["steps"]
+
+    def reject(self, reason: str) -> None:
+        self.ctx.rejects.add(reason)
+
+    # --- shared ----------------------------------------------------------------------------
+    def serve(self) -> int:
+        """Wait for "start", then drive the loop in the chosen mode until stop."""
+        log.info("%s: %s mode, agent %s, seed stream index %d", self.plant_id, self.mode,
+                 self.agent_id, self.ctx.args.index)
+        if self.mode == "lockstep":
+            return self.serve_lockstep()
+        return self.serve_realtime()
+
+    def on_control(self, msg: RunControl) -> bool:
+        """Handle a RunControl; False when the plant should stop."""
+        if msg.run_id != self.ctx.run:
+            self.reject("wrong_run")
+            return True
+        if msg.action == "stop":
+            log.info("RunControl stop: %s", msg.detail)
+            return False
+        if self.started:
+            self.reject("already_started")
+            return True
+        self.start()
+        return True
+
+    def start(self) -> None:
+        obs = self.loop.reset()
+        self.started = True
+        self.ctx.lifecycle("running", f"started ({self.mode})")
+        self.step_pub.wait_matched(MATCH_WAIT_S)  # the agent's subscription, normally at once
+        self.publish_result(StepResult.from_observation(
+            obs, plant_id=self.plant_id, step=0, t_ns=0, wall_t_ns=time.time_ns()))
+
+    def publish_result(self, result: StepResult) -> None:
+        self.last_result = result
+        self.step_pub.put(result)
+
+    def publish_step(self, res: LoopStep) -> None:
+        """The step's ticks as PlantStates (in order), then its StepResult."""
+        for state in tick_states(res, self.plant_id, self.counts["ticks"]):
+            self.state_pub.put(state)
+        self.counts["ticks"] += len(res.t_s)
+        self.counts["steps"] += 1
+        self.publish_result(StepResult.from_observation(
+            res.observation(), plant_id=self.plant_id, step=self.steps_done,
+            t_ns=_ns(res.t_s[-1]), wall_t_ns=time.time_ns()))
+
+    def addressed(self, cmd: GainCommand) -> bool:
+        """Whether a command is for this plant from its agent (else counted)."""
+        if cmd.plant_id != self.plant_id:
+            self.reject("wrong_plant")
+            return False
+        if cmd.agent_id != self.agent_id:
+            self.reject("wrong_agent")
+            return False
+        if not self.started:
+            self.reject("not_started")
+            return False
+        return True
+
+    # --- lockstep --------------------------------------------------------------------------
+    def serve_lockstep(self) -> int:
+        while not self.ctx.stop.is_set():
+            try:
+                msg = self.inbox.get(timeout=POLL_S).message
+            except queue.Empty:
+                continue
+            if isinstance(msg, RunControl):
+                if not self.on_control(msg):
+                    return 0
+            elif isinstance(msg, GainCommand) and self.addressed(msg):
+                self.on_command_lockstep(msg)
+        return 0
+
+    def on_command_lockstep(self, cmd: GainCommand) -> None:
+        k = self.steps_done
+        if cmd.step != k or k >= self.max_steps:
+            self.reject("duplicate_step" if cmd.step < k else
+                        "future_step" if cmd.step > k else "beyond_steps")
+            if self.last_result is not None:  # the agent is out of step (or restarted)
+                self.counts["republished"] += 1
+                self.step_pub.put(self.last_result)
+            return
+        gains, reason = check_command(cmd, self.loop, self.scenario.agent.gain_max)
+        if gains is None:
+            self.reject(reason)  # the step still runs, with the gains already in force
+        self.publish_step(self.loop.step(gains))
+
+    # --- realtime --------------------------------------------------------------------------
+    def serve_realtime(self) -> int:
+        clock = RealtimeClock(self.scenario.timing.control_dt_s / self.time_scale)
+        gate = RealtimeGains(self.timeout_steps, self.scenario.safe_gains)
+        parts: list[LoopStep] = []
+        while not self.ctx.stop.is_set():
+            for delivery in self._drain(clock.remaining() if self.started else POLL_S):
+                msg = delivery.message
+                if isinstance(msg, RunControl):
+                    was_started = self.started
+                    if not self.on_control(msg):
+                        return 0
+                    if self.started and not was_started:
+                        clock.restart()
+                elif isinstance(msg, GainCommand) and self.addressed(msg):
+                    self.on_command_realtime(msg, gate)
+            if self.started and clock.due():
+                parts.append(self.loop.step(gate.take()))
+                if len(parts) == self.scenario.timing.ticks_per_step:
+                    self.publish_step(merge_ticks(parts, self.steps_done))
+                    parts = []
+                    self.mark_gap(gate)
+        return 0
+
+    def _drain(self, wait_s: float) -> list[Delivery[Any]]:
+        """Everything queued, waiting at most wait_s for the first item."""
+        try:
+            items = [self.inbox.get(timeout=max(0.0, min(wait_s, POLL_S)))]
+        except queue.Empty:
+            return []
+        while True:
+            try:
+                items.append(self.inbox.get_nowait())
+            except queue.Empty:
+                return items
+
+    def on_command_realtime(self, cmd: GainCommand, gate: RealtimeGains) -> None:
+        if cmd.step > self.steps_done:
+            self.reject("future_step")
+            return
+        if cmd.step <= gate.last_step:
+            self.reject("stale_step")
+            return
+        gains, reason = check_command(cmd, self.loop, self.scenario.agent.gain_max)
+        if gains is None:
+            self.reject(reason)
+            return
+        ended = gate.offer(gains, cmd.step, self.steps_done)
+        if ended:
+            self.ctx.lifecycle("running", f"command gap ended at step {self.steps_done}")
+
+    def mark_gap(self, gate: RealtimeGains) -> None:
+        if gate.check_gap(self.steps_done):
+            self.counts["gaps"] += 1
+            held = "scenario.safe_gains" if gate.safe is not None else "the last good gains"
+            self.ctx.lifecycle("running", f"command gap: no GainCommand for {self.timeout_steps}"
+                                          f" steps at step {self.steps_done}; holding {held}")
+
+
+class RealtimeClock:
+    """Tick deadlines on the monotonic clock; a late plant skips ahead instead of bursting."""
+
+    def __init__(self, period_s: float) -> None:
+        self.period_s = period_s
+        self.next = time.monotonic()
+
+    def restart(self) -> None:
+        self.next = time.monotonic() + self.period_s
+
+    def remaining(self) -> float:
+        return self.next - time.monotonic()
+
+    def due(self) -> bool:
+        now = time.monotonic()
+        if now < self.next:
+            return False
+        # More than one period late (a stalled machine): resume the cadence from now.
+        self.next = max(self.next + self.period_s, now)
+        return True
+
+
+class RealtimeGains:
+    """Which gains the next tick gets: the newest valid command, or the safe/held gains."""
+
+    def __init__(self, timeout_steps: int, safe_gains: Sequence[float]) -> None:
+        self.timeout_steps = timeout_steps
+        self.safe = np.asarray(safe_gains, dtype=np.float64) if safe_gains else None
+        self.last_step = -1  # step number of the newest accepted command
+        self.last_at = 0  # plant step when it arrived (the start counts as one)
+        self.in_gap = False
+        self._new: np.ndarray | None = None
+
+    def offer(self, gains: np.ndarray, step: int, at_step: int) -> bool:
+        """Accept a valid command; True if it ends a marked gap."""
+        self._new, self.last_step, self.last_at = gains, step, at_step
+        ended, self.in_gap = self.in_gap, False
+        return ended
+
+    def take(self) -> np.ndarray | None:
+        """Gains to set at this tick boundary (None: keep what the loop holds)."""
+        gains, self._new = self._new, None
+        return gains
+
+    def check_gap(self, at_step: int) -> bool:
+        """True once when a gap starts; queues the safe gains for the next tick."""
+        if self.in_gap or at_step - self.last_at < self.timeout_steps:
+            return False
+        self.in_gap = True
+        if self.safe is not None:
+            self._new = self.safe
+        return True
+
+
+def _floats(a: Any) -> tuple[float, ...]:
+    return tuple(float(x) for x in np.asarray(a, dtype=np.float64).ravel())
+
+
+def _ns(t_s: float) -> int:
+    return round(float(t_s) * 1e9)

@@ -1,0 +1,119 @@
+"""What the replay service holds: one FIFO per source, a global bound, deterministic draws.
+
+Pure (no Zenoh, no files), so it is tested against `dqpid.core.replay.ReplayBuffer` directly.
+
+Invariants:
+- Each source (learner id) keeps its transitions in arrival order, at most `per_source_capacity`
+  of them, the oldest evicted first: exactly a core `ReplayBuffer(per_source_capacity)` fed that
+  source's inserts. Scope "own" therefore draws `sample_indices(count_own, n, seed, cer)` over
+  it and returns what the agent's local buffer would (the determinism contract).
+- Scope "all" draws `sample_indices(count_all, n, seed, cer=False)` over the merged sequence of
+  every stored transition in arrival order; with `cer` the requesting learner's newest
+  transition then replaces the last draw unless it was drawn already (the contract's rule, with
+  "newest" read as the learner's own newest, which is what CER means for that learner).
+- The global bound `capacity` evicts the oldest stored transition overall. Once it binds, a
+  source may hold fewer than its local buffer would, and "own" draws stop matching it
+  (`global_evictions` counts how often, so the service can say so).
+- A source's `seq` strictly increases: a transition whose seq is not above the source's newest
+  is refused as "duplicate" (a resent or replayed insert is never stored twice).
+- Every stored transition carries a caller-given key (the segment log's record ordinal), strictly
+  increasing in arrival order; `oldest_key()` tells the log which files nothing refers to.
+"""
+
+from __future__ import annotations
+
+import bisect
+from collections import deque
+from typing import Literal
+
+from dqpid.core.replay import sample_indices
+from dqpid.schemas.messages import Transition
+
+Scope = Literal["own", "all"]
+MAX_SOURCES = 256  # ReplayStats.per_source holds at most this many entries
+
+
+class ReplayStore:
+    """Per-source FIFOs of wire transitions with a global bound; see the module docstring."""
+
+    def __init__(self, per_source_capacity: int, capacity: int,
+                 max_sources: int = MAX_SOURCES) -> None:
+        if per_source_capacity < 1 or capacity < 1:
+            raise ValueError(f"capacities must be >= 1, got per source {per_source_capacity}, "
+                             f"global {capacity}")
+        self.per_source_capacity = per_source_capacity
+        self.capacity = capacity
+        self.max_sources = max_sources
+        self.global_evictions = 0
+        self._order: list[int] = []  # keys of everything stored, ascending = arrival order
+        self._items: dict[int, Transition] = {}
+        self._sources: dict[str, deque[int]] = {}  # source -> its keys, oldest first
+        self._newest_seq: dict[str, int] = {}  # survives eviction: duplicates stay refused
+        self._last_key = -1
+
+    def __len__(self) -> int:
+        return len(self._order)
+
+    def count(self, source: str) -> int:
+        return len(self._sources.get(source, ()))
+
+    def per_source(self) -> dict[str, int]:
+        return {s: len(keys) for s, keys in self._sources.items()}
+
+    def newest_seq(self, source: str) -> int:
+        """The highest seq ever accepted from `source` (-1: none)."""
+        return self._newest_seq.get(source, -1)
+
+    def holds(self, source: str, min_seq: int) -> bool:
+        """Whether transition `min_seq` of `source` has arrived (min_seq -1: always)."""
+        return self.newest_seq(source) >= min_seq
+
+    def oldest_key(self) -> int | None:
+        return self._order[0] if self._order else None
+
+    def add(self, t: Transition, key: int) -> str | None:
+        """Store `t` under `key`; None if stored, else the reason it was refused."""
+        if key <= self._last_key:
+            raise ValueError(f"keys must increase: {key} after {self._last_key}")
+        if t.seq <= self.newest_seq(t.source):
+            return "duplicate"
+        if t.source not in self._sources and len(self._sources) >= self.max_sources:
+            return "too_many_sources"
+        keys = self._sources.setdefault(t.source, deque())
+        if len(keys) >= self.per_source_capacity:
+            self._evict(keys.popleft())
+        elif len(self._order) >= self.capacity:
+            self._evict_oldest()
+        self._last_key = key
+        self._newest_seq[t.source] = t.seq
+        keys.append(key)
+        self._order.append(key)
+        self._items[key] = t
+        return None
+
+    def _evict(self, key: int) -> None:
+        # The key is the oldest of its source, not necessarily of all: find it in the order.
+        i = bisect.bisect_left(self._order, key)
+        del self._order[i]
+        del self._items[key]
+
+    def _evict_oldest(self) -> None:
+        key = self._order.pop(0)
+        source = self._items.pop(key).source
+        # The oldest overall is the oldest of its source. An emptied source keeps its entry
+        # (count 0), so a caller holding its deque keeps appending to the live one.
+        self._sources[source].popleft()
+        self.global_evictions += 1
+
+    def sample(self, learner: str, n: int, seed: int, scope: Scope, cer: bool) -> list[Transition]:
+        """One minibatch for `learner` (draw order); see the module docstring for the rules."""
+        if scope == "own":
+            own = self._sources.get(learner, deque())
+            return [self._items[own[i]] for i in sample_indices(len(own), n, seed, cer)]
+        positions = sample_indices(len(self._order), n, seed, False)
+        mine = self._sources.get(learner)
+        if cer and positions and mine:
+            newest = bisect.bisect_left(self._order, mine[-1])
+            if newest not in positions:
+                positions[-1] = newest
+        return [self._items[self._order[i]] for i in positions]

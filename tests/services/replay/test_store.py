@@ -1,0 +1,131 @@
+"""The replay store: per-source FIFOs equal the core ReplayBuffer, scope "all", global bound."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from dqpid.core.replay import ReplayBuffer
+from dqpid.schemas.examples import example_transition
+from dqpid.schemas.messages import Transition
+from dqpid.services.replay.store import ReplayStore
+
+SOURCES = ("a", "b", "c")
+
+
+def fill(store: ReplayStore, arrivals: str) -> list[Transition]:
+    """Insert one transition per letter (its source), seq counting per source; the inserts."""
+    seqs: dict[str, int] = {}
+    made = []
+    for key, source in enumerate(arrivals):
+        seqs[source] = seqs.get(source, -1) + 1
+        t = example_transition(seq=seqs[source], source=source)
+        assert store.add(t, key) is None
+        made.append(t)
+    return made
+
+
+def names(batch: list[Transition]) -> list[str]:
+    return [f"{t.source}{t.seq}" for t in batch]
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    arrivals=st.lists(st.sampled_from(SOURCES), max_size=60).map("".join),
+    capacity=st.integers(1, 12), n=st.integers(0, 14), seed=st.integers(0, 2**63 - 1),
+    cer=st.booleans(),
+)
+def test_own_scope_equals_a_local_buffer_per_source(
+    arrivals: str, capacity: int, n: int, seed: int, cer: bool
+) -> None:
+    store = ReplayStore(per_source_capacity=capacity, capacity=10_000)
+    made = fill(store, arrivals)
+    for source in SOURCES:
+        local: ReplayBuffer[Transition] = ReplayBuffer(capacity)
+        for t in made:
+            if t.source == source:
+                local.append(t)
+        assert store.count(source) == len(local)
+        assert store.sample(source, n, seed, "own", cer) == local.sample(n, seed, cer)
+
+
+def test_per_source_fifo_evicts_each_sources_oldest() -> None:
+    store = ReplayStore(per_source_capacity=2, capacity=100)
+    fill(store, "abaab")  # a0 b0 a1 a2 b1: a0 is evicted by a2
+    assert len(store) == 4
+    assert store.per_source() == {"a": 2, "b": 2}
+    assert store.oldest_key() == 1  # b0 (key 1) is now the oldest overall
+    # n = count - 1 draws every position but one, in the rng's order.
+    assert names(store.sample("a", 1, 5, "own", False)) == \
+        [["a1", "a2"][int(np.random.default_rng(5).choice(2, size=1, replace=False)[0])]]
+
+
+def test_scope_all_draws_over_the_merged_arrival_order() -> None:
+    store = ReplayStore(per_source_capacity=2, capacity=100)
+    fill(store, "abaab")
+    merged = ["b0", "a1", "a2", "b1"]  # arrival order after a0's eviction
+    idx = np.random.default_rng(11).choice(4, size=3, replace=False)
+    assert names(store.sample("a", 3, 11, "all", False)) == [merged[i] for i in idx]
+    assert store.sample("a", 4, 11, "all", False) == []  # replay starts above n
+
+
+def test_scope_all_with_cer_includes_the_learners_newest() -> None:
+    store = ReplayStore(per_source_capacity=50, capacity=100)
+    fill(store, "ab" * 20 + "b")  # b's newest is the last arrival, a's newest (a19) is not
+    for seed in range(30):
+        batch = names(store.sample("a", 5, seed, "all", True))
+        plain = names(store.sample("a", 5, seed, "all", False))
+        assert "a19" in batch and len(set(batch)) == 5
+        if "a19" in plain:
+            assert batch == plain
+        else:
+            assert batch[:-1] == plain[:-1] and batch[-1] == "a19"
+
+
+def test_a_learner_without_transitions_gets_nothing_of_its_own() -> None:
+    store = ReplayStore(per_source_capacity=5, capacity=100)
+    fill(store, "aaaa")
+    assert store.sample("z", 2, 1, "own", True) == []
+    assert len(store.sample("z", 2, 1, "all", True)) == 2  # cer has nothing of z's to add
+
+
+def test_the_global_bound_evicts_the_oldest_overall() -> None:
+    store = ReplayStore(per_source_capacity=10, capacity=3)
+    fill(store, "abab")  # a0 b0 a1 b1: a0 goes
+    assert store.per_source() == {"a": 1, "b": 2} and store.global_evictions == 1
+    store.add(example_transition(seq=2, source="a"), 4)  # b0 goes
+    assert names(store.sample("a", 2, 3, "all", False)) != []
+    assert store.per_source() == {"a": 2, "b": 1} and store.oldest_key() == 2
+
+
+def test_a_source_emptied_by_the_global_bound_keeps_filling() -> None:
+    store = ReplayStore(per_source_capacity=10, capacity=1)
+    fill(store, "aaa")
+    assert store.per_source() == {"a": 1} and len(store) == 1
+    assert names(store.sample("a", 0, 0, "own", False)) == []
+    store.add(example_transition(seq=0, source="b"), 3)
+    assert store.per_source() == {"a": 0, "b": 1}
+    assert store.add(example_transition(seq=3, source="a"), 4) is None
+    assert store.per_source() == {"a": 1, "b": 0}
+
+
+def test_duplicates_and_too_many_sources_are_refused() -> None:
+    store = ReplayStore(per_source_capacity=1, capacity=10, max_sources=2)
+    fill(store, "ab")
+    assert store.add(example_transition(seq=0, source="a"), 5) == "duplicate"
+    store.add(example_transition(seq=1, source="a"), 6)  # evicts a0 ...
+    assert store.add(example_transition(seq=0, source="a"), 7) == "duplicate"  # ... still refused
+    assert store.add(example_transition(seq=0, source="c"), 8) == "too_many_sources"
+    assert store.newest_seq("a") == 1 and store.newest_seq("c") == -1
+    assert store.holds("a", 1) and not store.holds("a", 2) and store.holds("c", -1)
+
+
+def test_keys_must_increase() -> None:
+    store = ReplayStore(per_source_capacity=3, capacity=10)
+    store.add(example_transition(seq=0), 4)
+    with pytest.raises(ValueError, match="keys must increase: 4 after 4"):
+        store.add(example_transition(seq=1), 4)
+    with pytest.raises(ValueError, match="capacities must be >= 1"):
+        ReplayStore(per_source_capacity=0, capacity=10)
