@@ -13,7 +13,8 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/dqpid sim scenarios/husky.toml --out runs/husky-sim
+	$(BIN)/dqpid run scenarios/husky.toml --out runs/husky
+	$(BIN)/dqpid report runs/husky
 
 test: $(STAMP)
 	$(BIN)/pytest

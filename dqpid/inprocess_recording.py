@@ -152,10 +152,14 @@ def record_inprocess(
     baseline: Baseline | None = None,
     progress: Progress | None = None,
     run_id: str = RUN_ID,
+    chunk_size: int = 1024 * 1024,
 ) -> InprocessResult:
-    """Run a scenario in process, recording it to `path` (an MCAP file); the run's result."""
+    """Run a scenario in process, recording it to `path` (an MCAP file); the run's result.
+
+    `chunk_size` (bytes) bounds what a kill can lose besides the last second's flush.
+    """
     Path(path).parent.mkdir(parents=True, exist_ok=True)
-    with McapRecorder(path, sim_metadata(scenario, run_id)) as recorder:
+    with McapRecorder(path, sim_metadata(scenario, run_id), chunk_size=chunk_size) as recorder:
         observer = InprocessRecorder(recorder, run_id)
         result = run_inprocess(scenario, baseline=baseline, progress=progress, observer=observer)
         observer.final(result.agent, scenario.steps)

@@ -6,7 +6,11 @@ gain varying fastest (action = i_0 + 3·i_1 + 9·i_2 + …, i = 0 low, 1 centre,
 - additive:       {c − s, c, c + s}; at c = 0 the values are {0, s, 2s} (the original's rule, so a
   gain clipped to 0 can still grow);
 - multiplicative: {c/f, c, c·f} with f = 1 + s; a centre below `gain_floor` is lifted to it, so
-  a zero gain can travel by factors too.
+  a zero gain can travel by factors too;
+- hybrid: {c − max(s, c·(1 − 1/f)), c, c + max(s, c·(f − 1))} with f = 1 + s: additive steps for
+  small gains, multiplicative ones for large gains, so a gain travels fast from any start (a
+  tiny ki grows by s per move instead of doubling from almost nothing; a large one halves
+  quickly when the loop oscillates). At c = 0 it is {0, s, 2s} as additive.
 
 Every value is clipped to [0, gain_max]; clipping can make two actions equal, so duplicate gain
 vectors are removed after clipping, keeping the first occurrence (a table may have < 3^G
@@ -27,7 +31,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 Array = NDArray[np.float64]
-GridKind = Literal["additive", "multiplicative"]
+GridKind = Literal["additive", "multiplicative", "hybrid"]
 
 # The original's "correction factor" for the step of depths >= 2.
 STEP_CORRECTION = 0.75
@@ -61,8 +65,11 @@ def effective_centre(centre: ArrayLike, kind: GridKind, gain_floor: float) -> Ar
 
 def gain_values(c: float, step: float, kind: GridKind, gain_max: float) -> Array:
     """The three candidate values of one gain around its (effective) centre, clipped."""
-    if kind == "additive":
+    if kind == "additive" or (kind == "hybrid" and c == 0.0):
         vals = np.array([0.0, step, 2.0 * step]) if c == 0.0 else np.array([c - step, c, c + step])
+    elif kind == "hybrid":
+        f = 1.0 + step
+        vals = np.array([c - max(step, c * (1.0 - 1.0 / f)), c, c + max(step, c * (f - 1.0))])
     else:
         f = 1.0 + step
         vals = np.array([c / f, c, c * f])

@@ -20,7 +20,7 @@ UpdateRule = Literal["van_hasselt", "cross_max", "single"]
 EpsilonReset = Literal["global", "table", "none"]
 Factoring = Literal["joint", "per_dof"]
 StateSpace = Literal["centroids", "single"]
-GridKind = Literal["additive", "multiplicative"]
+GridKind = Literal["additive", "multiplicative", "hybrid"]
 MemoryKey = Literal["table_state_action", "table_action"]
 PresetName = Literal["original", "recommended"]
 
@@ -44,7 +44,8 @@ class AgentParams(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fiel
     k_min: float = 0.0  # root gain centre drawn uniformly in [k_min, k_max] per gain
     k_max: float = 2.0
     k_step: float = 0.3  # root grid step s(1) (additive) or factor 1 + s(1) (multiplicative)
-    grid: GridKind = "additive"  # additive {c-s, c, c+s} | multiplicative {c/f, c, c*f}
+    # additive {c-s, c, c+s} | multiplicative {c/f, c, c*f}, f = 1 + s | hybrid: the larger step
+    grid: GridKind = "additive"
     gain_floor: float = 0.01  # multiplicative grid: a zero centre is lifted to this value
     gain_max: float = 50.0  # ceiling for every gain (grids are clipped to [0, gain_max])
     recentre: bool = False  # an edge action moves the grid (same step) instead of zooming

@@ -97,3 +97,16 @@ def test_bounds_and_nearest_action() -> None:
 def test_bad_centre() -> None:
     with pytest.raises(ValueError, match="finite"):
         build_grid([np.nan], 0.3, "additive", 0.01, 50.0)
+
+
+def test_hybrid_grid_takes_the_larger_of_additive_and_multiplicative_steps() -> None:
+    from dqpid.core.grid import gain_values
+
+    # small gain: the additive step dominates (0.04 -> 0.54, down clipped at 0)
+    assert gain_values(0.04, 0.5, "hybrid", 50.0).tolist() == pytest.approx([0.0, 0.04, 0.54])
+    # large gain: the factor f = 1.5 dominates (5 -> 7.5 up, 5 / 1.5 down)
+    assert gain_values(5.0, 0.5, "hybrid", 50.0).tolist() == pytest.approx([10 / 3, 5.0, 7.5])
+    # zero gain: the additive rule {0, s, 2s}
+    assert gain_values(0.0, 0.5, "hybrid", 50.0).tolist() == pytest.approx([0.0, 0.5, 1.0])
+    # the ceiling still clips
+    assert gain_values(40.0, 0.5, "hybrid", 50.0).tolist() == pytest.approx([80 / 3, 40.0, 50.0])

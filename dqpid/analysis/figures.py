@@ -1,0 +1,197 @@
+"""The report's figures (PNG): tracking, gains with depth, path and pose, learning, tables.
+
+matplotlib is imported inside the functions (so `import dqpid.analysis.report` stays light) and
+used without pyplot: each figure is a `Figure` on its own Agg canvas, so nothing global changes
+and no display is needed. Every axis carries its quantity and unit; set points are drawn as
+steps (the value in force during each tick, which ends at the sample's time).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from dqpid.analysis.metrics import DOF_NAMES
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+
+    from dqpid.analysis.report import ReportData
+
+DOF_LABELS = {"v_x": ("Forward velocity $v_x$", "$v_x$ [m/s]"),
+              "w_z": ("Yaw rate $\\omega_z$", "$\\omega_z$ [rad/s]")}
+GAIN_NAMES = ("$k_p$", "$k_i$", "$k_d$")
+CAPTIONS = {
+    "tracking.png": "Controlled variables against their set points: filtered measurement (what "
+                    "the PID and the learner see) and raw measurement.",
+    "gains.png": "Gains of each DOF over time, with the depth of the table they came from "
+                 "(right axis) and the refinement events.",
+    "pose.png": "The robot's path in the plane and its heading over time.",
+    "learning.png": "Reward and exploration probability ε per learning step.",
+    "tables.png": "Tables and state centroids of the learner's tree per learning step.",
+}
+DPI = 110
+
+
+def _new_figure(title: str, rows: int, cols: int = 1, height: float = 6.5) -> tuple[Figure, Any]:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(10, height), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(rows, cols, squeeze=False)
+    fig.suptitle(title, fontsize=11)
+    for ax in axes.flat:
+        ax.grid(alpha=0.3)
+    return fig, axes
+
+
+def _save(fig: Figure, path: Path) -> Path:
+    fig.savefig(path, dpi=DPI)
+    return path
+
+
+def plot_tracking(data: ReportData, path: Path) -> Path:
+    a = data.arrays
+    fig, axes = _new_figure(f"Tracking - {data.title}", 2)
+    for d, name in enumerate(DOF_NAMES):
+        ax: Axes = axes[d, 0]
+        title, unit = DOF_LABELS[name]
+        ax.plot(a["t_s"], a["y_raw"][:, d], color="tab:orange", lw=0.7, alpha=0.6,
+                label="raw measurement")
+        ax.plot(a["t_s"], a["y_filt"][:, d], color="tab:blue", lw=1.5, label="filtered")
+        ax.plot(a["t_s"], a["ref"][:, d], "k--", lw=1.2, drawstyle="steps-pre", label="set point")
+        ax.set(title=title, ylabel=unit)
+        ax.legend(loc="lower right", fontsize=8)
+    axes[1, 0].set_xlabel("simulated time [s]")
+    return _save(fig, path)
+
+
+def _learners_of(dof: int, n_learners: int) -> list[int]:
+    """Sub-learners whose gains include DOF `dof` (per-DOF trees, or one joint tree)."""
+    return [dof] if n_learners == len(DOF_NAMES) else list(range(n_learners))
+
+
+def plot_gains(data: ReportData, path: Path) -> Path:
+    from matplotlib.ticker import MaxNLocator
+
+    a = data.arrays
+    g = a["gains"].shape[1] // len(DOF_NAMES) if a["gains"].ndim == 2 else 0
+    fig, axes = _new_figure(f"Gains and discretization depth - {data.title}", 2, height=7.0)
+    top = np.nanmax(data.dof_depth) if np.any(np.isfinite(data.dof_depth)) else 1.0
+    for d, name in enumerate(DOF_NAMES):
+        ax: Axes = axes[d, 0]
+        twin = ax.twinx()
+        # The depth is drawn first and shaded, so the gains stay readable on top of it.
+        twin.fill_between(a["t_s"], data.dof_depth[:, d], step="pre", color="0.5", alpha=0.18,
+                          lw=0, label="table depth (right axis)")
+        twin.set(ylabel="table depth (1 = root)", ylim=(0, top + 0.5))
+        twin.yaxis.set_major_locator(MaxNLocator(integer=True))
+        for j in range(g):
+            ax.plot(a["t_s"], a["gains"][:, d * g + j], lw=1.3, drawstyle="steps-pre",
+                    label=GAIN_NAMES[j])
+        learners = _learners_of(d, data.steps.depth.shape[1])
+        events = [e["t_s"] for e in data.refinements if e["learner"] in learners]
+        for i, t in enumerate(events):
+            ax.axvline(t, color="tab:red", lw=1.0, ls="--", alpha=0.7,
+                       label="refinement (new table)" if i == 0 else None)
+        ax.set_zorder(twin.get_zorder() + 1)  # gains above the shading, axes stay transparent
+        ax.patch.set_visible(False)
+        form = "PID" if g == 3 else "PI"
+        ax.set(title=f"{DOF_LABELS[name][0]}: {form} gains", ylabel="gain value")
+    handles: dict[str, Any] = {}
+    for ax in fig.axes:  # both panels and their twins: a panel may lack another's events
+        more, more_labels = ax.get_legend_handles_labels()
+        handles.update(zip(more_labels, more, strict=True))
+    fig.legend(list(handles.values()), list(handles.keys()), loc="outside lower center",
+               ncol=len(handles), fontsize=9)
+    axes[1, 0].set_xlabel("simulated time [s]")
+    return _save(fig, path)
+
+
+def plot_pose(data: ReportData, path: Path) -> Path:
+    a = data.arrays
+    pose, t = a["pose"], a["t_s"]
+    fig, axes = _new_figure(f"Path and pose - {data.title}", 1, 2, height=5.0)
+    ax: Axes = axes[0, 0]
+    ax.plot(pose[:, 0], pose[:, 1], color="0.75", lw=0.8, label="path")
+    # Coloured by time: a path that circles over itself stays readable.
+    dots = ax.scatter(pose[:, 0], pose[:, 1], c=t, s=3, cmap="viridis", zorder=2)
+    fig.colorbar(dots, ax=ax, label="simulated time [s]", shrink=0.8)
+    ax.plot(pose[0, 0], pose[0, 1], "o", color="tab:green", ms=8, zorder=3, label="start")
+    ax.plot(pose[-1, 0], pose[-1, 1], "X", color="tab:red", ms=9, zorder=3, label="end")
+    ax.set(title="Path in the plane (world frame)", xlabel="x [m]", ylabel="y [m]")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.legend(fontsize=8)
+    ax = axes[0, 1]
+    ax.plot(t, np.unwrap(pose[:, 3]), color="tab:blue", lw=1.5, label="yaw (unwrapped)")
+    dt = data.scenario.timing.control_dt_s
+    ax.plot(t, pose[0, 3] + np.cumsum(a["ref"][:, 1]) * dt, "k--", lw=1.0,
+            label="yaw if $\\omega_z$ followed its set point")
+    ax.set(title="Heading over time", xlabel="simulated time [s]", ylabel="yaw [rad]")
+    ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
+def _learner_names(n: int) -> list[str]:
+    return [f"learner {DOF_NAMES[i]}" for i in range(n)] if n == len(DOF_NAMES) else (
+        ["joint learner"] if n == 1 else [f"learner {i}" for i in range(n)])
+
+
+def _per_learner(ax: Axes, x: Any, values: Any, names: list[str], marker: str = "",
+                 drawstyle: str = "default") -> None:
+    if not np.any(np.isfinite(values)):
+        ax.text(0.5, 0.5, "no AgentStatus in the recording (fixed gains?)", ha="center",
+                va="center", transform=ax.transAxes, color="0.4")
+        return
+    for i, name in enumerate(names):
+        ax.plot(x, values[:, i], lw=1.0, marker=marker, ms=2.5, drawstyle=drawstyle, label=name)
+    ax.legend(fontsize=8, loc="best")
+
+
+def plot_learning(data: ReportData, path: Path) -> Path:
+    s = data.steps
+    x = np.arange(len(s.t_s))
+    names = _learner_names(s.reward.shape[1])
+    fig, axes = _new_figure(f"Learning - {data.title}", 2)
+    _per_learner(axes[0, 0], x, s.reward, names, marker=".")
+    axes[0, 0].set(title="Reward per learning step", ylabel="reward [-]")
+    _per_learner(axes[1, 0], x, s.epsilon, names)
+    axes[1, 0].set(title="Exploration", ylabel="ε [probability]", xlabel="learning step")
+    return _save(fig, path)
+
+
+def plot_tables(data: ReportData, path: Path) -> Path:
+    from matplotlib.ticker import MaxNLocator
+
+    s = data.steps
+    x = np.arange(len(s.t_s))
+    names = _learner_names(s.tables.shape[1])
+    fig, axes = _new_figure(f"Incremental discretization - {data.title}", 2)
+    for ax, values, what in ((axes[0, 0], s.tables, "tables"),
+                             (axes[1, 0], s.centroids, "state centroids")):
+        _per_learner(ax, x, values, names, drawstyle="steps-post")
+        if values.shape[1] > 1 and np.any(np.isfinite(values)):
+            ax.plot(x, values.sum(axis=1), "k", lw=1.8, drawstyle="steps-post",
+                    label="all learners")
+            ax.legend(fontsize=8, loc="best")
+        ax.set(title=f"{what.capitalize()} per learning step", ylabel=f"{what} [count]")
+        ax.set_ylim(bottom=0)
+        ax.yaxis.set_major_locator(MaxNLocator(integer=True))
+    axes[1, 0].set_xlabel("learning step")
+    return _save(fig, path)
+
+
+PLOTS: dict[str, Callable[[ReportData, Path], Path]] = {
+    "tracking.png": plot_tracking, "gains.png": plot_gains, "pose.png": plot_pose,
+    "learning.png": plot_learning, "tables.png": plot_tables,
+}
+
+
+def write_figures(data: ReportData, folder: Path) -> list[Path]:
+    """Every figure of the report as a PNG in `folder`, in page order."""
+    return [plot(data, folder / name) for name, plot in PLOTS.items()]

@@ -1,0 +1,301 @@
+"""`dqpid report`: figures, metrics.json and report.html of a run, from its MCAP file alone.
+
+Everything comes from the recording (`read_run`), never from the bus or a process's memory, so a
+file copied from another machine, a truncated file from a killed run (what its complete chunks
+hold; the lost bytes are stated), a multi-part recording and an older schema version all report.
+
+Invariants:
+- The metrics are `summary_from_recording`'s, the code behind `dqpid run`'s summary.json, so the
+  report and summary.json agree number for number (wall time aside: here it is the span of the
+  plant's wall clocks). The report adds what only the file knows: messages per channel, the
+  recorder's drops, rejects from the services' final Lifecycle details, refinement events.
+- Per-step learner columns follow from_recording's alignment: step k's reward, ε and table
+  counts are AgentStatus k + 1's; the depth beside step k's ticks is AgentStatus k's.
+- A file that is not a DQPID recording, or holds no complete learning step of plant0, raises
+  RecordingError; the report writes only inside its output folder.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dqpid.analysis.from_recording import scenario_of, summary_from_recording, trace_from_recording
+from dqpid.analysis.recording import RunRecording, read_run
+from dqpid.errors import RecordingError
+from dqpid.schemas.messages import SCHEMA_VERSION, AgentStatus, Lifecycle, PlantState
+from dqpid.schemas.scenario import Scenario
+
+Array = NDArray[np.float64]
+PLANT_ID = "plant0"
+AGENT_ID = "agent0"
+RUN_FILE = "run.mcap"
+MAHALANOBIS_NOTE = (
+    "The original's figure: the mean of sqrt(e' C^-1 e) with C the covariance of these same "
+    "errors. Because C is estimated from the errors themselves, mean(d^2) = D(n-1)/n < D, so the "
+    "mean is always <= sqrt(2) for D = 2 DOF whatever the tracking quality: it describes the "
+    "errors' shape, not their size. Reported only for comparison with the paper."
+)
+
+
+@dataclass(frozen=True)
+class StepSeries:
+    """Learner columns per learning step k (rows) and sub-learner (columns); NaN: no status."""
+
+    t_s: Array  # (n,) simulated time at the end of step k
+    reward: Array  # (n, L) reward of step k
+    epsilon: Array  # (n, L) ε recorded after step k
+    tables: Array  # (n, L) tables after step k
+    centroids: Array  # (n, L)
+    depth: Array  # (n, L) depth of the tables step k's action came from
+
+
+@dataclass(frozen=True)
+class ReportData:
+    """What the figures and the page are drawn from."""
+
+    scenario: Scenario
+    arrays: dict[str, Array]  # the trace's columns (complete steps of plant0)
+    steps: StepSeries
+    dof_depth: Array  # (ticks, 2) depth of the tree each DOF's gains came from
+    refinements: list[dict[str, Any]]
+    title: str
+
+
+@dataclass(frozen=True)
+class Report:
+    out: Path
+    html: Path
+    metrics_json: Path
+    figures: tuple[Path, ...]
+    metrics: dict[str, Any]
+    warnings: tuple[str, ...]
+
+
+def resolve_source(source: str | Path) -> tuple[Path, Path]:
+    """(first MCAP file, run folder) of RUN.mcap or RUN_DIR; RecordingError if there is none."""
+    p = Path(source)
+    if p.is_dir():
+        if not (p / RUN_FILE).is_file():
+            raise RecordingError(f"{p}: a folder without {RUN_FILE}; give the recording's path")
+        return p / RUN_FILE, p
+    if not p.exists():
+        raise RecordingError(f"{p}: recording not found")
+    return p, p.parent
+
+
+def _statuses(rec: RunRecording) -> list[AgentStatus]:
+    return [r.message for r in rec.records
+            if isinstance(r.message, AgentStatus) and r.message.agent_id == AGENT_ID]
+
+
+def step_series(statuses: list[AgentStatus], n_steps: int, step_s: float) -> StepSeries:
+    """Per-step learner columns in from_recording's alignment (see the module docstring)."""
+    by_step = {s.step: s for s in statuses}
+    n_learners = max((len(s.tables) for s in statuses), default=1) or 1
+
+    def column(name: str, offset: int) -> Array:
+        out = np.full((n_steps, n_learners), np.nan)
+        for k in range(n_steps):
+            status = by_step.get(k + offset)
+            values = getattr(status, name) if status is not None else ()
+            if len(values) == n_learners:  # () when the agent had no finite reward to send
+                out[k] = values
+        return out
+
+    return StepSeries(
+        t_s=(np.arange(n_steps, dtype=np.float64) + 1) * step_s, reward=column("reward", 1),
+        epsilon=column("epsilon", 1), tables=column("tables", 1),
+        centroids=column("centroids", 1), depth=column("depth", 0),
+    )
+
+
+def dof_depth(depth: Array, ticks_per_step: int, n_dof: int = 2) -> Array:
+    """Per tick and DOF, the depth of the tree its gains came from (joint: one tree for all)."""
+    # NaN (no status for the step) stays NaN: the figure shows a gap, not a made-up depth.
+    per_step = depth if depth.shape[1] == n_dof else np.repeat(
+        np.max(depth, axis=1, keepdims=True), n_dof, axis=1)
+    return np.repeat(per_step, ticks_per_step, axis=0)
+
+
+def refinement_events(statuses: list[AgentStatus], step_s: float) -> list[dict[str, Any]]:
+    """Tables the learner created, with the step whose learning update created them.
+
+    kind: "zoom" (deeper than its parent) or "move" (same depth, recentred); "?" when the
+    parent's depth is unknown (its creation was not recorded, e.g. a truncated file).
+    """
+    depth_of: dict[tuple[int, int], int] = {}  # (learner, table) -> depth; roots are table 0
+    events = []
+    for s in sorted(statuses, key=lambda m: m.step):
+        for r in s.refinements:
+            parent = depth_of.get((r.learner, r.parent), 1 if r.parent == 0 else None)
+            depth_of[r.learner, r.child] = r.depth
+            kind = "?" if parent is None else ("zoom" if r.depth > parent else "move")
+            events.append({
+                "step": s.step - 1, "t_s": s.t_ns / 1e9 if s.t_ns else s.step * step_s,
+                "learner": r.learner, "parent": r.parent, "child": r.child, "depth": r.depth,
+                "kind": kind, "centre": list(r.centre),
+            })
+    return events
+
+
+def service_reports(rec: RunRecording) -> dict[str, dict[str, Any]]:
+    """Per service, its final Lifecycle (stopped/failed); rejects summed over its restarts."""
+    out: dict[str, dict[str, Any]] = {}
+    for r in rec.records:
+        msg = r.message
+        if not isinstance(msg, Lifecycle) or msg.state not in ("stopped", "failed"):
+            continue
+        entry = out.setdefault(f"{msg.service}/{msg.id}", {"stops": 0, "rejected": {}})
+        entry.update(state=msg.state, stops=entry["stops"] + 1)
+        detail = _json_object(msg.detail)
+        if detail is None:
+            entry.update(exit_code=None, counters={}, detail=msg.detail)
+            continue
+        # Each process counts from zero, so a restarted service's rejects add up.
+        for reason, n in _int_items(detail.get("rejected")):
+            entry["rejected"][reason] = entry["rejected"].get(reason, 0) + n
+        entry.update(exit_code=detail.get("exit_code"), counters=dict(_int_items(
+            detail.get("counters"))), detail="")
+    return out
+
+
+def _json_object(text: str) -> dict[str, Any] | None:
+    try:
+        value = json.loads(text)
+    except ValueError:
+        return None
+    return value if isinstance(value, dict) else None
+
+
+def _int_items(value: Any) -> list[tuple[str, int]]:
+    if not isinstance(value, dict):
+        return []
+    return [(str(k), int(v)) for k, v in value.items() if isinstance(v, (int, float))]
+
+
+def _wall_time_s(rec: RunRecording) -> float:
+    walls = [m.wall_t_ns for m in rec.of_type(PlantState) if m.plant_id == PLANT_ID]
+    span = (max(walls) - min(walls)) / 1e9 if walls and min(walls) > 0 else 0.0
+    return span if span > 0 else float("nan")
+
+
+def report_metrics(rec: RunRecording, source: Path, data: ReportData) -> dict[str, Any]:
+    """summary_from_recording's dictionary plus what only the recording knows."""
+    summary = summary_from_recording(source, wall_time_s=_wall_time_s(rec))
+    services = service_reports(rec)
+    rejected: dict[str, int] = {}
+    for entry in services.values():
+        for reason, n in entry["rejected"].items():
+            rejected[reason] = rejected.get(reason, 0) + n
+    meta = rec.metadata
+    summary["run"] = {
+        "run_id": meta.run_id, "scenario_name": meta.scenario_name, "seed": meta.seed,
+        "versions": dict(meta.versions), "git_revision": meta.git_revision,
+        "schema_version": meta.schema_version, "reader_schema_version": SCHEMA_VERSION,
+        "wall_t_ns": meta.wall_t_ns,
+    }
+    summary["recording"].update(
+        recorder_counts=rec.recorder_counts, unknown_topics=list(rec.unknown_topics),
+        plants=sorted({m.plant_id for m in rec.of_type(PlantState)}),
+        agent_statuses=len(_statuses(rec)), steps_recorded=int(data.steps.t_s.size),
+        steps_planned=data.scenario.steps,
+    )
+    summary["services"] = services
+    summary["rejected"] = rejected
+    summary["refinements"] = data.refinements
+    summary["mahalanobis_note"] = MAHALANOBIS_NOTE
+    return summary
+
+
+def _plant_ticks(rec: RunRecording) -> int:
+    return sum(isinstance(r.message, PlantState) and r.message.plant_id == PLANT_ID
+               for r in rec.records)
+
+
+def load_report_data(rec: RunRecording) -> ReportData:
+    """The trace and learner series of plant0/agent0; RecordingError without a complete step."""
+    ticks = _plant_ticks(rec)
+    if ticks == 0:
+        unknown = (f"; channels of unknown schemas: {list(rec.unknown_topics)}"
+                   if rec.unknown_topics else "")
+        raise RecordingError(f"{rec.parts[0]}: no PlantState of {PLANT_ID!r} recorded "
+                             f"(decoded topics: {list(rec.topics)}{unknown})")
+    scenario = scenario_of(rec)
+    tps = scenario.timing.ticks_per_step
+    trace = trace_from_recording(rec, PLANT_ID, AGENT_ID)
+    arrays = trace.arrays()
+    n_steps = len(arrays["t_s"]) // tps
+    if n_steps == 0:
+        raise RecordingError(f"{rec.parts[0]}: {ticks} PlantState ticks of {PLANT_ID!r}, fewer "
+                             f"than one learning step ({tps} ticks): nothing to report")
+    step_s = tps * scenario.timing.control_dt_s
+    statuses = _statuses(rec)
+    steps = step_series(statuses, n_steps, step_s)
+    title = (f"{scenario.name} - seed {scenario.seed}, preset {scenario.preset}, "
+             f"run {rec.metadata.run_id}")
+    return ReportData(scenario=scenario, arrays=arrays, steps=steps,
+                      dof_depth=dof_depth(steps.depth, tps),
+                      refinements=refinement_events(statuses, step_s), title=title)
+
+
+def loss_warnings(rec: RunRecording, data: ReportData) -> list[str]:
+    """What reading found missing, one sentence each (empty for a clean recording)."""
+    out = []
+    if not rec.complete:
+        out.append(f"the recording is incomplete (its writer did not finish): {rec.lost_bytes} "
+                   f"bytes after the last intact record were lost; the report covers what the "
+                   f"complete chunks hold")
+    recorded, planned = data.steps.t_s.size, data.scenario.steps
+    if recorded < planned:
+        out.append(f"{recorded} of the scenario's {planned} learning steps are in the recording "
+                   f"(steps {recorded}..{planned - 1} are missing)")
+    if rec.undecodable:
+        out.append(f"messages that did not decode with their schema: {rec.undecodable}")
+    if rec.unknown_topics:
+        out.append(f"channels with schemas this reader does not know: {list(rec.unknown_topics)}")
+    if rec.dropped:
+        out.append(f"the recorder refused messages: {rec.dropped}")
+    if rec.metadata.schema_version != SCHEMA_VERSION:
+        out.append(f"recorded with schema version {rec.metadata.schema_version} (this reader: "
+                   f"{SCHEMA_VERSION}); fields it lacks take their defaults")
+    return out
+
+
+def finite(value: Any) -> Any:
+    """A copy with NaN and infinities replaced by None (strict JSON)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {str(k): finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [finite(v) for v in value]
+    return value
+
+
+def build_report(source: str | Path, out: str | Path | None = None) -> Report:
+    """Read the recording, write figures, metrics.json and report.html into `out`."""
+    from dqpid.analysis.figures import write_figures
+    from dqpid.analysis.report_html import render_html
+
+    mcap, run_dir = resolve_source(source)
+    rec = read_run(mcap)
+    data = load_report_data(rec)
+    metrics = report_metrics(rec, mcap, data)
+    warnings = loss_warnings(rec, data)
+    folder = Path(out) if out is not None else run_dir / "report"
+    folder.mkdir(parents=True, exist_ok=True)
+    figures = write_figures(data, folder)
+    metrics_json = folder / "metrics.json"
+    metrics_json.write_text(json.dumps(finite(metrics), indent=2, allow_nan=False) + "\n")
+    html = folder / "report.html"
+    html.write_text(render_html(metrics, rec.metadata.scenario_toml, figures, warnings,
+                                data.title, data.scenario), encoding="utf-8")
+    return Report(out=folder, html=html, metrics_json=metrics_json, figures=tuple(figures),
+                  metrics=metrics, warnings=tuple(warnings))

@@ -1,0 +1,181 @@
+"""The one-page report.html: warnings, metrics tables, figures, recording facts, run metadata.
+
+Figures are referenced by relative path (they sit beside the page), so the folder can be moved
+or copied as a whole. Every recorded string is escaped: the page shows a recording's contents,
+it never runs them.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+from html import escape
+from pathlib import Path
+from typing import Any
+
+from dqpid.analysis.figures import CAPTIONS
+from dqpid.analysis.metrics import DOF_NAMES
+from dqpid.schemas.scenario import Scenario
+
+_STYLE = """
+body { font-family: system-ui, sans-serif; max-width: 1100px; margin: 1.5em auto; color: #222; }
+h1 { font-size: 1.4em; } h2 { font-size: 1.15em; margin-top: 1.6em; border-bottom: 1px solid #ccc; }
+table { border-collapse: collapse; margin: 0.5em 0; font-size: 0.9em; }
+td, th { border: 1px solid #ccc; padding: 0.25em 0.6em; text-align: right; }
+th { background: #f3f3f3; } td.l, th.l { text-align: left; }
+.warn { background: #fff3cd; border: 1px solid #e0b000; padding: 0.6em 1em; }
+.note { color: #555; font-size: 0.85em; max-width: 900px; }
+figure { margin: 1em 0; } figure img { max-width: 100%; border: 1px solid #ddd; }
+pre { background: #f7f7f7; padding: 0.8em; overflow-x: auto; font-size: 0.8em; }
+"""
+
+_ROWS = (  # (label, key in the metrics dictionary, unit of v_x, unit of w_z)
+    ("RMSE, whole run", "rmse", "m/s", "rad/s"),
+    ("RMSE, last 25 %", "rmse_final", "m/s", "rad/s"),
+    ("IAE = ∫|e| dt, whole run", "iae", "m", "rad"),
+    ("IAE, last 25 %", "iae_final", "m", "rad"),
+    ("settling time (mean over set-point segments)", "settling_time_s", "s", "s"),
+    ("segments settled", "settled_fraction", "fraction", "fraction"),
+    ("overshoot (mean over segments)", "overshoot", "fraction of the step", "fraction of the step"),
+)
+
+
+def _num(x: Any, digits: int = 4) -> str:
+    if x is None:
+        return "—"
+    if isinstance(x, float):
+        return f"{x:.{digits}g}" if abs(x) < 1e-3 or abs(x) >= 1e4 else f"{x:.{digits}f}"
+    return escape(str(x))
+
+
+def _table(header: list[str], rows: list[list[str]]) -> str:
+    head = "".join(f"<th class='l'>{h}</th>" if i == 0 else f"<th>{h}</th>"
+                   for i, h in enumerate(header))
+    body = "".join("<tr>" + "".join(f"<td class='l'>{c}</td>" if i == 0 else f"<td>{c}</td>"
+                                    for i, c in enumerate(r)) + "</tr>" for r in rows)
+    return f"<table><tr>{head}</tr>{body}</table>"
+
+
+def tracking_table(summary: dict[str, Any]) -> str:
+    """Per-DOF metrics on the filtered and the raw signal."""
+    m, raw = summary["metrics"], summary["metrics_raw"]
+    header = ["metric"] + [f"{n} filtered" for n in DOF_NAMES] + [f"{n} raw" for n in DOF_NAMES]
+    rows = []
+    for label, key, *units in _ROWS:
+        rows.append([f"{escape(label)} [{escape(' | '.join(dict.fromkeys(units)))}]"]
+                    + [_num(m[key][n]) for n in DOF_NAMES] + [_num(raw[key][n]) for n in DOF_NAMES])
+    rows.append(["mean Euclidean distance ‖x_ref − x‖ [mixed units]",
+                 _num(m["mean_euclidean"]), "", _num(raw["mean_euclidean"]), ""])
+    rows.append(["Mahalanobis, the original's figure (see note) [-]",
+                 _num(m["mahalanobis_original"]), "", _num(raw["mahalanobis_original"]), ""])
+    return (_table(header, rows) + segment_table(summary)
+            + f"<p class='note'>{escape(summary['mahalanobis_note'])}</p>")
+
+
+def agent_table(summary: dict[str, Any], scenario: Scenario) -> str:
+    """Gains at the start and the end, how far they moved, depth and tree size."""
+    agent = summary.get("agent", {})
+    per_dof = 2 if scenario.agent.gain_form == "pi" else 3
+    names = [f"{k}[{n}]" for n in DOF_NAMES for k in ("k_p", "k_i", "k_d")[:per_dof]]
+    rows = [[escape(n), _num(a), _num(b), _num(c)] for n, a, b, c in zip(
+        names, agent.get("initial_gains", []), agent.get("final_gains", []),
+        agent.get("gain_travel", []), strict=False)]
+    html = _table(["gain", "initial (first step)", "final (last step)", "final − initial"],
+                  rows)
+    facts = [["max depth", _num(agent.get("max_depth"))], ["tables", _num(agent.get("tables"))],
+             ["centroids", _num(agent.get("centroids"))],
+             ["refinement events recorded", _num(len(summary.get("refinements", [])))],
+             ["mean reward, first quarter", _num(agent.get("reward_first_quarter"))],
+             ["mean reward, last quarter", _num(agent.get("reward_last_quarter"))]]
+    facts += [[f"time to reach depth {d} [s]", _num(t)]
+              for d, t in agent.get("depth_reached_s", {}).items()]
+    return html + _table(["learner", "value"], facts) + refinement_table(summary)
+
+
+def refinement_table(summary: dict[str, Any]) -> str:
+    """Every recorded refinement event (the learner's new tables)."""
+    events = summary.get("refinements", [])
+    if not events:
+        return "<p class='note'>No refinement events recorded.</p>"
+    rows = [[_num(e["step"]), _num(e["t_s"]), _num(e["learner"]), escape(e["kind"]),
+             f"{e['parent']} → {e['child']}", _num(e["depth"]),
+             escape(", ".join(f"{c:.3f}" for c in e["centre"]))] for e in events]
+    return _table(["learning step", "t [s]", "learner", "kind", "table", "depth",
+                   "gain centre"], rows)
+
+
+def segment_table(summary: dict[str, Any]) -> str:
+    """Per set-point segment metrics of the filtered signal (folded: runs can have many)."""
+    rows = []
+    for seg in summary["metrics"]["segments"]:
+        row = [_num(seg["t_start_s"]), _num(seg["duration_s"])]
+        for n in DOF_NAMES:
+            m = seg[n]
+            row += [_num(m["ref"]), _num(m["rmse"]), _num(m["iae"]), _num(m["settling_time_s"]),
+                    _num(m["overshoot"])]
+        rows.append(row)
+    header = ["start [s]", "length [s]"] + [
+        f"{n} {what}" for n in DOF_NAMES
+        for what in ("set point", "RMSE", "IAE", "settling [s]", "overshoot")]
+    return (f"<details><summary>Per set-point segment ({len(rows)}; filtered signal, "
+            f"settling '—' = never settled)</summary>{_table(header, rows)}</details>")
+
+
+def recording_section(summary: dict[str, Any], warnings: list[str] | tuple[str, ...]) -> str:
+    rec = summary["recording"]
+    written = rec.get("recorder_counts") or {}
+    rows = [[escape(t), _num(n), _num(written.get(t)) if written else "— (unfinished)"]
+            for t, n in sorted(rec["messages_per_topic"].items())]
+    html = _table(["channel", "messages read", "recorder wrote"], rows)
+    facts = [["complete (footer present)", _num(rec["complete"])],
+             ["bytes lost after the last intact record", _num(rec["lost_bytes"])],
+             ["dropped by the recorder", escape(json.dumps(rec["dropped"]))],
+             ["rejected by services (summed)", escape(json.dumps(summary["rejected"]))],
+             ["undecodable messages", escape(json.dumps(rec["undecodable"]))],
+             ["plants recorded", escape(", ".join(rec.get("plants", [])))],
+             ["parts", escape(", ".join(Path(p).name for p in rec["parts"]))]]
+    html += _table(["recording", "value"], facts)
+    services = [[escape(k), escape(str(v.get("state"))), _num(v.get("exit_code")),
+                 _num(v.get("stops")), escape(json.dumps(v.get("rejected", {}))),
+                 escape(json.dumps(v.get("counters", {})) or v.get("detail", ""))]
+                for k, v in sorted(summary["services"].items())]
+    if services:
+        html += _table(["service", "final state", "exit code", "stops", "rejected", "counters"],
+                       services)
+    else:
+        html += "<p class='note'>No final Lifecycle of any service was recorded.</p>"
+    return html
+
+
+def metadata_table(summary: dict[str, Any]) -> str:
+    run = summary["run"]
+    started = (dt.datetime.fromtimestamp(run["wall_t_ns"] / 1e9, dt.UTC).isoformat(
+        timespec="seconds") if run["wall_t_ns"] else "—")
+    rows = [["run id", escape(run["run_id"])], ["scenario", escape(run["scenario_name"])],
+            ["seed", _num(run["seed"])], ["started (UTC)", escape(started)],
+            ["git revision", escape(run["git_revision"] or "—")],
+            ["schema version", f"{run['schema_version']} (reader {run['reader_schema_version']})"],
+            ["simulated time [s]", _num(summary["sim_time_s"])],
+            ["wall time, plant clock span [s]", _num(summary.get("wall_time_s"))]]
+    rows += [[f"version of {escape(k)}", escape(v)] for k, v in sorted(run["versions"].items())]
+    return _table(["run", "value"], rows)
+
+
+def render_html(summary: dict[str, Any], scenario_toml: str, figures: list[Path],
+                warnings: list[str], title: str, scenario: Scenario) -> str:
+    """The whole page as a string."""
+    warn = "".join(f"<p class='warn'>⚠ {escape(w)}</p>" for w in warnings)
+    figs = "".join(f"<figure><img src='{escape(p.name)}' alt='{escape(p.stem)}'><figcaption>"
+                   f"{escape(CAPTIONS.get(p.name, ''))}</figcaption></figure>" for p in figures)
+    return f"""<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8"><title>DQPID report: {escape(title)}</title>
+<style>{_STYLE}</style></head><body>
+<h1>DQPID report: {escape(title)}</h1>{warn}
+<h2>Tracking metrics (plant0)</h2>{tracking_table(summary)}
+<h2>Learner (agent0)</h2>{agent_table(summary, scenario)}
+<h2>Figures</h2>{figs}
+<h2>Recording</h2>{recording_section(summary, warnings)}
+<h2>Run metadata</h2>{metadata_table(summary)}
+<h2>Scenario (as recorded)</h2><pre>{escape(scenario_toml)}</pre>
+</body></html>
+"""

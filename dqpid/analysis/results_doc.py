@@ -1,0 +1,160 @@
+"""Regenerate docs/results.md: every comparison table of the project, measured in one run.
+
+    python -m dqpid.analysis.results_doc --seeds 10 --out docs/results.md     (make results)
+
+It runs `dqpid compare` for the standard variants on every benchmark scenario and the option
+sweep around the recommended preset, then writes the tables, the check of the targets and the
+list of places where DQPID loses to a tuned fixed PI, all computed from the numbers just measured.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import platform
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from dqpid.analysis.compare import (
+    STANDARD_VARIANTS,
+    SWEEP_VARIANTS,
+    aggregate,
+    markdown_table,
+    resolve_variants,
+    run_compare,
+)
+from dqpid.schemas.scenario import load_scenario
+
+SCENARIOS = ("husky", "husky-schedule", "quadrotor", "quadrotor-schedule")
+SWEEP_SCENARIOS = ("husky-schedule", "quadrotor", "quadrotor-schedule")
+# (scenario, signal, reference, dof) -> target ratio of seed means of whole-run IAE
+TARGETS: dict[tuple[str, str, str], float] = {
+    ("husky-schedule", "metrics", "vs_initial"): 0.8,
+    ("husky-schedule", "metrics_raw", "vs_initial"): 1.0,
+    ("husky-schedule", "metrics", "vs_tuned"): 1.8,
+    ("quadrotor", "metrics", "vs_initial"): 0.5,
+}
+
+
+def _ratio(agg: dict[str, Any], variant: str, signal: str, ref: str, dof: str) -> float | None:
+    value = agg[variant][signal].get(f"iae_ratio_{ref}.{dof}")
+    return None if value is None else float(value)
+
+
+def targets_section(aggs: dict[str, dict[str, Any]]) -> list[str]:
+    lines = ["| scenario | signal | ratio of seed means of IAE | target | v_x | w_z | met |",
+             "|---|---|---|---|---|---|---|"]
+    for (scenario, signal, ref), target in TARGETS.items():
+        agg = aggs.get(scenario)
+        if agg is None:
+            continue
+        v = _ratio(agg, "recommended", signal, ref, "v_x")
+        w = _ratio(agg, "recommended", signal, ref, "w_z")
+        met = v is not None and w is not None and v <= target and w <= target
+        label = "filtered" if signal == "metrics" else "raw"
+        against = "fixed random initial gains" if ref == "vs_initial" else "tuned fixed PI"
+        lines.append(f"| {scenario} | {label} | recommended / {against} | ≤ {target} "
+                     f"| {v:.2f} | {w:.2f} | {'yes' if met else '**no**'} |")
+    return lines
+
+
+def losses_section(aggs: dict[str, dict[str, Any]]) -> list[str]:
+    lines: list[str] = []
+    for scenario, agg in aggs.items():
+        for signal, label in (("metrics", "filtered"), ("metrics_raw", "raw")):
+            for dof in ("v_x", "w_z"):
+                r = _ratio(agg, "recommended", signal, "vs_tuned", dof)
+                if r is not None and r > 1.0:
+                    lines.append(f"- **{scenario}**, {dof} ({label} signal): recommended's "
+                                 f"whole-run IAE is {r:.2f}× the tuned fixed PI's.")
+    return lines or ["- Nowhere on these scenarios (by whole-run IAE)."]
+
+
+def _git_revision() -> str:
+    try:
+        out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                             text=True, timeout=5, check=False)
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return out.stdout.strip() or "unknown"
+
+
+def generate(seeds: int, scenarios_dir: Path, workers: int | None) -> str:
+    started = time.perf_counter()
+    aggs: dict[str, dict[str, Any]] = {}
+    sweeps: dict[str, dict[str, Any]] = {}
+    for name in SCENARIOS:
+        base = load_scenario(scenarios_dir / f"{name}.toml")
+        variants = resolve_variants(list(STANDARD_VARIANTS))
+        aggs[name] = aggregate(run_compare(base, variants, range(1, seeds + 1), workers=workers))
+        print(f"  {name}: standard variants done", flush=True)
+    for name in SWEEP_SCENARIOS:
+        base = load_scenario(scenarios_dir / f"{name}.toml")
+        names = ["recommended", "fixed-initial", "fixed-tuned", *SWEEP_VARIANTS]
+        sweeps[name] = aggregate(run_compare(base, resolve_variants(names), range(1, seeds + 1),
+                                             workers=workers))
+        print(f"  {name}: sweep done", flush=True)
+    return render(aggs, sweeps, seeds, time.perf_counter() - started)
+
+
+def render(aggs: dict[str, Any], sweeps: dict[str, Any], seeds: int, wall_s: float) -> str:
+    out = [
+        "# Results",
+        "",
+        "Measured by `make results` (`python -m dqpid.analysis.results_doc --seeds "
+        f"{seeds}`) on {dt.date.today().isoformat()}, revision {_git_revision()}, "
+        f"{platform.processor() or platform.machine()}, Python {platform.python_version()}; "
+        f"{wall_s / 60:.0f} min on this machine. Every number is a mean ± std over seeds "
+        f"1..{seeds} of in-process runs (`dqpid sim`, identical to `dqpid run` in lockstep).",
+        "",
+        "Columns: whole-run IAE (∫|e|dt) and RMSE per DOF, mean settling time per set-point "
+        "segment (an unsettled segment counts as its length), and the **ratio of seed means "
+        "of whole-run IAE** against the fixed random initial gains and against the tuned fixed "
+        "PI (grid search at the scenario's first set point on the nominal plant). Filtered = the "
+        "signal the PID and the learner see; raw = the true measurement, which shows "
+        "overshoot that filtering hides.",
+        "",
+        "Variants: " + "; ".join(f"`{v.name}`: {v.about}" for v in STANDARD_VARIANTS.values()),
+        "",
+        "## Targets",
+        "",
+        *targets_section(aggs),
+        "",
+        "## Where DQPID loses",
+        "",
+        *losses_section(aggs),
+        "",
+    ]
+    for name, agg in aggs.items():
+        for signal, label in (("metrics", "filtered signal"), ("metrics_raw", "raw signal")):
+            out += [f"## {name} — {label}", "", markdown_table(agg, signal), ""]
+    out += ["## Option sweep around `recommended`", "",
+            "Each row changes one thing relative to `recommended` (see "
+            "`dqpid.analysis.compare.SWEEP_VARIANTS`): "
+            + "; ".join(f"`{v.name}`: {v.about}" for v in SWEEP_VARIANTS.values()), ""]
+    for name, agg in sweeps.items():
+        for signal, label in (("metrics", "filtered signal"), ("metrics_raw", "raw signal")):
+            out += [f"### {name} — {label}", "", markdown_table(agg, signal), ""]
+    return "\n".join(out)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--seeds", type=int, default=10)
+    p.add_argument("--scenarios", type=Path, default=Path("scenarios"))
+    p.add_argument("--workers", type=int, default=None)
+    p.add_argument("--out", type=Path, default=Path("docs/results.md"))
+    args = p.parse_args(argv)
+    text = generate(args.seeds, args.scenarios, args.workers)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(text + "\n")
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
