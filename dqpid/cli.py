@@ -43,12 +43,19 @@ def cmd_sim(args: argparse.Namespace) -> int:
             )
 
     print(f"dqpid sim {args.scenario} -> {out}", flush=True)
-    result = run_inprocess(scenario, baseline=args.baseline, progress=progress)
+    if args.record:
+        from dqpid.inprocess_recording import record_inprocess
+
+        result = record_inprocess(scenario, out / "run.mcap", baseline=args.baseline,
+                                  progress=progress)
+    else:
+        result = run_inprocess(scenario, baseline=args.baseline, progress=progress)
     out.mkdir(parents=True, exist_ok=True)
     write_json(out / "summary.json", result.summary)
     result.trace.save(out / "trace.npz")
     print(format_summary(result.summary))
-    print(f"wrote {out / 'summary.json'} and {out / 'trace.npz'}")
+    print(f"wrote {out / 'summary.json'} and {out / 'trace.npz'}"
+          + (f" and {out / 'run.mcap'}" if args.record else ""))
     return 0
 
 
@@ -81,6 +88,21 @@ def cmd_run(args: argparse.Namespace) -> int:
         + (f" and {out / 'run.mcap'}" if "recording" in summary else "")
     )
     return code
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from dqpid.analysis.report import build_report
+
+    try:
+        report = build_report(args.recording, args.out)
+    except OSError as exc:  # an unreadable recording, an output folder that cannot be written
+        return fail(f"{exc.filename or args.recording}: {exc.strerror or exc}")
+    print(f"dqpid report {args.recording} -> {report.out}")
+    for warning in report.warnings:
+        print(f"  warning: {warning}")
+    print(format_summary(report.metrics))
+    print(f"wrote {report.html}, {report.metrics_json.name} and {len(report.figures)} figures")
+    return 0
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
@@ -149,6 +171,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="hold gains fixed (the learner's random initial gains, or tuned gains); no learning",
     )
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.add_argument(
+        "--record", action="store_true", help="also record the run to OUT/run.mcap (as `run` does)"
+    )
     p.set_defaults(func=cmd_sim)
 
     p = sub.add_parser("run", help="run a scenario as separate processes over Zenoh")
@@ -177,6 +202,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=None, help="output folder for compare.json")
     p.set_defaults(func=cmd_compare)
     _add_service_parser(sub)
+
+    p = sub.add_parser(
+        "report", help="figures, metrics.json and report.html of a recorded run (MCAP only)"
+    )
+    p.add_argument("recording", type=Path, metavar="RUN", help="RUN.mcap or a run folder")
+    p.add_argument("--out", type=Path, default=None, help="output folder (default RUN_DIR/report)")
+    p.set_defaults(func=cmd_report)
     return parser
 
 
