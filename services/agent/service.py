@@ -210,6 +210,7 @@ class AgentService:
         self.resyncing: bool = bool(args.resume)
         self.last_stored_seq = -1
         self.last_command: GainCommand | None = None
+        self.run_started = False  # a RunControl "start" was seen
         self.last_progress = time.monotonic()
         self.done = False
         # Reported in the final lifecycle event (runtime.final_report).
@@ -275,15 +276,25 @@ class AgentService:
             newest: StepResult | None = None
             for item in items:
                 msg = item.message
-                if isinstance(msg, RunControl) and msg.run_id == self.ctx.run \
-                        and msg.action == "stop":
-                    log.info("RunControl stop: %s", msg.detail)
+                if isinstance(msg, RunControl) and not self.on_control(msg):
                     return 0
                 if isinstance(msg, StepResult) and (newest is None or msg.step >= newest.step):
                     newest = msg  # realtime: a backlog is answered at its newest step only
             if newest is not None:
                 self.on_step(newest)
         return 0
+
+    def on_control(self, msg: RunControl) -> bool:
+        """Note the start (from then on a missing StepResult is asked for); False on stop."""
+        if msg.run_id != self.ctx.run:
+            self.ctx.rejects.add("wrong_run")
+            return True
+        if msg.action == "stop":
+            log.info("RunControl stop: %s", msg.detail)
+            return False
+        self.run_started = True
+        self.last_progress = time.monotonic()
+        return True
 
     def _drain(self) -> list[Delivery[Any]]:
         items = [self.inbox.get(timeout=POLL_S)]
@@ -294,13 +305,20 @@ class AgentService:
                 return items
 
     def maybe_resend(self) -> None:
-        """Lockstep recovery: no StepResult for --resend-s, so re-send the last command."""
-        if self.last_command is None or self.done:
+        """Lockstep recovery: no StepResult for --resend-s, so re-send the last command.
+
+        Before any command (the run started but StepResult 0 never came), the command is one
+        for step `steps`, which the plant never runs: it answers with its newest StepResult.
+        """
+        if self.done or time.monotonic() - self.last_progress < self.ctx.args.resend_s:
             return
-        if time.monotonic() - self.last_progress < self.ctx.args.resend_s:
+        if self.last_command is not None:
+            self.gains_pub.put(self.last_command)
+        elif self.run_started:
+            self.gains_pub.put(self.command(self.steps, self.agent.gains, 0))
+        else:
             return
         self.counts["resent"] += 1
-        self.gains_pub.put(self.last_command)
         self.last_progress = time.monotonic()
 
     def send_resync(self) -> None:
@@ -313,9 +331,12 @@ class AgentService:
         self.gains_pub.wait_matched(MATCH_WAIT_S)
         self.send_command(k, gains, round(k * self.scenario.step_s * 1e9))
 
+    def command(self, step: int, gains: np.ndarray, t_ns: int) -> GainCommand:
+        return GainCommand(agent_id=self.agent_id, plant_id=self.plant_id, step=step,
+                           gains=_floats(gains), t_ns=t_ns, wall_t_ns=time.time_ns())
+
     def send_command(self, step: int, gains: np.ndarray, t_ns: int) -> None:
-        cmd = GainCommand(agent_id=self.agent_id, plant_id=self.plant_id, step=step,
-                          gains=_floats(gains), t_ns=t_ns, wall_t_ns=time.time_ns())
+        cmd = self.command(step, gains, t_ns)
         if self.last_command is None:
             self.gains_pub.wait_matched(MATCH_WAIT_S)
         self.last_command = cmd

@@ -4,6 +4,14 @@ It opens one session in router mode (the default `--mode` here) listening on the
 endpoints (and connecting to any `--connect` ones, e.g. another router), reports "ready" and
 then only waits for SIGTERM/SIGINT; the session does the routing. Clients and peers reach the
 run through it with `--connect <its endpoint>`.
+
+Access control (for learners on other machines): `--credentials-file FILE` (lines
+"user:password") makes the router refuse every session without valid credentials;
+`--agent-user USER[=AGENT_ID]` and `--service-user USER` switch on Zenoh access control built
+by `bus.access_control_rules` (only agent users may publish gain commands, an agent user bound
+to an id only that agent's; unlisted users get nothing); `--acl FILE` instead loads a
+hand-written Zenoh `access_control` block (JSON5). The rules filter what crosses the router,
+so the sessions it protects must reach each other only through it.
 """
 
 from __future__ import annotations
@@ -11,7 +19,10 @@ from __future__ import annotations
 import argparse
 import logging
 from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
 
+from dqpid.bus import access_control_rules
 from dqpid.errors import ConfigError
 from dqpid.services.runtime import ServiceContext, common_parser, run_service
 
@@ -22,7 +33,44 @@ POLL_S = 0.2
 def build_parser() -> argparse.ArgumentParser:
     p = common_parser("router", "A Zenoh router for a DQPID run (instead of zenohd).")
     p.set_defaults(mode="router")
+    p.add_argument("--credentials-file", type=Path, default=None, metavar="FILE",
+                   help="usrpwd dictionary (lines user:password): sessions must authenticate")
+    p.add_argument("--agent-user", action="append", default=[], metavar="USER[=AGENT_ID]",
+                   help="a user that may publish gain commands (only AGENT_ID's, if given); "
+                        "switches access control on (repeatable)")
+    p.add_argument("--service-user", action="append", default=[], metavar="USER",
+                   help="a user of the other services: everything but gain commands "
+                        "(repeatable)")
+    p.add_argument("--acl", type=Path, default=None, metavar="FILE",
+                   help="a Zenoh access_control block (JSON5) instead of the rules above")
     return p
+
+
+def session_options(args: argparse.Namespace) -> dict[str, Any]:
+    """The credentials file and access control of the router's session (ConfigError: usage)."""
+    options: dict[str, Any] = {}
+    if args.credentials_file is not None:
+        if not args.credentials_file.is_file():
+            raise ConfigError(f"--credentials-file {args.credentials_file}: not a file")
+        options["credentials_file"] = str(args.credentials_file)
+    if args.acl is not None and (args.agent_user or args.service_user):
+        raise ConfigError("give --acl FILE or --agent-user/--service-user, not both")
+    if args.acl is not None:
+        try:
+            options["access_control"] = args.acl.read_text(encoding="utf-8")
+        except OSError as exc:
+            raise ConfigError(f"--acl {args.acl}: cannot read: {exc.strerror}") from None
+    elif args.agent_user or args.service_user:
+        if args.credentials_file is None:  # no user names without usrpwd: all would be denied
+            raise ConfigError("--agent-user/--service-user need --credentials-file FILE")
+        agents = dict(_agent_user(text) for text in args.agent_user)
+        options["access_control"] = access_control_rules(agents, args.service_user)
+    return options
+
+
+def _agent_user(text: str) -> tuple[str, str | None]:
+    user, sep, agent_id = text.partition("=")
+    return user, (agent_id if sep else None)
 
 
 def body(ctx: ServiceContext) -> int:
@@ -37,4 +85,7 @@ def body(ctx: ServiceContext) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    return run_service("router", build_parser(), body, argv)
+    parser = build_parser()
+    if not parser.parse_args(argv).listen:  # a usage error (exit 2) before anything starts
+        parser.error("the router needs at least one --listen ENDPOINT")
+    return run_service("router", parser, body, argv, session_options=session_options)
