@@ -57,6 +57,10 @@ SWEEP_VARIANTS: dict[str, Variant] = {
         _rec("rec-no-gate", "recommended without the learning gate", learn_gate=False),
         _rec("rec-no-recentre", "recommended without recentring", recentre=False),
         _rec("rec-additive", "additive grid, K 0.3", grid="additive", k_step=0.3),
+        _rec("rec-additive-05", "additive grid, K 0.5", grid="additive", k_step=0.5),
+        _rec("rec-multiplicative", "multiplicative grid x2 (K 1.0)", grid="multiplicative",
+             k_step=1.0),
+        _rec("rec-hybrid-03", "hybrid grid, K 0.3", k_step=0.3),
         _rec("rec-joint", "one joint learner (81 actions)", factoring="joint"),
         _rec("rec-centroids", "state centroids instead of one state", state_space="centroids"),
         _rec("rec-gamma095", "gamma 0.95", gamma=0.95),
@@ -64,6 +68,7 @@ SWEEP_VARIANTS: dict[str, Variant] = {
         _rec("rec-iae", "iae reward", reward="iae"),
         _rec("rec-optimistic", "optimistic Q init", q_init="optimistic"),
         _rec("rec-cross-max", "cross_max update", rule="cross_max"),
+        _rec("rec-single", "single Q table (IQ-PID rule)", rule="single"),
     )
 }
 

@@ -78,15 +78,16 @@ class AgentParams(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fiel
 # The paper as its code ran it: cross_max was the update the authors actually implemented.
 ORIGINAL = AgentParams(rule="cross_max")
 
-# Measured best framework (see docs/results.md): one tree per DOF over its own gains, a single
-# state per table, learning only from excited steps, the relative window reward, a recentring
-# multiplicative grid, gamma 0.5, invariance on (table, action) with N = 4.
+# Chosen by measurement (docs/results.md): one tree per DOF over its own gains, a single state
+# per table, learning only from excited steps, the relative window reward, a recentring hybrid
+# grid (additive steps for small gains, factors for large ones) so gains can travel far from
+# any random start, gamma 0.5, invariance on (table, action) with N = 4.
 RECOMMENDED = AgentParams(
     rule="van_hasselt",
     gamma=0.5,
     q_init="pessimistic",
-    k_step=1.0,
-    grid="multiplicative",
+    k_step=0.7,
+    grid="hybrid",
     recentre=True,
     state="error",
     state_space="single",
