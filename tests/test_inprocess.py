@@ -1,0 +1,85 @@
+"""The in-process run on the real plants: short learning runs, and full runs marked slow.
+
+The full runs reproduce what the paper shows with `original` (the Husky reaches the set points
+and depth l_max = 8 within 400 s) and check that `recommended` learns where learning can show
+(a set-point schedule with a plant change) better than its own random initial gains.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dqpid.inprocess import make_agent, run_inprocess
+from dqpid.schemas.scenario import Scenario, load_scenario, with_overrides
+
+SCENARIOS = Path(__file__).parents[1] / "scenarios"
+
+
+def scenario(name: str, **overrides: object) -> Scenario:
+    return with_overrides(load_scenario(SCENARIOS / f"{name}.toml"), **overrides)
+
+
+def mean_reward(result_arrays: dict[str, np.ndarray], lo: int, hi: int) -> float:
+    reward = result_arrays["reward"]
+    return float(reward.reshape(len(reward), -1)[lo:hi].mean())
+
+
+def all_finite(metrics: dict[str, object]) -> bool:
+    for key in ("rmse", "rmse_final", "iae", "settling_time_s", "overshoot"):
+        values = metrics[key]
+        assert isinstance(values, dict)
+        if not all(math.isfinite(v) for v in values.values()):
+            return False
+    return True
+
+
+@pytest.mark.parametrize("plant", ["husky", "quadrotor"])
+def test_short_original_run_refines_and_its_reward_rises(plant: str) -> None:
+    result = run_inprocess(scenario(plant, steps=60, preset="original"))
+    arrays = result.trace.arrays()
+    assert all_finite(result.summary["metrics"]) and all_finite(result.summary["metrics_raw"])
+    assert result.summary["agent"]["max_depth"] >= 2
+    assert mean_reward(arrays, 40, 60) > mean_reward(arrays, 0, 20) + 0.1
+    assert len(arrays["t_s"]) == 600
+
+
+@pytest.mark.parametrize("plant", ["husky-schedule", "quadrotor-schedule"])
+def test_short_recommended_run_moves_its_gains_and_its_reward_rises(plant: str) -> None:
+    result = run_inprocess(scenario(plant, steps=60, preset="recommended"))
+    arrays = result.trace.arrays()
+    assert all_finite(result.summary["metrics"])
+    assert mean_reward(arrays, 40, 60) > mean_reward(arrays, 0, 20) + 0.1
+    assert np.any(np.abs(result.summary["agent"]["gain_travel"]) > 0.1)
+
+
+def test_baseline_holds_the_learners_initial_gains() -> None:
+    s = scenario("husky", steps=5)
+    fixed = run_inprocess(s, baseline="fixed-initial")
+    gains = fixed.trace.arrays()["gains"]
+    assert np.all(gains == gains[0])
+    assert gains[0].tolist() == make_agent(s).root_gains.tolist()
+
+
+@pytest.mark.slow
+def test_original_reproduces_the_papers_husky_run() -> None:
+    result = run_inprocess(scenario("husky", preset="original"))
+    m, agent = result.summary["metrics"], result.summary["agent"]
+    assert agent["max_depth"] == 8  # l_max, as the paper reports within 400 s
+    assert m["rmse_final"]["v_x"] < 0.005 and m["rmse_final"]["w_z"] < 0.005
+    assert agent["reward_last_quarter"] > 0.95
+
+
+@pytest.mark.slow
+def test_recommended_beats_its_random_initial_gains_on_the_husky_schedule() -> None:
+    learned, fixed = [], []
+    for seed in (1, 2, 3):
+        s = scenario("husky-schedule", seed=seed)
+        learned.append(run_inprocess(s).summary["metrics"]["iae"])
+        fixed.append(run_inprocess(s, baseline="fixed-initial").summary["metrics"]["iae"])
+    for dof in ("v_x", "w_z"):
+        ratio = np.mean([x[dof] for x in learned]) / np.mean([x[dof] for x in fixed])
+        assert ratio < 0.9, f"{dof}: recommended / fixed initial = {ratio:.2f}"
