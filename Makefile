@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test lint bench results clean
+.PHONY: demo test lint bench results clean compose
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -22,6 +22,15 @@ test: $(STAMP)
 lint: $(STAMP)
 	$(BIN)/ruff check dqpid schemas services tests
 	cd "$$(.ci/typecheck-tree.sh)" && $(CURDIR)/$(BIN)/mypy --config-file $(CURDIR)/pyproject.toml -p dqpid
+
+# Side-by-side performance figures and the targets beside them (about two minutes; run it on an
+# otherwise idle machine). CI runs `dqpid bench --quick` through the test suite instead.
+bench: $(STAMP)
+	$(BIN)/dqpid bench --json docs/benchmarks.json --markdown docs/benchmarks.md
+
+# docker-compose.yml is generated from the scenarios (tests check it is current).
+compose: $(STAMP)
+	$(BIN)/python -m dqpid.services.supervisor.compose scenarios > docker-compose.yml
 
 clean:
 	rm -rf runs .pytest_cache .mypy_cache .ruff_cache

@@ -16,11 +16,12 @@ Invariants:
 from __future__ import annotations
 
 import json
+import os
 import queue
 import socket
 import threading
 import time
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any, Generic, Literal, TypeVar
@@ -39,6 +40,26 @@ _RELIABILITY = {"reliable": zenoh.Reliability.RELIABLE,
                 "best_effort": zenoh.Reliability.BEST_EFFORT}
 
 
+# Where services and the supervisor read Zenoh credentials when no --user/--password is given
+# (a password on a command line is visible to every local user in `ps`). Zenoh's usrpwd is
+# all-or-nothing per link: a session with credentials only links to listeners that check them
+# (a credentials file), and such a listener refuses sessions without. So every session of a
+# secured host gets all three.
+USER_ENV = "DQPID_ZENOH_USER"
+PASSWORD_ENV = "DQPID_ZENOH_PASSWORD"
+CREDENTIALS_FILE_ENV = "DQPID_ZENOH_CREDENTIALS_FILE"
+
+
+def env_credentials() -> tuple[str | None, str | None]:
+    """(user, password) from $DQPID_ZENOH_USER / $DQPID_ZENOH_PASSWORD (None when unset)."""
+    return os.environ.get(USER_ENV) or None, os.environ.get(PASSWORD_ENV) or None
+
+
+def env_credentials_file() -> str | None:
+    """$DQPID_ZENOH_CREDENTIALS_FILE: the usrpwd dictionary a listening session checks."""
+    return os.environ.get(CREDENTIALS_FILE_ENV) or None
+
+
 def zenoh_config(
     mode: Literal["peer", "client", "router"] = "peer",
     listen: Iterable[str] = (),
@@ -48,11 +69,15 @@ def zenoh_config(
     user: str | None = None,
     password: str | None = None,
     credentials_file: str | None = None,
+    access_control: Mapping[str, Any] | str | None = None,
 ) -> zenoh.Config:
     """A Zenoh config with explicit endpoints (e.g. "tcp/127.0.0.1:7447").
 
     user/password authenticate this session to its peers (usrpwd); a listening side checks
-    incoming peers against `credentials_file` (lines "user:password").
+    incoming peers against `credentials_file` (lines "user:password") and refuses every
+    session without valid credentials. `access_control` is Zenoh's `access_control` block (a
+    mapping, e.g. from `access_control_rules`, or JSON5 text): on a router it filters what the
+    sessions that reach the run through it may publish, subscribe and query.
     """
     if (user is None) != (password is None):
         raise BusError("zenoh_config: give both user and password, or neither")
@@ -66,7 +91,74 @@ def zenoh_config(
         cfg.insert_json5("transport/auth/usrpwd/password", json.dumps(password))
     if credentials_file is not None:
         cfg.insert_json5("transport/auth/usrpwd/dictionary_file", json.dumps(credentials_file))
+    if access_control is not None:
+        text = access_control if isinstance(access_control, str) else json.dumps(access_control)
+        try:
+            cfg.insert_json5("access_control", text)
+        except zenoh.ZError as exc:  # Zenoh checks every key and value of the block here
+            raise BusError(f"invalid access_control block: {exc}") from exc
     return cfg
+
+
+# Everything a DQPID session does besides publishing: declaring subscribers, queryables and
+# liveliness tokens, querying and replying. Zenoh 1.x ACL message names.
+_OBSERVE = ("declare_subscriber", "declare_queryable", "query", "reply", "liveliness_token",
+            "declare_liveliness_subscriber", "liveliness_query")
+
+
+def access_control_rules(
+    agents: Mapping[str, str | None], services: Iterable[str] = (), *, run: str | None = None,
+) -> dict[str, Any]:
+    """A Zenoh `access_control` block for a router: only agents may publish gain commands.
+
+    `agents` maps a user name to the agent id whose `agent/<id>/gains` it may publish (None:
+    any agent's); `services` are the other services' user names (plant, replay, logger,
+    supervisor). Everyone listed may subscribe, query, reply and declare liveliness anywhere
+    under `dqpid/`, and publish on every DQPID topic except gains. Anything else, and every
+    session whose user is not listed, is denied (default_permission "deny"). `run` limits
+    the rules to one run id (default: every run). Only traffic that crosses the router is
+    filtered: sessions must reach each other through it (client mode, or peers whose own
+    endpoints the others cannot reach).
+    """
+    services = tuple(services)
+    users = [*agents, *services]
+    if not agents or len(set(users)) != len(users) or not all(_user_ok(u) for u in users):
+        raise BusError(f"access_control_rules: need at least one agent user and distinct, "
+                       f"non-empty user names without ':', got agents {sorted(agents)}, "
+                       f"services {sorted(services)}")
+    fixed = {} if run is None else {"run": run}
+    everything = f"dqpid/{topics.check_id(run, 'run id')}/**" if run else "dqpid/**"
+    publish = [topics.wildcard(spec, **fixed) for spec in topics.TOPICS
+               if spec.kind == "pubsub" and spec is not topics.AGENT_GAINS]
+    rules: list[dict[str, Any]] = [
+        _rule("dqpid-observe", _OBSERVE, ["ingress", "egress"], [everything]),
+        _rule("dqpid-deliver", ["put"], ["egress"], [everything]),
+        _rule("dqpid-publish", ["put"], ["ingress"], publish),
+    ]
+    subjects: list[dict[str, Any]] = []
+    policies: list[dict[str, Any]] = []
+    base = ["dqpid-observe", "dqpid-deliver", "dqpid-publish"]
+    for i, (user, agent_id) in enumerate(agents.items()):
+        parts = fixed if agent_id is None else {**fixed, "agent": agent_id}
+        rules.append(_rule(f"dqpid-gains-{i}", ["put"], ["ingress"],
+                           [topics.wildcard(topics.AGENT_GAINS, **parts)]))
+        subjects.append({"id": f"dqpid-agent-{i}", "usernames": [user]})
+        policies.append({"id": f"dqpid-agent-{i}", "subjects": [f"dqpid-agent-{i}"],
+                         "rules": [*base, f"dqpid-gains-{i}"]})
+    if services:
+        subjects.append({"id": "dqpid-services", "usernames": list(services)})
+        policies.append({"id": "dqpid-services", "subjects": ["dqpid-services"], "rules": base})
+    return {"enabled": True, "default_permission": "deny", "rules": rules,
+            "subjects": subjects, "policies": policies}
+
+
+def _rule(rid: str, messages: Iterable[str], flows: list[str], keys: list[str]) -> dict[str, Any]:
+    return {"id": rid, "permission": "allow", "messages": list(messages), "flows": flows,
+            "key_exprs": keys}
+
+
+def _user_ok(user: str) -> bool:
+    return bool(user) and ":" not in user and user.strip() == user
 
 
 @contextmanager

@@ -14,6 +14,7 @@ from typing import Any
 
 from dqpid.cli_common import fail, format_summary, scenario_with_args, write_json
 from dqpid.errors import DQPIDError
+from dqpid.schemas.scenario import Scenario
 
 
 def _add_run_args(p: argparse.ArgumentParser) -> None:
@@ -61,32 +62,62 @@ def cmd_sim(args: argparse.Namespace) -> int:
 
 def cmd_run(args: argparse.Namespace) -> int:
     from dqpid.schemas.scenario import with_overrides
-    from dqpid.services.supervisor.run import run_and_summarise
+    from dqpid.services.supervisor.summary import run_and_summarise
 
     scenario = scenario_with_args(args.scenario, args.seed, args.steps, args.preset)
     if args.mode:
         scenario = with_overrides(scenario, mode=args.mode)
     out: Path = args.out or Path("runs") / scenario.name
+    if args.prepare or args.external:
+        return cmd_run_external(args, scenario, out)
     print(f"dqpid run {args.scenario} ({scenario.mode}) -> {out}", flush=True)
     code, summary = run_and_summarise(scenario, out, progress=not args.quiet)
+    return _report_run(summary, out, code)
+
+
+def _add_external_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("services started elsewhere (docker compose, other machines)")
+    g.add_argument("--prepare", action="store_true",
+                   help="only write OUT/scenario.toml for them (an earlier run's files in OUT "
+                        "move to OUT/previous-<ns>/) and exit")
+    g.add_argument("--external", action="store_true",
+                   help="start no services: wait for the ones the scenario names (run with "
+                        "--run RUN_ID --scenario OUT/scenario.toml), start, watch, stop and "
+                        "summarise the run")
+    g.add_argument("--run-id", default=None,
+                   help="the run id the services were given (default services.run_id)")
+    g.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
+                   help="--external: Zenoh endpoint to connect to, e.g. tcp/router:7447")
+    g.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
+                   help="--external: Zenoh endpoint to listen on, e.g. tcp/0.0.0.0:7447")
+
+
+def cmd_run_external(args: argparse.Namespace, scenario: Scenario, out: Path) -> int:
+    from dqpid.services.supervisor.external import prepare, run_external
+
+    if args.prepare:
+        print(f"dqpid run --prepare: wrote {prepare(scenario, out)}", flush=True)
+        return 0
+    run_id = args.run_id or scenario.services.run_id
+    if not run_id:
+        return fail("--external needs --run-id ID (or services.run_id): the id the services "
+                    "were started with")
+    print(f"dqpid run {args.scenario} ({scenario.mode}, services started elsewhere, run "
+          f"{run_id}) -> {out}", flush=True)
+    code, summary = run_external(scenario, out, run_id, connect=args.connect,
+                                 listen=args.listen, progress=not args.quiet)
+    return _report_run(summary, out, code)
+
+
+def _report_run(summary: dict[str, Any], out: Path, code: int) -> int:
+    from dqpid.services.supervisor.summary import final_line, report_lines
+
     write_json(out / "summary.json", summary)
     if "metrics" in summary:
         print(format_summary(summary))
-    services = ", ".join(
-        f"{k} exit {v['exit_code']} restarts {v['restarts']}"
-        for k, v in summary["services"].items()
-    )
-    print(f"  services: {services}")
-    if "recording" in summary:
-        rec = summary["recording"]
-        print(
-            f"  recorded {sum(rec['messages_per_topic'].values())} messages, "
-            f"dropped {sum(rec['dropped'].values())}, rejected {sum(summary['rejected'].values())}"
-        )
-    print(
-        f"wrote {out / 'summary.json'}"
-        + (f" and {out / 'run.mcap'}" if "recording" in summary else "")
-    )
+    print("\n".join(report_lines(summary, out)), flush=True)
+    if code != 0:  # the last line says what went wrong, whatever was printed before
+        print(final_line(summary, out, code), file=sys.stderr, flush=True)
     return code
 
 
@@ -185,6 +216,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="lockstep: the plant waits for the learner; realtime: its own clock",
     )
     p.add_argument("--quiet", action="store_true", help="no progress line")
+    _add_external_args(p)
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("compare", help="compare presets and baselines over seeds (in-process)")
@@ -209,6 +241,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("recording", type=Path, metavar="RUN", help="RUN.mcap or a run folder")
     p.add_argument("--out", type=Path, default=None, help="output folder (default RUN_DIR/report)")
     p.set_defaults(func=cmd_report)
+
+    from dqpid.analysis.bench.command import add_bench_parser
+
+    add_bench_parser(sub)
     return parser
 
 

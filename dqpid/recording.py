@@ -160,6 +160,7 @@ class McapRecorder:
         self._parts: list[Path] = []
         self._finished = False
         self._payloads: dict[str, frozenset[str]] = {}  # topic -> tags the table allows
+        self._pose_topics: dict[str, str] = {}  # plant id -> its pose key
         self._index = first_part
         self._part = self._open_part(first_part)
         self._last_flush = time.monotonic()
@@ -187,9 +188,14 @@ class McapRecorder:
         self._parts.append(part.path)
         return part
 
-    def write(self, topic: str, msg: Message, *, log_time_ns: int | None = None) -> bool:
-        """Record one message on `topic`; False (and counted as dropped) if it was refused."""
-        reason = self._refusal(topic, msg)
+    def write(self, topic: str, msg: Message, *, log_time_ns: int | None = None,
+              checked: bool = False) -> bool:
+        """Record one message on `topic`; False (and counted as dropped) if it was refused.
+
+        `checked`: the message came out of `decode_message` (e.g. the logger's subscription),
+        so the edge's validation has run already and is not repeated here.
+        """
+        reason = self._refusal(topic, msg, checked)
         if reason is not None:
             self._dropped[reason] = self._dropped.get(reason, 0) + 1
             return False
@@ -200,12 +206,18 @@ class McapRecorder:
                   to_json_bytes(msg), log_ns, publish_ns)
         if isinstance(msg, PlantState):
             pose = pose_from_state(msg, log_ns)
-            self._add(topics.plant_pose(self.metadata.run_id, msg.plant_id), POSE_IN_FRAME,
+            self._add(self._pose_topic(msg.plant_id), POSE_IN_FRAME,
                       lambda: POSE_IN_FRAME_SCHEMA, to_json_bytes(pose), log_ns, publish_ns)
         self.maybe_flush()
         return True
 
-    def _refusal(self, topic: str, msg: Message) -> str | None:
+    def _pose_topic(self, plant_id: str) -> str:
+        # Built once per plant: building and checking a key costs as much as encoding a pose.
+        if plant_id not in self._pose_topics:
+            self._pose_topics[plant_id] = topics.plant_pose(self.metadata.run_id, plant_id)
+        return self._pose_topics[plant_id]
+
+    def _refusal(self, topic: str, msg: Message, checked: bool) -> str | None:
         if self._finished:
             return "finished"
         if topic not in self._payloads:
@@ -215,6 +227,8 @@ class McapRecorder:
             return "unknown_topic"
         if tag_of(type(msg)) not in allowed:
             return "wrong_type"
+        if checked:
+            return None
         try:  # the receiving edge's validation: JSON would silently turn NaN into null
             decode_message(encode_message(msg), type(msg))
         except MessageError as exc:

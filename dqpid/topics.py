@@ -123,6 +123,20 @@ def check_id(value: str, what: str = "id") -> str:
     return value
 
 
+def wildcard(spec: TopicSpec, **parts: str) -> str:
+    """The key expression matching every key of a table row: placeholders given in `parts`
+    are filled (and checked), the others become `*` (e.g. for access-control rules)."""
+    unknown = set(parts) - set(_PLACEHOLDER.findall(spec.key))
+    if unknown:
+        raise BusError(f"{spec.key!r} has no placeholder(s) {sorted(unknown)}")
+
+    def fill(m: re.Match[str]) -> str:
+        name = m.group(1)
+        return check_id(parts[name], name) if name in parts else "*"
+
+    return _PLACEHOLDER.sub(fill, spec.key)
+
+
 def _build(spec: TopicSpec, **parts: str) -> str:
     def fill(m: re.Match[str]) -> str:
         return check_id(parts[m.group(1)], m.group(1))

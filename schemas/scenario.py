@@ -7,6 +7,7 @@ learner constant is a scenario key with the preset's value as its default.
 
 from __future__ import annotations
 
+import re
 import tomllib
 from pathlib import Path
 from typing import Any, Literal
@@ -15,6 +16,7 @@ import msgspec
 
 from dqpid.core.params import PRESETS, AgentParams, validate
 from dqpid.errors import ConfigError
+from dqpid.schemas.messages import ID_PATTERN
 from dqpid.schemas.plant import PlantConfig
 
 Mode = Literal["lockstep", "realtime"]
@@ -59,6 +61,15 @@ class ServicesConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_f
     step_timeout_s: float = 60.0  # lockstep: longest wait for the next learning step
     checkpoint_every: int = 50  # agent checkpoint period, learning steps
     host: str = "127.0.0.1"  # address the supervisor and its services listen on
+    # Learners on other machines: the supervisor starts no agent processes and waits for
+    # agent0.. to come alive over the network (they connect to `router`).
+    remote_agents: bool = False
+    # Zenoh endpoint of a router (e.g. `dqpid service router`) that the supervisor and every
+    # service it starts also connect to; remote agents connect there. Empty: no router.
+    router: str = ""
+    # The run's key prefix dqpid/<run_id>/; empty: a fresh id per run. Remote agents are
+    # started with `--run <run_id>`, so they need it known in advance.
+    run_id: str = ""
 
 
 class Scenario(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
@@ -103,6 +114,7 @@ def _check(scenario: Scenario, where: str) -> None:
         problems.append("$.services.plants: must be in [1, 16]")
     if scenario.services.max_restarts < 0 or scenario.services.checkpoint_every < 1:
         problems.append("$.services: max_restarts must be >= 0 and checkpoint_every >= 1")
+    problems.extend(_network_problems(scenario.services))
     if scenario.timing.time_scale <= 0:
         problems.append("$.timing.time_scale: must be > 0")
     gains = 2 * (2 if scenario.agent.gain_form == "pi" else 3)
@@ -113,6 +125,20 @@ def _check(scenario: Scenario, where: str) -> None:
     if problems:
         more = f" (+{len(problems) - 1} more)" if len(problems) > 1 else ""
         raise ConfigError(f"{where}: {problems[0]}{more}")
+
+
+def _network_problems(cfg: ServicesConfig) -> list[str]:
+    """The remote-agent keys: a fixed run id must be a valid key chunk; remote agents need a
+    router to reach."""
+    problems = []
+    if cfg.run_id and not re.fullmatch(ID_PATTERN, cfg.run_id):
+        problems.append(f"$.services.run_id: must match {ID_PATTERN}, got {cfg.run_id!r}")
+    if cfg.router and not re.fullmatch(r"[a-z0-9]+/\S+", cfg.router):
+        problems.append(f"$.services.router: expected an endpoint like tcp/10.0.0.1:7447, "
+                        f"got {cfg.router!r}")
+    if cfg.remote_agents and not cfg.router:
+        problems.append("$.services.remote_agents: needs $.services.router (where they connect)")
+    return problems
 
 
 def scenario_from_dict(raw: dict[str, Any], where: str = "<scenario>") -> Scenario:

@@ -11,6 +11,7 @@ count it in `ctx.rejects`.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import logging
 import signal
@@ -21,14 +22,26 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import FrameType
+from typing import Any
 
 import zenoh
 
 from dqpid import topics
-from dqpid.bus import Publisher, RejectCounter, declare_alive, open_session, zenoh_config
+from dqpid.bus import (
+    PASSWORD_ENV,
+    USER_ENV,
+    Publisher,
+    RejectCounter,
+    declare_alive,
+    env_credentials,
+    env_credentials_file,
+    open_session,
+    zenoh_config,
+)
 from dqpid.errors import DQPIDError
 from dqpid.schemas.messages import Lifecycle
 from dqpid.schemas.scenario import Scenario, load_scenario
+from dqpid.services.standalone import standalone
 
 log = logging.getLogger("dqpid.service")
 
@@ -45,7 +58,10 @@ class ServiceContext:
     rejects: RejectCounter = field(default_factory=RejectCounter)
     # Service-specific figures reported when the service stops (e.g. replay_skipped).
     counters: dict[str, int] = field(default_factory=dict)
+    # Set when the run's RunControl "stop" arrived and --standalone was given (standalone.py).
+    run_stopped: threading.Event = field(default_factory=threading.Event)
     _lifecycle: Publisher | None = None
+    _ready_detail: str | None = None  # the detail of "ready" while it is the latest state
 
     @property
     def run(self) -> str:
@@ -56,6 +72,7 @@ class ServiceContext:
         return str(self.args.id)
 
     def lifecycle(self, state: str, detail: str = "") -> None:
+        self._ready_detail = detail if state == "ready" else None
         if self._lifecycle is not None:
             self._lifecycle.put(
                 Lifecycle(
@@ -63,6 +80,12 @@ class ServiceContext:
                     wall_t_ns=time.time_ns(),
                 )
             )
+
+    def announce_ready(self) -> None:
+        """Repeat the "ready" report if it is still the latest state (--standalone)."""
+        detail = self._ready_detail
+        if detail is not None:
+            self.lifecycle("ready", detail)
 
 
 def common_parser(name: str, description: str) -> argparse.ArgumentParser:
@@ -76,9 +99,15 @@ def common_parser(name: str, description: str) -> argparse.ArgumentParser:
                    help="Zenoh endpoint to listen on, e.g. tcp/127.0.0.1:7447 (repeatable)")
     p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
                    help="Zenoh endpoint to connect to, e.g. tcp/10.0.0.2:7447 (repeatable)")
-    p.add_argument("--user", default=None, help="Zenoh user name (usrpwd authentication)")
-    p.add_argument("--password", default=None, help="Zenoh password (usrpwd authentication)")
+    user, password = env_credentials()
+    p.add_argument("--user", default=user,
+                   help=f"Zenoh user name (usrpwd authentication; default ${USER_ENV})")
+    p.add_argument("--password", default=password,
+                   help=f"Zenoh password (default ${PASSWORD_ENV}, which keeps it out of `ps`)")
     p.add_argument("--log-level", default="INFO", help="logging level")
+    p.add_argument("--standalone", action="store_true",
+                   help="started by someone other than `dqpid run` (docker compose, another "
+                        "machine): repeat 'ready' until the run starts, stop at its 'stop'")
     return p
 
 
@@ -108,12 +137,20 @@ def install_stop_handlers(stop: threading.Event) -> None:
 
 
 Body = Callable[[ServiceContext], int]
+# Extra keyword arguments of bus.zenoh_config from a service's own arguments (the router's
+# credentials file and access control); it may raise a DQPIDError for a usage error (exit 2).
+SessionOptions = Callable[[argparse.Namespace], dict[str, Any]]
 
 
 def run_service(
-    name: str, parser: argparse.ArgumentParser, body: Body, argv: Sequence[str] | None
+    name: str, parser: argparse.ArgumentParser, body: Body, argv: Sequence[str] | None,
+    session_options: SessionOptions | None = None, stop_on_run_stop: bool = True,
 ) -> int:
-    """Parse, connect, run the body until it returns or a stop signal; exit code out."""
+    """Parse, connect, run the body until it returns or a stop signal; exit code out.
+
+    With --standalone the run's "stop" sets ctx.run_stopped and, unless `stop_on_run_stop`
+    is False (the router, which outlives the others), ctx.stop.
+    """
     args = parser.parse_args(argv)
     logging.basicConfig(
         level=args.log_level.upper(), stream=sys.stderr,
@@ -123,8 +160,10 @@ def run_service(
     install_stop_handlers(stop)
     try:
         scenario = load_scenario(args.scenario) if args.scenario else None
+        extra = session_options(args) if session_options is not None else {}
+        extra.setdefault("credentials_file", env_credentials_file())
         cfg = zenoh_config(args.mode, args.listen, args.connect,
-                           user=args.user, password=args.password)
+                           user=args.user, password=args.password, **extra)
         topics.check_id(args.run, "run id")
         topics.check_id(args.id, "service id")
     except DQPIDError as exc:
@@ -134,8 +173,12 @@ def run_service(
             Publisher(session, topics.lifecycle(args.run, name, args.id)) as lifecycle:
         ctx = ServiceContext(name, args, session, stop, scenario, _lifecycle=lifecycle)
         ctx.lifecycle("starting")
+        on_run_stop = (ctx.run_stopped, stop) if stop_on_run_stop else (ctx.run_stopped,)
+        watch = (standalone(session, args.run, ctx.announce_ready, on_run_stop)
+                 if args.standalone else contextlib.nullcontext())
         try:
-            code = body(ctx)
+            with watch:
+                code = body(ctx)
         except DQPIDError as exc:
             log.error("%s", exc)
             ctx.lifecycle("failed", str(exc))
@@ -154,3 +197,11 @@ def final_report(ctx: ServiceContext, code: int) -> str:
         {"exit_code": code, "rejected": ctx.rejects.snapshot(), "counters": ctx.counters},
         sort_keys=True,
     )
+
+
+def pre_parse_index(argv: Sequence[str] | None) -> int:
+    """The --index value, read before the full parse so that a default id can follow it."""
+    pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument("--index", type=int, default=0)
+    known, _ = pre.parse_known_args(argv)
+    return max(int(known.index), 0)

@@ -141,6 +141,21 @@ def test_refused_messages_are_counted_as_dropped(tmp_path: Path) -> None:
     assert run.dropped == {"non_finite": 1, "unknown_topic": 2, "wrong_type": 1}  # at finish
 
 
+def test_checked_messages_skip_only_the_value_check(tmp_path: Path) -> None:
+    # The logger passes messages its subscription decoded (validated at the edge already).
+    path = tmp_path / "run.mcap"
+    with McapRecorder(path, META) as rec:
+        assert rec.write(STATE, example_plant_state(0), checked=True)
+        assert not rec.write(topics.plant_step(RUN, "p1"), example_plant_state(1), checked=True)
+        assert not rec.write("dqpid/r1/not/a/topic", example_plant_state(2), checked=True)
+        other = topics.plant_state(RUN, "p2")
+        assert rec.write(other, ms.replace(example_plant_state(3), plant_id="p2"), checked=True)
+        assert rec.write(STATE, example_plant_state(4), checked=True)
+    run = read_run(path)
+    assert rec.dropped == {"wrong_type": 1, "unknown_topic": 1}
+    assert run.counts == {STATE: 2, POSE: 2, other: 1, topics.plant_pose(RUN, "p2"): 1}
+
+
 def test_flushed_data_is_readable_while_recording(tmp_path: Path) -> None:
     path = tmp_path / "run.mcap"
     with McapRecorder(path, META, flush_interval_s=3600.0) as rec:

@@ -104,3 +104,16 @@ def test_unsafe_ids_are_refused(bad: str) -> None:
 
 def test_longest_id_is_accepted() -> None:
     assert topics.agent_status("r1", "a" * 64).endswith("/" + "a" * 64 + "/status")
+
+
+def test_wildcard_fills_given_parts_and_stars_the_rest() -> None:
+    from dqpid.topics import AGENT_GAINS, CONTROL, LIFECYCLE, wildcard
+
+    assert wildcard(AGENT_GAINS) == "dqpid/*/agent/*/gains"
+    assert wildcard(AGENT_GAINS, run="r1", agent="agent0") == "dqpid/r1/agent/agent0/gains"
+    assert wildcard(LIFECYCLE, service="plant") == "dqpid/*/lifecycle/plant/*"
+    assert wildcard(CONTROL) == "dqpid/*/control"
+    with pytest.raises(BusError, match="placeholder"):
+        wildcard(CONTROL, agent="agent0")
+    with pytest.raises(BusError):
+        wildcard(AGENT_GAINS, agent="a/b")

@@ -46,9 +46,16 @@ def trace_from_recording(
         raise RecordingError(f"{rec.parts[0]}: no PlantState of {plant_id!r} recorded")
     status = {m.step: m for m in _statuses(rec) if m.agent_id == agent_id}
     ticks_per_step = scenario_of(rec).timing.ticks_per_step
+    # Group by tick number, not position: a recording with a gap (a logger restarted after a
+    # kill) must not shift later steps against their status; incomplete steps are left out.
+    by_step: dict[int, list[PlantState]] = {}
+    for s in states:
+        by_step.setdefault(s.tick // ticks_per_step, []).append(s)
     trace = RunTrace()
-    for k in range(len(states) // ticks_per_step):
-        chunk = states[k * ticks_per_step : (k + 1) * ticks_per_step]
+    for k in sorted(by_step):
+        chunk = by_step[k]
+        if len(chunk) != ticks_per_step:
+            continue
         now, after = status.get(k), status.get(k + 1)
         depth = float(max(now.depth)) if now is not None and now.depth else 0.0
         trace.add_ticks(
@@ -61,7 +68,9 @@ def trace_from_recording(
             gains=np.array([s.gains for s in chunk]),
             depth=np.full(len(chunk), depth),
         )
-        if after is not None:
+        # No reward: no transition was learned at that step (e.g. a decision dropped after a
+        # realtime network gap); like a step without a status, it has no step row.
+        if after is not None and after.reward:
             trace.add_step(
                 step_t_s=chunk[-1].t_ns / 1e9,
                 reward=list(after.reward),

@@ -9,6 +9,7 @@ Modules:
 - `reward`: Gaussian (joint, per DOF), iae and rel step rewards, the settling band;
 - `grid`: gain grids (additive, multiplicative) and the step / radius schedules by depth;
 - `tables`: `Table` and `TableTree` (centroids, refinement, navigation);
+- `nearest`: nearest-centroid search (the scan, and the sorted-axis index of large tables);
 - `qlearning`: the van Hasselt / cross-max / single updates and greedy selection;
 - `exploration`: the ε schedule, its reset modes and the ε-greedy draw;
 - `memory`: temporal memory and invariance detection;

@@ -14,11 +14,14 @@ Invariants:
   count towards l_max, so `depth` is the zoom level, not the height in the tree;
 - `state_space="single"`: every table has exactly one centroid that covers every state.
 
-Lookups are vectorised numpy over a table's centroids (no Python loop over centroids).
+Lookups are vectorised numpy over a table's centroids (no Python loop over centroids), through
+a sorted-axis index for large tables (`dqpid.core.nearest`), and remembered per (table, state),
+since tables only ever append centroids.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -26,6 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dqpid.core.grid import build_grid, grid_bounds, radius_at, step_at
+from dqpid.core.nearest import INDEX_MIN, SortedAxisIndex, scan
 from dqpid.core.params import AgentParams
 
 Array = NDArray[np.float64]
@@ -86,19 +90,6 @@ class Refinement:
     located: Located
 
 
-def _sq_dist(cent: Array, zs: Array) -> Array:
-    """Squared distances (rows of zs) × (centroids), accumulated one state axis at a time.
-
-    Every lookup uses this elementwise formula, so full and incremental scans agree bit for
-    bit; per-axis differences are much faster in numpy than a reduction over a short axis.
-    """
-    d2 = np.zeros((zs.shape[0], cent.shape[0]))
-    for k in range(cent.shape[1]):
-        diff = cent[:, k][None, :] - zs[:, k][:, None]
-        d2 += diff * diff
-    return d2
-
-
 class TableTree:
     """All tables of one (sub-)learner, navigation between them and their refinement."""
 
@@ -108,8 +99,11 @@ class TableTree:
         self.single = params.state_space == "single"
         self.rng = rng  # Q initialisation stream of this learner
         self.tables: list[Table] = []
-        # (table id, z bytes) -> (centroids scanned, nearest index, its squared distance)
+        # (table id, z bytes) -> (centroids scanned, nearest index, its squared distance), valid
+        # for the list of tables it was filled from (a checkpoint restore assigns a new list).
         self._memo: dict[tuple[int, bytes], tuple[int, int, float]] = {}
+        self._memo_tables: list[Table] = self.tables
+        self._index: dict[int, SortedAxisIndex] = {}  # table id -> index of its large table
 
     # --- construction -------------------------------------------------------------------------
     def new_table(self, depth: int, parent: int, centre: Array, step: float) -> Table:
@@ -172,37 +166,44 @@ class TableTree:
 
     # --- lookups ------------------------------------------------------------------------------
     def nearest(self, t: Table, z: Array) -> tuple[int, float]:
-        """(index, distance) of the centroid of t nearest to z; single tables answer (0, 0)."""
-        if t.n == 0:
-            raise ValueError(f"table {t.id} has no centroids yet")
-        if self.single:
-            return 0, 0.0
-        d2 = _sq_dist(t.centroids, z[None, :])[0]
-        i = int(np.argmin(d2))
-        return i, float(np.sqrt(d2[i]))
+        """(index, distance) of the centroid of t nearest to z; single tables answer (0, 0).
 
-    def nearest_memo(self, t: Table, z: Array) -> int:
-        """Same answer as `nearest(t, z)[0]`, remembering past answers (replay asks repeatedly).
-
-        Tables only ever append centroids, so a remembered answer is refreshed by scanning the
-        centroids added since; a strictly smaller distance wins, so ties still go to the lowest
-        index exactly as a full scan would.
+        Answers are remembered per (table, z): a step asks for the same states several times
+        (act, locate, descend, replay), and a table's centroids are only ever appended, so a
+        remembered answer is refreshed by scanning just the centroids added since. A strictly
+        smaller distance wins, so ties still go to the lowest index exactly as a full scan.
         """
         if t.n == 0:
             raise ValueError(f"table {t.id} has no centroids yet")
         if self.single:
-            return 0
+            return 0, 0.0
+        if self._memo_tables is not self.tables:  # the tables were replaced (restore)
+            self._memo.clear()
+            self._index.clear()
+            self._memo_tables = self.tables
+        z = np.asarray(z, dtype=np.float64)
         key = (t.id, z.tobytes())
         seen, best, best_d2 = self._memo.get(key, (0, -1, np.inf))
         if seen < t.n:
-            d2 = _sq_dist(t.cent[seen : t.n], z[None, :])[0]
-            i = int(np.argmin(d2))
-            if d2[i] < best_d2:
-                best, best_d2 = seen + i, float(d2[i])
+            if t.n - seen >= INDEX_MIN:  # many rows to look at: the index answers for all
+                best, best_d2 = self._indexed(t).nearest(t.cent, z)
+            else:
+                i, d2 = scan(t.cent[seen : t.n], z)
+                if best < 0 or d2 < best_d2:  # best < 0: the first scan (even if d2 is nan)
+                    best, best_d2 = seen + i, d2
             if len(self._memo) >= _MEMO_ENTRIES:
                 del self._memo[next(iter(self._memo))]  # oldest first
             self._memo[key] = (t.n, best, best_d2)
-        return best
+        return best, math.sqrt(best_d2)
+
+    def _indexed(self, t: Table) -> SortedAxisIndex:
+        index = self._index.setdefault(t.id, SortedAxisIndex())
+        index.update(t.cent, t.n)
+        return index
+
+    def nearest_memo(self, t: Table, z: Array) -> int:
+        """Same answer as `nearest(t, z)[0]` (kept for replay's callers)."""
+        return self.nearest(t, z)[0]
 
     def covers(self, t: Table, z: Array) -> bool:
         if t.n == 0:

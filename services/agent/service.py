@@ -14,6 +14,10 @@ Invariants:
   `learn(tr, batch=[])`, counted as "replay_skipped".
 - Every StepResult is checked (plant id, step number, shapes) before it reaches the learner;
   anything else is counted in ctx.rejects and ignored.
+- A plant silent for longer than `--stale-s` after the start (a lost link) is reported once
+  (Lifecycle "running", counted as "links_lost") and again when it is heard from. In realtime a
+  StepResult `--gap-steps` or more past the awaited one drops the pending decision instead of
+  learning from it ("gap_dropped"): during the gap the plant held other gains.
 - Checkpoints (`<dir>/<agent id>-<step>.npz`, atomic, newest three kept) are taken after the
   learning update of every `--checkpoint-every`-th step, before the next decision, at the end
   and on stop. The file's step is `agent.step`, the plant step the learner has seen.
@@ -67,7 +71,8 @@ from dqpid.schemas.messages import (
 )
 from dqpid.schemas.scenario import Scenario
 from dqpid.seeding import stream
-from dqpid.services.runtime import ServiceContext, common_parser, run_service
+from dqpid.services.agent.link import LinkWatch
+from dqpid.services.runtime import ServiceContext, common_parser, pre_parse_index, run_service
 
 log = logging.getLogger("dqpid.agent")
 POLL_S = 0.05
@@ -101,19 +106,20 @@ def build_parser(index: int = 0) -> argparse.ArgumentParser:
                    help="at start, wait this long for the replay service to answer a probe")
     p.add_argument("--resend-s", type=float, default=2.0,
                    help="re-send the last GainCommand after this long without a StepResult")
+    p.add_argument("--stale-s", type=float, default=None,
+                   help="report the plant lost (Lifecycle) after this long without a "
+                        "StepResult (default: 3 learning steps in realtime, 2 x --resend-s)")
+    p.add_argument("--gap-steps", type=int, default=3,
+                   help="realtime: a StepResult this many steps past the awaited one ends a "
+                        "gap; the decision taken before it is dropped, not learned from")
+    p.add_argument("--announce-s", type=float, default=0.0,
+                   help="repeat Lifecycle 'ready' this often until the run starts (0: once); "
+                        "for agents started on another machine before the supervisor")
     return p
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    return run_service("agent", build_parser(_pre_index(argv)), body, argv)
-
-
-def _pre_index(argv: Sequence[str] | None) -> int:
-    """The --index value, read before the full parse so that the default id can follow it."""
-    pre = argparse.ArgumentParser(add_help=False)
-    pre.add_argument("--index", type=int, default=0)
-    known, _ = pre.parse_known_args(argv)
-    return max(int(known.index), 0)
+    return run_service("agent", build_parser(pre_parse_index(argv)), body, argv)
 
 
 def body(ctx: ServiceContext) -> int:
@@ -134,6 +140,15 @@ def body(ctx: ServiceContext) -> int:
     return code
 
 
+def stale_s(args: argparse.Namespace, scenario: Scenario) -> float:
+    """How long the plant may be silent before the agent reports it lost."""
+    if args.stale_s is not None:
+        return float(args.stale_s)
+    if scenario.mode == "realtime":
+        return 3 * scenario.step_s / scenario.timing.time_scale
+    return 2 * float(args.resend_s)
+
+
 def check_args(args: argparse.Namespace) -> None:
     if args.index < 0 or args.checkpoint_every < 1:
         raise ConfigError("--index must be >= 0 and --checkpoint-every >= 1")
@@ -143,6 +158,10 @@ def check_args(args: argparse.Namespace) -> None:
         raise ConfigError("--replay-timeout-s and --resend-s must be > 0, --replay-wait-s >= 0")
     if args.resume and args.checkpoint_dir is None:
         raise ConfigError("--resume needs --checkpoint-dir DIR")
+    if (args.stale_s is not None and not args.stale_s > 0) or args.gap_steps < 1 \
+            or not args.announce_s >= 0:
+        raise ConfigError(f"--stale-s must be > 0, --gap-steps >= 1 and --announce-s >= 0, got "
+                          f"{args.stale_s}, {args.gap_steps}, {args.announce_s}")
 
 
 def initial_agent(ctx: ServiceContext, scenario: Scenario) -> Agent:
@@ -213,10 +232,13 @@ class AgentService:
         self.run_started = False  # a RunControl "start" was seen
         self.last_progress = time.monotonic()
         self.done = False
+        self.realtime = scenario.mode == "realtime"
+        self.link = LinkWatch(stale_s(args, scenario))
+        self.announced = time.monotonic()
         # Reported in the final lifecycle event (runtime.final_report).
         self.counts = ctx.counters
         self.counts.update(replay_skipped=0, replay_samples=0, resent=0, gap_steps=0,
-                           resynced=0, checkpoints=0)
+                           resynced=0, checkpoints=0, links_lost=0, gap_dropped=0)
         self.inbox: Inbox = queue.Queue()
         self._open: list[Any] = []
 
@@ -272,13 +294,18 @@ class AgentService:
                 items = self._drain()
             except queue.Empty:
                 self.maybe_resend()
+                self.watch_link()
                 continue
             newest: StepResult | None = None
             for item in items:
                 msg = item.message
                 if isinstance(msg, RunControl) and not self.on_control(msg):
                     return 0
-                if isinstance(msg, StepResult) and (newest is None or msg.step >= newest.step):
+                if not isinstance(msg, StepResult):
+                    continue
+                if msg.plant_id != self.plant_id or step_problem(msg):
+                    self.on_step(msg)  # counted by reason, never used; cannot mask a good one
+                elif newest is None or msg.step >= newest.step:
                     newest = msg  # realtime: a backlog is answered at its newest step only
             if newest is not None:
                 self.on_step(newest)
@@ -294,7 +321,40 @@ class AgentService:
             return False
         self.run_started = True
         self.last_progress = time.monotonic()
+        self.link.started(self.last_progress)
         return True
+
+    def watch_link(self) -> None:
+        """Report a plant gone quiet (once per loss); before the start, repeat "ready"."""
+        now = time.monotonic()
+        if not self.run_started and self.last_command is None and not self.resyncing:
+            every = self.ctx.args.announce_s
+            if every > 0 and now - self.announced >= every:
+                self.announced = now
+                self.ctx.lifecycle("ready", "waiting for the run to start")
+            return
+        silence = self.link.check(now)
+        if silence is not None and not self.done:
+            self.counts["links_lost"] += 1
+            detail = (f"no StepResult from {self.plant_id} for {silence:.1f} s after step "
+                      f"{self.expect - 1}: waiting for it")
+            log.warning("%s", detail)
+            self.ctx.lifecycle("running", detail)
+
+    def heard(self, k: int) -> None:
+        """A valid StepResult(k): end a reported loss; in realtime drop a decision a gap made
+        meaningless (the plant held other gains for most of it)."""
+        silence = self.link.heard(time.monotonic())
+        missed = k - self.expect
+        if silence is not None:
+            detail = f"{self.plant_id} back after {silence:.1f} s at step {k} (missed {missed})"
+            log.info("%s", detail)
+            self.ctx.lifecycle("running", detail)
+        if self.realtime and missed >= self.ctx.args.gap_steps and self.agent.pending is not None:
+            log.info("dropping the decision of step %d: %d steps passed without it",
+                     self.expect - 1, missed)
+            self.agent.pending = None
+            self.counts["gap_dropped"] += 1
 
     def _drain(self) -> list[Delivery[Any]]:
         items = [self.inbox.get(timeout=POLL_S)]
@@ -355,6 +415,7 @@ class AgentService:
         if k < self.expect:
             self.ctx.rejects.add("old_step")
             return
+        self.heard(k)
         self.counts["gap_steps"] += k - self.expect
         self.last_progress = time.monotonic()
         obs = msg.observation()
@@ -411,6 +472,10 @@ class AgentService:
             if self.counts["replay_skipped"] == 0:
                 log.warning("replay unavailable, learning without a minibatch: %s", exc)
             self.counts["replay_skipped"] += 1
+            # The replay may have lost that insert (killed before it persisted it, or it went
+            # out before a restarted replay subscribed): waiting for it again would stall
+            # every later step by the full timeout until the next stored transition.
+            self.last_stored_seq = -1
             return []
         if reply.learner_id != self.agent_id:
             self.ctx.rejects.add("replay_wrong_learner")

@@ -130,7 +130,8 @@ class RunLogger:
 
     def handle(self, d: Delivery[Any]) -> None:
         if self.recorder is not None:
-            self.recorder.write(d.key, d.message, log_time_ns=d.received_wall_ns)
+            self.recorder.write(d.key, d.message, log_time_ns=d.received_wall_ns,
+                                 checked=True)
             return
         self.pending.append(d)
         if d.key == topics.meta(self.run) and isinstance(d.message, RunMetadata):
@@ -155,7 +156,8 @@ class RunLogger:
         self.recorder = McapRecorder(self.path, meta, flush_interval_s=self.args.flush_interval_s,
                                      part_bytes=self.args.part_bytes, first_part=self.first_part)
         for d in self.pending:
-            self.recorder.write(d.key, d.message, log_time_ns=d.received_wall_ns)
+            self.recorder.write(d.key, d.message, log_time_ns=d.received_wall_ns,
+                                 checked=True)
         self.pending.clear()
         self.recorder.flush()  # the metadata and the buffered messages are readable at once
 

@@ -47,7 +47,7 @@ from dqpid.schemas.scenario import Scenario
 from dqpid.seeding import stream
 from dqpid.services.plant.loop import ControlLoop
 from dqpid.services.plant.loop import StepResult as LoopStep
-from dqpid.services.runtime import ServiceContext, common_parser, run_service
+from dqpid.services.runtime import ServiceContext, common_parser, pre_parse_index, run_service
 
 log = logging.getLogger("dqpid.plant")
 POLL_S = 0.05
@@ -74,15 +74,7 @@ def build_parser(index: int = 0) -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    return run_service("plant", build_parser(_pre_index(argv)), body, argv)
-
-
-def _pre_index(argv: Sequence[str] | None) -> int:
-    """The --index value, read before the full parse so that the default id can follow it."""
-    pre = argparse.ArgumentParser(add_help=False)
-    pre.add_argument("--index", type=int, default=0)
-    known, _ = pre.parse_known_args(argv)
-    return max(int(known.index), 0)
+    return run_service("plant", build_parser(pre_parse_index(argv)), body, argv)
 
 
 def body(ctx: ServiceContext) -> int:

@@ -132,6 +132,8 @@ class SegmentLog:
         self.segment_bytes = segment_bytes
         self._segments: list[_Segment] = []
         self._file: IO[bytes] | None = None  # the segment appends go to, opened by the first
+        # Bytes in that file, tracked here: BufferedWriter.tell() costs a seek per record.
+        self._size = 0
         self._recovered = False
         self._next = 0
         self._durable = 0  # ordinal below which every record is on disk
@@ -192,6 +194,7 @@ class SegmentLog:
         self._file = open(path, "ab")  # noqa: SIM115 - closed in close() or on rotation
         if self._file.tell() == 0:
             self._file.write(MAGIC)
+        self._size = self._file.tell()
         self._segments.append(_Segment(path, first, 0))
         self._sync_dir()
 
@@ -209,10 +212,12 @@ class SegmentLog:
             raise ReplayError("recover() must run before append()")
         if self._file is None:
             self._open(self._next)
-        elif self._file.tell() >= self.segment_bytes:
+        elif self._size >= self.segment_bytes:
             self._rotate()
         assert self._file is not None
-        self._file.write(encode_record(t))
+        record = encode_record(t)
+        self._file.write(record)
+        self._size += len(record)
         self._segments[-1].count += 1
         self._next += 1
         return self._next - 1

@@ -12,19 +12,25 @@ by `bus.access_control_rules` (only agent users may publish gain commands, an ag
 to an id only that agent's; unlisted users get nothing); `--acl FILE` instead loads a
 hand-written Zenoh `access_control` block (JSON5). The rules filter what crosses the router,
 so the sessions it protects must reach each other only through it.
+
+`--standalone` (docker compose, where nobody signals the router): after the run's "stop" the
+router keeps routing until no other session of the run holds a liveliness token (so the last
+lifecycle reports still reach the supervisor), at most `--linger-s`, then exits.
 """
 
 from __future__ import annotations
 
 import argparse
 import logging
+import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from dqpid.bus import access_control_rules
+from dqpid import topics
+from dqpid.bus import LivelinessWatch, access_control_rules
 from dqpid.errors import ConfigError
-from dqpid.services.runtime import ServiceContext, common_parser, run_service
+from dqpid.services.runtime import ServiceContext, common_parser, positive_float, run_service
 
 log = logging.getLogger("dqpid.router")
 POLL_S = 0.2
@@ -43,6 +49,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "(repeatable)")
     p.add_argument("--acl", type=Path, default=None, metavar="FILE",
                    help="a Zenoh access_control block (JSON5) instead of the rules above")
+    p.add_argument("--linger-s", type=positive_float, default=30.0,
+                   help="with --standalone: longest wait after the run's stop for the other "
+                        "sessions of the run to leave (s)")
     return p
 
 
@@ -79,8 +88,21 @@ def body(ctx: ServiceContext) -> int:
     log.info("routing on %s (mode %s, zid %s)", ", ".join(ctx.args.listen), ctx.args.mode,
              ctx.session.info.zid())
     ctx.lifecycle("ready", "listening on " + ", ".join(ctx.args.listen))
-    while not ctx.stop.wait(POLL_S):
-        pass
+    if not ctx.args.standalone:
+        while not ctx.stop.wait(POLL_S):
+            pass
+        return 0
+    own = topics.alive(ctx.run, "router", ctx.id)
+    with LivelinessWatch(ctx.session, topics.alive_all(ctx.run)) as alive:
+        while not ctx.stop.wait(POLL_S):
+            if ctx.run_stopped.is_set():
+                break
+        deadline = time.monotonic() + ctx.args.linger_s
+        while not ctx.stop.is_set() and time.monotonic() < deadline:
+            if not alive.alive() - {own}:
+                log.info("the run has stopped and every other session has left")
+                break
+            ctx.stop.wait(POLL_S)
     return 0
 
 
@@ -88,4 +110,5 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     if not parser.parse_args(argv).listen:  # a usage error (exit 2) before anything starts
         parser.error("the router needs at least one --listen ENDPOINT")
-    return run_service("router", parser, body, argv, session_options=session_options)
+    return run_service("router", parser, body, argv, session_options=session_options,
+                       stop_on_run_stop=False)

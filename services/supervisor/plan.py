@@ -3,7 +3,9 @@
 Pure: no processes are started here. Every service is `python -m dqpid.services.<name>` with
 the common service arguments (the same commands docker compose runs). The supervisor's own
 session listens on `hub`; each service listens on its own port and connects to the hub, and
-Zenoh's gossip lets the peers connect to each other directly.
+Zenoh's gossip lets the peers connect to each other directly. With `services.router` every
+service also connects to that router; with `services.remote_agents` no agent is started here
+(they run on other machines and reach the run through the router).
 """
 
 from __future__ import annotations
@@ -78,6 +80,7 @@ def build_plan(
             listen,
             "--connect",
             hub,
+            *(["--connect", cfg.router] if cfg.router else []),
         ]
         restart = tuple(base + (restart_extra if restart_extra is not None else extra))
         specs.append(ServiceSpec(name, sid, tuple(base + extra), listen, restart))
@@ -88,7 +91,7 @@ def build_plan(
         add("replay", "replay0", ["--data-dir", str(out_dir / "replay")])
     for i in range(cfg.plants):
         add("plant", f"plant{i}", ["--index", str(i), "--agent-id", f"agent{i}"])
-    for i in range(cfg.plants):
+    for i in range(0 if cfg.remote_agents else cfg.plants):
         extra = [
             "--index",
             str(i),
@@ -107,4 +110,11 @@ def build_plan(
 
 def ports_needed(scenario: Scenario) -> int:
     cfg = scenario.services
-    return 1 + int(cfg.logger) + int(cfg.replay) + 2 * cfg.plants
+    agents = 0 if cfg.remote_agents else cfg.plants
+    return 1 + int(cfg.logger) + int(cfg.replay) + cfg.plants + agents
+
+
+def remote_agent_keys(scenario: Scenario) -> tuple[str, ...]:
+    """The "agent/<id>" keys of agents that run elsewhere (none unless services.remote_agents)."""
+    cfg = scenario.services
+    return tuple(f"agent/agent{i}" for i in range(cfg.plants)) if cfg.remote_agents else ()

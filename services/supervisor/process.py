@@ -1,7 +1,13 @@
 """Child processes of a run: start, watch, restart, stop (SIGTERM, then SIGKILL).
 
 Children are started with `subprocess.Popen` (fork + exec of a fresh interpreter), so no Zenoh
-state is ever inherited by a child. Each child's output goes to `<out>/logs/<kind>-<id>.log`.
+state is ever inherited by a child. Each child's output goes to `<out>/logs/<kind>-<id>.log`
+(appended over restarts). Every child runs in its own session (process group), so a Ctrl-C in
+the terminal reaches only the supervisor, which stops the children in order.
+
+Bookkeeping invariants: `pids` lists every process started for this service, oldest first;
+`exit_codes` holds one entry per process that has ended, in the same order (`reap` records an
+exit at most once, whoever notices it first: the watch loop or the stop sequence).
 """
 
 from __future__ import annotations
@@ -11,7 +17,6 @@ import logging
 import os
 import signal
 import subprocess
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO
@@ -21,20 +26,39 @@ from dqpid.services.supervisor.plan import ServiceSpec
 log = logging.getLogger("dqpid.supervisor")
 
 
+def describe_exit(code: int | None) -> str:
+    """'exited with code 1', 'was killed by SIGKILL', 'is still running'."""
+    if code is None:
+        return "is still running"
+    if code < 0:
+        try:
+            name = signal.Signals(-code).name
+        except ValueError:
+            name = f"signal {-code}"
+        return f"was killed by {name}"
+    return f"exited with code {code}"
+
+
 @dataclass
 class Child:
     spec: ServiceSpec
     log_dir: Path
     proc: subprocess.Popen[bytes] | None = None
     restarts: int = 0
+    pids: list[int] = field(default_factory=list)
     exit_codes: list[int] = field(default_factory=list)
     stopping: bool = False
+    _reaped: bool = True  # the current process's exit is recorded (True: there is none)
     _log: IO[bytes] | None = None
+
+    @property
+    def log_path(self) -> Path:
+        return self.log_dir / f"{self.spec.name}-{self.spec.id}.log"
 
     def start(self, restart: bool = False) -> None:
         self.log_dir.mkdir(parents=True, exist_ok=True)
         if self._log is None:
-            self._log = open(self.log_dir / f"{self.spec.name}-{self.spec.id}.log", "ab")  # noqa: SIM115
+            self._log = open(self.log_path, "ab")  # noqa: SIM115 - closed in close_log()
         argv = self.spec.restart_argv if restart else self.spec.argv
         env = {**os.environ, "PYTHONUNBUFFERED": "1"}
         self.proc = subprocess.Popen(
@@ -45,17 +69,32 @@ class Child:
             stdin=subprocess.DEVNULL,
             start_new_session=True,
         )
-        log.info(
-            "started %s (pid %d)%s", self.spec.key, self.proc.pid, " [restart]" if restart else ""
-        )
+        self.pids.append(self.proc.pid)
+        self._reaped = False
+        if restart:
+            self.restarts += 1
+        log.info("started %s (pid %d)%s", self.spec.key, self.proc.pid,
+                 " [restart]" if restart else "")
 
     @property
     def pid(self) -> int | None:
         return None if self.proc is None else self.proc.pid
 
     def poll(self) -> int | None:
-        """Exit code if the process has ended since it was started, else None."""
+        """Exit code if the current process has ended, else None."""
         return None if self.proc is None else self.proc.poll()
+
+    def reap(self) -> int | None:
+        """Record the current process's exit code once; the code (None if still running)."""
+        code = self.poll()
+        if code is not None and not self._reaped:
+            self.exit_codes.append(code)
+            self._reaped = True
+        return code
+
+    @property
+    def last_exit(self) -> int | None:
+        return self.exit_codes[-1] if self.exit_codes else None
 
     def terminate(self, timeout_s: float, grace_s: float = 0.0) -> int | None:
         """Wait `grace_s` for a voluntary exit, then SIGTERM, wait, then SIGKILL.
@@ -68,7 +107,7 @@ class Child:
         proc = self.proc
         if proc is None:
             return None
-        if grace_s > 0:
+        if grace_s > 0 and proc.poll() is None:
             with contextlib.suppress(subprocess.TimeoutExpired):
                 proc.wait(timeout=grace_s)
         if proc.poll() is None:
@@ -79,8 +118,7 @@ class Child:
                 log.warning("%s did not stop in %.1f s: SIGKILL", self.spec.key, timeout_s)
                 proc.kill()
                 proc.wait(timeout=timeout_s)
-        code = proc.returncode
-        self.exit_codes.append(code)
+        code = self.reap()
         self.close_log()
         return code
 
@@ -90,19 +128,8 @@ class Child:
             self._log = None
 
     def tail(self, lines: int = 5) -> str:
-        path = self.log_dir / f"{self.spec.name}-{self.spec.id}.log"
         try:
-            text = path.read_text(errors="replace").strip().splitlines()
+            text = self.log_path.read_text(errors="replace").strip().splitlines()
         except OSError:
             return ""
         return "\n".join(text[-lines:])
-
-
-def wait_all_exited(children: list[Child], timeout_s: float) -> None:
-    deadline = time.monotonic() + timeout_s
-    for c in children:
-        if c.proc is not None and c.proc.poll() is None:
-            try:
-                c.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                c.proc.kill()

@@ -1,11 +1,21 @@
-"""`dqpid run`: launch a scenario's services, watch them, stop them, summarise the recording.
+"""`dqpid run`'s supervisor: launch a scenario's services, watch them, restart, stop them.
 
 Sequence: write the effective scenario to DIR/scenario.toml (what every child reads), open the
-supervisor's Zenoh session (listening on the hub endpoint), start the services in plan order,
-wait until each is alive (liveliness) and ready (lifecycle), publish the run metadata and the
-start command, then watch: progress from AgentStatus, crashes from the processes (restart per
-policy, agents with --resume), completion from the agents' "done" lifecycle. Stop in reverse
-order with SIGTERM, then SIGKILL after a timeout. The summary is computed from DIR/run.mcap only.
+supervisor's Zenoh session (listening on the hub endpoint), start the services in plan order
+(DIR/pids.json lists them), wait until each is alive (liveliness) and ready (lifecycle), publish
+the run metadata and the start command, then watch: progress from AgentStatus, crashes from the
+processes, completion from the agents' "done" lifecycle. Stop in reverse order (the stop
+command, then SIGTERM, then SIGKILL after a timeout) and collect every service's final report.
+
+Invariants:
+- Every child is stopped on every way out of `execute` (success, failure, SIGTERM/SIGINT).
+- A crashed agent, replay or logger is restarted (policy `restart = "on-failure"`, at most
+  `max_restarts` times each; agents with --resume); a plant is never restarted (a physical
+  state cannot be resumed), so its exit fails the run.
+- A run that completes waits (bounded by startup_timeout_s) for restarted services to be ready
+  again before it stops them, so a restarted logger records the end of the run.
+- Failures raise RunFailed whose str() is ONE line naming the service and what happened; the
+  last lines of its log are in `.detail`. A stop signal raises RunInterrupted (exit 128 + sig).
 """
 
 from __future__ import annotations
@@ -15,7 +25,6 @@ import logging
 import queue
 import signal
 import subprocess
-import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -28,6 +37,8 @@ from dqpid.bus import (
     LivelinessWatch,
     Publisher,
     Subscription,
+    env_credentials,
+    env_credentials_file,
     free_tcp_port,
     open_session,
     zenoh_config,
@@ -35,37 +46,71 @@ from dqpid.bus import (
 from dqpid.errors import DQPIDError
 from dqpid.schemas.messages import AgentStatus, Lifecycle, RunControl, RunMetadata
 from dqpid.schemas.scenario import Scenario, scenario_to_toml
-from dqpid.services.supervisor.plan import RESTARTABLE, RunPlan, build_plan, ports_needed
-from dqpid.services.supervisor.process import Child
+from dqpid.services.supervisor.pids import pids_record, write_pids
+from dqpid.services.supervisor.plan import (
+    RESTARTABLE,
+    RunPlan,
+    build_plan,
+    ports_needed,
+    remote_agent_keys,
+)
+from dqpid.services.supervisor.process import Child, describe_exit
+from dqpid.services.supervisor.progress import ProgressLine
 
 log = logging.getLogger("dqpid.supervisor")
+POLL_S = 0.02
+FINAL_REPORT_WAIT_S = 2.0  # for the last services' "stopped" events after their exit
 
 
 class RunFailed(DQPIDError):
-    """The run could not complete; the message says which service and why."""
+    """The run could not complete; str() is one line naming the service and why."""
+
+    def __init__(self, message: str, detail: str = "") -> None:
+        super().__init__(message)
+        self.detail = detail  # e.g. the last lines of the failed service's log
+
+
+class RunInterrupted(RunFailed):
+    """The supervisor was asked to stop (SIGTERM, SIGINT) before the run completed."""
+
+    def __init__(self, message: str, signum: int) -> None:
+        super().__init__(message)
+        self.signum = signum
 
 
 @dataclass
 class Watch:
     """What the supervisor has learned about its children over the bus."""
 
-    ready: set[str] = field(default_factory=set)  # "<kind>/<id>" that reported ready
+    ready: set[str] = field(default_factory=set)  # "<kind>/<id>" ready since its last start
+    ready_details: dict[str, list[str]] = field(default_factory=dict)  # one per ready event
     done: set[str] = field(default_factory=set)  # agents that finished their steps
     failed: dict[str, str] = field(default_factory=dict)  # key -> detail
     stopped_detail: dict[str, str] = field(default_factory=dict)
     last_status: dict[str, AgentStatus] = field(default_factory=dict)
     last_progress: float = field(default_factory=time.monotonic)
 
+    def on_lifecycle(self, ev: Lifecycle) -> None:
+        key = f"{ev.service}/{ev.id}"
+        if ev.state == "ready":
+            self.ready.add(key)
+            self.ready_details.setdefault(key, []).append(ev.detail)
+        elif ev.state == "running":
+            self.ready.add(key)
+        elif ev.state == "stopping" and ev.detail == "done":
+            self.done.add(key)
+        elif ev.state == "failed":
+            self.failed[key] = ev.detail
+            self.stopped_detail[key] = ev.detail
+        elif ev.state == "stopped":
+            self.stopped_detail[key] = ev.detail
+
 
 def git_revision() -> str:
     try:
         out = subprocess.run(
-            ["git", "rev-parse", "HEAD"],
-            capture_output=True,
-            text=True,
-            timeout=5,
-            cwd=Path(__file__).parent,
-            check=False,
+            ["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5,
+            cwd=Path(__file__).parent, check=False,
         )
     except (OSError, subprocess.SubprocessError):
         return ""
@@ -77,40 +122,46 @@ def run_id_for(scenario: Scenario) -> str:
     return f"{safe}-{scenario.seed}-{int(time.time() * 1000) % 10**9}"
 
 
+def first_line(text: str) -> str:
+    return text.strip().splitlines()[0] if text.strip() else ""
+
+
 class Supervisor:
     def __init__(self, scenario: Scenario, out_dir: Path, progress: bool = True) -> None:
         self.scenario = scenario
         self.out = out_dir
-        self.progress = progress
         self.stop = threading.Event()
+        self.signum: int | None = None  # the signal that set `stop`
         self.watch = Watch()
-        self.run_id = run_id_for(scenario)
+        self.run_id = scenario.services.run_id or run_id_for(scenario)
         self.out.mkdir(parents=True, exist_ok=True)
         self.scenario_path = self.out / "scenario.toml"
         self.scenario_path.write_text(scenario_to_toml(scenario))
         ports = [free_tcp_port() for _ in range(ports_needed(scenario))]
         self.plan: RunPlan = build_plan(scenario, self.scenario_path, out_dir, self.run_id, ports)
         self.children = [Child(s, out_dir / "logs") for s in self.plan.services]
+        # "agent/<id>" of learners started elsewhere (services.remote_agents): waited for,
+        # never started, restarted or stopped here.
+        self.remote_agents = set(remote_agent_keys(scenario))
+        self.progress = ProgressLine(scenario.steps, scenario.step_s, progress)
         self.error: str | None = None
         self.run_wall_s = 0.0
         self.startup_s = 0.0
+
+    def request_stop(self, signum: int) -> None:
+        self.signum = signum
+        self.stop.set()
+
+    def write_pids(self, state: str) -> None:
+        write_pids(self.out, pids_record(self.run_id, self.plan.hub, self.children, state))
 
     # --- bus events -------------------------------------------------------------------------
     def _drain(self, lifecycle: Subscription[Lifecycle], status: Subscription[AgentStatus]) -> None:
         while True:
             try:
-                ev = lifecycle.inbox.get_nowait().message
+                self.watch.on_lifecycle(lifecycle.inbox.get_nowait().message)
             except queue.Empty:
                 break
-            key = f"{ev.service}/{ev.id}"
-            if ev.state in ("ready", "running"):
-                self.watch.ready.add(key)
-            elif ev.state == "stopping" and ev.detail == "done":
-                self.watch.done.add(key)
-            elif ev.state == "failed":
-                self.watch.failed[key] = ev.detail
-            elif ev.state == "stopped":
-                self.watch.stopped_detail[key] = ev.detail
         while True:
             try:
                 st = status.inbox.get_nowait().message
@@ -120,86 +171,77 @@ class Supervisor:
             self.watch.last_progress = time.monotonic()
 
     # --- lifecycle of the run ---------------------------------------------------------------
+    def _interrupted(self, when: str) -> RunInterrupted:
+        signum = self.signum or signal.SIGTERM
+        return RunInterrupted(f"stopped by {signal.Signals(signum).name} {when}", signum)
+
     def _wait_ready(
         self,
         lifecycle: Subscription[Lifecycle],
         status: Subscription[AgentStatus],
         alive: LivelinessWatch,
     ) -> None:
-        keys = {c.spec.key for c in self.children}
-        wanted_alive = {topics.alive(self.run_id, c.spec.name, c.spec.id) for c in self.children}
-        deadline = time.monotonic() + self.scenario.services.startup_timeout_s
+        keys = {c.spec.key for c in self.children} | self.remote_agents
+        wanted_alive = {topics.alive(self.run_id, *k.split("/")) for k in keys}
+        timeout = self.scenario.services.startup_timeout_s
+        deadline = time.monotonic() + timeout
         while time.monotonic() < deadline and not self.stop.is_set():
             self._drain(lifecycle, status)
             for c in self.children:
-                code = c.poll()
+                code = c.reap()
                 if code is not None:
-                    raise RunFailed(
-                        f"{c.spec.key} exited with code {code} during start-up:\n{c.tail()}"
-                    )
+                    why = first_line(self.watch.failed.get(c.spec.key, ""))
+                    raise RunFailed(f"{c.spec.key} (pid {c.pid}) {describe_exit(code)} during "
+                                    f"start-up{': ' + why if why else ''}", c.tail())
             if wanted_alive <= alive.alive() and keys <= self.watch.ready:
                 return
-            time.sleep(0.02)
+            time.sleep(POLL_S)
         if self.stop.is_set():
-            raise RunFailed("interrupted during start-up")
+            raise self._interrupted("during start-up")
         missing = sorted(keys - self.watch.ready)
-        raise RunFailed(
-            f"services not ready after {self.scenario.services.startup_timeout_s} s: {missing}"
-        )
+        raise RunFailed(f"services not ready after {timeout} s: {', '.join(missing)}")
 
     def _check_children(self) -> None:
-        policy = self.scenario.services
         for c in self.children:
-            code = c.poll()
-            if code is None or c.stopping:
+            if c.stopping or c.proc is None:
+                continue
+            code = c.reap()
+            if code is None:
                 continue
             if c.spec.name == "agent" and c.spec.key in self.watch.done and code == 0:
                 continue
-            c.exit_codes.append(code)
-            detail = self.watch.failed.get(c.spec.key, "")
-            if (
-                c.spec.name in RESTARTABLE
-                and policy.restart == "on-failure"
-                and c.restarts < policy.max_restarts
-            ):
-                c.restarts += 1
-                log.warning(
-                    "%s exited with %d; restart %d/%d",
-                    c.spec.key,
-                    code,
-                    c.restarts,
-                    policy.max_restarts,
-                )
-                self.watch.ready.discard(c.spec.key)
-                c.start(restart=True)
-                self.watch.last_progress = time.monotonic()
-                continue
-            why = f": {detail}" if detail else ""
-            raise RunFailed(f"{c.spec.key} exited with code {code}{why}\n{c.tail()}")
+            self._on_exit(c, code)
 
-    def _show(self, final: bool = False) -> None:
-        if not self.progress:
-            return
-        steps = self.scenario.steps
-        parts = []
-        for aid, st in sorted(self.watch.last_status.items()):
-            r = sum(st.reward) / len(st.reward) if st.reward else float("nan")
-            parts.append(
-                f"{aid} step {st.step}/{steps} reward {r:+.3f} depth {max(st.depth, default=0)}"
-            )
-        line = f"\r  t {self._sim_s():7.1f} s  " + "  ".join(parts)
-        end = "\n" if final or not sys.stdout.isatty() else ""
-        print(line, end=end, flush=True)
+    def _on_exit(self, c: Child, code: int) -> None:
+        """Restart a crashed service per policy, or fail the run with one clear line."""
+        policy, key = self.scenario.services, c.spec.key
+        why = first_line(self.watch.failed.get(key, ""))
+        what = f"{key} (pid {c.pid}) {describe_exit(code)}{': ' + why if why else ''}"
+        if c.spec.name not in RESTARTABLE:
+            raise RunFailed(f"{what}; a {c.spec.name} is never restarted (a physical state "
+                            "cannot be resumed), so the run stopped", c.tail())
+        if policy.restart != "on-failure":
+            raise RunFailed(f"{what}; not restarted (services.restart = {policy.restart!r})",
+                            c.tail())
+        if c.restarts >= policy.max_restarts:
+            raise RunFailed(f"{what}; not restarted again after {c.restarts} restarts "
+                            f"(services.max_restarts = {policy.max_restarts})", c.tail())
+        self.watch.ready.discard(key)
+        self.watch.failed.pop(key, None)
+        c.start(restart=True)
+        log.warning("%s; restarting it (%d/%d)%s", what, c.restarts, policy.max_restarts,
+                    " with --resume" if c.spec.name == "agent" else "")
+        self.write_pids("running")
+        self.watch.last_progress = time.monotonic()
 
-    def _sim_s(self) -> float:
-        steps = [st.step for st in self.watch.last_status.values()]
-        return min(steps, default=0) * self.scenario.step_s
+    def _restarts(self) -> dict[str, int]:
+        return {c.spec.id: c.restarts for c in self.children}
 
     def _monitor(
         self, lifecycle: Subscription[Lifecycle], status: Subscription[AgentStatus]
     ) -> None:
         agents = {c.spec.key for c in self.children if c.spec.name == "agent"}
-        shown, every = 0.0, 1.0 if sys.stdout.isatty() else 5.0
+        agents |= self.remote_agents
         timeout = self.scenario.services.step_timeout_s
         while not self.stop.is_set():
             self._drain(lifecycle, status)
@@ -207,15 +249,25 @@ class Supervisor:
                 return
             self._check_children()
             if time.monotonic() - self.watch.last_progress > timeout:
-                raise RunFailed(
-                    f"no learning step for {timeout} s (last: "
-                    f"{ {k: v.step for k, v in self.watch.last_status.items()} })"
-                )
-            if time.monotonic() - shown > every:
-                self._show()
-                shown = time.monotonic()
-            time.sleep(0.02)
-        raise RunFailed("interrupted")
+                steps = {k: v.step for k, v in sorted(self.watch.last_status.items())}
+                raise RunFailed(f"no learning step for {timeout} s (last steps: {steps})")
+            self.progress.update(self.watch.last_status, self._restarts())
+            time.sleep(POLL_S)
+        done = min((st.step for st in self.watch.last_status.values()), default=0)
+        raise self._interrupted(f"at step {done}/{self.scenario.steps}")
+
+    def _settle(
+        self, lifecycle: Subscription[Lifecycle], status: Subscription[AgentStatus]
+    ) -> None:
+        """After completion: let restarted services come back up before everything stops."""
+        keys = {c.spec.key for c in self.children}
+        deadline = time.monotonic() + self.scenario.services.startup_timeout_s
+        while not keys <= self.watch.ready and time.monotonic() < deadline:
+            if self.stop.is_set():
+                return
+            self._drain(lifecycle, status)
+            self._check_children()
+            time.sleep(POLL_S)
 
     def _stop_all(self) -> None:
         timeout = self.scenario.services.stop_timeout_s
@@ -223,6 +275,18 @@ class Supervisor:
             grace = 2.0 if c.spec.name in ("agent", "plant") else 0.0  # they stop on "stop"
             code = c.terminate(timeout, grace_s=grace)
             log.info("stopped %s: exit code %s", c.spec.key, code)
+
+    def _collect_final(
+        self, lifecycle: Subscription[Lifecycle], status: Subscription[AgentStatus]
+    ) -> None:
+        """Wait briefly for the final report of every service that exited by itself."""
+        wanted = {c.spec.key for c in self.children if c.last_exit == 0}
+        deadline = time.monotonic() + FINAL_REPORT_WAIT_S
+        while True:
+            self._drain(lifecycle, status)
+            if wanted <= set(self.watch.stopped_detail) or time.monotonic() >= deadline:
+                return
+            time.sleep(POLL_S)
 
     def metadata(self) -> RunMetadata:
         from dqpid.recording import software_versions
@@ -239,7 +303,10 @@ class Supervisor:
 
     def execute(self) -> None:
         """Run to completion or raise RunFailed; children are always stopped on the way out."""
-        cfg = zenoh_config("peer", [self.plan.hub])
+        router = self.scenario.services.router
+        user, password = env_credentials()
+        cfg = zenoh_config("peer", [self.plan.hub], [router] if router else [],
+                           user=user, password=password, credentials_file=env_credentials_file())
         t0 = time.perf_counter()
         with (
             open_session(cfg) as session,
@@ -252,6 +319,7 @@ class Supervisor:
             try:
                 for c in self.children:
                     c.start()
+                self.write_pids("starting")
                 self._wait_ready(lifecycle, status, alive)
                 meta.put(self.metadata())
                 self.startup_s = time.perf_counter() - t0
@@ -259,80 +327,38 @@ class Supervisor:
                 control.put(
                     RunControl(action="start", run_id=self.run_id, wall_t_ns=time.time_ns())
                 )
+                self.write_pids("running")
                 self.watch.last_progress = time.monotonic()
                 self._monitor(lifecycle, status)
                 self.run_wall_s = time.perf_counter() - t1
-                self._show(final=True)
+                self.progress.update(self.watch.last_status, self._restarts(), force=True)
+                self._settle(lifecycle, status)
             except RunFailed as exc:
                 self.error = str(exc)
                 raise
             finally:
-                if self.progress and self.watch.last_status:
-                    print(flush=True)
+                self.progress.close()
                 control.put(RunControl(action="stop", run_id=self.run_id, wall_t_ns=time.time_ns()))
                 self._stop_all()
-                self._drain(lifecycle, status)
+                self._collect_final(lifecycle, status)
+                self.write_pids("finished")
 
-    def services_report(self) -> dict[str, Any]:
-        report: dict[str, Any] = {}
+    def final_reports(self) -> dict[str, dict[str, Any]]:
+        """Each service's last lifecycle report (exit code, rejects by reason, counters)."""
+        reports: dict[str, dict[str, Any]] = {}
         for c in self.children:
             detail = self.watch.stopped_detail.get(c.spec.key, "")
             try:
                 stats = json.loads(detail) if detail.startswith("{") else {}
             except json.JSONDecodeError:
                 stats = {}
-            report[c.spec.id] = {
-                "kind": c.spec.name,
-                "exit_code": c.exit_codes[-1] if c.exit_codes else None,
-                "restarts": c.restarts,
-                "pid": c.pid,
-                **({"rejected": stats.get("rejected", {})} if stats else {}),
-            }
-        return report
+            reports[c.spec.id] = stats if isinstance(stats, dict) else {}
+        return reports
 
 
-def install_stop(stop: threading.Event) -> None:
+def install_stop(sup: Supervisor) -> None:
     def handler(signum: int, frame: FrameType | None) -> None:
-        stop.set()
+        sup.request_stop(signum)
 
     signal.signal(signal.SIGTERM, handler)
     signal.signal(signal.SIGINT, handler)
-
-
-def run_and_summarise(
-    scenario: Scenario, out_dir: Path, progress: bool = True
-) -> tuple[int, dict[str, Any]]:
-    """Execute a run and build its summary from the recording; (exit code, summary)."""
-    from dqpid.analysis.from_recording import summary_from_recording
-
-    sup = Supervisor(scenario, out_dir, progress)
-    install_stop(sup.stop)
-    code = 0
-    try:
-        sup.execute()
-    except RunFailed as exc:
-        print(f"dqpid run: run failed: {exc}", file=sys.stderr)
-        code = 1
-    summary: dict[str, Any] = {}
-    mcap = out_dir / "run.mcap"
-    if scenario.services.logger and mcap.exists():
-        try:
-            summary = summary_from_recording(mcap, wall_time_s=sup.run_wall_s)
-        except DQPIDError as exc:
-            print(f"dqpid run: cannot summarise {mcap}: {exc}", file=sys.stderr)
-            code = code or 1
-    summary.update(
-        {
-            "mode": scenario.mode,
-            "run_id": sup.run_id,
-            "startup_s": sup.startup_s,
-            "services": sup.services_report(),
-            "failed": sup.error,
-        }
-    )
-    rejected: dict[str, int] = {}
-    for svc in summary["services"].values():
-        for reason, n in svc.get("rejected", {}).items():
-            rejected[reason] = rejected.get(reason, 0) + n
-    summary["rejected"] = rejected
-    return code, summary

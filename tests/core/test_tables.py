@@ -155,20 +155,45 @@ def test_single_state_space() -> None:
     assert r.located == type(r.located)(1, 0) and tr.tables[1].n == 1
 
 
-def test_memo_lookup_matches_full_scan_as_tables_grow() -> None:
+def brute_nearest(cent: np.ndarray, q: np.ndarray) -> tuple[int, float]:
+    """Reference: squared distances axis by axis, the first minimum wins (ties: lowest index)."""
+    diffs = [[float(c[k]) - float(q[k]) for k in range(len(q))] for c in cent]
+    d2 = [sum(d * d for d in row) for row in diffs]
+    i = min(range(len(d2)), key=lambda j: (d2[j], j))
+    return i, float(np.sqrt(d2[i]))
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    st.lists(st.lists(st.integers(-8, 8), min_size=1, max_size=6), min_size=1, max_size=5),
+    st.lists(st.tuples(st.integers(-8, 8), st.integers(-8, 8)), min_size=1, max_size=6),
+)
+def test_remembered_lookups_match_a_full_scan_as_tables_grow(
+    batches: list[list[int]], queries: list[tuple[int, int]]
+) -> None:
+    # A coarse lattice (multiples of 0.25) makes exact ties common: the lower index must win.
     tr = tree()
     root = tr.tables[0]
-    rng = np.random.default_rng(3)
-    queries = rng.uniform(-1, 1, size=(20, 2))
-    for p in rng.uniform(-1, 1, size=(10, 2)):
-        tr.add_centroid(root, p)
-    for _ in range(3):
-        for q in queries:
-            assert tr.nearest_memo(root, q) == tr.nearest(root, q)[0]
-        for p in rng.uniform(-1, 1, size=(7, 2)):
-            tr.add_centroid(root, p)
-    tr.add_centroid(root, root.centroids[0].copy())  # an exact tie goes to the lower index
-    assert tr.nearest_memo(root, root.centroids[0].copy()) == 0
+    qs = [z(a / 4, b / 4) for a, b in queries]
+    for batch in batches:
+        for v in batch:
+            tr.add_centroid(root, z(v / 4, (v * 3 % 5) / 4))
+        for q in qs:
+            assert tr.nearest(root, q) == brute_nearest(root.centroids, q)
+            assert tr.nearest_memo(root, q) == brute_nearest(root.centroids, q)[0]
+
+
+def test_remembered_lookups_are_forgotten_when_the_tables_are_replaced() -> None:
+    tr = tree()
+    root = tr.tables[0]
+    tr.add_centroid(root, z(0.0, 0.0))
+    tr.add_centroid(root, z(1.0, 0.0))
+    assert tr.nearest(root, z(0.9, 0.0))[0] == 1
+    other = tree()  # as a checkpoint restore does: a new list of tables with the same ids
+    other.add_centroid(other.tables[0], z(1.0, 0.0))
+    other.add_centroid(other.tables[0], z(0.0, 0.0))
+    tr.tables = other.tables
+    assert tr.nearest(tr.tables[0], z(0.9, 0.0))[0] == 0
 
 
 def test_bracketing_prefers_the_deepest_table() -> None:

@@ -1,0 +1,417 @@
+# DQPID under docker compose: one profile per scenario (generated: `make compose`; edit
+# services/supervisor/compose.py or the scenarios, not this file).
+#
+#   docker compose build                      # the image (see Dockerfile; offline: ./wheels)
+#   docker compose --profile husky up         # runs scenarios/husky.toml, exits when done
+#   docker compose --profile husky ps -a      # husky-supervisor's exit code: the run's
+#
+# The run lands in the `runs` volume under /runs/<profile>/ (run.mcap, summary.json,
+# scenario.toml, replay/, checkpoints/); a new `up` moves the previous run's files to
+# /runs/<profile>/previous-<ns>/. DQPID_SCENARIOS mounts another folder of scenario files,
+# DQPID_IMAGE names another image, DQPID_BASE another base image for the build.
+
+x-dqpid: &dqpid
+  image: ${DQPID_IMAGE:-dqpid}
+  build:
+    context: .
+    args:
+      BASE: ${DQPID_BASE:-python:3.11-slim}
+  init: true
+  restart: "no"
+  networks: [dqpid]
+  volumes:
+    - runs:/runs
+    - ${DQPID_SCENARIOS:-./scenarios}:/opt/dqpid/scenarios:ro
+
+services:
+# --- profile husky: Clearpath Husky, fixed set point (0.33 m/s, -0.19 rad/s), 400 learning steps
+  husky-prepare:
+    <<: *dqpid
+    profiles: ["husky"]
+    command: ["run", "/opt/dqpid/scenarios/husky.toml", "--out", "/runs/husky", "--prepare"]
+  husky-router:
+    <<: *dqpid
+    profiles: ["husky"]
+    command: ["service", "router", "--run", "husky", "--id", "router0", "--listen",
+              "tcp/0.0.0.0:7447", "--standalone"]
+  husky-logger0:
+    <<: *dqpid
+    profiles: ["husky"]
+    command: ["service", "logger", "--run", "husky", "--id", "logger0", "--scenario",
+              "/runs/husky/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
+              "tcp/husky-router:7447", "--out", "/runs/husky", "--standalone", "--meta-wait-s",
+              "60.0"]
+    depends_on:
+      husky-prepare: {condition: service_completed_successfully}
+      husky-router: {condition: service_started}
+  husky-replay0:
+    <<: *dqpid
+    profiles: ["husky"]
+    command: ["service", "replay", "--run", "husky", "--id", "replay0", "--scenario",
+              "/runs/husky/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
+              "tcp/husky-router:7447", "--data-dir", "/runs/husky/replay", "--standalone"]
+    depends_on:
+      husky-prepare: {condition: service_completed_successfully}
+      husky-router: {condition: service_started}
+  husky-plant0:
+    <<: *dqpid
+    profiles: ["husky"]
+    command: ["service", "plant", "--run", "husky", "--id", "plant0", "--scenario",
+              "/runs/husky/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
+              "tcp/husky-router:7447", "--index", "0", "--agent-id", "agent0", "--standalone"]
+    depends_on:
+      husky-prepare: {condition: service_completed_successfully}
+      husky-router: {condition: service_started}
+  husky-agent0:
+    <<: *dqpid
+    profiles: ["husky"]
+    command: ["service", "agent", "--run", "husky", "--id", "agent0", "--scenario",
+              "/runs/husky/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
+              "tcp/husky-router:7447", "--index", "0", "--plant-id", "plant0", "--replay-scope",
+              "own", "--checkpoint-dir", "/runs/husky/checkpoints/agent0", "--checkpoint-every",
+              "50", "--standalone"]
+    depends_on:
+      husky-prepare: {condition: service_completed_successfully}
+      husky-router: {condition: service_started}
+  husky-supervisor:
+    <<: *dqpid
+    profiles: ["husky"]
+    command: ["run", "/runs/husky/scenario.toml", "--out", "/runs/husky", "--external", "--run-id",
+              "husky", "--connect", "tcp/husky-router:7447", "--listen", "tcp/0.0.0.0:7447"]
+    depends_on:
+      husky-prepare: {condition: service_completed_successfully}
+      husky-router: {condition: service_started}
+
+# --- profile husky-fast-turn: Husky with w_ref = -1.9 rad/s: unreachable, shows actuator saturation
+  husky-fast-turn-prepare:
+    <<: *dqpid
+    profiles: ["husky-fast-turn"]
+    command: ["run", "/opt/dqpid/scenarios/husky-fast-turn.toml", "--out", "/runs/husky-fast-turn",
+              "--prepare"]
+  husky-fast-turn-router:
+    <<: *dqpid
+    profiles: ["husky-fast-turn"]
+    command: ["service", "router", "--run", "husky-fast-turn", "--id", "router0", "--listen",
+              "tcp/0.0.0.0:7447", "--standalone"]
+  husky-fast-turn-logger0:
+    <<: *dqpid
+    profiles: ["husky-fast-turn"]
+    command: ["service", "logger", "--run", "husky-fast-turn", "--id", "logger0", "--scenario",
+              "/runs/husky-fast-turn/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
+              "tcp/husky-fast-turn-router:7447", "--out", "/runs/husky-fast-turn", "--standalone",
+              "--meta-wait-s", "60.0"]
+    depends_on:
+      husky-fast-turn-prepare: {condition: service_completed_successfully}
+      husky-fast-turn-router: {condition: service_started}
+  husky-fast-turn-replay0:
+    <<: *dqpid
+    profiles: ["husky-fast-turn"]
+    command: ["service", "replay", "--run", "husky-fast-turn", "--id", "replay0", "--scenario",
+              "/runs/husky-fast-turn/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
+              "tcp/husky-fast-turn-router:7447", "--data-dir", "/runs/husky-fast-turn/replay",
+              "--standalone"]
+    depends_on:
+      husky-fast-turn-prepare: {condition: service_completed_successfully}
+      husky-fast-turn-router: {condition: service_started}
+  husky-fast-turn-plant0:
+    <<: *dqpid
+    profiles: ["husky-fast-turn"]
+    command: ["service", "plant", "--run", "husky-fast-turn", "--id", "plant0", "--scenario",
+              "/runs/husky-fast-turn/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
+              "tcp/husky-fast-turn-router:7447", "--index", "0", "--agent-id", "agent0",
+              "--standalone"]
+    depends_on:
+      husky-fast-turn-prepare: {condition: service_completed_successfully}
+      husky-fast-turn-router: {condition: service_started}
+  husky-fast-turn-agent0:
+    <<: *dqpid
+    profiles: ["husky-fast-turn"]
+    command: ["service", "agent", "--run", "husky-fast-turn", "--id", "agent0", "--scenario",
+              "/runs/husky-fast-turn/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
+              "tcp/husky-fast-turn-router:7447", "--index", "0", "--plant-id", "plant0",
+              "--replay-scope", "own", "--checkpoint-dir",
+              "/runs/husky-fast-turn/checkpoints/agent0", "--checkpoint-every", "50",
+              "--standalone"]
+    depends_on:
+      husky-fast-turn-prepare: {condition: service_completed_successfully}
+      husky-fast-turn-router: {condition: service_started}
+  husky-fast-turn-supervisor:
+    <<: *dqpid
+    profiles: ["husky-fast-turn"]
+    command: ["run", "/runs/husky-fast-turn/scenario.toml", "--out", "/runs/husky-fast-turn",
+              "--external", "--run-id", "husky-fast-turn", "--connect",
+              "tcp/husky-fast-turn-router:7447", "--listen", "tcp/0.0.0.0:7447"]
+    depends_on:
+      husky-fast-turn-prepare: {condition: service_completed_successfully}
+      husky-fast-turn-router: {condition: service_started}
+
+# --- profile husky-fleet: Two Huskies, own learners, one shared replay (scope all); husky- ...
+  husky-fleet-prepare:
+    <<: *dqpid
+    profiles: ["husky-fleet"]
+    command: ["run", "/opt/dqpid/scenarios/husky-fleet.toml", "--out", "/runs/husky-fleet",
+              "--prepare"]
+  husky-fleet-router:
+    <<: *dqpid
+    profiles: ["husky-fleet"]
+    command: ["service", "router", "--run", "husky-fleet", "--id", "router0", "--listen",
+              "tcp/0.0.0.0:7447", "--standalone"]
+  husky-fleet-logger0:
+    <<: *dqpid
+    profiles: ["husky-fleet"]
+    command: ["service", "logger", "--run", "husky-fleet", "--id", "logger0", "--scenario",
+              "/runs/husky-fleet/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
+              "tcp/husky-fleet-router:7447", "--out", "/runs/husky-fleet", "--standalone",
+              "--meta-wait-s", "60.0"]
+    depends_on:
+      husky-fleet-prepare: {condition: service_completed_successfully}
+      husky-fleet-router: {condition: service_started}
+  husky-fleet-replay0:
+    <<: *dqpid
+    profiles: ["husky-fleet"]
+    command: ["service", "replay", "--run", "husky-fleet", "--id", "replay0", "--scenario",
+              "/runs/husky-fleet/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
+              "tcp/husky-fleet-router:7447", "--data-dir", "/runs/husky-fleet/replay",
+              "--standalone"]
+    depends_on:
+      husky-fleet-prepare: {condition: service_completed_successfully}
+      husky-fleet-router: {condition: service_started}
+  husky-fleet-plant0:
+    <<: *dqpid
+    profiles: ["husky-fleet"]
+    command: ["service", "plant", "--run", "husky-fleet", "--id", "plant0", "--scenario",
+              "/runs/husky-fleet/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
+              "tcp/husky-fleet-router:7447", "--index", "0", "--agent-id", "agent0", "--standalone"]
+    depends_on:
+      husky-fleet-prepare: {condition: service_completed_successfully}
+      husky-fleet-router: {condition: service_started}
+  husky-fleet-plant1:
+    <<: *dqpid
+    profiles: ["husky-fleet"]
+    command: ["service", "plant", "--run", "husky-fleet", "--id", "plant1", "--scenario",
+              "/runs/husky-fleet/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
+              "tcp/husky-fleet-router:7447", "--index", "1", "--agent-id", "agent1", "--standalone"]
+    depends_on:
+      husky-fleet-prepare: {condition: service_completed_successfully}
+      husky-fleet-router: {condition: service_started}
+  husky-fleet-agent0:
+    <<: *dqpid
+    profiles: ["husky-fleet"]
+    command: ["service", "agent", "--run", "husky-fleet", "--id", "agent0", "--scenario",
+              "/runs/husky-fleet/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
+              "tcp/husky-fleet-router:7447", "--index", "0", "--plant-id", "plant0",
+              "--replay-scope", "all", "--checkpoint-dir", "/runs/husky-fleet/checkpoints/agent0",
+              "--checkpoint-every", "50", "--standalone"]
+    depends_on:
+      husky-fleet-prepare: {condition: service_completed_successfully}
+      husky-fleet-router: {condition: service_started}
+  husky-fleet-agent1:
+    <<: *dqpid
+    profiles: ["husky-fleet"]
+    command: ["service", "agent", "--run", "husky-fleet", "--id", "agent1", "--scenario",
+              "/runs/husky-fleet/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
+              "tcp/husky-fleet-router:7447", "--index", "1", "--plant-id", "plant1",
+              "--replay-scope", "all", "--checkpoint-dir", "/runs/husky-fleet/checkpoints/agent1",
+              "--checkpoint-every", "50", "--standalone"]
+    depends_on:
+      husky-fleet-prepare: {condition: service_completed_successfully}
+      husky-fleet-router: {condition: service_started}
+  husky-fleet-supervisor:
+    <<: *dqpid
+    profiles: ["husky-fleet"]
+    command: ["run", "/runs/husky-fleet/scenario.toml", "--out", "/runs/husky-fleet", "--external",
+              "--run-id", "husky-fleet", "--connect", "tcp/husky-fleet-router:7447", "--listen",
+              "tcp/0.0.0.0:7447"]
+    depends_on:
+      husky-fleet-prepare: {condition: service_completed_successfully}
+      husky-fleet-router: {condition: service_started}
+
+# --- profile husky-schedule: Husky, 22 set-point changes in 800 s and a plant change at 400 s
+  husky-schedule-prepare:
+    <<: *dqpid
+    profiles: ["husky-schedule"]
+    command: ["run", "/opt/dqpid/scenarios/husky-schedule.toml", "--out", "/runs/husky-schedule",
+              "--prepare"]
+  husky-schedule-router:
+    <<: *dqpid
+    profiles: ["husky-schedule"]
+    command: ["service", "router", "--run", "husky-schedule", "--id", "router0", "--listen",
+              "tcp/0.0.0.0:7447", "--standalone"]
+  husky-schedule-logger0:
+    <<: *dqpid
+    profiles: ["husky-schedule"]
+    command: ["service", "logger", "--run", "husky-schedule", "--id", "logger0", "--scenario",
+              "/runs/husky-schedule/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
+              "tcp/husky-schedule-router:7447", "--out", "/runs/husky-schedule", "--standalone",
+              "--meta-wait-s", "60.0"]
+    depends_on:
+      husky-schedule-prepare: {condition: service_completed_successfully}
+      husky-schedule-router: {condition: service_started}
+  husky-schedule-replay0:
+    <<: *dqpid
+    profiles: ["husky-schedule"]
+    command: ["service", "replay", "--run", "husky-schedule", "--id", "replay0", "--scenario",
+              "/runs/husky-schedule/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
+              "tcp/husky-schedule-router:7447", "--data-dir", "/runs/husky-schedule/replay",
+              "--standalone"]
+    depends_on:
+      husky-schedule-prepare: {condition: service_completed_successfully}
+      husky-schedule-router: {condition: service_started}
+  husky-schedule-plant0:
+    <<: *dqpid
+    profiles: ["husky-schedule"]
+    command: ["service", "plant", "--run", "husky-schedule", "--id", "plant0", "--scenario",
+              "/runs/husky-schedule/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
+              "tcp/husky-schedule-router:7447", "--index", "0", "--agent-id", "agent0",
+              "--standalone"]
+    depends_on:
+      husky-schedule-prepare: {condition: service_completed_successfully}
+      husky-schedule-router: {condition: service_started}
+  husky-schedule-agent0:
+    <<: *dqpid
+    profiles: ["husky-schedule"]
+    command: ["service", "agent", "--run", "husky-schedule", "--id", "agent0", "--scenario",
+              "/runs/husky-schedule/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
+              "tcp/husky-schedule-router:7447", "--index", "0", "--plant-id", "plant0",
+              "--replay-scope", "own", "--checkpoint-dir",
+              "/runs/husky-schedule/checkpoints/agent0", "--checkpoint-every", "50", "--standalone"]
+    depends_on:
+      husky-schedule-prepare: {condition: service_completed_successfully}
+      husky-schedule-router: {condition: service_started}
+  husky-schedule-supervisor:
+    <<: *dqpid
+    profiles: ["husky-schedule"]
+    command: ["run", "/runs/husky-schedule/scenario.toml", "--out", "/runs/husky-schedule",
+              "--external", "--run-id", "husky-schedule", "--connect",
+              "tcp/husky-schedule-router:7447", "--listen", "tcp/0.0.0.0:7447"]
+    depends_on:
+      husky-schedule-prepare: {condition: service_completed_successfully}
+      husky-schedule-router: {condition: service_started}
+
+# --- profile quadrotor: Hector-like quadrotor: hover, then (0.07 m/s, 0.22 rad/s), 400 learning ...
+  quadrotor-prepare:
+    <<: *dqpid
+    profiles: ["quadrotor"]
+    command: ["run", "/opt/dqpid/scenarios/quadrotor.toml", "--out", "/runs/quadrotor", "--prepare"]
+  quadrotor-router:
+    <<: *dqpid
+    profiles: ["quadrotor"]
+    command: ["service", "router", "--run", "quadrotor", "--id", "router0", "--listen",
+              "tcp/0.0.0.0:7447", "--standalone"]
+  quadrotor-logger0:
+    <<: *dqpid
+    profiles: ["quadrotor"]
+    command: ["service", "logger", "--run", "quadrotor", "--id", "logger0", "--scenario",
+              "/runs/quadrotor/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
+              "tcp/quadrotor-router:7447", "--out", "/runs/quadrotor", "--standalone",
+              "--meta-wait-s", "60.0"]
+    depends_on:
+      quadrotor-prepare: {condition: service_completed_successfully}
+      quadrotor-router: {condition: service_started}
+  quadrotor-replay0:
+    <<: *dqpid
+    profiles: ["quadrotor"]
+    command: ["service", "replay", "--run", "quadrotor", "--id", "replay0", "--scenario",
+              "/runs/quadrotor/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
+              "tcp/quadrotor-router:7447", "--data-dir", "/runs/quadrotor/replay", "--standalone"]
+    depends_on:
+      quadrotor-prepare: {condition: service_completed_successfully}
+      quadrotor-router: {condition: service_started}
+  quadrotor-plant0:
+    <<: *dqpid
+    profiles: ["quadrotor"]
+    command: ["service", "plant", "--run", "quadrotor", "--id", "plant0", "--scenario",
+              "/runs/quadrotor/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
+              "tcp/quadrotor-router:7447", "--index", "0", "--agent-id", "agent0", "--standalone"]
+    depends_on:
+      quadrotor-prepare: {condition: service_completed_successfully}
+      quadrotor-router: {condition: service_started}
+  quadrotor-agent0:
+    <<: *dqpid
+    profiles: ["quadrotor"]
+    command: ["service", "agent", "--run", "quadrotor", "--id", "agent0", "--scenario",
+              "/runs/quadrotor/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
+              "tcp/quadrotor-router:7447", "--index", "0", "--plant-id", "plant0", "--replay-scope",
+              "own", "--checkpoint-dir", "/runs/quadrotor/checkpoints/agent0", "--checkpoint-every",
+              "50", "--standalone"]
+    depends_on:
+      quadrotor-prepare: {condition: service_completed_successfully}
+      quadrotor-router: {condition: service_started}
+  quadrotor-supervisor:
+    <<: *dqpid
+    profiles: ["quadrotor"]
+    command: ["run", "/runs/quadrotor/scenario.toml", "--out", "/runs/quadrotor", "--external",
+              "--run-id", "quadrotor", "--connect", "tcp/quadrotor-router:7447", "--listen",
+              "tcp/0.0.0.0:7447"]
+    depends_on:
+      quadrotor-prepare: {condition: service_completed_successfully}
+      quadrotor-router: {condition: service_started}
+
+# --- profile quadrotor-schedule: Quadrotor, 18 set-point changes in 800 s and a 30 % thrust ...
+  quadrotor-schedule-prepare:
+    <<: *dqpid
+    profiles: ["quadrotor-schedule"]
+    command: ["run", "/opt/dqpid/scenarios/quadrotor-schedule.toml", "--out",
+              "/runs/quadrotor-schedule", "--prepare"]
+  quadrotor-schedule-router:
+    <<: *dqpid
+    profiles: ["quadrotor-schedule"]
+    command: ["service", "router", "--run", "quadrotor-schedule", "--id", "router0", "--listen",
+              "tcp/0.0.0.0:7447", "--standalone"]
+  quadrotor-schedule-logger0:
+    <<: *dqpid
+    profiles: ["quadrotor-schedule"]
+    command: ["service", "logger", "--run", "quadrotor-schedule", "--id", "logger0", "--scenario",
+              "/runs/quadrotor-schedule/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
+              "tcp/quadrotor-schedule-router:7447", "--out", "/runs/quadrotor-schedule",
+              "--standalone", "--meta-wait-s", "60.0"]
+    depends_on:
+      quadrotor-schedule-prepare: {condition: service_completed_successfully}
+      quadrotor-schedule-router: {condition: service_started}
+  quadrotor-schedule-replay0:
+    <<: *dqpid
+    profiles: ["quadrotor-schedule"]
+    command: ["service", "replay", "--run", "quadrotor-schedule", "--id", "replay0", "--scenario",
+              "/runs/quadrotor-schedule/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
+              "tcp/quadrotor-schedule-router:7447", "--data-dir", "/runs/quadrotor-schedule/replay",
+              "--standalone"]
+    depends_on:
+      quadrotor-schedule-prepare: {condition: service_completed_successfully}
+      quadrotor-schedule-router: {condition: service_started}
+  quadrotor-schedule-plant0:
+    <<: *dqpid
+    profiles: ["quadrotor-schedule"]
+    command: ["service", "plant", "--run", "quadrotor-schedule", "--id", "plant0", "--scenario",
+              "/runs/quadrotor-schedule/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
+              "tcp/quadrotor-schedule-router:7447", "--index", "0", "--agent-id", "agent0",
+              "--standalone"]
+    depends_on:
+      quadrotor-schedule-prepare: {condition: service_completed_successfully}
+      quadrotor-schedule-router: {condition: service_started}
+  quadrotor-schedule-agent0:
+    <<: *dqpid
+    profiles: ["quadrotor-schedule"]
+    command: ["service", "agent", "--run", "quadrotor-schedule", "--id", "agent0", "--scenario",
+              "/runs/quadrotor-schedule/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
+              "tcp/quadrotor-schedule-router:7447", "--index", "0", "--plant-id", "plant0",
+              "--replay-scope", "own", "--checkpoint-dir",
+              "/runs/quadrotor-schedule/checkpoints/agent0", "--checkpoint-every", "50",
+              "--standalone"]
+    depends_on:
+      quadrotor-schedule-prepare: {condition: service_completed_successfully}
+      quadrotor-schedule-router: {condition: service_started}
+  quadrotor-schedule-supervisor:
+    <<: *dqpid
+    profiles: ["quadrotor-schedule"]
+    command: ["run", "/runs/quadrotor-schedule/scenario.toml", "--out", "/runs/quadrotor-schedule",
+              "--external", "--run-id", "quadrotor-schedule", "--connect",
+              "tcp/quadrotor-schedule-router:7447", "--listen", "tcp/0.0.0.0:7447"]
+    depends_on:
+      quadrotor-schedule-prepare: {condition: service_completed_successfully}
+      quadrotor-schedule-router: {condition: service_started}
+
+volumes:
+  runs: {}
+
+networks:
+  dqpid: {}

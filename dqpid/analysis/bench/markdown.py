@@ -1,0 +1,152 @@
+"""docs/benchmarks.md from a bench result: machine, load, targets met or missed, every figure.
+
+The page is generated, never edited by hand: what it says is what the run measured, and the
+command that produced it is on top so anyone can measure again.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+Row = tuple[str, ...]
+
+
+def _table(header: Row, rows: Sequence[Row]) -> list[str]:
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    return [*lines, ""]
+
+
+def _n(v: float, digits: int = 3) -> str:
+    """A figure with `digits` significant digits, thousands separated when large."""
+    if abs(v) >= 10 ** digits:
+        return f"{v:,.0f}"
+    return f"{v:.{digits}g}"
+
+
+def _machine(r: dict[str, Any]) -> list[str]:
+    m, load = r["machine"], r["load"]
+    v = m["versions"]
+    lines = ["## Machine", ""]
+    lines += _table(("CPU", "cores", "Python", "numpy", "mujoco", "eclipse-zenoh", "msgspec",
+                     "mcap", "kernel"),
+                    [(m["cpu"], f"{m['usable_cores']} of {m['cores']}", m["python"],
+                      v["numpy"], v["mujoco"], v["eclipse-zenoh"], v["msgspec"], v["mcap"],
+                      m["kernel"])])
+    la0, la1 = load["loadavg_start"], load["loadavg_end"]
+    lines += [
+        f"Load: while the bench ran ({load['wall_s']:.0f} s), other processes kept "
+        f"**{load['other_cores_busy']:.2f} of {m['usable_cores']} cores** busy on average "
+        f"(1-minute load average {la0[0]:.2f} at the start, {la1[0]:.2f} at the end). "
+        "Figures from a busy machine are pessimistic, tail latencies most of all.", "",
+    ]
+    return lines
+
+
+def _targets(r: dict[str, Any]) -> list[str]:
+    rows = []
+    for t in r["targets"]:
+        verdict = "met" if t["met"] else "**MISSED**"
+        rows.append((str(t["name"]), f"`{t['figure']}`", _n(t["value"]),
+                     f"{t['op']} {_n(t['bound'])}", verdict))
+    header = ("target", "figure", "measured", "target", "verdict")
+    lines = ["## Targets", "", *_table(header, rows)]
+    missed = [t for t in r["targets"] if not t["met"]]
+    if missed:
+        lines += [f"{len(missed)} of {len(r['targets'])} targets missed. What bounds each:", ""]
+        lines += [f"- {t['name']}: {t['limit']}." for t in missed] + [""]
+    else:
+        lines += ["Every target met.", ""]
+    return lines
+
+
+def _lockstep(r: dict[str, Any]) -> list[str]:
+    h, q = r["husky_lockstep"], r["quadrotor_lockstep"]
+    lines = [f"## Lockstep runs ({h['steps']} learning steps, {h['sim_time_s']:.0f} s simulated)",
+             ""]
+    lines += _table(("", "distributed (`dqpid run`)", "in-process (`dqpid sim`)", "ratio"), [
+        ("Husky wall time of the run phase (s)", _n(h["distributed_wall_s"]),
+         _n(h["inprocess_wall_s"]), _n(h["ratio"])),
+        ("Husky simulated s per wall s", _n(h["sim_speed_x"]), _n(h["inprocess_sim_speed_x"]),
+         ""),
+        ("Husky wall time added per learning step (ms)", _n(h["overhead_ms_per_step"]), "-",
+         ""),
+        ("Quadrotor simulated s per wall s", "", _n(q["sim_speed_x"]), ""),
+        ("process start-up until every service is ready (s)", _n(h["startup_s"]), "-", ""),
+    ])
+    runs = ", ".join(_n(x) for x in h["distributed_runs_wall_s"])
+    inruns = ", ".join(_n(x) for x in h["inprocess_runs_wall_s"])
+    agree = ("Both sides learned the same (their RMSE agrees to 1e-9)."
+             if h["results_agree"] else "**The two sides did not learn the same** (RMSE "
+             f"{h['rmse_distributed']} vs {h['rmse_inprocess']}): the comparison is suspect.")
+    lines += [f"Every run (s): distributed {runs}; in-process {inruns}. {agree}", ""]
+    return lines
+
+
+def _transport(r: dict[str, Any]) -> list[str]:
+    t, rp, lg = r["rtt"], r["replay"], r["logger"]
+    lines = [f"## Round trip (GainCommand -> StepResult, {t['round_trips']:.0f} exchanges)", ""]
+    lines += _table(("", "p50 (µs)", "p99 (µs)"), [
+        ("Zenoh, two processes, `dqpid.bus`", _n(t["zenoh_p50_us"]), _n(t["zenoh_p99_us"])),
+        ("raw TCP echo, two processes (floor)", _n(t["tcp_p50_us"]), _n(t["tcp_p99_us"])),
+        ("ratio", _n(t["p50_ratio"]), _n(t["p99_ratio"])),
+    ])
+    lines += [f"## Replay memory ({rp['inserts']:.0f} inserts, minibatch 32)", ""]
+    lines += _table(("", "replay service (Zenoh)", "in-process ReplayBuffer"), [
+        ("inserts per s", _n(rp["inserts_per_s"]), _n(rp["inprocess_inserts_per_s"])),
+        ("sample p50 (ms)", _n(rp["sample_p50_ms"]), _n(rp["inprocess_sample_p50_ms"])),
+        ("sample p99 (ms)", _n(rp["sample_p99_ms"]), _n(rp["inprocess_sample_p99_ms"])),
+    ])
+    lines += [f"## Logger ({lg['messages']:.0f} PlantStates, each also written as a pose)", ""]
+    lines += _table(("", "PlantStates per s", "vs raw mcap"), [
+        ("logger service (Zenoh -> McapRecorder)", _n(lg["msgs_per_s"]), _n(lg["ratio"])),
+        ("McapRecorder in this process", _n(lg["recorder_msgs_per_s"]),
+         _n(lg["recorder_ratio"])),
+        ("mcap Writer directly (floor)", _n(lg["raw_mcap_msgs_per_s"]), "1"),
+    ])
+    return lines
+
+
+def _agent_and_memory(r: dict[str, Any]) -> list[str]:
+    a = r["agent"]
+    lines = ["## Agent learning step vs state centroids", ""]
+    lines += _table(("centroids", "observe + learn (ms, median)", "act (ms, median)"),
+                    [(f"{int(float(n)):,}", _n(a["step_ms"][n]), _n(a["act_ms"][n]))
+                     for n in a["step_ms"]])
+    lines += ["## Peak memory of each service in the Husky run", ""]
+    lines += _table(("service", "VmHWM (MiB)"),
+                    [(k, _n(v)) for k, v in sorted(r["rss_mb"].items())])
+    return lines
+
+
+METHOD = """## How each figure is measured
+
+- Lockstep: `run_and_summarise` (logger, replay with its segment log, plant, agent, Zenoh on
+  loopback) against `run_inprocess` of the same scenario and seed; wall time is the run phase
+  (start command to the agents' "done"), start-up is reported apart. Fastest of the repeats.
+- Round trip: `perf_counter_ns` around publish GainCommand / receive StepResult through an echo
+  service built like the plant service (subscription callback enqueues, the loop publishes),
+  against a raw TCP echo (TCP_NODELAY) sending the same bytes without any codec.
+- Replay: one-transition ReplayInserts as fast as BLOCK allows, ended by a SampleRequest whose
+  `min_seq` is the last insert (answered once it is stored); then minibatch requests one at a
+  time. In-process: `ReplayBuffer.append` / `sample` on the same transitions.
+- Logger: PlantStates over Zenoh into the logger service, whose work ends when its CPU time
+  stops growing; its final counts must show every message written. Raw: mcap `Writer` writing
+  the same two JSON records per PlantState with the same chunking and zstd.
+- Agent: `state_space="centroids"`, N centroids put into the root through the core API,
+  invariance off so every lookup scans that root; median of `observe` + `learn` (32 replayed
+  updates included) over synthetic steps.
+- Memory: VmHWM of each service process, sampled from /proc every 0.1 s while it runs.
+"""
+
+
+def render_markdown(result: dict[str, Any], command: str) -> str:
+    lines = [
+        "# Benchmarks", "",
+        f"Generated by `{command}` ({result['mode']} mode, dqpid {result['version']}, "
+        f"started {result['started']}). Do not edit: run `make bench` to measure again.", "",
+    ]
+    for part in (_machine, _targets, _lockstep, _transport, _agent_and_memory):
+        lines += part(result)
+    return "\n".join(lines) + "\n" + METHOD

@@ -1,0 +1,183 @@
+"""docker-compose.yml from the scenarios: one profile per scenario, the supervisor's commands.
+
+    python -m dqpid.services.supervisor.compose scenarios > docker-compose.yml   (make compose)
+
+Each scenario file `scenarios/<p>.toml` becomes the profile `<p>` with the services
+`<p>-prepare` (`dqpid run --prepare`: writes /runs/<p>/scenario.toml), `<p>-router`
+(`dqpid service router`), the logger, replay, plants and agents exactly as `plan.build_plan`
+has `dqpid run` start them (run id `<p>`, output folder /runs/<p> in the `runs` volume), and
+`<p>-supervisor` (`dqpid run --external`). Compared with `dqpid run`'s children each service
+also gets `--standalone` (repeat "ready" until the start, end at the run's stop, so `up`
+returns when the run is over), listens on tcp/0.0.0.0:7447 in its own container and connects
+to `<p>-router` instead of the supervisor's hub; the logger waits for the run metadata as long
+as the supervisor waits for the services (containers start in no fixed order).
+
+Pure and deterministic: the same scenarios give the same text (tests compare it with the
+shipped file). Strings are written as JSON strings, which YAML reads as the same strings.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import textwrap
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from dqpid import topics
+from dqpid.schemas.scenario import Scenario, load_scenario
+from dqpid.services.supervisor.external import every_service
+from dqpid.services.supervisor.plan import ServiceSpec, build_plan, ports_needed
+
+PORT = 7447
+LISTEN = f"tcp/0.0.0.0:{PORT}"
+RUNS = Path("/runs")
+SCENARIOS = Path("/opt/dqpid/scenarios")  # in the image; compose mounts ./scenarios there
+
+HEADER = """\
+# DQPID under docker compose: one profile per scenario (generated: `make compose`; edit
+# services/supervisor/compose.py or the scenarios, not this file).
+#
+#   docker compose build                      # the image (see Dockerfile; offline: ./wheels)
+#   docker compose --profile husky up         # runs scenarios/husky.toml, exits when done
+#   docker compose --profile husky ps -a      # husky-supervisor's exit code: the run's
+#
+# The run lands in the `runs` volume under /runs/<profile>/ (run.mcap, summary.json,
+# scenario.toml, replay/, checkpoints/); a new `up` moves the previous run's files to
+# /runs/<profile>/previous-<ns>/. DQPID_SCENARIOS mounts another folder of scenario files,
+# DQPID_IMAGE names another image, DQPID_BASE another base image for the build.
+"""
+
+COMMON = """\
+x-dqpid: &dqpid
+  image: ${DQPID_IMAGE:-dqpid}
+  build:
+    context: .
+    args:
+      BASE: ${DQPID_BASE:-python:3.11-slim}
+  init: true
+  restart: "no"
+  networks: [dqpid]
+  volumes:
+    - runs:/runs
+    - ${DQPID_SCENARIOS:-./scenarios}:/opt/dqpid/scenarios:ro
+"""
+
+FOOTER = """\
+volumes:
+  runs: {}
+
+networks:
+  dqpid: {}
+"""
+
+
+def router_endpoint(profile: str) -> str:
+    return f"tcp/{profile}-router:{PORT}"
+
+
+def retarget(argv: Sequence[str], router: str) -> list[str]:
+    """A planned service's arguments with the container's endpoints (see the docstring): every
+    --listen becomes LISTEN, every --connect (hub, services.router) the one `router`."""
+    out: list[str] = []
+    it = iter(argv)
+    for arg in it:
+        if arg in ("--listen", "--connect"):
+            pair = [arg, LISTEN if arg == "--listen" else router]
+            next(it)
+            if not any(out[i:i + 2] == pair for i in range(0, len(out) - 1)):
+                out += pair
+        else:
+            out.append(arg)
+    return out
+
+
+def service_command(spec: ServiceSpec, scenario: Scenario, router: str) -> list[str]:
+    """`dqpid service <name> ...` for one planned service (its argv after `python -m ...`)."""
+    args = retarget(spec.argv[3:], router)
+    args.append("--standalone")
+    if spec.name == "logger":
+        args += ["--meta-wait-s", str(scenario.services.startup_timeout_s)]
+    return ["service", spec.name, *args]
+
+
+def profile_services(profile: str, scenario: Scenario) -> dict[str, dict[str, Any]]:
+    """The services of one profile, in start order (remote agents too: all run here)."""
+    topics.check_id(profile, "profile (scenario file name)")
+    scenario = every_service(scenario)
+    out = RUNS / profile
+    router = router_endpoint(profile)
+    plan = build_plan(scenario, out / "scenario.toml", out, profile,
+                      [PORT] * ports_needed(scenario), python="python")
+    after = {f"{profile}-prepare": "service_completed_successfully",
+             f"{profile}-router": "service_started"}
+    services: dict[str, dict[str, Any]] = {
+        f"{profile}-prepare": {"command": [
+            "run", str(SCENARIOS / f"{profile}.toml"), "--out", str(out), "--prepare"]},
+        f"{profile}-router": {"command": [
+            "service", "router", "--run", profile, "--id", "router0", "--listen", LISTEN,
+            "--standalone"]},
+    }
+    for spec in plan.services:
+        services[f"{profile}-{spec.id}"] = {
+            "command": service_command(spec, scenario, router), "depends_on": after}
+    services[f"{profile}-supervisor"] = {
+        "command": ["run", str(out / "scenario.toml"), "--out", str(out), "--external",
+                    "--run-id", profile, "--connect", router, "--listen", LISTEN],
+        "depends_on": after,
+    }
+    return services
+
+
+def _flow_list(key: str, items: Sequence[str], indent: int, width: int = 100) -> list[str]:
+    """`key: ["a", "b", ...]` wrapped at `width`, continuation lines under the first item."""
+    head = " " * indent + f"{key}: ["
+    lines, line = [], head
+    for i, item in enumerate(items):
+        token = json.dumps(item) + ("]" if i == len(items) - 1 else ",")
+        if line != head and len(line) + 1 + len(token) > width:
+            lines.append(line)
+            line = " " * len(head) + token
+        else:
+            line = line + ("" if line == head else " ") + token
+    return [*lines, line]
+
+
+def _service_yaml(name: str, profile: str, body: dict[str, Any]) -> list[str]:
+    lines = [f"  {name}:", "    <<: *dqpid", f"    profiles: [{json.dumps(profile)}]"]
+    lines += _flow_list("command", body["command"], 4)
+    if "depends_on" in body:
+        lines.append("    depends_on:")
+        lines += [f"      {dep}: {{condition: {condition}}}"
+                  for dep, condition in body["depends_on"].items()]
+    return lines
+
+
+def compose_text(scenarios: dict[str, Scenario]) -> str:
+    """The whole docker-compose.yml for profile name -> scenario (sorted by name)."""
+    lines = [HEADER, COMMON, "services:"]
+    for profile in sorted(scenarios):
+        about = f"  # --- profile {profile}: {scenarios[profile].description}".rstrip()
+        lines.append(textwrap.shorten(about, 100, placeholder=" ..."))
+        for name, body in profile_services(profile, scenarios[profile]).items():
+            lines += _service_yaml(name, profile, body)
+        lines.append("")
+    lines.append(FOOTER)
+    return "\n".join(lines)
+
+
+def scenarios_in(folder: Path) -> dict[str, Scenario]:
+    """Every `*.toml` of a folder by file stem (the profile and run id)."""
+    return {p.stem: load_scenario(p) for p in sorted(folder.glob("*.toml"))}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = list(sys.argv[1:] if argv is None else argv)
+    folder = Path(args[0]) if args else Path("scenarios")
+    sys.stdout.write(compose_text(scenarios_in(folder)))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

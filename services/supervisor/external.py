@@ -1,0 +1,245 @@
+"""`dqpid run --prepare` and `dqpid run --external`: a run whose services someone else starts.
+
+docker compose (or an operator, on one machine or several) starts the services with the
+commands `plan.build_plan` gives for a fixed run id, every one reading DIR/scenario.toml:
+
+1. `prepare` writes DIR/scenario.toml (the effective scenario, overrides applied), first moving
+   an earlier run's files in DIR (recording, summary, replay segments, checkpoints, logs) to
+   DIR/previous-<wall ns>/, so the services of the new run start from nothing.
+2. `ExternalSupervisor` does what `Supervisor` does without processes of its own: it waits
+   until every service the scenario names (logger0, replay0, plant<i>, agent<i>) is alive and
+   ready, publishes RunMetadata and "start", watches progress, publishes "stop" when every
+   agent is done, and waits for each service's final lifecycle report (the logger's comes once
+   run.mcap is finished) before the summary is computed from DIR/run.mcap.
+
+Invariants:
+- The services must be started with `--standalone`: they repeat "ready" until the run starts
+  (this supervisor may join after they reported it) and end at the run's "stop" (plants and
+  agents do anyway; logger, replay and router otherwise wait for a signal), so `docker compose
+  up` ends when the run ends. A service that gives no final report is waited for
+  `services.stop_timeout_s`, then the summary is made of what the logger flushed.
+- Restarting is the launcher's business: here a service that reports "failed" or whose
+  liveliness token stays gone (an agent after it is done excepted) fails the run.
+- Repeated "ready" reports count once in the summary's `starts`.
+- The supervisor declares its own liveliness token (supervisor/supervisor0), so a router
+  started with --standalone keeps routing until the supervisor has its reports.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import re
+import threading
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import msgspec
+
+from dqpid import topics
+from dqpid.bus import (
+    LivelinessWatch,
+    Publisher,
+    Subscription,
+    declare_alive,
+    env_credentials,
+    open_session,
+    zenoh_config,
+)
+from dqpid.errors import ConfigError
+from dqpid.schemas.messages import AgentStatus, Lifecycle, RunControl
+from dqpid.schemas.scenario import Scenario, scenario_to_toml
+from dqpid.services.supervisor.plan import RunPlan, build_plan, ports_needed
+from dqpid.services.supervisor.process import Child
+from dqpid.services.supervisor.progress import ProgressLine
+from dqpid.services.supervisor.run import (
+    FINAL_REPORT_WAIT_S,
+    POLL_S,
+    RunFailed,
+    Supervisor,
+    Watch,
+    first_line,
+)
+
+log = logging.getLogger("dqpid.supervisor")
+SUPERVISOR_ID = "supervisor0"
+GONE_GRACE_S = 2.0  # a liveliness token missing this long means the service has left
+MATCH_WAIT_S = 5.0
+# What a run leaves in its folder (prepare moves these aside; anything else stays put).
+RUN_FILES = frozenset({"run.mcap", "summary.json", "scenario.toml", "pids.json", "replay",
+                       "checkpoints", "logs", "report"})
+_PART = re.compile(r"run\.part\d+\.mcap")
+
+
+def every_service(scenario: Scenario) -> Scenario:
+    """The scenario with remote agents planned like the rest: here every service is external."""
+    services = msgspec.structs.replace(scenario.services, remote_agents=False)
+    return msgspec.structs.replace(scenario, services=services)
+
+
+def write_scenario(out_dir: Path, scenario: Scenario) -> Path:
+    """DIR/scenario.toml with `scenario` (atomically, and only if it differs: services read it)."""
+    path = out_dir / "scenario.toml"
+    text = scenario_to_toml(scenario)
+    if path.is_file() and path.read_text(encoding="utf-8") == text:
+        return path
+    out_dir.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text, encoding="utf-8")
+    tmp.replace(path)
+    return path
+
+
+def prepare(scenario: Scenario, out_dir: Path) -> Path:
+    """Make DIR ready for a run started elsewhere; the path of DIR/scenario.toml."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    earlier = sorted(p for p in out_dir.iterdir()
+                     if p.name in RUN_FILES or _PART.fullmatch(p.name))
+    if earlier:
+        aside = out_dir / f"previous-{time.time_ns()}"
+        aside.mkdir()
+        for p in earlier:
+            p.rename(aside / p.name)
+        log.info("moved an earlier run's %s to %s", ", ".join(p.name for p in earlier), aside)
+    return write_scenario(out_dir, scenario)
+
+
+def reported_exit(detail: str) -> int | None:
+    """The exit code in a final lifecycle report (runtime.final_report), if there is one."""
+    try:
+        report = json.loads(detail) if detail.startswith("{") else {}
+    except json.JSONDecodeError:
+        return None
+    code = report.get("exit_code") if isinstance(report, dict) else None
+    return code if isinstance(code, int) else None
+
+
+class ExternalSupervisor(Supervisor):
+    """Supervises services started elsewhere (see the module docstring)."""
+
+    def __init__(self, scenario: Scenario, out_dir: Path, run_id: str, *,
+                 connect: Sequence[str], listen: Sequence[str] = (),
+                 progress: bool = True) -> None:
+        # Supervisor.__init__ is not called: it picks ports, rewrites the scenario file and
+        # plans processes; here the plan only names the services to wait for.
+        if not connect and not listen:
+            raise ConfigError("--external needs --connect ENDPOINT (e.g. the run's router) "
+                              "or --listen ENDPOINT")
+        self.scenario = scenario
+        self.out = out_dir
+        self.stop = threading.Event()
+        self.signum: int | None = None
+        self.watch = Watch()
+        self.run_id = topics.check_id(run_id, "run id")
+        self.scenario_path = write_scenario(out_dir, scenario)
+        planned = every_service(scenario)
+        self.plan: RunPlan = build_plan(planned, self.scenario_path, out_dir, run_id,
+                                        [0] * ports_needed(planned))
+        self.children = [Child(s, out_dir / "logs") for s in self.plan.services]
+        self.remote_agents: set[str] = set()
+        self.progress = ProgressLine(scenario.steps, scenario.step_s, progress)
+        self.error: str | None = None
+        self.run_wall_s = 0.0
+        self.startup_s = 0.0
+        self.connect, self.listen = list(connect), list(listen)
+        self._alive: LivelinessWatch | None = None
+        self._gone_since: dict[str, float] = {}
+
+    def execute(self) -> None:
+        """Run to completion or raise RunFailed; "stop" is always published on the way out."""
+        user, password = env_credentials()
+        cfg = zenoh_config("peer", self.listen, self.connect, user=user, password=password)
+        t0 = time.perf_counter()
+        with (
+            open_session(cfg) as session,
+            declare_alive(session, self.run_id, "supervisor", SUPERVISOR_ID),
+            Subscription(session, topics.lifecycle_all(self.run_id), Lifecycle) as lifecycle,
+            Subscription(session, topics.agent_status_all(self.run_id), AgentStatus) as status,
+            LivelinessWatch(session, topics.alive_all(self.run_id)) as alive,
+            Publisher(session, topics.meta(self.run_id)) as meta,
+            Publisher(session, topics.control(self.run_id)) as control,
+        ):
+            self._alive = alive
+            try:
+                log.info("waiting for %s of run %s", ", ".join(c.spec.key for c in self.children),
+                         self.run_id)
+                self._wait_ready(lifecycle, status, alive)
+                if self.scenario.services.logger:
+                    meta.wait_matched(MATCH_WAIT_S)
+                meta.put(self.metadata())
+                control.wait_matched(MATCH_WAIT_S)
+                self.startup_s = time.perf_counter() - t0
+                t1 = time.perf_counter()
+                control.put(RunControl(action="start", run_id=self.run_id,
+                                       wall_t_ns=time.time_ns()))
+                self.watch.last_progress = time.monotonic()
+                self._monitor(lifecycle, status)
+                self.run_wall_s = time.perf_counter() - t1
+                self.progress.update(self.watch.last_status, self._restarts(), force=True)
+            except RunFailed as exc:
+                self.error = str(exc)
+                raise
+            finally:
+                self.progress.close()
+                control.put(RunControl(action="stop", run_id=self.run_id,
+                                       wall_t_ns=time.time_ns()))
+                self._collect_final(lifecycle, status)
+
+    def _check_children(self) -> None:
+        """A failed service, or one whose token stays gone, fails the run (agents done excepted)."""
+        alive = self._alive.alive() if self._alive is not None else frozenset()
+        now = time.monotonic()
+        for c in self.children:
+            key = c.spec.key
+            if key in self.watch.done:
+                continue
+            why = self.watch.failed.get(key)
+            if why is not None:
+                raise RunFailed(f"{key} failed: {first_line(why) or 'no detail'}")
+            if topics.alive(self.run_id, c.spec.name, c.spec.id) in alive:
+                self._gone_since.pop(key, None)
+                continue
+            since = self._gone_since.setdefault(key, now)
+            if now - since > GONE_GRACE_S:
+                raise RunFailed(f"{key} left the run (its liveliness token is gone); services "
+                                "started elsewhere are not restarted by the supervisor")
+
+    def _collect_final(
+        self, lifecycle: Subscription[Lifecycle], status: Subscription[AgentStatus]
+    ) -> None:
+        """After "stop": every service's final report, bounded by services.stop_timeout_s."""
+        keys = {c.spec.key for c in self.children}
+        deadline = time.monotonic() + self.scenario.services.stop_timeout_s + FINAL_REPORT_WAIT_S
+        while time.monotonic() < deadline:
+            self._drain(lifecycle, status)
+            if keys <= set(self.watch.stopped_detail):
+                break
+            time.sleep(POLL_S)
+        missing = sorted(keys - set(self.watch.stopped_detail))
+        if missing:
+            log.warning("no final report from %s (started without --standalone?)",
+                        ", ".join(missing))
+        for c in self.children:
+            code = reported_exit(self.watch.stopped_detail.get(c.spec.key, ""))
+            if code is not None:
+                c.exit_codes.append(code)
+        self.watch.ready_details = {k: _distinct(v) for k, v in self.watch.ready_details.items()}
+
+
+def _distinct(details: list[str]) -> list[str]:
+    """Consecutive repeats of one "ready" detail (the announcements) as one."""
+    return [d for i, d in enumerate(details) if i == 0 or d != details[i - 1]]
+
+
+def run_external(
+    scenario: Scenario, out_dir: Path, run_id: str, *, connect: Sequence[str],
+    listen: Sequence[str] = (), progress: bool = True,
+) -> tuple[int, dict[str, Any]]:
+    """Supervise the externally started run and summarise it; (exit code, summary)."""
+    from dqpid.services.supervisor.summary import run_and_summarise
+
+    sup = ExternalSupervisor(scenario, out_dir, run_id, connect=connect, listen=listen,
+                             progress=progress)
+    return run_and_summarise(scenario, out_dir, progress, supervisor=sup)

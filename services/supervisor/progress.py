@@ -1,0 +1,63 @@
+"""The supervisor's progress line: learning step, reward and table depth per agent, restarts.
+
+On a terminal the line is rewritten in place (carriage return, padded over the previous one)
+about twice a second; otherwise (a log file, a pipe) a full line is printed every few seconds,
+so a captured log stays readable. `close()` ends an open line, so whatever is printed next
+(the summary, an error) starts on its own line.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Mapping
+from typing import TextIO
+
+from dqpid.schemas.messages import AgentStatus
+
+
+def progress_text(steps: int, step_s: float, statuses: Mapping[str, AgentStatus],
+                  restarts: Mapping[str, int]) -> str:
+    """One line: the slowest agent's step and sim time, each agent's reward/depth, restarts."""
+    done = min((st.step for st in statuses.values()), default=0)
+    parts = [f"step {done}/{steps} (t {done * step_s:.0f} s)"]
+    for aid, st in sorted(statuses.items()):
+        r = f"{sum(st.reward) / len(st.reward):+.3f}" if st.reward else "  -   "
+        parts.append(f"{aid} reward {r} depth {max(st.depth, default=0)}")
+    again = {k: n for k, n in sorted(restarts.items()) if n}
+    if again:
+        parts.append("restarts " + " ".join(f"{k} {n}" for k, n in again.items()))
+    return "  " + "  ".join(parts)
+
+
+class ProgressLine:
+    def __init__(self, steps: int, step_s: float, enabled: bool, stream: TextIO | None = None,
+                 ) -> None:
+        self.steps, self.step_s, self.enabled = steps, step_s, enabled
+        self.stream = stream if stream is not None else sys.stdout
+        self.tty = self.stream.isatty()
+        self.every_s = 0.5 if self.tty else 5.0
+        self._shown = time.monotonic()  # the first line after every_s, not at once
+        self._open_width = 0  # characters of an unterminated (tty) line, 0: none
+
+    def update(self, statuses: Mapping[str, AgentStatus], restarts: Mapping[str, int],
+               force: bool = False) -> None:
+        if not self.enabled or not statuses:
+            return
+        now = time.monotonic()
+        if not force and now - self._shown < self.every_s:
+            return
+        self._shown = now
+        text = progress_text(self.steps, self.step_s, statuses, restarts)
+        if self.tty:
+            self.stream.write("\r" + text.ljust(self._open_width))
+            self._open_width = len(text)
+        else:
+            self.stream.write(text + "\n")
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self._open_width:
+            self.stream.write("\n")
+            self.stream.flush()
+            self._open_width = 0

@@ -1,0 +1,185 @@
+"""The summary of a distributed run: `dqpid sim`'s summary from the recording, plus the run's
+own facts (services, restarts, rejects, per-plant metrics of a fleet).
+
+Everything about the control and learning comes from DIR/run.mcap (and its part files) only,
+so it is what `dqpid report` would see. The supervisor adds what only it knows:
+
+- `services.<id>`: kind, exit_code (of the last process), exit_codes, restarts, pids, the
+  service's final report (`rejected` by reason, `counters`), `starts` (the detail of each
+  "ready" event) and, parsed from them, `recovered` (replay: transitions recovered at each
+  start) and `resumed_at` (agent: the step each --resume continued from).
+- `rejected`: the services' rejects summed by reason (a process killed -9 never reports).
+- `plants.<plant id>`: per plant/agent pair, ticks/steps/commands recorded vs expected, the
+  whole-run tracking metrics of that pair and its learner's last status (skipped_foreign).
+- `failed`: None, or the one-line reason the run failed.
+"""
+
+from __future__ import annotations
+
+import re
+import sys
+from pathlib import Path
+from typing import Any
+
+from dqpid.analysis.from_recording import summary_from_recording, trace_from_recording
+from dqpid.analysis.recording import RunRecording, read_run
+from dqpid.analysis.trace import summarize
+from dqpid.errors import DQPIDError, RecordingError
+from dqpid.schemas.messages import AgentStatus, GainCommand, PlantState, StepResult
+from dqpid.schemas.scenario import Scenario
+from dqpid.services.supervisor.run import RunFailed, RunInterrupted, Supervisor, install_stop
+
+_RECOVERED = re.compile(r"recovered (\d+) transitions")
+_RESUMED = re.compile(r"resumed at step (\d+)")
+
+
+def services_report(sup: Supervisor) -> dict[str, Any]:
+    reports = sup.final_reports()
+    out: dict[str, Any] = {}
+    for c in sup.children:
+        final = reports.get(c.spec.id, {})
+        starts = sup.watch.ready_details.get(c.spec.key, [])
+        entry: dict[str, Any] = {
+            "kind": c.spec.name,
+            "exit_code": c.last_exit,
+            "exit_codes": list(c.exit_codes),
+            "restarts": c.restarts,
+            "pid": c.pid,
+            "pids": list(c.pids),
+            "rejected": dict(final.get("rejected", {})),
+            "counters": dict(final.get("counters", {})),
+            "starts": list(starts),
+        }
+        if c.spec.name == "replay":
+            entry["recovered"] = [int(m.group(1)) for d in starts if (m := _RECOVERED.search(d))]
+        if c.spec.name == "agent":
+            entry["resumed_at"] = [int(m.group(1)) for d in starts if (m := _RESUMED.search(d))]
+        out[c.spec.id] = entry
+    return out
+
+
+def merged_rejects(services: dict[str, Any]) -> dict[str, int]:
+    rejected: dict[str, int] = {}
+    for svc in services.values():
+        for reason, n in svc.get("rejected", {}).items():
+            rejected[reason] = rejected.get(reason, 0) + int(n)
+    return dict(sorted(rejected.items()))
+
+
+def plant_summary(rec: RunRecording, scenario: Scenario, index: int) -> dict[str, Any]:
+    """One plant/agent pair: what was recorded of it and its whole-run metrics."""
+    pid, aid = f"plant{index}", f"agent{index}"
+    states = sum(1 for r in rec.records if isinstance(r.message, PlantState)
+                 and r.message.plant_id == pid)
+    results = sum(1 for r in rec.records if isinstance(r.message, StepResult)
+                  and r.message.plant_id == pid)
+    commands = {r.message.step for r in rec.records if isinstance(r.message, GainCommand)
+                and r.message.agent_id == aid}
+    statuses = [r.message for r in rec.records if isinstance(r.message, AgentStatus)
+                and r.message.agent_id == aid]
+    entry: dict[str, Any] = {
+        "agent": aid,
+        "ticks_recorded": states,
+        "ticks_expected": scenario.steps * scenario.timing.ticks_per_step,
+        "step_results_recorded": results,
+        "command_steps_recorded": len(commands),
+    }
+    if statuses:
+        last = max(statuses, key=lambda s: s.step)
+        entry.update(last_status_step=last.step, skipped_foreign=last.skipped_foreign,
+                     max_depth=max(last.max_depth, default=0), tables=sum(last.tables),
+                     final_gains=list(last.gains))
+    try:
+        trace = trace_from_recording(rec, pid, aid)
+    except RecordingError as exc:
+        entry["error"] = str(exc)
+        return entry
+    s = summarize(trace.arrays(), dt_s=scenario.timing.control_dt_s,
+                  band_rel=scenario.agent.band_rel, band_abs=scenario.agent.band_abs, header={})
+    entry["metrics"] = {k: s["metrics"][k] for k in ("iae", "rmse", "iae_final", "rmse_final")}
+    entry["metrics_raw"] = {k: s["metrics_raw"][k] for k in ("iae", "rmse")}
+    return entry
+
+
+def recording_summary(
+    mcap: Path, scenario: Scenario, wall_time_s: float
+) -> dict[str, Any]:
+    """`dqpid sim`'s summary of plant0/agent0 from the recording, plus `plants`."""
+    summary = summary_from_recording(mcap, wall_time_s=wall_time_s)
+    rec = read_run(mcap)
+    summary["plants"] = {f"plant{i}": plant_summary(rec, scenario, i)
+                         for i in range(scenario.services.plants)}
+    return summary
+
+
+def run_and_summarise(
+    scenario: Scenario, out_dir: Path, progress: bool = True,
+    supervisor: Supervisor | None = None,
+) -> tuple[int, dict[str, Any]]:
+    """Execute a run and build its summary; (exit code, summary).
+
+    `supervisor`: one built already (e.g. external.ExternalSupervisor); default a Supervisor.
+
+    Exit codes: 0 completed, 1 failed (summary["failed"] says why), 128 + N stopped by signal N.
+    The failed service's log tail goes to stderr here; the caller prints the final line.
+    """
+    sup = supervisor if supervisor is not None else Supervisor(scenario, out_dir, progress)
+    install_stop(sup)
+    code = 0
+    try:
+        sup.execute()
+    except RunInterrupted as exc:
+        code = 128 + exc.signum
+    except RunFailed as exc:
+        code = 1
+        if exc.detail:
+            print(f"dqpid run: {exc}\n  last lines of its log:", file=sys.stderr)
+            print("\n".join(f"    {line}" for line in exc.detail.splitlines()),
+                  file=sys.stderr)
+    except DQPIDError as exc:  # e.g. the supervisor's own session could not be opened
+        sup.error, code = str(exc), 1
+    summary: dict[str, Any] = {}
+    mcap = out_dir / "run.mcap"
+    if scenario.services.logger and mcap.exists():
+        try:
+            summary = recording_summary(mcap, scenario, sup.run_wall_s)
+        except DQPIDError as exc:
+            summary["summary_error"] = str(exc)
+            if code == 0:
+                code, sup.error = 1, f"cannot summarise {mcap}: {exc}"
+    services = services_report(sup)
+    summary.update(mode=scenario.mode, run_id=sup.run_id, startup_s=sup.startup_s,
+                   services=services, failed=sup.error, rejected=merged_rejects(services))
+    return code, summary
+
+
+def report_lines(summary: dict[str, Any], out: Path) -> list[str]:
+    """What `dqpid run` prints after the metrics: services, fleet members, recording, files."""
+    lines = ["  services: " + ", ".join(
+        f"{k} exit {v['exit_code']} restarts {v['restarts']}"
+        for k, v in summary["services"].items())]
+    plants = summary.get("plants", {})
+    if len(plants) > 1:
+        for pid, p in plants.items():
+            iae = p.get("metrics", {}).get("iae", {})
+            lines.append(f"  {pid}/{p['agent']}: IAE v_x {iae.get('v_x', float('nan')):.4f} "
+                         f"w_z {iae.get('w_z', float('nan')):.4f}, "
+                         f"skipped foreign {p.get('skipped_foreign', 0)}")
+    if "recording" in summary:
+        rec = summary["recording"]
+        parts = f" in {len(rec['parts'])} parts" if len(rec["parts"]) > 1 else ""
+        lines.append(f"  recorded {sum(rec['messages_per_topic'].values())} messages{parts}, "
+                     f"dropped {sum(rec['dropped'].values())}, "
+                     f"rejected {sum(summary['rejected'].values())}")
+    lines.append(f"wrote {out / 'summary.json'}"
+                 + (f" and {out / 'run.mcap'}" if "recording" in summary else ""))
+    return lines
+
+
+def final_line(summary: dict[str, Any], out: Path, code: int) -> str:
+    """The one line `dqpid run` ends with when the run did not complete."""
+    why = summary.get("failed") or "unknown failure"
+    kept = "recording and checkpoints finished" if "recording" in summary else "no recording"
+    if code > 128:
+        return f"dqpid run: STOPPED: {why} ({kept}; exit code {code})"
+    return f"dqpid run: FAILED: {why} (exit code {code}; {kept}; logs in {out / 'logs'})"

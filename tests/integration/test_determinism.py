@@ -1,0 +1,71 @@
+"""Lockstep distributed runs are reproducible bit for bit and equal `dqpid sim`.
+
+Two `dqpid run`s of the same scenario and seed (started together, so their processes
+interleave differently on the shared cores) must record the same PlantState, StepResult,
+GainCommand, AgentStatus and ReplayInsert payloads in the same order, byte for byte once the
+wall-clock fields are zeroed; and their summary metrics must equal an in-process run's to 1e-9
+(the per-tick gains and filtered measurements exactly).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from dqpid.inprocess import run_inprocess
+from dqpid.schemas.messages import AgentStatus, GainCommand, PlantState, ReplayInsert, StepResult
+from tests.integration.conftest import Launch
+from tests.integration.run_harness import scenario_variant, wall_free_payloads
+
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(120)]
+
+COMPARED = (PlantState, StepResult, GainCommand, AgentStatus, ReplayInsert)
+
+
+def assert_close(a: Any, b: Any, where: str = "$") -> None:
+    """Same structure; numbers equal to 1e-9 (absolute or relative)."""
+    if isinstance(a, dict):
+        assert isinstance(b, dict) and set(a) == set(b), f"{where}: keys {a.keys()} {b.keys()}"
+        for k in a:
+            assert_close(a[k], b[k], f"{where}.{k}")
+    elif isinstance(a, list):
+        assert isinstance(b, list) and len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            assert_close(x, y, f"{where}[{i}]")
+    elif isinstance(a, float) or isinstance(b, float):
+        same = math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-9) or (math.isnan(a) and math.isnan(b))
+        assert same, f"{where}: {a} != {b}"
+    else:
+        assert a == b, f"{where}: {a!r} != {b!r}"
+
+
+def test_two_lockstep_runs_are_identical_and_equal_dqpid_sim(launch: Launch, tmp_path: Path,
+                                                             ) -> None:
+    # 40 steps of husky-schedule cross its first set-point change (t = 33 s).
+    path = scenario_variant("husky-schedule", tmp_path / "det.toml", steps=40,
+                            checkpoint_every=7)
+    runs = [launch(path, "--quiet", name=n) for n in ("a", "b")]
+    for run in runs:
+        assert run.wait(90) == 0, run.stderr()
+    a, b = (wall_free_payloads(run.recording(), COMPARED) for run in runs)
+    assert set(a) == set(b)
+    assert len(a["plant/plant0/state"]) == 400 and len(a["agent/agent0/gains"]) == 40
+    assert len(a.get("replay/insert", [])) > 0  # the replay path was exercised
+    for topic in a:
+        assert a[topic] == b[topic], f"{topic} differs between two runs of the same seed"
+
+    summary = runs[0].summary()
+    sim = run_inprocess(runs[0].scenario())
+    for key in ("metrics", "metrics_raw", "sim_time_s"):
+        assert_close(summary[key], sim.summary[key], key)
+    for key in ("final_gains", "initial_gains", "max_depth", "tables", "centroids",
+                "reward_first_quarter", "reward_last_quarter"):
+        assert_close(summary["agent"][key], sim.summary["agent"][key], f"agent.{key}")
+    states = sorted(runs[0].recording().of_type(PlantState), key=lambda s: s.tick)
+    arrays = sim.trace.arrays()
+    assert np.array_equal(np.array([s.gains for s in states]), arrays["gains"])
+    assert np.array_equal(np.array([s.y_filt for s in states]), arrays["y_filt"])

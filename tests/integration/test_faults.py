@@ -1,0 +1,232 @@
+"""Faults during a supervised run: kill -9 of each service, SIGTERM to `dqpid run`.
+
+Each test starts a real `dqpid run` (lockstep Husky), waits on the bus until the learner has
+reached a given step, then signals one process by its pid from DIR/pids.json:
+
+- agent (SIGKILL): restarted with --resume, continues from its newest checkpoint, re-synchronises
+  with the plant; the run completes with every tick recorded once; restarts == 1.
+- replay (SIGKILL): the agent keeps controlling (every tick still runs; samples that found no
+  replay are counted as replay_skipped), the restarted replay recovers at least what it had
+  reported persisted and says so (summary services.replay0.recovered, ReplayStats.recovered).
+- logger (SIGKILL): run.mcap stays readable up to its last flush; the restarted logger continues
+  the same run in run.part1.mcap; read_run and the summary read both parts in order.
+- plant (SIGKILL): the run fails at once with one line naming the plant, exit code 1; every
+  other process stops; the recording is finished and readable.
+- `dqpid run` (SIGTERM): every child stops cleanly (exit 0), the recording is finished, the
+  agent's checkpoint written; exit code 143 within the timeout.
+
+Each test prints a FIGURES line (run pytest -s to see them; docs/reliability.md quotes them).
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import TypeVar
+
+import pytest
+
+from dqpid.analysis.recording import read_run
+from dqpid.errors import RecordingError
+from dqpid.schemas.messages import AgentStatus, GainCommand, PlantState, ReplayInsert, ReplayStats
+from tests.integration.conftest import Launch
+from tests.integration.run_harness import BusProbe, DqpidRun, alive, bus_probe, scenario_variant
+
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(150)]
+TPS = 10  # ticks per learning step in husky.toml
+T = TypeVar("T")
+
+
+def husky(tmp_path: Path, steps: int, **services: object) -> Path:
+    return scenario_variant("husky", tmp_path / "husky.toml", steps=steps, **services)
+
+
+def ticks_of(run: DqpidRun) -> list[int]:
+    return [m.tick for m in run.recording().of_type(PlantState)]
+
+
+def assert_nothing_left(run: DqpidRun) -> None:
+    assert run.live_pids() == [], f"still alive after dqpid run exited: {run.live_pids()}"
+
+
+def wait_for(what: str, check: Callable[[], T | None], timeout_s: float, run: DqpidRun,
+             probe: BusProbe | None = None) -> T:
+    """Poll `check` until it returns something truthy (failing if the run ends first)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if probe is not None:
+            probe.poll()
+        value = check()
+        if value is not None:
+            return value
+        if run.popen.poll() is not None:
+            pytest.fail(f"the run ended before {what}:\n{run.stderr()}")
+        time.sleep(0.02)
+    pytest.fail(f"no {what} within {timeout_s} s:\n{run.stderr()}")
+
+
+def test_killed_agent_resumes_from_its_checkpoint_and_the_run_completes(
+    launch: Launch, tmp_path: Path
+) -> None:
+    steps = 300
+    run = launch(husky(tmp_path, steps, checkpoint_every=20), "--quiet")
+    with bus_probe(run) as probe:
+        seen = probe.wait_step("agent0", 70, run)
+        victim = run.service_pid("agent0")
+        os.kill(victim, signal.SIGKILL)
+    assert run.wait(120) == 0, run.stderr()
+    assert_nothing_left(run)
+    svc = run.summary()["services"]["agent0"]
+    assert (svc["restarts"], svc["exit_codes"], svc["pids"][0]) == (1, [-9, 0], victim)
+    (resumed,) = svc["resumed_at"]
+    assert 60 <= resumed < steps and resumed % 20 == 0  # a checkpoint taken before the kill
+    assert svc["counters"]["resynced"] == 1
+    assert ticks_of(run) == list(range(steps * TPS))  # every step ran exactly once
+    rec = run.recording()
+    assert {m.step for m in rec.of_type(GainCommand)} == set(range(steps))
+    assert max(m.step for m in rec.of_type(AgentStatus)) == steps
+    print(f"FIGURES agent: killed at step >= {seen}, resumed from checkpoint step {resumed}, "
+          f"restarts {svc['restarts']}, ticks {steps * TPS}/{steps * TPS}")
+
+
+def test_killed_replay_is_restarted_and_recovers_what_it_persisted(
+    launch: Launch, tmp_path: Path
+) -> None:
+    steps = 600
+    run = launch(husky(tmp_path, steps), "--quiet")
+    with bus_probe(run) as probe:
+        probe.wait_step("agent0", 50, run)
+        stats = wait_for("persisted transitions",
+                         lambda: probe.last_stats if probe.last_stats is not None
+                         and probe.last_stats.persisted >= 5 else None, 30, run, probe)
+        os.kill(run.service_pid("replay0"), signal.SIGKILL)
+        killed_at = probe.steps["agent0"]
+    assert run.wait(120) == 0, run.stderr()
+    assert_nothing_left(run)
+    summary = run.summary()
+    replay, agent = summary["services"]["replay0"], summary["services"]["agent0"]
+    assert (replay["restarts"], replay["exit_codes"]) == (1, [-9, 0])
+    first, recovered = replay["recovered"]
+    inserted = sum(len(m.transitions) for m in run.recording().of_type(ReplayInsert))
+    assert first == 0 and stats.persisted <= recovered <= inserted
+    assert replay["counters"]["recovered"] == recovered
+    assert recovered in {s.recovered for s in run.recording().of_type(ReplayStats)}
+    assert agent["exit_code"] == 0 and agent["counters"]["replay_skipped"] > 0
+    assert ticks_of(run) == list(range(steps * TPS))  # the robot never waited for replay
+    print(f"FIGURES replay: killed near step {killed_at} with {stats.persisted} persisted; "
+          f"recovered {recovered} of {inserted} inserted in the whole run; agent skipped "
+          f"{agent['counters']['replay_skipped']} samples, late/samples "
+          f"{agent['counters']['replay_samples']}; ticks {steps * TPS}/{steps * TPS}")
+
+
+def test_killed_logger_leaves_a_readable_part_and_continues_in_a_new_one(
+    launch: Launch, tmp_path: Path
+) -> None:
+    steps = 500
+    run = launch(husky(tmp_path, steps), "--quiet")
+    mcap = run.out / "run.mcap"
+
+    def flushed_states() -> int | None:
+        try:
+            return read_run(mcap).counts.get(f"dqpid/{run.run_id}/plant/plant0/state") or None
+        except RecordingError:
+            return None
+
+    with bus_probe(run) as probe:
+        probe.wait_step("agent0", 30, run)
+        wait_for("a flushed PlantState", flushed_states, 30, run, probe)
+        os.kill(run.service_pid("logger0"), signal.SIGKILL)
+        before = read_run(mcap)  # right after the kill: readable up to the last flush
+    assert before.parts == (mcap,) and not before.complete
+    kept = [m.tick for m in before.of_type(PlantState)]
+    assert kept == list(range(len(kept))) and kept
+    assert run.wait(120) == 0, run.stderr()
+    assert_nothing_left(run)
+
+    rec = run.recording()
+    assert rec.parts == (mcap, run.out / "run.part1.mcap")
+    assert not rec.complete and rec.dropped == {}  # part 0 was never finished
+    ticks = [m.tick for m in rec.of_type(PlantState)]
+    assert ticks[: len(kept)] == kept and ticks == sorted(set(ticks))
+    assert ticks[-1] == steps * TPS - 1  # the restarted logger recorded to the end
+    summary = run.summary()
+    assert summary["services"]["logger0"]["restarts"] == 1
+    assert summary["recording"]["parts"] == [str(p) for p in rec.parts]
+    assert summary["plants"]["plant0"]["ticks_recorded"] == len(ticks)
+    assert summary["failed"] is None and "metrics" in summary
+    print(f"FIGURES logger: {sum(before.counts.values())} messages ({len(kept)} PlantStates) "
+          f"readable in the killed part, {before.lost_bytes} bytes after its last flush lost; "
+          f"{sum(rec.counts.values()) - sum(before.counts.values())} messages in part 1; "
+          f"{len(ticks)}/{steps * TPS} ticks recorded in all")
+
+
+def test_killed_plant_fails_the_run_with_one_clear_line(launch: Launch, tmp_path: Path) -> None:
+    steps = 400
+    run = launch(husky(tmp_path, steps), "--quiet")
+    with bus_probe(run) as probe:
+        probe.wait_step("agent0", 50, run)
+        victim = run.service_pid("plant0")
+        os.kill(victim, signal.SIGKILL)
+    assert run.wait(60) == 1
+    assert_nothing_left(run)
+    last = run.stderr().strip().splitlines()[-1]
+    assert last.startswith("dqpid run: FAILED: plant/plant0 (pid ")
+    assert f"(pid {victim}) was killed by SIGKILL" in last and "never restarted" in last
+    summary = run.summary()
+    assert summary["failed"] in last and summary["services"]["plant0"]["exit_code"] == -9
+    for sid in ("logger0", "replay0", "agent0"):
+        assert summary["services"][sid]["exit_code"] == 0, sid  # stopped cleanly
+    rec = run.recording()
+    assert rec.complete and rec.dropped == {}
+    ticks = [m.tick for m in rec.of_type(PlantState)]
+    assert ticks == list(range(len(ticks))) and TPS <= len(ticks) < steps * TPS
+    print(f"FIGURES plant: {len(ticks)}/{steps * TPS} ticks recorded and readable; "
+          f"final line: {last}")
+
+
+def test_sigterm_stops_every_child_and_finishes_the_files(launch: Launch, tmp_path: Path) -> None:
+    steps = 400
+    run = launch(husky(tmp_path, steps), "--quiet")
+    with bus_probe(run) as probe:
+        probe.wait_step("agent0", 50, run)
+        children = [run.service_pid(sid) for sid in ("logger0", "replay0", "plant0", "agent0")]
+        os.kill(run.pid, signal.SIGTERM)
+    assert run.wait(30) == 128 + signal.SIGTERM
+    assert not [p for p in children if alive(p)]
+    assert_nothing_left(run)
+    summary = run.summary()
+    assert summary["failed"].startswith("stopped by SIGTERM at step ")
+    assert {sid: s["exit_code"] for sid, s in summary["services"].items()} == dict.fromkeys(
+        ("logger0", "replay0", "plant0", "agent0"), 0)
+    rec = run.recording()
+    assert rec.complete and rec.dropped == {}
+    ticks = [m.tick for m in rec.of_type(PlantState)]
+    assert ticks == list(range(len(ticks))) and len(ticks) < steps * TPS
+    checkpoints = sorted((run.out / "checkpoints" / "agent0").glob("agent0-*.npz"))
+    last_step = max(m.step for m in rec.of_type(AgentStatus))
+    assert checkpoints and checkpoints[-1].name == f"agent0-{last_step:08d}.npz"
+    assert run.stderr().strip().splitlines()[-1].startswith("dqpid run: STOPPED: stopped by ")
+    print(f"FIGURES sigterm: stopped at step {last_step}/{steps}, {len(ticks)} ticks recorded, "
+          f"recording complete, checkpoint {checkpoints[-1].name}")
+
+
+def test_a_crash_beyond_max_restarts_fails_the_run_naming_the_service(
+    launch: Launch, tmp_path: Path
+) -> None:
+    steps = 300
+    run = launch(husky(tmp_path, steps, max_restarts=0), "--quiet")
+    with bus_probe(run) as probe:
+        probe.wait_step("agent0", 30, run)
+        victim = run.service_pid("agent0")
+        os.kill(victim, signal.SIGKILL)
+    assert run.wait(60) == 1
+    assert_nothing_left(run)
+    last = run.stderr().strip().splitlines()[-1]
+    assert last.startswith(f"dqpid run: FAILED: agent/agent0 (pid {victim}) was killed by SIGKILL;"
+                           " not restarted again after 0 restarts (services.max_restarts = 0)")
+    svc = run.summary()["services"]["agent0"]
+    assert (svc["restarts"], svc["exit_codes"], svc["pids"]) == (0, [-9], [victim])
+    assert run.recording().complete

@@ -1,0 +1,59 @@
+"""A fleet run: two Husky plants, each with its own learner, one shared replay service.
+
+Proves: with `[services] plants = 2` the supervisor starts plant0/plant1 and agent0/agent1
+(agent i commanding only plant i), both pairs run every step, the replay service stores both
+learners' transitions, and the summary has per-plant metrics and skipped_foreign counts. With
+replay_scope "all" the learners draw from the merged memory; with "own" the pairs stay
+independent, so pair 0 of a fleet equals `dqpid sim` of the same scenario to 1e-9.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from dqpid.inprocess import run_inprocess
+from dqpid.schemas.messages import AgentStatus, ReplayStats
+from tests.integration.conftest import Launch
+from tests.integration.run_harness import SCENARIOS, scenario_variant
+from tests.integration.test_determinism import assert_close
+from tests.integration.test_scenarios import assert_complete_streams
+
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(120)]
+
+STEPS = 40
+
+
+def test_fleet_shares_one_replay_and_scope_own_keeps_pairs_independent(
+    launch: Launch, tmp_path: Path
+) -> None:
+    shared = launch(SCENARIOS / "husky-fleet.toml", "--steps", str(STEPS), "--quiet",
+                    name="all")
+    own = launch(scenario_variant("husky-fleet", tmp_path / "own.toml", replay_scope="own"),
+                 "--steps", str(STEPS), "--quiet", name="own")
+    for run in (shared, own):
+        assert run.wait(90) == 0, run.stderr()
+
+    for run, scope in ((shared, "all"), (own, "own")):
+        sc, rec, summary = run.scenario(), run.recording(), run.summary()
+        assert (sc.services.plants, sc.services.replay_scope) == (2, scope)
+        assert_complete_streams(rec, sc)
+        stats = rec.of_type(ReplayStats)[-1]
+        assert set(stats.per_source) == {"agent0", "agent1"}
+        assert sum(stats.per_source.values()) == stats.stored > 0
+        first = {m.agent_id: m.gains for m in rec.of_type(AgentStatus) if m.step == 0}
+        assert first["agent0"] != first["agent1"]  # two learners, two seed streams
+        for pid in ("plant0", "plant1"):
+            p = summary["plants"][pid]
+            assert p["ticks_recorded"] == p["ticks_expected"] == 10 * STEPS
+            assert p["command_steps_recorded"] == STEPS
+            assert p["skipped_foreign"] == 0  # same plant kind: every transition maps
+            assert p["metrics"]["iae"]["v_x"] > 0
+        for aid in ("agent0", "agent1"):
+            assert summary["services"][aid]["counters"]["replay_samples"] == STEPS
+        assert_close(summary["metrics"]["iae"], summary["plants"]["plant0"]["metrics"]["iae"])
+
+    sim = run_inprocess(own.scenario()).summary
+    assert_close(own.summary()["metrics"], sim["metrics"], "own.metrics")
+    assert_close(own.summary()["plants"]["plant0"]["metrics"]["iae"], sim["metrics"]["iae"])

@@ -1,0 +1,108 @@
+"""Learners on other machines: test hosts made of network namespaces, a real split run.
+
+Host A (198.18.1.1) runs `dqpid service router` and `dqpid run` with `[services]
+remote_agents = true` (logger, replay and plants; no agent); the agents run on hosts B and C
+and reach the run only through the router over the veth links. In lockstep the run must be
+bit-identical to the one-process run: the recorded GainCommands of every step and the summary
+metrics equal `dqpid sim`'s, whether the agent is a Zenoh client or a peer, with or without
+usrpwd authentication and access control at the router, and with two agents on two hosts
+sharing the one replay service on host A.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dqpid.inprocess import run_inprocess
+from dqpid.schemas.messages import ReplayStats
+from dqpid.schemas.scenario import load_scenario
+from tests.network.netns import HostNet
+from tests.network.remote_run import (
+    ROUTER_PORT,
+    Site,
+    as_array,
+    recorded_gains,
+    reference_gains,
+    wait_for_line,
+    write_scenario,
+)
+
+pytestmark = [pytest.mark.integration, pytest.mark.netns, pytest.mark.timeout(150)]
+
+SERVICES_USER, SERVICES_PW = "dqpid-services", "svc-secret"
+AGENT_USER, AGENT_PW = "learner0", "l0-secret"
+
+
+def secured_router_args(tmp: Path) -> list[str]:
+    creds = tmp / "credentials.txt"
+    creds.write_text(f"{SERVICES_USER}:{SERVICES_PW}\n{AGENT_USER}:{AGENT_PW}\n")
+    return ["--credentials-file", str(creds), "--agent-user", f"{AGENT_USER}=agent0",
+            "--service-user", SERVICES_USER]
+
+
+@pytest.mark.parametrize("secured", [False, True], ids=["open", "usrpwd+acl"])
+def test_remote_agent_run_equals_one_process(net: HostNet, tmp_path: Path,
+                                             secured: bool) -> None:
+    a = net.add_host("a")
+    net.add_host("b")
+    scenario_path = write_scenario(tmp_path / "scenario.toml", a.endpoint(ROUTER_PORT),
+                                   run_id="net1", steps=30)
+    site = Site(net, scenario_path, "net1", tmp_path)
+    wait_for_line(site.router(*(secured_router_args(tmp_path) if secured else [])),
+                  "routing on")
+    agent_creds = ["--user", AGENT_USER, "--password", AGENT_PW] if secured else []
+    # The agent starts first, on its own host, and is ready (without a replay service to wait
+    # for) before the supervisor exists: it repeats "ready" until the supervisor sees it.
+    agent = site.agent("b", 0, "--announce-s", "1", "--replay-wait-s", "0.5", *agent_creds)
+    wait_for_line(agent, "controls plant0")
+    # Host A's own sessions (supervisor, logger, replay, plant) authenticate too, and check
+    # each other: usrpwd is all-or-nothing per link.
+    env = {"DQPID_ZENOH_USER": SERVICES_USER, "DQPID_ZENOH_PASSWORD": SERVICES_PW,
+           "DQPID_ZENOH_CREDENTIALS_FILE": str(tmp_path / "credentials.txt")}
+    site.supervisor(env=env if secured else None)
+    site.wait_supervisor(120)
+    assert agent.wait(20) == 0, agent.log()
+
+    scenario = load_scenario(scenario_path)
+    np.testing.assert_array_equal(as_array(recorded_gains(site.recording(), "agent0")),
+                                  as_array(reference_gains(scenario, 0)))
+    local = run_inprocess(scenario).summary
+    summary = site.summary()
+    assert summary["metrics_raw"] == local["metrics_raw"]
+    assert summary["agent"]["final_gains"] == local["agent"]["final_gains"]
+    assert summary["failed"] is None
+    assert all(s["exit_code"] == 0 for s in summary["services"].values()), summary["services"]
+    rx, tx = net.link_bytes("b")
+    print(f"FIGURES remote-agent secured={secured}: host B link rx {rx} B, tx {tx} B, "
+          f"run wall {summary.get('wall_time_s')} s, startup {summary.get('startup_s')} s")
+
+
+def test_two_remote_agents_share_one_replay(net: HostNet, tmp_path: Path) -> None:
+    a = net.add_host("a")
+    net.add_host("b")
+    net.add_host("c")
+    scenario_path = write_scenario(tmp_path / "scenario.toml", a.endpoint(ROUTER_PORT),
+                                   run_id="net2", steps=25, plants=2)
+    site = Site(net, scenario_path, "net2", tmp_path)
+    wait_for_line(site.router(), "routing on")
+    site.supervisor()
+    # agent0 is a peer (it also listens on host B), agent1 a client of the router.
+    agents = [site.agent("b", 0, "--announce-s", "1", "--replay-wait-s", "30", mode="peer"),
+              site.agent("c", 1, "--announce-s", "1", "--replay-wait-s", "30")]
+    site.wait_supervisor(120)
+    for agent in agents:
+        assert agent.wait(20) == 0, agent.log()
+
+    scenario = load_scenario(scenario_path)
+    rec = site.recording()
+    for i in (0, 1):  # each learner's own-scope minibatches came from the shared service
+        np.testing.assert_array_equal(as_array(recorded_gains(rec, f"agent{i}")),
+                                      as_array(reference_gains(scenario, i)))
+    stats = rec.of_type(ReplayStats)[-1]
+    assert set(stats.per_source) == {"agent0", "agent1"}
+    assert stats.served > 0
+    print(f"FIGURES two-agents: replay stored per source {stats.per_source}, served "
+          f"{stats.served}")

@@ -1,0 +1,59 @@
+"""The progress line: slowest agent's step, per-agent reward/depth, restarts; tty handling."""
+
+from __future__ import annotations
+
+import io
+
+from dqpid.schemas.messages import AgentStatus
+from dqpid.services.supervisor.process import describe_exit
+from dqpid.services.supervisor.progress import ProgressLine, progress_text
+
+
+def status(agent: str, step: int, reward: tuple[float, ...] = (0.5, 0.25)) -> AgentStatus:
+    return AgentStatus(agent_id=agent, step=step, reward=reward, epsilon=(0.1, 0.1),
+                       depth=(1, 3), max_depth=(1, 3), tables=(2, 4), centroids=(2, 4),
+                       actions=(0, 0), gains=(1.0, 1.0, 1.0, 1.0), t_ns=0)
+
+
+def test_text_names_the_slowest_step_each_agent_and_restarts() -> None:
+    text = progress_text(100, 1.0, {"agent1": status("agent1", 40), "agent0": status("agent0", 42)},
+                         {"agent0": 1, "replay0": 0})
+    assert text == ("  step 40/100 (t 40 s)  agent0 reward +0.375 depth 3  "
+                    "agent1 reward +0.375 depth 3  restarts agent0 1")
+
+
+def test_pipe_gets_whole_lines_and_close_adds_nothing() -> None:
+    out = io.StringIO()
+    line = ProgressLine(10, 1.0, True, out)
+    line.update({"agent0": status("agent0", 3, ())}, {}, force=True)
+    line.close()
+    assert out.getvalue() == "  step 3/10 (t 3 s)  agent0 reward   -    depth 3\n"
+
+
+class Tty(io.StringIO):
+    def isatty(self) -> bool:
+        return True
+
+
+def test_tty_rewrites_in_place_and_close_ends_the_line() -> None:
+    out = Tty()
+    line = ProgressLine(10, 1.0, True, out)
+    line.update({"agent0": status("agent0", 10)}, {"agent0": 2}, force=True)
+    line.update({"agent0": status("agent0", 9)}, {}, force=True)
+    line.close()
+    first = "  step 10/10 (t 10 s)  agent0 reward +0.375 depth 3  restarts agent0 2"
+    second = "  step 9/10 (t 9 s)  agent0 reward +0.375 depth 3"
+    assert out.getvalue() == f"\r{first}\r{second.ljust(len(first))}\n"
+
+
+def test_disabled_or_empty_prints_nothing() -> None:
+    out = Tty()
+    ProgressLine(10, 1.0, False, out).update({"agent0": status("agent0", 1)}, {}, force=True)
+    ProgressLine(10, 1.0, True, out).update({}, {}, force=True)
+    assert out.getvalue() == ""
+
+
+def test_exit_descriptions() -> None:
+    assert describe_exit(-9) == "was killed by SIGKILL"
+    assert describe_exit(1) == "exited with code 1"
+    assert describe_exit(None) == "is still running"
