@@ -8,12 +8,13 @@ The router process (`dqpid service router --credentials-file F --agent-user ... 
 - an authenticated user the rules do not name gets nothing either (default deny);
 - a service user reads the run but its gain commands never reach the plant, while an agent
   user's do, and an agent user bound to agent0 cannot command as agent1;
-- against the real plant service: a service user's GainCommand followed by a RunControl stop
-  from the same session ends the plant with 0 steps run (the command was filtered; the stop,
-  sent after it on the same link, arrived), while the same sequence from the agent user, or
-  from the service user at a router without ACL, runs the step with those gains.
-"Never arrived" is decided by a sentinel: a message the same session is allowed to send, sent
-after the denied one over the same link, which Zenoh delivers in order.
+- against the real plant service: a service user's GainCommand leaves the plant at 0 steps run
+  (the command was filtered; the later stop from the same session arrives), while the agent
+  user's, or the service user's at a router without ACL, runs the step with those gains.
+"Never arrived" is decided by a sentinel where possible: a message the same session may send,
+put after the denied one and received by the SAME subscription (Zenoh hands one
+subscription's samples from one sender over in order; two subscriptions of one session may see
+them reordered, which is why the plant test waits for the step instead).
 """
 
 from __future__ import annotations
@@ -346,7 +347,12 @@ def test_plant_service_obeys_only_agent_users(start_router: StartRouter, tmp_pat
                 assert cmd.wait_matched(10)
                 cmd.put(GainCommand(agent_id="agent0", plant_id="plant0", step=0,
                                     gains=(0.25, 0.5, 0.75, 1.0), t_ns=0))
-                stop.put(RunControl(action="stop", run_id=RUN))  # same link, after it
+                # The plant's two subscriptions may hand it a later stop first, so the stop
+                # waits for the step (or, where none is expected, for GRACE_S).
+                with contextlib.suppress(queue.Empty):
+                    ran = results.inbox.get(timeout=10 if steps_run else GRACE_S).message
+                    assert ran.step == 1
+                stop.put(RunControl(action="stop", run_id=RUN))
                 final = json.loads(wait_lifecycle(lifecycles, "stopped").detail)
             assert plant.wait(timeout=20) == 0
         finally:

@@ -119,9 +119,9 @@ def figures(rec: RunRecording, probe_log: Path, cut_ns: int, heal_ns: int,
     states = [m for m in rec.of_type(PlantState) if cut_ns <= m.wall_t_ns <= heal_ns]
     resumed = min(c.wall_t_ns for c in rec.of_type(GainCommand) if c.wall_t_ns > heal_ns)
     token = [json.loads(line) for line in probe_log.read_text().splitlines()]
-    lost = [t["wall_t_ns"] for t in token if t["key"].endswith("agent/agent0") and not t["alive"]]
-    back = [t["wall_t_ns"] for t in token if t["key"].endswith("agent/agent0") and t["alive"]
-            and t["wall_t_ns"] > heal_ns]
+    agent = [t for t in token if t["key"].endswith("agent/agent0")]
+    lost = [t["wall_t_ns"] for t in agent if not t["alive"] and cut_ns <= t["wall_t_ns"] <= heal_ns]
+    back = [t["wall_t_ns"] for t in agent if t["alive"] and lost and t["wall_t_ns"] > lost[0]]
     return {
         "partition_s": (heal_ns - cut_ns) / 1e9,
         "step_results_during_partition": len(in_cut),

@@ -45,9 +45,10 @@ TARGETS: tuple[Target, ...] = (
     Target("Zenoh round trip p99 / raw TCP p99",
            "rtt.zenoh_p99_us / rtt.tcp_p99_us",
            lambda r: r["rtt"]["zenoh_p99_us"] / r["rtt"]["tcp_p99_us"], "<=", 2.0,
-           "zenoh-python delivers each sample on a Zenoh thread that must take the GIL, and "
-           "the bus hands it to the service loop through a queue (a thread wake-up) on both "
-           "ends; the TCP floor has neither"),
+           "zenoh-python delivers each sample on one of Zenoh's threads, which must take the "
+           "GIL, and the bus hands it to the service loop through a queue (a thread wake-up), "
+           "on both ends, plus Zenoh's own tx/rx threads; the TCP echo is one blocking read and "
+           "write per direction, so the ratio measures those hand-overs, not the wire"),
     Target("replay service inserts per s",
            "replay.inserts_per_s", lambda r: r["replay"]["inserts_per_s"], ">=", 50_000,
            "one Zenoh callback (GIL, msgpack decode, queue hand-over) per one-transition "
@@ -59,8 +60,10 @@ TARGETS: tuple[Target, ...] = (
     Target("logger / raw mcap messages per s",
            "logger.msgs_per_s / logger.raw_mcap_msgs_per_s",
            lambda r: r["logger"]["msgs_per_s"] / r["logger"]["raw_mcap_msgs_per_s"], ">=", 0.7,
-           "receiving and decoding each sample in a Zenoh callback holds the same GIL the "
-           "writing loop needs, so receive and write take turns"),
+           "each PlantState is received in a Zenoh callback (Python entry, msgpack decode, "
+           "queue hand-over) on a thread that needs the same GIL as the writing loop, so "
+           "receiving and writing take turns; the recorder alone is the 'McapRecorder in this "
+           "process' row, most of its time in the mcap library's pure-Python writer"),
     Target("agent step at 10^4 centroids (ms)",
            "agent.step_ms.10000", lambda r: _step(r, 10_000), "<=", 1.0,
            "the online update and 32 replayed Double-Q updates in Python"),
