@@ -32,5 +32,8 @@ bench: $(STAMP)
 compose: $(STAMP)
 	$(BIN)/python -m dqpid.services.supervisor.compose scenarios > docker-compose.yml
 
+results: $(STAMP)
+	$(BIN)/python -m dqpid.analysis.results_doc --seeds 10 --out docs/results.md
+
 clean:
 	rm -rf runs .pytest_cache .mypy_cache .ruff_cache

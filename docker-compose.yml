@@ -5,6 +5,9 @@
 #   docker compose --profile husky up         # runs scenarios/husky.toml, exits when done
 #   docker compose --profile husky ps -a      # husky-supervisor's exit code: the run's
 #
+# Every container ends with the run; --abort-on-container-exit would stop the run early (an
+# agent ends before the supervisor has written the summary).
+#
 # The run lands in the `runs` volume under /runs/<profile>/ (run.mcap, summary.json,
 # scenario.toml, replay/, checkpoints/); a new `up` moves the previous run's files to
 # /runs/<profile>/previous-<ns>/. DQPID_SCENARIOS mounts another folder of scenario files,

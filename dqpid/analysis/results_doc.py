@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
+import json
 import platform
 import subprocess
 import sys
@@ -83,7 +84,10 @@ def _git_revision() -> str:
     return out.stdout.strip() or "unknown"
 
 
-def generate(seeds: int, scenarios_dir: Path, workers: int | None) -> str:
+def generate(
+    seeds: int, scenarios_dir: Path, workers: int | None
+) -> tuple[str, dict[str, Any]]:
+    """The document and the aggregates it was rendered from."""
     started = time.perf_counter()
     aggs: dict[str, dict[str, Any]] = {}
     sweeps: dict[str, dict[str, Any]] = {}
@@ -98,7 +102,8 @@ def generate(seeds: int, scenarios_dir: Path, workers: int | None) -> str:
         sweeps[name] = aggregate(run_compare(base, resolve_variants(names), range(1, seeds + 1),
                                              workers=workers))
         print(f"  {name}: sweep done", flush=True)
-    return render(aggs, sweeps, seeds, time.perf_counter() - started)
+    text = render(aggs, sweeps, seeds, time.perf_counter() - started)
+    return text, {"standard": aggs, "sweep": sweeps}
 
 
 def render(aggs: dict[str, Any], sweeps: dict[str, Any], seeds: int, wall_s: float) -> str:
@@ -128,6 +133,8 @@ def render(aggs: dict[str, Any], sweeps: dict[str, Any], seeds: int, wall_s: flo
         "",
         *losses_section(aggs),
         "",
+        DISCUSSION,
+        *extras(Path("docs")),
     ]
     for name, agg in aggs.items():
         for signal, label in (("metrics", "filtered signal"), ("metrics_raw", "raw signal")):
@@ -142,6 +149,59 @@ def render(aggs: dict[str, Any], sweeps: dict[str, Any], seeds: int, wall_s: flo
     return "\n".join(out)
 
 
+DISCUSSION = """## What the sweep says
+
+- At a **fixed set point** (`husky`, `quadrotor`) there is almost nothing to learn: every
+  random PI in [0, 2] with integral action settles within seconds and Δu ≈ 0 afterwards, so the
+  learner mostly pays for its exploration. `recommended` is then no better, or worse, than its
+  own random initial gains, and far from a tuned PI. `original` reaches depth 8 by stickiness,
+  not by choosing better gains. This is why the targets are set on the schedules.
+- On the **schedules** the learner's gains must travel far (ki is the lever: the IAE of a step
+  is about |Δref| / ki). The option that made the difference is the **hybrid recentring grid**
+  (`grid = "hybrid"`, new): moves by the larger of an additive step and a factor, so a random
+  ki of 0.04 climbs by 0.7 per move while a large ki halves quickly. Against the multiplicative
+  ×2 grid of the earlier best framework (`rec-multiplicative`) it cut the Husky schedule's yaw
+  IAE ratio against the tuned PI from about 3.2× to 1.8×, and on the quadrotor schedule it beats
+  the tuned PI on both DOFs (that PI was tuned at the first set point on the nominal plant).
+- Removing the **learning gate** or the **per-DOF factoring**, or going back to **state
+  centroids**, the `iae` reward or optimistic Q initialisation, each makes it worse. The update
+  rule (van Hasselt, cross_max, single) and N 4 / 8 are within the seed noise (per-seed std of
+  IAE is 20–40 % of the mean, so at 10 seeds only differences above about 0.1 in a ratio are
+  real).
+- **Where DQPID loses:** a tuned fixed PI is still better on the Husky schedule's yaw (1.8×
+  filtered, 1.6× raw) and on the quadrotor's forward speed, where random starts with ki_v ≳ 1
+  limit-cycle and the learner escapes only in some seeds: the quadrotor target (≤ 0.5× the
+  random initial gains) is missed on v_x. The raw-signal ratios are kept beside the filtered
+  ones because gains tuned on the filtered signal make the true velocity overshoot.
+"""
+
+
+def extras(docs: Path) -> list[str]:
+    """Sections measured by other commands, included verbatim with their own commands."""
+    out: list[str] = []
+    bench = docs / "benchmarks.json"
+    if bench.exists():
+        h = json.loads(bench.read_text()).get("husky_lockstep", {})
+        if "ratio" in h:
+            out += [
+                "## Distributed run vs in-process",
+                "",
+                "From `make bench` (`docs/benchmarks.md`): the default Husky run (400 steps, "
+                f"lockstep) took {h['distributed_wall_s']:.2f} s as separate processes over "
+                f"Zenoh against {h['inprocess_wall_s']:.2f} s in one process "
+                f"(ratio {h['ratio']:.2f}, {h['sim_speed_x']:.0f}× real time distributed, "
+                f"start-up {h['startup_s']:.2f} s not included), with identical results "
+                f"(RMSE equal: {h.get('results_agree')}). The end-to-end tests check the "
+                "metrics are equal to 1e-9.",
+                "",
+            ]
+    fleet = docs / "fleet.md"
+    if fleet.exists():
+        body = fleet.read_text().split("\n", 1)[1]
+        out += ["## Fleet: does sharing one replay memory speed up learning?", body, ""]
+    return out
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seeds", type=int, default=10)
@@ -149,7 +209,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--workers", type=int, default=None)
     p.add_argument("--out", type=Path, default=Path("docs/results.md"))
     args = p.parse_args(argv)
-    text = generate(args.seeds, args.scenarios, args.workers)
+    text, aggregates = generate(args.seeds, args.scenarios, args.workers)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    (args.out.parent / "results.json").write_text(json.dumps(aggregates, indent=1) + "\n")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(text + "\n")
     print(f"wrote {args.out}")

@@ -228,6 +228,7 @@ class AgentService:
         self.expect = agent.step  # the StepResult number the agent waits for
         self.resyncing: bool = bool(args.resume)
         self.last_stored_seq = -1
+        self.inserted = 0  # transitions this process inserted into replay
         self.last_command: GainCommand | None = None
         self.run_started = False  # a RunControl "start" was seen
         self.last_progress = time.monotonic()
@@ -237,7 +238,8 @@ class AgentService:
         self.announced = time.monotonic()
         # Reported in the final lifecycle event (runtime.final_report).
         self.counts = ctx.counters
-        self.counts.update(replay_skipped=0, replay_samples=0, resent=0, gap_steps=0,
+        self.counts.update(replay_skipped=0, replay_samples=0, replay_not_needed=0, resent=0,
+                           gap_steps=0,
                            resynced=0, checkpoints=0, links_lost=0, gap_dropped=0)
         self.inbox: Inbox = queue.Queue()
         self._open: list[Any] = []
@@ -457,11 +459,18 @@ class AgentService:
             self.insert_pub.put(ReplayInsert(source=self.agent_id,
                                              transitions=(Transition.from_core(tr),)))
             self.last_stored_seq = tr.seq
+            self.inserted += 1
         self.agent.learn(tr, batch=self.sample(seed))
         return tr, self.refinements_since(tables_before)
 
     def sample(self, seed: int) -> list[CoreTransition]:
         prm = self.agent.params
+        if (self.ctx.args.replay_scope == "own" and not self.ctx.args.resume
+                and self.inserted <= prm.minibatch):
+            # Exact shortcut: replay draws nothing until more than a minibatch is stored, and
+            # with scope "own" in a fresh run this agent's inserts are all that is stored.
+            self.counts["replay_not_needed"] += 1
+            return []
         req = SampleRequest(learner_id=self.agent_id, n=prm.minibatch, seed=seed,
                             scope=self.ctx.args.replay_scope, min_seq=self.last_stored_seq,
                             cer=prm.cer)

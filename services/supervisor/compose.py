@@ -43,6 +43,9 @@ HEADER = """\
 #   docker compose --profile husky up         # runs scenarios/husky.toml, exits when done
 #   docker compose --profile husky ps -a      # husky-supervisor's exit code: the run's
 #
+# Every container ends with the run; --abort-on-container-exit would stop the run early (an
+# agent ends before the supervisor has written the summary).
+#
 # The run lands in the `runs` volume under /runs/<profile>/ (run.mcap, summary.json,
 # scenario.toml, replay/, checkpoints/); a new `up` moves the previous run's files to
 # /runs/<profile>/previous-<ns>/. DQPID_SCENARIOS mounts another folder of scenario files,
@@ -77,14 +80,14 @@ def router_endpoint(profile: str) -> str:
     return f"tcp/{profile}-router:{PORT}"
 
 
-def retarget(argv: Sequence[str], router: str) -> list[str]:
-    """A planned service's arguments with the container's endpoints (see the docstring): every
-    --listen becomes LISTEN, every --connect (hub, services.router) the one `router`."""
+def retarget(argv: Sequence[str], listen: str, connect: str) -> list[str]:
+    """Arguments with other endpoints: every --listen becomes `listen`, every --connect (the
+    hub, services.router) the one `connect` (given once)."""
     out: list[str] = []
     it = iter(argv)
     for arg in it:
         if arg in ("--listen", "--connect"):
-            pair = [arg, LISTEN if arg == "--listen" else router]
+            pair = [arg, listen if arg == "--listen" else connect]
             next(it)
             if not any(out[i:i + 2] == pair for i in range(0, len(out) - 1)):
                 out += pair
@@ -95,18 +98,20 @@ def retarget(argv: Sequence[str], router: str) -> list[str]:
 
 def service_command(spec: ServiceSpec, scenario: Scenario, router: str) -> list[str]:
     """`dqpid service <name> ...` for one planned service (its argv after `python -m ...`)."""
-    args = retarget(spec.argv[3:], router)
+    args = retarget(spec.argv[3:], LISTEN, router)
     args.append("--standalone")
     if spec.name == "logger":
         args += ["--meta-wait-s", str(scenario.services.startup_timeout_s)]
     return ["service", spec.name, *args]
 
 
-def profile_services(profile: str, scenario: Scenario) -> dict[str, dict[str, Any]]:
-    """The services of one profile, in start order (remote agents too: all run here)."""
+def profile_services(profile: str, scenario: Scenario, runs: Path = RUNS,
+                     scenarios: Path = SCENARIOS) -> dict[str, dict[str, Any]]:
+    """The services of one profile, in start order (remote agents too: all run here); `runs`
+    and `scenarios` are the folders inside the containers."""
     topics.check_id(profile, "profile (scenario file name)")
     scenario = every_service(scenario)
-    out = RUNS / profile
+    out = runs / profile
     router = router_endpoint(profile)
     plan = build_plan(scenario, out / "scenario.toml", out, profile,
                       [PORT] * ports_needed(scenario), python="python")
@@ -114,7 +119,7 @@ def profile_services(profile: str, scenario: Scenario) -> dict[str, dict[str, An
              f"{profile}-router": "service_started"}
     services: dict[str, dict[str, Any]] = {
         f"{profile}-prepare": {"command": [
-            "run", str(SCENARIOS / f"{profile}.toml"), "--out", str(out), "--prepare"]},
+            "run", str(scenarios / f"{profile}.toml"), "--out", str(out), "--prepare"]},
         f"{profile}-router": {"command": [
             "service", "router", "--run", profile, "--id", "router0", "--listen", LISTEN,
             "--standalone"]},

@@ -4,8 +4,9 @@ No registry image can be pulled here, so everything is made locally:
 
 - `Dockerd`: `dockerd` as a child process with its own data root, exec root, pid file and unix
   socket in a temporary folder; no default bridge, no iptables; the networks it makes come from
-  198.19.0.0/16 (a benchmarking range, never a private one). Stopped by its pid (SIGTERM, then
-  SIGKILL), its folder removed.
+  198.19.0.0/16 (a benchmarking range, never a private one). Storage: overlay2 where the kernel
+  and file system allow it (image layers and containers are not copied), else vfs. Stopped by
+  its pid (SIGTERM, then SIGKILL), its folder removed.
 - `base_tarball`: `debootstrap --variant=minbase --include=python3,python3-venv,python3-pip
   bookworm` from the machine's own apt mirror, packed into a tarball kept in CACHE_DIR, so a
   second run skips debootstrap. `Dockerd.import_base` makes it an image (`docker import`).
@@ -38,6 +39,7 @@ SUITE = "bookworm"  # its python3 is 3.11, the project's Python
 BASE_PACKAGES = ("python3", "python3-venv", "python3-pip")
 BASE_TAG = "dqpid-test-base:bookworm"
 POOL = "198.19.0.0/16"
+STORAGE_DRIVERS = ("overlay2", "vfs")  # the first one this machine's dockerd can use
 SUBNET = "198.19.42.0/24"  # the compose network of the test (inside POOL)
 PATH_ENV = "PATH=/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin"
 # What the Dockerfile reads from the build context (plus wheels/).
@@ -148,36 +150,45 @@ class Dockerd:
 @contextlib.contextmanager
 def dockerd() -> Iterator[Dockerd]:
     """Start a private dockerd, yield it once it answers, stop it and remove its folder."""
-    root = Path(tempfile.mkdtemp(prefix="dqpid-dockerd-"))
-    log = (root / "dockerd.log").open("wb")
-    proc = subprocess.Popen(
-        ["dockerd", "--data-root", str(root / "data"), "--exec-root", str(root / "exec"),
-         "--pidfile", str(root / "dockerd.pid"), "-H", f"unix://{root / 'docker.sock'}",
-         "--storage-driver", "vfs", "--bridge", "none", "--iptables=false", "--ip-masq=false",
-         "--default-address-pool", f"base={POOL},size=24"],
-        stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True)
-    daemon = Dockerd(root, proc)
-    try:
-        _wait_answers(daemon)
-        yield daemon
-    finally:
-        daemon.stop()
-        log.close()
-        shutil.rmtree(root, ignore_errors=True)
+    problems = []
+    for driver in STORAGE_DRIVERS:
+        root = Path(tempfile.mkdtemp(prefix="dqpid-dockerd-"))
+        daemon = _start(root, driver)
+        try:
+            problem = _wait_answers(daemon)
+            if problem is None:
+                yield daemon
+                return
+            problems.append(f"--storage-driver {driver}: {problem}")
+        finally:
+            daemon.stop()
+            shutil.rmtree(root, ignore_errors=True)
+    raise AssertionError("dockerd did not come up:\n" + "\n".join(problems))
 
 
-def _wait_answers(daemon: Dockerd, timeout_s: float = 120) -> None:
+def _start(root: Path, driver: str) -> Dockerd:
+    with (root / "dockerd.log").open("wb") as log:  # the child keeps its own descriptor
+        proc = subprocess.Popen(
+            ["dockerd", "--data-root", str(root / "data"), "--exec-root", str(root / "exec"),
+             "--pidfile", str(root / "dockerd.pid"), "-H", f"unix://{root / 'docker.sock'}",
+             "--storage-driver", driver, "--bridge", "none", "--iptables=false",
+             "--ip-masq=false", "--default-address-pool", f"base={POOL},size=24"],
+            stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+            start_new_session=True)
+    return Dockerd(root, proc)
+
+
+def _wait_answers(daemon: Dockerd, timeout_s: float = 120) -> str | None:
+    """None once the daemon answers, else what its log ends with."""
     deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if daemon.proc.poll() is not None:
-            break
+    while time.monotonic() < deadline and daemon.proc.poll() is None:
         probe = subprocess.run(["docker", "version"], capture_output=True, env=daemon.env,
                                timeout=30, check=False)
         if probe.returncode == 0:
-            return
+            return None
         time.sleep(0.5)
-    tail = (daemon.root / "dockerd.log").read_text(errors="replace")[-3000:]
-    raise AssertionError(f"dockerd did not come up (exit {daemon.proc.poll()}):\n{tail}")
+    tail = (daemon.root / "dockerd.log").read_text(errors="replace")[-2000:]
+    return f"exit code {daemon.proc.poll()}, log:\n{tail}"
 
 
 def compose_command(env: dict[str, str]) -> list[str]:

@@ -18,9 +18,9 @@ import json
 import os
 import shutil
 import subprocess
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import pytest
 from mcap.reader import make_reader
@@ -72,7 +72,7 @@ def _override(path: Path) -> Path:
     return path
 
 
-def _exit_codes(docker: Any) -> dict[str, int]:
+def _exit_codes(docker: Callable[..., str]) -> dict[str, int]:
     out = docker("ps", "-a", "--filter", f"label=com.docker.compose.project={PROJECT}",
                  "--format", '{{.Label "com.docker.compose.service"}} {{.ID}}')
     codes = {}

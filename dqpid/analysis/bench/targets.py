@@ -36,9 +36,10 @@ def _step(result: Result, n: int) -> float:
 TARGETS: tuple[Target, ...] = (
     Target("distributed / in-process wall time, Husky lockstep",
            "husky_lockstep.ratio", lambda r: r["husky_lockstep"]["ratio"], "<=", 1.3,
-           "per step the distributed run adds one GainCommand/StepResult round trip, ten "
-           "PlantState publications, a replay insert and a sample query, each a Zenoh hand-over "
-           "between Python threads (see the round-trip figures)"),
+           "per step the agent waits for a replay sample query (a Zenoh query between Python "
+           "threads, about 1 ms inside a run), even while the replay holds no more of its "
+           "transitions than a minibatch and the reply must be empty; the plant publishes ten "
+           "PlantStates before its StepResult; and the GainCommand/StepResult round trip"),
     Target("Husky distributed run, simulated s per wall s",
            "husky_lockstep.sim_speed_x", lambda r: r["husky_lockstep"]["sim_speed_x"], ">=", 100,
            "the MuJoCo plant and the learner's step, plus the transport above"),

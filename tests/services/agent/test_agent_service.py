@@ -207,7 +207,9 @@ def test_lockstep_with_replay_equals_the_inprocess_run(
     assert reference.agent is not None
     assert same_tables(final_checkpoint(tmp_path / "ckpt", scenario.steps), reference.agent)
     assert report["counters"]["replay_skipped"] == 0
-    assert report["counters"]["replay_samples"] == scenario.steps
+    counters = report["counters"]
+    assert counters["replay_samples"] + counters.get("replay_not_needed", 0) == scenario.steps
+    assert counters["replay_samples"] > 0
     seen = [statuses.inbox.get(timeout=5.0).message for _ in range(scenario.steps + 1)]
     assert [s.step for s in seen] == list(range(scenario.steps + 1))
     assert seen[-1].tables == tuple(len(s.tree.tables) for s in reference.agent.subs)
@@ -234,7 +236,9 @@ def test_without_replay_it_learns_from_empty_batches_and_keeps_controlling(
         plant.start()
         report = finish_agent(plant, proc)
         assert np.array_equal(step_gains(plant), np.array(expected))
-    assert report["counters"]["replay_skipped"] == scenario.steps
+    counters = report["counters"]
+    assert counters["replay_skipped"] + counters["replay_not_needed"] == scenario.steps
+    assert counters["replay_skipped"] > 0
     assert report["counters"]["replay_samples"] == 0
 
 
