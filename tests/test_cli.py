@@ -1,0 +1,76 @@
+"""The `dqpid` command as a user meets it: help, scenario mistakes, compare."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from dqpid.analysis.compare import STANDARD_VARIANTS
+
+ROOT = Path(__file__).parents[1]
+
+
+def dqpid(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "dqpid", *args], capture_output=True,
+                          text=True, timeout=timeout, cwd=ROOT, check=False)
+
+
+@pytest.mark.parametrize("command", ["sim", "run", "compare", "report", "service", "bench"])
+def test_every_sub_command_has_help(command: str) -> None:
+    out = dqpid(command, "--help")
+    assert out.returncode == 0
+    assert "usage: dqpid" in out.stdout
+
+
+@pytest.mark.parametrize(
+    ("text", "fragment"),
+    [
+        ('name = "x"\nbogus = 1\n', "bogus"),  # unknown key
+        ('name = "x"\n[agent]\ngamma = "high"\n', "$.agent.gamma"),  # wrong type
+        ('name = "x"\n[agent]\ngamma = 1.5\n', "$.agent.gamma"),  # out of range
+        ('name = "x"\n[plant]\nkind = "tractor"\n', "$.plant.kind"),  # unknown plant
+        ('name = "x"\nsteps = [\n', "not valid TOML"),  # not TOML
+    ],
+)
+@pytest.mark.parametrize("command", ["sim", "run"])
+def test_scenario_mistakes_give_one_line_and_exit_code_2(
+    tmp_path: Path, text: str, fragment: str, command: str
+) -> None:
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    out = dqpid(command, str(path), "--out", str(tmp_path / "out"))
+    assert out.returncode == 2
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1, out.stderr
+    assert str(path) in lines[0] and fragment in lines[0]
+    assert "Traceback" not in out.stderr
+
+
+def test_missing_scenario_file(tmp_path: Path) -> None:
+    out = dqpid("sim", str(tmp_path / "nope.toml"))
+    assert out.returncode == 2
+    assert "not found" in out.stderr and "Traceback" not in out.stderr
+
+
+def test_compare_runs_every_standard_variant(tmp_path: Path) -> None:
+    out = dqpid("compare", "scenarios/husky.toml", "--seeds", "2", "--steps", "3",
+                "--workers", "2", "--out", str(tmp_path), timeout=300)
+    assert out.returncode == 0, out.stderr
+    rows = [line.split("|")[1].strip() for line in out.stdout.splitlines()
+            if line.startswith("| ") and not line.startswith("| variant")]
+    assert sorted(set(rows)) == sorted(STANDARD_VARIANTS)
+    data = json.loads((tmp_path / "compare.json").read_text())
+    assert set(data["aggregate"]) == set(STANDARD_VARIANTS)
+    for runs in data["runs"].values():
+        assert [r["seed"] for r in runs] == [1, 2]
+        assert all(r["steps"] == 3 for r in runs)
+
+
+def test_unknown_compare_variant_is_a_usage_error() -> None:
+    out = dqpid("compare", "scenarios/husky.toml", "--variants", "recommended,best")
+    assert out.returncode == 2
+    assert "best" in out.stderr and "Traceback" not in out.stderr
