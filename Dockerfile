@@ -1,7 +1,7 @@
 # One image for every DQPID service: `dqpid service NAME ...`, `dqpid run ...`, `dqpid sim ...`.
 #
-#   docker build -t dqpid .                          # dependencies from PyPI
-#   docker build -t dqpid --build-arg WHEELS=wheels .  # offline, from ./wheels/*.whl
+#   docker build -t dqpid .                        # from PyPI, or from ./wheels if it has wheels
+#   docker build -t dqpid --network none --build-arg WHEELS=wheelhouse .   # offline, ./wheelhouse
 #
 # A wheelhouse is used when the folder named by WHEELS (default `wheels`, relative to the build
 # context) holds wheels: pip then installs with --no-index from it alone, so the build needs no

@@ -62,6 +62,8 @@ class ServiceContext:
     run_stopped: threading.Event = field(default_factory=threading.Event)
     _lifecycle: Publisher | None = None
     _ready_detail: str | None = None  # the detail of "ready" while it is the latest state
+    # Held while a state is published, so a repeated "ready" never follows a later state.
+    _state_lock: threading.RLock = field(default_factory=threading.RLock)
 
     @property
     def run(self) -> str:
@@ -72,20 +74,21 @@ class ServiceContext:
         return str(self.args.id)
 
     def lifecycle(self, state: str, detail: str = "") -> None:
-        self._ready_detail = detail if state == "ready" else None
-        if self._lifecycle is not None:
-            self._lifecycle.put(
-                Lifecycle(
-                    service=self.name, id=self.id, state=state, detail=detail,  # type: ignore[arg-type]
-                    wall_t_ns=time.time_ns(),
+        with self._state_lock:
+            self._ready_detail = detail if state == "ready" else None
+            if self._lifecycle is not None:
+                self._lifecycle.put(
+                    Lifecycle(
+                        service=self.name, id=self.id, state=state, detail=detail,  # type: ignore[arg-type]
+                        wall_t_ns=time.time_ns(),
+                    )
                 )
-            )
 
     def announce_ready(self) -> None:
         """Repeat the "ready" report if it is still the latest state (--standalone)."""
-        detail = self._ready_detail
-        if detail is not None:
-            self.lifecycle("ready", detail)
+        with self._state_lock:
+            if self._ready_detail is not None:
+                self.lifecycle("ready", self._ready_detail)
 
 
 def common_parser(name: str, description: str) -> argparse.ArgumentParser:

@@ -76,11 +76,12 @@ def build_plan(
             sid,
             "--scenario",
             str(scenario_path),
-            "--listen",
-            listen,
-            "--connect",
-            hub,
-            *(["--connect", cfg.router] if cfg.router else []),
+            # With a router every session is its client: all traffic passes the router, whose
+            # authentication and access rules then hold for every flow (a direct peer link
+            # would bypass them, and peers that route partly through a router and partly
+            # directly can miss each other's subscriptions).
+            *(["--mode", "client", "--connect", cfg.router] if cfg.router
+              else ["--listen", listen, "--connect", hub]),
         ]
         restart = tuple(base + (restart_extra if restart_extra is not None else extra))
         specs.append(ServiceSpec(name, sid, tuple(base + extra), listen, restart))

@@ -305,8 +305,11 @@ class Supervisor:
         """Run to completion or raise RunFailed; children are always stopped on the way out."""
         router = self.scenario.services.router
         user, password = env_credentials()
-        cfg = zenoh_config("peer", [self.plan.hub], [router] if router else [],
-                           user=user, password=password, credentials_file=env_credentials_file())
+        if router:  # a client of the router, like every service of the run (see plan.py)
+            cfg = zenoh_config("client", [], [router], user=user, password=password)
+        else:
+            cfg = zenoh_config("peer", [self.plan.hub], [], user=user, password=password,
+                               credentials_file=env_credentials_file())
         t0 = time.perf_counter()
         with (
             open_session(cfg) as session,

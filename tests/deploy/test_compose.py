@@ -1,15 +1,17 @@
-"""The shipped Dockerfile and docker-compose.yml, for real: a short Husky run under compose.
+"""The shipped Dockerfile and docker-compose.yml, for real: short runs under docker compose.
 
 One module fixture does the slow part once: a private dockerd, a base image from Debian
 packages (debootstrap, cached as a tarball between runs), the project image built from a host
-wheelhouse with `--network none`, then `docker compose --profile husky up` on the shipped
-compose file with a 20-step husky.toml mounted as the scenarios folder (DQPID_SCENARIOS) and the
-compose network put inside 198.19.0.0/16. The run folder is copied out of the `runs` volume,
-everything is taken down and dockerd is stopped before the tests look at the copy.
+wheelhouse with `--network none`, then `docker compose --profile P up` on the shipped compose
+file with short scenario files mounted as the scenarios folder (DQPID_SCENARIOS) and the compose
+network put inside 198.19.0.0/16: `husky` (20 steps) twice, the second `up` must start afresh;
+`husky-fleet` (10 steps, two plant/agent pairs sharing one replay) once. Each run folder is
+copied out of the `runs` volume, everything is taken down and dockerd is stopped before the
+tests look at the copies.
 
-Needs root and dockerd, docker, debootstrap (.ci/run installs docker.io, docker-compose and
-debootstrap). From nothing it takes minutes (debootstrap, vfs layers); the cached tarball saves
-the debootstrap part.
+Needs root and dockerd, docker, docker-compose, debootstrap (.ci/run installs docker.io,
+docker-compose and debootstrap). About 1.5 min from nothing (debootstrap), 0.5 min with the
+cached tarball, where dockerd can use overlay2; several minutes on vfs.
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ from dqpid.schemas.scenario import Scenario, load_scenario, scenario_to_toml, wi
 from tests.deploy.docker_harness import (
     REPO,
     SUBNET,
+    Dockerd,
     base_tarball,
     build_context,
     compose_command,
@@ -41,27 +44,31 @@ from tests.deploy.docker_harness import (
 pytestmark = [pytest.mark.integration, pytest.mark.docker, pytest.mark.slow,
               pytest.mark.timeout(3600)]
 
-PROFILE = "husky"
 PROJECT = "dqpidtest"
 TAG = "dqpid-test:compose"
-STEPS = 20
-CONTAINERS = {"prepare", "router", "logger0", "replay0", "plant0", "agent0", "supervisor"}
+STEPS = {"husky": 20, "husky-fleet": 10}
+SERVICES = {"husky": {"prepare", "router", "logger0", "replay0", "plant0", "agent0",
+                      "supervisor"},
+            "husky-fleet": {"prepare", "router", "logger0", "replay0", "plant0", "plant1",
+                            "agent0", "agent1", "supervisor"}}
 
 
 @dataclass(frozen=True)
 class ComposeRun:
     up: subprocess.CompletedProcess[str]
     exit_codes: dict[str, int]  # service name without the profile prefix -> exit code
-    out: Path  # a copy of /runs/husky from the volume
+    out: Path  # a copy of /runs/<profile> from the volume, taken after this `up`
     scenario: Scenario
+
+    def log(self) -> str:
+        return self.up.stdout[-6000:] + self.up.stderr[-3000:]
 
 
 def _needs() -> str | None:
     if os.geteuid() != 0:
         return "needs root (dockerd, debootstrap)"
-    missing = [t for t in ("dockerd", "docker", "debootstrap") if shutil.which(t) is None]
-    if shutil.which("docker-compose") is None:
-        missing.append("docker-compose")
+    tools = ("dockerd", "docker", "docker-compose", "debootstrap")
+    missing = [t for t in tools if shutil.which(t) is None]
     return f"missing {', '.join(missing)} (apt-get install docker.io docker-compose " \
            "debootstrap)" if missing else None
 
@@ -72,50 +79,71 @@ def _override(path: Path) -> Path:
     return path
 
 
-def _exit_codes(docker: Callable[..., str]) -> dict[str, int]:
+def _exit_codes(docker: Callable[..., str], profile: str) -> dict[str, int]:
     out = docker("ps", "-a", "--filter", f"label=com.docker.compose.project={PROJECT}",
                  "--format", '{{.Label "com.docker.compose.service"}} {{.ID}}')
     codes = {}
     for line in out.split("\n"):
-        if line.strip():
-            service, cid = line.split()
-            codes[service.removeprefix(f"{PROFILE}-")] = int(
+        service, _, cid = line.strip().partition(" ")
+        if service.startswith(f"{profile}-") and service.removeprefix(f"{profile}-") in \
+                SERVICES[profile]:
+            codes[service.removeprefix(f"{profile}-")] = int(
                 docker("inspect", "-f", "{{.State.ExitCode}}", cid).strip())
     return codes
 
 
+def _scenario(profile: str, folder: Path) -> Scenario:
+    sc = with_overrides(load_scenario(REPO / "scenarios" / f"{profile}.toml"),
+                        steps=STEPS[profile])
+    (folder / f"{profile}.toml").write_text(scenario_to_toml(sc))
+    return sc
+
+
+def _up(d: Dockerd, compose: list[str], env: dict[str, str], profile: str, scenario: Scenario,
+        copy_to: Path) -> ComposeRun:
+    pull = ["--pull", "never"] if compose[:2] == ["docker", "compose"] else []
+    up = subprocess.run([*compose, "--profile", profile, "up", "--no-build", *pull],
+                        capture_output=True, text=True, env=env, timeout=900, check=False,
+                        stdin=subprocess.DEVNULL)
+    volume = d.docker("volume", "inspect", "-f", "{{.Mountpoint}}", f"{PROJECT}_runs").strip()
+    shutil.copytree(Path(volume) / profile, copy_to)
+    return ComposeRun(up, _exit_codes(d.docker, profile), copy_to, scenario)
+
+
 @pytest.fixture(scope="module")
-def compose_run(tmp_path_factory: pytest.TempPathFactory) -> ComposeRun:
+def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, ComposeRun]:
+    """"husky", "husky-again" (the second `up` of husky) and "husky-fleet"."""
     why = _needs()
     if why:
         pytest.skip(why)
     work = tmp_path_factory.mktemp("docker")
-    scenario = with_overrides(load_scenario(REPO / "scenarios" / f"{PROFILE}.toml"), steps=STEPS)
-    scenarios = work / "scenarios"
-    scenarios.mkdir()
-    (scenarios / f"{PROFILE}.toml").write_text(scenario_to_toml(scenario))
+    folder = work / "scenarios"
+    folder.mkdir()
+    scenarios = {p: _scenario(p, folder) for p in STEPS}
+    done: dict[str, ComposeRun] = {}
     with dockerd() as d:
         base = d.import_base(base_tarball(work))
         context = work / "context"
         context.mkdir()
         d.build(build_context(context), TAG, base)
         compose = [*compose_command(d.env), "-f", str(REPO / "docker-compose.yml"),
-                   "-f", str(_override(work / "override.yml")), "-p", PROJECT,
-                   "--profile", PROFILE]
-        pull = ["--pull", "never"] if compose[:2] == ["docker", "compose"] else []
-        env = {**d.env, "DQPID_IMAGE": TAG, "DQPID_SCENARIOS": str(scenarios)}
+                   "-f", str(_override(work / "override.yml")), "-p", PROJECT]
+        env = {**d.env, "DQPID_IMAGE": TAG, "DQPID_SCENARIOS": str(folder)}
         try:
-            up = subprocess.run([*compose, "up", "--no-build", *pull], capture_output=True,
-                                text=True, env=env, timeout=900, check=False,
-                                stdin=subprocess.DEVNULL)
-            codes = _exit_codes(d.docker)
-            volume = d.docker("volume", "inspect", "-f", "{{.Mountpoint}}", f"{PROJECT}_runs")
-            out = work / "runs"
-            shutil.copytree(Path(volume.strip()) / PROFILE, out)
+            for name, profile in (("husky", "husky"), ("husky-again", "husky"),
+                                  ("husky-fleet", "husky-fleet")):
+                done[name] = _up(d, compose, env, profile, scenarios[profile], work / name)
         finally:
-            subprocess.run([*compose, "down", "-v", "--remove-orphans"], capture_output=True,
-                           env=env, timeout=300, check=False, stdin=subprocess.DEVNULL)
-    return ComposeRun(up, codes, out, scenario)
+            for profile in STEPS:
+                subprocess.run([*compose, "--profile", profile, "down", "-v", "--remove-orphans"],
+                               capture_output=True, env=env, timeout=300, check=False,
+                               stdin=subprocess.DEVNULL)
+    return done
+
+
+@pytest.fixture(scope="module")
+def compose_run(runs: dict[str, ComposeRun]) -> ComposeRun:
+    return runs["husky"]
 
 
 @pytest.fixture(scope="module")
@@ -123,22 +151,24 @@ def recording(compose_run: ComposeRun) -> RunRecording:
     return read_run(compose_run.out / "run.mcap")
 
 
-def test_compose_up_ends_with_every_service_exited_zero(compose_run: ComposeRun) -> None:
-    log = compose_run.up.stdout[-6000:] + compose_run.up.stderr[-3000:]
-    assert compose_run.up.returncode == 0, log
-    assert set(compose_run.exit_codes) == CONTAINERS, log
-    assert compose_run.exit_codes == dict.fromkeys(CONTAINERS, 0), log
+@pytest.mark.parametrize("name", ["husky", "husky-again", "husky-fleet"])
+def test_compose_up_ends_with_every_service_exited_zero(runs: dict[str, ComposeRun],
+                                                        name: str) -> None:
+    run = runs[name]
+    profile = name.removesuffix("-again")
+    assert run.up.returncode == 0, run.log()
+    assert run.exit_codes == dict.fromkeys(SERVICES[profile], 0), run.log()
 
 
 def test_the_recording_in_the_volume_holds_the_whole_run(recording: RunRecording) -> None:
     assert recording.complete and recording.lost_bytes == 0
-    assert recording.metadata.run_id == PROFILE
-    assert recording.metadata.scenario_name == PROFILE
-    ticks = STEPS * 10  # husky: 10 control ticks per learning step
-    assert len(recording.of_type(PlantState)) == ticks
-    assert len(recording.of_type(GainCommand)) == STEPS
-    assert len(recording.of_type(StepResult)) == STEPS + 1  # step 0 .. STEPS
-    assert {s.step for s in recording.of_type(AgentStatus)} >= set(range(STEPS))
+    assert recording.metadata.run_id == "husky"
+    assert recording.metadata.scenario_name == "husky"
+    steps = STEPS["husky"]
+    assert len(recording.of_type(PlantState)) == steps * 10  # 10 control ticks per step
+    assert len(recording.of_type(GainCommand)) == steps
+    assert len(recording.of_type(StepResult)) == steps + 1  # step 0 .. steps
+    assert {s.step for s in recording.of_type(AgentStatus)} >= set(range(steps))
     assert recording.dropped == {} and recording.undecodable == {}
 
 
@@ -154,7 +184,7 @@ def test_the_recording_declares_every_schema(compose_run: ComposeRun) -> None:
 def test_summary_equals_the_in_process_run(compose_run: ComposeRun) -> None:
     summary = json.loads((compose_run.out / "summary.json").read_text())
     assert summary["failed"] is None
-    assert summary["run_id"] == PROFILE and summary["steps"] == STEPS
+    assert summary["run_id"] == "husky" and summary["steps"] == STEPS["husky"]
     assert summary["recording"]["complete"] is True
     assert {k: v["exit_code"] for k, v in summary["services"].items()} == {
         "logger0": 0, "replay0": 0, "plant0": 0, "agent0": 0}
@@ -166,5 +196,27 @@ def test_summary_equals_the_in_process_run(compose_run: ComposeRun) -> None:
 def test_the_run_folder_holds_scenario_replay_and_checkpoint(compose_run: ComposeRun) -> None:
     out = compose_run.out
     assert (out / "scenario.toml").read_text() == scenario_to_toml(compose_run.scenario)
-    assert sorted((out / "replay").glob(f"{PROFILE}-*.seg"))
+    assert sorted((out / "replay").glob("husky-*.seg"))
     assert any((out / "checkpoints" / "agent0").iterdir())
+
+
+def test_a_second_up_starts_afresh_and_keeps_the_first_run_aside(
+    runs: dict[str, ComposeRun],
+) -> None:
+    first, again = runs["husky"].out, runs["husky-again"].out
+    aside = [p for p in again.iterdir() if p.name.startswith("previous-")]
+    assert len(aside) == 1
+    assert (aside[0] / "run.mcap").read_bytes() == (first / "run.mcap").read_bytes()
+    summary = json.loads((again / "summary.json").read_text())
+    assert summary["services"]["replay0"]["starts"] == ["recovered 0 transitions"]
+    assert summary["metrics"] == json.loads((first / "summary.json").read_text())["metrics"]
+
+
+def test_the_fleet_runs_two_pairs_across_containers(runs: dict[str, ComposeRun]) -> None:
+    summary = json.loads((runs["husky-fleet"].out / "summary.json").read_text())
+    assert summary["failed"] is None and summary["recording"]["complete"] is True
+    steps = STEPS["husky-fleet"]
+    for plant in ("plant0", "plant1"):
+        entry = summary["plants"][plant]
+        assert entry["ticks_recorded"] == entry["ticks_expected"] == steps * 10
+        assert entry["command_steps_recorded"] == steps

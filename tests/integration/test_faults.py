@@ -32,8 +32,16 @@ import pytest
 from dqpid.analysis.recording import read_run
 from dqpid.errors import RecordingError
 from dqpid.schemas.messages import AgentStatus, GainCommand, PlantState, ReplayInsert, ReplayStats
+from dqpid.schemas.scenario import load_scenario, scenario_to_toml, with_overrides
 from tests.integration.conftest import Launch
-from tests.integration.run_harness import BusProbe, DqpidRun, alive, bus_probe, scenario_variant
+from tests.integration.run_harness import (
+    SCENARIOS,
+    BusProbe,
+    DqpidRun,
+    alive,
+    bus_probe,
+    scenario_variant,
+)
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(150)]
 TPS = 10  # ticks per learning step in husky.toml
@@ -96,7 +104,12 @@ def test_killed_replay_is_restarted_and_recovers_what_it_persisted(
     launch: Launch, tmp_path: Path
 ) -> None:
     steps = 600
-    run = launch(husky(tmp_path, steps), "--quiet")
+    # `original` stores every step, so the agent samples replay from step 33 on and the
+    # samples it cannot get while replay is down are counted.
+    base = with_overrides(load_scenario(SCENARIOS / "husky.toml"), preset="original")
+    (tmp_path / "original.toml").write_text(scenario_to_toml(base))
+    run = launch(scenario_variant(tmp_path / "original.toml", tmp_path / "husky.toml",
+                                  steps=steps), "--quiet")
     with bus_probe(run) as probe:
         probe.wait_step("agent0", 50, run)
         stats = wait_for("persisted transitions",

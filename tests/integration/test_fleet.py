@@ -51,7 +51,9 @@ def test_fleet_shares_one_replay_and_scope_own_keeps_pairs_independent(
             assert p["skipped_foreign"] == 0  # same plant kind: every transition maps
             assert p["metrics"]["iae"]["v_x"] > 0
         for aid in ("agent0", "agent1"):
-            assert summary["services"][aid]["counters"]["replay_samples"] == STEPS
+            counters = summary["services"][aid]["counters"]
+            # scope "own" skips the queries that cannot return a minibatch yet
+            assert counters["replay_samples"] + counters["replay_not_needed"] == STEPS
         assert_close(summary["metrics"]["iae"], summary["plants"]["plant0"]["metrics"]["iae"])
 
     sim = run_inprocess(own.scenario()).summary

@@ -24,7 +24,7 @@ from tests.schemas.message_strategies import messages_of
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(240)]
 
-STEPS = 600
+STEPS = 3000  # long enough to outlast the fuzzing on an idle machine
 # Every reason a receiving edge may give: the codec's, then the services' own checks.
 KNOWN_REASONS = set(REASONS) | {
     "wrong_plant", "wrong_agent", "wrong_run", "wrong_shape", "no_ticks", "old_step",

@@ -19,7 +19,9 @@ def test_remote_agents_are_not_started_and_everyone_connects_to_the_router() -> 
                                               "plant/plant0", "plant/plant1"]
     for spec in plan.services:
         connects = [spec.argv[i + 1] for i, a in enumerate(spec.argv) if a == "--connect"]
-        assert connects == [plan.hub, ROUTER]
+        assert connects == [ROUTER]  # a client of the router only: every flow passes its rules
+        assert spec.argv[spec.argv.index("--mode") + 1] == "client"
+        assert "--listen" not in spec.argv
     assert remote_agent_keys(sc) == ("agent/agent0", "agent/agent1")
 
 
