@@ -15,7 +15,7 @@ from typing import Any, Literal, Protocol
 import numpy as np
 
 from dqpid import __version__
-from dqpid.analysis.trace import RunTrace, summarize
+from dqpid.analysis.trace import RunTrace, summarize_run
 from dqpid.core.agent import Agent
 from dqpid.core.observation import StepObservation, Transition
 from dqpid.schemas.scenario import Scenario
@@ -146,15 +146,6 @@ def summarize_inprocess(
     baseline: str | None,
     wall_time_s: float,
 ) -> dict[str, Any]:
-    header = {
-        "scenario": scenario.name,
-        "seed": scenario.seed,
-        "steps": scenario.steps,
-        "preset": scenario.preset,
-        "baseline": baseline,
-        "wall_time_s": wall_time_s,
-        "version": __version__,
-    }
     info: dict[str, Any] = {}
     if agent is not None:
         status = agent.status()
@@ -167,11 +158,11 @@ def summarize_inprocess(
     arrays = trace.arrays()
     if agent is None:
         arrays.pop("reward", None)
-    return summarize(
+    return summarize_run(
+        scenario,
         arrays,
-        dt_s=scenario.timing.control_dt_s,
-        band_rel=scenario.agent.band_rel,
-        band_abs=scenario.agent.band_abs,
-        header=header,
+        baseline=baseline,
+        wall_time_s=wall_time_s,
+        version=__version__,
         agent=info,
     )

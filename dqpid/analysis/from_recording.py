@@ -9,14 +9,13 @@ summary equals the in-process one for the same scenario and seed.
 
 from __future__ import annotations
 
-from collections import Counter
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from dqpid.analysis.recording import RunRecording, read_run
-from dqpid.analysis.trace import RunTrace, summarize
+from dqpid.analysis.trace import RunTrace, summarize_run
 from dqpid.errors import RecordingError
 from dqpid.schemas.messages import AgentStatus, PlantState
 from dqpid.schemas.scenario import Scenario, scenario_from_dict
@@ -89,9 +88,15 @@ def _statuses(rec: RunRecording) -> list[AgentStatus]:
         return []  # a fixed-gain run has no agent
 
 
-def summary_from_recording(path: Path, wall_time_s: float | None = None) -> dict[str, Any]:
-    """The summary dictionary of a recorded run (same keys and code as `dqpid sim`)."""
-    rec = read_run(path)
+def summary_from_recording(
+    source: Path | RunRecording, wall_time_s: float | None = None
+) -> dict[str, Any]:
+    """The summary dictionary of a recorded run (same keys and code as `dqpid sim`).
+
+    `source` is a recording's path, or a recording already read (so callers that need the
+    messages too read the file once).
+    """
+    rec = source if isinstance(source, RunRecording) else read_run(source)
     scenario = scenario_of(rec)
     trace = trace_from_recording(rec)
     arrays = trace.arrays()
@@ -105,25 +110,16 @@ def summary_from_recording(path: Path, wall_time_s: float | None = None) -> dict
             "tables": sum(last.tables),
             "centroids": sum(last.centroids),
         }
-    header = {
-        "scenario": scenario.name,
-        "seed": scenario.seed,
-        "steps": scenario.steps,
-        "preset": scenario.preset,
-        "baseline": None,
-        "wall_time_s": wall_time_s if wall_time_s is not None else float("nan"),
-        "version": rec.metadata.versions.get("dqpid", ""),
-    }
-    summary = summarize(
+    summary = summarize_run(
+        scenario,
         arrays,
-        dt_s=scenario.timing.control_dt_s,
-        band_rel=scenario.agent.band_rel,
-        band_abs=scenario.agent.band_abs,
-        header=header,
+        baseline=None,
+        wall_time_s=wall_time_s if wall_time_s is not None else float("nan"),
+        version=rec.metadata.versions.get("dqpid", ""),
         agent=info,
     )
     summary["recording"] = {
-        "messages_per_topic": dict(Counter({k: v for k, v in rec.counts.items()})),
+        "messages_per_topic": dict(rec.counts),
         "dropped": rec.dropped,
         "undecodable": rec.undecodable,
         "complete": rec.complete,

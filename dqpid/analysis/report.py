@@ -188,7 +188,7 @@ def _wall_time_s(rec: RunRecording) -> float:
 
 def report_metrics(rec: RunRecording, source: Path, data: ReportData) -> dict[str, Any]:
     """summary_from_recording's dictionary plus what only the recording knows."""
-    summary = summary_from_recording(source, wall_time_s=_wall_time_s(rec))
+    summary = summary_from_recording(rec, wall_time_s=_wall_time_s(rec))
     services = service_reports(rec)
     rejected: dict[str, int] = {}
     for entry in services.values():

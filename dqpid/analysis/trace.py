@@ -15,6 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dqpid.analysis.metrics import depth_reached_times, tracking_metrics
+from dqpid.schemas.scenario import Scenario
 
 Array = NDArray[np.float64]
 
@@ -82,3 +83,32 @@ def summarize(
         info["reward_last_quarter"] = float(np.mean(r[-q:]))
     summary["agent"] = info
     return summary
+
+
+def summarize_run(
+    scenario: Scenario,
+    arrays: dict[str, Array],
+    *,
+    baseline: str | None,
+    wall_time_s: float,
+    version: str,
+    agent: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """`summarize` with the run header and the scenario's tick period and settling band."""
+    header = {
+        "scenario": scenario.name,
+        "seed": scenario.seed,
+        "steps": scenario.steps,
+        "preset": scenario.preset,
+        "baseline": baseline,
+        "wall_time_s": wall_time_s,
+        "version": version,
+    }
+    return summarize(
+        arrays,
+        dt_s=scenario.timing.control_dt_s,
+        band_rel=scenario.agent.band_rel,
+        band_abs=scenario.agent.band_abs,
+        header=header,
+        agent=agent,
+    )

@@ -105,8 +105,8 @@ def recording_summary(
     mcap: Path, scenario: Scenario, wall_time_s: float
 ) -> dict[str, Any]:
     """`dqpid sim`'s summary of plant0/agent0 from the recording, plus `plants`."""
-    summary = summary_from_recording(mcap, wall_time_s=wall_time_s)
     rec = read_run(mcap)
+    summary = summary_from_recording(rec, wall_time_s=wall_time_s)
     summary["plants"] = {f"plant{i}": plant_summary(rec, scenario, i)
                          for i in range(scenario.services.plants)}
     return summary
