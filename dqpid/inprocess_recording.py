@@ -7,7 +7,8 @@ metadata record and as a message on `meta`, then per learning step k in the serv
 - GainCommand(k) and AgentStatus(k), taken after the agent learned from step k − 1 and chose
   step k's gains, so the status' depth is that of the tables step k's action came from and its
   reward is step k − 1's;
-- one PlantState per control tick of step k, then StepResult(k + 1);
+- StepResult(k + 1), then one PlantState per control tick of step k (the plant service sends
+  the observation first, so the learner is not kept waiting by the logger's ticks);
 - after the last step, the final AgentStatus(steps), taken after the last learning update.
 That is the alignment `dqpid.analysis.from_recording` documents, so the summary it rebuilds
 equals the in-process one. A fixed-gain baseline has no agent: no GainCommand, AgentStatus or
@@ -94,6 +95,8 @@ class InprocessRecorder:
     def stepped(self, step: int, res: LoopStep, transition: Transition | None) -> None:
         topic = topics.plant_state(self.run, PLANT_ID)
         now = time.time_ns()
+        self._t_ns = _ns(res.t_s[-1])
+        self._write_observation(step + 1, res.observation())
         for j in range(len(res.t_s)):
             self.recorder.write(topic, PlantState(
                 plant_id=PLANT_ID, tick=self._tick, t_ns=_ns(res.t_s[j]), wall_t_ns=now,
@@ -103,8 +106,6 @@ class InprocessRecorder:
                 yaw_rad=float(res.pose[j, 3]), gains=_floats(res.gains[j]),
             ))
             self._tick += 1
-        self._t_ns = _ns(res.t_s[-1])
-        self._write_observation(step + 1, res.observation())
         if transition is not None:
             self._reward = tuple(float(r) for r in transition.reward)
 

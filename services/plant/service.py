@@ -2,8 +2,8 @@
 
 Lockstep (reproduces `dqpid sim` bit for bit): on RunControl "start" the loop is reset with
 `stream(seed, "plant", index)` and StepResult(step=0) is published; each GainCommand(step=k) from
-its agent for the plant's current step k runs learning step k (`loop.step`), publishes one
-PlantState per tick, then StepResult(step=k+1). Never more than `steps` steps are run.
+its agent for the plant's current step k runs learning step k (`loop.step`), publishes
+StepResult(step=k+1) (what the agent waits for) and then one PlantState per tick. Never more than `steps` steps are run.
 
 Realtime: after "start" the plant ticks on its own clock (one tick every control_dt_s /
 time_scale wall seconds), applies the newest valid GainCommand at the next tick boundary and
@@ -222,14 +222,19 @@ class PlantService:
         self.step_pub.put(result)
 
     def publish_step(self, res: LoopStep) -> None:
-        """The step's ticks as PlantStates (in order), then its StepResult."""
-        for state in tick_states(res, self.plant_id, self.counts["ticks"]):
-            self.state_pub.put(state)
+        """The step's StepResult, then its ticks as PlantStates (in order).
+
+        The learner waits for the StepResult; sending it first lets it learn and choose the
+        next gains while the ten PlantStates (for the logger) are still going out.
+        """
+        first_tick = self.counts["ticks"]
         self.counts["ticks"] += len(res.t_s)
         self.counts["steps"] += 1
         self.publish_result(StepResult.from_observation(
             res.observation(), plant_id=self.plant_id, step=self.steps_done,
             t_ns=_ns(res.t_s[-1]), wall_t_ns=time.time_ns()))
+        for state in tick_states(res, self.plant_id, first_tick):
+            self.state_pub.put(state)
 
     def addressed(self, cmd: GainCommand) -> bool:
         """Whether a command is for this plant from its agent (else counted)."""
