@@ -3,7 +3,8 @@
 Lockstep (reproduces `dqpid sim` bit for bit): on RunControl "start" the loop is reset with
 `stream(seed, "plant", index)` and StepResult(step=0) is published; each GainCommand(step=k) from
 its agent for the plant's current step k runs learning step k (`loop.step`), publishes
-StepResult(step=k+1) (what the agent waits for) and then one PlantState per tick. Never more than `steps` steps are run.
+StepResult(step=k+1) (what the agent waits for) and then one PlantState per tick. Never more
+than `steps` steps are run.
 
 Realtime: after "start" the plant ticks on its own clock (one tick every control_dt_s /
 time_scale wall seconds), applies the newest valid GainCommand at the next tick boundary and
