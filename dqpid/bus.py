@@ -8,9 +8,12 @@ Invariants:
 - Publishers take congestion control, reliability and payload type from the topic table
   (`dqpid.topics`): BLOCK + reliable for everything that must arrive, since Zenoh's default
   DROP lost 35-46 % of a fast stream here.
-- Callbacks run on Zenoh's threads; they only decode, validate and enqueue into a `queue.Queue`
-  (never block, never call Zenoh), and count rejected payloads by reason in a `RejectCounter`
-  instead of raising. The service loop does the work.
+- Callbacks run on Zenoh's threads and only hand the raw sample to an `Inbox` and wake the loop
+  (never block, never call Zenoh, never decode); high-rate streams skip callbacks altogether
+  and wait in Zenoh's channels. The loop decodes and validates what it takes, and counts
+  rejected payloads by reason in a `RejectCounter` instead of raising.
+- Latency-critical keys (the lockstep exchange, control) are published `express` (sent at once,
+  not batched), as the topic table says; streams are batched.
 """
 
 from __future__ import annotations
@@ -21,7 +24,8 @@ import queue
 import socket
 import threading
 import time
-from collections.abc import Iterable, Iterator, Mapping
+from collections import deque
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any, Generic, Literal, TypeVar
@@ -203,7 +207,7 @@ def _matching(publisher: Any) -> bool:
 
 
 class RejectCounter:
-    """Thread-safe counts of rejected payloads by reason (MessageError reasons + queue_full)."""
+    """Thread-safe counts of rejected payloads by reason (MessageError reasons)."""
 
     def __init__(self) -> None:
         self._lock = threading.Lock()
@@ -233,7 +237,7 @@ class Publisher:
         self._payload = TYPES_BY_TAG[spec.payload]
         self._pub = session.declare_publisher(
             key, encoding=zenoh.Encoding(ENCODING), congestion_control=_CONGESTION[spec.congestion],
-            reliability=_RELIABILITY[spec.reliability],
+            reliability=_RELIABILITY[spec.reliability], express=spec.express,
         )
 
     @property
@@ -267,40 +271,198 @@ class Publisher:
 
 @dataclass(frozen=True, slots=True)
 class Delivery(Generic[M]):
-    """A validated message as it arrived."""
+    """A validated message as the service loop took it from its inbox."""
 
     key: str
     message: M
     received_wall_ns: int
 
 
+# What a source's poll (or a pushed sample's conversion) returns for a sample it consumed but
+# rejected, or a non-PUT sample: the inbox goes on without waiting.
+_SKIP: Any = object()
+Poll = Callable[[], Any]  # returns an item, _SKIP, or None when the source is empty
+Convert = Callable[[Any], Any]  # a pushed Zenoh sample or query -> an item or _SKIP
+
+# Polling streams: after a pass that found nothing the loop sleeps, doubling from NAP_MIN_S up
+# to NAP_ACTIVE_S while items came within ACTIVE_S, else up to NAP_IDLE_S (an idle loop wakes
+# a few hundred times a second, a fraction of a percent of a core). A pushed sample wakes the
+# loop at once whatever the nap.
+NAP_MIN_S = 20e-6
+NAP_ACTIVE_S = 200e-6
+NAP_IDLE_S = 2e-3
+ACTIVE_S = 0.05
+STREAM_BURST = 32  # samples taken from one stream per pass: fewer passes, still fair
+CHANNEL_CAPACITY = 1 << 16  # samples a stream buffers before Zenoh holds back (BLOCK) its sender
+
+
+class Inbox:
+    """Where a service loop receives everything its subscriptions and queryables deliver.
+
+    Two kinds of sources, chosen per subscription:
+    - pushed (the default, for the lockstep exchange, control, queries): Zenoh's thread runs a
+      callback that only appends the raw sample and wakes the loop, so a waiting loop answers
+      within a thread wake-up;
+    - streamed (`stream=True`, for high-rate keys: PlantStates into the logger, replay inserts):
+      samples wait in Zenoh's bounded channel on the Rust side and no Python runs on Zenoh's
+      thread. A callback must take the GIL for every sample and competes with the loop for it:
+      on this machine that halved a stream's throughput. The loop polls the channels.
+    Either way samples are decoded and validated in the loop's thread as it takes them
+    (rejections are counted by the source, never raised), the sources take turns so a flood on
+    one does not starve another, and each source's order is kept. It mimics `queue.Queue`
+    (`get`, `get_nowait`, `empty`, raising `queue.Empty`), so a loop waits on one object.
+
+    One consumer: call get/get_nowait/empty/drain from one thread (callbacks may push from any).
+    """
+
+    def __init__(self) -> None:
+        self._streams: tuple[Poll, ...] = ()  # replaced, never mutated: safe to iterate
+        self._pushed: deque[tuple[Convert, Any]] = deque()
+        self._wake = threading.Condition(threading.Lock())
+        self._held: deque[Any] = deque()
+        self._turn = 0
+        self._last_item = time.monotonic()
+
+    def attach(self, poll: Poll) -> None:
+        """Poll `poll` for items (a streamed source)."""
+        self._streams = (*self._streams, poll)
+
+    def detach(self, poll: Poll) -> None:
+        self._streams = tuple(p for p in self._streams if p != poll)  # bound methods: ==
+
+    def push(self, convert: Convert, raw: Any) -> None:
+        """From a callback on any thread: `raw` arrived; the loop converts it when it takes it."""
+        with self._wake:
+            self._pushed.append((convert, raw))
+            self._wake.notify()
+
+    def _take(self) -> bool:
+        """Move a burst of what has arrived (pushed first, then each stream) to `_held`."""
+        came = False
+        pushed = self._pushed
+        for _ in range(STREAM_BURST):  # pushed sources are the latency-critical ones: first
+            if not pushed:
+                break
+            convert, raw = pushed.popleft()
+            came = True
+            item = convert(raw)
+            if item is not _SKIP:
+                self._held.append(item)
+        streams = self._streams
+        n = len(streams)
+        held = self._held
+        for i in range(n):
+            poll = streams[(self._turn + i) % n]
+            for _ in range(STREAM_BURST):
+                item = poll()
+                if item is None:
+                    break
+                came = True
+                if item is not _SKIP:
+                    held.append(item)
+        if n:
+            self._turn = (self._turn + 1) % n
+        if came:
+            self._last_item = time.monotonic()
+        return came
+
+    def get(self, block: bool = True, timeout: float | None = None) -> Any:
+        """The next item; queue.Empty if none came within `timeout` (None: wait for ever)."""
+        if not block:
+            return self.get_nowait()
+        deadline = None if timeout is None else time.monotonic() + timeout
+        nap = 0.0
+        while True:
+            if self._held:
+                return self._held.popleft()
+            if self._take():
+                nap = 0.0
+                continue
+            now = time.monotonic()
+            left = None if deadline is None else deadline - now
+            if left is not None and left <= 0:
+                raise queue.Empty
+            wait: float | None
+            if self._streams:
+                cap = NAP_ACTIVE_S if now - self._last_item < ACTIVE_S else NAP_IDLE_S
+                nap = min(max(2 * nap, NAP_MIN_S), cap)
+                wait = nap if left is None else min(nap, left)
+            else:
+                wait = left  # only pushed sources: sleep until one wakes us
+            with self._wake:
+                if not self._pushed:
+                    self._wake.wait(wait)
+
+    def get_nowait(self) -> Any:
+        """The next item already received; queue.Empty if there is none."""
+        while not self._held and self._take():
+            pass
+        if not self._held:
+            raise queue.Empty
+        return self._held.popleft()
+
+    def empty(self) -> bool:
+        """True if nothing has been received that `get` has not returned yet."""
+        while not self._held and self._take():
+            pass
+        return not self._held
+
+    def drain(self) -> list[Any]:
+        """Everything received so far that `get` has not returned yet."""
+        while self._take():
+            pass
+        items = list(self._held)
+        self._held.clear()
+        return items
+
+
 class Subscription(Generic[M]):
-    """Decodes, validates and enqueues every sample on `key` into `inbox` (never raises)."""
+    """Receives every sample on `key` into `inbox`, decoded and validated there (never raises).
+
+    A malformed sample is counted in `rejects` by reason and skipped. `stream=True` for a
+    high-rate key: samples wait in Zenoh's channel (up to `capacity`, then BLOCK publishers
+    wait) until the loop polls them, instead of a callback per sample (see `Inbox`).
+    """
 
     def __init__(
         self, session: zenoh.Session, key: str, expected: type[M] | None = None, *,
-        inbox: queue.Queue[Delivery[M]] | None = None, rejects: RejectCounter | None = None,
+        inbox: Inbox | None = None, rejects: RejectCounter | None = None,
+        stream: bool = False, capacity: int = CHANNEL_CAPACITY,
     ) -> None:
         self.key = key
         self.expected = expected
-        self.inbox: queue.Queue[Delivery[M]] = inbox if inbox is not None else queue.Queue()
+        self.inbox = inbox if inbox is not None else Inbox()
         self.rejects = rejects if rejects is not None else RejectCounter()
-        self._sub = session.declare_subscriber(key, self._on_sample)
+        self._stream = stream
+        self._sub: Any  # a channel subscriber (try_recv) or a callback subscriber
+        if stream:
+            self._sub = session.declare_subscriber(key, zenoh.handlers.FifoChannel(capacity))
+            self.inbox.attach(self._poll)
+        else:
+            inbox_ = self.inbox
+            convert = self._convert
+            self._sub = session.declare_subscriber(key, lambda s: inbox_.push(convert, s))
 
-    def _on_sample(self, sample: zenoh.Sample) -> None:
+    def _poll(self) -> Delivery[M] | None:
+        try:
+            sample = self._sub.try_recv()
+        except zenoh.ZError:  # closed from another thread while the loop looked
+            return None
+        return None if sample is None else self._convert(sample)
+
+    def _convert(self, sample: zenoh.Sample) -> Delivery[M]:
         if sample.kind != zenoh.SampleKind.PUT:
-            return
+            return _SKIP
         try:
             msg: Any = decode_message(sample.payload.to_bytes(), self.expected)
         except MessageError as exc:
             self.rejects.add(exc.reason)
-            return
-        try:
-            self.inbox.put_nowait(Delivery(str(sample.key_expr), msg, time.time_ns()))
-        except queue.Full:
-            self.rejects.add("queue_full")
+            return _SKIP
+        return Delivery(str(sample.key_expr), msg, time.time_ns())
 
     def close(self) -> None:
+        if self._stream:
+            self.inbox.detach(self._poll)
         _undeclare(self._sub)
 
     def __enter__(self) -> Subscription[M]:
@@ -325,7 +487,8 @@ class PendingQuery(Generic[M]):
     def reply(self, msg: Message) -> None:
         """Send the one reply and finalize the query (the querier stops waiting)."""
         try:
-            self.query.reply(self.reply_key, encode_message(msg), encoding=zenoh.Encoding(ENCODING))
+            self.query.reply(self.reply_key, encode_message(msg), encoding=zenoh.Encoding(ENCODING),
+                             express=True)
         finally:
             _drop(self.query)
 
@@ -335,29 +498,35 @@ class PendingQuery(Generic[M]):
 
 
 class QueryServer(Generic[M]):
-    """A queryable whose callback only decodes and enqueues requests; the loop replies."""
+    """A queryable whose requests are pushed into `inbox`; the loop decodes and answers them.
+
+    A malformed request is counted in `rejects` and finalized at once (the querier is not left
+    waiting for its timeout); a valid one becomes a PendingQuery the loop must answer.
+    """
 
     def __init__(
         self, session: zenoh.Session, key: str, expected: type[M], *,
-        inbox: queue.Queue[PendingQuery[M]] | None = None, rejects: RejectCounter | None = None,
+        inbox: Inbox | None = None, rejects: RejectCounter | None = None,
     ) -> None:
         spec, _ = topics.match(key)
         if spec.kind != "query":
             raise BusError(f"{key!r} is a {spec.kind} key, not a queryable")
         self.key = key
         self.expected = expected
-        self.inbox: queue.Queue[PendingQuery[M]] = inbox if inbox is not None else queue.Queue()
+        self.inbox = inbox if inbox is not None else Inbox()
         self.rejects = rejects if rejects is not None else RejectCounter()
-        self._queryable = session.declare_queryable(key, self._on_query)
+        inbox_, convert = self.inbox, self._convert
+        self._queryable = session.declare_queryable(key, lambda q: inbox_.push(convert, q))
 
-    def _on_query(self, query: zenoh.Query) -> None:
+    def _convert(self, query: zenoh.Query) -> PendingQuery[M]:
         payload = query.payload
         try:
             msg = decode_message(payload.to_bytes() if payload is not None else b"", self.expected)
-            self.inbox.put_nowait(PendingQuery(query, self.key, msg))
-        except (MessageError, queue.Full) as exc:
-            self.rejects.add(exc.reason if isinstance(exc, MessageError) else "queue_full")
-            _drop(query)  # finalize now, so the querier is not left waiting for its timeout
+        except MessageError as exc:
+            self.rejects.add(exc.reason)
+            _drop(query)
+            return _SKIP
+        return PendingQuery(query, self.key, msg)
 
     def close(self) -> None:
         _undeclare(self._queryable)
@@ -377,7 +546,7 @@ def request(
     Blocking: call it from a service loop, never from a callback.
     """
     replies = session.get(key, payload=encode_message(msg), timeout=timeout_s,
-                          congestion_control=zenoh.CongestionControl.BLOCK)
+                          congestion_control=zenoh.CongestionControl.BLOCK, express=True)
     problems: list[str] = []
     for reply in replies:
         if reply.ok is None:

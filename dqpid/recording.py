@@ -41,10 +41,9 @@ from importlib import metadata
 from pathlib import Path
 from typing import IO, Any
 
-from mcap.writer import CompressionType, Writer
-
 from dqpid import topics
 from dqpid.errors import BusError, MessageError
+from dqpid.mcap_writer import McapWriter
 from dqpid.schemas.foxglove import POSE_IN_FRAME, POSE_IN_FRAME_SCHEMA, pose_from_state
 from dqpid.schemas.messages import (
     SCHEMA_VERSION,
@@ -109,9 +108,7 @@ class _Part:
     def __init__(self, path: Path, chunk_size: int) -> None:
         self.path = path
         self.file: IO[bytes] = open(path, "wb")  # noqa: SIM115 - closed in close()
-        # Any: mcap leaves flush()/finish() unannotated.
-        self.writer: Any = Writer(self.file, chunk_size=chunk_size,
-                                  compression=CompressionType.ZSTD)
+        self.writer = McapWriter(self.file, chunk_size=chunk_size)  # zstd chunks, indexed
         self.schemas: dict[str, int] = {}
         self.channels: dict[tuple[str, str], int] = {}
         self.counts: dict[str, int] = {}

@@ -26,7 +26,7 @@ from contextlib import contextmanager
 import zenoh
 
 from dqpid import topics
-from dqpid.bus import Delivery, RejectCounter, Subscription
+from dqpid.bus import Inbox, RejectCounter, Subscription
 from dqpid.schemas.messages import RunControl
 
 log = logging.getLogger("dqpid.service")
@@ -38,7 +38,7 @@ Announce = Callable[[], None]
 
 
 def _watch(
-    inbox: queue.Queue[Delivery[RunControl]], run: str, done: threading.Event,
+    inbox: Inbox, run: str, done: threading.Event,
     announce: Announce, on_stop: tuple[threading.Event, ...],
 ) -> None:
     started, announced = False, time.monotonic()
@@ -66,7 +66,7 @@ def standalone(
     session: zenoh.Session, run: str, announce: Announce, on_stop: tuple[threading.Event, ...]
 ) -> Iterator[None]:
     """While the block runs: announce readiness until the run starts, set `on_stop` at its stop."""
-    inbox: queue.Queue[Delivery[RunControl]] = queue.Queue()
+    inbox = Inbox()
     done = threading.Event()
     with Subscription(session, topics.control(run), RunControl, inbox=inbox,
                       rejects=RejectCounter()):

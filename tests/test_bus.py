@@ -19,7 +19,6 @@ import zenoh
 
 from dqpid import topics
 from dqpid.bus import (
-    Delivery,
     LivelinessWatch,
     Publisher,
     QueryServer,
@@ -140,23 +139,24 @@ def test_rejected_payloads_are_counted_not_raised(pair: Pair) -> None:
         b.put(key, encode_message(GainCommand(agent_id="a1", plant_id="p1", step=0, gains=(),
                                               t_ns=0)))
         pub.put(good)
-        eventually(lambda: sub.rejects.total() == 3, "three rejects counted")
+        # Samples are decoded as the loop takes them: the three rejects come before `good`.
         assert sub.inbox.get(timeout=10.0).message == good
     assert sub.rejects.snapshot() == {"malformed": 1, "non_finite": 1, "wrong_type": 1}
     assert sub.inbox.empty()
 
 
-def test_a_full_inbox_is_counted(pair: Pair) -> None:
+def test_a_full_channel_holds_back_the_sender_and_loses_nothing(pair: Pair) -> None:
     a, b = pair
     key = topics.plant_state(RUN, "p1")
-    inbox: queue.Queue[Delivery[PlantState]] = queue.Queue(maxsize=1)
-    with Subscription(a, key, PlantState, inbox=inbox) as sub, Publisher(b, key) as pub:
+    n = 300
+    with Subscription(a, key, PlantState, stream=True, capacity=2) as sub, Publisher(b, key) as pub:
         assert pub.wait_matched(10.0)
-        for tick in range(3):
+        for tick in range(n):
             pub.put(example_plant_state(tick))
-        eventually(lambda: sub.rejects.total() == 2, "two overflows counted")
-    assert sub.rejects.snapshot() == {"queue_full": 2}
-    assert inbox.get_nowait().message.tick == 0
+        time.sleep(0.2)  # the channel overflows long before the loop reads
+        ticks = [sub.inbox.get(timeout=30.0).message.tick for _ in range(n)]
+    assert ticks == list(range(n))
+    assert sub.rejects.total() == 0
 
 
 def test_fast_stream_with_block_arrives_complete_and_in_order(pair: Pair) -> None:

@@ -53,7 +53,7 @@ from typing import Any
 import numpy as np
 
 from dqpid import topics
-from dqpid.bus import Delivery, Publisher, Subscription, request
+from dqpid.bus import Delivery, Inbox, Publisher, Subscription, request
 from dqpid.core.agent import Agent
 from dqpid.core.checkpoint import load_checkpoint, save_checkpoint
 from dqpid.core.observation import Transition as CoreTransition
@@ -79,7 +79,6 @@ POLL_S = 0.05
 MATCH_WAIT_S = 5.0
 N_DOF = 2
 KEEP_CHECKPOINTS = 3
-Inbox = queue.Queue[Delivery[Any]]
 
 
 def build_parser(index: int = 0) -> argparse.ArgumentParser:
@@ -241,7 +240,7 @@ class AgentService:
         self.counts.update(replay_skipped=0, replay_samples=0, replay_not_needed=0, resent=0,
                            gap_steps=0,
                            resynced=0, checkpoints=0, links_lost=0, gap_dropped=0)
-        self.inbox: Inbox = queue.Queue()
+        self.inbox = Inbox()
         self._open: list[Any] = []
 
     def __enter__(self) -> AgentService:

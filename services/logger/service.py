@@ -1,16 +1,17 @@
 """The logger service: records every message of a run into one MCAP recording (protocol §6).
 
-Input: `dqpid/<run>/**`, one subscription whose callback only decodes and enqueues into an
-unbounded inbox. Output: `<out>/run.mcap` (and `run.part1.mcap`, ... with `--part-bytes`) via
-`dqpid.recording.McapRecorder`, which keeps only the types the topic table allows on each key and
-adds a foxglove.PoseInFrame per PlantState; and the counts, in the service's final Lifecycle
-("stopped", detail JSON from runtime.final_report: `counters` holds `written`, `dropped`,
-`written:<key under the run>` per channel and `dropped:<reason>`; `rejected` the undecodable).
+Input: `dqpid/<run>/**`, one streamed subscription (samples wait in Zenoh's channel until the
+loop takes them: no callback competes with the writer for the GIL). Output: `<out>/run.mcap`
+(and `run.part1.mcap`, ... with `--part-bytes`) via `dqpid.recording.McapRecorder`, which keeps
+only the types the topic table allows on each key and adds a foxglove.PoseInFrame per
+PlantState; and the counts, in the service's final Lifecycle ("stopped", detail JSON from
+runtime.final_report: `counters` holds `written`, `dropped`, `written:<key under the run>` per
+channel and `dropped:<reason>`; `rejected` the undecodable).
 
 Invariants:
-- Nothing that reached the subscription is lost: publishers use BLOCK, the inbox is unbounded,
-  and on stop the loop drains it (and waits `--drain-s` of quiet for samples still in flight)
-  before the recording is finished.
+- Nothing that reached the subscription is lost: publishers use BLOCK, and a full channel
+  (65536 samples) holds them back rather than dropping; on stop the loop drains it (and waits
+  `--drain-s` of quiet for samples still in flight) before the recording is finished.
 - Metadata: a recording starts with the run's RunMetadata. Until it arrives on `meta`, messages
   are kept in arrival order, for at most `--meta-wait-s` or `--meta-buffer` messages; then the
   recording starts with placeholder metadata (run id from --run, scenario text and seed from
@@ -40,7 +41,7 @@ from typing import Any
 
 from dqpid import topics
 from dqpid.analysis.recording import RunRecording, read_run
-from dqpid.bus import Delivery, Subscription
+from dqpid.bus import Delivery, Inbox, Subscription
 from dqpid.errors import RecordingError
 from dqpid.recording import McapRecorder, part_path, software_versions
 from dqpid.schemas.messages import MAX_TOML_CHARS, RunMetadata
@@ -169,7 +170,7 @@ class RunLogger:
         return self.recorder
 
 
-def loop(logger: RunLogger, inbox: queue.Queue[Delivery[Any]], ctx: ServiceContext) -> None:
+def loop(logger: RunLogger, inbox: Inbox, ctx: ServiceContext) -> None:
     while not ctx.stop.is_set():
         try:
             item = inbox.get(timeout=POLL_S)
@@ -180,7 +181,7 @@ def loop(logger: RunLogger, inbox: queue.Queue[Delivery[Any]], ctx: ServiceConte
         logger.tick(time.monotonic())
 
 
-def drain(logger: RunLogger, inbox: queue.Queue[Delivery[Any]], quiet_s: float) -> int:
+def drain(logger: RunLogger, inbox: Inbox, quiet_s: float) -> int:
     """Record what is queued or still arriving until `quiet_s` pass without a sample."""
     drained = 0
     deadline = time.monotonic() + 10 * quiet_s + 2.0  # a busy bus must not stall the exit
@@ -221,9 +222,9 @@ def body(ctx: ServiceContext) -> int:
                        first_part=len(earlier.parts) if earlier else 0)
     if earlier is not None:
         logger.open(earlier.metadata)  # the run's RunMetadata is not published again
-    inbox: queue.Queue[Delivery[Any]] = queue.Queue()
+    inbox = Inbox()
     with Subscription(ctx.session, topics.everything(ctx.run), None, inbox=inbox,
-                      rejects=ctx.rejects):
+                      rejects=ctx.rejects, stream=True):
         ctx.lifecycle("ready", f"recording to {path}")
         try:
             loop(logger, inbox, ctx)

@@ -41,7 +41,7 @@ import msgspec
 import numpy as np
 
 from dqpid import topics
-from dqpid.bus import Delivery, Publisher, Subscription
+from dqpid.bus import Delivery, Inbox, Publisher, Subscription
 from dqpid.errors import ConfigError, PlantError
 from dqpid.schemas.messages import GainCommand, PlantState, RunControl, StepResult
 from dqpid.schemas.scenario import Scenario
@@ -53,7 +53,6 @@ from dqpid.services.runtime import ServiceContext, common_parser, pre_parse_inde
 log = logging.getLogger("dqpid.plant")
 POLL_S = 0.05
 MATCH_WAIT_S = 5.0
-Inbox = queue.Queue[Delivery[Any]]
 
 
 def build_parser(index: int = 0) -> argparse.ArgumentParser:
@@ -161,7 +160,7 @@ class PlantService:
         # Reported in the final lifecycle event (runtime.final_report).
         self.counts = ctx.counters
         self.counts.update(steps=0, ticks=0, gaps=0, republished=0)
-        self.inbox: Inbox = queue.Queue()
+        self.inbox = Inbox()
         self._open: list[Any] = []
 
     def __enter__(self) -> PlantService:

@@ -6,9 +6,10 @@ and once more on stop). Storage and draws live in `store.py`, persistence in `se
 module only wires them to the bus.
 
 Invariants:
-- One loop does all the work; Zenoh callbacks only decode and enqueue into ONE inbox, so inserts
-  and requests are handled in arrival order (an insert that arrived before a request is stored
-  before the request is drawn).
+- One loop does all the work, from ONE inbox: inserts are a streamed subscription (they wait in
+  Zenoh's channel, no callback per insert), requests are pushed by the queryable's callback and
+  wake the loop. An insert that arrived with or just before a request may be taken after it;
+  the request's `min_seq` makes that harmless (next point).
 - A request whose `min_seq` the store does not hold yet waits (at most `--defer-timeout-s`)
   and is answered right after the insert that satisfies it; at the deadline it is answered with
   what there is and counted as late.
@@ -35,7 +36,7 @@ from typing import Any
 import zenoh
 
 from dqpid import topics
-from dqpid.bus import Delivery, PendingQuery, Publisher, QueryServer, Subscription
+from dqpid.bus import Delivery, Inbox, PendingQuery, Publisher, QueryServer, Subscription
 from dqpid.core.params import AgentParams
 from dqpid.schemas.messages import ReplayInsert, ReplayStats, SampleReply, SampleRequest
 from dqpid.services.replay.segments import SegmentLog
@@ -236,7 +237,7 @@ def recover(store: ReplayStore, segments: SegmentLog) -> int:
     return len(found.records)
 
 
-def loop(server: ReplayServer, inbox: queue.Queue[Any]) -> None:
+def loop(server: ReplayServer, inbox: Inbox) -> None:
     args = server.ctx.args
     next_flush = next_stats = time.monotonic()
     while not server.ctx.stop.is_set():
@@ -265,9 +266,9 @@ def body(ctx: ServiceContext) -> int:
     if data_dir is not None:
         segments = SegmentLog(data_dir, ctx.run, segment_bytes=ctx.args.segment_bytes)
         recovered = recover(store, segments)
-    inbox: queue.Queue[Any] = queue.Queue()
+    inbox = Inbox()
     with Subscription(ctx.session, topics.replay_insert(ctx.run), ReplayInsert, inbox=inbox,
-                      rejects=ctx.rejects), \
+                      rejects=ctx.rejects, stream=True), \
             QueryServer(ctx.session, topics.replay_sample(ctx.run), SampleRequest, inbox=inbox,
                         rejects=ctx.rejects), \
             Publisher(ctx.session, topics.replay_stats(ctx.run)) as stats_pub:

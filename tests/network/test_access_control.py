@@ -237,7 +237,7 @@ def test_peer_without_credentials_gets_nothing_through(acl_router: Router) -> No
         states.put(state(1))
         time.sleep(GRACE_S)
         assert at_anon.inbox.empty()
-        assert all(not isinstance(d.message, GainCommand) for d in list(at_plant.inbox.queue))
+        assert all(not isinstance(d.message, GainCommand) for d in at_plant.inbox.drain())
 
 
 def acl_file(tmp_path: Path) -> list[str]:
@@ -303,7 +303,7 @@ def test_unlisted_user_gets_nothing(acl_router: Router) -> None:
         stranger_gains.put(gains())
         time.sleep(GRACE_S)
         assert at_stranger.inbox.empty()
-        assert all(not isinstance(d.message, GainCommand) for d in list(at_plant.inbox.queue))
+        assert all(not isinstance(d.message, GainCommand) for d in at_plant.inbox.drain())
 
 
 # --- the real plant service behind the router ---------------------------------------------
@@ -359,7 +359,7 @@ def test_plant_service_obeys_only_agent_users(start_router: StartRouter, tmp_pat
             plant.kill()
             plant.wait(timeout=10)
         assert final["counters"]["steps"] == steps_run, final
-        applied = {tuple(d.message.gains) for d in list(states.inbox.queue)}
+        applied = {tuple(d.message.gains) for d in states.inbox.drain()}
         assert applied == ({(0.25, 0.5, 0.75, 1.0)} if steps_run else set())
 
 

@@ -103,7 +103,7 @@ def _transport(r: dict[str, Any]) -> list[str]:
         ("logger service (Zenoh -> McapRecorder)", _n(lg["msgs_per_s"]), _n(lg["ratio"])),
         ("McapRecorder in this process", _n(lg["recorder_msgs_per_s"]),
          _n(lg["recorder_ratio"])),
-        ("mcap Writer directly (floor)", _n(lg["raw_mcap_msgs_per_s"]), "1"),
+        ("mcap library's Writer directly", _n(lg["raw_mcap_msgs_per_s"]), "1"),
     ])
     return lines
 
@@ -126,14 +126,16 @@ METHOD = """## How each figure is measured
   loopback) against `run_inprocess` of the same scenario and seed; wall time is the run phase
   (start command to the agents' "done"), start-up is reported apart. Fastest of the repeats.
 - Round trip: `perf_counter_ns` around publish GainCommand / receive StepResult through an echo
-  service built like the plant service (subscription callback enqueues, the loop publishes),
+  service built like the plant service (a subscription callback hands the sample to the
+  loop's Inbox and wakes it; the loop decodes and publishes),
   against a raw TCP echo (TCP_NODELAY) sending the same bytes without any codec.
 - Replay: one-transition ReplayInserts as fast as BLOCK allows, ended by a SampleRequest whose
   `min_seq` is the last insert (answered once it is stored); then minibatch requests one at a
   time. In-process: `ReplayBuffer.append` / `sample` on the same transitions.
 - Logger: PlantStates over Zenoh into the logger service, whose work ends when its CPU time
-  stops growing; its final counts must show every message written. Raw: mcap `Writer` writing
-  the same two JSON records per PlantState with the same chunking and zstd.
+  stops growing; its final counts must show every message written. The recorder writes with
+  DQPID's own MCAP chunk writer (`dqpid/mcap_writer.py`); the reference is the mcap library's
+  `Writer` writing the same two JSON records per PlantState with the same chunking and zstd.
 - Agent: `state_space="centroids"`, N centroids put into the root through the core API,
   invariance off so every lookup scans that root; median of `observe` + `learn` (32 replayed
   updates included) over synthetic steps.

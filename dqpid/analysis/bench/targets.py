@@ -36,35 +36,38 @@ def _step(result: Result, n: int) -> float:
 TARGETS: tuple[Target, ...] = (
     Target("distributed / in-process wall time, Husky lockstep",
            "husky_lockstep.ratio", lambda r: r["husky_lockstep"]["ratio"], "<=", 1.3,
-           "per step the agent waits for a replay sample query (a Zenoh query between Python "
-           "threads, about 1 ms inside a run), even while the replay holds no more of its "
-           "transitions than a minibatch and the reply must be empty; the plant publishes ten "
-           "PlantStates before its StepResult; and the GainCommand/StepResult round trip"),
+           "per learning step two Zenoh hops sit on the critical path (GainCommand to the "
+           "plant, StepResult back: the round trip below); the plant encodes and publishes "
+           "eleven messages; and on two cores the logger, the replay and Zenoh's own threads "
+           "compete with the simulation and the learner (the distributed run uses about 2.5x "
+           "the CPU time of `dqpid sim` for the same work)"),
     Target("Husky distributed run, simulated s per wall s",
            "husky_lockstep.sim_speed_x", lambda r: r["husky_lockstep"]["sim_speed_x"], ">=", 100,
            "the MuJoCo plant and the learner's step, plus the transport above"),
     Target("Zenoh round trip p99 / raw TCP p99",
            "rtt.zenoh_p99_us / rtt.tcp_p99_us",
            lambda r: r["rtt"]["zenoh_p99_us"] / r["rtt"]["tcp_p99_us"], "<=", 2.0,
-           "zenoh-python delivers each sample on one of Zenoh's threads, which must take the "
-           "GIL, and the bus hands it to the service loop through a queue (a thread wake-up), "
-           "on both ends, plus Zenoh's own tx/rx threads; the TCP echo is one blocking read and "
-           "write per direction, so the ratio measures those hand-overs, not the wire"),
+           "each direction crosses Zenoh's tx and rx threads and a callback that wakes the "
+           "service loop (three thread hand-overs, each a wake-up of a possibly idle core on "
+           "this VM), where the TCP echo is one blocking read and write per direction: the "
+           "ratio measures hand-overs, not the wire. Tried and measured worse or unusable: "
+           "polling Zenoh's channels instead of a callback (longer tails), Zenoh's lowlatency "
+           "transport (no fragmentation: a 300 kB message never arrived)"),
     Target("replay service inserts per s",
            "replay.inserts_per_s", lambda r: r["replay"]["inserts_per_s"], ">=", 50_000,
-           "one Zenoh callback (GIL, msgpack decode, queue hand-over) per one-transition "
-           "insert, then the store and the segment log in the service loop"),
+           "inserts wait in Zenoh's channel and the loop takes them in bursts; each is "
+           "decoded, stored and appended to the segment log in Python"),
     Target("replay minibatch sample p99 (ms)",
            "replay.sample_p99_ms", lambda r: r["replay"]["sample_p99_ms"], "<=", 1.0,
-           "a Zenoh query and reply between Python threads; the service's periodic fsync and "
-           "stats share its one loop, and other processes preempt on a shared machine"),
+           "a Zenoh query and its reply between two Python processes (about the round trip "
+           "below), drawing and encoding 32 transitions (about 55 us) and decoding them in the "
+           "querier (about 40 us); the tail is preemption on a 2-core machine"),
     Target("logger / raw mcap messages per s",
            "logger.msgs_per_s / logger.raw_mcap_msgs_per_s",
            lambda r: r["logger"]["msgs_per_s"] / r["logger"]["raw_mcap_msgs_per_s"], ">=", 0.7,
-           "each PlantState is received in a Zenoh callback (Python entry, msgpack decode, "
-           "queue hand-over) on a thread that needs the same GIL as the writing loop, so "
-           "receiving and writing take turns; the recorder alone is the 'McapRecorder in this "
-           "process' row, most of its time in the mcap library's pure-Python writer"),
+           "taking each PlantState from Zenoh's channel and decoding it (about 3 us), then "
+           "the recorder (the 'McapRecorder in this process' row, its own chunk writer); on two "
+           "cores the publishing process and Zenoh's threads share the CPU with the logger"),
     Target("agent step at 10^4 centroids (ms)",
            "agent.step_ms.10000", lambda r: _step(r, 10_000), "<=", 1.0,
            "the online update and 32 replayed Double-Q updates in Python"),

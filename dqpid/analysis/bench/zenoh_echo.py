@@ -20,7 +20,7 @@ import msgspec
 
 from dqpid import topics
 from dqpid.analysis.bench.samples import AGENT, PLANT, step_result
-from dqpid.bus import Delivery, Publisher, Subscription
+from dqpid.bus import Inbox, Publisher, Subscription
 from dqpid.schemas.messages import GainCommand
 from dqpid.services.runtime import ServiceContext, common_parser, run_service
 
@@ -29,7 +29,7 @@ POLL_S = 0.05
 
 
 def body(ctx: ServiceContext) -> int:
-    inbox: queue.Queue[Delivery[GainCommand]] = queue.Queue()
+    inbox = Inbox()
     template = step_result(1)
     echoed = 0
     with Subscription(ctx.session, topics.agent_gains(ctx.run, AGENT), GainCommand, inbox=inbox,

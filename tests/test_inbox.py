@@ -1,0 +1,123 @@
+"""Inbox: the loop-side multiplexer over Zenoh channels, tested with plain Python sources."""
+
+from __future__ import annotations
+
+import queue
+import time
+from collections import deque
+from collections.abc import Iterable
+from typing import Any
+
+import pytest
+
+from dqpid import bus
+from dqpid.bus import Inbox
+
+
+class Source:
+    """A poll function over a fixed list of items (bus._SKIP stands for a rejected sample)."""
+
+    def __init__(self, items: Iterable[Any]) -> None:
+        self.items = deque(items)
+        self.polls = 0
+
+    def __call__(self) -> Any:
+        self.polls += 1
+        return self.items.popleft() if self.items else None
+
+
+def test_items_of_one_source_keep_their_order_and_skips_are_dropped() -> None:
+    inbox = Inbox()
+    inbox.attach(Source([1, bus._SKIP, 2, bus._SKIP, bus._SKIP, 3]))
+    assert [inbox.get(timeout=1.0) for _ in range(3)] == [1, 2, 3]
+    assert inbox.empty()
+
+
+def test_sources_take_turns_so_a_flood_does_not_starve_another() -> None:
+    inbox = Inbox()
+    flood, quiet = Source(f"f{i}" for i in range(1000)), Source(["q0", "q1"])
+    inbox.attach(flood)
+    inbox.attach(quiet)
+    first = [inbox.get(timeout=1.0) for _ in range(2 * bus.STREAM_BURST + 2)]
+    assert {"q0", "q1"} <= set(first)  # within two passes, not after the whole flood
+
+
+def test_get_times_out_with_queue_empty_and_get_nowait_does_not_wait() -> None:
+    inbox = Inbox()
+    src = Source([])
+    inbox.attach(src)
+    t0 = time.monotonic()
+    with pytest.raises(queue.Empty):
+        inbox.get(timeout=0.05)
+    assert time.monotonic() - t0 >= 0.05
+    assert src.polls > 1  # it kept looking while it waited
+    with pytest.raises(queue.Empty):
+        inbox.get_nowait()
+
+
+def test_an_item_arriving_while_waiting_is_returned() -> None:
+    inbox = Inbox()
+    src = Source([])
+    inbox.attach(src)
+    arrive_at = time.monotonic() + 0.05
+
+    def late() -> Any:
+        return "late" if time.monotonic() >= arrive_at and src.polls < 10**6 else None
+
+    inbox.attach(late)
+    inbox.detach(src)
+    assert inbox.get(timeout=5.0) == "late"
+
+
+def test_empty_and_drain_keep_what_they_looked_at() -> None:
+    inbox = Inbox()
+    inbox.attach(Source(["a", "b"]))
+    inbox.attach(Source(["c"]))
+    assert not inbox.empty()  # looking took an item out of its channel: it is held, not lost
+    assert sorted(inbox.drain()) == ["a", "b", "c"]
+    assert inbox.empty()
+    with pytest.raises(queue.Empty):
+        inbox.get(block=False)
+
+
+def test_a_detached_source_is_no_longer_polled() -> None:
+    inbox = Inbox()
+    src = Source(["x"])
+    inbox.attach(src)
+    inbox.detach(src)
+    assert inbox.empty()
+    assert src.polls == 0
+
+
+def test_a_pushed_sample_wakes_a_waiting_get_and_is_converted_in_the_loop() -> None:
+    import threading
+
+    inbox = Inbox()
+    inbox.attach(Source([]))  # a quiet stream: the wait naps, the push must cut it short
+    converted_on: list[str] = []
+
+    def convert(raw: Any) -> Any:
+        converted_on.append(threading.current_thread().name)
+        return bus._SKIP if raw == "bad" else raw.upper()
+
+    def pusher() -> None:
+        time.sleep(0.05)
+        inbox.push(convert, "bad")
+        inbox.push(convert, "ok")
+
+    t = threading.Thread(target=pusher, name="zenoh-like")
+    t.start()
+    assert inbox.get(timeout=5.0) == "OK"
+    t.join()
+    assert converted_on == [threading.current_thread().name] * 2  # decoded by the consumer
+
+
+def test_pushed_samples_go_before_a_streams_backlog() -> None:
+    inbox = Inbox()
+    inbox.attach(Source(f"s{i}" for i in range(100)))
+    for i in range(3):
+        inbox.push(lambda raw: raw, f"p{i}")
+    first = [inbox.get(timeout=1.0) for _ in range(3)]
+    assert first == ["p0", "p1", "p2"]  # pushed (latency-critical) samples go first
+    rest = [inbox.get(timeout=1.0) for _ in range(100)]
+    assert rest == [f"s{i}" for i in range(100)]
