@@ -12,8 +12,9 @@ Invariants:
   (never block, never call Zenoh, never decode); high-rate streams skip callbacks altogether
   and wait in Zenoh's channels. The loop decodes and validates what it takes, and counts
   rejected payloads by reason in a `RejectCounter` instead of raising.
-- Latency-critical keys (the lockstep exchange, control) are published `express` (sent at once,
-  not batched), as the topic table says; streams are batched.
+- Nothing is sent `express` (unbatched): measured here, an express put blocked its caller for
+  about 0.5 ms in a lockstep run (distributed/in-process 1.56 against 1.36 without) and
+  lengthened the replay query's tail.
 """
 
 from __future__ import annotations
@@ -237,7 +238,7 @@ class Publisher:
         self._payload = TYPES_BY_TAG[spec.payload]
         self._pub = session.declare_publisher(
             key, encoding=zenoh.Encoding(ENCODING), congestion_control=_CONGESTION[spec.congestion],
-            reliability=_RELIABILITY[spec.reliability], express=spec.express,
+            reliability=_RELIABILITY[spec.reliability],
         )
 
     @property
@@ -487,8 +488,7 @@ class PendingQuery(Generic[M]):
     def reply(self, msg: Message) -> None:
         """Send the one reply and finalize the query (the querier stops waiting)."""
         try:
-            self.query.reply(self.reply_key, encode_message(msg), encoding=zenoh.Encoding(ENCODING),
-                             express=True)
+            self.query.reply(self.reply_key, encode_message(msg), encoding=zenoh.Encoding(ENCODING))
         finally:
             _drop(self.query)
 
@@ -546,7 +546,7 @@ def request(
     Blocking: call it from a service loop, never from a callback.
     """
     replies = session.get(key, payload=encode_message(msg), timeout=timeout_s,
-                          congestion_control=zenoh.CongestionControl.BLOCK, express=True)
+                          congestion_control=zenoh.CongestionControl.BLOCK)
     problems: list[str] = []
     for reply in replies:
         if reply.ok is None:

@@ -7,16 +7,16 @@ All keys live under `dqpid/<run>/`. Ids (`<run>`, `<plant>`, `<agent>`, `<servic
 | key under dqpid/<run>/ | payload | rate | publisher → subscribers | QoS |
 |---|---|---|---|---|
 | plant/<plant>/state | PlantState | each tick | plant → logger | BLOCK reliable |
-| plant/<plant>/step | StepResult | each step | plant → agent, logger | BLOCK reliable express |
+| plant/<plant>/step | StepResult | each step | plant → agent, logger | BLOCK reliable |
 | plant/<plant>/pose | foxglove.PoseInFrame | each tick | logger → MCAP | MCAP only |
-| agent/<agent>/gains | GainCommand | each step | agent → plant, logger | BLOCK reliable express |
+| agent/<agent>/gains | GainCommand | each step | agent → plant, logger | BLOCK reliable |
 | agent/<agent>/status | AgentStatus | each step | agent → logger, supervisor | BLOCK reliable |
 | replay/insert | ReplayInsert | each step | agent → replay, logger | BLOCK reliable |
 | replay/sample | SampleRequest/SampleReply | each step | agent → replay | query BLOCK |
 | replay/stats | ReplayStats | 1 Hz wall | replay → logger, supervisor | BLOCK reliable |
 | lifecycle/<service>/<id> | Lifecycle | on change | any → supervisor, logger | BLOCK reliable |
 | heartbeat/<service>/<id> | Heartbeat | 1 Hz wall | any → supervisor | DROP best_effort |
-| control | RunControl | on demand | supervisor → all | BLOCK reliable express |
+| control | RunControl | on demand | supervisor → all | BLOCK reliable |
 | meta | RunMetadata | once | supervisor → logger | BLOCK reliable |
 | alive/<service>/<id> | - | while alive | any → supervisor | liveliness |
 | ** | - | - | - → logger | wildcard |
@@ -66,11 +66,10 @@ class TopicSpec(msgspec.Struct, frozen=True, kw_only=True):
     kind: Kind = "pubsub"
     congestion: Literal["block", "drop"] = "block"
     reliability: Literal["reliable", "best_effort"] = "reliable"
-    express: bool = False  # sent at once instead of batched: the lockstep exchange and control
 
     def qos(self) -> str:
         if self.kind == "pubsub":
-            return f"{self.congestion.upper()} {self.reliability}" + (" express" * self.express)
+            return f"{self.congestion.upper()} {self.reliability}"
         if self.kind == "query":
             return f"query {self.congestion.upper()}"
         return {"recording": "MCAP only", "liveliness": "liveliness"}.get(self.kind, self.kind)
@@ -84,20 +83,17 @@ class TopicSpec(msgspec.Struct, frozen=True, kw_only=True):
 def _t(
     key: str, payload: str, rate: str, pub: str, subs: str, *, kind: Kind = "pubsub",
     congestion: Literal["block", "drop"] = "block",
-    reliability: Literal["reliable", "best_effort"] = "reliable", express: bool = False,
+    reliability: Literal["reliable", "best_effort"] = "reliable",
 ) -> TopicSpec:
     return TopicSpec(key=PREFIX + key, payload=payload, rate=rate, publisher=pub,
-                     subscribers=subs, kind=kind, congestion=congestion, reliability=reliability,
-                     express=express)
+                     subscribers=subs, kind=kind, congestion=congestion, reliability=reliability)
 
 
 PLANT_STATE = _t("plant/<plant>/state", "PlantState", "each tick", "plant", "logger")
-PLANT_STEP = _t("plant/<plant>/step", "StepResult", "each step", "plant", "agent, logger",
-                express=True)
+PLANT_STEP = _t("plant/<plant>/step", "StepResult", "each step", "plant", "agent, logger")
 PLANT_POSE = _t("plant/<plant>/pose", "foxglove.PoseInFrame", "each tick", "logger", "MCAP",
                 kind="recording")
-AGENT_GAINS = _t("agent/<agent>/gains", "GainCommand", "each step", "agent", "plant, logger",
-                 express=True)
+AGENT_GAINS = _t("agent/<agent>/gains", "GainCommand", "each step", "agent", "plant, logger")
 AGENT_STATUS = _t("agent/<agent>/status", "AgentStatus", "each step", "agent",
                   "logger, supervisor")
 REPLAY_INSERT = _t("replay/insert", "ReplayInsert", "each step", "agent", "replay, logger")
@@ -108,7 +104,7 @@ LIFECYCLE = _t("lifecycle/<service>/<id>", "Lifecycle", "on change", "any",
                "supervisor, logger")
 HEARTBEAT = _t("heartbeat/<service>/<id>", "Heartbeat", "1 Hz wall", "any", "supervisor",
                congestion="drop", reliability="best_effort")
-CONTROL = _t("control", "RunControl", "on demand", "supervisor", "all", express=True)
+CONTROL = _t("control", "RunControl", "on demand", "supervisor", "all")
 META = _t("meta", "RunMetadata", "once", "supervisor", "logger")
 ALIVE = _t("alive/<service>/<id>", "-", "while alive", "any", "supervisor", kind="liveliness")
 ALL = _t("**", "-", "-", "-", "logger", kind="wildcard")

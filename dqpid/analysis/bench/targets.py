@@ -51,8 +51,9 @@ TARGETS: tuple[Target, ...] = (
            "service loop (three thread hand-overs, each a wake-up of a possibly idle core on "
            "this VM), where the TCP echo is one blocking read and write per direction: the "
            "ratio measures hand-overs, not the wire. Tried and measured worse or unusable: "
-           "polling Zenoh's channels instead of a callback (longer tails), Zenoh's lowlatency "
-           "transport (no fragmentation: a 300 kB message never arrived)"),
+           "polling Zenoh's channels instead of a callback (longer tails), express puts (no "
+           "gain, and the put blocks its caller), Zenoh's lowlatency transport (no "
+           "fragmentation: a 300 kB message never arrived)"),
     Target("replay service inserts per s",
            "replay.inserts_per_s", lambda r: r["replay"]["inserts_per_s"], ">=", 50_000,
            "inserts wait in Zenoh's channel and the loop takes them in bursts; each is "
