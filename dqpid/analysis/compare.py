@@ -69,6 +69,10 @@ SWEEP_VARIANTS: dict[str, Variant] = {
         _rec("rec-optimistic", "optimistic Q init", q_init="optimistic"),
         _rec("rec-cross-max", "cross_max update", rule="cross_max"),
         _rec("rec-single", "single Q table (IQ-PID rule)", rule="single"),
+        _rec("rec-no-osc-guard", "without the oscillation guard", osc_guard=False),
+        _rec("rec-osc-ki-only", "guard lowers ki only (kp kept)", osc_kp_up=False),
+        _rec("rec-osc-no-hold", "guard without holding the damped centre", osc_hold=0),
+        _rec("rec-osc-amp2", "guard threshold 2 bands (instead of 6)", osc_amp=2.0),
     )
 }
 

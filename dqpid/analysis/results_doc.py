@@ -168,11 +168,25 @@ DISCUSSION = """## What the sweep says
   rule (van Hasselt, cross_max, single) and N 4 / 8 are within the seed noise (per-seed std of
   IAE is 20–40 % of the mean, so at 10 seeds only differences above about 0.1 in a ratio are
   real).
+- On the **quadrotor**, random starts with a large ki_v/kp_v limit-cycle on the forward speed
+  (|e|≈ 0.5 m/s, period ≈ 5 s). Without help the learner escaped in only some seeds
+  (`rec-no-osc-guard`): in a cycle the `rel` reward depends on the phase a step starts in, not on
+  the gains, and a damping gain vector must be held for about 6–20 s before the cycle dies, so
+  one-step trials of it are never rewarded. The **oscillation guard** (`osc_guard`, new) detects 3
+  crossings of ±6 settling bands within 12 steps and moves that DOF's grid to its lowest ki and
+  highest kp, held for 5 steps; on the Husky runs of seeds 1..10 it never fired (results identical
+  to `rec-no-osc-guard`). Without raising kp (`rec-osc-ki-only`) or without the hold
+  (`rec-osc-no-hold`) it still helps but less; with a 2-band threshold (`rec-osc-amp2`) it also
+  fires on small ripple of the quadrotor schedule and raised kp_v there far too much. The guard
+  has a price: on the quadrotor schedule it costs some yaw (compare `rec-no-osc-guard`), and
+  since every firing raises kp, a plant whose oscillation comes from too much kp would see kp
+  climb towards `gain_max` (not observed on our plants; a direction chosen from the cycle's
+  period would be the fix).
 - **Where DQPID loses:** a tuned fixed PI is still better on the Husky schedule's yaw (1.8×
-  filtered, 1.6× raw) and on the quadrotor's forward speed, where random starts with ki_v ≳ 1
-  limit-cycle and the learner escapes only in some seeds: the quadrotor target (≤ 0.5× the
-  random initial gains) is missed on v_x. The raw-signal ratios are kept beside the filtered
-  ones because gains tuned on the filtered signal make the true velocity overshoot.
+  filtered, 1.6× raw) and on the quadrotor at its fixed set point (the tuned PI settles within
+  seconds; the learner first has to escape the random start). The raw-signal ratios are kept
+  beside the filtered ones because gains tuned on the filtered signal make the true velocity
+  overshoot.
 """
 
 

@@ -13,6 +13,7 @@ Modules:
 - `qlearning`: the van Hasselt / cross-max / single updates and greedy selection;
 - `exploration`: the ε schedule, its reset modes and the ε-greedy draw;
 - `memory`: temporal memory and invariance detection;
+- `oscillation`: the oscillation guard's detector of sustained limit cycles per DOF;
 - `replay`: the bounded replay buffer and its deterministic minibatch draw;
 - `learner`: one sub-learner (a tree over some gains with its memory and streams);
 - `agent`: `Agent` (act / observe / learn), `AgentStatus`, `LearnReport`;

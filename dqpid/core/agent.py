@@ -40,6 +40,7 @@ from numpy.typing import NDArray
 
 from dqpid.core.learner import Decision, Move, ReplayItem, SubLearner
 from dqpid.core.observation import Hint, StepObservation, Transition
+from dqpid.core.oscillation import OscillationDetector
 from dqpid.core.params import AgentParams, validate
 from dqpid.core.pid import gains_per_dof
 from dqpid.core.replay import ReplayBuffer
@@ -123,6 +124,9 @@ class Agent:
         self.subs = self._make_sub_learners(learners_ss)
         self.buffer: ReplayBuffer[Transition] = ReplayBuffer(params.replay_capacity)
         self.tracker = SetPointTracker(n_dof)
+        self.osc = OscillationDetector(
+            n_dof, params.osc_window, params.osc_crossings, params.osc_amp
+        )
         self.step = 0
         self.gains = self.root_gains.copy()
         self.pending: Pending | None = None
@@ -189,8 +193,9 @@ class Agent:
         excited = np.abs(np.asarray(obs_next.e_start)) > self._band(obs_next.ref_step)
         x_next = self.state_of(obs_next.y, obs_next.ref)
         warmup = p.seq < self.params.warmup_steps
+        oscillating = self._oscillating(obs_next)
         p.moves = [
-            sub.navigate(d, sub.scaled(x_next), warmup)
+            sub.navigate(d, sub.scaled(x_next), warmup, self._damp_mask(sub, oscillating))
             for sub, d in zip(self.subs, p.decisions, strict=True)
         ]
         p.transition = Transition(
@@ -209,6 +214,18 @@ class Agent:
             ),
         )
         return p.transition
+
+    def _oscillating(self, obs_next: StepObservation) -> NDArray[np.bool_] | None:
+        """Per DOF, whether the oscillation guard fires on this step (None: guard off)."""
+        if not self.params.osc_guard:
+            return None
+        return self.osc.update(obs_next.e_ticks, obs_next.ref_step, self._band(obs_next.ref_step))
+
+    def _damp_mask(self, sub: SubLearner, oscillating: NDArray[np.bool_] | None) -> Array | None:
+        """Per gain of `sub`, whether its DOF oscillates (None: nothing to damp)."""
+        if oscillating is None or not np.any(oscillating[list(sub.dofs)]):
+            return None
+        return np.repeat(oscillating[list(sub.dofs)], self.gains_per_dof)
 
     def _rewards(self, obs_next: StepObservation) -> tuple[float, ...]:
         prm = self.params

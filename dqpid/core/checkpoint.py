@@ -67,6 +67,8 @@ class SubRecord(msgspec.Struct, frozen=True):
     eps_table_counts: tuple[tuple[int, int], ...]
     explore_rng: RngRecord
     q_rng: RngRecord
+    hold: int = 0  # oscillation guard: decisions still holding the damped centre
+    damps: int = 0  # oscillation guard: moves so far
 
 
 class DecisionRecord(msgspec.Struct, frozen=True):
@@ -95,6 +97,15 @@ class PendingRecord(msgspec.Struct, frozen=True):
     transition: Transition | None
 
 
+class OscRecord(msgspec.Struct, frozen=True):
+    """The oscillation detector (option `osc_guard`); NaN set points are stored as None."""
+
+    step: int
+    ref: tuple[float | None, ...]
+    side: tuple[int, ...]
+    times: tuple[tuple[int, ...], ...]
+
+
 class Header(msgspec.Struct, frozen=True):
     format: str
     version: int
@@ -109,6 +120,7 @@ class Header(msgspec.Struct, frozen=True):
     subs: tuple[SubRecord, ...]
     pending: PendingRecord | None
     buffer: tuple[Transition, ...]  # oldest first
+    osc: OscRecord | None = None  # absent in checkpoints written before the guard existed
 
 
 # --- saving ------------------------------------------------------------------------------------
@@ -166,6 +178,8 @@ def _sub_record(sub: SubLearner) -> SubRecord:
         eps_table_counts=tuple(sorted(sub.explorer.table_counts.items())),
         explore_rng=_rng(sub.rng),
         q_rng=_rng(sub.tree.rng),
+        hold=sub.hold,
+        damps=sub.damps,
     )
 
 
@@ -186,6 +200,7 @@ def _header(agent: Agent) -> Header:
         pending = PendingRecord(
             p.seq, _f(p.y), _f(p.ref), _f(p.gains), decisions, moves, p.transition
         )
+    osc = agent.osc
     return Header(
         format=FORMAT,
         version=VERSION,
@@ -200,6 +215,12 @@ def _header(agent: Agent) -> Header:
         subs=tuple(_sub_record(s) for s in agent.subs),
         pending=pending,
         buffer=tuple(agent.buffer),
+        osc=OscRecord(
+            step=osc.step,
+            ref=tuple(None if np.isnan(r) else float(r) for r in osc.ref),
+            side=tuple(int(v) for v in osc.side),
+            times=tuple(tuple(t) for t in osc.times),
+        ),
     )
 
 
@@ -290,6 +311,13 @@ def _rebuild(h: Header, arrays: dict[str, NDArray[Any]]) -> Agent:
         _restore_sub(sub, rec, arrays, i)
     for tr in h.buffer:
         agent.buffer.append(tr)
+    if h.osc is not None:
+        if not len(h.osc.ref) == len(h.osc.side) == len(h.osc.times) == h.n_dof:
+            raise ValueError(f"oscillation detector: expected {h.n_dof} DOFs")
+        agent.osc.step = h.osc.step
+        agent.osc.ref = np.array([np.nan if r is None else r for r in h.osc.ref])
+        agent.osc.side = np.array(h.osc.side, dtype=np.int64)
+        agent.osc.times = [list(t) for t in h.osc.times]
     if h.pending is not None:
         agent.pending = _restore_pending(h.pending)
     return agent
@@ -318,6 +346,7 @@ def _restore_sub(sub: SubLearner, rec: SubRecord, arrays: dict[str, NDArray[Any]
     sub.explorer.table_counts = dict(rec.eps_table_counts)
     _set_rng(sub.rng, rec.explore_rng)
     _set_rng(sub.tree.rng, rec.q_rng)
+    sub.hold, sub.damps = rec.hold, rec.damps
 
 
 def _restore_table(j: int, rec: TableRecord, arrays: dict[str, NDArray[Any]], key: str) -> Table:

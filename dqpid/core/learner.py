@@ -49,7 +49,7 @@ class Move:
 
     located: Located
     invariance: bool
-    refinement: str  # "" | zoom | move | reuse | stay
+    refinement: str  # "" | zoom | move | reuse | stay | damp
 
 
 @dataclass(frozen=True)
@@ -92,6 +92,8 @@ class SubLearner:
         self.skipped_foreign = 0
         self.last_reward = float("nan")
         self.last_action = -1
+        self.hold = 0  # decisions still to hold the centre after a guard move (osc_hold)
+        self.damps = 0  # guard moves so far
 
     def scaled(self, x: Array) -> Array:
         return np.asarray(x, dtype=np.float64)[list(self.dofs)] / self.scale
@@ -105,6 +107,14 @@ class SubLearner:
         t = self.tree.tables[self.current]
         s, _ = self.tree.nearest(t, z)
         greedy = greedy_action(t, s, self.params.rule)
+        if self.hold > 0:  # after a guard move: keep the damped centre while the cycle decays
+            self.hold -= 1
+            greedy = nearest_action(t.actions, t.centre)
+            if not gated:
+                self.explorer.tick(t.id)
+                use_a = bool(self.rng.random() < 0.5)
+                self.last_action = greedy
+                return Decision(t.id, s, greedy, use_a, False, self.explorer.epsilon(t.id))
         if gated:
             self.last_action = greedy
             return Decision(t.id, s, greedy, True, True, self.explorer.epsilon(t.id))
@@ -119,8 +129,16 @@ class SubLearner:
         return row.copy()
 
     # --- online learning ----------------------------------------------------------------------
-    def navigate(self, d: Decision, z_next: Array, warmup: bool) -> Move:
-        """Memory, then refinement or navigation: where the next decision will be made."""
+    def navigate(self, d: Decision, z_next: Array, warmup: bool, damp: Array | None = None) -> Move:
+        """Memory, then refinement or navigation: where the next decision will be made.
+
+        `damp` (oscillation guard): per gain of this learner, the gains of DOFs that oscillate;
+        outside warm-up the grid then moves onto the damping action (see `TableTree.damp`).
+        """
+        if damp is not None and np.any(damp) and not warmup:
+            moved = self._damp(d, z_next, damp)
+            if moved is not None:
+                return moved
         if d.gated:  # nothing learned: the learner stays where it is
             return Move(Located(d.table, d.state), False, "")
         tree, t = self.tree, self.tree.tables[d.table]
@@ -141,6 +159,18 @@ class SubLearner:
                 nxt = tree.locate(d.table, z_next)
         self.current = nxt.table
         return Move(nxt, fired, kind)
+
+    def _damp(self, d: Decision, z_next: Array, damp: Array) -> Move | None:
+        p = self.params
+        per_dof = len(damp) // len(self.dofs)
+        a = self.tree.damping_action(d.table, damp, p.osc_kp_up, per_dof)
+        if a < 0:  # the gains are already as damped as this grid allows
+            return None
+        ref = self.tree.damp(d.table, d.state, a, z_next)
+        self.damps += 1
+        self.hold = p.osc_hold
+        self.current = ref.located.table
+        return Move(ref.located, False, ref.kind)
 
     def learn_online(self, d: Decision, move: Move, reward: float) -> float:
         """The online Double-Q update of a decision; returns the TD error (0 when gated)."""

@@ -73,6 +73,14 @@ class AgentParams(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fiel
     minibatch: int = 32
     replay_capacity: int = 10_000
     cer: bool = False  # combined experience replay: the newest transition is always in a batch
+    # --- oscillation guard (dqpid.core.oscillation). Why: in a limit cycle the step reward
+    # depends on the cycle's phase, not on the gains, so the learner cannot find damping gains.
+    osc_guard: bool = False  # a sustained oscillation moves the DOF's grid to damping gains
+    osc_window: int = 12  # learning steps in which the crossings must happen
+    osc_crossings: int = 3  # hysteresis zero crossings of the error that make an oscillation
+    osc_amp: float = 6.0  # crossing threshold |e| > osc_amp * band (2 misfired on small ripple)
+    osc_kp_up: bool = False  # damping gains also raise kp (ki/kp is what sets the cycle)
+    osc_hold: int = 0  # decisions that hold the damped centre after a guard move (cycle decays)
 
 
 # The paper as its code ran it: cross_max was the update the authors actually implemented.
@@ -81,7 +89,9 @@ ORIGINAL = AgentParams(rule="cross_max")
 # Chosen by measurement (docs/results.md): one tree per DOF over its own gains, a single state
 # per table, learning only from excited steps, the relative window reward, a recentring hybrid
 # grid (additive steps for small gains, factors for large ones) so gains can travel far from
-# any random start, gamma 0.5, invariance on (table, action) with N = 4.
+# any random start, gamma 0.5, invariance on (table, action) with N = 4, and the oscillation
+# guard: a limit cycle (quadrotor v_x with a large ki/kp) moves the DOF's grid to its lowest ki
+# and highest kp and holds that centre for 5 steps while the cycle dies out.
 RECOMMENDED = AgentParams(
     rule="van_hasselt",
     gamma=0.5,
@@ -97,6 +107,9 @@ RECOMMENDED = AgentParams(
     n_invariance=4,
     memory_key="table_action",
     learn_gate=True,
+    osc_guard=True,
+    osc_kp_up=True,
+    osc_hold=5,
 )
 
 PRESETS: dict[str, AgentParams] = {"original": ORIGINAL, "recommended": RECOMMENDED}
@@ -138,4 +151,8 @@ def validate(params: AgentParams, n_dof: int) -> list[str]:
     need(params.warmup_steps >= 0, "warmup_steps", "must be >= 0")
     need(params.minibatch >= 0, "minibatch", "must be >= 0")
     need(params.replay_capacity >= 1, "replay_capacity", "must be >= 1")
+    need(params.osc_window >= 1, "osc_window", f"must be >= 1, got {params.osc_window}")
+    need(params.osc_crossings >= 1, "osc_crossings", f"must be >= 1, got {params.osc_crossings}")
+    need(params.osc_amp > 0, "osc_amp", f"must be > 0, got {params.osc_amp}")
+    need(params.osc_hold >= 0, "osc_hold", f"must be >= 0, got {params.osc_hold}")
     return problems

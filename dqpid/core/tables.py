@@ -28,12 +28,12 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from dqpid.core.grid import build_grid, grid_bounds, radius_at, step_at
+from dqpid.core.grid import build_grid, grid_bounds, nearest_action, radius_at, step_at
 from dqpid.core.nearest import INDEX_MIN, SortedAxisIndex, scan
 from dqpid.core.params import AgentParams
 
 Array = NDArray[np.float64]
-RefineKind = Literal["zoom", "move", "reuse", "stay"]
+RefineKind = Literal["zoom", "move", "reuse", "stay", "damp"]
 _MEMO_ENTRIES = 1 << 16  # remembered (table, state) -> nearest-centroid answers
 
 
@@ -262,6 +262,42 @@ class TableTree:
                 child, kind = self.new_table(t.depth + 1, t.id, gains, step), "zoom"
             else:
                 return Refinement(-1, "stay", Located(t.id, self.nearest(t, z_next)[0]))
+            self.add_centroid(child, t.centroids[state].copy())
+            t.children[key] = child.id
+        if not self.covers(child, z_next):
+            self.add_centroid(child, z_next)
+        return Refinement(child.id, kind, self.descend(child, z_next))
+
+    def damping_action(self, table: int, damp: Array, kp_up: bool, per_dof: int) -> int:
+        """The action of `table` that damps the gains flagged in `damp` (−1: nothing to damp).
+
+        `damp` flags, per gain, the gains of an oscillating DOF (gains are laid out per DOF as
+        kp, ki[, kd] with `per_dof` gains each). Damped: ki at the table's lowest ki value, kp at
+        its highest value when `kp_up` (else the centre), every other gain at the centre.
+        """
+        t = self.tables[table]
+        target = t.centre.copy()
+        for j in np.flatnonzero(damp):
+            role = int(j) % per_dof
+            if role == 1:
+                target[j] = t.lo[j]
+            elif role == 0 and kp_up:
+                target[j] = t.hi[j]
+        a = nearest_action(t.actions, target)
+        return -1 if np.array_equal(t.actions[a], t.centre) else a
+
+    def damp(self, table: int, state: int, action: int, z_next: Array) -> Refinement:
+        """Move t's grid (same depth and step) onto the damping `action` (oscillation guard).
+
+        The child is keyed like a refinement at (state, action), so it is reused when it exists.
+        """
+        t = self.tables[table]
+        key = (state, action)
+        kind: RefineKind = "damp"
+        if key in t.children:
+            child, kind = self.tables[t.children[key]], "reuse"
+        else:
+            child = self.new_table(t.depth, t.id, t.actions[action], t.step)
             self.add_centroid(child, t.centroids[state].copy())
             t.children[key] = child.id
         if not self.covers(child, z_next):
