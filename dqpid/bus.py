@@ -202,7 +202,8 @@ def _drop(query: Any) -> None:
     query.drop()
 
 
-def _matching(publisher: Any) -> bool:
+def publisher_matched(publisher: Any) -> bool:
+    """Whether a Zenoh publisher has a matching subscriber now."""
     # zenoh 1.10 returns a MatchingStatus object here (always truthy), not the bool its stub says.
     return bool(publisher.matching_status.matching)
 
@@ -254,7 +255,7 @@ class Publisher:
     def wait_matched(self, timeout_s: float) -> bool:
         """Wait until a subscriber matches this key (True) or the timeout passes (False)."""
         deadline = time.monotonic() + timeout_s
-        while not _matching(self._pub):
+        while not publisher_matched(self._pub):
             if time.monotonic() >= deadline:
                 return False
             time.sleep(0.01)

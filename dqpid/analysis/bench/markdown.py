@@ -6,6 +6,7 @@ command that produced it is on top so anyone can measure again.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -89,8 +90,10 @@ def _transport(r: dict[str, Any]) -> list[str]:
     lines = [f"## Round trip (GainCommand -> StepResult, {t['round_trips']:.0f} exchanges)", ""]
     lines += _table(("", "p50 (µs)", "p99 (µs)"), [
         ("Zenoh, two processes, `dqpid.bus`", _n(t["zenoh_p50_us"]), _n(t["zenoh_p99_us"])),
+        ("bare zenoh-python echo, blocking receives, no codec",
+         _n(t.get("zenoh_raw_p50_us", math.nan)), _n(t.get("zenoh_raw_p99_us", math.nan))),
         ("raw TCP echo, two processes (floor)", _n(t["tcp_p50_us"]), _n(t["tcp_p99_us"])),
-        ("ratio", _n(t["p50_ratio"]), _n(t["p99_ratio"])),
+        ("ratio `dqpid.bus` / TCP", _n(t["p50_ratio"]), _n(t["p99_ratio"])),
     ])
     lines += [f"## Replay memory ({rp['inserts']:.0f} inserts, minibatch 32)", ""]
     lines += _table(("", "replay service (Zenoh)", "in-process ReplayBuffer"), [

@@ -47,6 +47,8 @@ TARGETS: tuple[Target, ...] = (
     Target("Zenoh round trip p99 / raw TCP p99",
            "rtt.zenoh_p99_us / rtt.tcp_p99_us",
            lambda r: r["rtt"]["zenoh_p99_us"] / r["rtt"]["tcp_p99_us"], "<=", 2.0,
+           "Zenoh itself: the bare zenoh-python echo (blocking receives, no DQPID layer, "
+           "no codec) is already far above twice the TCP floor on this machine; "
            "each direction crosses Zenoh's tx and rx threads and a callback that wakes the "
            "service loop (three thread hand-overs, each a wake-up of a possibly idle core on "
            "this VM), where the TCP echo is one blocking read and write per direction: the "
