@@ -37,10 +37,10 @@ TARGETS: tuple[Target, ...] = (
     Target("distributed / in-process wall time, Husky lockstep",
            "husky_lockstep.ratio", lambda r: r["husky_lockstep"]["ratio"], "<=", 1.3,
            "per learning step two Zenoh hops sit on the critical path (GainCommand to the "
-           "plant, StepResult back: the round trip below); the plant encodes and publishes "
-           "eleven messages; and on two cores the logger, the replay and Zenoh's own threads "
-           "compete with the simulation and the learner (the distributed run uses about 2.5x "
-           "the CPU time of `dqpid sim` for the same work)"),
+           "plant, StepResult back), and inside the five-session run one such hop (creation to "
+           "the receiving loop) measured 0.4-0.6 ms against about 0.16 ms between two sessions "
+           "(the round trip below); the simulation itself runs as fast as in `dqpid sim`. Not "
+           "the plant's PlantStates (delaying them left the hop as slow), not the logger"),
     Target("Husky distributed run, simulated s per wall s",
            "husky_lockstep.sim_speed_x", lambda r: r["husky_lockstep"]["sim_speed_x"], ">=", 100,
            "the MuJoCo plant and the learner's step, plus the transport above"),
