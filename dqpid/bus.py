@@ -397,15 +397,13 @@ class Inbox:
 
     def get_nowait(self) -> Any:
         """The next item already received; queue.Empty if there is none."""
-        while not self._held and self._take():
-            pass
-        if not self._held:
+        if self.empty():
             raise queue.Empty
         return self._held.popleft()
 
     def empty(self) -> bool:
         """True if nothing has been received that `get` has not returned yet."""
-        while not self._held and self._take():
+        while not self._held and self._take():  # a pass may consume only rejected samples
             pass
         return not self._held
 

@@ -249,24 +249,13 @@ class TableTree:
         nothing to move: the step is learned within t).
         """
         t = self.tables[table]
-        key = (state, action)
-        kind: RefineKind
-        if key in t.children:
-            child, kind = self.tables[t.children[key]], "reuse"
-        else:
-            gains = t.actions[action]
-            if self._is_move(t, gains):
-                child, kind = self.new_table(t.depth, t.id, gains, t.step), "move"
-            elif t.depth < self.params.l_max:
-                step = step_at(t.depth + 1, self.params.k_step)
-                child, kind = self.new_table(t.depth + 1, t.id, gains, step), "zoom"
-            else:
+        if (state, action) not in t.children and not self._is_move(t, t.actions[action]):
+            if t.depth >= self.params.l_max:
                 return Refinement(-1, "stay", Located(t.id, self.nearest(t, z_next)[0]))
-            self.add_centroid(child, t.centroids[state].copy())
-            t.children[key] = child.id
-        if not self.covers(child, z_next):
-            self.add_centroid(child, z_next)
-        return Refinement(child.id, kind, self.descend(child, z_next))
+            depth = t.depth + 1
+            return self._branch(t, state, action, z_next, "zoom", depth,
+                                step_at(depth, self.params.k_step))
+        return self._branch(t, state, action, z_next, "move", t.depth, t.step)
 
     def damping_action(self, table: int, damp: Array, kp_up: bool, per_dof: int) -> int:
         """The action of `table` that damps the gains flagged in `damp` (−1: nothing to damp).
@@ -292,12 +281,18 @@ class TableTree:
         The child is keyed like a refinement at (state, action), so it is reused when it exists.
         """
         t = self.tables[table]
+        return self._branch(t, state, action, z_next, "damp", t.depth, t.step)
+
+    def _branch(self, t: Table, state: int, action: int, z_next: Array, kind: RefineKind,
+                depth: int, step: float) -> Refinement:
+        """t's child at (state, action): the existing one ("reuse") or a new one of `kind`
+        centred on that action's gains, seeded with t's centroid at `state`; then where z_next
+        lives below it."""
         key = (state, action)
-        kind: RefineKind = "damp"
         if key in t.children:
             child, kind = self.tables[t.children[key]], "reuse"
         else:
-            child = self.new_table(t.depth, t.id, t.actions[action], t.step)
+            child = self.new_table(depth, t.id, t.actions[action], step)
             self.add_centroid(child, t.centroids[state].copy())
             t.children[key] = child.id
         if not self.covers(child, z_next):
