@@ -10,7 +10,9 @@ Invariants:
   DROP lost 35-46 % of a fast stream here.
 - Callbacks run on Zenoh's threads and only hand the raw sample to an `Inbox` and wake the loop
   (never block, never call Zenoh, never decode); high-rate streams skip callbacks altogether
-  and wait in Zenoh's channels. The loop decodes and validates what it takes, and counts
+  and wait in Zenoh's channels, and the one key a lockstep loop waits on is waited in directly
+  (its channel's blocking receive; a bell thread, never a callback, ends that wait for the
+  other sources and for timeouts). The loop decodes and validates what it takes, and counts
   rejected payloads by reason in a `RejectCounter` instead of raising.
 - Nothing is sent `express` (unbatched): measured here, an express put blocked its caller for
   about 0.5 ms in a lockstep run (distributed/in-process 1.56 against 1.36 without) and
@@ -19,7 +21,9 @@ Invariants:
 
 from __future__ import annotations
 
+import contextlib
 import json
+import math
 import os
 import queue
 import socket
@@ -29,7 +33,7 @@ from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import Any, Generic, Literal, TypeVar
+from typing import Any, Generic, Literal, Protocol, TypeVar
 
 import msgspec
 import zenoh
@@ -296,6 +300,19 @@ NAP_IDLE_S = 2e-3
 ACTIVE_S = 0.05
 STREAM_BURST = 32  # samples taken from one stream per pass: fewer passes, still fair
 CHANNEL_CAPACITY = 1 << 16  # samples a stream buffers before Zenoh holds back (BLOCK) its sender
+BELL_JOIN_S = 1.0  # how long closing a blocking source waits for its bell thread
+WAKE = b"dqpid/inbox-bell"  # attachment of the session-local sample that ends a blocking wait
+
+
+class Blocking(Protocol):
+    """A source the loop can wait in: `poll` never waits, `block` waits until an item (or the
+    bell's `_SKIP`), `ring` makes a waiting `block` return. Items are as for `Poll`."""
+
+    def poll(self) -> Any: ...
+
+    def block(self) -> Any: ...
+
+    def ring(self) -> None: ...
 
 
 class Inbox:
@@ -314,6 +331,14 @@ class Inbox:
     one does not starve another, and each source's order is kept. It mimics `queue.Queue`
     (`get`, `get_nowait`, `empty`, raising `queue.Empty`), so a loop waits on one object.
 
+    A third kind, for the one key a lockstep loop waits on (the plant's GainCommands, the
+    agent's StepResults): a blocking source (`attach_blocking`). The loop waits inside Zenoh's
+    channel, so a sample costs one thread wake-up and no Python on Zenoh's thread; measured
+    here a callback and a Condition cost about 0.1 ms more per hop. The loop cannot wait on
+    two things at once, so a bell thread makes the blocking wait return (`ring`) when a pushed
+    sample arrives or the timeout passes. An inbox has at most one blocking source and then no
+    streams (the bell would have to poll them).
+
     One consumer: call get/get_nowait/empty/drain from one thread (callbacks may push from any).
     """
 
@@ -324,19 +349,63 @@ class Inbox:
         self._held: deque[Any] = deque()
         self._turn = 0
         self._last_item = time.monotonic()
+        self._blocking: Blocking | None = None
+        self._bell: threading.Thread | None = None
+        # While the loop waits in the blocking source: the monotonic time at which the bell
+        # must ring (math.inf: only for a pushed sample); None while it does not wait there.
+        self._waiting_until: float | None = None
 
     def attach(self, poll: Poll) -> None:
         """Poll `poll` for items (a streamed source)."""
+        if self._blocking is not None:
+            raise BusError("an Inbox with a blocking source takes no streams")
         self._streams = (*self._streams, poll)
 
     def detach(self, poll: Poll) -> None:
         self._streams = tuple(p for p in self._streams if p != poll)  # bound methods: ==
 
+    def attach_blocking(self, source: Blocking) -> None:
+        """Wait in `source` (see the class docstring); starts the bell thread."""
+        if self._blocking is not None or self._streams:
+            raise BusError("an Inbox takes one blocking source and then no streams")
+        self._blocking = source
+        self._bell = threading.Thread(target=self._ring_when_due, args=(source,),
+                                      name="dqpid-inbox-bell", daemon=True)
+        self._bell.start()
+
+    def detach_blocking(self, source: Blocking) -> None:
+        """Stop waiting in `source` and stop the bell (call it from the loop's thread)."""
+        with self._wake:
+            if self._blocking is not source:
+                return
+            self._blocking = None
+            self._wake.notify_all()
+        bell, self._bell = self._bell, None
+        if bell is not None and bell is not threading.current_thread():
+            bell.join(timeout=BELL_JOIN_S)
+
+    def _ring_when_due(self, source: Blocking) -> None:
+        """The bell thread: ring once per wait, when a pushed sample came or time is up."""
+        while True:
+            with self._wake:
+                while True:
+                    if self._blocking is not source:
+                        return
+                    until = self._waiting_until
+                    if until is not None and (self._pushed or time.monotonic() >= until):
+                        self._waiting_until = None
+                        break
+                    if until is None or until == math.inf:
+                        self._wake.wait()
+                    else:
+                        self._wake.wait(max(0.0, until - time.monotonic()))
+            source.ring()  # outside the lock: callbacks must never wait for the bell
+
     def push(self, convert: Convert, raw: Any) -> None:
         """From a callback on any thread: `raw` arrived; the loop converts it when it takes it."""
         with self._wake:
             self._pushed.append((convert, raw))
-            self._wake.notify()
+            self._wake.notify()  # the waiting loop, or the bell if it waits in a blocking source
 
     def _take(self) -> bool:
         """Move a burst of what has arrived (pushed first, then each stream) to `_held`."""
@@ -350,9 +419,18 @@ class Inbox:
             item = convert(raw)
             if item is not _SKIP:
                 self._held.append(item)
+        held = self._held
+        blocking = self._blocking
+        if blocking is not None:
+            for _ in range(STREAM_BURST):
+                item = blocking.poll()
+                if item is None:
+                    break
+                came = True
+                if item is not _SKIP:
+                    held.append(item)
         streams = self._streams
         n = len(streams)
-        held = self._held
         for i in range(n):
             poll = streams[(self._turn + i) % n]
             for _ in range(STREAM_BURST):
@@ -384,6 +462,9 @@ class Inbox:
             left = None if deadline is None else deadline - now
             if left is not None and left <= 0:
                 raise queue.Empty
+            if self._blocking is not None:
+                self._wait_blocking(self._blocking, deadline)
+                continue
             wait: float | None
             if self._streams:
                 cap = NAP_ACTIVE_S if now - self._last_item < ACTIVE_S else NAP_IDLE_S
@@ -394,6 +475,22 @@ class Inbox:
             with self._wake:
                 if not self._pushed:
                     self._wake.wait(wait)
+
+    def _wait_blocking(self, source: Blocking, deadline: float | None) -> None:
+        """Wait in the blocking source until it yields or the bell rings (pushed/timeout)."""
+        with self._wake:
+            if self._pushed:
+                return
+            self._waiting_until = math.inf if deadline is None else deadline
+            self._wake.notify_all()
+        try:
+            item = source.block()
+        finally:
+            with self._wake:
+                self._waiting_until = None
+        if item is not None and item is not _SKIP:
+            self._held.append(item)
+            self._last_item = time.monotonic()
 
     def get_nowait(self) -> Any:
         """The next item already received; queue.Empty if there is none."""
@@ -421,21 +518,33 @@ class Subscription(Generic[M]):
 
     A malformed sample is counted in `rejects` by reason and skipped. `stream=True` for a
     high-rate key: samples wait in Zenoh's channel (up to `capacity`, then BLOCK publishers
-    wait) until the loop polls them, instead of a callback per sample (see `Inbox`).
+    wait) until the loop polls them, instead of a callback per sample. `wait=True` for the one
+    key a lockstep loop waits on: the loop blocks in Zenoh's channel (see `Inbox`).
     """
 
     def __init__(
         self, session: zenoh.Session, key: str, expected: type[M] | None = None, *,
         inbox: Inbox | None = None, rejects: RejectCounter | None = None,
-        stream: bool = False, capacity: int = CHANNEL_CAPACITY,
+        stream: bool = False, wait: bool = False, capacity: int = CHANNEL_CAPACITY,
     ) -> None:
+        if stream and wait:
+            raise BusError("a subscription is streamed or waited in, not both")
         self.key = key
         self.expected = expected
         self.inbox = inbox if inbox is not None else Inbox()
         self.rejects = rejects if rejects is not None else RejectCounter()
         self._stream = stream
+        self._waited: _WaitedChannel | None = None
         self._sub: Any  # a channel subscriber (try_recv) or a callback subscriber
-        if stream:
+        if wait:
+            self._waited = _WaitedChannel(session, key, self._convert, self.inbox, capacity)
+            self._sub = self._waited.subscriber
+            try:
+                self.inbox.attach_blocking(self._waited)
+            except BusError:
+                self._waited.close()
+                raise
+        elif stream:
             self._sub = session.declare_subscriber(key, zenoh.handlers.FifoChannel(capacity))
             self.inbox.attach(self._poll)
         else:
@@ -461,6 +570,10 @@ class Subscription(Generic[M]):
         return Delivery(str(sample.key_expr), msg, time.time_ns())
 
     def close(self) -> None:
+        if self._waited is not None:
+            self.inbox.detach_blocking(self._waited)
+            self._waited.close()
+            return
         if self._stream:
             self.inbox.detach(self._poll)
         _undeclare(self._sub)
@@ -470,6 +583,53 @@ class Subscription(Generic[M]):
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+class _WaitedChannel:
+    """A subscription's Zenoh channel as an Inbox's blocking source.
+
+    The bell is a session-local put on the same key (it never leaves this session), marked by
+    its attachment so the loop drops it; `ring` runs on the inbox's bell thread, never in a
+    Zenoh callback.
+    """
+
+    def __init__(self, session: zenoh.Session, key: str, convert: Convert, inbox: Inbox,
+                 capacity: int) -> None:
+        self._convert, self._inbox = convert, inbox
+        self.subscriber: Any = session.declare_subscriber(key,
+                                                          zenoh.handlers.FifoChannel(capacity))
+        self._bell: Any = session.declare_publisher(
+            key, congestion_control=zenoh.CongestionControl.DROP,
+            allowed_destination=zenoh.Locality.SESSION_LOCAL)
+
+    def _item(self, sample: zenoh.Sample) -> Any:
+        attachment = sample.attachment
+        if attachment is not None and attachment.to_bytes() == WAKE:
+            return _SKIP
+        return self._convert(sample)
+
+    def poll(self) -> Any:
+        try:
+            sample = self.subscriber.try_recv()
+        except zenoh.ZError:  # closed
+            return None
+        return None if sample is None else self._item(sample)
+
+    def block(self) -> Any:
+        try:
+            sample = self.subscriber.recv()
+        except zenoh.ZError:  # closed under the loop: wait on the inbox's other sources
+            self._inbox.detach_blocking(self)
+            return _SKIP
+        return self._item(sample)
+
+    def ring(self) -> None:
+        with contextlib.suppress(zenoh.ZError):  # closed while ringing
+            self._bell.put(b"", attachment=WAKE)
+
+    def close(self) -> None:
+        _undeclare(self._bell)
+        _undeclare(self.subscriber)
 
 
 @dataclass(frozen=True, slots=True)

@@ -37,6 +37,7 @@ from dqpid.schemas.messages import (
     GainCommand,
     Message,
     PlantState,
+    RunControl,
     SampleReply,
     SampleRequest,
     encode_message,
@@ -157,6 +158,36 @@ def test_a_full_channel_holds_back_the_sender_and_loses_nothing(pair: Pair) -> N
         ticks = [sub.inbox.get(timeout=30.0).message.tick for _ in range(n)]
     assert ticks == list(range(n))
     assert sub.rejects.total() == 0
+
+
+def test_a_waited_subscription_wakes_on_its_samples_pushed_ones_and_timeouts(pair: Pair) -> None:
+    a, b = pair
+    key, ctl_key = topics.agent_gains(RUN, "a1"), topics.control(RUN)
+    cmd = GainCommand(agent_id="a1", plant_id="p1", step=3, gains=(1.0,), t_ns=0)
+    with Subscription(a, key, GainCommand, wait=True) as sub, \
+            Subscription(a, ctl_key, RunControl, inbox=sub.inbox) as ctl, \
+            Publisher(b, key) as pub, Publisher(b, ctl_key) as ctl_pub, \
+            Subscription(b, key, GainCommand) as spy:
+        t0 = time.monotonic()
+        with pytest.raises(queue.Empty):
+            sub.inbox.get(timeout=0.1)  # the bell ends the wait in Zenoh's channel
+        assert time.monotonic() - t0 >= 0.1
+        assert pub.wait_matched(10.0) and ctl_pub.wait_matched(10.0)
+        b.put(key, b"\xc1 not msgpack")
+        pub.put(cmd)
+        assert sub.inbox.get(timeout=10.0).message == cmd
+        stop = RunControl(run_id=RUN, action="stop")
+        threading.Timer(0.05, lambda: ctl_pub.put(stop)).start()
+        assert sub.inbox.get(timeout=10.0).message == stop  # a pushed sample rings the bell
+        # The bell (an empty payload) never leaves its session: another subscriber of the key
+        # sees only the real command (and would count an empty payload as malformed).
+        assert spy.inbox.get(timeout=10.0).message == cmd
+        with pytest.raises(queue.Empty):
+            spy.inbox.get(timeout=0.2)
+    assert sub.rejects.snapshot() == {"malformed": 1} and ctl.rejects.total() == 0
+    assert spy.rejects.snapshot() == {"malformed": 1}  # b's own malformed put, not a bell
+    with pytest.raises(BusError, match="not both"):
+        Subscription(a, key, GainCommand, wait=True, stream=True)
 
 
 def test_fast_stream_with_block_arrives_complete_and_in_order(pair: Pair) -> None:

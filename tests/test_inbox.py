@@ -121,3 +121,68 @@ def test_pushed_samples_go_before_a_streams_backlog() -> None:
     assert first == ["p0", "p1", "p2"]  # pushed (latency-critical) samples go first
     rest = [inbox.get(timeout=1.0) for _ in range(100)]
     assert rest == [f"s{i}" for i in range(100)]
+
+
+class Waited:
+    """A blocking source over a queue.Queue: `ring` puts the bell's skip marker."""
+
+    def __init__(self) -> None:
+        self.q: queue.Queue[Any] = queue.Queue()
+        self.blocks = 0
+        self.rings = 0
+
+    def poll(self) -> Any:
+        try:
+            return self.q.get_nowait()
+        except queue.Empty:
+            return None
+
+    def block(self) -> Any:
+        self.blocks += 1
+        return self.q.get(timeout=10.0)  # a lost bell fails the test instead of hanging it
+
+    def ring(self) -> None:
+        self.rings += 1
+        self.q.put(bus._SKIP)
+
+
+def test_a_blocking_source_is_waited_in_and_its_items_come_in_order() -> None:
+    import threading
+
+    inbox, src = Inbox(), Waited()
+    inbox.attach_blocking(src)
+    threading.Timer(0.05, lambda: [src.q.put(x) for x in ("a", bus._SKIP, "b")]).start()
+    assert [inbox.get(timeout=5.0), inbox.get(timeout=5.0)] == ["a", "b"]
+    assert src.blocks >= 1 and src.rings == 0  # woken by the item itself, not by the bell
+    inbox.detach_blocking(src)
+
+
+def test_the_bell_ends_a_blocking_wait_on_timeout_and_on_a_pushed_sample() -> None:
+    import threading
+
+    inbox, src = Inbox(), Waited()
+    inbox.attach_blocking(src)
+    t0 = time.monotonic()
+    with pytest.raises(queue.Empty):
+        inbox.get(timeout=0.1)
+    assert 0.1 <= time.monotonic() - t0 < 5.0 and src.rings == 1
+    threading.Timer(0.05, lambda: inbox.push(lambda raw: raw, "pushed")).start()
+    assert inbox.get(timeout=5.0) == "pushed"
+    assert src.rings == 2
+    # A bell that rang after the wait ended is a skip the next pass drops.
+    src.q.put(bus._SKIP)
+    src.q.put("late")
+    assert inbox.get(timeout=5.0) == "late"
+    inbox.detach_blocking(src)
+
+
+def test_a_blocking_source_excludes_streams_and_a_second_one() -> None:
+    inbox = Inbox()
+    inbox.attach_blocking(src := Waited())
+    with pytest.raises(bus.BusError, match="one blocking source"):
+        inbox.attach_blocking(Waited())
+    with pytest.raises(bus.BusError, match="no streams"):
+        inbox.attach(Source([]))
+    inbox.detach_blocking(src)
+    inbox.attach(Source(["s"]))  # detached: streams are fine again
+    assert inbox.get(timeout=1.0) == "s"

@@ -251,8 +251,9 @@ class AgentService:
         self._open = [
             self.gains_pub, self.status_pub, self.insert_pub,
             Subscription(s, topics.control(run), RunControl, inbox=self.inbox, rejects=rej),
+            # The loop waits in this channel itself (one wake-up per StepResult).
             Subscription(s, topics.plant_step(run, self.plant_id), StepResult,
-                         inbox=self.inbox, rejects=rej),
+                         inbox=self.inbox, rejects=rej, wait=True),
         ]
         return self
 

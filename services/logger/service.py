@@ -1,7 +1,8 @@
 """The logger service: records every message of a run into one MCAP recording (protocol §6).
 
-Input: `dqpid/<run>/**`, one streamed subscription (samples wait in Zenoh's channel until the
-loop takes them: no callback competes with the writer for the GIL). Output: `<out>/run.mcap`
+Input: `dqpid/<run>/**`, one subscription the loop waits in (samples wait in Zenoh's channel
+until the loop takes them, in bursts: no callback competes with the writer for the GIL, and an
+idle logger sleeps in the channel's blocking receive instead of polling). Output: `<out>/run.mcap`
 (and `run.part1.mcap`, ... with `--part-bytes`) via `dqpid.recording.McapRecorder`, which keeps
 only the types the topic table allows on each key and adds a foxglove.PoseInFrame per
 PlantState; and the counts, in the service's final Lifecycle ("stopped", detail JSON from
@@ -224,7 +225,7 @@ def body(ctx: ServiceContext) -> int:
         logger.open(earlier.metadata)  # the run's RunMetadata is not published again
     inbox = Inbox()
     with Subscription(ctx.session, topics.everything(ctx.run), None, inbox=inbox,
-                      rejects=ctx.rejects, stream=True):
+                      rejects=ctx.rejects, wait=True):
         ctx.lifecycle("ready", f"recording to {path}")
         try:
             loop(logger, inbox, ctx)

@@ -170,8 +170,9 @@ class PlantService:
         self._open = [
             self.state_pub, self.step_pub,
             Subscription(s, topics.control(run), RunControl, inbox=self.inbox, rejects=rej),
+            # The lockstep loop waits in this channel itself (one wake-up per command).
             Subscription(s, topics.agent_gains(run, self.agent_id), GainCommand,
-                         inbox=self.inbox, rejects=rej),
+                         inbox=self.inbox, rejects=rej, wait=True),
         ]
         return self
 

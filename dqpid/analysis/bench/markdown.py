@@ -129,8 +129,8 @@ METHOD = """## How each figure is measured
   loopback) against `run_inprocess` of the same scenario and seed; wall time is the run phase
   (start command to the agents' "done"), start-up is reported apart. Fastest of the repeats.
 - Round trip: `perf_counter_ns` around publish GainCommand / receive StepResult through an echo
-  service built like the plant service (a subscription callback hands the sample to the
-  loop's Inbox and wakes it; the loop decodes and publishes),
+  service built like the plant service (its loop waits in the subscription's Zenoh channel
+  through an Inbox, decodes and publishes),
   against a raw TCP echo (TCP_NODELAY) sending the same bytes without any codec.
 - Replay: one-transition ReplayInserts as fast as BLOCK allows, ended by a SampleRequest whose
   `min_seq` is the last insert (answered once it is stored); then minibatch requests one at a

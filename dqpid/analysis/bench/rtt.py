@@ -2,11 +2,12 @@
 
 Zenoh: this process publishes GainCommand(step=i) on `agent/agent0/gains` and waits for the
 echo service's StepResult(step=i+1) on `plant/plant0/step`; both ends go through `dqpid.bus`
-(BLOCK publishers; a subscription callback hands the raw sample to the loop's Inbox, the loop
-decodes), exactly the path the agent and the plant services use. TCP: the same GainCommand
-bytes to a raw echo that answers with the StepResult bytes (no codec, no thread hand-over): the
-floor. Bare zenoh-python: the same bytes through Zenoh with blocking channel receives on both
-ends and no DQPID layer, which separates what Zenoh costs from what the bus adds.
+(BLOCK publishers; each loop waits in its subscription's Zenoh channel through its Inbox and
+decodes what it takes), exactly the path the agent and the plant services use. TCP: the same
+GainCommand bytes to a raw echo that answers with the StepResult bytes (no codec, no thread
+hand-over): the floor. Bare zenoh-python: the same bytes through Zenoh with blocking channel
+receives on both ends and no DQPID layer, which separates what Zenoh costs from what the bus
+adds.
 All are timed with `perf_counter_ns` around send-to-receive, after a warm-up."""
 
 from __future__ import annotations
@@ -49,7 +50,7 @@ def zenoh_round_trips(n: int, warmup: int, workdir: Path) -> list[float]:
     hub, own = free_tcp_port(), free_tcp_port()
     log = workdir / "logs" / "zenoh-echo.log"
     with open_session(zenoh_config("peer", [loopback(hub)])) as session, \
-            Subscription(session, topics.plant_step(run, PLANT), StepResult) as steps, \
+            Subscription(session, topics.plant_step(run, PLANT), StepResult, wait=True) as steps, \
             Subscription(session, topics.lifecycle_all(run), Lifecycle) as life, \
             Publisher(session, topics.agent_gains(run, AGENT)) as gains:
         proc = spawn("dqpid.analysis.bench.zenoh_echo",

@@ -1,7 +1,8 @@
 """A tiny service for the round-trip bench: answers each GainCommand with a StepResult.
 
-It is built like the plant service (the `runtime.run_service` skeleton, a subscription whose
-callback only decodes and enqueues, a loop that publishes), minus the simulation: on
+It is built like the plant service (the `runtime.run_service` skeleton, a loop that waits in
+its GainCommand subscription's channel through an Inbox, decodes and publishes), minus the
+simulation: on
 GainCommand(step=k) for `plant0` it publishes a StepResult(step=k+1) with one learning step's
 ticks on `plant/plant0/step`, BLOCK and reliable as the topic table says. So a round trip
 measured against it is what one lockstep exchange costs in transport and codec alone.
@@ -33,7 +34,7 @@ def body(ctx: ServiceContext) -> int:
     template = step_result(1)
     echoed = 0
     with Subscription(ctx.session, topics.agent_gains(ctx.run, AGENT), GainCommand, inbox=inbox,
-                      rejects=ctx.rejects), \
+                      rejects=ctx.rejects, wait=True), \
             Publisher(ctx.session, topics.plant_step(ctx.run, PLANT)) as steps:
         steps.wait_matched(10.0)
         ctx.lifecycle("ready")
