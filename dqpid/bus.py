@@ -369,6 +369,7 @@ class Inbox:
         if self._blocking is not None or self._streams:
             raise BusError("an Inbox takes one blocking source and then no streams")
         self._blocking = source
+        self._streams = (source.poll,)
         self._bell = threading.Thread(target=self._ring_when_due, args=(source,),
                                       name="dqpid-inbox-bell", daemon=True)
         self._bell.start()
@@ -379,6 +380,7 @@ class Inbox:
             if self._blocking is not source:
                 return
             self._blocking = None
+            self._streams = ()
             self._wake.notify_all()
         bell, self._bell = self._bell, None
         if bell is not None and bell is not threading.current_thread():
@@ -420,16 +422,7 @@ class Inbox:
             if item is not _SKIP:
                 self._held.append(item)
         held = self._held
-        blocking = self._blocking
-        if blocking is not None:
-            for _ in range(STREAM_BURST):
-                item = blocking.poll()
-                if item is None:
-                    break
-                came = True
-                if item is not _SKIP:
-                    held.append(item)
-        streams = self._streams
+        streams = self._streams  # a blocking source's poll is one of them
         n = len(streams)
         for i in range(n):
             poll = streams[(self._turn + i) % n]
