@@ -25,8 +25,9 @@ lint: $(STAMP)
 
 # Side-by-side performance figures and the targets beside them (about two minutes; run it on an
 # otherwise idle machine). CI runs `dqpid bench --quick` through the test suite instead.
+BENCH_OUT ?= docs/benchmarks
 bench: $(STAMP)
-	$(BIN)/dqpid bench --json docs/benchmarks.json --markdown docs/benchmarks.md
+	$(BIN)/dqpid bench --json $(BENCH_OUT).json --markdown $(BENCH_OUT).md
 
 # docker-compose.yml is generated from the scenarios (tests check it is current).
 compose: $(STAMP)

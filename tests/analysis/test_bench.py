@@ -19,6 +19,7 @@ from dqpid.analysis.bench.procs import BenchError, peak_rss_mb, service_name
 from dqpid.analysis.bench.runner import AGENT_SIZES, KEYS, check_keys, lookup
 from dqpid.analysis.bench.stats import percentile, rate
 from dqpid.analysis.bench.targets import TARGETS, check_targets
+from dqpid.analysis.bench.wake import bench_wake
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -40,7 +41,9 @@ def synthetic_result() -> dict[str, Any]:
                 "tcp_p99_us": 200.0, "p50_ratio": 10.0, "p99_ratio": 1.5, "round_trips": 300.0},
         "replay": {"inserts_per_s": 60_000.0, "sample_p50_ms": 0.5, "sample_p99_ms": 2.0,
                    "inprocess_inserts_per_s": 1e7, "inprocess_sample_p50_ms": 0.02,
-                   "inprocess_sample_p99_ms": 0.05, "inserts": 3000.0},
+                   "inprocess_sample_p99_ms": 0.05, "inserts": 3000.0,
+                   "floor_sample_p50_ms": 0.25, "floor_sample_p99_ms": 0.75,
+                   "after_insert_p50_ms": 1.25, "after_insert_p99_ms": 2.5},
         "logger": {"msgs_per_s": 20_000.0, "raw_mcap_msgs_per_s": 40_000.0,
                    "recorder_msgs_per_s": 30_000.0, "ratio": 0.5, "recorder_ratio": 0.75,
                    "messages": 3000.0},
@@ -48,9 +51,12 @@ def synthetic_result() -> dict[str, Any]:
         "rss_mb": {"logger": 50.0, "replay": 45.0, "plant": 78.0, "agent": 54.0},
         "machine": {"cpu": "Test CPU", "cores": 2, "usable_cores": 2, "python": "CPython 3.11",
                     "kernel": "6", "versions": {"numpy": "2", "mujoco": "4", "eclipse-zenoh": "1",
-                                                "msgspec": "0.2", "mcap": "1.6"}},
+                                                "msgspec": "0.2", "mcap": "1.6"},
+                    "idle": {"driver": "haltpoll", "governor": "haltpoll",
+                             "guest_halt_poll_ns": 200_000}},
         "load": {"wall_s": 30.0, "own_cpu_s": 20.0, "other_cores_busy": 0.5,
                  "loadavg_start": [1.0, 1.0, 1.0], "loadavg_end": [1.5, 1.0, 1.0]},
+        "wake": {"hot_us": 40.0, "after_sleep_us": 100.0, "ratio": 2.5, "sleep_ms": 0.4},
     }
 
 
@@ -95,6 +101,27 @@ def test_markdown_page_has_machine_targets_and_every_section() -> None:
                     "## Peak memory", "## How each figure is measured"):
         assert heading in page
     assert "| 100,000 | 1.5 | 1.5 |" in page
+    assert "| sample p99 (ms) | 2 | 0.75 | 0.05 |" in page  # the service beside its floor
+    assert "an agent's step, p50 (ms) | 1.25 |" in page
+    assert "after a 0.4 ms sleep (**2.5×**" in page
+    assert "driver `haltpoll`" in page and "polls 200 µs before it halts" in page
+
+
+def test_markdown_page_renders_results_without_the_newer_figures() -> None:
+    result = synthetic_result()
+    del result["wake"]
+    for key in ("floor_sample_p50_ms", "floor_sample_p99_ms", "after_insert_p50_ms",
+                "after_insert_p99_ms"):
+        del result["replay"][key]
+    result["targets"] = check_targets(result)
+    page = render_markdown(result, "dqpid bench")
+    assert "| sample p99 (ms) | 2 | - | 0.05 |" in page and "ms sleep (**" not in page
+
+
+def test_wake_bench_times_both_kinds_of_call() -> None:
+    w = bench_wake(40)
+    assert w["hot_us"] > 0 and w["after_sleep_us"] > 0
+    assert w["ratio"] == pytest.approx(w["after_sleep_us"] / w["hot_us"])
 
 
 def test_percentiles_and_rates_by_hand() -> None:
@@ -131,6 +158,11 @@ def test_quick_bench_writes_every_key_finite(tmp_path: Path) -> None:
         value = lookup(result, key)
         assert isinstance(value, int | float) and math.isfinite(value), (key, value)
     assert result["mode"] == "quick"
+    extra = ("replay.floor_sample_p50_ms", "replay.floor_sample_p99_ms",
+             "replay.after_insert_p50_ms", "replay.after_insert_p99_ms", "wake.ratio")
+    for key in extra:  # figures beside the required keys, which the page shows
+        value = lookup(result, key)
+        assert isinstance(value, float) and math.isfinite(value) and value > 0, (key, value)
     assert {t["figure"] for t in result["targets"]} == {t.figure for t in TARGETS}
     assert all(isinstance(t["met"], bool) for t in result["targets"])
     assert result["machine"]["cores"] >= 1 and result["machine"]["versions"]["eclipse-zenoh"]

@@ -29,6 +29,28 @@ def cpu_model() -> str:
     return platform.processor() or "unknown"
 
 
+CPUIDLE = Path("/sys/devices/system/cpu/cpuidle")
+HALTPOLL = Path("/sys/module/haltpoll/parameters/guest_halt_poll_ns")
+
+
+def _read(path: Path) -> str | None:
+    try:
+        return path.read_text().strip()
+    except OSError:
+        return None
+
+
+def idle_info() -> dict[str, Any]:
+    """How idle cores wait: the cpuidle driver and governor, and on a KVM guest with the
+    haltpoll driver how long an idle vCPU polls before it halts (0: it halts at once, and
+    waking it costs the host a VM entry; wake-ups between services pay that each time)."""
+    poll = _read(HALTPOLL)
+    return {"driver": _read(CPUIDLE / "current_driver"),
+            "governor": _read(CPUIDLE / "current_governor_ro") or _read(CPUIDLE
+                                                                         / "current_governor"),
+            "guest_halt_poll_ns": int(poll) if poll is not None and poll.isdigit() else None}
+
+
 def machine_info() -> dict[str, Any]:
     versions = {}
     for dist in DISTRIBUTIONS:
@@ -40,7 +62,7 @@ def machine_info() -> dict[str, Any]:
         "cpu": cpu_model(), "cores": os.cpu_count() or 0,
         "usable_cores": len(os.sched_getaffinity(0)),
         "python": f"{platform.python_implementation()} {platform.python_version()}",
-        "kernel": platform.release(), "versions": versions,
+        "kernel": platform.release(), "versions": versions, "idle": idle_info(),
     }
 
 

@@ -35,6 +35,13 @@ def _machine(r: dict[str, Any]) -> list[str]:
                     [(m["cpu"], f"{m['usable_cores']} of {m['cores']}", m["python"],
                       v["numpy"], v["mujoco"], v["eclipse-zenoh"], v["msgspec"], v["mcap"],
                       m["kernel"])])
+    idle = m.get("idle")
+    if idle is not None and idle["driver"] is not None:
+        poll = idle["guest_halt_poll_ns"]
+        polling = ("" if poll is None else
+                   f"; an idle vCPU polls {poll / 1e3:g} µs before it halts (`guest_halt_poll_ns`)")
+        lines += [f"Idle cores: cpuidle driver `{idle['driver']}`, governor "
+                  f"`{idle['governor']}`{polling}.", ""]
     la0, la1 = load["loadavg_start"], load["loadavg_end"]
     lines += [
         f"Load: while the bench ran ({load['wall_s']:.0f} s), other processes kept "
@@ -42,6 +49,14 @@ def _machine(r: dict[str, Any]) -> list[str]:
         f"(1-minute load average {la0[0]:.2f} at the start, {la1[0]:.2f} at the end). "
         "Figures from a busy machine are pessimistic, tail latencies most of all.", "",
     ]
+    w = r.get("wake")
+    if w is not None:
+        lines += [
+            f"Waking: a replay draw and its reply's encoding take {_n(w['hot_us'])} µs back to "
+            f"back and {_n(w['after_sleep_us'])} µs right after a {_n(w['sleep_ms'])} ms sleep "
+            f"(**{_n(w['ratio'])}×**, medians). Every hop between services pays this, a single "
+            "process does not.", "",
+        ]
     return lines
 
 
@@ -96,10 +111,20 @@ def _transport(r: dict[str, Any]) -> list[str]:
         ("ratio `dqpid.bus` / TCP", _n(t["p50_ratio"]), _n(t["p99_ratio"])),
     ])
     lines += [f"## Replay memory ({rp['inserts']:.0f} inserts, minibatch 32)", ""]
-    lines += _table(("", "replay service (Zenoh)", "in-process ReplayBuffer"), [
-        ("inserts per s", _n(rp["inserts_per_s"]), _n(rp["inprocess_inserts_per_s"])),
-        ("sample p50 (ms)", _n(rp["sample_p50_ms"]), _n(rp["inprocess_sample_p50_ms"])),
-        ("sample p99 (ms)", _n(rp["sample_p99_ms"]), _n(rp["inprocess_sample_p99_ms"])),
+    def opt(key: str) -> str:  # figures older results do not have
+        return _n(rp[key]) if key in rp else "-"
+
+    lines += _table(("", "replay service (Zenoh)", "bare zenoh-python queryable (floor)",
+                     "in-process ReplayBuffer"), [
+        ("inserts per s", _n(rp["inserts_per_s"]), "-", _n(rp["inprocess_inserts_per_s"])),
+        ("sample p50 (ms)", _n(rp["sample_p50_ms"]), opt("floor_sample_p50_ms"),
+         _n(rp["inprocess_sample_p50_ms"])),
+        ("sample p99 (ms)", _n(rp["sample_p99_ms"]), opt("floor_sample_p99_ms"),
+         _n(rp["inprocess_sample_p99_ms"])),
+        ("insert, then sample it: an agent's step, p50 (ms)",
+         opt("after_insert_p50_ms"), "-", "-"),
+        ("insert, then sample it: an agent's step, p99 (ms)",
+         opt("after_insert_p99_ms"), "-", "-"),
     ])
     lines += [f"## Logger ({lg['messages']:.0f} PlantStates, each also written as a pose)", ""]
     lines += _table(("", "PlantStates per s", "vs raw mcap"), [
@@ -134,7 +159,12 @@ METHOD = """## How each figure is measured
   against a raw TCP echo (TCP_NODELAY) sending the same bytes without any codec.
 - Replay: one-transition ReplayInserts as fast as BLOCK allows, ended by a SampleRequest whose
   `min_seq` is the last insert (answered once it is stored); then minibatch requests one at a
-  time. In-process: `ReplayBuffer.append` / `sample` on the same transitions.
+  time; then an agent's step: one insert and at once a request whose `min_seq` is that insert,
+  2 ms apart. Floor: the same requests to a bare zenoh-python queryable answering with a
+  prepared reply of the same size, its bytes taken undecoded. In-process:
+  `ReplayBuffer.append` / `sample` on the same transitions.
+- Waking: a replay draw of 32 from 10,000 transitions and its reply's encoding, in blocks of 20
+  calls back to back alternating with blocks of 20 calls each after a 0.4 ms sleep.
 - Logger: PlantStates over Zenoh into the logger service, whose work ends when its CPU time
   stops growing; its final counts must show every message written. The recorder writes with
   DQPID's own MCAP chunk writer (`dqpid/mcap_writer.py`); the reference is the mcap library's

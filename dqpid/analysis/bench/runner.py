@@ -5,7 +5,8 @@ The result is a JSON object (other tools read these keys, see `KEYS`):
 `quadrotor_lockstep.sim_speed_x`, `rtt.{zenoh,tcp}_{p50,p99}_us`,
 `replay.{inserts_per_s,sample_p50_ms,sample_p99_ms,inprocess_inserts_per_s}`,
 `logger.{msgs_per_s,raw_mcap_msgs_per_s}`, `agent.step_ms.{100,1000,10000,100000}`,
-`rss_mb.<service kind>`; plus `machine`, `load`, `targets`, `mode`, `command`, extra figures.
+`rss_mb.<service kind>`; plus `machine`, `load`, `wake`, `targets`, `mode`, `command`, extra
+figures.
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ from dqpid.analysis.bench.procs import BenchError
 from dqpid.analysis.bench.replay import bench_replay
 from dqpid.analysis.bench.rtt import bench_rtt
 from dqpid.analysis.bench.targets import check_targets
+from dqpid.analysis.bench.wake import bench_wake
 
 AGENT_SIZES = (100, 1_000, 10_000, 100_000)
 SERVICES = ("logger", "replay", "plant", "agent")
@@ -58,10 +60,11 @@ class BenchConfig:
     replay_samples: int
     logger_messages: int
     agent_steps: int
+    wake_calls: int
 
 
-FULL = BenchConfig("full", None, 3, 5_000, 200, 50_000, 2_000, 50_000, 300)
-QUICK = BenchConfig("quick", 40, 1, 300, 30, 3_000, 100, 3_000, 20)
+FULL = BenchConfig("full", None, 3, 5_000, 200, 50_000, 2_000, 50_000, 300, 2_000)
+QUICK = BenchConfig("quick", 40, 1, 300, 30, 3_000, 100, 3_000, 20, 100)
 
 
 def lookup(result: dict[str, Any], dotted: str) -> Any:
@@ -115,6 +118,8 @@ def run_bench(cfg: BenchConfig, husky: Path, quadrotor: Path, workdir: Path | No
             bench_logger(cfg.logger_messages, work / "logger")))
         result["agent"] = _timed("agent step vs centroids", log, lambda: (
             bench_agent(AGENT_SIZES, cfg.agent_steps)))
+        result["wake"] = _timed("the same work hot and after a sleep", log, lambda: (
+            bench_wake(cfg.wake_calls)))
     result.update(mode=cfg.mode, started=started, version=__version__, machine=machine_info(),
                   load=meter.report())
     result["targets"] = check_targets(result)
