@@ -5,7 +5,9 @@ parses the common arguments, turns SIGTERM/SIGINT into `ctx.stop` (a threading.E
 loop polls), opens the session in a with-block (an unclosed session hangs the interpreter),
 declares the liveliness token the supervisor waits for, publishes lifecycle events and always
 reports `stopped` or `failed` on the way out. Bad input never raises out of a callback; bodies
-count it in `ctx.rejects`.
+count it in `ctx.rejects`. A service started by `dqpid run` (SUPERVISOR_PID_ENV set) also stops
+when its supervisor is gone, even one killed by SIGKILL that could not stop its children: it
+finishes its files as on SIGTERM instead of running on as an orphan.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ import argparse
 import contextlib
 import json
 import logging
+import os
 import signal
 import sys
 import threading
@@ -44,6 +47,10 @@ from dqpid.schemas.scenario import Scenario, load_scenario
 from dqpid.services.standalone import standalone
 
 log = logging.getLogger("dqpid.service")
+
+# `dqpid run` puts its pid here in every child's environment.
+SUPERVISOR_PID_ENV = "DQPID_SUPERVISOR_PID"
+SUPERVISOR_CHECK_S = 0.5  # how often a supervised service looks for its supervisor
 
 
 @dataclass
@@ -139,6 +146,41 @@ def install_stop_handlers(stop: threading.Event) -> None:
     signal.signal(signal.SIGINT, handler)
 
 
+def supervisor_pid() -> int | None:
+    """The supervisor's pid from the environment (None: not started by `dqpid run`)."""
+    text = os.environ.get(SUPERVISOR_PID_ENV, "")
+    return int(text) if text.isdigit() and int(text) > 1 else None
+
+
+def supervisor_gone(pid: int, parent_at_start: int) -> bool:
+    """Whether the supervisor `pid` has exited (or this process was re-parented away)."""
+    if os.getppid() != parent_at_start:
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    except PermissionError:  # alive, another user's
+        return False
+    return False
+
+
+def watch_supervisor(stop: threading.Event, pid: int) -> threading.Thread:
+    """Set `stop` once the supervisor is gone (a daemon thread, checks every 0.5 s)."""
+    parent = os.getppid()
+
+    def watch() -> None:
+        while not stop.wait(SUPERVISOR_CHECK_S):
+            if supervisor_gone(pid, parent):
+                log.error("the supervisor (pid %d) is gone: stopping", pid)
+                stop.set()
+                return
+
+    thread = threading.Thread(target=watch, name="dqpid-supervisor-watch", daemon=True)
+    thread.start()
+    return thread
+
+
 Body = Callable[[ServiceContext], int]
 # Extra keyword arguments of bus.zenoh_config from a service's own arguments (the router's
 # credentials file and access control); it may raise a DQPIDError for a usage error (exit 2).
@@ -161,6 +203,9 @@ def run_service(
     )
     stop = threading.Event()
     install_stop_handlers(stop)
+    supervisor = supervisor_pid()
+    if supervisor is not None:
+        watch_supervisor(stop, supervisor)
     try:
         scenario = load_scenario(args.scenario) if args.scenario else None
         extra = session_options(args) if session_options is not None else {}

@@ -71,8 +71,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="fsync the segment log at least this often (s)")
     p.add_argument("--stats-interval-s", type=positive_float, default=1.0,
                    help="publish ReplayStats this often (wall s)")
-    p.add_argument("--defer-timeout-s", type=positive_float, default=5.0,
-                   help="longest a request waits for its min_seq before it is answered late (s)")
+    p.add_argument("--defer-timeout-s", type=positive_float, default=1.0,
+                   help="longest a request waits for its min_seq before it is answered late (s); "
+                        "keep it below the agents' --replay-timeout-s (2 s), so that a lost "
+                        "insert costs the agent one late minibatch, not a skipped one")
     p.add_argument("--segment-bytes", type=positive_int, default=16 * 1024 * 1024,
                    help="start a new segment file past this size (bytes)")
     return p

@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO
 
+from dqpid.services.runtime import SUPERVISOR_PID_ENV
 from dqpid.services.supervisor.plan import ServiceSpec
 
 log = logging.getLogger("dqpid.supervisor")
@@ -60,7 +61,8 @@ class Child:
         if self._log is None:
             self._log = open(self.log_path, "ab")  # noqa: SIM115 - closed in close_log()
         argv = self.spec.restart_argv if restart else self.spec.argv
-        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        # The supervisor's pid lets a child stop on its own if the supervisor dies (runtime).
+        env = {**os.environ, "PYTHONUNBUFFERED": "1", SUPERVISOR_PID_ENV: str(os.getpid())}
         self.proc = subprocess.Popen(
             list(argv),
             stdout=self._log,

@@ -14,6 +14,8 @@ reached a given step, then signals one process by its pid from DIR/pids.json:
   other process stops; the recording is finished and readable.
 - `dqpid run` (SIGTERM): every child stops cleanly (exit 0), the recording is finished, the
   agent's checkpoint written; exit code 143 within the timeout.
+- `dqpid run` (SIGKILL): it cannot stop its children, so each notices on its own that its
+  supervisor is gone and stops as on SIGTERM: no process left, the recording finished.
 
 Each test prints a FIGURES line (run pytest -s to see them; docs/reliability.md quotes them).
 """
@@ -224,6 +226,37 @@ def test_sigterm_stops_every_child_and_finishes_the_files(launch: Launch, tmp_pa
     assert run.stderr().strip().splitlines()[-1].startswith("dqpid run: STOPPED: stopped by ")
     print(f"FIGURES sigterm: stopped at step {last_step}/{steps}, {len(ticks)} ticks recorded, "
           f"recording complete, checkpoint {checkpoints[-1].name}")
+
+
+def test_a_killed_supervisor_leaves_no_orphans_and_a_finished_recording(
+    launch: Launch, tmp_path: Path
+) -> None:
+    steps = 400
+    run = launch(husky(tmp_path, steps), "--quiet")
+    sids = ("logger0", "replay0", "plant0", "agent0")
+    with bus_probe(run) as probe:
+        probe.wait_step("agent0", 50, run)
+        children = {sid: run.service_pid(sid) for sid in sids}
+        killed_at = time.monotonic()
+        os.kill(run.pid, signal.SIGKILL)
+    assert run.wait(10) == -signal.SIGKILL
+    deadline = time.monotonic() + 20
+    while [p for p in children.values() if alive(p)] and time.monotonic() < deadline:
+        time.sleep(0.05)
+    stopped_s = time.monotonic() - killed_at
+    assert not [sid for sid, p in children.items() if alive(p)], f"orphans after {stopped_s} s"
+    for sid, pid in children.items():
+        text = (run.out / "logs" / f"{sid.rstrip('0123456789')}-{sid}.log").read_text()
+        assert f"the supervisor (pid {run.pid}) is gone: stopping" in text, (sid, pid, text[-800:])
+    rec = run.recording()
+    assert rec.complete and rec.dropped == {}
+    ticks = [m.tick for m in rec.of_type(PlantState)]
+    assert ticks == list(range(len(ticks))) and 50 * TPS <= len(ticks) < steps * TPS
+    checkpoints = sorted((run.out / "checkpoints" / "agent0").glob("agent0-*.npz"))
+    # written on stop: near the last recorded step, not only the periodic one (every 50)
+    assert checkpoints and int(checkpoints[-1].stem.split("-")[1]) >= len(ticks) // TPS - 2
+    print(f"FIGURES supervisor-kill: {len(ticks)} ticks recorded, recording complete, every "
+          f"child gone {stopped_s:.1f} s after the kill")
 
 
 def test_a_crash_beyond_max_restarts_fails_the_run_naming_the_service(

@@ -1,0 +1,59 @@
+"""The shared service runtime: finding the supervisor, noticing it is gone."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import threading
+
+import pytest
+
+from dqpid.services.runtime import (
+    SUPERVISOR_PID_ENV,
+    supervisor_gone,
+    supervisor_pid,
+    watch_supervisor,
+)
+
+pytestmark = pytest.mark.timeout(30)
+
+
+@pytest.mark.parametrize(("value", "expected"), [
+    ("4242", 4242), ("", None), ("1", None), ("0", None), ("-5", None), ("12ab", None),
+])
+def test_supervisor_pid_reads_only_a_plausible_pid(
+    monkeypatch: pytest.MonkeyPatch, value: str, expected: int | None
+) -> None:
+    monkeypatch.setenv(SUPERVISOR_PID_ENV, value)
+    assert supervisor_pid() == expected
+
+
+def test_without_the_variable_there_is_no_supervisor(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv(SUPERVISOR_PID_ENV, raising=False)
+    assert supervisor_pid() is None
+
+
+def test_a_live_parent_is_not_gone_an_exited_process_is() -> None:
+    assert not supervisor_gone(os.getpid(), os.getppid())
+    done = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True, check=True, timeout=20)
+    assert supervisor_gone(int(done.stdout), os.getppid())  # reaped: no such process
+    assert supervisor_gone(os.getpid(), os.getppid() + 1)  # re-parented
+
+
+def test_the_watch_sets_stop_when_the_supervisor_exits() -> None:
+    child = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        stop = threading.Event()
+        thread = watch_supervisor(stop, child.pid)
+        assert not stop.wait(1.2)  # alive: the watch keeps quiet
+        child.kill()
+        child.wait(timeout=10)
+        assert stop.wait(5)
+        thread.join(timeout=5)
+        assert not thread.is_alive()
+    finally:
+        if child.poll() is None:
+            child.kill()
+            child.wait(timeout=10)
