@@ -125,7 +125,7 @@ def cmd_report(args: argparse.Namespace) -> int:
     from dqpid.analysis.report import build_report
 
     try:
-        report = build_report(args.recording, args.out)
+        report = build_report(args.recording, args.out, args.plant)
     except OSError as exc:  # an unreadable recording, an output folder that cannot be written
         return fail(f"{exc.filename or args.recording}: {exc.strerror or exc}")
     print(f"dqpid report {args.recording} -> {report.out}")
@@ -239,7 +239,11 @@ def build_parser() -> argparse.ArgumentParser:
         "report", help="figures, metrics.json and report.html of a recorded run (MCAP only)"
     )
     p.add_argument("recording", type=Path, metavar="RUN", help="RUN.mcap or a run folder")
-    p.add_argument("--out", type=Path, default=None, help="output folder (default RUN_DIR/report)")
+    p.add_argument("--out", type=Path, default=None,
+                   help="output folder (default RUN_DIR/report, RUN_DIR/report-ID for --plant)")
+    p.add_argument("--plant", default="plant0", metavar="ID",
+                   help="the plant (and its agent) the figures and metrics show; a fleet's "
+                        "report lists every pair (default plant0)")
     p.set_defaults(func=cmd_report)
 
     from dqpid.analysis.bench.command import add_bench_parser

@@ -15,10 +15,25 @@ from typing import Any
 import numpy as np
 
 from dqpid.analysis.recording import RunRecording, read_run
-from dqpid.analysis.trace import RunTrace, summarize_run
+from dqpid.analysis.trace import RunTrace, summarize, summarize_run
 from dqpid.errors import RecordingError
-from dqpid.schemas.messages import AgentStatus, PlantState
+from dqpid.schemas.messages import AgentStatus, GainCommand, PlantState, StepResult
 from dqpid.schemas.scenario import Scenario, scenario_from_dict
+
+PLANT_PREFIX, AGENT_PREFIX = "plant", "agent"  # agent i commands plant i (the run's plan)
+
+
+def pair_index(plant_id: str) -> int:
+    """i of "plant<i>"; RecordingError for an id a run's plan never gives a plant."""
+    digits = plant_id.removeprefix(PLANT_PREFIX)
+    if not plant_id.startswith(PLANT_PREFIX) or not digits.isdigit():
+        raise RecordingError(f"{plant_id!r} is not a plant id of a run (plant0, plant1, ...)")
+    return int(digits)
+
+
+def agent_of(plant_id: str) -> str:
+    """The agent that commands `plant_id` in a run ("plant1" -> "agent1")."""
+    return f"{AGENT_PREFIX}{pair_index(plant_id)}"
 
 
 def scenario_of(rec: RunRecording) -> Scenario:
@@ -89,19 +104,21 @@ def _statuses(rec: RunRecording) -> list[AgentStatus]:
 
 
 def summary_from_recording(
-    source: Path | RunRecording, wall_time_s: float | None = None
+    source: Path | RunRecording, wall_time_s: float | None = None, plant_id: str = "plant0",
 ) -> dict[str, Any]:
-    """The summary dictionary of a recorded run (same keys and code as `dqpid sim`).
+    """The summary dictionary of a recorded run's plant/agent pair (same keys and code as
+    `dqpid sim`); plant0 and its agent unless told otherwise.
 
     `source` is a recording's path, or a recording already read (so callers that need the
     messages too read the file once).
     """
     rec = source if isinstance(source, RunRecording) else read_run(source)
     scenario = scenario_of(rec)
-    trace = trace_from_recording(rec)
+    agent_id = agent_of(plant_id)
+    trace = trace_from_recording(rec, plant_id, agent_id)
     arrays = trace.arrays()
     last = max(
-        (s for s in _statuses(rec) if s.agent_id == "agent0"), key=lambda s: s.step, default=None
+        (s for s in _statuses(rec) if s.agent_id == agent_id), key=lambda s: s.step, default=None
     )
     info: dict[str, Any] = {}
     if last is not None:
@@ -127,3 +144,38 @@ def summary_from_recording(
         "parts": [str(p) for p in rec.parts],
     }
     return summary
+
+
+def pair_summary(rec: RunRecording, scenario: Scenario, index: int) -> dict[str, Any]:
+    """One plant/agent pair of a run: what was recorded of it and its whole-run metrics."""
+    pid, aid = f"{PLANT_PREFIX}{index}", f"{AGENT_PREFIX}{index}"
+    states = sum(1 for r in rec.records if isinstance(r.message, PlantState)
+                 and r.message.plant_id == pid)
+    results = sum(1 for r in rec.records if isinstance(r.message, StepResult)
+                  and r.message.plant_id == pid)
+    commands = {r.message.step for r in rec.records if isinstance(r.message, GainCommand)
+                and r.message.agent_id == aid}
+    statuses = [r.message for r in rec.records if isinstance(r.message, AgentStatus)
+                and r.message.agent_id == aid]
+    entry: dict[str, Any] = {
+        "agent": aid,
+        "ticks_recorded": states,
+        "ticks_expected": scenario.steps * scenario.timing.ticks_per_step,
+        "step_results_recorded": results,
+        "command_steps_recorded": len(commands),
+    }
+    if statuses:
+        last = max(statuses, key=lambda s: s.step)
+        entry.update(last_status_step=last.step, skipped_foreign=last.skipped_foreign,
+                     max_depth=max(last.max_depth, default=0), tables=sum(last.tables),
+                     final_gains=list(last.gains))
+    try:
+        trace = trace_from_recording(rec, pid, aid)
+    except RecordingError as exc:
+        entry["error"] = str(exc)
+        return entry
+    s = summarize(trace.arrays(), dt_s=scenario.timing.control_dt_s,
+                  band_rel=scenario.agent.band_rel, band_abs=scenario.agent.band_abs, header={})
+    entry["metrics"] = {k: s["metrics"][k] for k in ("iae", "rmse", "iae_final", "rmse_final")}
+    entry["metrics_raw"] = {k: s["metrics_raw"][k] for k in ("iae", "rmse")}
+    return entry

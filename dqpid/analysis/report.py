@@ -11,7 +11,9 @@ Invariants:
   recorder's drops, rejects from the services' final Lifecycle details, refinement events.
 - Per-step learner columns follow from_recording's alignment: step k's reward, ε and table
   counts are AgentStatus k + 1's; the depth beside step k's ticks is AgentStatus k's.
-- A file that is not a DQPID recording, or holds no complete learning step of plant0, raises
+- The figures and metrics are of one plant/agent pair (plant0 and agent0 unless told which
+  plant); a fleet's report also has every recorded pair's summary (`plants`).
+- A file that is not a DQPID recording, or holds no complete learning step of the pair, raises
   RecordingError; the report writes only inside its output folder.
 """
 
@@ -26,15 +28,21 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from dqpid.analysis.from_recording import scenario_of, summary_from_recording, trace_from_recording
+from dqpid.analysis.from_recording import (
+    agent_of,
+    pair_index,
+    pair_summary,
+    scenario_of,
+    summary_from_recording,
+    trace_from_recording,
+)
 from dqpid.analysis.recording import RunRecording, read_run
 from dqpid.errors import RecordingError
 from dqpid.schemas.messages import SCHEMA_VERSION, AgentStatus, Lifecycle, PlantState
 from dqpid.schemas.scenario import Scenario
 
 Array = NDArray[np.float64]
-PLANT_ID = "plant0"
-AGENT_ID = "agent0"
+PLANT_ID = "plant0"  # the pair a report shows unless told otherwise
 RUN_FILE = "run.mcap"
 MAHALANOBIS_NOTE = (
     "The original's figure: the mean of sqrt(e' C^-1 e) with C the covariance of these same "
@@ -61,7 +69,9 @@ class ReportData:
     """What the figures and the page are drawn from."""
 
     scenario: Scenario
-    arrays: dict[str, Array]  # the trace's columns (complete steps of plant0)
+    plant_id: str
+    agent_id: str
+    arrays: dict[str, Array]  # the trace's columns (complete steps of the plant)
     steps: StepSeries
     dof_depth: Array  # (ticks, 2) depth of the tree each DOF's gains came from
     refinements: list[dict[str, Any]]
@@ -90,9 +100,9 @@ def resolve_source(source: str | Path) -> tuple[Path, Path]:
     return p, p.parent
 
 
-def _statuses(rec: RunRecording) -> list[AgentStatus]:
+def _statuses(rec: RunRecording, agent_id: str) -> list[AgentStatus]:
     return [r.message for r in rec.records
-            if isinstance(r.message, AgentStatus) and r.message.agent_id == AGENT_ID]
+            if isinstance(r.message, AgentStatus) and r.message.agent_id == agent_id]
 
 
 def step_series(statuses: list[AgentStatus], n_steps: int, step_s: float) -> StepSeries:
@@ -180,15 +190,16 @@ def _int_items(value: Any) -> list[tuple[str, int]]:
     return [(str(k), int(v)) for k, v in value.items() if isinstance(v, (int, float))]
 
 
-def _wall_time_s(rec: RunRecording) -> float:
-    walls = [m.wall_t_ns for m in rec.of_type(PlantState) if m.plant_id == PLANT_ID]
+def _wall_time_s(rec: RunRecording, plant_id: str) -> float:
+    walls = [m.wall_t_ns for m in rec.of_type(PlantState) if m.plant_id == plant_id]
     span = (max(walls) - min(walls)) / 1e9 if walls and min(walls) > 0 else 0.0
     return span if span > 0 else float("nan")
 
 
 def report_metrics(rec: RunRecording, source: Path, data: ReportData) -> dict[str, Any]:
     """summary_from_recording's dictionary plus what only the recording knows."""
-    summary = summary_from_recording(rec, wall_time_s=_wall_time_s(rec))
+    summary = summary_from_recording(rec, wall_time_s=_wall_time_s(rec, data.plant_id),
+                                     plant_id=data.plant_id)
     services = service_reports(rec)
     rejected: dict[str, int] = {}
     for entry in services.values():
@@ -201,12 +212,16 @@ def report_metrics(rec: RunRecording, source: Path, data: ReportData) -> dict[st
         "schema_version": meta.schema_version, "reader_schema_version": SCHEMA_VERSION,
         "wall_t_ns": meta.wall_t_ns,
     }
+    plants = recorded_plants(rec)
     summary["recording"].update(
         recorder_counts=rec.recorder_counts, unknown_topics=list(rec.unknown_topics),
-        plants=sorted({m.plant_id for m in rec.of_type(PlantState)}),
-        agent_statuses=len(_statuses(rec)), steps_recorded=int(data.steps.t_s.size),
-        steps_planned=data.scenario.steps,
+        plants=plants, agent_statuses=len(_statuses(rec, data.agent_id)),
+        steps_recorded=int(data.steps.t_s.size), steps_planned=data.scenario.steps,
     )
+    summary["plant_id"], summary["agent_id"] = data.plant_id, data.agent_id
+    if len(plants) > 1:  # a fleet: every pair beside the one drawn
+        summary["plants"] = {pid: pair_summary(rec, data.scenario, pair_index(pid))
+                             for pid in plants}
     summary["services"] = services
     summary["rejected"] = rejected
     summary["refinements"] = data.refinements
@@ -214,33 +229,45 @@ def report_metrics(rec: RunRecording, source: Path, data: ReportData) -> dict[st
     return summary
 
 
-def _plant_ticks(rec: RunRecording) -> int:
-    return sum(isinstance(r.message, PlantState) and r.message.plant_id == PLANT_ID
+def _plant_ticks(rec: RunRecording, plant_id: str) -> int:
+    return sum(isinstance(r.message, PlantState) and r.message.plant_id == plant_id
                for r in rec.records)
 
 
-def load_report_data(rec: RunRecording) -> ReportData:
-    """The trace and learner series of plant0/agent0; RecordingError without a complete step."""
-    ticks = _plant_ticks(rec)
+def recorded_plants(rec: RunRecording) -> list[str]:
+    """The plant ids with PlantStates in the recording, in pair order (plant0, plant1, ...)."""
+    ids = {r.message.plant_id for r in rec.records if isinstance(r.message, PlantState)}
+    return sorted(ids, key=lambda p: (len(p), p))
+
+
+def load_report_data(rec: RunRecording, plant_id: str = PLANT_ID) -> ReportData:
+    """The trace and learner series of one plant and its agent; RecordingError without a
+    complete step of it."""
+    agent_id = agent_of(plant_id)
+    ticks = _plant_ticks(rec, plant_id)
     if ticks == 0:
         unknown = (f"; channels of unknown schemas: {list(rec.unknown_topics)}"
                    if rec.unknown_topics else "")
-        raise RecordingError(f"{rec.parts[0]}: no PlantState of {PLANT_ID!r} recorded "
-                             f"(decoded topics: {list(rec.topics)}{unknown})")
+        plants = recorded_plants(rec)
+        others = f"; plants recorded: {', '.join(plants)}" if plants else ""
+        raise RecordingError(f"{rec.parts[0]}: no PlantState of {plant_id!r} recorded "
+                             f"(decoded topics: {list(rec.topics)}{unknown}){others}")
     scenario = scenario_of(rec)
     tps = scenario.timing.ticks_per_step
-    trace = trace_from_recording(rec, PLANT_ID, AGENT_ID)
+    trace = trace_from_recording(rec, plant_id, agent_id)
     arrays = trace.arrays()
     n_steps = len(arrays["t_s"]) // tps
     if n_steps == 0:
-        raise RecordingError(f"{rec.parts[0]}: {ticks} PlantState ticks of {PLANT_ID!r}, fewer "
+        raise RecordingError(f"{rec.parts[0]}: {ticks} PlantState ticks of {plant_id!r}, fewer "
                              f"than one learning step ({tps} ticks): nothing to report")
     step_s = tps * scenario.timing.control_dt_s
-    statuses = _statuses(rec)
+    statuses = _statuses(rec, agent_id)
     steps = step_series(statuses, n_steps, step_s)
+    pair = f", {plant_id}/{agent_id}" if len(recorded_plants(rec)) > 1 else ""
     title = (f"{scenario.name} - seed {scenario.seed}, preset {scenario.preset}, "
-             f"run {rec.metadata.run_id}")
-    return ReportData(scenario=scenario, arrays=arrays, steps=steps,
+             f"run {rec.metadata.run_id}{pair}")
+    return ReportData(scenario=scenario, plant_id=plant_id, agent_id=agent_id, arrays=arrays,
+                      steps=steps,
                       dof_depth=dof_depth(steps.depth, tps),
                       refinements=refinement_events(statuses, step_s), title=title)
 
@@ -279,17 +306,20 @@ def finite(value: Any) -> Any:
     return value
 
 
-def build_report(source: str | Path, out: str | Path | None = None) -> Report:
-    """Read the recording, write figures, metrics.json and report.html into `out`."""
+def build_report(source: str | Path, out: str | Path | None = None,
+                 plant_id: str = PLANT_ID) -> Report:
+    """Read the recording, write figures, metrics.json and report.html of `plant_id` and its
+    agent into `out` (default RUN_DIR/report, or RUN_DIR/report-<plant> for another plant)."""
     from dqpid.analysis.figures import write_figures
     from dqpid.analysis.report_html import render_html
 
     mcap, run_dir = resolve_source(source)
     rec = read_run(mcap)
-    data = load_report_data(rec)
+    data = load_report_data(rec, plant_id)
     metrics = report_metrics(rec, mcap, data)
     warnings = loss_warnings(rec, data)
-    folder = Path(out) if out is not None else run_dir / "report"
+    default = "report" if plant_id == PLANT_ID else f"report-{plant_id}"
+    folder = Path(out) if out is not None else run_dir / default
     folder.mkdir(parents=True, exist_ok=True)
     figures = write_figures(data, folder)
     metrics_json = folder / "metrics.json"

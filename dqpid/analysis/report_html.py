@@ -92,6 +92,26 @@ def agent_table(summary: dict[str, Any], scenario: Scenario) -> str:
     return html + _table(["learner", "value"], facts) + refinement_table(summary)
 
 
+def fleet_table(summary: dict[str, Any]) -> str:
+    """Every recorded plant/agent pair of a fleet, whole-run IAE and what was recorded."""
+    plants = summary.get("plants")
+    if not plants:
+        return ""
+    header = (["plant / agent"] + [f"IAE {n}" for n in DOF_NAMES]
+              + ["ticks recorded / expected", "skipped foreign", "final gains"])
+    rows = []
+    for pid, p in plants.items():
+        iae = p.get("metrics", {}).get("iae", {})
+        gains = ", ".join(f"{g:.3g}" for g in p.get("final_gains", []))
+        rows.append([escape(f"{pid} / {p['agent']}")] + [_num(iae.get(n)) for n in DOF_NAMES]
+                    + [f"{_num(p['ticks_recorded'])} / {_num(p['ticks_expected'])}",
+                       _num(p.get("skipped_foreign")), escape(gains or "—")])
+    shown = escape(f"{summary['plant_id']} / {summary['agent_id']}")
+    return (f"<h2>Fleet ({len(plants)} pairs)</h2>{_table(header, rows)}<p class='note'>The "
+            f"figures and the tables above are of {shown}; `dqpid report RUN --plant ID` draws "
+            f"another pair.</p>")
+
+
 def refinement_table(summary: dict[str, Any]) -> str:
     """Every recorded refinement event (the learner's new tables)."""
     events = summary.get("refinements", [])
@@ -171,8 +191,9 @@ def render_html(summary: dict[str, Any], scenario_toml: str, figures: list[Path]
 <html lang="en"><head><meta charset="utf-8"><title>DQPID report: {escape(title)}</title>
 <style>{_STYLE}</style></head><body>
 <h1>DQPID report: {escape(title)}</h1>{warn}
-<h2>Tracking metrics (plant0)</h2>{tracking_table(summary)}
-<h2>Learner (agent0)</h2>{agent_table(summary, scenario)}
+<h2>Tracking metrics ({escape(summary.get("plant_id", "plant0"))})</h2>{tracking_table(summary)}
+<h2>Learner ({escape(summary.get("agent_id", "agent0"))})</h2>{agent_table(summary, scenario)}
+{fleet_table(summary)}
 <h2>Figures</h2>{figs}
 <h2>Recording</h2>{recording_section(summary, warnings)}
 <h2>Run metadata</h2>{metadata_table(summary)}

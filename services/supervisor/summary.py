@@ -21,11 +21,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from dqpid.analysis.from_recording import summary_from_recording, trace_from_recording
-from dqpid.analysis.recording import RunRecording, read_run
-from dqpid.analysis.trace import summarize
-from dqpid.errors import DQPIDError, RecordingError
-from dqpid.schemas.messages import AgentStatus, GainCommand, PlantState, StepResult
+from dqpid.analysis.from_recording import pair_summary, summary_from_recording
+from dqpid.analysis.recording import read_run
+from dqpid.errors import DQPIDError
 from dqpid.schemas.scenario import Scenario
 from dqpid.services.supervisor.run import RunFailed, RunInterrupted, Supervisor, install_stop
 
@@ -66,48 +64,13 @@ def merged_rejects(services: dict[str, Any]) -> dict[str, int]:
     return dict(sorted(rejected.items()))
 
 
-def plant_summary(rec: RunRecording, scenario: Scenario, index: int) -> dict[str, Any]:
-    """One plant/agent pair: what was recorded of it and its whole-run metrics."""
-    pid, aid = f"plant{index}", f"agent{index}"
-    states = sum(1 for r in rec.records if isinstance(r.message, PlantState)
-                 and r.message.plant_id == pid)
-    results = sum(1 for r in rec.records if isinstance(r.message, StepResult)
-                  and r.message.plant_id == pid)
-    commands = {r.message.step for r in rec.records if isinstance(r.message, GainCommand)
-                and r.message.agent_id == aid}
-    statuses = [r.message for r in rec.records if isinstance(r.message, AgentStatus)
-                and r.message.agent_id == aid]
-    entry: dict[str, Any] = {
-        "agent": aid,
-        "ticks_recorded": states,
-        "ticks_expected": scenario.steps * scenario.timing.ticks_per_step,
-        "step_results_recorded": results,
-        "command_steps_recorded": len(commands),
-    }
-    if statuses:
-        last = max(statuses, key=lambda s: s.step)
-        entry.update(last_status_step=last.step, skipped_foreign=last.skipped_foreign,
-                     max_depth=max(last.max_depth, default=0), tables=sum(last.tables),
-                     final_gains=list(last.gains))
-    try:
-        trace = trace_from_recording(rec, pid, aid)
-    except RecordingError as exc:
-        entry["error"] = str(exc)
-        return entry
-    s = summarize(trace.arrays(), dt_s=scenario.timing.control_dt_s,
-                  band_rel=scenario.agent.band_rel, band_abs=scenario.agent.band_abs, header={})
-    entry["metrics"] = {k: s["metrics"][k] for k in ("iae", "rmse", "iae_final", "rmse_final")}
-    entry["metrics_raw"] = {k: s["metrics_raw"][k] for k in ("iae", "rmse")}
-    return entry
-
-
 def recording_summary(
     mcap: Path, scenario: Scenario, wall_time_s: float
 ) -> dict[str, Any]:
     """`dqpid sim`'s summary of plant0/agent0 from the recording, plus `plants`."""
     rec = read_run(mcap)
     summary = summary_from_recording(rec, wall_time_s=wall_time_s)
-    summary["plants"] = {f"plant{i}": plant_summary(rec, scenario, i)
+    summary["plants"] = {f"plant{i}": pair_summary(rec, scenario, i)
                          for i in range(scenario.services.plants)}
     return summary
 

@@ -281,3 +281,24 @@ def test_sim_record_then_report_with_default_output(tmp_path: Path,
     metrics = json.loads((out / "report" / "metrics.json").read_text())
     _assert_close(metrics["metrics"], summary["metrics"], "metrics")
     assert metrics["run"]["seed"] == 1234 and metrics["run"]["run_id"] == "sim"
+
+
+def test_a_plant_the_recording_lacks_exits_2_naming_the_recorded_ones(
+    run: tuple[Path, Any], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path, _ = run
+    err = _cli_error(["report", str(path), "--plant", "plant7", "--out", str(tmp_path / "r")],
+                     capsys)
+    assert "no PlantState of 'plant7'" in err and "plants recorded: plant0" in err
+    err = _cli_error(["report", str(path), "--plant", "rover", "--out", str(tmp_path / "r")],
+                     capsys)
+    assert "'rover' is not a plant id" in err
+    assert not (tmp_path / "r").exists()
+
+
+def test_a_single_plant_report_names_its_pair_and_lists_no_fleet(report: Path) -> None:
+    metrics = json.loads((report / "metrics.json").read_text())
+    assert (metrics["plant_id"], metrics["agent_id"]) == ("plant0", "agent0")
+    assert "plants" not in metrics
+    page = (report / "report.html").read_text()
+    assert "Tracking metrics (plant0)" in page and "Fleet (" not in page

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pytest
 
+from dqpid.analysis.report import build_report
 from dqpid.inprocess import run_inprocess
 from dqpid.schemas.messages import AgentStatus, ReplayStats
 from tests.integration.conftest import Launch
@@ -58,4 +59,18 @@ def test_fleet_shares_one_replay_and_scope_own_keeps_pairs_independent(
 
     sim = run_inprocess(own.scenario()).summary
     assert_close(own.summary()["metrics"], sim["metrics"], "own.metrics")
+
+    # `dqpid report --plant plant1` draws the second pair and lists both, from the file alone.
+    report = build_report(shared.out, plant_id="plant1")
+    assert report.out == shared.out / "report-plant1"
+    m, summary = report.metrics, shared.summary()
+    assert (m["plant_id"], m["agent_id"]) == ("plant1", "agent1")
+    assert_close(m["metrics"]["iae"], summary["plants"]["plant1"]["metrics"]["iae"])
+    assert m["agent"]["final_gains"] == summary["plants"]["plant1"]["final_gains"]
+    assert set(m["plants"]) == {"plant0", "plant1"}
+    for pid in ("plant0", "plant1"):
+        assert_close(m["plants"][pid]["metrics"], summary["plants"][pid]["metrics"], pid)
+    assert report.figures and all(f.stat().st_size > 0 for f in report.figures)
+    page = report.html.read_text()
+    assert "Tracking metrics (plant1)" in page and "Fleet (2 pairs)" in page
     assert_close(own.summary()["plants"]["plant0"]["metrics"]["iae"], sim["metrics"]["iae"])
