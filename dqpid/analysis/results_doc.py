@@ -190,6 +190,15 @@ DISCUSSION = """## What the sweep says
 """
 
 
+def _recorded(h: dict[str, Any]) -> str:
+    """How the bench's in-process side ran (older results timed `dqpid sim` alone)."""
+    if "inprocess_unrecorded_wall_s" not in h:
+        return ""
+    return (f" writing the same recording (`dqpid sim --record`; "
+            f"{h['inprocess_unrecorded_wall_s']:.2f} s without it, ratio "
+            f"{h['ratio_unrecorded']:.2f})")
+
+
 def extras(docs: Path) -> list[str]:
     """Sections measured by other commands, included verbatim with their own commands."""
     out: list[str] = []
@@ -202,7 +211,7 @@ def extras(docs: Path) -> list[str]:
                 "",
                 "From `make bench` (`docs/benchmarks.md`): the default Husky run (400 steps, "
                 f"lockstep) took {h['distributed_wall_s']:.2f} s as separate processes over "
-                f"Zenoh against {h['inprocess_wall_s']:.2f} s in one process "
+                f"Zenoh against {h['inprocess_wall_s']:.2f} s in one process{_recorded(h)} "
                 f"(ratio {h['ratio']:.2f}, {h['sim_speed_x']:.0f}× real time distributed, "
                 f"start-up {h['startup_s']:.2f} s not included), with identical results "
                 f"(RMSE equal: {h.get('results_agree')}). The end-to-end tests check the "

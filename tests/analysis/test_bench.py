@@ -35,7 +35,10 @@ def synthetic_result() -> dict[str, Any]:
                            "inprocess_sim_speed_x": 160.0, "startup_s": 1.0,
                            "distributed_runs_wall_s": [0.5], "inprocess_runs_wall_s": [0.25],
                            "startup_runs_s": [1.0], "results_agree": True,
-                           "rmse_distributed": [0.1, 0.2], "rmse_inprocess": [0.1, 0.2]},
+                           "rmse_distributed": [0.1, 0.2], "rmse_inprocess": [0.1, 0.2],
+                           "inprocess_unrecorded_wall_s": 0.2, "ratio_unrecorded": 2.5,
+                           "inprocess_unrecorded_sim_speed_x": 200.0,
+                           "inprocess_unrecorded_runs_wall_s": [0.2]},
         "quadrotor_lockstep": {"sim_speed_x": 300.0},
         "rtt": {"zenoh_p50_us": 100.0, "zenoh_p99_us": 300.0, "tcp_p50_us": 10.0,
                 "tcp_p99_us": 200.0, "p50_ratio": 10.0, "p99_ratio": 1.5, "round_trips": 300.0},
@@ -105,6 +108,8 @@ def test_markdown_page_has_machine_targets_and_every_section() -> None:
     assert "an agent's step, p50 (ms) | 1.25 |" in page
     assert "after a 0.4 ms sleep (**2.5×**" in page
     assert "driver `haltpoll`" in page and "polls 200 µs before it halts" in page
+    assert "| Husky wall time of the run phase (s) | 0.5 | 0.25 | 2 |" in page
+    assert "| ... in-process without a recording (`dqpid sim`) |  | 0.2 | 2.5 |" in page
 
 
 def test_markdown_page_renders_results_without_the_newer_figures() -> None:
@@ -159,7 +164,8 @@ def test_quick_bench_writes_every_key_finite(tmp_path: Path) -> None:
         assert isinstance(value, int | float) and math.isfinite(value), (key, value)
     assert result["mode"] == "quick"
     extra = ("replay.floor_sample_p50_ms", "replay.floor_sample_p99_ms",
-             "replay.after_insert_p50_ms", "replay.after_insert_p99_ms", "wake.ratio")
+             "replay.after_insert_p50_ms", "replay.after_insert_p99_ms", "wake.ratio",
+             "husky_lockstep.inprocess_unrecorded_wall_s", "husky_lockstep.ratio_unrecorded")
     for key in extra:  # figures beside the required keys, which the page shows
         value = lookup(result, key)
         assert isinstance(value, float) and math.isfinite(value) and value > 0, (key, value)

@@ -81,22 +81,33 @@ def _lockstep(r: dict[str, Any]) -> list[str]:
     h, q = r["husky_lockstep"], r["quadrotor_lockstep"]
     lines = [f"## Lockstep runs ({h['steps']} learning steps, {h['sim_time_s']:.0f} s simulated)",
              ""]
-    lines += _table(("", "distributed (`dqpid run`)", "in-process (`dqpid sim`)", "ratio"), [
+    recorded = "inprocess_unrecorded_wall_s" in h  # older results timed `dqpid sim` alone
+    side = "in-process, recorded (`dqpid sim --record`)" if recorded else "in-process (`dqpid sim`)"
+    rows = [
         ("Husky wall time of the run phase (s)", _n(h["distributed_wall_s"]),
          _n(h["inprocess_wall_s"]), _n(h["ratio"])),
+    ]
+    if recorded:
+        rows.append(("... in-process without a recording (`dqpid sim`)", "",
+                     _n(h["inprocess_unrecorded_wall_s"]), _n(h["ratio_unrecorded"])))
+    rows += [
         ("Husky simulated s per wall s", _n(h["sim_speed_x"]), _n(h["inprocess_sim_speed_x"]),
          ""),
         ("Husky wall time added per learning step (ms)", _n(h["overhead_ms_per_step"]), "-",
          ""),
         ("Quadrotor simulated s per wall s", "", _n(q["sim_speed_x"]), ""),
         ("process start-up until every service is ready (s)", _n(h["startup_s"]), "-", ""),
-    ])
+    ]
+    lines += _table(("", "distributed (`dqpid run`)", side, "ratio"), rows)
     runs = ", ".join(_n(x) for x in h["distributed_runs_wall_s"])
     inruns = ", ".join(_n(x) for x in h["inprocess_runs_wall_s"])
-    agree = ("Both sides learned the same (their RMSE agrees to 1e-9)."
-             if h["results_agree"] else "**The two sides did not learn the same** (RMSE "
+    plain = (f"; in-process without a recording "
+             f"{', '.join(_n(x) for x in h['inprocess_unrecorded_runs_wall_s'])}"
+             if recorded else "")
+    agree = ("Every side learned the same (their RMSE agrees to 1e-9)."
+             if h["results_agree"] else "**The sides did not learn the same** (RMSE "
              f"{h['rmse_distributed']} vs {h['rmse_inprocess']}): the comparison is suspect.")
-    lines += [f"Every run (s): distributed {runs}; in-process {inruns}. {agree}", ""]
+    lines += [f"Every run (s): distributed {runs}; in-process {inruns}{plain}. {agree}", ""]
     return lines
 
 
@@ -151,7 +162,9 @@ def _agent_and_memory(r: dict[str, Any]) -> list[str]:
 METHOD = """## How each figure is measured
 
 - Lockstep: `run_and_summarise` (logger, replay with its segment log, plant, agent, Zenoh on
-  loopback) against `run_inprocess` of the same scenario and seed; wall time is the run phase
+  loopback) against the same scenario and seed in one process writing the same recording
+  (`dqpid sim --record`: the distributed run's logger writes run.mcap too, so that is the same
+  work; the target's ratio), and without a recording (`dqpid sim`); wall time is the run phase
   (start command to the agents' "done"), start-up is reported apart. Fastest of the repeats.
 - Round trip: `perf_counter_ns` around publish GainCommand / receive StepResult through an echo
   service built like the plant service (its loop waits in the subscription's Zenoh channel
