@@ -59,6 +59,63 @@ PASSWORD_ENV = "DQPID_ZENOH_PASSWORD"
 CREDENTIALS_FILE_ENV = "DQPID_ZENOH_CREDENTIALS_FILE"
 
 
+# TLS for `tls/` endpoints, read the same way (a supervisor's children inherit them).
+TLS_CA_ENV = "DQPID_TLS_CA"
+TLS_CERT_ENV = "DQPID_TLS_CERT"
+TLS_KEY_ENV = "DQPID_TLS_KEY"
+TLS_MUTUAL_ENV = "DQPID_TLS_MUTUAL"
+
+
+@dataclass(frozen=True)
+class TlsFiles:
+    """PEM files for Zenoh's `tls/` links (plain `tcp/` links ignore them).
+
+    `ca` verifies the other side's certificate (and its name: a connect endpoint must name a
+    host or address the certificate lists). `cert` and `key` are this session's own: a `tls/`
+    listener needs them. With `mutual` both sides show a certificate: a listener refuses a
+    session without one signed by `ca`, and a connecting session shows its own.
+    """
+
+    ca: str | None = None
+    cert: str | None = None
+    key: str | None = None
+    mutual: bool = False
+
+    def check(self) -> None:
+        """BusError naming the first file that cannot be read or the setting that is missing."""
+        if (self.cert is None) != (self.key is None):
+            raise BusError("TLS: give both a certificate and its private key, or neither")
+        if self.mutual and (self.ca is None or self.cert is None):
+            raise BusError("mutual TLS needs a CA to check the other side and this side's "
+                           "certificate and key")
+        for what, path in (("CA certificate", self.ca), ("certificate", self.cert),
+                           ("private key", self.key)):
+            if path is not None and not os.access(path, os.R_OK):
+                raise BusError(f"TLS {what} {path}: not a readable file")
+
+    def settings(self) -> dict[str, Any]:
+        """Zenoh's `transport/link/tls` keys for these files."""
+        out: dict[str, Any] = {}
+        if self.ca is not None:
+            out["root_ca_certificate"] = self.ca
+        if self.cert is not None and self.key is not None:
+            out.update(listen_certificate=self.cert, listen_private_key=self.key)
+            if self.mutual:
+                out.update(connect_certificate=self.cert, connect_private_key=self.key)
+        if self.mutual:
+            out["enable_mtls"] = True
+        return out
+
+
+def env_tls() -> TlsFiles | None:
+    """TlsFiles from $DQPID_TLS_CA / _CERT / _KEY / _MUTUAL (None when none is set)."""
+    ca, cert, key = (os.environ.get(k) or None for k in (TLS_CA_ENV, TLS_CERT_ENV, TLS_KEY_ENV))
+    mutual = os.environ.get(TLS_MUTUAL_ENV, "") not in ("", "0")
+    if ca is None and cert is None and key is None and not mutual:
+        return None
+    return TlsFiles(ca, cert, key, mutual)
+
+
 def env_credentials() -> tuple[str | None, str | None]:
     """(user, password) from $DQPID_ZENOH_USER / $DQPID_ZENOH_PASSWORD (None when unset)."""
     return os.environ.get(USER_ENV) or None, os.environ.get(PASSWORD_ENV) or None
@@ -79,17 +136,25 @@ def zenoh_config(
     password: str | None = None,
     credentials_file: str | None = None,
     access_control: Mapping[str, Any] | str | None = None,
+    tls: TlsFiles | None = None,
 ) -> zenoh.Config:
-    """A Zenoh config with explicit endpoints (e.g. "tcp/127.0.0.1:7447").
+    """A Zenoh config with explicit endpoints (e.g. "tcp/127.0.0.1:7447", "tls/host:7447").
 
     user/password authenticate this session to its peers (usrpwd); a listening side checks
     incoming peers against `credentials_file` (lines "user:password") and refuses every
     session without valid credentials. `access_control` is Zenoh's `access_control` block (a
     mapping, e.g. from `access_control_rules`, or JSON5 text): on a router it filters what the
-    sessions that reach the run through it may publish, subscribe and query.
+    sessions that reach the run through it may publish, subscribe and query. `tls` holds the
+    certificates of `tls/` endpoints (encrypted links; see TlsFiles).
     """
     if (user is None) != (password is None):
         raise BusError("zenoh_config: give both user and password, or neither")
+    listen, connect = list(listen), list(connect)
+    if tls is not None:
+        tls.check()
+    if any(e.startswith("tls/") for e in listen) and (tls is None or tls.cert is None):
+        raise BusError("a tls/ listener needs a certificate and its private key "
+                       "(--tls-cert/--tls-key or $DQPID_TLS_CERT/$DQPID_TLS_KEY)")
     cfg = zenoh.Config()
     cfg.insert_json5("mode", json.dumps(mode))
     cfg.insert_json5("listen/endpoints", json.dumps(list(listen)))
@@ -100,6 +165,8 @@ def zenoh_config(
         cfg.insert_json5("transport/auth/usrpwd/password", json.dumps(password))
     if credentials_file is not None:
         cfg.insert_json5("transport/auth/usrpwd/dictionary_file", json.dumps(credentials_file))
+    for key, value in (tls.settings() if tls is not None else {}).items():
+        cfg.insert_json5(f"transport/link/tls/{key}", json.dumps(value))
     if access_control is not None:
         text = access_control if isinstance(access_control, str) else json.dumps(access_control)
         try:

@@ -32,12 +32,18 @@ import zenoh
 from dqpid import topics
 from dqpid.bus import (
     PASSWORD_ENV,
+    TLS_CA_ENV,
+    TLS_CERT_ENV,
+    TLS_KEY_ENV,
+    TLS_MUTUAL_ENV,
     USER_ENV,
     Publisher,
     RejectCounter,
+    TlsFiles,
     declare_alive,
     env_credentials,
     env_credentials_file,
+    env_tls,
     open_session,
     zenoh_config,
 )
@@ -114,6 +120,18 @@ def common_parser(name: str, description: str) -> argparse.ArgumentParser:
                    help=f"Zenoh user name (usrpwd authentication; default ${USER_ENV})")
     p.add_argument("--password", default=password,
                    help=f"Zenoh password (default ${PASSWORD_ENV}, which keeps it out of `ps`)")
+    tls = env_tls() or TlsFiles()
+    p.add_argument("--tls-ca", default=tls.ca, metavar="PEM",
+                   help=f"CA certificate that signs the other side's (tls/ endpoints; default "
+                        f"${TLS_CA_ENV})")
+    p.add_argument("--tls-cert", default=tls.cert, metavar="PEM",
+                   help=f"this session's certificate, needed to listen on tls/ (default "
+                        f"${TLS_CERT_ENV})")
+    p.add_argument("--tls-key", default=tls.key, metavar="PEM",
+                   help=f"the private key of --tls-cert (default ${TLS_KEY_ENV})")
+    p.add_argument("--tls-mutual", action="store_true", default=tls.mutual,
+                   help=f"both sides show certificates signed by --tls-ca (default "
+                        f"${TLS_MUTUAL_ENV})")
     p.add_argument("--log-level", default="INFO", help="logging level")
     p.add_argument("--standalone", action="store_true",
                    help="started by someone other than `dqpid run` (docker compose, another "
@@ -144,6 +162,12 @@ def install_stop_handlers(stop: threading.Event) -> None:
 
     signal.signal(signal.SIGTERM, handler)
     signal.signal(signal.SIGINT, handler)
+
+
+def tls_of(args: argparse.Namespace) -> TlsFiles | None:
+    """The TLS files a service's arguments name (None: no TLS setting at all)."""
+    tls = TlsFiles(args.tls_ca, args.tls_cert, args.tls_key, args.tls_mutual)
+    return None if tls == TlsFiles() else tls
 
 
 def supervisor_pid() -> int | None:
@@ -211,7 +235,7 @@ def run_service(
         extra = session_options(args) if session_options is not None else {}
         extra.setdefault("credentials_file", env_credentials_file())
         cfg = zenoh_config(args.mode, args.listen, args.connect,
-                           user=args.user, password=args.password, **extra)
+                           user=args.user, password=args.password, tls=tls_of(args), **extra)
         topics.check_id(args.run, "run id")
         topics.check_id(args.id, "service id")
     except DQPIDError as exc:

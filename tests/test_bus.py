@@ -19,11 +19,15 @@ import zenoh
 
 from dqpid import topics
 from dqpid.bus import (
+    TLS_CA_ENV,
+    TLS_MUTUAL_ENV,
     LivelinessWatch,
     Publisher,
     QueryServer,
     Subscription,
+    TlsFiles,
     declare_alive,
+    env_tls,
     free_tcp_port,
     loopback,
     open_session,
@@ -281,3 +285,45 @@ def test_credentials_gate_the_connection(tmp_path: Path) -> None:
                                           password=password)) as b, \
                 Subscription(a, key), Publisher(b, key) as pub:
             assert pub.wait_matched(3.0 if connects else 0.5) is connects
+
+
+def test_tls_files_become_zenohs_tls_settings(tmp_path: Path) -> None:
+    ca, cert, key = (tmp_path / n for n in ("ca.pem", "me.pem", "me.key"))
+    for f in (ca, cert, key):
+        f.write_text("PEM")
+    cfg = zenoh_config("peer", ["tls/localhost:7447"], tls=TlsFiles(str(ca), str(cert),
+                                                                   str(key), mutual=True))
+    tls = json.loads(cfg.get_json("transport/link/tls"))
+    assert (tls["root_ca_certificate"], tls["listen_certificate"], tls["listen_private_key"],
+            tls["connect_certificate"], tls["connect_private_key"], tls["enable_mtls"]) == (
+        str(ca), str(cert), str(key), str(cert), str(key), True)
+    one_way = json.loads(zenoh_config("client", connect=["tls/h:1"], tls=TlsFiles(
+        ca=str(ca))).get_json("transport/link/tls"))
+    assert one_way["root_ca_certificate"] == str(ca) and not one_way["enable_mtls"]
+
+
+@pytest.mark.parametrize(("tls", "message"), [
+    (TlsFiles(cert="c.pem"), "both a certificate and its private key"),
+    (TlsFiles(ca="ca.pem", mutual=True), "mutual TLS needs"),
+    (TlsFiles(ca="/no/such/ca.pem"), "CA certificate /no/such/ca.pem: not a readable file"),
+])
+def test_tls_settings_that_cannot_work_are_refused_by_name(tls: TlsFiles, message: str) -> None:
+    with pytest.raises(BusError, match=message):
+        zenoh_config("client", connect=["tls/h:1"], tls=tls)
+
+
+def test_a_tls_listener_needs_a_certificate() -> None:
+    with pytest.raises(BusError, match="a tls/ listener needs a certificate"):
+        zenoh_config("peer", ["tls/localhost:7447"], tls=TlsFiles(ca=__file__))
+    with pytest.raises(BusError, match="a tls/ listener needs a certificate"):
+        zenoh_config("router", ["tls/localhost:7447"])
+
+
+def test_tls_from_the_environment(monkeypatch: pytest.MonkeyPatch) -> None:
+    for name in ("DQPID_TLS_CA", "DQPID_TLS_CERT", "DQPID_TLS_KEY", TLS_MUTUAL_ENV):
+        monkeypatch.delenv(name, raising=False)
+    assert env_tls() is None
+    monkeypatch.setenv(TLS_CA_ENV, "/etc/ca.pem")
+    assert env_tls() == TlsFiles(ca="/etc/ca.pem")
+    monkeypatch.setenv(TLS_MUTUAL_ENV, "1")
+    assert env_tls() == TlsFiles(ca="/etc/ca.pem", mutual=True)

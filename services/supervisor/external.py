@@ -45,6 +45,7 @@ from dqpid.bus import (
     Subscription,
     declare_alive,
     env_credentials,
+    env_tls,
     open_session,
     zenoh_config,
 )
@@ -150,7 +151,8 @@ class ExternalSupervisor(Supervisor):
     def execute(self) -> None:
         """Run to completion or raise RunFailed; "stop" is always published on the way out."""
         user, password = env_credentials()
-        cfg = zenoh_config("peer", self.listen, self.connect, user=user, password=password)
+        cfg = zenoh_config("peer", self.listen, self.connect, user=user, password=password,
+                           tls=env_tls())
         t0 = time.perf_counter()
         with (
             open_session(cfg) as session,

@@ -39,6 +39,7 @@ from dqpid.bus import (
     Subscription,
     env_credentials,
     env_credentials_file,
+    env_tls,
     free_tcp_port,
     open_session,
     zenoh_config,
@@ -306,10 +307,11 @@ class Supervisor:
         router = self.scenario.services.router
         user, password = env_credentials()
         if router:  # a client of the router, like every service of the run (see plan.py)
-            cfg = zenoh_config("client", [], [router], user=user, password=password)
+            cfg = zenoh_config("client", [], [router], user=user, password=password,
+                               tls=env_tls())
         else:
             cfg = zenoh_config("peer", [self.plan.hub], [], user=user, password=password,
-                               credentials_file=env_credentials_file())
+                               credentials_file=env_credentials_file(), tls=env_tls())
         t0 = time.perf_counter()
         with (
             open_session(cfg) as session,

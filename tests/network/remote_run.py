@@ -75,11 +75,12 @@ class Site:
     run_id: str
     tmp: Path
     hub: str = "a"
+    scheme: str = "tcp"  # of the router's endpoint: "tls" for encrypted links
     procs: dict[str, HostProcess] = field(default_factory=dict)
 
     @property
     def router_endpoint(self) -> str:
-        return self.net.hosts[self.hub].endpoint(ROUTER_PORT)
+        return self.net.hosts[self.hub].endpoint(ROUTER_PORT).replace("tcp/", f"{self.scheme}/")
 
     @property
     def out(self) -> Path:

@@ -29,6 +29,7 @@ from tests.network.remote_run import (
     wait_for_line,
     write_scenario,
 )
+from tests.tls_certs import TestCA
 
 pytestmark = [pytest.mark.integration, pytest.mark.netns, pytest.mark.timeout(150)]
 
@@ -43,26 +44,45 @@ def secured_router_args(tmp: Path) -> list[str]:
             "--service-user", SERVICES_USER]
 
 
-@pytest.mark.parametrize("secured", [False, True], ids=["open", "usrpwd+acl"])
+def mutual_tls(tmp: Path, router_ip: str) -> tuple[list[str], list[str], dict[str, str]]:
+    """(router args, agent args, host A's environment) for mutual TLS, from a fresh CA."""
+    ca = TestCA(tmp / "pki")
+    server, services, learner = (ca.issue("router", (router_ip,)),
+                                 ca.issue("services", ("dqpid-services",)),
+                                 ca.issue("learner", ("learner0",)))
+    router = ["--tls-ca", str(ca.cert), "--tls-cert", str(server.cert), "--tls-key",
+              str(server.key), "--tls-mutual"]
+    agent = ["--tls-ca", str(ca.cert), "--tls-cert", str(learner.cert), "--tls-key",
+             str(learner.key), "--tls-mutual"]
+    env = {"DQPID_TLS_CA": str(ca.cert), "DQPID_TLS_CERT": str(services.cert),
+           "DQPID_TLS_KEY": str(services.key), "DQPID_TLS_MUTUAL": "1"}
+    return router, agent, env
+
+
+@pytest.mark.parametrize("security", ["open", "usrpwd+acl", "mutual-tls"])
 def test_remote_agent_run_equals_one_process(net: HostNet, tmp_path: Path,
-                                             secured: bool) -> None:
+                                             security: str) -> None:
     a = net.add_host("a")
     net.add_host("b")
-    scenario_path = write_scenario(tmp_path / "scenario.toml", a.endpoint(ROUTER_PORT),
-                                   run_id="net1", steps=30)
-    site = Site(net, scenario_path, "net1", tmp_path)
-    wait_for_line(site.router(*(secured_router_args(tmp_path) if secured else [])),
-                  "routing on")
-    agent_creds = ["--user", AGENT_USER, "--password", AGENT_PW] if secured else []
+    tls = security == "mutual-tls"
+    site = Site(net, tmp_path / "scenario.toml", "net1", tmp_path, scheme="tls" if tls else "tcp")
+    scenario_path = write_scenario(site.scenario, site.router_endpoint, run_id="net1", steps=30)
+    router_args, agent_args, env = [], [], {}
+    if security == "usrpwd+acl":
+        router_args = secured_router_args(tmp_path)
+        agent_args = ["--user", AGENT_USER, "--password", AGENT_PW]
+        # Host A's own sessions (supervisor, logger, replay, plant) authenticate too, and
+        # check each other: usrpwd is all-or-nothing per link.
+        env = {"DQPID_ZENOH_USER": SERVICES_USER, "DQPID_ZENOH_PASSWORD": SERVICES_PW,
+               "DQPID_ZENOH_CREDENTIALS_FILE": str(tmp_path / "credentials.txt")}
+    elif tls:  # every link to the router encrypted, and each side shows a certificate
+        router_args, agent_args, env = mutual_tls(tmp_path, a.addr)
+    wait_for_line(site.router(*router_args), "routing on")
     # The agent starts first, on its own host, and is ready (without a replay service to wait
     # for) before the supervisor exists: it repeats "ready" until the supervisor sees it.
-    agent = site.agent("b", 0, "--announce-s", "1", "--replay-wait-s", "0.5", *agent_creds)
+    agent = site.agent("b", 0, "--announce-s", "1", "--replay-wait-s", "0.5", *agent_args)
     wait_for_line(agent, "controls plant0")
-    # Host A's own sessions (supervisor, logger, replay, plant) authenticate too, and check
-    # each other: usrpwd is all-or-nothing per link.
-    env = {"DQPID_ZENOH_USER": SERVICES_USER, "DQPID_ZENOH_PASSWORD": SERVICES_PW,
-           "DQPID_ZENOH_CREDENTIALS_FILE": str(tmp_path / "credentials.txt")}
-    site.supervisor(env=env if secured else None)
+    site.supervisor(env=env or None)
     site.wait_supervisor(120)
     assert agent.wait(20) == 0, agent.log()
 
@@ -76,7 +96,7 @@ def test_remote_agent_run_equals_one_process(net: HostNet, tmp_path: Path,
     assert summary["failed"] is None
     assert all(s["exit_code"] == 0 for s in summary["services"].values()), summary["services"]
     rx, tx = net.link_bytes("b")
-    print(f"FIGURES remote-agent secured={secured}: host B link rx {rx} B, tx {tx} B, "
+    print(f"FIGURES remote-agent {security}: host B link rx {rx} B, tx {tx} B, "
           f"run wall {summary.get('wall_time_s')} s, startup {summary.get('startup_s')} s")
 
 
