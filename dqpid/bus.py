@@ -183,47 +183,69 @@ _OBSERVE = ("declare_subscriber", "declare_queryable", "query", "reply", "liveli
 
 
 def access_control_rules(
-    agents: Mapping[str, str | None], services: Iterable[str] = (), *, run: str | None = None,
+    agents: Mapping[str, str | None], services: Iterable[str] = (), *,
+    supervisors: Iterable[str] = (), run: str | None = None,
 ) -> dict[str, Any]:
-    """A Zenoh `access_control` block for a router: only agents may publish gain commands.
+    """A Zenoh `access_control` block for a router: each user publishes only what its role
+    publishes in the topic table (`dqpid.topics`).
 
-    `agents` maps a user name to the agent id whose `agent/<id>/gains` it may publish (None:
-    any agent's); `services` are the other services' user names (plant, replay, logger,
-    supervisor). Everyone listed may subscribe, query, reply and declare liveliness anywhere
-    under `dqpid/`, and publish on every DQPID topic except gains. Anything else, and every
-    session whose user is not listed, is denied (default_permission "deny"). `run` limits
-    the rules to one run id (default: every run). Only traffic that crosses the router is
-    filtered: sessions must reach each other through it (client mode, or peers whose own
-    endpoints the others cannot reach).
+    `agents` maps a user name to the agent id it may act as (None: any agent's): it may publish
+    that agent's gain commands and status, its own lifecycle and heartbeat, and replay inserts
+    (never plant data, the run's control or metadata). `services` are the other services' user
+    names (plant, replay, logger): every topic that is not an agent's. `supervisors`, if given,
+    are the only users that may publish the run's control (start/stop) and metadata, which the
+    services then may not; without them the services' users may (a supervisor that shares
+    their user). Everyone listed may subscribe, query, reply and declare liveliness anywhere
+    under `dqpid/`. Anything else, and every session whose user is not listed, is denied
+    (default_permission "deny"). `run` limits the rules to one run id (default: every run).
+    Only traffic that crosses the router is filtered: sessions must reach each other through
+    it (client mode, or peers whose own endpoints the others cannot reach).
     """
-    services = tuple(services)
-    users = [*agents, *services]
+    services, supervisors = tuple(services), tuple(supervisors)
+    users = [*agents, *services, *supervisors]
     if not agents or len(set(users)) != len(users) or not all(_user_ok(u) for u in users):
         raise BusError(f"access_control_rules: need at least one agent user and distinct, "
                        f"non-empty user names without ':', got agents {sorted(agents)}, "
-                       f"services {sorted(services)}")
+                       f"services {sorted(services)}, supervisors {sorted(supervisors)}")
     fixed = {} if run is None else {"run": run}
     everything = f"dqpid/{topics.check_id(run, 'run id')}/**" if run else "dqpid/**"
-    publish = [topics.wildcard(spec, **fixed) for spec in topics.TOPICS
-               if spec.kind == "pubsub" and spec is not topics.AGENT_GAINS]
+    pubsub = [spec for spec in topics.TOPICS if spec.kind == "pubsub"]
+    run_wide = [s for s in pubsub if s.publisher == "supervisor"]  # control, meta
+    by_services = [s for s in pubsub if s.publisher != "agent"
+                   and not (supervisors and s in run_wide)]
     rules: list[dict[str, Any]] = [
         _rule("dqpid-observe", _OBSERVE, ["ingress", "egress"], [everything]),
         _rule("dqpid-deliver", ["put"], ["egress"], [everything]),
-        _rule("dqpid-publish", ["put"], ["ingress"], publish),
+        _rule("dqpid-publish", ["put"], ["ingress"],
+              [topics.wildcard(spec, **fixed) for spec in by_services]),
     ]
     subjects: list[dict[str, Any]] = []
     policies: list[dict[str, Any]] = []
-    base = ["dqpid-observe", "dqpid-deliver", "dqpid-publish"]
+    base = ["dqpid-observe", "dqpid-deliver"]
     for i, (user, agent_id) in enumerate(agents.items()):
-        parts = fixed if agent_id is None else {**fixed, "agent": agent_id}
-        rules.append(_rule(f"dqpid-gains-{i}", ["put"], ["ingress"],
-                           [topics.wildcard(topics.AGENT_GAINS, **parts)]))
+        own = fixed if agent_id is None else {**fixed, "agent": agent_id}
+        me = {**fixed, "service": "agent", **({} if agent_id is None else {"id": agent_id})}
+        rules.append(_rule(f"dqpid-agent-{i}", ["put"], ["ingress"], [
+            topics.wildcard(topics.AGENT_GAINS, **own),
+            topics.wildcard(topics.AGENT_STATUS, **own),
+            topics.wildcard(topics.REPLAY_INSERT, **fixed),
+            topics.wildcard(topics.LIFECYCLE, **me),
+            topics.wildcard(topics.HEARTBEAT, **me),
+        ]))
         subjects.append({"id": f"dqpid-agent-{i}", "usernames": [user]})
         policies.append({"id": f"dqpid-agent-{i}", "subjects": [f"dqpid-agent-{i}"],
-                         "rules": [*base, f"dqpid-gains-{i}"]})
+                         "rules": [*base, f"dqpid-agent-{i}"]})
     if services:
         subjects.append({"id": "dqpid-services", "usernames": list(services)})
-        policies.append({"id": "dqpid-services", "subjects": ["dqpid-services"], "rules": base})
+        policies.append({"id": "dqpid-services", "subjects": ["dqpid-services"],
+                         "rules": [*base, "dqpid-publish"]})
+    if supervisors:
+        rules.append(_rule("dqpid-supervise", ["put"], ["ingress"], [
+            topics.wildcard(spec, **fixed)
+            for spec in (*run_wide, topics.LIFECYCLE, topics.HEARTBEAT)]))
+        subjects.append({"id": "dqpid-supervisors", "usernames": list(supervisors)})
+        policies.append({"id": "dqpid-supervisors", "subjects": ["dqpid-supervisors"],
+                         "rules": [*base, "dqpid-supervise"]})
     return {"enabled": True, "default_permission": "deny", "rules": rules,
             "subjects": subjects, "policies": policies}
 

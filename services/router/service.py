@@ -7,10 +7,13 @@ run through it with `--connect <its endpoint>`.
 
 Access control (for learners on other machines): `--credentials-file FILE` (lines
 "user:password") makes the router refuse every session without valid credentials;
-`--agent-user USER[=AGENT_ID]` and `--service-user USER` switch on Zenoh access control built
-by `bus.access_control_rules` (only agent users may publish gain commands, an agent user bound
-to an id only that agent's; unlisted users get nothing); `--acl FILE` instead loads a
-hand-written Zenoh `access_control` block (JSON5). The rules filter what crosses the router,
+`--agent-user USER[=AGENT_ID]`, `--service-user USER` and `--supervisor-user USER` switch on
+Zenoh access control built by `bus.access_control_rules` (each user publishes only what its
+role publishes: agent users their agent's gain commands, status and replay inserts, an agent
+user bound to an id only that agent's; service users the plant data and replay stats; the
+run's control and metadata the supervisor users, or the service users when none is named;
+unlisted users get nothing); `--acl FILE` instead loads a hand-written Zenoh `access_control`
+block (JSON5). The rules filter what crosses the router,
 so the sessions it protects must reach each other only through it.
 
 `--standalone` (docker compose, where nobody signals the router): after the run's "stop" the
@@ -29,7 +32,7 @@ from typing import Any
 
 from dqpid import topics
 from dqpid.bus import LivelinessWatch, access_control_rules
-from dqpid.errors import ConfigError
+from dqpid.errors import BusError, ConfigError
 from dqpid.services.runtime import ServiceContext, common_parser, positive_float, run_service
 
 log = logging.getLogger("dqpid.router")
@@ -45,8 +48,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="a user that may publish gain commands (only AGENT_ID's, if given); "
                         "switches access control on (repeatable)")
     p.add_argument("--service-user", action="append", default=[], metavar="USER",
-                   help="a user of the other services: everything but gain commands "
+                   help="a user of the plant, replay and logger services: everything but an "
+                        "agent's topics (and the run's control, with --supervisor-user) "
                         "(repeatable)")
+    p.add_argument("--supervisor-user", action="append", default=[], metavar="USER",
+                   help="the only user(s) that may start and stop the run and publish its "
+                        "metadata (repeatable)")
     p.add_argument("--acl", type=Path, default=None, metavar="FILE",
                    help="a Zenoh access_control block (JSON5) instead of the rules above")
     p.add_argument("--linger-s", type=positive_float, default=30.0,
@@ -62,18 +69,25 @@ def session_options(args: argparse.Namespace) -> dict[str, Any]:
         if not args.credentials_file.is_file():
             raise ConfigError(f"--credentials-file {args.credentials_file}: not a file")
         options["credentials_file"] = str(args.credentials_file)
-    if args.acl is not None and (args.agent_user or args.service_user):
-        raise ConfigError("give --acl FILE or --agent-user/--service-user, not both")
+    flags = args.agent_user or args.service_user or args.supervisor_user
+    if args.acl is not None and flags:
+        raise ConfigError("give --acl FILE or --agent-user/--service-user/--supervisor-user, "
+                          "not both")
     if args.acl is not None:
         try:
             options["access_control"] = args.acl.read_text(encoding="utf-8")
         except OSError as exc:
             raise ConfigError(f"--acl {args.acl}: cannot read: {exc.strerror}") from None
-    elif args.agent_user or args.service_user:
+    elif flags:
         if args.credentials_file is None:  # no user names without usrpwd: all would be denied
-            raise ConfigError("--agent-user/--service-user need --credentials-file FILE")
+            raise ConfigError("--agent-user/--service-user/--supervisor-user need "
+                              "--credentials-file FILE")
         agents = dict(_agent_user(text) for text in args.agent_user)
-        options["access_control"] = access_control_rules(agents, args.service_user)
+        try:
+            options["access_control"] = access_control_rules(
+                agents, args.service_user, supervisors=args.supervisor_user)
+        except BusError as exc:
+            raise ConfigError(str(exc)) from None
     return options
 
 

@@ -44,7 +44,6 @@ from dqpid.bus import (
     Publisher,
     Subscription,
     declare_alive,
-    env_credentials,
     env_tls,
     open_session,
     zenoh_config,
@@ -62,6 +61,7 @@ from dqpid.services.supervisor.run import (
     Supervisor,
     Watch,
     first_line,
+    supervisor_credentials,
 )
 
 log = logging.getLogger("dqpid.supervisor")
@@ -150,7 +150,7 @@ class ExternalSupervisor(Supervisor):
 
     def execute(self) -> None:
         """Run to completion or raise RunFailed; "stop" is always published on the way out."""
-        user, password = env_credentials()
+        user, password = supervisor_credentials()
         cfg = zenoh_config("peer", self.listen, self.connect, user=user, password=password,
                            tls=env_tls())
         t0 = time.perf_counter()

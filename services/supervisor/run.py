@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import queue
 import signal
 import subprocess
@@ -125,6 +126,20 @@ def run_id_for(scenario: Scenario) -> str:
 
 def first_line(text: str) -> str:
     return text.strip().splitlines()[0] if text.strip() else ""
+
+
+# The supervisor's own Zenoh user, when the router lets only it start and stop the run
+# (`dqpid service router --supervisor-user`); its services keep $DQPID_ZENOH_USER.
+SUPERVISOR_USER_ENV = "DQPID_SUPERVISOR_USER"
+SUPERVISOR_PASSWORD_ENV = "DQPID_SUPERVISOR_PASSWORD"
+
+
+def supervisor_credentials() -> tuple[str | None, str | None]:
+    """$DQPID_SUPERVISOR_USER/_PASSWORD if set, else the services' credentials."""
+    user = os.environ.get(SUPERVISOR_USER_ENV) or None
+    if user is None:
+        return env_credentials()
+    return user, os.environ.get(SUPERVISOR_PASSWORD_ENV) or None
 
 
 class Supervisor:
@@ -305,7 +320,7 @@ class Supervisor:
     def execute(self) -> None:
         """Run to completion or raise RunFailed; children are always stopped on the way out."""
         router = self.scenario.services.router
-        user, password = env_credentials()
+        user, password = supervisor_credentials()
         if router:  # a client of the router, like every service of the run (see plan.py)
             cfg = zenoh_config("client", [], [router], user=user, password=password,
                                tls=env_tls())

@@ -8,9 +8,11 @@ The router process (`dqpid service router --credentials-file F --agent-user ... 
 - an authenticated user the rules do not name gets nothing either (default deny);
 - a service user reads the run but its gain commands never reach the plant, while an agent
   user's do, and an agent user bound to agent0 cannot command as agent1;
+- an agent user cannot stop the run or publish plant data; with `--supervisor-user`, only that
+  user's run control arrives (a service user's no longer does);
 - against the real plant service: a service user's GainCommand leaves the plant at 0 steps run
-  (the command was filtered; the later stop from the same session arrives), while the agent
-  user's, or the service user's at a router without ACL, runs the step with those gains.
+  (the command was filtered; the supervisor's later stop arrives), while the agent user's, or
+  the service user's at a router without ACL, runs the step with those gains.
 "Never arrived" is decided by a sentinel where possible: a message the same session may send,
 put after the denied one and received by the SAME subscription (Zenoh hands one
 subscription's samples from one sender over in order; two subscriptions of one session may see
@@ -57,7 +59,7 @@ pytestmark = [pytest.mark.integration, pytest.mark.timeout(90)]
 
 RUN = "acl"
 USERS = {"learner": "l-pw", "fleet": "f-pw", "plantsvc": "p-pw", "watcher": "w-pw",
-         "stranger": "s-pw"}
+         "stranger": "s-pw", "boss": "b-pw"}
 ACL_ARGS = ["--agent-user", "learner=agent0", "--agent-user", "fleet",
             "--service-user", "plantsvc", "--service-user", "watcher"]
 GRACE_S = 1.0  # for the few checks without a sentinel: what did not arrive by then
@@ -70,19 +72,32 @@ def test_rules_allow_gains_only_to_agent_users() -> None:
     rules = {r["id"]: r for r in acl["rules"]}
     policies = {p["id"]: p for p in acl["policies"]}
     subjects = {s["id"]: s["usernames"] for s in acl["subjects"]}
-    assert rules["dqpid-gains-0"]["key_exprs"] == ["dqpid/r1/agent/agent0/gains"]
-    assert rules["dqpid-gains-1"]["key_exprs"] == ["dqpid/r1/agent/*/gains"]
+    assert rules["dqpid-agent-0"]["key_exprs"] == [
+        "dqpid/r1/agent/agent0/gains", "dqpid/r1/agent/agent0/status", "dqpid/r1/replay/insert",
+        "dqpid/r1/lifecycle/agent/agent0", "dqpid/r1/heartbeat/agent/agent0"]
+    assert rules["dqpid-agent-1"]["key_exprs"][0] == "dqpid/r1/agent/*/gains"
     assert all(r["permission"] == "allow" for r in acl["rules"])
     publish = rules["dqpid-publish"]
     assert publish["messages"] == ["put"] and publish["flows"] == ["ingress"]
     assert "dqpid/r1/plant/*/state" in publish["key_exprs"]
-    assert not any("gains" in k for k in publish["key_exprs"])
+    assert "dqpid/r1/control" in publish["key_exprs"]  # no supervisor user: the services'
+    assert not any("/agent/" in k or "insert" in k for k in publish["key_exprs"])
     assert subjects == {"dqpid-agent-0": ["learner"], "dqpid-agent-1": ["fleet"],
                         "dqpid-services": ["plantsvc"]}
     assert policies["dqpid-services"]["rules"] == ["dqpid-observe", "dqpid-deliver",
                                                    "dqpid-publish"]
-    assert policies["dqpid-agent-0"]["rules"][-1] == "dqpid-gains-0"
+    assert policies["dqpid-agent-0"]["rules"] == ["dqpid-observe", "dqpid-deliver",
+                                                  "dqpid-agent-0"]
     zenoh_config("router", access_control=acl)  # Zenoh accepts every key and value
+
+
+def test_with_a_supervisor_user_only_it_controls_the_run() -> None:
+    acl = access_control_rules({"learner": "agent0"}, ["plantsvc"], supervisors=["boss"])
+    rules = {r["id"]: r for r in acl["rules"]}
+    assert not {"dqpid/*/control", "dqpid/*/meta"} & set(rules["dqpid-publish"]["key_exprs"])
+    assert rules["dqpid-supervise"]["key_exprs"][:2] == ["dqpid/*/control", "dqpid/*/meta"]
+    assert {s["id"]: s["usernames"] for s in acl["subjects"]}["dqpid-supervisors"] == ["boss"]
+    zenoh_config("router", access_control=acl)
 
 
 @pytest.mark.parametrize(("agents", "services"), [
@@ -289,6 +304,34 @@ def test_agent_users_command_only_their_agents(acl_router: Router, user: str,
         assert before == ([gains(agent)] if delivered else []), before
 
 
+def control(action: str = "stop") -> RunControl:
+    return RunControl(action=action, run_id=RUN)
+
+
+def test_agent_users_cannot_stop_the_run_or_fake_plant_data(acl_router: Router) -> None:
+    router = acl_router
+    with open_session(router.config("plantsvc")) as plant, \
+            open_session(router.config("learner")) as learner, \
+            any_sub(plant, topics.everything(RUN)) as at_plant:
+        for key, msg in ((topics.control(RUN), control()),
+                         (topics.plant_state(RUN, "plant0"), state(9))):
+            publish_then_sentinel(learner, key, msg, sentinel("agent", 2))
+            before = received_until_sentinel(at_plant, sentinel("agent", 2))
+            assert before == [], (key, before)
+
+
+def test_a_supervisor_user_alone_starts_and_stops_the_run(start_router: StartRouter) -> None:
+    router = start_router(*ACL_ARGS, "--supervisor-user", "boss")
+    with open_session(router.config("plantsvc")) as plant, \
+            open_session(router.config("watcher")) as watcher, \
+            open_session(router.config("boss")) as boss, \
+            any_sub(plant, topics.everything(RUN)) as at_plant:
+        publish_then_sentinel(watcher, topics.control(RUN), control(), sentinel("watcher", 3))
+        assert received_until_sentinel(at_plant, sentinel("watcher", 3)) == []
+        publish_then_sentinel(boss, topics.control(RUN), control(), sentinel("supervisor", 4))
+        assert received_until_sentinel(at_plant, sentinel("supervisor", 4)) == [control()]
+
+
 def test_unlisted_user_gets_nothing(acl_router: Router) -> None:
     router = acl_router
     with open_session(router.config("plantsvc")) as plant, \
@@ -342,8 +385,7 @@ def test_plant_service_obeys_only_agent_users(start_router: StartRouter, tmp_pat
             control.put(RunControl(action="start", run_id=RUN))
             assert results.inbox.get(timeout=20).message.step == 0
             with open_session(router.config(user)) as sender, \
-                    Publisher(sender, topics.agent_gains(RUN, "agent0")) as cmd, \
-                    Publisher(sender, topics.control(RUN)) as stop:
+                    Publisher(sender, topics.agent_gains(RUN, "agent0")) as cmd:
                 assert cmd.wait_matched(10)
                 cmd.put(GainCommand(agent_id="agent0", plant_id="plant0", step=0,
                                     gains=(0.25, 0.5, 0.75, 1.0), t_ns=0))
@@ -352,7 +394,7 @@ def test_plant_service_obeys_only_agent_users(start_router: StartRouter, tmp_pat
                 with contextlib.suppress(queue.Empty):
                     ran = results.inbox.get(timeout=10 if steps_run else GRACE_S).message
                     assert ran.step == 1
-                stop.put(RunControl(action="stop", run_id=RUN))
+                control.put(RunControl(action="stop", run_id=RUN))  # the supervisor's
                 final = json.loads(wait_lifecycle(lifecycles, "stopped").detail)
             assert plant.wait(timeout=20) == 0
         finally:

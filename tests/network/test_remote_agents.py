@@ -35,13 +35,15 @@ pytestmark = [pytest.mark.integration, pytest.mark.netns, pytest.mark.timeout(15
 
 SERVICES_USER, SERVICES_PW = "dqpid-services", "svc-secret"
 AGENT_USER, AGENT_PW = "learner0", "l0-secret"
+SUPERVISOR_USER, SUPERVISOR_PW = "run-boss", "boss-secret"
 
 
 def secured_router_args(tmp: Path) -> list[str]:
     creds = tmp / "credentials.txt"
-    creds.write_text(f"{SERVICES_USER}:{SERVICES_PW}\n{AGENT_USER}:{AGENT_PW}\n")
+    creds.write_text(f"{SERVICES_USER}:{SERVICES_PW}\n{AGENT_USER}:{AGENT_PW}\n"
+                     f"{SUPERVISOR_USER}:{SUPERVISOR_PW}\n")
     return ["--credentials-file", str(creds), "--agent-user", f"{AGENT_USER}=agent0",
-            "--service-user", SERVICES_USER]
+            "--service-user", SERVICES_USER, "--supervisor-user", SUPERVISOR_USER]
 
 
 def mutual_tls(tmp: Path, router_ip: str) -> tuple[list[str], list[str], dict[str, str]]:
@@ -71,10 +73,13 @@ def test_remote_agent_run_equals_one_process(net: HostNet, tmp_path: Path,
     if security == "usrpwd+acl":
         router_args = secured_router_args(tmp_path)
         agent_args = ["--user", AGENT_USER, "--password", AGENT_PW]
-        # Host A's own sessions (supervisor, logger, replay, plant) authenticate too, and
-        # check each other: usrpwd is all-or-nothing per link.
+        # Host A's own sessions (logger, replay, plant) authenticate too, and check each
+        # other: usrpwd is all-or-nothing per link. Only the supervisor's user may start and
+        # stop the run.
         env = {"DQPID_ZENOH_USER": SERVICES_USER, "DQPID_ZENOH_PASSWORD": SERVICES_PW,
-               "DQPID_ZENOH_CREDENTIALS_FILE": str(tmp_path / "credentials.txt")}
+               "DQPID_ZENOH_CREDENTIALS_FILE": str(tmp_path / "credentials.txt"),
+               "DQPID_SUPERVISOR_USER": SUPERVISOR_USER,
+               "DQPID_SUPERVISOR_PASSWORD": SUPERVISOR_PW}
     elif tls:  # every link to the router encrypted, and each side shows a certificate
         router_args, agent_args, env = mutual_tls(tmp_path, a.addr)
     wait_for_line(site.router(*router_args), "routing on")
