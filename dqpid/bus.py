@@ -90,7 +90,7 @@ class TlsFiles:
                            "certificate and key")
         for what, path in (("CA certificate", self.ca), ("certificate", self.cert),
                            ("private key", self.key)):
-            if path is not None and not os.access(path, os.R_OK):
+            if path is not None and not (os.path.isfile(path) and os.access(path, os.R_OK)):
                 raise BusError(f"TLS {what} {path}: not a readable file")
 
     def settings(self) -> dict[str, Any]:
@@ -107,10 +107,18 @@ class TlsFiles:
         return out
 
 
+_FLAGS = {"": False, "0": False, "false": False, "no": False, "1": True, "true": True,
+          "yes": True}
+
+
 def env_tls() -> TlsFiles | None:
     """TlsFiles from $DQPID_TLS_CA / _CERT / _KEY / _MUTUAL (None when none is set)."""
     ca, cert, key = (os.environ.get(k) or None for k in (TLS_CA_ENV, TLS_CERT_ENV, TLS_KEY_ENV))
-    mutual = os.environ.get(TLS_MUTUAL_ENV, "") not in ("", "0")
+    flag = os.environ.get(TLS_MUTUAL_ENV, "").strip().lower()
+    if flag not in _FLAGS:
+        raise BusError(f"${TLS_MUTUAL_ENV} must be one of {sorted(set(_FLAGS) - {''})}, "
+                       f"got {flag!r}")
+    mutual = _FLAGS[flag]
     if ca is None and cert is None and key is None and not mutual:
         return None
     return TlsFiles(ca, cert, key, mutual)
@@ -211,13 +219,17 @@ def access_control_rules(
     everything = f"dqpid/{topics.check_id(run, 'run id')}/**" if run else "dqpid/**"
     pubsub = [spec for spec in topics.TOPICS if spec.kind == "pubsub"]
     run_wide = [s for s in pubsub if s.publisher == "supervisor"]  # control, meta
-    by_services = [s for s in pubsub if s.publisher != "agent"
+    per_service = (topics.LIFECYCLE, topics.HEARTBEAT)  # keyed by service kind and id
+    by_services = [s for s in pubsub if s.publisher not in ("agent", "any")
                    and not (supervisors and s in run_wide)]
+    own_kinds = [k for k in topics.SERVICE_KINDS if k != "agent"]
     rules: list[dict[str, Any]] = [
         _rule("dqpid-observe", _OBSERVE, ["ingress", "egress"], [everything]),
         _rule("dqpid-deliver", ["put"], ["egress"], [everything]),
-        _rule("dqpid-publish", ["put"], ["ingress"],
-              [topics.wildcard(spec, **fixed) for spec in by_services]),
+        _rule("dqpid-publish", ["put"], ["ingress"], [
+            *(topics.wildcard(spec, **fixed) for spec in by_services),
+            *(topics.wildcard(spec, **fixed, service=kind)
+              for spec in per_service for kind in own_kinds)]),
     ]
     subjects: list[dict[str, Any]] = []
     policies: list[dict[str, Any]] = []
@@ -241,8 +253,7 @@ def access_control_rules(
                          "rules": [*base, "dqpid-publish"]})
     if supervisors:
         rules.append(_rule("dqpid-supervise", ["put"], ["ingress"], [
-            topics.wildcard(spec, **fixed)
-            for spec in (*run_wide, topics.LIFECYCLE, topics.HEARTBEAT)]))
+            topics.wildcard(spec, **fixed) for spec in run_wide]))
         subjects.append({"id": "dqpid-supervisors", "usernames": list(supervisors)})
         policies.append({"id": "dqpid-supervisors", "subjects": ["dqpid-supervisors"],
                          "rules": [*base, "dqpid-supervise"]})

@@ -12,6 +12,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from dqpid import topics
 from dqpid.cli_common import fail, format_summary, scenario_with_args, write_json
 from dqpid.errors import DQPIDError
 from dqpid.schemas.scenario import Scenario
@@ -125,7 +126,8 @@ def cmd_report(args: argparse.Namespace) -> int:
     from dqpid.analysis.report import build_report
 
     try:
-        report = build_report(args.recording, args.out, args.plant)
+        pair = {} if args.plant is None else {"plant_id": args.plant}
+        report = build_report(args.recording, args.out, **pair)
     except OSError as exc:  # an unreadable recording, an output folder that cannot be written
         return fail(f"{exc.filename or args.recording}: {exc.strerror or exc}")
     print(f"dqpid report {args.recording} -> {report.out}")
@@ -161,7 +163,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
-SERVICES = ("plant", "agent", "replay", "logger", "router")
+SERVICES = topics.SERVICE_KINDS
 
 
 def cmd_service(args: argparse.Namespace) -> int:
@@ -241,7 +243,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("recording", type=Path, metavar="RUN", help="RUN.mcap or a run folder")
     p.add_argument("--out", type=Path, default=None,
                    help="output folder (default RUN_DIR/report, RUN_DIR/report-ID for --plant)")
-    p.add_argument("--plant", default="plant0", metavar="ID",
+    p.add_argument("--plant", default=None, metavar="ID",
                    help="the plant (and its agent) the figures and metrics show; a fleet's "
                         "report lists every pair (default plant0)")
     p.set_defaults(func=cmd_report)

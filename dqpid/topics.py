@@ -51,6 +51,8 @@ from dqpid.schemas.messages import ID_PATTERN
 
 Kind = Literal["pubsub", "query", "recording", "liveliness", "wildcard"]
 PREFIX = "dqpid/<run>/"
+# The <service> chunk of lifecycle/alive/heartbeat keys: every service process a run has.
+SERVICE_KINDS = ("plant", "agent", "replay", "logger", "router")
 _ID = re.compile(ID_PATTERN)
 _PLACEHOLDER = re.compile(r"<(\w+)>")
 

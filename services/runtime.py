@@ -47,7 +47,7 @@ from dqpid.bus import (
     open_session,
     zenoh_config,
 )
-from dqpid.errors import DQPIDError
+from dqpid.errors import BusError, DQPIDError
 from dqpid.schemas.messages import Lifecycle
 from dqpid.schemas.scenario import Scenario, load_scenario
 from dqpid.services.standalone import standalone
@@ -56,6 +56,11 @@ log = logging.getLogger("dqpid.service")
 
 # `dqpid run` puts its pid here in every child's environment.
 SUPERVISOR_PID_ENV = "DQPID_SUPERVISOR_PID"
+# The supervisor's own Zenoh user (where the router lets only it start and stop the run);
+# its children never see these.
+SUPERVISOR_USER_ENV = "DQPID_SUPERVISOR_USER"
+SUPERVISOR_PASSWORD_ENV = "DQPID_SUPERVISOR_PASSWORD"
+SUPERVISOR_ONLY_ENV = frozenset({SUPERVISOR_USER_ENV, SUPERVISOR_PASSWORD_ENV})
 SUPERVISOR_CHECK_S = 0.5  # how often a supervised service looks for its supervisor
 
 
@@ -120,7 +125,10 @@ def common_parser(name: str, description: str) -> argparse.ArgumentParser:
                    help=f"Zenoh user name (usrpwd authentication; default ${USER_ENV})")
     p.add_argument("--password", default=password,
                    help=f"Zenoh password (default ${PASSWORD_ENV}, which keeps it out of `ps`)")
-    tls = env_tls() or TlsFiles()
+    try:
+        tls = env_tls() or TlsFiles()
+    except BusError as exc:  # e.g. an unreadable $DQPID_TLS_MUTUAL: a usage error (exit 2)
+        p.error(str(exc))
     p.add_argument("--tls-ca", default=tls.ca, metavar="PEM",
                    help=f"CA certificate that signs the other side's (tls/ endpoints; default "
                         f"${TLS_CA_ENV})")
@@ -129,7 +137,7 @@ def common_parser(name: str, description: str) -> argparse.ArgumentParser:
                         f"${TLS_CERT_ENV})")
     p.add_argument("--tls-key", default=tls.key, metavar="PEM",
                    help=f"the private key of --tls-cert (default ${TLS_KEY_ENV})")
-    p.add_argument("--tls-mutual", action="store_true", default=tls.mutual,
+    p.add_argument("--tls-mutual", action=argparse.BooleanOptionalAction, default=tls.mutual,
                    help=f"both sides show certificates signed by --tls-ca (default "
                         f"${TLS_MUTUAL_ENV})")
     p.add_argument("--log-level", default="INFO", help="logging level")

@@ -325,5 +325,15 @@ def test_tls_from_the_environment(monkeypatch: pytest.MonkeyPatch) -> None:
     assert env_tls() is None
     monkeypatch.setenv(TLS_CA_ENV, "/etc/ca.pem")
     assert env_tls() == TlsFiles(ca="/etc/ca.pem")
-    monkeypatch.setenv(TLS_MUTUAL_ENV, "1")
+    monkeypatch.setenv(TLS_MUTUAL_ENV, "yes")
     assert env_tls() == TlsFiles(ca="/etc/ca.pem", mutual=True)
+    monkeypatch.setenv(TLS_MUTUAL_ENV, "false")
+    assert env_tls() == TlsFiles(ca="/etc/ca.pem")
+    monkeypatch.setenv(TLS_MUTUAL_ENV, "maybe")
+    with pytest.raises(BusError, match="DQPID_TLS_MUTUAL must be one of"):
+        env_tls()
+
+
+def test_a_directory_is_no_tls_file(tmp_path: Path) -> None:
+    with pytest.raises(BusError, match="not a readable file"):
+        zenoh_config("client", connect=["tls/h:1"], tls=TlsFiles(ca=str(tmp_path)))

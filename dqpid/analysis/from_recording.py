@@ -23,12 +23,19 @@ from dqpid.schemas.scenario import Scenario, scenario_from_dict
 PLANT_PREFIX, AGENT_PREFIX = "plant", "agent"  # agent i commands plant i (the run's plan)
 
 
+DEFAULT_PLANT = f"{PLANT_PREFIX}0"  # the pair a summary or report shows unless told otherwise
+
+
+def is_pair_plant(plant_id: str) -> bool:
+    """Whether `plant_id` is a plant id a run's plan gives ("plant<i>")."""
+    return plant_id.startswith(PLANT_PREFIX) and plant_id.removeprefix(PLANT_PREFIX).isdigit()
+
+
 def pair_index(plant_id: str) -> int:
     """i of "plant<i>"; RecordingError for an id a run's plan never gives a plant."""
-    digits = plant_id.removeprefix(PLANT_PREFIX)
-    if not plant_id.startswith(PLANT_PREFIX) or not digits.isdigit():
+    if not is_pair_plant(plant_id):
         raise RecordingError(f"{plant_id!r} is not a plant id of a run (plant0, plant1, ...)")
-    return int(digits)
+    return int(plant_id.removeprefix(PLANT_PREFIX))
 
 
 def agent_of(plant_id: str) -> str:
@@ -104,7 +111,8 @@ def _statuses(rec: RunRecording) -> list[AgentStatus]:
 
 
 def summary_from_recording(
-    source: Path | RunRecording, wall_time_s: float | None = None, plant_id: str = "plant0",
+    source: Path | RunRecording, wall_time_s: float | None = None,
+    plant_id: str = DEFAULT_PLANT,
 ) -> dict[str, Any]:
     """The summary dictionary of a recorded run's plant/agent pair (same keys and code as
     `dqpid sim`); plant0 and its agent unless told otherwise.

@@ -29,7 +29,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dqpid.analysis.from_recording import (
+    DEFAULT_PLANT,
     agent_of,
+    is_pair_plant,
     pair_index,
     pair_summary,
     scenario_of,
@@ -42,7 +44,7 @@ from dqpid.schemas.messages import SCHEMA_VERSION, AgentStatus, Lifecycle, Plant
 from dqpid.schemas.scenario import Scenario
 
 Array = NDArray[np.float64]
-PLANT_ID = "plant0"  # the pair a report shows unless told otherwise
+PLANT_ID = DEFAULT_PLANT
 RUN_FILE = "run.mcap"
 MAHALANOBIS_NOTE = (
     "The original's figure: the mean of sqrt(e' C^-1 e) with C the covariance of these same "
@@ -219,9 +221,10 @@ def report_metrics(rec: RunRecording, source: Path, data: ReportData) -> dict[st
         steps_recorded=int(data.steps.t_s.size), steps_planned=data.scenario.steps,
     )
     summary["plant_id"], summary["agent_id"] = data.plant_id, data.agent_id
-    if len(plants) > 1:  # a fleet: every pair beside the one drawn
+    pairs = [pid for pid in plants if is_pair_plant(pid)]  # a stray id is listed, not paired
+    if len(pairs) > 1:  # a fleet: every pair beside the one drawn
         summary["plants"] = {pid: pair_summary(rec, data.scenario, pair_index(pid))
-                             for pid in plants}
+                             for pid in pairs}
     summary["services"] = services
     summary["rejected"] = rejected
     summary["refinements"] = data.refinements

@@ -108,8 +108,8 @@ def fleet_table(summary: dict[str, Any]) -> str:
                        _num(p.get("skipped_foreign")), escape(gains or "—")])
     shown = escape(f"{summary['plant_id']} / {summary['agent_id']}")
     return (f"<h2>Fleet ({len(plants)} pairs)</h2>{_table(header, rows)}<p class='note'>The "
-            f"figures and the tables above are of {shown}; `dqpid report RUN --plant ID` draws "
-            f"another pair.</p>")
+            f"figures and the tables above are of {shown}; <code>dqpid report RUN --plant "
+            f"ID</code> draws another pair.</p>")
 
 
 def refinement_table(summary: dict[str, Any]) -> str:

@@ -190,13 +190,22 @@ DISCUSSION = """## What the sweep says
 """
 
 
-def _recorded(h: dict[str, Any]) -> str:
-    """How the bench's in-process side ran (older results timed `dqpid sim` alone)."""
-    if "inprocess_unrecorded_wall_s" not in h:
-        return ""
-    return (f" writing the same recording (`dqpid sim --record`; "
-            f"{h['inprocess_unrecorded_wall_s']:.2f} s without it, ratio "
-            f"{h['ratio_unrecorded']:.2f})")
+def _lockstep_sentence(h: dict[str, Any]) -> str:
+    """The bench's lockstep comparison in words (older results timed `dqpid sim` alone)."""
+    recorded = "inprocess_unrecorded_wall_s" in h
+    same = " writing the same recording (`dqpid sim --record`)" if recorded else ""
+    text = ("From `make bench` (`docs/benchmarks.md`): the default Husky run (400 steps, "
+            f"lockstep) took {h['distributed_wall_s']:.2f} s as separate processes over Zenoh "
+            f"against {h['inprocess_wall_s']:.2f} s in one process{same}: ratio "
+            f"{h['ratio']:.2f}, {h['sim_speed_x']:.0f}× real time distributed, start-up "
+            f"{h['startup_s']:.2f} s not included.")
+    if recorded:
+        text += (f" Without a recording the one-process run took "
+                 f"{h['inprocess_unrecorded_wall_s']:.2f} s (ratio {h['ratio_unrecorded']:.2f}).")
+    same_result = ("Both learned the same (equal RMSE)" if h.get("results_agree")
+                   else "**Their RMSE differed**")
+    return (f"{text} {same_result}; the end-to-end tests check the metrics are equal to "
+            "1e-9.")
 
 
 def extras(docs: Path) -> list[str]:
@@ -209,13 +218,7 @@ def extras(docs: Path) -> list[str]:
             out += [
                 "## Distributed run vs in-process",
                 "",
-                "From `make bench` (`docs/benchmarks.md`): the default Husky run (400 steps, "
-                f"lockstep) took {h['distributed_wall_s']:.2f} s as separate processes over "
-                f"Zenoh against {h['inprocess_wall_s']:.2f} s in one process{_recorded(h)} "
-                f"(ratio {h['ratio']:.2f}, {h['sim_speed_x']:.0f}× real time distributed, "
-                f"start-up {h['startup_s']:.2f} s not included), with identical results "
-                f"(RMSE equal: {h.get('results_agree')}). The end-to-end tests check the "
-                "metrics are equal to 1e-9.",
+                _lockstep_sentence(h),
                 "",
             ]
     fleet = docs / "fleet.md"

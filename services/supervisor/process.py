@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO
 
-from dqpid.services.runtime import SUPERVISOR_PID_ENV
+from dqpid.services.runtime import SUPERVISOR_ONLY_ENV, SUPERVISOR_PID_ENV
 from dqpid.services.supervisor.plan import ServiceSpec
 
 log = logging.getLogger("dqpid.supervisor")
@@ -38,6 +38,14 @@ def describe_exit(code: int | None) -> str:
             name = f"signal {-code}"
         return f"was killed by {name}"
     return f"exited with code {code}"
+
+
+def child_env() -> dict[str, str]:
+    """A child's environment: this one, plus the supervisor's pid (so the child stops on its
+    own if the supervisor dies, see runtime), minus the supervisor's own Zenoh credentials."""
+    env = {k: v for k, v in os.environ.items() if k not in SUPERVISOR_ONLY_ENV}
+    env.update({"PYTHONUNBUFFERED": "1", SUPERVISOR_PID_ENV: str(os.getpid())})
+    return env
 
 
 @dataclass
@@ -61,13 +69,11 @@ class Child:
         if self._log is None:
             self._log = open(self.log_path, "ab")  # noqa: SIM115 - closed in close_log()
         argv = self.spec.restart_argv if restart else self.spec.argv
-        # The supervisor's pid lets a child stop on its own if the supervisor dies (runtime).
-        env = {**os.environ, "PYTHONUNBUFFERED": "1", SUPERVISOR_PID_ENV: str(os.getpid())}
         self.proc = subprocess.Popen(
             list(argv),
             stdout=self._log,
             stderr=subprocess.STDOUT,
-            env=env,
+            env=child_env(),
             stdin=subprocess.DEVNULL,
             start_new_session=True,
         )

@@ -45,9 +45,10 @@ from dqpid.bus import (
     open_session,
     zenoh_config,
 )
-from dqpid.errors import DQPIDError
+from dqpid.errors import ConfigError, DQPIDError
 from dqpid.schemas.messages import AgentStatus, Lifecycle, RunControl, RunMetadata
 from dqpid.schemas.scenario import Scenario, scenario_to_toml
+from dqpid.services.runtime import SUPERVISOR_PASSWORD_ENV, SUPERVISOR_USER_ENV
 from dqpid.services.supervisor.pids import pids_record, write_pids
 from dqpid.services.supervisor.plan import (
     RESTARTABLE,
@@ -128,18 +129,17 @@ def first_line(text: str) -> str:
     return text.strip().splitlines()[0] if text.strip() else ""
 
 
-# The supervisor's own Zenoh user, when the router lets only it start and stop the run
-# (`dqpid service router --supervisor-user`); its services keep $DQPID_ZENOH_USER.
-SUPERVISOR_USER_ENV = "DQPID_SUPERVISOR_USER"
-SUPERVISOR_PASSWORD_ENV = "DQPID_SUPERVISOR_PASSWORD"
-
-
 def supervisor_credentials() -> tuple[str | None, str | None]:
-    """$DQPID_SUPERVISOR_USER/_PASSWORD if set, else the services' credentials."""
+    """The supervisor's own user and password ($DQPID_SUPERVISOR_USER/_PASSWORD, for a router
+    started with --supervisor-user), else the services' ($DQPID_ZENOH_USER/_PASSWORD)."""
     user = os.environ.get(SUPERVISOR_USER_ENV) or None
     if user is None:
         return env_credentials()
-    return user, os.environ.get(SUPERVISOR_PASSWORD_ENV) or None
+    password = os.environ.get(SUPERVISOR_PASSWORD_ENV) or None
+    if password is None:
+        raise ConfigError(f"${SUPERVISOR_USER_ENV} is set but ${SUPERVISOR_PASSWORD_ENV} "
+                          f"is not")
+    return user, password
 
 
 class Supervisor:

@@ -105,7 +105,7 @@ def test_markdown_page_has_machine_targets_and_every_section() -> None:
         assert heading in page
     assert "| 100,000 | 1.5 | 1.5 |" in page
     assert "| sample p99 (ms) | 2 | 0.75 | 0.05 |" in page  # the service beside its floor
-    assert "an agent's step, p50 (ms) | 1.25 |" in page
+    assert "an agent's step (steps), p50 (ms) | 1.25 |" in page
     assert "after a 0.4 ms sleep (**2.5×**" in page
     assert "driver `haltpoll`" in page and "polls 200 µs before it halts" in page
     assert "| Husky wall time of the run phase (s) | 0.5 | 0.25 | 2 |" in page
@@ -123,10 +123,24 @@ def test_markdown_page_renders_results_without_the_newer_figures() -> None:
     assert "| sample p99 (ms) | 2 | - | 0.05 |" in page and "ms sleep (**" not in page
 
 
-def test_wake_bench_times_both_kinds_of_call() -> None:
-    w = bench_wake(40)
-    assert w["hot_us"] > 0 and w["after_sleep_us"] > 0
-    assert w["ratio"] == pytest.approx(w["after_sleep_us"] / w["hot_us"])
+def test_wake_bench_sleeps_before_every_woken_call_and_never_between_hot_ones(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from dqpid.analysis.bench import wake
+
+    events: list[str] = []
+    real_sample = wake.ReplayStore.sample
+
+    def sample(self: Any, *args: Any) -> Any:
+        events.append("work")
+        return real_sample(self, *args)
+
+    monkeypatch.setattr(wake.ReplayStore, "sample", sample)
+    monkeypatch.setattr(wake.time, "sleep", lambda s: events.append(f"sleep {s}"))
+    w = bench_wake(2 * wake.BLOCK, stored=100)
+    block = ["work"] * (wake.BLOCK + 1) + [f"sleep {wake.SLEEP_S}", "work"] * wake.BLOCK
+    assert events == block * 2  # per round: warm-up + hot block, then sleep/work pairs
+    assert w["hot_us"] > 0 and w["after_sleep_us"] > 0 and w["sleep_ms"] == 0.4
 
 
 def test_percentiles_and_rates_by_hand() -> None:

@@ -302,3 +302,11 @@ def test_a_single_plant_report_names_its_pair_and_lists_no_fleet(report: Path) -
     assert "plants" not in metrics
     page = (report / "report.html").read_text()
     assert "Tracking metrics (plant0)" in page and "Fleet (" not in page
+
+
+def test_only_run_plan_ids_are_pairs() -> None:
+    from dqpid.analysis.from_recording import agent_of, is_pair_plant
+
+    assert [p for p in ("plant0", "plant12", "rover", "plant", "plantx", "plant-1")
+            if is_pair_plant(p)] == ["plant0", "plant12"]
+    assert agent_of("plant12") == "agent12"

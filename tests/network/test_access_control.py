@@ -195,7 +195,9 @@ def state(tick: int) -> PlantState:
 
 
 def sentinel(service: str, seq: int) -> Lifecycle:
-    """A message every listed user may publish (reliable, like the gains it follows)."""
+    """A lifecycle report the sender's role may publish ("agent" for agent users bound to
+    agent0 or to any agent, a service kind such as "logger" for service users), reliable like
+    the message it follows."""
     return Lifecycle(service=service, id=f"{service}0", state="running", detail=f"sentinel {seq}")
 
 
@@ -284,8 +286,8 @@ def test_service_user_reads_state_but_cannot_command(start_router: StartRouter, 
         publish_state(router, state(7))
         assert at_watcher.inbox.get(timeout=10).message == state(7)  # a service user reads
         publish_then_sentinel(watcher, topics.agent_gains(RUN, "agent0"), gains(),
-                              sentinel("watcher", 1))
-        before = received_until_sentinel(at_plant, sentinel("watcher", 1))
+                              sentinel("logger", 1))
+        before = received_until_sentinel(at_plant, sentinel("logger", 1))
         assert not any(isinstance(m, GainCommand) for m in before), before
 
 
@@ -326,10 +328,21 @@ def test_a_supervisor_user_alone_starts_and_stops_the_run(start_router: StartRou
             open_session(router.config("watcher")) as watcher, \
             open_session(router.config("boss")) as boss, \
             any_sub(plant, topics.everything(RUN)) as at_plant:
-        publish_then_sentinel(watcher, topics.control(RUN), control(), sentinel("watcher", 3))
-        assert received_until_sentinel(at_plant, sentinel("watcher", 3)) == []
-        publish_then_sentinel(boss, topics.control(RUN), control(), sentinel("supervisor", 4))
-        assert received_until_sentinel(at_plant, sentinel("supervisor", 4)) == [control()]
+        publish_then_sentinel(watcher, topics.control(RUN), control(), sentinel("logger", 3))
+        assert received_until_sentinel(at_plant, sentinel("logger", 3)) == []
+        # The supervisor user publishes no lifecycle: its own stop is the sentinel of its start.
+        with Publisher(boss, topics.control(RUN)) as run_control:
+            assert run_control.wait_matched(10)
+            run_control.put(control("start"))
+            run_control.put(control("stop"))
+        got = []
+        while not got or got[-1] != control("stop"):
+            got.append(at_plant.inbox.get(timeout=10).message)
+        assert got == [control("start"), control("stop")]
+        # A service user's lifecycle under another service kind (an agent's) is refused.
+        publish_then_sentinel(watcher, topics.lifecycle(RUN, "agent", "agent0"),
+                              sentinel("agent", 5), sentinel("logger", 6))
+        assert received_until_sentinel(at_plant, sentinel("logger", 6)) == []
 
 
 def test_unlisted_user_gets_nothing(acl_router: Router) -> None:
@@ -389,6 +402,15 @@ def test_plant_service_obeys_only_agent_users(start_router: StartRouter, tmp_pat
                 assert cmd.wait_matched(10)
                 cmd.put(GainCommand(agent_id="agent0", plant_id="plant0", step=0,
                                     gains=(0.25, 0.5, 0.75, 1.0), t_ns=0))
+                # The sender's link delivers what its role may publish after the command, so a
+                # step that does not run was filtered, not lost with the link.
+                marker = sentinel("agent" if user == "learner" else "logger", 9)
+                with Publisher(sender, topics.lifecycle(RUN, marker.service, marker.id)) as after:
+                    after.put(marker)
+                    deadline = time.monotonic() + 10
+                    while lifecycles.inbox.get(timeout=max(0.0, deadline - time.monotonic())
+                                               ).message != marker:
+                        pass
                 # The plant's two subscriptions may hand it a later stop first, so the stop
                 # waits for the step (or, where none is expected, for GRACE_S).
                 with contextlib.suppress(queue.Empty):

@@ -57,3 +57,35 @@ def test_the_watch_sets_stop_when_the_supervisor_exits() -> None:
         if child.poll() is None:
             child.kill()
             child.wait(timeout=10)
+
+
+def test_a_child_gets_the_supervisors_pid_but_not_its_credentials(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from dqpid.services.runtime import SUPERVISOR_PASSWORD_ENV, SUPERVISOR_USER_ENV
+    from dqpid.services.supervisor.process import child_env
+
+    monkeypatch.setenv(SUPERVISOR_USER_ENV, "run-boss")
+    monkeypatch.setenv(SUPERVISOR_PASSWORD_ENV, "boss-secret")
+    monkeypatch.setenv("DQPID_ZENOH_USER", "dqpid-services")
+    env = child_env()
+    assert env[SUPERVISOR_PID_ENV] == str(os.getpid())
+    assert env["DQPID_ZENOH_USER"] == "dqpid-services"
+    assert SUPERVISOR_USER_ENV not in env and SUPERVISOR_PASSWORD_ENV not in env
+
+
+def test_the_supervisors_own_user_needs_its_password(monkeypatch: pytest.MonkeyPatch) -> None:
+    from dqpid.errors import ConfigError
+    from dqpid.services.runtime import SUPERVISOR_PASSWORD_ENV, SUPERVISOR_USER_ENV
+    from dqpid.services.supervisor.run import supervisor_credentials
+
+    monkeypatch.setenv("DQPID_ZENOH_USER", "svc")
+    monkeypatch.setenv("DQPID_ZENOH_PASSWORD", "svc-pw")
+    monkeypatch.delenv(SUPERVISOR_USER_ENV, raising=False)
+    assert supervisor_credentials() == ("svc", "svc-pw")
+    monkeypatch.setenv(SUPERVISOR_USER_ENV, "run-boss")
+    monkeypatch.delenv(SUPERVISOR_PASSWORD_ENV, raising=False)
+    with pytest.raises(ConfigError, match=SUPERVISOR_PASSWORD_ENV):
+        supervisor_credentials()
+    monkeypatch.setenv(SUPERVISOR_PASSWORD_ENV, "boss-pw")
+    assert supervisor_credentials() == ("run-boss", "boss-pw")

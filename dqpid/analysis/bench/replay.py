@@ -62,8 +62,7 @@ def bench_replay_service(inserts: int, samples: int, workdir: Path) -> dict[str,
     run = f"bench-replay-{os.getpid()}"
     hub, own = free_tcp_port(), free_tcp_port()
     log = workdir / "logs" / "replay.log"
-    steps = max(1, samples // 4)
-    transitions = wire_transitions(inserts + steps)
+    transitions = wire_transitions(inserts + samples)  # then `samples` agent steps
     batches = [ReplayInsert(source=SOURCE, transitions=(t,)) for t in transitions[:inserts]]
     with open_session(zenoh_config("peer", [loopback(hub)])) as session, \
             Subscription(session, topics.lifecycle_all(run), Lifecycle) as life, \
@@ -186,4 +185,5 @@ def bench_replay(inserts: int, samples: int, workdir: Path) -> dict[str, float]:
     result.update(bench_replay_inprocess(inserts, samples))
     result["insert_ratio"] = result["inserts_per_s"] / result["inprocess_inserts_per_s"]
     result["inserts"] = float(inserts)
+    result["samples"] = float(samples)
     return result

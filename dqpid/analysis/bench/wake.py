@@ -3,9 +3,11 @@ cost of waking, which every hop between services pays and a single process does 
 
 The work is a replay service's: draw a minibatch from a store of wire transitions and encode
 the reply. It is timed back to back (caches and predictors hot) and after a short sleep like a
-service's wait for its next message. On a dedicated machine the two are close; on a shared
-virtual machine the sleeping vCPU's caches are refilled by others meanwhile and the work after
-a wait runs several times slower.
+service's wait for its next message. The closer the ratio is to 1, the less a hop between
+services costs beyond the transport itself; on the shared virtual machine of
+docs/benchmarks.md the work after a wait runs about 1.4 times slower, and a replay request
+inside the service, which waits longer, found its draw about five times slower than a second
+draw right after it.
 """
 
 from __future__ import annotations
