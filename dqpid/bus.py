@@ -184,10 +184,14 @@ def zenoh_config(
     return cfg
 
 
-# Everything a DQPID session does besides publishing: declaring subscribers, queryables and
-# liveliness tokens, querying and replying. Zenoh 1.x ACL message names.
-_OBSERVE = ("declare_subscriber", "declare_queryable", "query", "reply", "liveliness_token",
-            "declare_liveliness_subscriber", "liveliness_query")
+# Zenoh 1.x ACL message names. What any listed session may do anywhere in the run (both ways):
+# subscribe and query, for data and liveliness.
+_OBSERVE = ("declare_subscriber", "query", "declare_liveliness_subscriber", "liveliness_query")
+# What the router may hand any listed session (egress): samples, replies, the declarations.
+_DELIVER = ("put", "reply", "declare_queryable", "liveliness_token")
+# What only the role that answers a query may send the router (ingress).
+_ANSWER = ("declare_queryable", "reply")
+SUPERVISOR_KIND = "supervisor"  # the <service> chunk of a supervisor's liveliness token
 
 
 def access_control_rules(
@@ -199,15 +203,17 @@ def access_control_rules(
 
     `agents` maps a user name to the agent id it may act as (None: any agent's): it may publish
     that agent's gain commands and status, its own lifecycle and heartbeat, and replay inserts
-    (never plant data, the run's control or metadata). `services` are the other services' user
-    names (plant, replay, logger): every topic that is not an agent's. `supervisors`, if given,
-    are the only users that may publish the run's control (start/stop) and metadata, which the
+    (never plant data, the run's control or metadata), and declare that agent's liveliness
+    token. `services` are the other services' user names (plant, replay, logger, router): the
+    plant data, replay stats and their own lifecycles, the replay's queryable and its replies,
+    and their liveliness tokens. `supervisors`, if given, are the only users that may publish
+    the run's control (start/stop) and metadata and declare the supervisor's token, which the
     services then may not; without them the services' users may (a supervisor that shares
-    their user). Everyone listed may subscribe, query, reply and declare liveliness anywhere
-    under `dqpid/`. Anything else, and every session whose user is not listed, is denied
-    (default_permission "deny"). `run` limits the rules to one run id (default: every run).
-    Only traffic that crosses the router is filtered: sessions must reach each other through
-    it (client mode, or peers whose own endpoints the others cannot reach).
+    their user). Everyone listed may subscribe and query anywhere under `dqpid/`. Anything
+    else, and every session whose user is not listed, is denied (default_permission "deny").
+    `run` limits the rules to one run id (default: every run). Only traffic that crosses the
+    router is filtered: sessions must reach each other through it (client mode, or peers whose
+    own endpoints the others cannot reach).
     """
     services, supervisors = tuple(services), tuple(supervisors)
     users = [*agents, *services, *supervisors]
@@ -223,13 +229,18 @@ def access_control_rules(
     by_services = [s for s in pubsub if s.publisher not in ("agent", "any")
                    and not (supervisors and s in run_wide)]
     own_kinds = [k for k in topics.SERVICE_KINDS if k != "agent"]
+    token_kinds = own_kinds if supervisors else [*own_kinds, SUPERVISOR_KIND]
     rules: list[dict[str, Any]] = [
         _rule("dqpid-observe", _OBSERVE, ["ingress", "egress"], [everything]),
-        _rule("dqpid-deliver", ["put"], ["egress"], [everything]),
+        _rule("dqpid-deliver", _DELIVER, ["egress"], [everything]),
         _rule("dqpid-publish", ["put"], ["ingress"], [
             *(topics.wildcard(spec, **fixed) for spec in by_services),
             *(topics.wildcard(spec, **fixed, service=kind)
               for spec in per_service for kind in own_kinds)]),
+        _rule("dqpid-answer", _ANSWER, ["ingress"],
+              [topics.wildcard(topics.REPLAY_SAMPLE, **fixed)]),
+        _rule("dqpid-alive", ["liveliness_token"], ["ingress"],
+              [topics.wildcard(topics.ALIVE, **fixed, service=kind) for kind in token_kinds]),
     ]
     subjects: list[dict[str, Any]] = []
     policies: list[dict[str, Any]] = []
@@ -244,19 +255,23 @@ def access_control_rules(
             topics.wildcard(topics.LIFECYCLE, **me),
             topics.wildcard(topics.HEARTBEAT, **me),
         ]))
+        rules.append(_rule(f"dqpid-agent-{i}-alive", ["liveliness_token"], ["ingress"],
+                           [topics.wildcard(topics.ALIVE, **me)]))
         subjects.append({"id": f"dqpid-agent-{i}", "usernames": [user]})
         policies.append({"id": f"dqpid-agent-{i}", "subjects": [f"dqpid-agent-{i}"],
-                         "rules": [*base, f"dqpid-agent-{i}"]})
+                         "rules": [*base, f"dqpid-agent-{i}", f"dqpid-agent-{i}-alive"]})
     if services:
         subjects.append({"id": "dqpid-services", "usernames": list(services)})
         policies.append({"id": "dqpid-services", "subjects": ["dqpid-services"],
-                         "rules": [*base, "dqpid-publish"]})
+                         "rules": [*base, "dqpid-publish", "dqpid-answer", "dqpid-alive"]})
     if supervisors:
         rules.append(_rule("dqpid-supervise", ["put"], ["ingress"], [
             topics.wildcard(spec, **fixed) for spec in run_wide]))
+        rules.append(_rule("dqpid-supervise-alive", ["liveliness_token"], ["ingress"],
+                           [topics.wildcard(topics.ALIVE, **fixed, service=SUPERVISOR_KIND)]))
         subjects.append({"id": "dqpid-supervisors", "usernames": list(supervisors)})
         policies.append({"id": "dqpid-supervisors", "subjects": ["dqpid-supervisors"],
-                         "rules": [*base, "dqpid-supervise"]})
+                         "rules": [*base, "dqpid-supervise", "dqpid-supervise-alive"]})
     return {"enabled": True, "default_permission": "deny", "rules": rules,
             "subjects": subjects, "policies": policies}
 

@@ -27,6 +27,7 @@ import os
 import queue
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -38,12 +39,15 @@ import zenoh
 
 from dqpid import topics
 from dqpid.bus import (
+    LivelinessWatch,
     Publisher,
     Subscription,
     access_control_rules,
+    declare_alive,
     free_tcp_port,
     loopback,
     open_session,
+    request,
     zenoh_config,
 )
 from dqpid.errors import BusError
@@ -52,7 +56,10 @@ from dqpid.schemas.messages import (
     Lifecycle,
     PlantState,
     RunControl,
+    SampleReply,
+    SampleRequest,
     StepResult,
+    encode_message,
 )
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(90)]
@@ -85,9 +92,14 @@ def test_rules_allow_gains_only_to_agent_users() -> None:
     assert subjects == {"dqpid-agent-0": ["learner"], "dqpid-agent-1": ["fleet"],
                         "dqpid-services": ["plantsvc"]}
     assert policies["dqpid-services"]["rules"] == ["dqpid-observe", "dqpid-deliver",
-                                                   "dqpid-publish"]
+                                                   "dqpid-publish", "dqpid-answer", "dqpid-alive"]
     assert policies["dqpid-agent-0"]["rules"] == ["dqpid-observe", "dqpid-deliver",
-                                                  "dqpid-agent-0"]
+                                                  "dqpid-agent-0", "dqpid-agent-0-alive"]
+    # Only the services answer replay queries; each agent declares only its own token.
+    assert rules["dqpid-answer"]["key_exprs"] == ["dqpid/r1/replay/sample"]
+    assert "reply" not in rules["dqpid-observe"]["messages"]
+    assert rules["dqpid-agent-0-alive"]["key_exprs"] == ["dqpid/r1/alive/agent/agent0"]
+    assert "dqpid/r1/alive/supervisor/*" in rules["dqpid-alive"]["key_exprs"]
     zenoh_config("router", access_control=acl)  # Zenoh accepts every key and value
 
 
@@ -343,6 +355,63 @@ def test_a_supervisor_user_alone_starts_and_stops_the_run(start_router: StartRou
         publish_then_sentinel(watcher, topics.lifecycle(RUN, "agent", "agent0"),
                               sentinel("agent", 5), sentinel("logger", 6))
         assert received_until_sentinel(at_plant, sentinel("logger", 6)) == []
+
+
+def answer_samples(session: zenoh.Session, stop: threading.Event) -> threading.Thread:
+    """A queryable on replay/sample in `session` answering every request, until `stop`."""
+    queryable = session.declare_queryable(topics.replay_sample(RUN),
+                                          zenoh.handlers.FifoChannel(16))
+    channel = queryable.handler  # wait in the handler: undeclaring happens on this thread
+
+    def serve() -> None:
+        while not stop.is_set():
+            query = channel.try_recv()
+            if query is None:
+                time.sleep(0.01)
+                continue
+            query.reply(topics.replay_sample(RUN), encode_message(
+                SampleReply(learner_id="agent0", transitions=(), stored=0)))
+            query.drop()
+        queryable.undeclare()
+
+    thread = threading.Thread(target=serve, daemon=True)
+    thread.start()
+    return thread
+
+
+@pytest.mark.parametrize(("user", "answered"), [("learner", False), ("watcher", True)])
+def test_only_service_users_answer_replay_queries(acl_router: Router, user: str,
+                                                  answered: bool) -> None:
+    router = acl_router
+    ask = SampleRequest(learner_id="agent0", n=1, seed=0)
+    with open_session(router.config(user)) as answering, \
+            open_session(router.config("plantsvc")) as asking:
+        stop = threading.Event()
+        thread = answer_samples(answering, stop)
+        try:
+            time.sleep(GRACE_S)  # the declaration reaches the router, or is refused there
+            if answered:
+                assert request(asking, topics.replay_sample(RUN), ask, SampleReply,
+                               timeout_s=10).stored == 0
+            else:
+                with pytest.raises(BusError, match="no reply"):
+                    request(asking, topics.replay_sample(RUN), ask, SampleReply, timeout_s=2)
+        finally:
+            stop.set()
+            thread.join(timeout=10)
+
+
+def test_an_agent_user_declares_only_its_own_liveliness(acl_router: Router) -> None:
+    router = acl_router
+    with open_session(router.config("plantsvc")) as plant, \
+            LivelinessWatch(plant, topics.alive_all(RUN)) as watch, \
+            open_session(router.config("learner")) as learner, \
+            declare_alive(learner, RUN, "plant", "plant9"), \
+            declare_alive(learner, RUN, "agent", "agent0"):
+        mine = topics.alive(RUN, "agent", "agent0")
+        assert watch.wait_for([mine], 10) == frozenset()
+        time.sleep(GRACE_S)
+        assert topics.alive(RUN, "plant", "plant9") not in watch.alive()
 
 
 def test_unlisted_user_gets_nothing(acl_router: Router) -> None:
