@@ -251,7 +251,7 @@ def access_control_rules(
         rules.append(_rule(f"dqpid-agent-{i}", ["put"], ["ingress"], [
             topics.wildcard(topics.AGENT_GAINS, **own),
             topics.wildcard(topics.AGENT_STATUS, **own),
-            topics.wildcard(topics.REPLAY_INSERT, **fixed),
+            topics.wildcard(topics.REPLAY_INSERT, **own),
             topics.wildcard(topics.LIFECYCLE, **me),
             topics.wildcard(topics.HEARTBEAT, **me),
         ]))

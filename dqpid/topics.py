@@ -11,7 +11,7 @@ All keys live under `dqpid/<run>/`. Ids (`<run>`, `<plant>`, `<agent>`, `<servic
 | plant/<plant>/pose | foxglove.PoseInFrame | each tick | logger → MCAP | MCAP only |
 | agent/<agent>/gains | GainCommand | each step | agent → plant, logger | BLOCK reliable |
 | agent/<agent>/status | AgentStatus | each step | agent → logger, supervisor | BLOCK reliable |
-| replay/insert | ReplayInsert | each step | agent → replay, logger | BLOCK reliable |
+| replay/insert/<agent> | ReplayInsert | each step | agent → replay, logger | BLOCK reliable |
 | replay/sample | SampleRequest/SampleReply | each step | agent → replay | query BLOCK |
 | replay/stats | ReplayStats | 1 Hz wall | replay → logger, supervisor | BLOCK reliable |
 | lifecycle/<service>/<id> | Lifecycle | on change | any → supervisor, logger | BLOCK reliable |
@@ -98,7 +98,8 @@ PLANT_POSE = _t("plant/<plant>/pose", "foxglove.PoseInFrame", "each tick", "logg
 AGENT_GAINS = _t("agent/<agent>/gains", "GainCommand", "each step", "agent", "plant, logger")
 AGENT_STATUS = _t("agent/<agent>/status", "AgentStatus", "each step", "agent",
                   "logger, supervisor")
-REPLAY_INSERT = _t("replay/insert", "ReplayInsert", "each step", "agent", "replay, logger")
+REPLAY_INSERT = _t("replay/insert/<agent>", "ReplayInsert", "each step", "agent",
+                   "replay, logger")
 REPLAY_SAMPLE = _t("replay/sample", "SampleRequest/SampleReply", "each step", "agent", "replay",
                    kind="query")
 REPLAY_STATS = _t("replay/stats", "ReplayStats", "1 Hz wall", "replay", "logger, supervisor")
@@ -166,8 +167,15 @@ def agent_status(run: str, agent_id: str) -> str:
     return _build(AGENT_STATUS, run=run, agent=agent_id)
 
 
-def replay_insert(run: str) -> str:
-    return _build(REPLAY_INSERT, run=run)
+def replay_insert(run: str, agent_id: str) -> str:
+    """Where `agent_id` publishes its transitions (the key names the agent, so access control
+    can bind a learner's user to its own inserts)."""
+    return _build(REPLAY_INSERT, run=run, agent=agent_id)
+
+
+def replay_insert_all(run: str) -> str:
+    """Every agent's insert key of the run (for the replay service)."""
+    return f"dqpid/{check_id(run, 'run')}/replay/insert/*"
 
 
 def replay_sample(run: str) -> str:

@@ -96,7 +96,7 @@ def _topic_for(msg: Message) -> str:
     keys = {
         "PlantState": topics.plant_state(RUN, "p1"), "StepResult": topics.plant_step(RUN, "p1"),
         "GainCommand": topics.agent_gains(RUN, "a1"), "AgentStatus": topics.agent_status(RUN, "a1"),
-        "ReplayInsert": topics.replay_insert(RUN), "ReplayStats": topics.replay_stats(RUN),
+        "ReplayInsert": topics.replay_insert(RUN, "a1"), "ReplayStats": topics.replay_stats(RUN),
         "Heartbeat": topics.heartbeat(RUN, "agent", "a1"),
         "Lifecycle": topics.lifecycle(RUN, "agent", "a1"), "RunControl": topics.control(RUN),
         "RunMetadata": topics.meta(RUN),

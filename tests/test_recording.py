@@ -34,7 +34,7 @@ def topic_for(msg: Message) -> str:
     return {
         "PlantState": STATE, "StepResult": topics.plant_step(RUN, "p1"),
         "GainCommand": topics.agent_gains(RUN, "a1"), "AgentStatus": topics.agent_status(RUN, "a1"),
-        "ReplayInsert": topics.replay_insert(RUN),
+        "ReplayInsert": topics.replay_insert(RUN, "a1"),
         "SampleRequest": topics.replay_sample(RUN), "SampleReply": topics.replay_sample(RUN),
         "ReplayStats": topics.replay_stats(RUN), "Heartbeat": topics.heartbeat(RUN, "agent", "a1"),
         "Lifecycle": topics.lifecycle(RUN, "agent", "a1"), "RunControl": topics.control(RUN),

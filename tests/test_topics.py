@@ -44,7 +44,7 @@ BUILT = {
     "dqpid/r1/plant/p1/pose": topics.plant_pose("r1", "p1"),
     "dqpid/r1/agent/a1/gains": topics.agent_gains("r1", "a1"),
     "dqpid/r1/agent/a1/status": topics.agent_status("r1", "a1"),
-    "dqpid/r1/replay/insert": topics.replay_insert("r1"),
+    "dqpid/r1/replay/insert/agent0": topics.replay_insert("r1", "agent0"),
     "dqpid/r1/replay/sample": topics.replay_sample("r1"),
     "dqpid/r1/replay/stats": topics.replay_stats("r1"),
     "dqpid/r1/lifecycle/agent/a1": topics.lifecycle("r1", "agent", "a1"),

@@ -247,7 +247,7 @@ class AgentService:
         s, run, rej = self.ctx.session, self.ctx.run, self.ctx.rejects
         self.gains_pub = Publisher(s, topics.agent_gains(run, self.agent_id))
         self.status_pub = Publisher(s, topics.agent_status(run, self.agent_id))
-        self.insert_pub = Publisher(s, topics.replay_insert(run))
+        self.insert_pub = Publisher(s, topics.replay_insert(run, self.agent_id))
         self._open = [
             self.gains_pub, self.status_pub, self.insert_pub,
             Subscription(s, topics.control(run), RunControl, inbox=self.inbox, rejects=rej),

@@ -1,9 +1,9 @@
 """The replay service: the fleet's shared experience replay memory (protocol §5).
 
-Inputs: `replay/insert` (ReplayInsert, subscription) and `replay/sample` (SampleRequest query,
-answered with one SampleReply). Output: `replay/stats` (ReplayStats, every `--stats-interval-s`
-and once more on stop). Storage and draws live in `store.py`, persistence in `segments.py`; this
-module only wires them to the bus.
+Inputs: `replay/insert/<agent>` (ReplayInsert, subscription; the key must name the message's
+source) and `replay/sample` (SampleRequest query, answered with one SampleReply). Output:
+`replay/stats` (ReplayStats, every `--stats-interval-s` and once more on stop). Storage and
+draws live in `store.py`, persistence in `segments.py`; this module only wires them to the bus.
 
 Invariants:
 - One loop does all the work, from ONE inbox: inserts are a streamed subscription (they wait in
@@ -124,6 +124,10 @@ class ReplayServer:
 
     def handle(self, item: Delivery[ReplayInsert] | PendingQuery[SampleRequest]) -> None:
         if isinstance(item, Delivery):
+            if item.key != topics.replay_insert(self.ctx.run, item.message.source):
+                # An insert in another agent's name: the key is what access control binds.
+                self.ctx.rejects.add("source_mismatch")
+                return
             self.insert(item.message)
             self.serve_ready()
         else:
@@ -269,7 +273,7 @@ def body(ctx: ServiceContext) -> int:
         segments = SegmentLog(data_dir, ctx.run, segment_bytes=ctx.args.segment_bytes)
         recovered = recover(store, segments)
     inbox = Inbox()
-    with Subscription(ctx.session, topics.replay_insert(ctx.run), ReplayInsert, inbox=inbox,
+    with Subscription(ctx.session, topics.replay_insert_all(ctx.run), ReplayInsert, inbox=inbox,
                       rejects=ctx.rejects, stream=True), \
             QueryServer(ctx.session, topics.replay_sample(ctx.run), SampleRequest, inbox=inbox,
                         rejects=ctx.rejects), \

@@ -54,7 +54,7 @@ def test_two_lockstep_runs_are_identical_and_equal_dqpid_sim(launch: Launch, tmp
     a, b = (wall_free_payloads(run.recording(), COMPARED) for run in runs)
     assert set(a) == set(b)
     assert len(a["plant/plant0/state"]) == 400 and len(a["agent/agent0/gains"]) == 40
-    assert len(a.get("replay/insert", [])) > 0  # the replay path was exercised
+    assert len(a.get("replay/insert/agent0", [])) > 0  # the replay path was exercised
     for topic in a:
         assert a[topic] == b[topic], f"{topic} differs between two runs of the same seed"
 

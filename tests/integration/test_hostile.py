@@ -86,7 +86,7 @@ def test_hostile_messages_are_counted_and_the_run_completes(launch: Launch, tmp_
         subscribers = {  # key -> services whose subscription expects one type there
             topics.agent_gains(run_id, "agent0"): ["plant0"],
             topics.control(run_id): ["plant0", "agent0"],
-            topics.replay_insert(run_id): ["replay0"],
+            topics.replay_insert(run_id, "agent0"): ["replay0"],
             topics.plant_step(run_id, "plant0"): ["agent0"],
             topics.meta(run_id): [],
         }

@@ -51,10 +51,12 @@ from dqpid.bus import (
     zenoh_config,
 )
 from dqpid.errors import BusError
+from dqpid.schemas.examples import example_transition
 from dqpid.schemas.messages import (
     GainCommand,
     Lifecycle,
     PlantState,
+    ReplayInsert,
     RunControl,
     SampleReply,
     SampleRequest,
@@ -80,7 +82,8 @@ def test_rules_allow_gains_only_to_agent_users() -> None:
     policies = {p["id"]: p for p in acl["policies"]}
     subjects = {s["id"]: s["usernames"] for s in acl["subjects"]}
     assert rules["dqpid-agent-0"]["key_exprs"] == [
-        "dqpid/r1/agent/agent0/gains", "dqpid/r1/agent/agent0/status", "dqpid/r1/replay/insert",
+        "dqpid/r1/agent/agent0/gains", "dqpid/r1/agent/agent0/status",
+        "dqpid/r1/replay/insert/agent0",
         "dqpid/r1/lifecycle/agent/agent0", "dqpid/r1/heartbeat/agent/agent0"]
     assert rules["dqpid-agent-1"]["key_exprs"][0] == "dqpid/r1/agent/*/gains"
     assert all(r["permission"] == "allow" for r in acl["rules"])
@@ -322,13 +325,18 @@ def control(action: str = "stop") -> RunControl:
     return RunControl(action=action, run_id=RUN)
 
 
-def test_agent_users_cannot_stop_the_run_or_fake_plant_data(acl_router: Router) -> None:
+def test_agent_users_cannot_stop_the_run_fake_plant_data_or_insert_as_another(
+    acl_router: Router,
+) -> None:
     router = acl_router
     with open_session(router.config("plantsvc")) as plant, \
             open_session(router.config("learner")) as learner, \
             any_sub(plant, topics.everything(RUN)) as at_plant:
+        other = example_transition(0, source="agent1")
         for key, msg in ((topics.control(RUN), control()),
-                         (topics.plant_state(RUN, "plant0"), state(9))):
+                         (topics.plant_state(RUN, "plant0"), state(9)),
+                         (topics.replay_insert(RUN, "agent1"),
+                          ReplayInsert(source="agent1", transitions=(other,)))):
             publish_then_sentinel(learner, key, msg, sentinel("agent", 2))
             before = received_until_sentinel(at_plant, sentinel("agent", 2))
             assert before == [], (key, before)

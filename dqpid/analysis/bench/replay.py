@@ -66,7 +66,7 @@ def bench_replay_service(inserts: int, samples: int, workdir: Path) -> dict[str,
     batches = [ReplayInsert(source=SOURCE, transitions=(t,)) for t in transitions[:inserts]]
     with open_session(zenoh_config("peer", [loopback(hub)])) as session, \
             Subscription(session, topics.lifecycle_all(run), Lifecycle) as life, \
-            Publisher(session, topics.replay_insert(run)) as pub:
+            Publisher(session, topics.replay_insert(run, SOURCE)) as pub:
         proc = spawn("dqpid.services.replay",
                      ["--run", run, "--id", "replay0", "--listen", loopback(own), "--connect",
                       loopback(hub), "--data-dir", str(workdir / "replay-data"),

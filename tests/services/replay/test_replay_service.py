@@ -48,7 +48,7 @@ def run_agent(hub: Hub, agent: str, steps: int, capacity: int, errors: list[str]
     local: ReplayBuffer[Transition] = ReplayBuffer(capacity)
     try:
         with open_session(peer_config(hub)) as session, \
-                Publisher(session, topics.replay_insert(hub.run)) as pub:
+                Publisher(session, topics.replay_insert(hub.run, agent)) as pub:
             assert pub.wait_matched(15.0)
             wait_queryable(session, hub.run)
             for k in range(steps):
@@ -92,7 +92,7 @@ def test_a_request_before_its_insert_is_answered_after_it(
 ) -> None:
     proc = spawn("replay", "--defer-timeout-s", "4", *FAST)
     lifecycles.wait_for("replay", "ready", proc=proc)
-    with Publisher(hub.session, topics.replay_insert(hub.run)) as pub:
+    with Publisher(hub.session, topics.replay_insert(hub.run, "a1")) as pub:
         assert pub.wait_matched(15.0)
         wait_queryable(hub.session, hub.run)
         pub.put(ReplayInsert(source="a1", transitions=tuple(transition("a1", k)
@@ -122,7 +122,7 @@ def test_a_restart_recovers_what_was_persisted(
     first = spawn("replay", *args)
     lifecycles.wait_for("replay", "ready", proc=first)
     sent = [transition("a1", k) for k in range(50)]
-    with Publisher(hub.session, topics.replay_insert(hub.run)) as pub:
+    with Publisher(hub.session, topics.replay_insert(hub.run, "a1")) as pub:
         assert pub.wait_matched(15.0)
         for k in range(0, 50, 10):
             pub.put(ReplayInsert(source="a1", transitions=tuple(sent[k:k + 10])))
@@ -144,7 +144,7 @@ def test_a_restart_recovers_what_was_persisted(
         reply = ask(hub.session, hub.run, SampleRequest(learner_id="a1", n=8, seed=seed,
                                                         scope="own", min_seq=49))
         assert list(reply.transitions) == local.sample(8, seed, False)
-    with Publisher(hub.session, topics.replay_insert(hub.run)) as pub:
+    with Publisher(hub.session, topics.replay_insert(hub.run, "a1")) as pub:
         assert pub.wait_matched(15.0)
         pub.put(ReplayInsert(source="a1", transitions=(sent[49], transition("a1", 50))))
     final = wait_stats(stats, lambda s: s.inserted == 1 and s.rejected == 1, "one more insert")
@@ -152,7 +152,7 @@ def test_a_restart_recovers_what_was_persisted(
 
 
 def hostile_inserts(hub: Hub) -> None:
-    key = topics.replay_insert(hub.run)
+    key = topics.replay_insert(hub.run, "a1")
     good = transition("a1", 0)
     hub.session.put(key, b"\x93\x01\x02 not a message")
     hub.session.put(key, bytes(range(256)) * 4)
@@ -163,6 +163,9 @@ def hostile_inserts(hub: Hub) -> None:
     hub.session.put(key, encode_message(ReplayInsert(
         source="a1", transitions=tuple(transition("a1", k) for k in range(MAX_BATCH + 1)))))
     hub.session.put(key, encode_message(ReplayInsert(source="a2", transitions=(good,))))
+    # A well-formed insert of a1's on a2's key: refused by the key, which access control binds.
+    hub.session.put(topics.replay_insert(hub.run, "a2"),
+                    encode_message(ReplayInsert(source="a1", transitions=(good,))))
 
 
 def hostile_requests(hub: Hub) -> None:
@@ -184,7 +187,7 @@ def test_hostile_input_is_counted_and_valid_requests_still_answered(
 ) -> None:
     proc = spawn("replay", "--per-source-capacity", "100", *FAST)
     lifecycles.wait_for("replay", "ready", proc=proc)
-    with Publisher(hub.session, topics.replay_insert(hub.run)) as pub:
+    with Publisher(hub.session, topics.replay_insert(hub.run, "a1")) as pub:
         assert pub.wait_matched(15.0)
         wait_queryable(hub.session, hub.run)
         hostile_inserts(hub)
@@ -197,9 +200,9 @@ def test_hostile_input_is_counted_and_valid_requests_still_answered(
     for k in range(5):
         local.append(transition("a1", k))
     assert list(reply.transitions) == local.sample(3, 4, False)
-    final = wait_stats(stats, lambda s: s.rejected == 10, "10 rejects")
+    final = wait_stats(stats, lambda s: s.rejected == 11, "11 rejects")
     assert final.rejected_by_reason == {
         "malformed": 3, "wrong_type": 2, "non_finite": 1, "oversized": 1, "out_of_range": 1,
-        "source_mismatch": 1, "n_too_large": 1,
+        "source_mismatch": 2, "n_too_large": 1,
     }
     assert final.inserted == 5 and proc.popen.poll() is None
