@@ -121,10 +121,11 @@ class ReplayServer:
     deferred: list[_Deferred] = field(default_factory=list)
     _next_key: int = 0
     _warned_global: bool = False
+    _insert_keys: dict[str, str] = field(default_factory=dict)
 
     def handle(self, item: Delivery[ReplayInsert] | PendingQuery[SampleRequest]) -> None:
         if isinstance(item, Delivery):
-            if item.key != topics.replay_insert(self.ctx.run, item.message.source):
+            if item.key != self.insert_key(item.message.source):
                 # An insert in another agent's name: the key is what access control binds.
                 self.ctx.rejects.add("source_mismatch")
                 return
@@ -132,6 +133,13 @@ class ReplayServer:
             self.serve_ready()
         else:
             self.request(item)
+
+    def insert_key(self, source: str) -> str:
+        """The key `source` inserts on (built once per source: inserts are the hot path)."""
+        key = self._insert_keys.get(source)
+        if key is None:
+            key = self._insert_keys[source] = topics.replay_insert(self.ctx.run, source)
+        return key
 
     def insert(self, msg: ReplayInsert) -> None:
         for t in msg.transitions:
