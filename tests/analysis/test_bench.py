@@ -97,6 +97,7 @@ def test_markdown_page_has_machine_targets_and_every_section() -> None:
     page = render_markdown(result, "dqpid bench --quick")
     assert page.startswith("# Benchmarks\n")
     assert "`dqpid bench --quick`" in page and "Test CPU" in page
+    assert "at commit" not in page  # the synthetic result names no revision
     assert page.count("**MISSED**") == sum(not t["met"] for t in result["targets"]) == 5
     assert "5 of 8 targets missed" in page
     for heading in ("## Machine", "## Targets", "## Lockstep runs", "## Round trip",
@@ -187,5 +188,7 @@ def test_quick_bench_writes_every_key_finite(tmp_path: Path) -> None:
     assert all(isinstance(t["met"], bool) for t in result["targets"])
     assert result["machine"]["cores"] >= 1 and result["machine"]["versions"]["eclipse-zenoh"]
     assert page.read_text().startswith("# Benchmarks")
+    assert len(result["revision"]) == 40 and f"at commit {result['revision'][:12]}" in (
+        page.read_text())  # the checkout's commit, so a page says what it measured
     for target in TARGETS:  # every verdict is printed
         assert target.name in proc.stdout

@@ -30,6 +30,7 @@ from dqpid.analysis.bench.replay import bench_replay
 from dqpid.analysis.bench.rtt import bench_rtt
 from dqpid.analysis.bench.targets import check_targets
 from dqpid.analysis.bench.wake import bench_wake
+from dqpid.services.supervisor.run import git_revision
 
 AGENT_SIZES = (100, 1_000, 10_000, 100_000)
 SERVICES = ("logger", "replay", "plant", "agent")
@@ -120,7 +121,8 @@ def run_bench(cfg: BenchConfig, husky: Path, quadrotor: Path, workdir: Path | No
             bench_agent(AGENT_SIZES, cfg.agent_steps)))
         result["wake"] = _timed("the same work hot and after a sleep", log, lambda: (
             bench_wake(cfg.wake_calls)))
-    result.update(mode=cfg.mode, started=started, version=__version__, machine=machine_info(),
+    result.update(mode=cfg.mode, started=started, version=__version__, revision=git_revision(),
+                  machine=machine_info(),
                   load=meter.report())
     result["targets"] = check_targets(result)
     check_keys(result)
