@@ -165,8 +165,8 @@ def zenoh_config(
                        "(--tls-cert/--tls-key or $DQPID_TLS_CERT/$DQPID_TLS_KEY)")
     cfg = zenoh.Config()
     cfg.insert_json5("mode", json.dumps(mode))
-    cfg.insert_json5("listen/endpoints", json.dumps(list(listen)))
-    cfg.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    cfg.insert_json5("listen/endpoints", json.dumps(listen))
+    cfg.insert_json5("connect/endpoints", json.dumps(connect))
     cfg.insert_json5("scouting/multicast/enabled", json.dumps(multicast_scouting))
     if user is not None:
         cfg.insert_json5("transport/auth/usrpwd/user", json.dumps(user))
@@ -191,7 +191,6 @@ _OBSERVE = ("declare_subscriber", "query", "declare_liveliness_subscriber", "liv
 _DELIVER = ("put", "reply", "declare_queryable", "liveliness_token")
 # What only the role that answers a query may send the router (ingress).
 _ANSWER = ("declare_queryable", "reply")
-SUPERVISOR_KIND = "supervisor"  # the <service> chunk of a supervisor's liveliness token
 
 
 def access_control_rules(
@@ -229,7 +228,7 @@ def access_control_rules(
     by_services = [s for s in pubsub if s.publisher not in ("agent", "any")
                    and not (supervisors and s in run_wide)]
     own_kinds = [k for k in topics.SERVICE_KINDS if k != "agent"]
-    token_kinds = own_kinds if supervisors else [*own_kinds, SUPERVISOR_KIND]
+    token_kinds = own_kinds if supervisors else [*own_kinds, topics.SUPERVISOR_KIND]
     rules: list[dict[str, Any]] = [
         _rule("dqpid-observe", _OBSERVE, ["ingress", "egress"], [everything]),
         _rule("dqpid-deliver", _DELIVER, ["egress"], [everything]),
@@ -267,8 +266,8 @@ def access_control_rules(
     if supervisors:
         rules.append(_rule("dqpid-supervise", ["put"], ["ingress"], [
             topics.wildcard(spec, **fixed) for spec in run_wide]))
-        rules.append(_rule("dqpid-supervise-alive", ["liveliness_token"], ["ingress"],
-                           [topics.wildcard(topics.ALIVE, **fixed, service=SUPERVISOR_KIND)]))
+        rules.append(_rule("dqpid-supervise-alive", ["liveliness_token"], ["ingress"], [
+            topics.wildcard(topics.ALIVE, **fixed, service=topics.SUPERVISOR_KIND)]))
         subjects.append({"id": "dqpid-supervisors", "usernames": list(supervisors)})
         policies.append({"id": "dqpid-supervisors", "subjects": ["dqpid-supervisors"],
                          "rules": [*base, "dqpid-supervise", "dqpid-supervise-alive"]})

@@ -53,6 +53,7 @@ Kind = Literal["pubsub", "query", "recording", "liveliness", "wildcard"]
 PREFIX = "dqpid/<run>/"
 # The <service> chunk of lifecycle/alive/heartbeat keys: every service process a run has.
 SERVICE_KINDS = ("plant", "agent", "replay", "logger", "router")
+SUPERVISOR_KIND = "supervisor"  # the <service> chunk of a supervisor's liveliness token
 _ID = re.compile(ID_PATTERN)
 _PLACEHOLDER = re.compile(r"<(\w+)>")
 

@@ -44,7 +44,6 @@ from dqpid.schemas.messages import SCHEMA_VERSION, AgentStatus, Lifecycle, Plant
 from dqpid.schemas.scenario import Scenario
 
 Array = NDArray[np.float64]
-PLANT_ID = DEFAULT_PLANT
 RUN_FILE = "run.mcap"
 MAHALANOBIS_NOTE = (
     "The original's figure: the mean of sqrt(e' C^-1 e) with C the covariance of these same "
@@ -73,6 +72,7 @@ class ReportData:
     scenario: Scenario
     plant_id: str
     agent_id: str
+    plants: list[str]  # every plant id with PlantStates in the recording, in pair order
     arrays: dict[str, Array]  # the trace's columns (complete steps of the plant)
     steps: StepSeries
     dof_depth: Array  # (ticks, 2) depth of the tree each DOF's gains came from
@@ -214,7 +214,7 @@ def report_metrics(rec: RunRecording, source: Path, data: ReportData) -> dict[st
         "schema_version": meta.schema_version, "reader_schema_version": SCHEMA_VERSION,
         "wall_t_ns": meta.wall_t_ns,
     }
-    plants = recorded_plants(rec)
+    plants = data.plants
     summary["recording"].update(
         recorder_counts=rec.recorder_counts, unknown_topics=list(rec.unknown_topics),
         plants=plants, agent_statuses=len(_statuses(rec, data.agent_id)),
@@ -243,15 +243,15 @@ def recorded_plants(rec: RunRecording) -> list[str]:
     return sorted(ids, key=lambda p: (len(p), p))
 
 
-def load_report_data(rec: RunRecording, plant_id: str = PLANT_ID) -> ReportData:
+def load_report_data(rec: RunRecording, plant_id: str = DEFAULT_PLANT) -> ReportData:
     """The trace and learner series of one plant and its agent; RecordingError without a
     complete step of it."""
     agent_id = agent_of(plant_id)
+    plants = recorded_plants(rec)
     ticks = _plant_ticks(rec, plant_id)
     if ticks == 0:
         unknown = (f"; channels of unknown schemas: {list(rec.unknown_topics)}"
                    if rec.unknown_topics else "")
-        plants = recorded_plants(rec)
         others = f"; plants recorded: {', '.join(plants)}" if plants else ""
         raise RecordingError(f"{rec.parts[0]}: no PlantState of {plant_id!r} recorded "
                              f"(decoded topics: {list(rec.topics)}{unknown}){others}")
@@ -266,11 +266,11 @@ def load_report_data(rec: RunRecording, plant_id: str = PLANT_ID) -> ReportData:
     step_s = tps * scenario.timing.control_dt_s
     statuses = _statuses(rec, agent_id)
     steps = step_series(statuses, n_steps, step_s)
-    pair = f", {plant_id}/{agent_id}" if len(recorded_plants(rec)) > 1 else ""
+    pair = f", {plant_id}/{agent_id}" if len(plants) > 1 else ""
     title = (f"{scenario.name} - seed {scenario.seed}, preset {scenario.preset}, "
              f"run {rec.metadata.run_id}{pair}")
-    return ReportData(scenario=scenario, plant_id=plant_id, agent_id=agent_id, arrays=arrays,
-                      steps=steps,
+    return ReportData(scenario=scenario, plant_id=plant_id, agent_id=agent_id, plants=plants,
+                      arrays=arrays, steps=steps,
                       dof_depth=dof_depth(steps.depth, tps),
                       refinements=refinement_events(statuses, step_s), title=title)
 
@@ -310,7 +310,7 @@ def finite(value: Any) -> Any:
 
 
 def build_report(source: str | Path, out: str | Path | None = None,
-                 plant_id: str = PLANT_ID) -> Report:
+                 plant_id: str = DEFAULT_PLANT) -> Report:
     """Read the recording, write figures, metrics.json and report.html of `plant_id` and its
     agent into `out` (default RUN_DIR/report, or RUN_DIR/report-<plant> for another plant)."""
     from dqpid.analysis.figures import write_figures
@@ -321,7 +321,7 @@ def build_report(source: str | Path, out: str | Path | None = None,
     data = load_report_data(rec, plant_id)
     metrics = report_metrics(rec, mcap, data)
     warnings = loss_warnings(rec, data)
-    default = "report" if plant_id == PLANT_ID else f"report-{plant_id}"
+    default = "report" if plant_id == DEFAULT_PLANT else f"report-{plant_id}"
     folder = Path(out) if out is not None else run_dir / default
     folder.mkdir(parents=True, exist_ok=True)
     figures = write_figures(data, folder)

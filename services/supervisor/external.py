@@ -40,7 +40,6 @@ import msgspec
 
 from dqpid import topics
 from dqpid.bus import (
-    SUPERVISOR_KIND,
     LivelinessWatch,
     Publisher,
     Subscription,
@@ -157,7 +156,7 @@ class ExternalSupervisor(Supervisor):
         t0 = time.perf_counter()
         with (
             open_session(cfg) as session,
-            declare_alive(session, self.run_id, SUPERVISOR_KIND, SUPERVISOR_ID),
+            declare_alive(session, self.run_id, topics.SUPERVISOR_KIND, SUPERVISOR_ID),
             Subscription(session, topics.lifecycle_all(self.run_id), Lifecycle) as lifecycle,
             Subscription(session, topics.agent_status_all(self.run_id), AgentStatus) as status,
             LivelinessWatch(session, topics.alive_all(self.run_id)) as alive,
