@@ -40,7 +40,13 @@ import zenoh
 
 from dqpid import topics
 from dqpid.errors import BusError, MessageError
-from dqpid.schemas.messages import TYPES_BY_TAG, Message, decode_message, encode_message
+from dqpid.schemas.messages import (
+    TYPES_BY_TAG,
+    EncodedSampleReply,
+    Message,
+    decode_message,
+    encode_message,
+)
 
 M = TypeVar("M", bound=msgspec.Struct)
 ENCODING = "application/msgpack"
@@ -751,7 +757,7 @@ class PendingQuery(Generic[M]):
     reply_key: str
     message: M
 
-    def reply(self, msg: Message) -> None:
+    def reply(self, msg: Message | EncodedSampleReply) -> None:
         """Send the one reply and finalize the query (the querier stops waiting)."""
         try:
             self.query.reply(self.reply_key, encode_message(msg), encoding=zenoh.Encoding(ENCODING))

@@ -237,6 +237,20 @@ class SampleReply(_Wire, frozen=True, tag="SampleReply"):
     stored: Count  # transitions the service held when it drew the sample
 
 
+class EncodedSampleReply(_Wire, frozen=True, tag="SampleReply"):
+    """A SampleReply put together from transitions that are already encoded (send side only).
+
+    Encodes to exactly the bytes of the SampleReply with those transitions (same tag, fields
+    and order), so receivers decode it as one. The replay service keeps what it stores in its
+    wire form: a reply then copies 32 contiguous byte strings instead of walking 32 Transitions'
+    scattered tuples and floats, which after an idle wait are cold in the cache.
+    """
+
+    learner_id: str
+    transitions: tuple[msgspec.Raw, ...]
+    stored: int
+
+
 class ReplayStats(_Wire, frozen=True, tag="ReplayStats"):
     """Periodic state of the replay service."""
 
@@ -316,7 +330,7 @@ def tag_of(cls: type[Message]) -> str:
     return str(cls.__struct_config__.tag)
 
 
-def encode_message(msg: Message) -> bytes:
+def encode_message(msg: Message | EncodedSampleReply) -> bytes:
     """msgpack bytes of a message (validation happens at the receiving edge)."""
     return _MSGPACK_ENCODER.encode(msg)
 

@@ -206,8 +206,11 @@ class SegmentLog:
         finally:
             os.close(fd)
 
-    def append(self, t: Transition) -> int:
-        """Append one record (buffered until the next `sync`); its ordinal."""
+    def append(self, t: Transition, encoded: bytes | None = None) -> int:
+        """Append one record (buffered until the next `sync`); its ordinal.
+
+        `encoded`: `encode_message(t)` if the caller has it already.
+        """
         if not self._recovered:
             raise ReplayError("recover() must run before append()")
         if self._file is None:
@@ -215,7 +218,7 @@ class SegmentLog:
         elif self._size >= self.segment_bytes:
             self._rotate()
         assert self._file is not None
-        record = encode_record(t)
+        record = frame(encode_message(t) if encoded is None else encoded)
         self._file.write(record)
         self._size += len(record)
         self._segments[-1].count += 1

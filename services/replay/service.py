@@ -38,7 +38,13 @@ import zenoh
 from dqpid import topics
 from dqpid.bus import Delivery, Inbox, PendingQuery, Publisher, QueryServer, Subscription
 from dqpid.core.params import AgentParams
-from dqpid.schemas.messages import ReplayInsert, ReplayStats, SampleReply, SampleRequest
+from dqpid.schemas.messages import (
+    EncodedSampleReply,
+    ReplayInsert,
+    ReplayStats,
+    SampleRequest,
+    encode_message,
+)
 from dqpid.services.replay.segments import SegmentLog
 from dqpid.services.replay.store import ReplayStore
 from dqpid.services.runtime import (
@@ -147,12 +153,13 @@ class ReplayServer:
                 self.ctx.rejects.add("source_mismatch")
                 continue
             key = self.segments.next_ordinal if self.segments else self._next_key
-            reason = self.store.add(t, key)
+            encoded = encode_message(t)  # once, for the store and the log
+            reason = self.store.add(t, key, encoded)
             if reason is not None:
                 self.ctx.rejects.add(reason)
                 continue
             if self.segments is not None:
-                self.segments.append(t)
+                self.segments.append(t, encoded)
             self._next_key = key + 1
             self.inserted += 1
         if self.store.global_evictions and not self._warned_global:
@@ -175,10 +182,10 @@ class ReplayServer:
 
     def answer(self, pending: PendingQuery[SampleRequest]) -> None:
         req = pending.message
-        batch = self.store.sample(req.learner_id, req.n, req.seed, req.scope, req.cer)
+        batch = self.store.sample_encoded(req.learner_id, req.n, req.seed, req.scope, req.cer)
         try:
-            pending.reply(SampleReply(learner_id=req.learner_id, transitions=tuple(batch),
-                                      stored=len(self.store)))
+            pending.reply(EncodedSampleReply(learner_id=req.learner_id, transitions=tuple(batch),
+                                             stored=len(self.store)))
         except zenoh.ZError as exc:  # the querier's side is gone; the memory is unaffected
             log.warning("%s: reply failed: %s", req.learner_id, exc)
             self.ctx.rejects.add("reply_failed")
@@ -255,6 +262,7 @@ def loop(server: ReplayServer, inbox: Inbox) -> None:
     args = server.ctx.args
     next_flush = next_stats = time.monotonic()
     while not server.ctx.stop.is_set():
+        server.ctx.beat()
         try:
             item = inbox.get(timeout=POLL_S)
         except queue.Empty:

@@ -18,6 +18,9 @@ Invariants:
   is refused as "duplicate" (a resent or replayed insert is never stored twice).
 - Every stored transition carries a caller-given key (the segment log's record ordinal), strictly
   increasing in arrival order; `oldest_key()` tells the log which files nothing refers to.
+- What is stored is each transition's wire bytes (`encode_message`), not the decoded Struct: a
+  reply is assembled from them without encoding anything (`sample_encoded`), and they take a
+  fraction of the Struct's memory. `sample` decodes them again for callers that want Structs.
 """
 
 from __future__ import annotations
@@ -26,8 +29,10 @@ import bisect
 from collections import deque
 from typing import Literal
 
+import msgspec
+
 from dqpid.core.replay import sample_indices
-from dqpid.schemas.messages import Transition
+from dqpid.schemas.messages import Transition, decode_message, encode_message
 
 Scope = Literal["own", "all"]
 MAX_SOURCES = 256  # ReplayStats.per_source holds at most this many entries
@@ -46,7 +51,7 @@ class ReplayStore:
         self.max_sources = max_sources
         self.global_evictions = 0
         self._order: list[int] = []  # keys of everything stored, ascending = arrival order
-        self._items: dict[int, Transition] = {}
+        self._items: dict[int, tuple[str, msgspec.Raw]] = {}  # key -> (source, wire bytes)
         self._sources: dict[str, deque[int]] = {}  # source -> its keys, oldest first
         self._newest_seq: dict[str, int] = {}  # survives eviction: duplicates stay refused
         self._last_key = -1
@@ -71,8 +76,12 @@ class ReplayStore:
     def oldest_key(self) -> int | None:
         return self._order[0] if self._order else None
 
-    def add(self, t: Transition, key: int) -> str | None:
-        """Store `t` under `key`; None if stored, else the reason it was refused."""
+    def add(self, t: Transition, key: int, encoded: bytes | None = None) -> str | None:
+        """Store `t` under `key`; None if stored, else the reason it was refused.
+
+        `encoded`: `encode_message(t)` if the caller has it already (the segment log needs the
+        same bytes), else it is made here.
+        """
         if key <= self._last_key:
             raise ValueError(f"keys must increase: {key} after {self._last_key}")
         if t.seq <= self.newest_seq(t.source):
@@ -88,7 +97,8 @@ class ReplayStore:
         self._newest_seq[t.source] = t.seq
         keys.append(key)
         self._order.append(key)
-        self._items[key] = t
+        self._items[key] = (t.source, msgspec.Raw(encode_message(t) if encoded is None
+                                                   else encoded))
         return None
 
     def _evict(self, key: int) -> None:
@@ -99,7 +109,7 @@ class ReplayStore:
 
     def _evict_oldest(self) -> None:
         key = self._order.pop(0)
-        source = self._items.pop(key).source
+        source, _ = self._items.pop(key)
         # The oldest overall is the oldest of its source. An emptied source keeps its entry
         # (count 0), so a caller holding its deque keeps appending to the live one.
         self._sources[source].popleft()
@@ -107,13 +117,20 @@ class ReplayStore:
 
     def sample(self, learner: str, n: int, seed: int, scope: Scope, cer: bool) -> list[Transition]:
         """One minibatch for `learner` (draw order); see the module docstring for the rules."""
+        return [decode_message(raw, Transition)
+                for raw in self.sample_encoded(learner, n, seed, scope, cer)]
+
+    def sample_encoded(self, learner: str, n: int, seed: int, scope: Scope,
+                       cer: bool) -> list[msgspec.Raw]:
+        """The same minibatch as `sample`, as the transitions' stored wire bytes."""
+        items = self._items
         if scope == "own":
             own = self._sources.get(learner, deque())
-            return [self._items[own[i]] for i in sample_indices(len(own), n, seed, cer)]
+            return [items[own[i]][1] for i in sample_indices(len(own), n, seed, cer)]
         positions = sample_indices(len(self._order), n, seed, False)
         mine = self._sources.get(learner)
         if cer and positions and mine:
             newest = bisect.bisect_left(self._order, mine[-1])
             if newest not in positions:
                 positions[-1] = newest
-        return [self._items[self._order[i]] for i in positions]
+        return [items[self._order[i]][1] for i in positions]

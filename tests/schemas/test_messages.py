@@ -243,3 +243,15 @@ def test_initial_observation_keeps_an_empty_tick_array_per_dof() -> None:
     msg = StepResult.from_observation(obs, plant_id="p1", step=0, t_ns=0)
     assert msg.e_ticks == ()
     assert msg.observation().e_ticks.shape == (0, 2)
+
+
+@settings(max_examples=40, deadline=None)
+@given(reply=messages_of(wire.SampleReply))
+def test_a_reply_built_from_encoded_transitions_is_byte_for_byte_a_sample_reply(
+    reply: wire.SampleReply,
+) -> None:
+    parts = tuple(msgspec.Raw(encode_message(t)) for t in reply.transitions)
+    encoded = wire.EncodedSampleReply(learner_id=reply.learner_id, transitions=parts,
+                                      stored=reply.stored)
+    assert encode_message(encoded) == encode_message(reply)
+    assert decode_message(encode_message(encoded), wire.SampleReply) == reply

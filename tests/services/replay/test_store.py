@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import msgspec.structs as ms
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -9,8 +10,8 @@ from hypothesis import strategies as st
 
 from dqpid.core.replay import ReplayBuffer
 from dqpid.schemas.examples import example_transition
-from dqpid.schemas.messages import Transition
-from dqpid.services.replay.store import ReplayStore
+from dqpid.schemas.messages import Transition, encode_message
+from dqpid.services.replay.store import ReplayStore, Scope
 
 SOURCES = ("a", "b", "c")
 
@@ -129,3 +130,30 @@ def test_keys_must_increase() -> None:
         store.add(example_transition(seq=1), 4)
     with pytest.raises(ValueError, match="capacities must be >= 1"):
         ReplayStore(per_source_capacity=0, capacity=10)
+
+
+@settings(max_examples=60, deadline=None)
+@given(arrivals=st.lists(st.sampled_from(SOURCES), max_size=40).map("".join),
+       n=st.integers(0, 10), seed=st.integers(0, 2**63 - 1), scope=st.sampled_from(["own", "all"]),
+       cer=st.booleans())
+def test_encoded_draws_are_the_wire_bytes_of_the_same_draws(
+    arrivals: str, n: int, seed: int, scope: Scope, cer: bool
+) -> None:
+    store = ReplayStore(per_source_capacity=8, capacity=20)
+    fill(store, arrivals)
+    encoded = store.sample_encoded("a", n, seed, scope, cer)
+    assert [bytes(raw) for raw in encoded] == \
+        [encode_message(t) for t in store.sample("a", n, seed, scope, cer)]
+
+
+def test_given_bytes_are_what_is_stored_and_sent() -> None:
+    store = ReplayStore(per_source_capacity=4, capacity=10)
+    t = example_transition(seq=0, source="a")
+    marked = encode_message(ms.replace(t, reward=(0.5,)))  # differs from encode_message(t)
+    assert store.add(t, 0, marked) is None
+    for seq in (1, 2):
+        assert store.add(example_transition(seq=seq, source="a"), seq) is None
+    drawn = [bytes(raw) for seed in range(20) for raw in store.sample_encoded("a", 2, seed,
+                                                                           "own", False)]
+    assert marked in drawn
+    assert encode_message(t) not in drawn
