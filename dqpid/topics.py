@@ -217,6 +217,11 @@ def lifecycle_all(run: str) -> str:
     return f"dqpid/{check_id(run, 'run')}/lifecycle/**"
 
 
+def heartbeat_all(run: str) -> str:
+    """Every heartbeat key of the run (for the supervisor's hang watch)."""
+    return f"dqpid/{check_id(run, 'run')}/heartbeat/**"
+
+
 def agent_status_all(run: str) -> str:
     """Every agent's status key of the run (for the supervisor's progress display)."""
     return f"dqpid/{check_id(run, 'run')}/agent/*/status"

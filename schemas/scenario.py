@@ -59,6 +59,9 @@ class ServicesConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_f
     startup_timeout_s: float = 60.0  # until every service is alive and ready
     stop_timeout_s: float = 10.0  # SIGTERM grace before SIGKILL
     step_timeout_s: float = 60.0  # lockstep: longest wait for the next learning step
+    # A running service whose loop has sent no heartbeat for this long is hung: it is killed
+    # and, per `restart`, restarted (a plant fails the run). 0: not watched.
+    hang_timeout_s: float = 10.0
     checkpoint_every: int = 50  # agent checkpoint period, learning steps
     host: str = "127.0.0.1"  # address the supervisor and its services listen on
     # Learners on other machines: the supervisor starts no agent processes and waits for
@@ -114,6 +117,9 @@ def _check(scenario: Scenario, where: str) -> None:
         problems.append("$.services.plants: must be in [1, 16]")
     if scenario.services.max_restarts < 0 or scenario.services.checkpoint_every < 1:
         problems.append("$.services: max_restarts must be >= 0 and checkpoint_every >= 1")
+    if not scenario.services.hang_timeout_s >= 0:  # also refuses NaN
+        problems.append(f"$.services.hang_timeout_s: must be >= 0 (0: not watched), got "
+                        f"{scenario.services.hang_timeout_s}")
     problems.extend(_network_problems(scenario.services))
     if scenario.timing.time_scale <= 0:
         problems.append("$.timing.time_scale: must be > 0")

@@ -4,10 +4,13 @@ A service is `main(argv) -> int` around a body `(ctx: ServiceContext) -> int`. `
 parses the common arguments, turns SIGTERM/SIGINT into `ctx.stop` (a threading.Event the body's
 loop polls), opens the session in a with-block (an unclosed session hangs the interpreter),
 declares the liveliness token the supervisor waits for, publishes lifecycle events and always
-reports `stopped` or `failed` on the way out. Bad input never raises out of a callback; bodies
-count it in `ctx.rejects`. A service started by `dqpid run` (SUPERVISOR_PID_ENV set) also stops
-when its supervisor is gone, even one killed by SIGKILL that could not stop its children: it
-finishes its files as on SIGTERM instead of running on as an orphan.
+reports `stopped` or `failed` on the way out. The body's loop calls `ctx.beat()` on every pass,
+which publishes a Heartbeat at most every HEARTBEAT_S, so the supervisor can tell a stuck loop
+from a waiting one (a stuck loop's Zenoh threads keep its liveliness token alive). Bad input
+never raises out of a callback; bodies count it in `ctx.rejects`. A service started by
+`dqpid run` (SUPERVISOR_PID_ENV set) also stops when its supervisor is gone, even one killed by
+SIGKILL that could not stop its children: it finishes its files as on SIGTERM instead of
+running on as an orphan.
 """
 
 from __future__ import annotations
@@ -48,7 +51,7 @@ from dqpid.bus import (
     zenoh_config,
 )
 from dqpid.errors import BusError, DQPIDError
-from dqpid.schemas.messages import Lifecycle
+from dqpid.schemas.messages import Heartbeat, Lifecycle
 from dqpid.schemas.scenario import Scenario, load_scenario
 from dqpid.services.standalone import standalone
 
@@ -62,6 +65,7 @@ SUPERVISOR_USER_ENV = "DQPID_SUPERVISOR_USER"
 SUPERVISOR_PASSWORD_ENV = "DQPID_SUPERVISOR_PASSWORD"
 SUPERVISOR_ONLY_ENV = frozenset({SUPERVISOR_USER_ENV, SUPERVISOR_PASSWORD_ENV})
 SUPERVISOR_CHECK_S = 0.5  # how often a supervised service looks for its supervisor
+HEARTBEAT_S = 1.0  # a service loop's heartbeat period (the topic table's "1 Hz wall")
 
 
 @dataclass
@@ -79,6 +83,9 @@ class ServiceContext:
     # Set when the run's RunControl "stop" arrived and --standalone was given (standalone.py).
     run_stopped: threading.Event = field(default_factory=threading.Event)
     _lifecycle: Publisher | None = None
+    _heartbeat: Publisher | None = None
+    _beats: int = 0
+    _next_beat: float = 0.0  # monotonic time of the next heartbeat
     _ready_detail: str | None = None  # the detail of "ready" while it is the latest state
     # Held while a state is published, so a repeated "ready" never follows a later state.
     _state_lock: threading.RLock = field(default_factory=threading.RLock)
@@ -101,6 +108,20 @@ class ServiceContext:
                         wall_t_ns=time.time_ns(),
                     )
                 )
+
+    def beat(self) -> None:
+        """Publish a Heartbeat if HEARTBEAT_S have passed since the last one.
+
+        Call it from the service's own loop (never from another thread): a heartbeat means the
+        loop still runs. Cheap enough for every pass (one clock read when nothing is due).
+        """
+        now = time.monotonic()
+        if now < self._next_beat or self._heartbeat is None:
+            return
+        self._next_beat = now + HEARTBEAT_S
+        self._beats += 1
+        self._heartbeat.put(Heartbeat(service=self.name, id=self.id, seq=self._beats,
+                                      wall_t_ns=time.time_ns()))
 
     def announce_ready(self) -> None:
         """Repeat the "ready" report if it is still the latest state (--standalone)."""
@@ -250,8 +271,10 @@ def run_service(
         print(f"dqpid service {name}: {exc}", file=sys.stderr)
         return 2
     with open_session(cfg) as session, declare_alive(session, args.run, name, args.id), \
-            Publisher(session, topics.lifecycle(args.run, name, args.id)) as lifecycle:
-        ctx = ServiceContext(name, args, session, stop, scenario, _lifecycle=lifecycle)
+            Publisher(session, topics.lifecycle(args.run, name, args.id)) as lifecycle, \
+            Publisher(session, topics.heartbeat(args.run, name, args.id)) as heartbeat:
+        ctx = ServiceContext(name, args, session, stop, scenario, _lifecycle=lifecycle,
+                             _heartbeat=heartbeat)
         ctx.lifecycle("starting")
         on_run_stop = (ctx.run_stopped, stop) if stop_on_run_stop else (ctx.run_stopped,)
         watch = (standalone(session, args.run, ctx.announce_ready, on_run_stop)

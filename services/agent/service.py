@@ -273,6 +273,7 @@ class AgentService:
                               scope=self.ctx.args.replay_scope)
         deadline = time.monotonic() + self.ctx.args.replay_wait_s
         while not self.ctx.stop.is_set():
+            self.ctx.beat()
             try:
                 request(self.ctx.session, topics.replay_sample(self.ctx.run), probe, SampleReply,
                         timeout_s=self.ctx.args.replay_timeout_s)
@@ -292,6 +293,7 @@ class AgentService:
         if self.resyncing:
             self.send_resync()
         while not self.ctx.stop.is_set() and not self.done:
+            self.ctx.beat()
             try:
                 items = self._drain()
             except queue.Empty:

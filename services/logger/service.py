@@ -173,6 +173,7 @@ class RunLogger:
 
 def loop(logger: RunLogger, inbox: Inbox, ctx: ServiceContext) -> None:
     while not ctx.stop.is_set():
+        ctx.beat()
         try:
             item = inbox.get(timeout=POLL_S)
         except queue.Empty:

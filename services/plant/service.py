@@ -253,6 +253,7 @@ class PlantService:
     # --- lockstep --------------------------------------------------------------------------
     def serve_lockstep(self) -> int:
         while not self.ctx.stop.is_set():
+            self.ctx.beat()
             try:
                 msg = self.inbox.get(timeout=POLL_S).message
             except queue.Empty:
@@ -284,6 +285,7 @@ class PlantService:
         gate = RealtimeGains(self.timeout_steps, self.scenario.safe_gains)
         parts: list[LoopStep] = []
         while not self.ctx.stop.is_set():
+            self.ctx.beat()
             for delivery in self._drain(clock.remaining() if self.started else POLL_S):
                 msg = delivery.message
                 if isinstance(msg, RunControl):

@@ -104,11 +104,12 @@ def body(ctx: ServiceContext) -> int:
     ctx.lifecycle("ready", "listening on " + ", ".join(ctx.args.listen))
     if not ctx.args.standalone:
         while not ctx.stop.wait(POLL_S):
-            pass
+            ctx.beat()
         return 0
     own = topics.alive(ctx.run, "router", ctx.id)
     with LivelinessWatch(ctx.session, topics.alive_all(ctx.run)) as alive:
         while not ctx.stop.wait(POLL_S):
+            ctx.beat()
             if ctx.run_stopped.is_set():
                 break
         deadline = time.monotonic() + ctx.args.linger_s

@@ -142,6 +142,10 @@ class ExternalSupervisor(Supervisor):
         self.remote_agents: set[str] = set()
         self.progress = ProgressLine(scenario.steps, scenario.step_s, progress)
         self.error: str | None = None
+        # Services started elsewhere cannot be killed from here, so no hang watch (heartbeats
+        # are recorded by the logger all the same).
+        self.hung: dict[str, int] = {}
+        self._heartbeats = None
         self.run_wall_s = 0.0
         self.startup_s = 0.0
         self.connect, self.listen = list(connect), list(listen)

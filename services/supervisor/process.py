@@ -17,6 +17,7 @@ import logging
 import os
 import signal
 import subprocess
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO
@@ -55,6 +56,7 @@ class Child:
     proc: subprocess.Popen[bytes] | None = None
     restarts: int = 0
     pids: list[int] = field(default_factory=list)
+    started_at: float = 0.0  # monotonic time of the current process's start
     exit_codes: list[int] = field(default_factory=list)
     stopping: bool = False
     _reaped: bool = True  # the current process's exit is recorded (True: there is none)
@@ -78,6 +80,7 @@ class Child:
             start_new_session=True,
         )
         self.pids.append(self.proc.pid)
+        self.started_at = time.monotonic()
         self._reaped = False
         if restart:
             self.restarts += 1
@@ -129,6 +132,23 @@ class Child:
         code = self.reap()
         self.close_log()
         return code
+
+    def kill_hung(self, grace_s: float) -> int:
+        """End a process whose loop is stuck: SIGTERM, `grace_s` to exit, then SIGKILL.
+
+        Unlike `terminate` it leaves the child restartable (the log stays open). The exit code
+        (negative: the signal that ended it).
+        """
+        proc = self.proc
+        assert proc is not None
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGTERM)
+            try:
+                proc.wait(timeout=grace_s)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+        return int(proc.returncode)
 
     def close_log(self) -> None:
         if self._log is not None:

@@ -12,6 +12,10 @@ Invariants:
 - A crashed agent, replay or logger is restarted (policy `restart = "on-failure"`, at most
   `max_restarts` times each; agents with --resume); a plant is never restarted (a physical
   state cannot be resumed), so its exit fails the run.
+- A child whose heartbeats stop while its process runs (its loop is stuck; its Zenoh threads
+  may still keep its liveliness token) is hung after `hang_timeout_s`: it is killed and then
+  treated as a crash (restarted per policy; a hung plant fails the run). Only a child heard
+  beating since its start is judged, so a service that sends no heartbeats is never killed.
 - A run that completes waits (bounded by startup_timeout_s) for restarted services to be ready
   again before it stops them, so a restarted logger records the end of the run.
 - Failures raise RunFailed whose str() is ONE line naming the service and what happened; the
@@ -46,7 +50,7 @@ from dqpid.bus import (
     zenoh_config,
 )
 from dqpid.errors import ConfigError, DQPIDError
-from dqpid.schemas.messages import AgentStatus, Lifecycle, RunControl, RunMetadata
+from dqpid.schemas.messages import AgentStatus, Heartbeat, Lifecycle, RunControl, RunMetadata
 from dqpid.schemas.scenario import Scenario, scenario_to_toml
 from dqpid.services.runtime import SUPERVISOR_PASSWORD_ENV, SUPERVISOR_USER_ENV
 from dqpid.services.supervisor.pids import pids_record, write_pids
@@ -63,6 +67,7 @@ from dqpid.services.supervisor.progress import ProgressLine
 log = logging.getLogger("dqpid.supervisor")
 POLL_S = 0.02
 FINAL_REPORT_WAIT_S = 2.0  # for the last services' "stopped" events after their exit
+HUNG_GRACE_S = 2.0  # SIGTERM to SIGKILL for a hung child (its loop will likely never see it)
 
 
 class RunFailed(DQPIDError):
@@ -92,6 +97,7 @@ class Watch:
     stopped_detail: dict[str, str] = field(default_factory=dict)
     last_status: dict[str, AgentStatus] = field(default_factory=dict)
     last_progress: float = field(default_factory=time.monotonic)
+    last_beat: dict[str, float] = field(default_factory=dict)  # key -> monotonic time heard
 
     def on_lifecycle(self, ev: Lifecycle) -> None:
         key = f"{ev.service}/{ev.id}"
@@ -161,6 +167,8 @@ class Supervisor:
         self.remote_agents = set(remote_agent_keys(scenario))
         self.progress = ProgressLine(scenario.steps, scenario.step_s, progress)
         self.error: str | None = None
+        self.hung: dict[str, int] = {}  # key -> how often it was killed as hung
+        self._heartbeats: Subscription[Heartbeat] | None = None  # while execute() runs
         self.run_wall_s = 0.0
         self.startup_s = 0.0
 
@@ -185,6 +193,10 @@ class Supervisor:
                 break
             self.watch.last_status[st.agent_id] = st
             self.watch.last_progress = time.monotonic()
+        if self._heartbeats is not None:
+            for item in self._heartbeats.inbox.drain():
+                beat = item.message
+                self.watch.last_beat[f"{beat.service}/{beat.id}"] = time.monotonic()
 
     # --- lifecycle of the run ---------------------------------------------------------------
     def _interrupted(self, when: str) -> RunInterrupted:
@@ -228,10 +240,31 @@ class Supervisor:
                 continue
             self._on_exit(c, code)
 
-    def _on_exit(self, c: Child, code: int) -> None:
+    def _check_hangs(self) -> None:
+        """Kill every running child whose heartbeats stopped; then handle it as an exit."""
+        timeout = self.scenario.services.hang_timeout_s
+        if timeout <= 0:
+            return
+        now = time.monotonic()
+        for c in self.children:
+            key = c.spec.key
+            heard = self.watch.last_beat.get(key)
+            if (c.stopping or c.proc is None or key in self.watch.done or heard is None
+                    or heard < c.started_at or now - heard <= timeout or c.poll() is not None):
+                continue
+            why = f"hung: no heartbeat for {now - heard:.1f} s (services.hang_timeout_s = " \
+                  f"{timeout:g})"
+            log.error("%s (pid %d) %s; killing it", key, c.pid, why)
+            self.hung[key] = self.hung.get(key, 0) + 1
+            code = c.kill_hung(min(self.scenario.services.stop_timeout_s, HUNG_GRACE_S))
+            c.reap()
+            self.watch.last_beat.pop(key, None)
+            self._on_exit(c, code, why)
+
+    def _on_exit(self, c: Child, code: int, why: str = "") -> None:
         """Restart a crashed service per policy, or fail the run with one clear line."""
         policy, key = self.scenario.services, c.spec.key
-        why = first_line(self.watch.failed.get(key, ""))
+        why = why or first_line(self.watch.failed.get(key, ""))
         what = f"{key} (pid {c.pid}) {describe_exit(code)}{': ' + why if why else ''}"
         if c.spec.name not in RESTARTABLE:
             raise RunFailed(f"{what}; a {c.spec.name} is never restarted (a physical state "
@@ -264,6 +297,7 @@ class Supervisor:
             if agents <= self.watch.done:
                 return
             self._check_children()
+            self._check_hangs()
             if time.monotonic() - self.watch.last_progress > timeout:
                 steps = {k: v.step for k, v in sorted(self.watch.last_status.items())}
                 raise RunFailed(f"no learning step for {timeout} s (last steps: {steps})")
@@ -283,6 +317,7 @@ class Supervisor:
                 return
             self._drain(lifecycle, status)
             self._check_children()
+            self._check_hangs()
             time.sleep(POLL_S)
 
     def _stop_all(self) -> None:
@@ -335,7 +370,9 @@ class Supervisor:
             LivelinessWatch(session, topics.alive_all(self.run_id)) as alive,
             Publisher(session, topics.meta(self.run_id)) as meta,
             Publisher(session, topics.control(self.run_id)) as control,
+            Subscription(session, topics.heartbeat_all(self.run_id), Heartbeat) as heartbeats,
         ):
+            self._heartbeats = heartbeats
             try:
                 for c in self.children:
                     c.start()
@@ -362,6 +399,7 @@ class Supervisor:
                 self._stop_all()
                 self._collect_final(lifecycle, status)
                 self.write_pids("finished")
+                self._heartbeats = None
 
     def final_reports(self) -> dict[str, dict[str, Any]]:
         """Each service's last lifecycle report (exit code, rejects by reason, counters)."""

@@ -4,7 +4,8 @@ own facts (services, restarts, rejects, per-plant metrics of a fleet).
 Everything about the control and learning comes from DIR/run.mcap (and its part files) only,
 so it is what `dqpid report` would see. The supervisor adds what only it knows:
 
-- `services.<id>`: kind, exit_code (of the last process), exit_codes, restarts, pids, the
+- `services.<id>`: kind, exit_code (of the last process), exit_codes, restarts, hung (how
+  often it was killed because its heartbeats stopped), pids, the
   service's final report (`rejected` by reason, `counters`), `starts` (the detail of each
   "ready" event) and, parsed from them, `recovered` (replay: transitions recovered at each
   start) and `resumed_at` (agent: the step each --resume continued from).
@@ -42,6 +43,7 @@ def services_report(sup: Supervisor) -> dict[str, Any]:
             "exit_code": c.last_exit,
             "exit_codes": list(c.exit_codes),
             "restarts": c.restarts,
+            "hung": sup.hung.get(c.spec.key, 0),
             "pid": c.pid,
             "pids": list(c.pids),
             "rejected": dict(final.get("rejected", {})),
@@ -120,6 +122,7 @@ def report_lines(summary: dict[str, Any], out: Path) -> list[str]:
     """What `dqpid run` prints after the metrics: services, fleet members, recording, files."""
     lines = ["  services: " + ", ".join(
         f"{k} exit {v['exit_code']} restarts {v['restarts']}"
+        + (f" (hung {v['hung']})" if v.get("hung") else "")
         for k, v in summary["services"].items())]
     plants = summary.get("plants", {})
     if len(plants) > 1:

@@ -16,6 +16,10 @@ reached a given step, then signals one process by its pid from DIR/pids.json:
   agent's checkpoint written; exit code 143 within the timeout.
 - `dqpid run` (SIGKILL): it cannot stop its children, so each notices on its own that its
   supervisor is gone and stops as on SIGTERM: no process left, the recording finished.
+- replay (SIGSTOP, a hung loop): its heartbeats stop; after services.hang_timeout_s the
+  supervisor kills and restarts it (summary hung == 1) and the run completes.
+- plant (SIGSTOP): the same detection fails the run at once with one line saying it hung,
+  long before the learning-step timeout.
 
 Each test prints a FIGURES line (run pytest -s to see them; docs/reliability.md quotes them).
 """
@@ -276,3 +280,47 @@ def test_a_crash_beyond_max_restarts_fails_the_run_naming_the_service(
     svc = run.summary()["services"]["agent0"]
     assert (svc["restarts"], svc["exit_codes"], svc["pids"]) == (0, [-9], [victim])
     assert run.recording().complete
+
+
+def test_a_hung_replay_is_killed_and_restarted(launch: Launch, tmp_path: Path) -> None:
+    steps = 300
+    base = with_overrides(load_scenario(SCENARIOS / "husky.toml"), preset="original")
+    (tmp_path / "original.toml").write_text(scenario_to_toml(base))
+    run = launch(scenario_variant(tmp_path / "original.toml", tmp_path / "husky.toml",
+                                  steps=steps, hang_timeout_s=2.0), "--quiet")
+    with bus_probe(run) as probe:
+        probe.wait_step("agent0", 40, run)
+        victim = run.service_pid("replay0")
+        stopped_at = time.monotonic()
+        os.kill(victim, signal.SIGSTOP)  # every thread stops: no heartbeat, no reply
+        wait_for("a new replay process", lambda: run.service_pid("replay0") != victim or None,
+                 30, run, probe)
+        detected_s = time.monotonic() - stopped_at
+    assert run.wait(120) == 0, run.stderr()
+    assert_nothing_left(run)
+    replay = run.summary()["services"]["replay0"]
+    assert (replay["hung"], replay["restarts"], replay["exit_codes"]) == (1, 1, [-9, 0])
+    assert 2.0 <= detected_s < 15.0
+    assert ticks_of(run) == list(range(steps * TPS))
+    print(f"FIGURES hung replay: killed and restarted {detected_s:.1f} s after SIGSTOP "
+          f"(hang_timeout_s 2); ticks {steps * TPS}/{steps * TPS}")
+
+
+def test_a_hung_plant_fails_the_run_saying_so(launch: Launch, tmp_path: Path) -> None:
+    run = launch(husky(tmp_path, 400, hang_timeout_s=2.0), "--quiet")
+    with bus_probe(run) as probe:
+        probe.wait_step("agent0", 30, run)
+        victim = run.service_pid("plant0")
+        stopped_at = time.monotonic()
+        os.kill(victim, signal.SIGSTOP)
+    assert run.wait(60) == 1
+    failed_s = time.monotonic() - stopped_at
+    assert_nothing_left(run)
+    last = run.stderr().strip().splitlines()[-1]
+    assert last.startswith(f"dqpid run: FAILED: plant/plant0 (pid {victim}) was killed by ")
+    assert "hung: no heartbeat for" in last and "never restarted" in last
+    assert failed_s < 30.0  # the learning-step timeout (60 s) would come much later
+    summary = run.summary()
+    assert summary["services"]["plant0"]["hung"] == 1
+    assert run.recording().complete
+    print(f"FIGURES hung plant: run failed {failed_s:.1f} s after SIGSTOP; final line: {last}")

@@ -1,7 +1,8 @@
-"""The shared service runtime: finding the supervisor, noticing it is gone."""
+"""The shared service runtime: finding the supervisor, noticing it is gone, heartbeats."""
 
 from __future__ import annotations
 
+import argparse
 import os
 import subprocess
 import sys
@@ -9,8 +10,12 @@ import threading
 
 import pytest
 
+from dqpid.schemas.messages import Heartbeat
+from dqpid.services import runtime
 from dqpid.services.runtime import (
+    HEARTBEAT_S,
     SUPERVISOR_PID_ENV,
+    ServiceContext,
     supervisor_gone,
     supervisor_pid,
     watch_supervisor,
@@ -89,3 +94,30 @@ def test_the_supervisors_own_user_needs_its_password(monkeypatch: pytest.MonkeyP
         supervisor_credentials()
     monkeypatch.setenv(SUPERVISOR_PASSWORD_ENV, "boss-pw")
     assert supervisor_credentials() == ("run-boss", "boss-pw")
+
+
+class _Sent:
+    def __init__(self) -> None:
+        self.messages: list[Heartbeat] = []
+
+    def put(self, msg: Heartbeat) -> None:
+        self.messages.append(msg)
+
+
+def test_beat_publishes_at_most_once_per_period_with_increasing_seq(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    now = [100.0]
+    monkeypatch.setattr(runtime.time, "monotonic", lambda: now[0])
+    sent = _Sent()
+    ctx = ServiceContext("replay", argparse.Namespace(run="r1", id="replay0"), None,  # type: ignore[arg-type]
+                         threading.Event(), None, _heartbeat=sent)  # type: ignore[arg-type]
+    for _ in range(50):  # a busy loop: one beat, not fifty
+        ctx.beat()
+    now[0] += HEARTBEAT_S * 0.9
+    ctx.beat()
+    now[0] += HEARTBEAT_S * 0.2
+    ctx.beat()
+    assert [(m.service, m.id, m.seq) for m in sent.messages] == [("replay", "replay0", 1),
+                                                                 ("replay", "replay0", 2)]
+    assert all(m.wall_t_ns > 0 for m in sent.messages)

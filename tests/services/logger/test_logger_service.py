@@ -111,6 +111,7 @@ def test_sigterm_finishes_a_recording_with_exact_counts(
     hub.session.put(topics.plant_state(hub.run, "p1"), b"\xc1 not msgpack")  # rejected
     hub.session.put(f"dqpid/{hub.run}/not/a/topic", encode_message(run_metadata(hub.run)))
     own = topics.lifecycle(hub.run, "logger", "logger0")
+    own_beat = topics.heartbeat(hub.run, "logger", "logger0")
     wait_recorded(out / "run.mcap", lambda r: all(r.counts.get(k) == n
                                                   for k, n in expected.items()), "every message")
     proc.signal(signal.SIGTERM)
@@ -118,7 +119,10 @@ def test_sigterm_finishes_a_recording_with_exact_counts(
     run = read_run(out / "run.mcap")
     assert run.complete and run.lost_bytes == 0 and run.metadata == run_metadata(hub.run)
     assert [m.state for m in run.messages(own)] == ["ready"]  # type: ignore[attr-defined]
-    assert {k: v for k, v in run.counts.items() if k != own} == expected
+    # The logger records its own heartbeats too: as many as its loop's seconds, in order.
+    beats = [m.seq for m in run.messages(own_beat)]  # type: ignore[attr-defined]
+    assert beats == list(range(1, len(beats) + 1))
+    assert {k: v for k, v in run.counts.items() if k not in (own, own_beat)} == expected
     assert run.recorder_counts == run.counts and run.undecodable == {}
     assert run.dropped == {"unknown_topic": 1} and run.unknown_topics == ()
     assert all(isinstance(m, PoseInFrame) for m in run.messages(pose))
