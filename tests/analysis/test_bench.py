@@ -130,13 +130,13 @@ def test_wake_bench_sleeps_before_every_woken_call_and_never_between_hot_ones(
     from dqpid.analysis.bench import wake
 
     events: list[str] = []
-    real_sample = wake.ReplayStore.sample
+    real_sample = wake.ReplayStore.sample_encoded
 
     def sample(self: Any, *args: Any) -> Any:
         events.append("work")
         return real_sample(self, *args)
 
-    monkeypatch.setattr(wake.ReplayStore, "sample", sample)
+    monkeypatch.setattr(wake.ReplayStore, "sample_encoded", sample)
     monkeypatch.setattr(wake.time, "sleep", lambda s: events.append(f"sleep {s}"))
     w = bench_wake(2 * wake.BLOCK, stored=100)
     block = ["work"] * (wake.BLOCK + 1) + [f"sleep {wake.SLEEP_S}", "work"] * wake.BLOCK

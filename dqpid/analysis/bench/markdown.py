@@ -52,10 +52,10 @@ def _machine(r: dict[str, Any]) -> list[str]:
     w = r.get("wake")
     if w is not None:
         lines += [
-            f"Waking: a replay draw and its reply's encoding take {_n(w['hot_us'])} µs back to "
-            f"back and {_n(w['after_sleep_us'])} µs right after a {_n(w['sleep_ms'])} ms sleep "
-            f"(**{_n(w['ratio'])}×**, medians). Every hop between services pays this, a single "
-            "process does not.", "",
+            f"Waking: a replay draw and putting its reply together take {_n(w['hot_us'])} µs "
+            f"back to back and {_n(w['after_sleep_us'])} µs right after a {_n(w['sleep_ms'])} ms "
+            f"sleep (**{_n(w['ratio'])}×**, medians). Every hop between services pays this, a "
+            "single process does not.", "",
         ]
     return lines
 
@@ -178,8 +178,9 @@ METHOD = """## How each figure is measured
   2 ms apart. Floor: the same requests to a bare zenoh-python queryable answering with a
   prepared reply of the same size, its bytes taken undecoded. In-process:
   `ReplayBuffer.append` / `sample` on the same transitions.
-- Waking: a replay draw of 32 from 10,000 transitions and its reply's encoding, in blocks of 20
-  calls back to back alternating with blocks of 20 calls each after a 0.4 ms sleep.
+- Waking: a replay draw of 32 from 10,000 stored wire transitions and its reply's bytes put
+  together, in blocks of 20 calls back to back alternating with blocks of 20 calls each after a
+  0.4 ms sleep.
 - Logger: PlantStates over Zenoh into the logger service, whose work ends when its CPU time
   stops growing; its final counts must show every message written. The recorder writes with
   DQPID's own MCAP chunk writer (`dqpid/mcap_writer.py`); the reference is the mcap library's

@@ -75,10 +75,12 @@ TARGETS: tuple[Target, ...] = (
     Target("replay minibatch sample p99 (ms)",
            "replay.sample_p99_ms", lambda r: r["replay"]["sample_p99_ms"], "<=", 1.0,
            "the bare zenoh-python queryable answering the same bytes (the floor column) already "
-           "spends most of the budget at p99. Above it the service draws 32 transitions, encodes "
-           "the reply and the querier decodes it: about 0.1 ms back to back, about 0.3 ms inside "
-           "the service, where each request finds the code cold (a draw took 160 us, a second one "
-           "right after it 31 us). With idle vCPUs polling before they halt the target is met "
+           "spends most of the budget at p99. Above it, timed inside the service at p50: its loop "
+           "wakes for the request (about 70 us), draws 32 transitions (about 0.1 ms, against 25 "
+           "us for the same draw back to back: each request finds the code cold), puts the reply "
+           "together from the stored wire bytes (about 11 us; encoding 32 Transitions took about "
+           "60 us) and hands it to Zenoh (about 55 us); the querier then decodes and validates "
+           "it (about 40 us). With idle vCPUs polling before they halt the target is met "
            "(docs/latency.md). Answering on a thread that waits in the queryable's channel, "
            "instead of in the service loop, measured the same"),
     Target("logger / raw mcap messages per s",

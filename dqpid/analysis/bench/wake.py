@@ -1,13 +1,13 @@
 """How much slower the same Python work runs right after its thread slept: the machine's
 cost of waking, which every hop between services pays and a single process does not.
 
-The work is a replay service's: draw a minibatch from a store of wire transitions and encode
-the reply. It is timed back to back (caches and predictors hot) and after a short sleep like a
-service's wait for its next message. The closer the ratio is to 1, the less a hop between
-services costs beyond the transport itself; on the shared virtual machine of
-docs/benchmarks.md the work after a wait runs about 1.4 times slower, and a replay request
-inside the service, which waits longer, found its draw about five times slower than a second
-draw right after it.
+The work is a replay service's answer: draw a minibatch from a store of wire transitions and
+put the reply's bytes together. It is timed back to back (caches and predictors hot) and after
+a short sleep like a service's wait for its next message. The closer the ratio is to 1, the
+less a hop between services costs beyond the transport itself; on the shared virtual machine
+of docs/benchmarks.md the work after a wait runs about 1.4 times slower, and a replay request
+inside the service, which waits longer, found its draw about four times slower than the same
+draw back to back.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ import time
 from dqpid.analysis.bench.samples import SOURCE, wire_transitions
 from dqpid.analysis.bench.stats import percentile
 from dqpid.core.params import AgentParams
-from dqpid.schemas.messages import SampleReply, encode_message
+from dqpid.schemas.messages import EncodedSampleReply, encode_message
 from dqpid.services.replay.store import ReplayStore
 
 SLEEP_S = 0.0004  # about one hop of a lockstep exchange
@@ -33,8 +33,9 @@ def bench_wake(repeats: int, stored: int = 10_000) -> dict[str, float]:
 
     def work(seed: int) -> float:
         t0 = time.perf_counter_ns()
-        batch = store.sample(SOURCE, n, seed, "own", False)
-        encode_message(SampleReply(learner_id=SOURCE, transitions=tuple(batch), stored=stored))
+        batch = store.sample_encoded(SOURCE, n, seed, "own", False)
+        encode_message(EncodedSampleReply(learner_id=SOURCE, transitions=tuple(batch),
+                                          stored=stored))
         return (time.perf_counter_ns() - t0) / 1e3
 
     hot, woken = [], []
