@@ -474,6 +474,8 @@ class Inbox:
         # While the loop waits in the blocking source: the monotonic time at which the bell
         # must ring (math.inf: only for a pushed sample); None while it does not wait there.
         self._waiting_until: float | None = None
+        # When the bell thread wakes by itself (math.inf: only when notified).
+        self._bell_until = math.inf
 
     def attach(self, poll: Poll) -> None:
         """Poll `poll` for items (a streamed source)."""
@@ -507,20 +509,31 @@ class Inbox:
             bell.join(timeout=BELL_JOIN_S)
 
     def _ring_when_due(self, source: Blocking) -> None:
-        """The bell thread: ring once per wait, when a pushed sample came or time is up."""
+        """The bell thread: ring once per wait, when a pushed sample came or time is up.
+
+        It sleeps until the deadline of the last wait it saw, even after that wait ended, and
+        a new wait whose deadline is no earlier does not wake it: it reads the new deadline
+        when it wakes. A loop that waits with the same timeout each pass therefore wakes this
+        thread about once per timeout, not once per wait (each wake-up is one more thread
+        competing for a vCPU and the GIL right when the loop's sample arrives).
+        """
         while True:
             with self._wake:
                 while True:
                     if self._blocking is not source:
                         return
                     until = self._waiting_until
-                    if until is not None and (self._pushed or time.monotonic() >= until):
+                    now = time.monotonic()
+                    if until is not None and (self._pushed or now >= until):
                         self._waiting_until = None
                         break
-                    if until is None or until == math.inf:
+                    if until is None:  # the loop is busy: keep the old wake-up if still ahead
+                        until = self._bell_until if self._bell_until > now else math.inf
+                    self._bell_until = until
+                    if until == math.inf:
                         self._wake.wait()
                     else:
-                        self._wake.wait(max(0.0, until - time.monotonic()))
+                        self._wake.wait(until - now)
             source.ring()  # outside the lock: callbacks must never wait for the bell
 
     def push(self, convert: Convert, raw: Any) -> None:
@@ -594,8 +607,10 @@ class Inbox:
         with self._wake:
             if self._pushed:
                 return
-            self._waiting_until = math.inf if deadline is None else deadline
-            self._wake.notify_all()
+            until = math.inf if deadline is None else deadline
+            self._waiting_until = until
+            if until < self._bell_until:  # the bell would wake too late for this wait
+                self._wake.notify_all()
         try:
             item = source.block()
         finally:

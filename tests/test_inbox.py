@@ -176,6 +176,47 @@ def test_the_bell_ends_a_blocking_wait_on_timeout_and_on_a_pushed_sample() -> No
     inbox.detach_blocking(src)
 
 
+def test_waits_with_the_same_timeout_do_not_wake_the_bell_each_time() -> None:
+    import threading
+
+    class Counting(threading.Condition):
+        notified = 0
+
+        def notify_all(self) -> None:
+            Counting.notified += 1
+            super().notify_all()
+
+    inbox, src = Inbox(), Waited()
+    inbox._wake = Counting(threading.Lock())  # before the bell starts: it waits on this one
+
+    def feed() -> None:
+        for i in range(40):
+            time.sleep(0.002)
+            src.q.put(i)
+
+    inbox.attach_blocking(src)
+    threading.Thread(target=feed, daemon=True).start()
+    assert [inbox.get(timeout=5.0) for _ in range(40)] == list(range(40))
+    # Only the first wait woke the bell (it slept without a deadline); later waits had later
+    # deadlines, which it reads when it wakes by itself.
+    assert Counting.notified <= 1 and src.blocks > 1 and src.rings == 0
+    inbox.detach_blocking(src)
+
+
+def test_a_shorter_timeout_after_a_longer_one_still_ends_on_time() -> None:
+    import threading
+
+    inbox, src = Inbox(), Waited()
+    inbox.attach_blocking(src)
+    threading.Timer(0.05, src.q.put, args=("x",)).start()
+    assert inbox.get(timeout=30.0) == "x"  # the bell now sleeps toward that 30 s deadline
+    t0 = time.monotonic()
+    with pytest.raises(queue.Empty):
+        inbox.get(timeout=0.1)
+    assert 0.1 <= time.monotonic() - t0 < 2.0 and src.rings == 1
+    inbox.detach_blocking(src)
+
+
 def test_a_blocking_source_excludes_streams_and_a_second_one() -> None:
     inbox = Inbox()
     inbox.attach_blocking(src := Waited())
