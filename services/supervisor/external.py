@@ -18,8 +18,9 @@ Invariants:
   agents do anyway; logger, replay and router otherwise wait for a signal), so `docker compose
   up` ends when the run ends. A service that gives no final report is waited for
   `services.stop_timeout_s`, then the summary is made of what the logger flushed.
-- Restarting is the launcher's business: here a service that reports "failed" or whose
-  liveliness token stays gone (an agent after it is done excepted) fails the run.
+- Restarting is the launcher's business: here a service that reports "failed", whose
+  liveliness token stays gone, or whose heartbeats stop for `services.hang_timeout_s` (an
+  agent after it is done excepted) fails the run.
 - Repeated "ready" reports count once in the summary's `starts`.
 - The supervisor declares its own liveliness token (supervisor/supervisor0), so a router
   started with --standalone keeps routing until the supervisor has its reports.
@@ -49,7 +50,7 @@ from dqpid.bus import (
     zenoh_config,
 )
 from dqpid.errors import ConfigError
-from dqpid.schemas.messages import AgentStatus, Lifecycle, RunControl
+from dqpid.schemas.messages import AgentStatus, Heartbeat, Lifecycle, RunControl
 from dqpid.schemas.scenario import Scenario, scenario_to_toml
 from dqpid.services.supervisor.plan import RunPlan, build_plan, ports_needed
 from dqpid.services.supervisor.process import Child
@@ -142,10 +143,8 @@ class ExternalSupervisor(Supervisor):
         self.remote_agents: set[str] = set()
         self.progress = ProgressLine(scenario.steps, scenario.step_s, progress)
         self.error: str | None = None
-        # Services started elsewhere cannot be killed from here, so no hang watch (heartbeats
-        # are recorded by the logger all the same).
-        self.hung: dict[str, int] = {}
-        self._heartbeats = None
+        self.hung: dict[str, int] = {}  # key -> 1 once it hung (it then fails the run)
+        self._heartbeats: Subscription[Heartbeat] | None = None
         self.run_wall_s = 0.0
         self.startup_s = 0.0
         self.connect, self.listen = list(connect), list(listen)
@@ -166,8 +165,11 @@ class ExternalSupervisor(Supervisor):
             LivelinessWatch(session, topics.alive_all(self.run_id)) as alive,
             Publisher(session, topics.meta(self.run_id)) as meta,
             Publisher(session, topics.control(self.run_id)) as control,
+            Subscription(session, topics.heartbeat_all(self.run_id), Heartbeat) as heartbeats,
         ):
             self._alive = alive
+            self._heartbeats = heartbeats
+            t1: float | None = None  # when the run phase started
             try:
                 log.info("waiting for %s of run %s", ", ".join(c.spec.key for c in self.children),
                          self.run_id)
@@ -188,10 +190,13 @@ class ExternalSupervisor(Supervisor):
                 self.error = str(exc)
                 raise
             finally:
+                if t1 is not None and self.run_wall_s == 0.0:  # failed or stopped
+                    self.run_wall_s = time.perf_counter() - t1
                 self.progress.close()
                 control.put(RunControl(action="stop", run_id=self.run_id,
                                        wall_t_ns=time.time_ns()))
                 self._collect_final(lifecycle, status)
+                self._heartbeats = None
 
     def _check_children(self) -> None:
         """A failed service, or one whose token stays gone, fails the run (agents done excepted)."""
@@ -204,6 +209,12 @@ class ExternalSupervisor(Supervisor):
             why = self.watch.failed.get(key)
             if why is not None:
                 raise RunFailed(f"{key} failed: {first_line(why) or 'no detail'}")
+            heard, timeout = self.watch.last_beat.get(key), self.scenario.services.hang_timeout_s
+            if timeout > 0 and heard is not None and now - heard > timeout:
+                self.hung[key] = 1
+                raise RunFailed(f"{key} hung: no heartbeat for {now - heard:.1f} s "
+                                f"(services.hang_timeout_s = {timeout:g}); services started "
+                                "elsewhere are not restarted by the supervisor")
             if topics.alive(self.run_id, c.spec.name, c.spec.id) in alive:
                 self._gone_since.pop(key, None)
                 continue

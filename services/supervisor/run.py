@@ -373,6 +373,7 @@ class Supervisor:
             Subscription(session, topics.heartbeat_all(self.run_id), Heartbeat) as heartbeats,
         ):
             self._heartbeats = heartbeats
+            t1: float | None = None  # when the run phase started
             try:
                 for c in self.children:
                     c.start()
@@ -394,6 +395,8 @@ class Supervisor:
                 self.error = str(exc)
                 raise
             finally:
+                if t1 is not None and self.run_wall_s == 0.0:  # failed or stopped
+                    self.run_wall_s = time.perf_counter() - t1
                 self.progress.close()
                 control.put(RunControl(action="stop", run_id=self.run_id, wall_t_ns=time.time_ns()))
                 self._stop_all()

@@ -5,7 +5,8 @@ compose.py) as processes on 127.0.0.1, each endpoint moved to a free loopback po
 supervisor starts only after a probe session has seen every service report "ready", so it can
 learn that only from their repeated announcements (without them even the probe, connected
 through the router before the services started, misses the logger's and the replay's first
-report); then every process must end by itself and the run must equal `dqpid sim`.
+report); then every process must end by itself and the run must equal `dqpid sim`. A service
+stopped with SIGSTOP (a hung loop) must fail the run with a line saying it hung.
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ import pytest
 from dqpid import topics
 from dqpid.bus import Delivery, Subscription, free_tcp_port, loopback, open_session, zenoh_config
 from dqpid.inprocess import run_inprocess
-from dqpid.schemas.messages import Lifecycle
+from dqpid.schemas.messages import AgentStatus, Lifecycle
 from dqpid.schemas.scenario import Scenario, load_scenario, scenario_to_toml, with_overrides
 from dqpid.services.supervisor.compose import profile_services, retarget
 from dqpid.services.supervisor.external import (
@@ -121,11 +122,12 @@ def _wait_ready(inbox: queue.Queue[Delivery[Lifecycle]], keys: set[str], logs: P
                 ready.add(f"{ev.service}/{ev.id}")
 
 
-@pytest.mark.integration
-def test_an_external_run_of_standalone_services_ends_by_itself_and_equals_sim(
-    tmp_path: Path, processes: list[subprocess.Popen[bytes]],
-) -> None:
-    scenario = _husky(12)
+def _launch(tmp_path: Path, processes: list[subprocess.Popen[bytes]],
+            scenario: Scenario) -> tuple[list[str], Path, str]:
+    """Start the profile's services, wait until each is ready, then start its supervisor.
+
+    The service names in `processes` order, the folder of their logs, the router's endpoint.
+    """
     (tmp_path / "scenarios").mkdir()
     (tmp_path / "scenarios" / "husky.toml").write_text(scenario_to_toml(scenario))
     services = profile_services("husky", scenario, runs=tmp_path / "runs",
@@ -149,6 +151,15 @@ def test_an_external_run_of_standalone_services_ends_by_itself_and_equals_sim(
         _wait_ready(lifecycle.inbox, {"logger/logger0", "replay/replay0", "plant/plant0",
                                       "agent/agent0"}, logs)
     processes.append(_start(cmds["husky-supervisor"], logs / "husky-supervisor.log"))
+    return list(services), logs, router
+
+
+@pytest.mark.integration
+def test_an_external_run_of_standalone_services_ends_by_itself_and_equals_sim(
+    tmp_path: Path, processes: list[subprocess.Popen[bytes]],
+) -> None:
+    scenario = _husky(12)
+    services, logs, _ = _launch(tmp_path, processes, scenario)
     codes = {}
     for name, p in zip(services, processes, strict=True):
         try:
@@ -163,3 +174,33 @@ def test_an_external_run_of_standalone_services_ends_by_itself_and_equals_sim(
     assert summary["services"]["replay0"]["starts"] == ["recovered 0 transitions"]
     reference = run_inprocess(scenario).summary
     assert summary["metrics"] == json.loads(json.dumps(reference["metrics"]))
+
+
+@pytest.mark.integration
+def test_a_hung_external_service_fails_the_run_saying_so(
+    tmp_path: Path, processes: list[subprocess.Popen[bytes]],
+) -> None:
+    scenario = with_overrides(_husky(20_000), services={"hang_timeout_s": 2.0})
+    services, logs, router = _launch(tmp_path, processes, scenario)
+    replay = processes[services.index("husky-replay0")]
+    supervisor = processes[services.index("husky-supervisor")]
+    with open_session(zenoh_config(connect=[router])) as probe, \
+            Subscription(probe, topics.agent_status_all("husky"), AgentStatus) as status:
+        deadline = time.monotonic() + 60
+        while True:  # the run has started ...
+            with contextlib.suppress(queue.Empty):
+                if status.inbox.get(timeout=0.1).message.step >= 20:
+                    break
+            if time.monotonic() > deadline or supervisor.poll() is not None:
+                pytest.fail(f"no step 20:\n{(logs / 'husky-supervisor.log').read_text()}")
+    time.sleep(1.5)  # ... and the supervisor has heard the replay beat
+    os.kill(replay.pid, signal.SIGSTOP)
+    try:
+        code = supervisor.wait(timeout=60)
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"the supervisor ran on:\n{(logs / 'husky-supervisor.log').read_text()}")
+    last = (logs / "husky-supervisor.log").read_text().strip().splitlines()[-1]
+    assert code == 1, last
+    assert "replay/replay0 hung: no heartbeat for" in last
+    summary = json.loads((tmp_path / "runs" / "husky" / "summary.json").read_text())
+    assert summary["services"]["replay0"]["hung"] == 1 and summary["failed"] in last
