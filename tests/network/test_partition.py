@@ -5,8 +5,12 @@ runs the agent (a Zenoh client of the router). Mid-run, host B's switch port goe
 packets are lost, nothing errors), then comes back. Proven, from the recording on host A:
 - the plant kept its clock: a StepResult for every step and 10 PlantStates per step, also
   while the agent was unreachable;
-- it marked the gap once (Lifecycle "command gap", after the cut) and held scenario.safe_gains
-  from then until the agent's next command, and marked the gap's end (after the heal);
+- it marked the gap (Lifecycle "command gap", after the cut) and held scenario.safe_gains
+  from then until the agent's next command, and marked the gap's end (after the heal). Each
+  direction of a TCP link recovers at its own retransmission time, so the first commands after
+  the heal may be followed by a short second gap (the plant's StepResults still queued on the
+  other direction): any further gap must start after the heal, within RECOVERY_S, and hold the
+  safe gains too;
 - the agent noticed the silence, waited, reported its plant back ("back after ...", recorded
   once the link works again), dropped the decision the gap made stale, and continued: commands
   for steps after the gap and its final status at the last step are recorded;
@@ -21,6 +25,7 @@ from __future__ import annotations
 import json
 import re
 import time
+from itertools import pairwise
 from pathlib import Path
 
 import pytest
@@ -43,6 +48,7 @@ pytestmark = [pytest.mark.integration, pytest.mark.netns, pytest.mark.slow,
 TIME_SCALE = 4.0  # a learning step every 0.25 s of wall time
 GAP_START = re.compile(r"command gap: .* at step (\d+); holding scenario\.safe_gains")
 GAP_END = re.compile(r"command gap ended at step (\d+)")
+RECOVERY_S = 10.0  # after the heal, by when the links' retransmissions have caught up
 
 
 @pytest.mark.parametrize(("cut_s", "steps"), [(4.0, 70), (13.0, 110)], ids=["4s", "13s"])
@@ -82,19 +88,26 @@ def test_partition_plant_holds_agent_reconnects(net: HostNet, tmp_path: Path, cu
 
 def check_plant_held(rec: RunRecording, safe: list[float], cut_ns: int,
                      heal_ns: int) -> tuple[int, int, int, int]:
-    """The plant's gap markers, clock and held gains; (first, last step, marked, ended ns)."""
+    """The plant's gap markers, clock and held gains; the partition's gap as (first step, last
+    step, marked ns, ended ns)."""
     marks = lifecycle_details(rec, "plant", "plant0")
     starts = [(m, int(g.group(1))) for m in marks if (g := GAP_START.search(m.detail))]
     ends = [(m, int(g.group(1))) for m in marks if (g := GAP_END.search(m.detail))]
-    assert len(starts) == 1 and len(ends) == 1, [m.detail for m in marks]
-    (mark, first), (unmark, last) = starts[0], ends[0]
-    assert cut_ns < mark.wall_t_ns < heal_ns < unmark.wall_t_ns
+    details = [m.detail for m in marks]
+    assert starts and len(starts) == len(ends), details
+    gaps = list(zip(starts, ends, strict=True))  # ((start mark, step), (end mark, step))
+    (mark, first), (unmark, last) = gaps[0]
+    assert cut_ns < mark.wall_t_ns < heal_ns < unmark.wall_t_ns, details
+    for (_, (ended, _)), ((again, _), _) in pairwise(gaps):
+        # a recovery gap: after the previous one ended, soon after the heal
+        assert ended.wall_t_ns < again.wall_t_ns < heal_ns + RECOVERY_S * 1e9, details
     results = sorted(m.step for m in rec.of_type(StepResult))
     assert results == list(range(results[-1] + 1))  # never a step without its StepResult
     ticks = sorted(m.tick for m in rec.of_type(PlantState))
     assert ticks == list(range(10 * results[-1]))
-    held = [s for s in rec.of_type(PlantState) if 10 * first <= s.tick < 10 * last]
-    assert held and all(list(s.gains) == safe for s in held)
+    for (_, a), (_, b) in gaps:
+        held = [s for s in rec.of_type(PlantState) if 10 * a <= s.tick < 10 * b]
+        assert held and all(list(s.gains) == safe for s in held), (a, b, details)
     return first, last, mark.wall_t_ns, unmark.wall_t_ns
 
 
