@@ -67,7 +67,12 @@ TARGETS: tuple[Target, ...] = (
            "Measured worse or unusable: polling Zenoh's channels (longer tails), express puts (no "
            "gain, and the put blocks its caller), Zenoh's lowlatency transport (no fragmentation: "
            "a 300 kB message never arrived), QoS off, batching off, shared memory off, fewer "
-           "runtime threads (no change)"),
+           "runtime threads (no change), Zenoh's runtime hand-over (ZENOH_RUNTIME with the rx "
+           "and accept tasks on the app runtime: the bare echo about 30 % faster, still many "
+           "times the TCP echo; the round trip through dqpid.bus and the lockstep unchanged), "
+           "every process on one vCPU (the bare echo about 4x faster at p50, the TCP echo "
+           "unchanged; the lockstep ratio 1.55, since the logger and the replay then share the "
+           "plant's and agent's vCPU)"),
     Target("replay service inserts per s",
            "replay.inserts_per_s", lambda r: r["replay"]["inserts_per_s"], ">=", 50_000,
            "inserts wait in Zenoh's channel and the loop takes them in bursts; each is "
