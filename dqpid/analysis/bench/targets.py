@@ -85,8 +85,8 @@ TARGETS: tuple[Target, ...] = (
            "us for the same draw back to back: each request finds the code cold), puts the reply "
            "together from the stored wire bytes (about 11 us; encoding 32 Transitions took about "
            "60 us) and hands it to Zenoh (about 55 us); the querier then decodes and validates "
-           "it (about 40 us). With idle vCPUs polling before they halt the target is met "
-           "(docs/latency.md). Answering on a thread that waits in the queryable's channel, "
+           "it (about 40 us). With idle vCPUs polling before they halt, or with every process on "
+           "one vCPU, the target is met (docs/latency.md). Answering on a thread that waits in the queryable's channel, "
            "instead of in the service loop, measured the same"),
     Target("logger / raw mcap messages per s",
            "logger.msgs_per_s / logger.raw_mcap_msgs_per_s",
