@@ -276,6 +276,7 @@ class Heartbeat(_Wire, frozen=True, tag="Heartbeat"):
     seq: Count
     state: ServiceState = "running"
     wall_t_ns: TimeNs = 0
+    pid: Count = 0  # the process that beats (0: not given), so a restarted service's is told apart
 
 
 class Lifecycle(_Wire, frozen=True, tag="Lifecycle"):

@@ -121,7 +121,7 @@ class ServiceContext:
         self._next_beat = now + HEARTBEAT_S
         self._beats += 1
         self._heartbeat.put(Heartbeat(service=self.name, id=self.id, seq=self._beats,
-                                      wall_t_ns=time.time_ns()))
+                                      wall_t_ns=time.time_ns(), pid=os.getpid()))
 
     def announce_ready(self) -> None:
         """Repeat the "ready" report if it is still the latest state (--standalone)."""

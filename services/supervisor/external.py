@@ -199,9 +199,11 @@ class ExternalSupervisor(Supervisor):
                 self._heartbeats = None
 
     def _check_children(self) -> None:
-        """A failed service, or one whose token stays gone, fails the run (agents done excepted)."""
+        """A failed, hung or gone service (token gone for good) fails the run (done agents
+        excepted)."""
         alive = self._alive.alive() if self._alive is not None else frozenset()
         now = time.monotonic()
+        self._check_silence(now)
         for c in self.children:
             key = c.spec.key
             if key in self.watch.done:
@@ -209,12 +211,6 @@ class ExternalSupervisor(Supervisor):
             why = self.watch.failed.get(key)
             if why is not None:
                 raise RunFailed(f"{key} failed: {first_line(why) or 'no detail'}")
-            heard, timeout = self.watch.last_beat.get(key), self.scenario.services.hang_timeout_s
-            if timeout > 0 and heard is not None and now - heard > timeout:
-                self.hung[key] = 1
-                raise RunFailed(f"{key} hung: no heartbeat for {now - heard:.1f} s "
-                                f"(services.hang_timeout_s = {timeout:g}); services started "
-                                "elsewhere are not restarted by the supervisor")
             if topics.alive(self.run_id, c.spec.name, c.spec.id) in alive:
                 self._gone_since.pop(key, None)
                 continue
@@ -222,6 +218,26 @@ class ExternalSupervisor(Supervisor):
             if now - since > GONE_GRACE_S:
                 raise RunFailed(f"{key} left the run (its liveliness token is gone); services "
                                 "started elsewhere are not restarted by the supervisor")
+
+    def _check_silence(self, now: float) -> None:
+        """Fail the run naming the service silent the longest past services.hang_timeout_s.
+
+        The longest: a stuck consumer holds up its producers' BLOCK puts, so they go silent
+        after it.
+        """
+        timeout = self.scenario.services.hang_timeout_s
+        if timeout <= 0:
+            return
+        silent = [(heard[0], c.spec.key) for c in self.children
+                  if c.spec.key not in self.watch.done
+                  and (heard := self.watch.last_beat.get(c.spec.key)) is not None
+                  and now - heard[0] > timeout]
+        if silent:
+            since, key = min(silent)
+            self.hung[key] = 1
+            raise RunFailed(f"{key} hung: no heartbeat for {now - since:.1f} s "
+                            f"(services.hang_timeout_s = {timeout:g}); services started "
+                            "elsewhere are not restarted by the supervisor")
 
     def _collect_final(
         self, lifecycle: Subscription[Lifecycle], status: Subscription[AgentStatus]

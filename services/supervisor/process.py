@@ -26,6 +26,7 @@ from dqpid.services.runtime import SUPERVISOR_ONLY_ENV, SUPERVISOR_PID_ENV
 from dqpid.services.supervisor.plan import ServiceSpec
 
 log = logging.getLogger("dqpid.supervisor")
+KILL_WAIT_S = 10.0  # how long a SIGKILLed child may take to be reaped
 
 
 def describe_exit(code: int | None) -> str:
@@ -147,7 +148,12 @@ class Child:
                 proc.wait(timeout=grace_s)
             except subprocess.TimeoutExpired:
                 proc.kill()
-                proc.wait()
+                try:
+                    proc.wait(timeout=KILL_WAIT_S)
+                except subprocess.TimeoutExpired:  # e.g. in uninterruptible sleep
+                    log.error("%s (pid %d) survives SIGKILL after %.0f s", self.spec.key,
+                              proc.pid, KILL_WAIT_S)
+                    return -signal.SIGKILL
         return int(proc.returncode)
 
     def close_log(self) -> None:

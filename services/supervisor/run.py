@@ -97,7 +97,8 @@ class Watch:
     stopped_detail: dict[str, str] = field(default_factory=dict)
     last_status: dict[str, AgentStatus] = field(default_factory=dict)
     last_progress: float = field(default_factory=time.monotonic)
-    last_beat: dict[str, float] = field(default_factory=dict)  # key -> monotonic time heard
+    # key -> (monotonic time heard, the beating pid; 0: not given)
+    last_beat: dict[str, tuple[float, int]] = field(default_factory=dict)
 
     def on_lifecycle(self, ev: Lifecycle) -> None:
         key = f"{ev.service}/{ev.id}"
@@ -196,7 +197,7 @@ class Supervisor:
         if self._heartbeats is not None:
             for item in self._heartbeats.inbox.drain():
                 beat = item.message
-                self.watch.last_beat[f"{beat.service}/{beat.id}"] = time.monotonic()
+                self.watch.last_beat[f"{beat.service}/{beat.id}"] = (time.monotonic(), beat.pid)
 
     # --- lifecycle of the run ---------------------------------------------------------------
     def _interrupted(self, when: str) -> RunInterrupted:
@@ -240,26 +241,44 @@ class Supervisor:
                 continue
             self._on_exit(c, code)
 
+    def _silent_since(self, c: Child) -> float | None:
+        """When `c`'s current process last beat (None: it never did, or it is not judged)."""
+        heard = self.watch.last_beat.get(c.spec.key)
+        if (heard is None or c.stopping or c.proc is None or c.spec.key in self.watch.done
+                or heard[0] < c.started_at or heard[1] not in (0, c.pid)):
+            return None
+        return heard[0]
+
     def _check_hangs(self) -> None:
-        """Kill every running child whose heartbeats stopped; then handle it as an exit."""
+        """Kill the child silent the longest past the timeout, then handle it as an exit.
+
+        One per pass: a stuck consumer holds up its producers' BLOCK puts, so they go silent
+        too. The one silent first is the cause; once it is gone the others get a fresh
+        window to beat again before they are judged.
+        """
         timeout = self.scenario.services.hang_timeout_s
         if timeout <= 0:
             return
         now = time.monotonic()
-        for c in self.children:
-            key = c.spec.key
-            heard = self.watch.last_beat.get(key)
-            if (c.stopping or c.proc is None or key in self.watch.done or heard is None
-                    or heard < c.started_at or now - heard <= timeout or c.poll() is not None):
-                continue
-            why = f"hung: no heartbeat for {now - heard:.1f} s (services.hang_timeout_s = " \
-                  f"{timeout:g})"
-            log.error("%s (pid %d) %s; killing it", key, c.pid, why)
-            self.hung[key] = self.hung.get(key, 0) + 1
-            code = c.kill_hung(min(self.scenario.services.stop_timeout_s, HUNG_GRACE_S))
-            c.reap()
-            self.watch.last_beat.pop(key, None)
-            self._on_exit(c, code, why)
+        silent = [(since, c) for c in self.children
+                  if (since := self._silent_since(c)) is not None and now - since > timeout]
+        if not silent:
+            return
+        since, c = min(silent, key=lambda sc: sc[0])
+        if c.poll() is not None:
+            return  # it exited by itself: _check_children handles that
+        key = c.spec.key
+        why = f"hung: no heartbeat for {now - since:.1f} s (services.hang_timeout_s = " \
+              f"{timeout:g})"
+        log.error("%s (pid %d) %s; killing it", key, c.pid, why)
+        self.hung[key] = self.hung.get(key, 0) + 1
+        code = c.kill_hung(min(self.scenario.services.stop_timeout_s, HUNG_GRACE_S))
+        c.reap()
+        self.watch.last_beat.pop(key, None)
+        after = time.monotonic()
+        for other, (_, pid) in self.watch.last_beat.items():
+            self.watch.last_beat[other] = (after, pid)
+        self._on_exit(c, code, why)
 
     def _on_exit(self, c: Child, code: int, why: str = "") -> None:
         """Restart a crashed service per policy, or fail the run with one clear line."""

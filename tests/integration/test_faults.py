@@ -287,7 +287,7 @@ def test_a_hung_replay_is_killed_and_restarted(launch: Launch, tmp_path: Path) -
     base = with_overrides(load_scenario(SCENARIOS / "husky.toml"), preset="original")
     (tmp_path / "original.toml").write_text(scenario_to_toml(base))
     run = launch(scenario_variant(tmp_path / "original.toml", tmp_path / "husky.toml",
-                                  steps=steps, hang_timeout_s=2.0), "--quiet")
+                                  steps=steps, hang_timeout_s=5.0), "--quiet")
     with bus_probe(run) as probe:
         probe.wait_step("agent0", 40, run)
         victim = run.service_pid("replay0")
@@ -298,16 +298,21 @@ def test_a_hung_replay_is_killed_and_restarted(launch: Launch, tmp_path: Path) -
         detected_s = time.monotonic() - stopped_at
     assert run.wait(120) == 0, run.stderr()
     assert_nothing_left(run)
-    replay = run.summary()["services"]["replay0"]
+    services = run.summary()["services"]
+    replay, agent = services["replay0"], services["agent0"]
     assert (replay["hung"], replay["restarts"], replay["exit_codes"]) == (1, 1, [-9, 0])
-    assert 2.0 <= detected_s < 15.0
+    # The agent waited up to 2 s per step for the stopped replay: slow passes, never silent.
+    assert (agent["hung"], agent["restarts"]) == (0, 0)
+    assert agent["counters"]["replay_skipped"] > 0
+    assert 5.0 <= detected_s < 20.0
     assert ticks_of(run) == list(range(steps * TPS))
     print(f"FIGURES hung replay: killed and restarted {detected_s:.1f} s after SIGSTOP "
-          f"(hang_timeout_s 2); ticks {steps * TPS}/{steps * TPS}")
+          f"(hang_timeout_s 5); agent skipped {agent['counters']['replay_skipped']} samples; "
+          f"ticks {steps * TPS}/{steps * TPS}")
 
 
 def test_a_hung_plant_fails_the_run_saying_so(launch: Launch, tmp_path: Path) -> None:
-    run = launch(husky(tmp_path, 400, hang_timeout_s=2.0), "--quiet")
+    run = launch(husky(tmp_path, 400, hang_timeout_s=5.0), "--quiet")
     with bus_probe(run) as probe:
         probe.wait_step("agent0", 30, run)
         victim = run.service_pid("plant0")

@@ -41,6 +41,7 @@ def test_preset_supplies_defaults_and_agent_table_overrides() -> None:
         ({"name": "x", "setpoint": {"schedule": [{"t_s": 5, "v_x": 0, "w_z": 0}]}}, "t_s"),
         ({"name": "x", "timing": {"u_max": [0.8, -1]}}, "u_max"),
         ({"name": "x", "services": {"hang_timeout_s": -1.0}}, "$.services.hang_timeout_s"),
+        ({"name": "x", "services": {"hang_timeout_s": 2.0}}, "or >= 5 s"),
         ({"name": "x", "services": {"hang_timeout_s": float("nan")}}, "hang_timeout_s"),
     ],
 )

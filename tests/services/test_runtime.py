@@ -120,4 +120,4 @@ def test_beat_publishes_at_most_once_per_period_with_increasing_seq(
     ctx.beat()
     assert [(m.service, m.id, m.seq) for m in sent.messages] == [("replay", "replay0", 1),
                                                                  ("replay", "replay0", 2)]
-    assert all(m.wall_t_ns > 0 for m in sent.messages)
+    assert all(m.wall_t_ns > 0 and m.pid == os.getpid() for m in sent.messages)

@@ -86,8 +86,8 @@ TARGETS: tuple[Target, ...] = (
            "together from the stored wire bytes (about 11 us; encoding 32 Transitions took about "
            "60 us) and hands it to Zenoh (about 55 us); the querier then decodes and validates "
            "it (about 40 us). With idle vCPUs polling before they halt, or with every process on "
-           "one vCPU, the target is met (docs/latency.md). Answering on a thread that waits in the queryable's channel, "
-           "instead of in the service loop, measured the same"),
+           "one vCPU, the target is met (docs/latency.md). Answering on a thread that waits in "
+           "the queryable's channel, instead of in the service loop, measured the same"),
     Target("logger / raw mcap messages per s",
            "logger.msgs_per_s / logger.raw_mcap_msgs_per_s",
            lambda r: r["logger"]["msgs_per_s"] / r["logger"]["raw_mcap_msgs_per_s"], ">=", 0.7,

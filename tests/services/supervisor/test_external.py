@@ -180,7 +180,7 @@ def test_an_external_run_of_standalone_services_ends_by_itself_and_equals_sim(
 def test_a_hung_external_service_fails_the_run_saying_so(
     tmp_path: Path, processes: list[subprocess.Popen[bytes]],
 ) -> None:
-    scenario = with_overrides(_husky(20_000), services={"hang_timeout_s": 2.0})
+    scenario = with_overrides(_husky(20_000), services={"hang_timeout_s": 5.0})
     services, logs, router = _launch(tmp_path, processes, scenario)
     replay = processes[services.index("husky-replay0")]
     supervisor = processes[services.index("husky-supervisor")]
@@ -204,3 +204,4 @@ def test_a_hung_external_service_fails_the_run_saying_so(
     assert "replay/replay0 hung: no heartbeat for" in last
     summary = json.loads((tmp_path / "runs" / "husky" / "summary.json").read_text())
     assert summary["services"]["replay0"]["hung"] == 1 and summary["failed"] in last
+    assert summary["services"]["agent0"]["hung"] == 0  # slowed by the replay, not silent
