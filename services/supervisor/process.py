@@ -122,14 +122,7 @@ class Child:
         if grace_s > 0 and proc.poll() is None:
             with contextlib.suppress(subprocess.TimeoutExpired):
                 proc.wait(timeout=grace_s)
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGTERM)
-            try:
-                proc.wait(timeout=timeout_s)
-            except subprocess.TimeoutExpired:
-                log.warning("%s did not stop in %.1f s: SIGKILL", self.spec.key, timeout_s)
-                proc.kill()
-                proc.wait(timeout=timeout_s)
+        self._sigterm_then_kill(proc, timeout_s, timeout_s)
         code = self.reap()
         self.close_log()
         return code
@@ -142,19 +135,26 @@ class Child:
         """
         proc = self.proc
         assert proc is not None
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGTERM)
-            try:
-                proc.wait(timeout=grace_s)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                try:
-                    proc.wait(timeout=KILL_WAIT_S)
-                except subprocess.TimeoutExpired:  # e.g. in uninterruptible sleep
-                    log.error("%s (pid %d) survives SIGKILL after %.0f s", self.spec.key,
-                              proc.pid, KILL_WAIT_S)
-                    return -signal.SIGKILL
-        return int(proc.returncode)
+        self._sigterm_then_kill(proc, grace_s, KILL_WAIT_S)
+        return int(proc.returncode) if proc.returncode is not None else -signal.SIGKILL
+
+    def _sigterm_then_kill(self, proc: subprocess.Popen[bytes], term_wait_s: float,
+                           kill_wait_s: float) -> None:
+        """SIGTERM; after `term_wait_s` SIGKILL; then wait at most `kill_wait_s` more."""
+        if proc.poll() is not None:
+            return
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(timeout=term_wait_s)
+            return
+        except subprocess.TimeoutExpired:
+            log.warning("%s did not stop in %.1f s: SIGKILL", self.spec.key, term_wait_s)
+        proc.kill()
+        try:
+            proc.wait(timeout=kill_wait_s)
+        except subprocess.TimeoutExpired:  # e.g. in uninterruptible sleep
+            log.error("%s (pid %d) survives SIGKILL after %.0f s", self.spec.key, proc.pid,
+                      kill_wait_s)
 
     def close_log(self) -> None:
         if self._log is not None:

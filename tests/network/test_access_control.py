@@ -54,6 +54,7 @@ from dqpid.errors import BusError
 from dqpid.schemas.examples import example_transition
 from dqpid.schemas.messages import (
     GainCommand,
+    Heartbeat,
     Lifecycle,
     PlantState,
     ReplayInsert,
@@ -218,7 +219,8 @@ def sentinel(service: str, seq: int) -> Lifecycle:
 
 def received_until_sentinel(sub: Subscription[Any], marker: Lifecycle,
                             timeout_s: float = 10.0) -> list[Any]:
-    """Everything `sub` got before `sentinel` (fails if the sentinel never comes)."""
+    """Everything `sub` got before `sentinel` (fails if the sentinel never comes), except
+    the router's own heartbeats (its loop beats once a second under the run's keys)."""
     got: list[Any] = []
     deadline = time.monotonic() + timeout_s
     while True:
@@ -228,7 +230,8 @@ def received_until_sentinel(sub: Subscription[Any], marker: Lifecycle,
             msg = sub.inbox.get(timeout=min(left, 0.1)).message
             if msg == marker:
                 return got
-            got.append(msg)
+            if not (isinstance(msg, Heartbeat) and msg.service == "router"):
+                got.append(msg)
 
 
 def publish_then_sentinel(session: zenoh.Session, key: str, msg: Any, marker: Lifecycle) -> None:
