@@ -511,9 +511,9 @@ class Inbox:
     def _ring_when_due(self, source: Blocking) -> None:
         """The bell thread: ring once per wait, when a pushed sample came or time is up.
 
-        It sleeps until the deadline of the last wait it saw, even after that wait ended, and
-        a new wait whose deadline is no earlier does not wake it: it reads the new deadline
-        when it wakes. A loop that waits with the same timeout each pass therefore wakes this
+        It sleeps until the deadline of the last wait it saw (or was told of), even after that
+        wait ended, and a new wait whose deadline is no earlier does not wake it: it reads the
+        new deadline when it wakes. A loop that waits with the same timeout each pass therefore wakes this
         thread about once per timeout, not once per wait (each wake-up is one more thread
         competing for a vCPU and the GIL right when the loop's sample arrives).
         """
@@ -610,6 +610,7 @@ class Inbox:
             until = math.inf if deadline is None else deadline
             self._waiting_until = until
             if until < self._bell_until:  # the bell would wake too late for this wait
+                self._bell_until = until  # what it sleeps toward at the latest from now on
                 self._wake.notify_all()
         try:
             item = source.block()

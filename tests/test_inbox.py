@@ -198,9 +198,8 @@ def test_waits_with_the_same_timeout_do_not_wake_the_bell_each_time() -> None:
     threading.Thread(target=feed, daemon=True).start()
     assert [inbox.get(timeout=5.0) for _ in range(40)] == list(range(40))
     # The first wait woke the bell (it slept without a deadline); later waits had later
-    # deadlines, which it reads when it wakes by itself. (A bell delayed past a wait's end goes
-    # back to sleeping without a deadline, so a busy machine may see another one or two.)
-    assert Counting.notified <= 3 and src.blocks > 10 and src.rings == 0
+    # deadlines, which it reads when it wakes by itself.
+    assert Counting.notified <= 1 and src.blocks > 10 and src.rings == 0
     inbox.detach_blocking(src)
 
 
