@@ -513,8 +513,8 @@ class Inbox:
 
         It sleeps until the deadline of the last wait it saw (or was told of), even after that
         wait ended, and a new wait whose deadline is no earlier does not wake it: it reads the
-        new deadline when it wakes. A loop that waits with the same timeout each pass therefore wakes this
-        thread about once per timeout, not once per wait (each wake-up is one more thread
+        new deadline when it wakes. A loop that waits with the same timeout each pass therefore
+        wakes this thread about once per timeout, not once per wait (each wake-up is one more thread
         competing for a vCPU and the GIL right when the loop's sample arrives).
         """
         while True:

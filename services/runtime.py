@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import ctypes
 import json
 import logging
 import os
@@ -65,6 +66,7 @@ SUPERVISOR_USER_ENV = "DQPID_SUPERVISOR_USER"
 SUPERVISOR_PASSWORD_ENV = "DQPID_SUPERVISOR_PASSWORD"
 SUPERVISOR_ONLY_ENV = frozenset({SUPERVISOR_USER_ENV, SUPERVISOR_PASSWORD_ENV})
 SUPERVISOR_CHECK_S = 0.5  # how often a supervised service looks for its supervisor
+PR_SET_PDEATHSIG = 1  # prctl option: the signal to get when the parent exits (linux/prctl.h)
 HEARTBEAT_S = 1.0  # a service loop's heartbeat period (the topic table's "1 Hz wall")
 
 
@@ -184,9 +186,16 @@ def positive_float(text: str) -> float:
     return value
 
 
-def install_stop_handlers(stop: threading.Event) -> None:
+def install_stop_handlers(stop: threading.Event, supervisor: int | None = None) -> None:
+    """SIGTERM and SIGINT set `stop`. With the `supervisor` pid, a SIGTERM that comes after
+    this process lost its parent is the kernel's `die_with_parent` signal, and is logged so."""
+    parent = os.getppid()
+
     def handler(signum: int, frame: FrameType | None) -> None:
-        log.info("signal %s: stopping", signal.Signals(signum).name)
+        if supervisor is not None and os.getppid() != parent:
+            log.error("the supervisor (pid %d) is gone: stopping", supervisor)
+        else:
+            log.info("signal %s: stopping", signal.Signals(signum).name)
         stop.set()
 
     signal.signal(signal.SIGTERM, handler)
@@ -218,9 +227,31 @@ def supervisor_gone(pid: int, parent_at_start: int) -> bool:
     return False
 
 
+def die_with_parent(signum: int) -> bool:
+    """Have Linux send `signum` to this process once its parent exits (prctl); False where
+    that is not available. It is kept across exec and survives a SIGKILLed parent."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        return int(libc.prctl(PR_SET_PDEATHSIG, int(signum), 0, 0, 0)) == 0
+    except (OSError, AttributeError):
+        return False
+
+
 def watch_supervisor(stop: threading.Event, pid: int) -> threading.Thread:
-    """Set `stop` once the supervisor is gone (a daemon thread, checks every 0.5 s)."""
+    """Set `stop` once the supervisor is gone.
+
+    When the supervisor is this process's parent (as `dqpid run` starts it), the kernel sends
+    SIGTERM the moment it exits (`die_with_parent`); checking the parent right after asking
+    closes the window in which it died first (the stop handler then says why the service
+    stops). A daemon thread checks every 0.5 s as well (another launcher in between, or no
+    prctl).
+    """
     parent = os.getppid()
+    if parent == pid and die_with_parent(signal.SIGTERM) and os.getppid() != parent:
+        log.error("the supervisor (pid %d) is gone: stopping", pid)
+        stop.set()  # gone before the kernel was asked: no signal will come
 
     def watch() -> None:
         while not stop.wait(SUPERVISOR_CHECK_S):
@@ -255,8 +286,8 @@ def run_service(
         format=f"%(asctime)s {name}[{args.id}] %(levelname)s %(message)s",
     )
     stop = threading.Event()
-    install_stop_handlers(stop)
     supervisor = supervisor_pid()
+    install_stop_handlers(stop, supervisor)
     if supervisor is not None:
         watch_supervisor(stop, supervisor)
     try:

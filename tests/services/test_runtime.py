@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
+import signal
 import subprocess
 import sys
 import threading
@@ -62,6 +64,42 @@ def test_the_watch_sets_stop_when_the_supervisor_exits() -> None:
         if child.poll() is None:
             child.kill()
             child.wait(timeout=10)
+
+
+GRANDCHILD = """
+import signal, sys, time
+from dqpid.services.runtime import die_with_parent
+def on_term(signum, frame):
+    print("sigterm", flush=True)
+    sys.exit(0)
+signal.signal(signal.SIGTERM, on_term)
+print("asked" if die_with_parent(signal.SIGTERM) else "refused", flush=True)
+time.sleep(30)
+"""
+PARENT = """
+import subprocess, sys
+child = subprocess.Popen([sys.executable, "-c", sys.argv[1]], stdout=sys.stdout)
+print(child.pid, flush=True)
+sys.stdin.readline()  # exits when the test closes stdin, leaving the child behind
+"""
+
+
+def test_die_with_parent_sends_sigterm_when_the_parent_exits() -> None:
+    parent = subprocess.Popen([sys.executable, "-c", PARENT, GRANDCHILD], text=True,
+                              stdin=subprocess.PIPE, stdout=subprocess.PIPE)
+    assert parent.stdout is not None and parent.stdin is not None
+    child = int(parent.stdout.readline())
+    try:
+        assert parent.stdout.readline().strip() == "asked"
+        parent.stdin.close()  # the parent exits; the kernel signals the child
+        assert parent.wait(timeout=10) == 0
+        assert parent.stdout.readline().strip() == "sigterm"
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(child, signal.SIGKILL)
+        if parent.poll() is None:
+            parent.kill()
+            parent.wait(timeout=10)
 
 
 def test_a_child_gets_the_supervisors_pid_but_not_its_credentials(
