@@ -8,7 +8,9 @@ Invariants:
 - The metrics are `summary_from_recording`'s, the code behind `dqpid run`'s summary.json, so the
   report and summary.json agree number for number (wall time aside: here it is the span of the
   plant's wall clocks). The report adds what only the file knows: messages per channel, the
-  recorder's drops, rejects from the services' final Lifecycle details, refinement events.
+  recorder's drops, rejects from the services' final Lifecycle details, each service's
+  heartbeats and its longest silence between two of them (a loop that stalled shows here),
+  refinement events.
 - Per-step learner columns follow from_recording's alignment: step k's reward, ε and table
   counts are AgentStatus k + 1's; the depth beside step k's ticks is AgentStatus k's.
 - The figures and metrics are of one plant/agent pair (plant0 and agent0 unless told which
@@ -22,6 +24,7 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass
+from itertools import pairwise
 from pathlib import Path
 from typing import Any
 
@@ -40,7 +43,7 @@ from dqpid.analysis.from_recording import (
 )
 from dqpid.analysis.recording import RunRecording, read_run
 from dqpid.errors import RecordingError
-from dqpid.schemas.messages import SCHEMA_VERSION, AgentStatus, Lifecycle, PlantState
+from dqpid.schemas.messages import SCHEMA_VERSION, AgentStatus, Heartbeat, Lifecycle, PlantState
 from dqpid.schemas.scenario import Scenario
 
 Array = NDArray[np.float64]
@@ -157,8 +160,24 @@ def refinement_events(statuses: list[AgentStatus], step_s: float) -> list[dict[s
     return events
 
 
+def heartbeat_figures(rec: RunRecording) -> dict[str, dict[str, Any]]:
+    """Per service, the heartbeats recorded and the longest silence between two beats of one
+    process (by their senders' wall clocks; a restart's pause is not a silence of either)."""
+    times: dict[str, dict[int, list[int]]] = {}
+    for msg in (r.message for r in rec.records if isinstance(r.message, Heartbeat)):
+        times.setdefault(f"{msg.service}/{msg.id}", {}).setdefault(msg.pid, []).append(
+            msg.wall_t_ns)
+    out: dict[str, dict[str, Any]] = {}
+    for key, by_pid in times.items():
+        gaps = [b - a for beats in by_pid.values() for a, b in pairwise(sorted(beats))]
+        out[key] = {"heartbeats": sum(len(beats) for beats in by_pid.values()),
+                    "longest_silence_s": max(gaps) / 1e9 if gaps else None}
+    return out
+
+
 def service_reports(rec: RunRecording) -> dict[str, dict[str, Any]]:
-    """Per service, its final Lifecycle (stopped/failed); rejects summed over its restarts."""
+    """Per service, its final Lifecycle (stopped/failed), rejects summed over its restarts,
+    and its heartbeat figures."""
     out: dict[str, dict[str, Any]] = {}
     for r in rec.records:
         msg = r.message
@@ -175,6 +194,8 @@ def service_reports(rec: RunRecording) -> dict[str, dict[str, Any]]:
             entry["rejected"][reason] = entry["rejected"].get(reason, 0) + n
         entry.update(exit_code=detail.get("exit_code"), counters=dict(_int_items(
             detail.get("counters"))), detail="")
+    for key, figures in heartbeat_figures(rec).items():
+        out.setdefault(key, {"stops": 0, "rejected": {}}).update(figures)
     return out
 
 

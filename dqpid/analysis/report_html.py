@@ -157,11 +157,12 @@ def recording_section(summary: dict[str, Any], warnings: list[str] | tuple[str, 
     html += _table(["recording", "value"], facts)
     services = [[escape(k), escape(str(v.get("state"))), _num(v.get("exit_code")),
                  _num(v.get("stops")), escape(json.dumps(v.get("rejected", {}))),
-                 escape(json.dumps(v.get("counters", {})) or v.get("detail", ""))]
+                 escape(json.dumps(v.get("counters", {})) or v.get("detail", "")),
+                 _num(v.get("heartbeats")), _num(v.get("longest_silence_s"))]
                 for k, v in sorted(summary["services"].items())]
     if services:
-        html += _table(["service", "final state", "exit code", "stops", "rejected", "counters"],
-                       services)
+        html += _table(["service", "final state", "exit code", "stops", "rejected", "counters",
+                        "heartbeats", "longest silence [s]"], services)
     else:
         html += "<p class='note'>No final Lifecycle of any service was recorded.</p>"
     return html

@@ -15,7 +15,7 @@ from dqpid.core.observation import Transition
 from dqpid.inprocess import InprocessResult, run_inprocess
 from dqpid.inprocess_recording import RUN_ID, InprocessRecorder, sim_metadata
 from dqpid.recording import McapRecorder
-from dqpid.schemas.messages import Lifecycle
+from dqpid.schemas.messages import Heartbeat, Lifecycle
 from dqpid.schemas.scenario import Scenario
 from dqpid.services.plant.loop import StepResult as LoopStep
 
@@ -42,7 +42,8 @@ def refining_scenario(steps: int = 40) -> Scenario:
 
 def record(path: Path, sc: Scenario, *, chunk_size: int = 8192, part_bytes: int | None = None,
            flush_every_step: bool = False,
-           lifecycles: tuple[Lifecycle, ...] = ()) -> InprocessResult:
+           lifecycles: tuple[Lifecycle, ...] = (),
+           heartbeats: tuple[Heartbeat, ...] = ()) -> InprocessResult:
     """Run `sc` in process into `path`; small chunks so that a cut file keeps most steps."""
     path.parent.mkdir(parents=True, exist_ok=True)
     with McapRecorder(path, sim_metadata(sc), chunk_size=chunk_size,
@@ -52,6 +53,8 @@ def record(path: Path, sc: Scenario, *, chunk_size: int = 8192, part_bytes: int 
         observer.final(result.agent, sc.steps)
         for msg in lifecycles:
             rec.write(topics.lifecycle(RUN_ID, msg.service, msg.id), msg)
+        for beat in heartbeats:
+            rec.write(topics.heartbeat(RUN_ID, beat.service, beat.id), beat)
     return result
 
 

@@ -21,7 +21,7 @@ from dqpid.analysis.recording import read_run
 from dqpid.analysis.report import build_report
 from dqpid.cli import main
 from dqpid.recording import McapRecorder, run_metadata_record
-from dqpid.schemas.messages import Lifecycle, PlantState, RunMetadata
+from dqpid.schemas.messages import Heartbeat, Lifecycle, PlantState, RunMetadata
 from tests.analysis.recordings import raw_messages, record, scenario
 
 FIGURES = ("tracking.png", "gains.png", "pose.png", "learning.png", "tables.png")
@@ -35,13 +35,21 @@ STOPS = (  # a restarted agent (rejects add up), a plant, a service whose detail
         {"exit_code": 0, "rejected": {"non_finite": 5}, "counters": {}})),
     Lifecycle(service="replay", id="replay", state="stopped", detail="done"),
 )
+S = 1_000_000_000
+BEATS = (  # logger0 restarted (pid 7, then 8: the pause between them is no silence), replay
+    *(Heartbeat(service="logger", id="logger0", seq=i + 1, wall_t_ns=t, pid=7)
+      for i, t in enumerate((100 * S, 101 * S, 102 * S + S // 2, 103 * S + S // 2))),
+    *(Heartbeat(service="logger", id="logger0", seq=i + 1, wall_t_ns=t, pid=8)
+      for i, t in enumerate((140 * S, 141 * S))),
+    Heartbeat(service="replay", id="replay", seq=1, wall_t_ns=100 * S, pid=9),
+)
 
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, Any]]:
     """A real 30-step Husky run recorded to run.mcap, and its in-process summary."""
     folder = tmp_path_factory.mktemp("run")
-    result = record(folder / "run.mcap", scenario(steps=30), lifecycles=STOPS)
+    result = record(folder / "run.mcap", scenario(steps=30), lifecycles=STOPS, heartbeats=BEATS)
     return folder, result.summary
 
 
@@ -109,6 +117,24 @@ def test_rejects_are_aggregated_from_the_final_lifecycles(report: Path) -> None:
     assert metrics["services"]["replay/replay"]["detail"] == "done"
     assert metrics["recording"]["dropped"] == {}
     assert metrics["metrics"]["mahalanobis_original"] <= math.sqrt(2)
+
+
+def test_heartbeat_figures_are_recomputed_from_the_recorded_beats(run: tuple[Path, Any],
+                                                                   report: Path) -> None:
+    folder, _ = run
+    by_process: dict[tuple[str, int], list[int]] = {}
+    for _, schema, m in raw_messages(folder / "run.mcap"):
+        if schema == "dqpid.Heartbeat":
+            by_process.setdefault((f"{m['service']}/{m['id']}", m["pid"]), []).append(
+                m["wall_t_ns"])
+    services = json.loads((report / "metrics.json").read_text())["services"]
+    for key in ("logger/logger0", "replay/replay"):
+        mine = {pid: sorted(t) for (k, pid), t in by_process.items() if k == key}
+        gaps = [t[i + 1] - t[i] for t in mine.values() for i in range(len(t) - 1)]
+        assert services[key]["heartbeats"] == sum(len(t) for t in mine.values())
+        assert services[key]["longest_silence_s"] == (max(gaps) / 1e9 if gaps else None)
+    assert services["logger/logger0"]["longest_silence_s"] == 1.5  # not the 36.5 s restart
+    assert services["logger/logger0"]["stops"] == 0  # beats, but no final Lifecycle recorded
 
 
 def test_report_metrics_equal_summary_and_in_process_summary(run: tuple[Path, Any],
