@@ -47,9 +47,18 @@ class Timing(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=Tr
     time_scale: float = 1.0  # realtime mode: simulated seconds per wall second
 
 
-# The shortest hang timeout: above the longest wait inside one pass of a service loop (an
-# agent's 2 s replay timeout) plus the 1 s between heartbeats, with room for a dropped one.
+# The shortest hang timeout a run accepts: above the longest wait inside one pass of a service
+# loop (an agent's 2 s replay timeout) plus the 1 s between heartbeats, with room for a
+# dropped one.
 MIN_HANG_TIMEOUT_S = 5.0
+
+
+def check_launchable(scenario: Scenario) -> None:
+    """ConfigError for what a recording may hold but a new run must not start with."""
+    hang = scenario.services.hang_timeout_s
+    if 0 < hang < MIN_HANG_TIMEOUT_S:
+        raise ConfigError(f"$.services.hang_timeout_s: must be 0 (not watched) or >= "
+                          f"{MIN_HANG_TIMEOUT_S:g} s, got {hang:g}")
 
 
 class ServicesConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
@@ -65,8 +74,9 @@ class ServicesConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_f
     stop_timeout_s: float = 10.0  # SIGTERM grace before SIGKILL
     step_timeout_s: float = 60.0  # lockstep: longest wait for the next learning step
     # A running service whose loop has sent no heartbeat for this long is hung: it is killed
-    # and, per `restart`, restarted (a plant fails the run). 0: not watched. At least
-    # MIN_HANG_TIMEOUT_S: one pass of an agent's loop may wait 2 s for a replay minibatch.
+    # and, per `restart`, restarted (a plant fails the run). 0: not watched. A run needs at
+    # least MIN_HANG_TIMEOUT_S (one pass of an agent's loop may wait 2 s for a minibatch); only
+    # `dqpid run` checks that, so a recording's scenario always loads.
     hang_timeout_s: float = 10.0
     checkpoint_every: int = 50  # agent checkpoint period, learning steps
     host: str = "127.0.0.1"  # address the supervisor and its services listen on
@@ -123,10 +133,9 @@ def _check(scenario: Scenario, where: str) -> None:
         problems.append("$.services.plants: must be in [1, 16]")
     if scenario.services.max_restarts < 0 or scenario.services.checkpoint_every < 1:
         problems.append("$.services: max_restarts must be >= 0 and checkpoint_every >= 1")
-    hang = scenario.services.hang_timeout_s
-    if not (hang == 0 or hang >= MIN_HANG_TIMEOUT_S):  # also refuses NaN
-        problems.append(f"$.services.hang_timeout_s: must be 0 (not watched) or >= "
-                        f"{MIN_HANG_TIMEOUT_S:g} s, got {hang}")
+    if not scenario.services.hang_timeout_s >= 0:  # also refuses NaN
+        problems.append(f"$.services.hang_timeout_s: must be >= 0 (0: not watched), got "
+                        f"{scenario.services.hang_timeout_s}")
     problems.extend(_network_problems(scenario.services))
     if scenario.timing.time_scale <= 0:
         problems.append("$.timing.time_scale: must be > 0")

@@ -187,12 +187,13 @@ def positive_float(text: str) -> float:
 
 
 def install_stop_handlers(stop: threading.Event, supervisor: int | None = None) -> None:
-    """SIGTERM and SIGINT set `stop`. With the `supervisor` pid, a SIGTERM that comes after
-    this process lost its parent is the kernel's `die_with_parent` signal, and is logged so."""
+    """SIGTERM and SIGINT set `stop`. When the `supervisor` pid is this process's parent, a
+    SIGTERM that comes after it is gone is the kernel's `die_with_parent` signal, and is logged
+    so."""
     parent = os.getppid()
 
     def handler(signum: int, frame: FrameType | None) -> None:
-        if supervisor is not None and os.getppid() != parent:
+        if supervisor is not None and parent == supervisor and os.getppid() != parent:
             log.error("the supervisor (pid %d) is gone: stopping", supervisor)
         else:
             log.info("signal %s: stopping", signal.Signals(signum).name)

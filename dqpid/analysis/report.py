@@ -160,18 +160,34 @@ def refinement_events(statuses: list[AgentStatus], step_s: float) -> list[dict[s
     return events
 
 
+# Lifecycle states that begin or end a process: a silence runs from a beat to the next of
+# these or to the next beat (a restarted process's start-up before its first beat is none).
+_PROCESS_EDGES = frozenset({"starting", "stopping", "stopped", "failed"})
+
+
 def heartbeat_figures(rec: RunRecording) -> dict[str, dict[str, Any]]:
-    """Per service, the heartbeats recorded and the longest silence between two beats of one
-    process (by their senders' wall clocks; a restart's pause is not a silence of either)."""
-    times: dict[str, dict[int, list[int]]] = {}
-    for msg in (r.message for r in rec.records if isinstance(r.message, Heartbeat)):
-        times.setdefault(f"{msg.service}/{msg.id}", {}).setdefault(msg.pid, []).append(
-            msg.wall_t_ns)
+    """Per service, the heartbeats recorded and its longest silence: the longest time from one
+    of its beats to its next beat or the next start or end of one of its processes (by the
+    senders' wall clocks). A loop killed as hung ends such a silence with its restart's
+    "starting"; a silence the recording never sees end (a process killed at the end of the
+    run, the logger's own last beats) is not counted. Heartbeats are best effort: one
+    dropped beat reads as about two seconds."""
+    events: dict[str, list[tuple[int, bool]]] = {}  # key -> (wall ns, is a beat)
+    for r in rec.records:
+        msg = r.message
+        if isinstance(msg, Heartbeat):
+            events.setdefault(f"{msg.service}/{msg.id}", []).append((msg.wall_t_ns, True))
+        elif isinstance(msg, Lifecycle) and msg.state in _PROCESS_EDGES:
+            events.setdefault(f"{msg.service}/{msg.id}", []).append((msg.wall_t_ns, False))
     out: dict[str, dict[str, Any]] = {}
-    for key, by_pid in times.items():
-        gaps = [b - a for beats in by_pid.values() for a, b in pairwise(sorted(beats))]
-        out[key] = {"heartbeats": sum(len(beats) for beats in by_pid.values()),
-                    "longest_silence_s": max(gaps) / 1e9 if gaps else None}
+    for key, evs in events.items():
+        evs.sort()
+        beats = sum(beat for _, beat in evs)
+        if not beats:
+            continue
+        silences = [b - a for (a, beat), (b, _) in pairwise(evs) if beat]
+        out[key] = {"heartbeats": beats,
+                    "longest_silence_s": max(silences) / 1e9 if silences else None}
     return out
 
 

@@ -155,9 +155,9 @@ def recording_section(summary: dict[str, Any], warnings: list[str] | tuple[str, 
              ["plants recorded", escape(", ".join(rec.get("plants", [])))],
              ["parts", escape(", ".join(Path(p).name for p in rec["parts"]))]]
     html += _table(["recording", "value"], facts)
-    services = [[escape(k), escape(str(v.get("state"))), _num(v.get("exit_code")),
+    services = [[escape(k), _num(v.get("state")), _num(v.get("exit_code")),
                  _num(v.get("stops")), escape(json.dumps(v.get("rejected", {}))),
-                 escape(json.dumps(v.get("counters", {})) or v.get("detail", "")),
+                 escape(json.dumps(v["counters"]) if v.get("counters") else v.get("detail", "")),
                  _num(v.get("heartbeats")), _num(v.get("longest_silence_s"))]
                 for k, v in sorted(summary["services"].items())]
     if services:

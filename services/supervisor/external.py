@@ -51,7 +51,7 @@ from dqpid.bus import (
 )
 from dqpid.errors import ConfigError
 from dqpid.schemas.messages import AgentStatus, Heartbeat, Lifecycle, RunControl
-from dqpid.schemas.scenario import Scenario, scenario_to_toml
+from dqpid.schemas.scenario import Scenario, check_launchable, scenario_to_toml
 from dqpid.services.supervisor.plan import RunPlan, build_plan, ports_needed
 from dqpid.services.supervisor.process import Child
 from dqpid.services.supervisor.progress import ProgressLine
@@ -129,6 +129,7 @@ class ExternalSupervisor(Supervisor):
         if not connect and not listen:
             raise ConfigError("--external needs --connect ENDPOINT (e.g. the run's router) "
                               "or --listen ENDPOINT")
+        check_launchable(scenario)
         self.scenario = scenario
         self.out = out_dir
         self.stop = threading.Event()

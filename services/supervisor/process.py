@@ -99,6 +99,8 @@ class Child:
     def reap(self) -> int | None:
         """Record the current process's exit code once; the code (None if still running)."""
         code = self.poll()
+        if code is None and self._reaped and self.proc is not None and self.exit_codes:
+            return self.exit_codes[-1]  # outlived SIGKILL, recorded as killed
         if code is not None and not self._reaped:
             self.exit_codes.append(code)
             self._reaped = True
@@ -122,7 +124,7 @@ class Child:
         if grace_s > 0 and proc.poll() is None:
             with contextlib.suppress(subprocess.TimeoutExpired):
                 proc.wait(timeout=grace_s)
-        self._sigterm_then_kill(proc, timeout_s, timeout_s)
+        self._sigterm_then_kill(proc, timeout_s, max(timeout_s, KILL_WAIT_S))
         code = self.reap()
         self.close_log()
         return code
@@ -136,11 +138,17 @@ class Child:
         proc = self.proc
         assert proc is not None
         self._sigterm_then_kill(proc, grace_s, KILL_WAIT_S)
-        return int(proc.returncode) if proc.returncode is not None else -signal.SIGKILL
+        code = self.reap()
+        assert code is not None  # reaped, or recorded as killed
+        return code
 
     def _sigterm_then_kill(self, proc: subprocess.Popen[bytes], term_wait_s: float,
                            kill_wait_s: float) -> None:
-        """SIGTERM; after `term_wait_s` SIGKILL; then wait at most `kill_wait_s` more."""
+        """SIGTERM; after `term_wait_s` SIGKILL; then wait at most `kill_wait_s` more.
+
+        A process that outlives even that (uninterruptible sleep) is recorded as killed by
+        SIGKILL, so that `exit_codes` keeps one entry per process that `pids` lists.
+        """
         if proc.poll() is not None:
             return
         proc.send_signal(signal.SIGTERM)
@@ -153,8 +161,11 @@ class Child:
         try:
             proc.wait(timeout=kill_wait_s)
         except subprocess.TimeoutExpired:  # e.g. in uninterruptible sleep
-            log.error("%s (pid %d) survives SIGKILL after %.0f s", self.spec.key, proc.pid,
-                      kill_wait_s)
+            log.error("%s (pid %d) survives SIGKILL after %.0f s; counted as killed",
+                      self.spec.key, proc.pid, kill_wait_s)
+            if not self._reaped:
+                self.exit_codes.append(-signal.SIGKILL)
+                self._reaped = True
 
     def close_log(self) -> None:
         if self._log is not None:

@@ -51,7 +51,7 @@ from dqpid.bus import (
 )
 from dqpid.errors import ConfigError, DQPIDError
 from dqpid.schemas.messages import AgentStatus, Heartbeat, Lifecycle, RunControl, RunMetadata
-from dqpid.schemas.scenario import Scenario, scenario_to_toml
+from dqpid.schemas.scenario import Scenario, check_launchable, scenario_to_toml
 from dqpid.services.runtime import SUPERVISOR_PASSWORD_ENV, SUPERVISOR_USER_ENV
 from dqpid.services.supervisor.pids import pids_record, write_pids
 from dqpid.services.supervisor.plan import (
@@ -151,6 +151,7 @@ def supervisor_credentials() -> tuple[str | None, str | None]:
 
 class Supervisor:
     def __init__(self, scenario: Scenario, out_dir: Path, progress: bool = True) -> None:
+        check_launchable(scenario)
         self.scenario = scenario
         self.out = out_dir
         self.stop = threading.Event()

@@ -36,20 +36,24 @@ STOPS = (  # a restarted agent (rejects add up), a plant, a service whose detail
     Lifecycle(service="replay", id="replay", state="stopped", detail="done"),
 )
 S = 1_000_000_000
-BEATS = (  # logger0 restarted (pid 7, then 8: the pause between them is no silence), replay
+# logger0 beats, stops beating at 103.5 s (hung), is restarted at 110 s and beats again from
+# 140 s (its start-up is no silence); the replay beats once and nothing follows.
+BEATS = (
     *(Heartbeat(service="logger", id="logger0", seq=i + 1, wall_t_ns=t, pid=7)
       for i, t in enumerate((100 * S, 101 * S, 102 * S + S // 2, 103 * S + S // 2))),
     *(Heartbeat(service="logger", id="logger0", seq=i + 1, wall_t_ns=t, pid=8)
       for i, t in enumerate((140 * S, 141 * S))),
     Heartbeat(service="replay", id="replay", seq=1, wall_t_ns=100 * S, pid=9),
 )
+RESTART = (Lifecycle(service="logger", id="logger0", state="starting", wall_t_ns=110 * S),)
 
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, Any]]:
     """A real 30-step Husky run recorded to run.mcap, and its in-process summary."""
     folder = tmp_path_factory.mktemp("run")
-    result = record(folder / "run.mcap", scenario(steps=30), lifecycles=STOPS, heartbeats=BEATS)
+    result = record(folder / "run.mcap", scenario(steps=30), lifecycles=STOPS + RESTART,
+                    heartbeats=BEATS)
     return folder, result.summary
 
 
@@ -119,22 +123,19 @@ def test_rejects_are_aggregated_from_the_final_lifecycles(report: Path) -> None:
     assert metrics["metrics"]["mahalanobis_original"] <= math.sqrt(2)
 
 
-def test_heartbeat_figures_are_recomputed_from_the_recorded_beats(run: tuple[Path, Any],
+def test_heartbeat_figures_count_the_beats_and_the_longest_silence(run: tuple[Path, Any],
                                                                    report: Path) -> None:
     folder, _ = run
-    by_process: dict[tuple[str, int], list[int]] = {}
+    recorded: dict[str, int] = {}
     for _, schema, m in raw_messages(folder / "run.mcap"):
         if schema == "dqpid.Heartbeat":
-            by_process.setdefault((f"{m['service']}/{m['id']}", m["pid"]), []).append(
-                m["wall_t_ns"])
+            recorded[f"{m['service']}/{m['id']}"] = recorded.get(f"{m['service']}/{m['id']}", 0) + 1
     services = json.loads((report / "metrics.json").read_text())["services"]
-    for key in ("logger/logger0", "replay/replay"):
-        mine = {pid: sorted(t) for (k, pid), t in by_process.items() if k == key}
-        gaps = [t[i + 1] - t[i] for t in mine.values() for i in range(len(t) - 1)]
-        assert services[key]["heartbeats"] == sum(len(t) for t in mine.values())
-        assert services[key]["longest_silence_s"] == (max(gaps) / 1e9 if gaps else None)
-    assert services["logger/logger0"]["longest_silence_s"] == 1.5  # not the 36.5 s restart
-    assert services["logger/logger0"]["stops"] == 0  # beats, but no final Lifecycle recorded
+    assert {k: v["heartbeats"] for k, v in services.items() if "heartbeats" in v} == recorded
+    logger, replay = services["logger/logger0"], services["replay/replay"]
+    # 103.5 s (last beat) to 110 s (the restart), not 110 s to 140 s (start-up)
+    assert logger["longest_silence_s"] == 6.5 and logger["stops"] == 0
+    assert replay["longest_silence_s"] is None  # one beat, nothing after it
 
 
 def test_report_metrics_equal_summary_and_in_process_summary(run: tuple[Path, Any],

@@ -26,6 +26,7 @@ Each test prints a FIGURES line (run pytest -s to see them; docs/reliability.md 
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import time
@@ -36,6 +37,7 @@ from typing import TypeVar
 import pytest
 
 from dqpid.analysis.recording import read_run
+from dqpid.cli import main
 from dqpid.errors import RecordingError
 from dqpid.schemas.messages import AgentStatus, GainCommand, PlantState, ReplayInsert, ReplayStats
 from dqpid.schemas.scenario import load_scenario, scenario_to_toml, with_overrides
@@ -306,6 +308,10 @@ def test_a_hung_replay_is_killed_and_restarted(launch: Launch, tmp_path: Path) -
     assert agent["counters"]["replay_skipped"] > 0
     assert 5.0 <= detected_s < 20.0
     assert ticks_of(run) == list(range(steps * TPS))
+    assert main(["report", str(run.out)]) == 0  # the recording alone shows the stall
+    beats = json.loads((run.out / "report" / "metrics.json").read_text())["services"]
+    assert beats["replay/replay0"]["longest_silence_s"] >= 5.0
+    assert beats["agent/agent0"]["longest_silence_s"] < 5.0
     print(f"FIGURES hung replay: killed and restarted {detected_s:.1f} s after SIGSTOP "
           f"(hang_timeout_s 5); agent skipped {agent['counters']['replay_skipped']} samples; "
           f"ticks {steps * TPS}/{steps * TPS}")

@@ -41,7 +41,6 @@ def test_preset_supplies_defaults_and_agent_table_overrides() -> None:
         ({"name": "x", "setpoint": {"schedule": [{"t_s": 5, "v_x": 0, "w_z": 0}]}}, "t_s"),
         ({"name": "x", "timing": {"u_max": [0.8, -1]}}, "u_max"),
         ({"name": "x", "services": {"hang_timeout_s": -1.0}}, "$.services.hang_timeout_s"),
-        ({"name": "x", "services": {"hang_timeout_s": 2.0}}, "or >= 5 s"),
         ({"name": "x", "services": {"hang_timeout_s": float("nan")}}, "hang_timeout_s"),
     ],
 )
@@ -67,3 +66,17 @@ def test_overrides_revalidate_and_switch_preset() -> None:
     assert (o.seed, o.steps, o.agent) == (7, 3, ORIGINAL)
     with pytest.raises(ConfigError):
         with_overrides(s, steps=-1)
+
+
+def test_a_short_hang_timeout_loads_but_does_not_launch(tmp_path: Path) -> None:
+    from dqpid.cli import main
+    from dqpid.schemas.scenario import check_launchable, scenario_to_toml
+
+    short = scenario_from_dict({"name": "x", "services": {"hang_timeout_s": 2.0}})
+    check_launchable(scenario_from_dict({"name": "x", "services": {"hang_timeout_s": 0.0}}))
+    with pytest.raises(ConfigError, match=r"hang_timeout_s: must be 0 \(not watched\) or >= 5"):
+        check_launchable(short)  # a recording may hold it (older runs): it loads above
+    path = tmp_path / "short.toml"
+    path.write_text(scenario_to_toml(short))
+    assert main(["run", str(path), "--out", str(tmp_path / "out")]) == 2  # before anything starts
+    assert not (tmp_path / "out" / "pids.json").exists()
