@@ -36,10 +36,19 @@ from typing import TypeVar
 
 import pytest
 
+from dqpid import topics
 from dqpid.analysis.recording import read_run
+from dqpid.bus import Subscription
 from dqpid.cli import main
 from dqpid.errors import RecordingError
-from dqpid.schemas.messages import AgentStatus, GainCommand, PlantState, ReplayInsert, ReplayStats
+from dqpid.schemas.messages import (
+    AgentStatus,
+    GainCommand,
+    Heartbeat,
+    PlantState,
+    ReplayInsert,
+    ReplayStats,
+)
 from dqpid.schemas.scenario import load_scenario, scenario_to_toml, with_overrides
 from tests.integration.conftest import Launch
 from tests.integration.run_harness import (
@@ -285,13 +294,17 @@ def test_a_crash_beyond_max_restarts_fails_the_run_naming_the_service(
 
 
 def test_a_hung_replay_is_killed_and_restarted(launch: Launch, tmp_path: Path) -> None:
-    steps = 300
+    steps = 600
     base = with_overrides(load_scenario(SCENARIOS / "husky.toml"), preset="original")
     (tmp_path / "original.toml").write_text(scenario_to_toml(base))
     run = launch(scenario_variant(tmp_path / "original.toml", tmp_path / "husky.toml",
                                   steps=steps, hang_timeout_s=5.0), "--quiet")
     with bus_probe(run) as probe:
         probe.wait_step("agent0", 40, run)
+        with Subscription(probe.session, topics.heartbeat(run.run_id, "replay", "replay0"),
+                          Heartbeat) as beats:  # one the recording holds too: the run is on
+            wait_for("a replay heartbeat", lambda: next(iter(beats.inbox.drain()), None), 10,
+                     run, probe)
         victim = run.service_pid("replay0")
         stopped_at = time.monotonic()
         os.kill(victim, signal.SIGSTOP)  # every thread stops: no heartbeat, no reply
