@@ -200,11 +200,10 @@ class ExternalSupervisor(Supervisor):
                 self._heartbeats = None
 
     def _check_children(self) -> None:
-        """A failed, hung or gone service (token gone for good) fails the run (done agents
-        excepted)."""
+        """A failed or gone service (token gone for good) fails the run (done agents
+        excepted); a hung one fails it in `_check_hangs`."""
         alive = self._alive.alive() if self._alive is not None else frozenset()
         now = time.monotonic()
-        self._check_silence(now)
         for c in self.children:
             key = c.spec.key
             if key in self.watch.done:
@@ -220,25 +219,19 @@ class ExternalSupervisor(Supervisor):
                 raise RunFailed(f"{key} left the run (its liveliness token is gone); services "
                                 "started elsewhere are not restarted by the supervisor")
 
-    def _check_silence(self, now: float) -> None:
-        """Fail the run naming the service silent the longest past services.hang_timeout_s.
+    def _silent_since(self, c: Child) -> float | None:
+        """When `c` last beat (None: never, or it is done); there is no process of ours."""
+        heard = self.watch.last_beat.get(c.spec.key)
+        return None if heard is None or c.spec.key in self.watch.done else heard[0]
 
-        The longest: a stuck consumer holds up its producers' BLOCK puts, so they go silent
-        after it.
-        """
-        timeout = self.scenario.services.hang_timeout_s
-        if timeout <= 0:
-            return
-        silent = [(heard[0], c.spec.key) for c in self.children
-                  if c.spec.key not in self.watch.done
-                  and (heard := self.watch.last_beat.get(c.spec.key)) is not None
-                  and now - heard[0] > timeout]
-        if silent:
-            since, key = min(silent)
-            self.hung[key] = 1
-            raise RunFailed(f"{key} hung: no heartbeat for {now - since:.1f} s "
-                            f"(services.hang_timeout_s = {timeout:g}); services started "
-                            "elsewhere are not restarted by the supervisor")
+    def _check_hangs(self) -> None:
+        """Fail the run naming the service silent the longest: it cannot be killed here."""
+        found = self._longest_silent()
+        if found is not None:
+            c, why = found
+            self.hung[c.spec.key] = 1
+            raise RunFailed(f"{c.spec.key} {why}; services started elsewhere are not "
+                            "restarted by the supervisor")
 
     def _collect_final(
         self, lifecycle: Subscription[Lifecycle], status: Subscription[AgentStatus]

@@ -250,31 +250,40 @@ class Supervisor:
             return None
         return heard[0]
 
-    def _check_hangs(self) -> None:
-        """Kill the child silent the longest past the timeout, then handle it as an exit.
+    def _longest_silent(self) -> tuple[Child, str] | None:
+        """The child silent the longest past services.hang_timeout_s, and how long (text).
 
-        One per pass: a stuck consumer holds up its producers' BLOCK puts, so they go silent
-        too. The one silent first is the cause; once it is gone the others get a fresh
-        window to beat again before they are judged.
+        The longest: a stuck consumer holds up its producers' BLOCK puts, so they go silent
+        too, after it.
         """
         timeout = self.scenario.services.hang_timeout_s
         if timeout <= 0:
-            return
+            return None
         now = time.monotonic()
         silent = [(since, c) for c in self.children
                   if (since := self._silent_since(c)) is not None and now - since > timeout]
         if not silent:
-            return
+            return None
         since, c = min(silent, key=lambda sc: sc[0])
+        return c, f"hung: no heartbeat for {now - since:.1f} s (services.hang_timeout_s = " \
+                  f"{timeout:g})"
+
+    def _check_hangs(self) -> None:
+        """Kill the child silent the longest past the timeout, then handle it as an exit.
+
+        One per pass: once the cause is gone the others get a fresh window to beat again
+        before they are judged.
+        """
+        found = self._longest_silent()
+        if found is None:
+            return
+        c, why = found
         if c.poll() is not None:
             return  # it exited by itself: _check_children handles that
         key = c.spec.key
-        why = f"hung: no heartbeat for {now - since:.1f} s (services.hang_timeout_s = " \
-              f"{timeout:g})"
         log.error("%s (pid %d) %s; killing it", key, c.pid, why)
         self.hung[key] = self.hung.get(key, 0) + 1
         code = c.kill_hung(min(self.scenario.services.stop_timeout_s, HUNG_GRACE_S))
-        c.reap()
         self.watch.last_beat.pop(key, None)
         after = time.monotonic()
         for other, (_, pid) in self.watch.last_beat.items():
