@@ -200,7 +200,10 @@ def test_hostile_input_is_counted_and_valid_requests_still_answered(
     for k in range(5):
         local.append(transition("a1", k))
     assert list(reply.transitions) == local.sample(3, 4, False)
-    final = wait_stats(stats, lambda s: s.rejected == 11, "11 rejects")
+    # A periodic ReplayStats may go out between the last reject and the valid insert: wait for
+    # one that has seen both.
+    final = wait_stats(stats, lambda s: s.rejected == 11 and s.inserted > 0,
+                       "11 rejects and the inserts")
     assert final.rejected_by_reason == {
         "malformed": 3, "wrong_type": 2, "non_finite": 1, "oversized": 1, "out_of_range": 1,
         "source_mismatch": 2, "n_too_large": 1,
