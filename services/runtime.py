@@ -1,16 +1,16 @@
 """What every DQPID service process shares: arguments, Zenoh session, liveliness, shutdown.
 
 A service is `main(argv) -> int` around a body `(ctx: ServiceContext) -> int`. `run_service`
-parses the common arguments, turns SIGTERM/SIGINT into `ctx.stop` (a threading.Event the body's
-loop polls), opens the session in a with-block (an unclosed session hangs the interpreter),
-declares the liveliness token the supervisor waits for, publishes lifecycle events and always
-reports `stopped` or `failed` on the way out. The body's loop calls `ctx.beat()` on every pass,
-which publishes a Heartbeat at most every HEARTBEAT_S, so the supervisor can tell a stuck loop
-from a waiting one (a stuck loop's Zenoh threads keep its liveliness token alive). Bad input
-never raises out of a callback; bodies count it in `ctx.rejects`. A service started by
-`dqpid run` (SUPERVISOR_PID_ENV set) also stops when its supervisor is gone, even one killed by
-SIGKILL that could not stop its children: it finishes its files as on SIGTERM instead of
-running on as an orphan.
+parses the common arguments, turns SIGTERM/SIGINT/SIGHUP into `ctx.stop` (a threading.Event
+the body's loop polls), opens the session in a with-block (an unclosed session hangs the
+interpreter), declares the liveliness token the supervisor waits for, publishes lifecycle
+events and always reports `stopped` or `failed` on the way out. The body's loop calls
+`ctx.beat()` on every pass, which publishes a Heartbeat at most every HEARTBEAT_S, so the
+supervisor can tell a stuck loop from a waiting one (a stuck loop's Zenoh threads keep its
+liveliness token alive). Bad input never raises out of a callback; bodies count it in
+`ctx.rejects`. A service started by `dqpid run` (SUPERVISOR_PID_ENV set) also stops when its
+supervisor is gone, even one killed by SIGKILL that could not stop its children: it finishes
+its files as on SIGTERM instead of running on as an orphan.
 """
 
 from __future__ import annotations
@@ -67,6 +67,8 @@ SUPERVISOR_PASSWORD_ENV = "DQPID_SUPERVISOR_PASSWORD"
 SUPERVISOR_ONLY_ENV = frozenset({SUPERVISOR_USER_ENV, SUPERVISOR_PASSWORD_ENV})
 SUPERVISOR_CHECK_S = 0.5  # how often a supervised service looks for its supervisor
 PR_SET_PDEATHSIG = 1  # prctl option: the signal to get when the parent exits (linux/prctl.h)
+# What the kernel sends when the supervisor exits: not SIGTERM, so the stop handler can say why.
+PARENT_DEATH_SIGNAL = signal.SIGHUP
 HEARTBEAT_S = 1.0  # a service loop's heartbeat period (the topic table's "1 Hz wall")
 
 
@@ -187,20 +189,24 @@ def positive_float(text: str) -> float:
 
 
 def install_stop_handlers(stop: threading.Event, supervisor: int | None = None) -> None:
-    """SIGTERM and SIGINT set `stop`. When the `supervisor` pid is this process's parent, a
-    SIGTERM that comes after it is gone is the kernel's `die_with_parent` signal, and is logged
-    so."""
-    parent = os.getppid()
+    """SIGTERM, SIGINT and SIGHUP set `stop`. When the `supervisor` pid is this process's
+    parent, SIGHUP is the kernel's `die_with_parent` signal, and is logged so."""
+    from_supervisor = supervisor is not None and os.getppid() == supervisor
 
     def handler(signum: int, frame: FrameType | None) -> None:
-        if supervisor is not None and parent == supervisor and os.getppid() != parent:
+        if stop.is_set():
+            return  # a repeat: a dying parent signals once per thread it loses
+        if signum == PARENT_DEATH_SIGNAL and from_supervisor:
             log.error("the supervisor (pid %d) is gone: stopping", supervisor)
         else:
             log.info("signal %s: stopping", signal.Signals(signum).name)
-        stop.set()
+        # Set it from another thread: this handler runs in the main thread, which may hold the
+        # Event's lock right now (inside stop.set(), or inside this handler for an earlier
+        # signal); setting it here would then wait for itself for ever.
+        threading.Thread(target=stop.set, name="dqpid-stop", daemon=True).start()
 
-    signal.signal(signal.SIGTERM, handler)
-    signal.signal(signal.SIGINT, handler)
+    for signum in (signal.SIGTERM, signal.SIGINT, PARENT_DEATH_SIGNAL):
+        signal.signal(signum, handler)
 
 
 def tls_of(args: argparse.Namespace) -> TlsFiles | None:
@@ -244,13 +250,13 @@ def watch_supervisor(stop: threading.Event, pid: int) -> threading.Thread:
     """Set `stop` once the supervisor is gone.
 
     When the supervisor is this process's parent (as `dqpid run` starts it), the kernel sends
-    SIGTERM the moment it exits (`die_with_parent`); checking the parent right after asking
-    closes the window in which it died first (the stop handler then says why the service
-    stops). A daemon thread checks every 0.5 s as well (another launcher in between, or no
+    PARENT_DEATH_SIGNAL the moment it exits (`die_with_parent`); checking the parent right
+    after asking closes the window in which it died first (the stop handler then says why the
+    service stops). A daemon thread checks every 0.5 s as well (another launcher in between, or no
     prctl).
     """
     parent = os.getppid()
-    if parent == pid and die_with_parent(signal.SIGTERM) and os.getppid() != parent:
+    if parent == pid and die_with_parent(PARENT_DEATH_SIGNAL) and os.getppid() != parent:
         log.error("the supervisor (pid %d) is gone: stopping", pid)
         stop.set()  # gone before the kernel was asked: no signal will come
 

@@ -102,6 +102,26 @@ def test_die_with_parent_sends_sigterm_when_the_parent_exits() -> None:
             parent.wait(timeout=10)
 
 
+def test_the_stop_handler_never_waits_for_a_lock_its_own_thread_holds() -> None:
+    from dqpid.services.runtime import install_stop_handlers
+
+    signals = (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)
+    before = {sig: signal.getsignal(sig) for sig in signals}
+    stop = threading.Event()
+    try:
+        install_stop_handlers(stop)
+        handler = signal.getsignal(signal.SIGTERM)
+        assert callable(handler)
+        with stop._cond:  # as if the signal landed inside stop.set() on this thread
+            handler(signal.SIGTERM, None)
+            handler(signal.SIGTERM, None)  # and a second one right after
+        assert stop.wait(5)
+        handler(signal.SIGTERM, None)  # once stopped, a repeat does nothing
+    finally:
+        for sig, h in before.items():
+            signal.signal(sig, h)
+
+
 def test_a_child_gets_the_supervisors_pid_but_not_its_credentials(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
