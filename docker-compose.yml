@@ -229,7 +229,7 @@ services:
       husky-fleet-prepare: {condition: service_completed_successfully}
       husky-fleet-router: {condition: service_started}
 
-# --- profile husky-schedule: Husky, 22 set-point changes in 800 s and a plant change at 400 s
+# --- profile husky-schedule: Husky, 22 set points in 800 s and a plant change at 400 s
   husky-schedule-prepare:
     <<: *dqpid
     profiles: ["husky-schedule"]
@@ -350,7 +350,7 @@ services:
       quadrotor-prepare: {condition: service_completed_successfully}
       quadrotor-router: {condition: service_started}
 
-# --- profile quadrotor-schedule: Quadrotor, 18 set-point changes in 800 s and a 30 % thrust ...
+# --- profile quadrotor-schedule: Quadrotor, 19 set points in 800 s and a 30 % thrust derating ...
   quadrotor-schedule-prepare:
     <<: *dqpid
     profiles: ["quadrotor-schedule"]

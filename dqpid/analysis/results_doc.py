@@ -190,37 +190,21 @@ DISCUSSION = """## What the sweep says
 """
 
 
-def _lockstep_sentence(h: dict[str, Any]) -> str:
-    """The bench's lockstep comparison in words (older results timed `dqpid sim` alone)."""
-    recorded = "inprocess_unrecorded_wall_s" in h
-    same = " writing the same recording (`dqpid sim --record`)" if recorded else ""
-    text = ("From `make bench` (`docs/benchmarks.md`): the default Husky run (400 steps, "
-            f"lockstep) took {h['distributed_wall_s']:.2f} s as separate processes over Zenoh "
-            f"against {h['inprocess_wall_s']:.2f} s in one process{same}: ratio "
-            f"{h['ratio']:.2f}, {h['sim_speed_x']:.0f}× real time distributed, start-up "
-            f"{h['startup_s']:.2f} s not included.")
-    if recorded:
-        text += (f" Without a recording the one-process run took "
-                 f"{h['inprocess_unrecorded_wall_s']:.2f} s (ratio {h['ratio_unrecorded']:.2f}).")
-    same_result = ("Both learned the same (equal RMSE)" if h.get("results_agree")
-                   else "**Their RMSE differed**")
-    return (f"{text} {same_result}; the end-to-end tests check the metrics are equal to "
-            "1e-9.")
+LOCKSTEP_SECTION = [
+    "## Distributed run vs in-process",
+    "",
+    "In lockstep, the default Husky run as separate processes over Zenoh (`dqpid run`) learns "
+    "exactly what it learns in one process (`dqpid sim`): the end-to-end tests check that "
+    "their metrics are equal to 1e-9. How long each takes, and their ratio, are measured side "
+    "by side by `make bench` and written to `docs/benchmarks.md` (not copied here, so that "
+    "this page does not go stale when the bench is re-run).",
+    "",
+]
 
 
 def extras(docs: Path) -> list[str]:
     """Sections measured by other commands, included verbatim with their own commands."""
-    out: list[str] = []
-    bench = docs / "benchmarks.json"
-    if bench.exists():
-        h = json.loads(bench.read_text()).get("husky_lockstep", {})
-        if "ratio" in h:
-            out += [
-                "## Distributed run vs in-process",
-                "",
-                _lockstep_sentence(h),
-                "",
-            ]
+    out = list(LOCKSTEP_SECTION)
     fleet = docs / "fleet.md"
     if fleet.exists():
         body = fleet.read_text().split("\n", 1)[1]
