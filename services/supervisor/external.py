@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import json
 import logging
-import re
 import threading
 import time
 from collections.abc import Sequence
@@ -52,6 +51,7 @@ from dqpid.bus import (
 from dqpid.errors import ConfigError
 from dqpid.schemas.messages import AgentStatus, Heartbeat, Lifecycle, RunControl
 from dqpid.schemas.scenario import Scenario, check_launchable, scenario_to_toml
+from dqpid.services.supervisor.outdir import set_aside_earlier
 from dqpid.services.supervisor.plan import RunPlan, build_plan, ports_needed
 from dqpid.services.supervisor.process import Child
 from dqpid.services.supervisor.progress import ProgressLine
@@ -69,10 +69,6 @@ log = logging.getLogger("dqpid.supervisor")
 SUPERVISOR_ID = "supervisor0"
 GONE_GRACE_S = 2.0  # a liveliness token missing this long means the service has left
 MATCH_WAIT_S = 5.0
-# What a run leaves in its folder (prepare moves these aside; anything else stays put).
-RUN_FILES = frozenset({"run.mcap", "summary.json", "scenario.toml", "pids.json", "replay",
-                       "checkpoints", "logs", "report"})
-_PART = re.compile(r"run\.part\d+\.mcap")
 
 
 def every_service(scenario: Scenario) -> Scenario:
@@ -97,14 +93,7 @@ def write_scenario(out_dir: Path, scenario: Scenario) -> Path:
 def prepare(scenario: Scenario, out_dir: Path) -> Path:
     """Make DIR ready for a run started elsewhere; the path of DIR/scenario.toml."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    earlier = sorted(p for p in out_dir.iterdir()
-                     if p.name in RUN_FILES or _PART.fullmatch(p.name))
-    if earlier:
-        aside = out_dir / f"previous-{time.time_ns()}"
-        aside.mkdir()
-        for p in earlier:
-            p.rename(aside / p.name)
-        log.info("moved an earlier run's %s to %s", ", ".join(p.name for p in earlier), aside)
+    set_aside_earlier(out_dir)
     return write_scenario(out_dir, scenario)
 
 

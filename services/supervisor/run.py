@@ -1,11 +1,12 @@
 """`dqpid run`'s supervisor: launch a scenario's services, watch them, restart, stop them.
 
-Sequence: write the effective scenario to DIR/scenario.toml (what every child reads), open the
-supervisor's Zenoh session (listening on the hub endpoint), start the services in plan order
-(DIR/pids.json lists them), wait until each is alive (liveliness) and ready (lifecycle), publish
-the run metadata and the start command, then watch: progress from AgentStatus, crashes from the
-processes, completion from the agents' "done" lifecycle. Stop in reverse order (the stop
-command, then SIGTERM, then SIGKILL after a timeout) and collect every service's final report.
+Sequence: move an earlier run's files in DIR aside (outdir.py), write the effective scenario
+to DIR/scenario.toml (what every child reads), open the supervisor's Zenoh session (listening
+on the hub endpoint), start the services in plan order (DIR/pids.json lists them), wait until
+each is alive (liveliness) and ready (lifecycle), publish the run metadata and the start
+command, then watch: progress from AgentStatus, crashes from the processes, completion from the
+agents' "done" lifecycle. Stop in reverse order (the stop command, then SIGTERM, then SIGKILL
+after a timeout) and collect every service's final report.
 
 Invariants:
 - Every child is stopped on every way out of `execute` (success, failure, SIGTERM/SIGINT).
@@ -53,6 +54,7 @@ from dqpid.errors import ConfigError, DQPIDError
 from dqpid.schemas.messages import AgentStatus, Heartbeat, Lifecycle, RunControl, RunMetadata
 from dqpid.schemas.scenario import Scenario, check_launchable, scenario_to_toml
 from dqpid.services.runtime import SUPERVISOR_PASSWORD_ENV, SUPERVISOR_USER_ENV
+from dqpid.services.supervisor.outdir import set_aside_earlier
 from dqpid.services.supervisor.pids import pids_record, write_pids
 from dqpid.services.supervisor.plan import (
     RESTARTABLE,
@@ -158,6 +160,7 @@ class Supervisor:
         self.signum: int | None = None  # the signal that set `stop`
         self.watch = Watch()
         self.run_id = scenario.services.run_id or run_id_for(scenario)
+        self.set_aside = set_aside_earlier(out_dir)  # a new run never mixes with an earlier one
         self.out.mkdir(parents=True, exist_ok=True)
         self.scenario_path = self.out / "scenario.toml"
         self.scenario_path.write_text(scenario_to_toml(scenario))

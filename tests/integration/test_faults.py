@@ -97,6 +97,12 @@ def test_killed_agent_resumes_from_its_checkpoint_and_the_run_completes(
     launch: Launch, tmp_path: Path
 ) -> None:
     steps = 300
+    # An earlier run in the same folder: its newest checkpoint must not be the one resumed.
+    earlier = tmp_path / "run"
+    (earlier / "checkpoints" / "agent0").mkdir(parents=True)
+    (earlier / "checkpoints" / "agent0" / "agent0-00000400.npz").write_bytes(b"earlier run")
+    (earlier / "logs").mkdir()
+    (earlier / "logs" / "agent-agent0.log").write_text("EARLIER RUN\n")
     run = launch(husky(tmp_path, steps, checkpoint_every=20), "--quiet")
     with bus_probe(run) as probe:
         seen = probe.wait_step("agent0", 70, run)
@@ -109,6 +115,9 @@ def test_killed_agent_resumes_from_its_checkpoint_and_the_run_completes(
     (resumed,) = svc["resumed_at"]
     assert 60 <= resumed < steps and resumed % 20 == 0  # a checkpoint taken before the kill
     assert svc["counters"]["resynced"] == 1
+    (aside,) = earlier.glob("previous-*")
+    assert (aside / "checkpoints" / "agent0" / "agent0-00000400.npz").read_bytes() == b"earlier run"
+    assert "EARLIER RUN" not in (earlier / "logs" / "agent-agent0.log").read_text()
     assert ticks_of(run) == list(range(steps * TPS))  # every step ran exactly once
     rec = run.recording()
     assert {m.step for m in rec.of_type(GainCommand)} == set(range(steps))
