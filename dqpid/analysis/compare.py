@@ -150,7 +150,9 @@ def run_compare(
 
 
 def _values(summaries: list[dict[str, Any]], signal: str, key: str, dof: str) -> np.ndarray:
-    return np.array([s[signal][key][dof] for s in summaries], dtype=float)
+    """One value per run; a metric a run does not define (None: overshoot of a DOF whose set
+    point never stepped) is left out."""
+    return np.array([v for s in summaries if (v := s[signal][key][dof]) is not None], dtype=float)
 
 
 def aggregate(results: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
@@ -165,7 +167,8 @@ def aggregate(results: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
             for key in METRIC_KEYS:
                 for dof in ("v_x", "w_z"):
                     vals = _values(runs, signal, key, dof)
-                    block[f"{key}.{dof}"] = {"mean": float(vals.mean()), "std": float(vals.std())}
+                    block[f"{key}.{dof}"] = ({"mean": float(vals.mean()), "std": float(vals.std())}
+                                             if len(vals) else {"mean": None, "std": None})
             for label, ref in (("vs_initial", ref_init), ("vs_tuned", ref_tuned)):
                 if ref is None:
                     continue

@@ -7,8 +7,11 @@ the same numbers. Definitions (per DOF, units of the DOF):
 - IAE = Σ|e|·T over every tick;
 - segments: maximal runs of ticks with one set point; per segment IAE, RMSE, settling time
   (first time after which |e| stays ≤ band, band = max(band_rel·|ref|, band_abs)) and overshoot
-  (largest excursion past the new set point, as a fraction of the step size);
+  (largest excursion past the new set point, as a fraction of the set-point step from the
+  previous segment's set point, 0 before the first; None for a DOF whose set point did not
+  change there, since a segment starts when either DOF's set point changes);
 - whole-run settling time: mean over segments, an unsettled segment counting as its length;
+- whole-run overshoot: mean over the segments where that DOF stepped (None if it never did);
 - Mahalanobis: the original's figure, reported for comparison only (always ≤ √2).
 """
 
@@ -46,11 +49,12 @@ def settling_time(err: Array, band: float, dt_s: float) -> float | None:
     return (last + 1) * dt_s
 
 
-def overshoot(y: Array, ref: float, y_before: float) -> float:
-    """Excursion past ref in the direction of the step, as a fraction of |ref − y_before|."""
-    step = ref - y_before
+def overshoot(y: Array, ref: float, ref_before: float) -> float | None:
+    """Excursion past ref in the direction of the set-point step, as a fraction of
+    |ref − ref_before|; None without a step (the measurement's noise is no overshoot)."""
+    step = ref - ref_before
     if abs(step) < 1e-9:
-        return 0.0
+        return None
     past = np.max(np.sign(step) * (y - ref))
     return float(max(0.0, past) / abs(step))
 
@@ -64,13 +68,13 @@ def _segment_metrics(
         for d, name in enumerate(DOF_NAMES):
             e = ref[a:b, d] - y[a:b, d]
             band = max(band_rel * abs(float(ref[a, d])), band_abs)
-            y0 = float(y[a - 1, d]) if a > 0 else 0.0
+            ref0 = float(ref[a - 1, d]) if a > 0 else 0.0  # a run starts at rest
             seg[name] = {
                 "ref": float(ref[a, d]),
                 "iae": float(np.sum(np.abs(e)) * dt_s),
                 "rmse": float(np.sqrt(np.mean(e**2))),
                 "settling_time_s": settling_time(e, band, dt_s),
-                "overshoot": overshoot(y[a:b, d], float(ref[a, d]), y0),
+                "overshoot": overshoot(y[a:b, d], float(ref[a, d]), ref0),
             }
         out.append(seg)
     return out
@@ -119,7 +123,8 @@ def tracking_metrics(
         filled = [t if t is not None else dur for t, dur in zip(times, durations, strict=True)]
         metrics["settling_time_s"][name] = float(np.mean(filled))
         metrics["settled_fraction"][name] = sum(t is not None for t in times) / len(times)
-        metrics["overshoot"][name] = float(np.mean([s[name]["overshoot"] for s in segments]))
+        stepped = [s[name]["overshoot"] for s in segments if s[name]["overshoot"] is not None]
+        metrics["overshoot"][name] = float(np.mean(stepped)) if stepped else None
     return metrics
 
 

@@ -36,7 +36,8 @@ _ROWS = (  # (label, key in the metrics dictionary, unit of v_x, unit of w_z)
     ("IAE, last 25 %", "iae_final", "m", "rad"),
     ("settling time (mean over set-point segments)", "settling_time_s", "s", "s"),
     ("segments settled", "settled_fraction", "fraction", "fraction"),
-    ("overshoot (mean over segments)", "overshoot", "fraction of the step", "fraction of the step"),
+    ("overshoot (mean over the set-point steps of that DOF)", "overshoot",
+     "fraction of the step", "fraction of the step"),
 )
 
 

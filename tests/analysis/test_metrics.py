@@ -28,10 +28,28 @@ def test_settling_time_is_first_time_after_which_error_stays_in_band() -> None:
 
 def test_overshoot_is_fraction_of_step_past_the_set_point() -> None:
     y = np.array([0.2, 0.6, 1.2, 1.0])
-    assert overshoot(y, ref=1.0, y_before=0.0) == pytest.approx(0.2)
+    assert overshoot(y, ref=1.0, ref_before=0.0) == pytest.approx(0.2)
     # a downward step: going below the new set point is overshoot
-    assert overshoot(np.array([0.5, -0.1]), ref=0.0, y_before=1.0) == pytest.approx(0.1)
-    assert overshoot(np.array([0.5, 0.9]), ref=1.0, y_before=0.0) == 0.0
+    assert overshoot(np.array([0.5, -0.1]), ref=0.0, ref_before=1.0) == pytest.approx(0.1)
+    assert overshoot(np.array([0.5, 0.9]), ref=1.0, ref_before=0.0) == 0.0
+    # no set-point step: noise around the set point is not overshoot
+    assert overshoot(np.array([0.101, 0.099]), ref=0.1, ref_before=0.1) is None
+
+
+def test_overshoot_is_measured_against_the_set_point_step_of_the_dof_that_stepped() -> None:
+    """Segments start when either DOF's set point changes; the other DOF has no step there."""
+    dt = 0.1
+    t = np.arange(6) * dt
+    ref = np.array([[1.0, 0.5]] * 3 + [[1.0, -0.5]] * 3)  # only w_z steps at tick 3
+    y = np.array([[0.0, 0.0], [1.0, 0.5], [1.01, 0.5],
+                  [0.99, 0.5], [1.02, -0.7], [1.0, -0.5]])
+    m = tracking_metrics(t, ref, y, dt)
+    first, second = m["segments"]
+    assert first["v_x"]["overshoot"] == pytest.approx(0.01)  # 1.01 past 1.0, step 0 -> 1
+    assert second["v_x"]["overshoot"] is None  # v_x held 1.0: its 0.02 of noise is no step
+    assert second["w_z"]["overshoot"] == pytest.approx(0.2)  # -0.7 past -0.5, step of 1.0
+    assert m["overshoot"]["v_x"] == pytest.approx(0.01)
+    assert m["overshoot"]["w_z"] == pytest.approx(0.1)  # mean of 0 (first step) and 0.2
 
 
 def test_tracking_metrics_hand_computed() -> None:
