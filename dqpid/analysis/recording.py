@@ -107,6 +107,24 @@ def _schema_type(name: str) -> type[msgspec.Struct] | None:
     return found
 
 
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
+def _not_mcap(path: Path, size: int) -> str:
+    """Why a file whose first record does not read is no MCAP recording, in words."""
+    if size == 0:
+        return "an empty file, not an MCAP recording"
+    with open(path, "rb") as f:
+        head = f.read(len(MCAP_MAGIC))
+    if head == MCAP_MAGIC:
+        return f"an MCAP file cut short or damaged before its first record ({size} bytes)"
+    if MCAP_MAGIC.startswith(head):
+        return f"an MCAP file cut short after {size} bytes"
+    text = head.isascii() and all(32 <= b < 127 or b in b"\t\r\n" for b in head)
+    return "not an MCAP file" + (" (it starts with text)" if text else
+                                 " (it does not start with MCAP's magic bytes)")
+
+
 def _records(path: Path, size: int, f: Any) -> Iterator[tuple[Any, int]]:
     """(record, end offset of the last intact record) until the end or the first damage."""
     reader = StreamReader(f, validate_crcs=True, record_size_limit=max(size, 1))
@@ -119,7 +137,7 @@ def _records(path: Path, size: int, f: Any) -> Iterator[tuple[Any, int]]:
             return
         except _DAMAGE as exc:
             if not started:
-                raise RecordingError(f"{path}: not an MCAP file ({exc})") from None
+                raise RecordingError(f"{path}: {_not_mcap(path, size)}") from exc
             return
         started = True
         yield record, f.tell()
@@ -166,6 +184,11 @@ def _decode_into(part: _Part, record: Message, channels: dict[int, Any],
 
 def _run_metadata(part: _Part) -> RunMetadata:
     raw = part.metadata.get(RUN_METADATA)
+    if raw is None and not part.complete and not part.metadata:
+        raise RecordingError(
+            f"{part.path}: an MCAP file cut short before its {RUN_METADATA!r} metadata "
+            f"(after {part.path.stat().st_size - part.lost_bytes} readable bytes): nothing of "
+            f"the run can be recovered from it")
     if raw is None:
         raise RecordingError(
             f"{part.path}: an MCAP file but not a DQPID recording (no {RUN_METADATA!r} metadata; "

@@ -98,7 +98,9 @@ def resolve_source(source: str | Path) -> tuple[Path, Path]:
     p = Path(source)
     if p.is_dir():
         if not (p / RUN_FILE).is_file():
-            raise RecordingError(f"{p}: a folder without {RUN_FILE}; give the recording's path")
+            hint = ("; `dqpid sim` writes one only with --record"
+                    if (p / "trace.npz").is_file() else "; give the recording's path")
+            raise RecordingError(f"{p}: a folder without {RUN_FILE}{hint}")
         return p / RUN_FILE, p
     if not p.exists():
         raise RecordingError(f"{p}: recording not found")
@@ -287,11 +289,16 @@ def load_report_data(rec: RunRecording, plant_id: str = DEFAULT_PLANT) -> Report
     plants = recorded_plants(rec)
     ticks = _plant_ticks(rec, plant_id)
     if ticks == 0:
+        cut = (f"; the file is cut short ({rec.lost_bytes} bytes after its last intact record)"
+               if not rec.complete else "")
+        if plants and plant_id not in plants:
+            raise RecordingError(f"{rec.parts[0]}: no plant {plant_id!r} in this recording; "
+                                 f"plants recorded: {', '.join(plants)} (choose one with "
+                                 f"--plant){cut}")
         unknown = (f"; channels of unknown schemas: {list(rec.unknown_topics)}"
                    if rec.unknown_topics else "")
-        others = f"; plants recorded: {', '.join(plants)}" if plants else ""
-        raise RecordingError(f"{rec.parts[0]}: no PlantState of {plant_id!r} recorded "
-                             f"(decoded topics: {list(rec.topics)}{unknown}){others}")
+        raise RecordingError(f"{rec.parts[0]}: no PlantState of {plant_id!r} recorded{cut} "
+                             f"(decoded topics: {list(rec.topics)}{unknown})")
     scenario = scenario_of(rec)
     tps = scenario.timing.ticks_per_step
     trace = trace_from_recording(rec, plant_id, agent_id)

@@ -40,11 +40,31 @@ def test_missing_empty_and_non_mcap_files(tmp_path: Path) -> None:
     with pytest.raises(RecordingError, match="not found"):
         read_run(tmp_path / "absent.mcap")
     (tmp_path / "empty.mcap").write_bytes(b"")
-    with pytest.raises(RecordingError, match="not an MCAP file"):
+    with pytest.raises(RecordingError, match="an empty file, not an MCAP recording"):
         read_run(tmp_path / "empty.mcap")
     (tmp_path / "notes.mcap").write_text("scenario = 'husky'\n" * 20)
-    with pytest.raises(RecordingError, match="not an MCAP file"):
+    with pytest.raises(RecordingError, match=r"not an MCAP file \(it starts with text\)"):
         read_run(tmp_path / "notes.mcap")
+    (tmp_path / "noise.mcap").write_bytes(bytes(range(256)))
+    with pytest.raises(RecordingError, match="does not start with MCAP's magic bytes"):
+        read_run(tmp_path / "noise.mcap")
+
+
+def test_a_recording_cut_short_before_its_metadata_says_so(tmp_path: Path) -> None:
+    whole = tmp_path / "run.mcap"
+    with McapRecorder(whole, META) as rec:
+        rec.write(STATE, example_plant_state())
+    data = whole.read_bytes()
+    for n in (4, 12):  # inside the magic; inside the header record
+        cut = tmp_path / f"cut{n}.mcap"
+        cut.write_bytes(data[:n])
+        with pytest.raises(RecordingError, match="an MCAP file cut short"):
+            read_run(cut)
+    first = data.index(b"dqpid.run")  # the metadata record's name, after the header
+    cut = tmp_path / "before-meta.mcap"
+    cut.write_bytes(data[:first])
+    with pytest.raises(RecordingError, match=r"cut short before its 'dqpid\.run' metadata"):
+        read_run(cut)
 
 
 def test_mcap_from_another_program_is_refused(tmp_path: Path) -> None:

@@ -316,7 +316,8 @@ def test_a_plant_the_recording_lacks_exits_2_naming_the_recorded_ones(
     path, _ = run
     err = _cli_error(["report", str(path), "--plant", "plant7", "--out", str(tmp_path / "r")],
                      capsys)
-    assert "no PlantState of 'plant7'" in err and "plants recorded: plant0" in err
+    assert "no plant 'plant7' in this recording; plants recorded: plant0 (choose" in err
+    assert "decoded topics" not in err
     err = _cli_error(["report", str(path), "--plant", "rover", "--out", str(tmp_path / "r")],
                      capsys)
     assert "'rover' is not a plant id" in err
