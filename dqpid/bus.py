@@ -171,8 +171,12 @@ def zenoh_config(
                        "(--tls-cert/--tls-key or $DQPID_TLS_CERT/$DQPID_TLS_KEY)")
     cfg = zenoh.Config()
     cfg.insert_json5("mode", json.dumps(mode))
-    cfg.insert_json5("listen/endpoints", json.dumps(listen))
-    cfg.insert_json5("connect/endpoints", json.dumps(connect))
+    for key, endpoints in (("listen/endpoints", listen), ("connect/endpoints", connect)):
+        try:
+            cfg.insert_json5(key, json.dumps(endpoints))
+        except zenoh.ZError as exc:  # Zenoh parses every endpoint here
+            raise BusError(f"not a Zenoh endpoint among {endpoints} (expected "
+                           f"<protocol>/<address>, e.g. tcp/127.0.0.1:7447)") from exc
     cfg.insert_json5("scouting/multicast/enabled", json.dumps(multicast_scouting))
     if user is not None:
         cfg.insert_json5("transport/auth/usrpwd/user", json.dumps(user))

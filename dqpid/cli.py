@@ -12,17 +12,28 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from dqpid import topics
-from dqpid.cli_common import fail, format_summary, scenario_with_args, write_json
+from dqpid import __version__, topics
+from dqpid.argtypes import endpoint, non_negative_int, positive_int
+from dqpid.cli_common import (
+    check_out_dir,
+    fail,
+    format_summary,
+    scenario_with_args,
+    variant_list,
+    write_json,
+)
 from dqpid.errors import DQPIDError
 from dqpid.schemas.scenario import Scenario
 
 
-def _add_run_args(p: argparse.ArgumentParser) -> None:
+def _add_run_args(p: argparse.ArgumentParser, default_out: str) -> None:
     p.add_argument("scenario", help="scenario TOML file, e.g. scenarios/husky.toml")
-    p.add_argument("--out", type=Path, default=None, help="output folder (default runs/<name>)")
-    p.add_argument("--seed", type=int, default=None, help="override the scenario's seed")
-    p.add_argument("--steps", type=int, default=None, help="override the number of learning steps")
+    p.add_argument("--out", type=Path, default=None,
+                   help=f"output folder (default {default_out})")
+    p.add_argument("--seed", type=non_negative_int, default=None,
+                   help="override the scenario's seed")
+    p.add_argument("--steps", type=positive_int, default=None,
+                   help="override the number of learning steps")
     p.add_argument(
         "--preset", choices=["original", "recommended"], default=None, help="learner preset"
     )
@@ -33,6 +44,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
 
     scenario = scenario_with_args(args.scenario, args.seed, args.steps, args.preset)
     out: Path = args.out or Path("runs") / f"{scenario.name}-sim"
+    check_out_dir(out)  # before the work, not after it
     every = max(1, scenario.steps // 10)
 
     def progress(step: int, info: dict[str, Any]) -> None:
@@ -69,6 +81,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.mode:
         scenario = with_overrides(scenario, mode=args.mode)
     out: Path = args.out or Path("runs") / scenario.name
+    check_out_dir(out)
     if args.prepare or args.external:
         return cmd_run_external(args, scenario, out)
     print(f"dqpid run {args.scenario} ({scenario.mode}) -> {out}", flush=True)
@@ -87,9 +100,9 @@ def _add_external_args(p: argparse.ArgumentParser) -> None:
                         "summarise the run")
     g.add_argument("--run-id", default=None,
                    help="the run id the services were given (default services.run_id)")
-    g.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
+    g.add_argument("--connect", action="append", default=[], metavar="ENDPOINT", type=endpoint,
                    help="--external: Zenoh endpoint to connect to, e.g. tcp/router:7447")
-    g.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
+    g.add_argument("--listen", action="append", default=[], metavar="ENDPOINT", type=endpoint,
                    help="--external: Zenoh endpoint to listen on, e.g. tcp/0.0.0.0:7447")
 
 
@@ -147,8 +160,16 @@ def cmd_compare(args: argparse.Namespace) -> int:
         run_compare,
     )
 
+    if args.list:
+        print(variant_list())
+        return 0
+    if args.scenario is None:
+        return fail("compare needs a SCENARIO file (or --list)")
     scenario = scenario_with_args(args.scenario, None, args.steps, None)
-    names = args.variants.split(",") if args.variants else list(STANDARD_VARIANTS)
+    names = ([n.strip() for n in args.variants.split(",")] if args.variants is not None
+             else list(STANDARD_VARIANTS))
+    if not all(names):
+        return fail(f"--variants {args.variants!r}: an empty variant name")
     variants = resolve_variants(names)
     seeds = range(args.seed_start, args.seed_start + args.seeds)
     out: Path = args.out or Path("runs") / f"{scenario.name}-compare"
@@ -194,9 +215,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="dqpid", description="Double Q-PID: online RL tuning of PID controllers"
     )
+    parser.add_argument("--version", action="version", version=f"dqpid {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     p = sub.add_parser("sim", help="run a scenario in one process (plant + PID + learner)")
-    _add_run_args(p)
+    _add_run_args(p, "runs/<name>-sim")
     p.add_argument(
         "--baseline",
         choices=["fixed-initial", "fixed-tuned", "fixed-autotune"],
@@ -210,7 +232,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_sim)
 
     p = sub.add_parser("run", help="run a scenario as separate processes over Zenoh")
-    _add_run_args(p)
+    _add_run_args(p, "runs/<name>; an earlier run's files there move to OUT/previous-<ns>/")
     p.add_argument(
         "--mode",
         choices=["lockstep", "realtime"],
@@ -222,17 +244,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("compare", help="compare presets and baselines over seeds (in-process)")
-    p.add_argument("scenario", help="scenario TOML file")
-    p.add_argument("--seeds", type=int, default=5, help="number of seeds")
-    p.add_argument("--seed-start", type=int, default=1, help="first seed")
+    p.add_argument("scenario", nargs="?", default=None, help="scenario TOML file")
+    p.add_argument("--list", action="store_true", help="list the variants and exit")
+    p.add_argument("--seeds", type=positive_int, default=5, help="number of seeds")
+    p.add_argument("--seed-start", type=non_negative_int, default=1, help="first seed")
     p.add_argument(
         "--variants",
         default=None,
-        help="comma-separated variant names (default: the standard set; "
-        "see `dqpid compare --list`)",
+        help="comma-separated variant names, or base+key=value (e.g. "
+        "recommended+grid=additive); default: the standard set; see --list",
     )
-    p.add_argument("--steps", type=int, default=None, help="override the learning steps")
-    p.add_argument("--workers", type=int, default=None, help="parallel processes (default: cores)")
+    p.add_argument("--steps", type=positive_int, default=None,
+                   help="override the learning steps")
+    p.add_argument("--workers", type=positive_int, default=None,
+                   help="parallel processes (default: cores)")
     p.add_argument("--out", type=Path, default=None, help="output folder for compare.json")
     p.set_defaults(func=cmd_compare)
     _add_service_parser(sub)

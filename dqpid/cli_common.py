@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from dqpid.errors import ConfigError
 from dqpid.schemas.scenario import Scenario, load_scenario, with_overrides
 
 
@@ -16,6 +17,24 @@ def scenario_with_args(
     """Load a scenario file and apply the command-line overrides (validated again)."""
     scenario = load_scenario(path)
     return with_overrides(scenario, seed=seed, steps=steps, preset=preset)
+
+
+def check_out_dir(out: Path) -> None:
+    """An output folder must be a folder (or not exist yet): say so before any work is done."""
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {out}: exists and is not a folder")
+
+
+def variant_list() -> str:
+    """`dqpid compare --list`: every variant with what it is, the standard set first."""
+    from dqpid.analysis.compare import STANDARD_VARIANTS, SWEEP_VARIANTS
+
+    lines = ["standard set (the default):"]
+    lines += [f"  {v.name:<22} {v.about}" for v in STANDARD_VARIANTS.values()]
+    lines += ["options around recommended:"]
+    lines += [f"  {v.name:<22} {v.about}" for v in SWEEP_VARIANTS.values()]
+    lines += ["any of them + agent overrides: e.g. recommended+grid=additive+k_step=0.5"]
+    return "\n".join(lines)
 
 
 def write_json(path: Path, data: dict[str, Any]) -> None:
@@ -31,6 +50,22 @@ def _jsonable(obj: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
 
 
+def gains_text(gains: list[float]) -> str:
+    """A gain vector (kp, ki[, kd] per DOF, v_x first) with its names."""
+    per = len(gains) // 2
+    names = ("kp", "ki", "kd")[:per]
+    if per not in (2, 3) or len(gains) % 2:
+        return "[" + ", ".join(f"{g:.3f}" for g in gains) + "]"
+    return "   ".join(
+        f"{dof} " + " ".join(f"{n} {g:.3f}" for n, g in zip(names, gains[i * per:(i + 1) * per],
+                                                              strict=True))
+        for i, dof in enumerate(("v_x", "w_z")))
+
+
+def _cell(x: float | None) -> str:
+    return f"{x:>10.4f}" if x is not None else f"{'—':>10}"
+
+
 def format_summary(summary: dict[str, Any]) -> str:
     """A short human-readable block: the numbers a user looks at first."""
     m, raw, agent = summary["metrics"], summary["metrics_raw"], summary.get("agent", {})
@@ -41,6 +76,9 @@ def format_summary(summary: dict[str, Any]) -> str:
         f"({summary['sim_time_s'] / max(summary['wall_time_s'], 1e-9):.0f}x real time)",
         "                    v_x [m/s]   w_z [rad/s]",
     ]
+    plants = summary.get("plants", {})
+    if len(plants) > 1:  # the metrics below are the first pair's; report_lines lists each
+        lines.insert(2, f"plant0/agent0 of {len(plants)} pairs:")
     for label, key, src in (
         ("RMSE (filtered)", "rmse", m),
         ("RMSE last 25 %", "rmse_final", m),
@@ -49,10 +87,9 @@ def format_summary(summary: dict[str, Any]) -> str:
         ("settling [s]", "settling_time_s", m),
         ("overshoot [frac]", "overshoot", m),
     ):
-        lines.append(f"  {label:<17} {src[key]['v_x']:>10.4f}   {src[key]['w_z']:>10.4f}")
+        lines.append(f"  {label:<17} {_cell(src[key]['v_x'])}   {_cell(src[key]['w_z'])}")
     if agent.get("final_gains") is not None:
-        gains = ", ".join(f"{g:.3f}" for g in agent["final_gains"])
-        lines.append(f"  final gains       [{gains}]")
+        lines.append(f"  final gains       {gains_text(agent['final_gains'])}")
     if "max_depth" in agent and summary.get("baseline") is None:
         lines.append(
             f"  max depth {agent['max_depth']}  tables {agent.get('tables')}  "

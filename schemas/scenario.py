@@ -113,6 +113,9 @@ class Scenario(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=
         return self.timing.control_dt_s * self.timing.ticks_per_step
 
 
+ENDPOINT_PATTERN = r"[a-z0-9]+/\S+"  # <protocol>/<address>, e.g. tcp/10.0.0.1:7447
+
+
 def _check(scenario: Scenario, where: str) -> None:
     problems = [f"$.agent.{p}" for p in validate(scenario.agent, 2)]
     segs = scenario.setpoint.segments()
@@ -123,6 +126,8 @@ def _check(scenario: Scenario, where: str) -> None:
             problems.append(f"$.setpoint.schedule[{i}].t_s: must increase")
     if scenario.steps < 1:
         problems.append(f"$.steps: must be >= 1, got {scenario.steps}")
+    if scenario.seed < 0:  # numpy's SeedSequence takes only non-negative seeds
+        problems.append(f"$.seed: must be >= 0, got {scenario.seed}")
     if scenario.timing.control_dt_s <= 0 or scenario.timing.ticks_per_step < 1:
         problems.append("$.timing: control_dt_s must be > 0 and ticks_per_step >= 1")
     if any(u <= 0 for u in scenario.timing.u_max):
@@ -155,12 +160,19 @@ def _network_problems(cfg: ServicesConfig) -> list[str]:
     problems = []
     if cfg.run_id and not re.fullmatch(ID_PATTERN, cfg.run_id):
         problems.append(f"$.services.run_id: must match {ID_PATTERN}, got {cfg.run_id!r}")
-    if cfg.router and not re.fullmatch(r"[a-z0-9]+/\S+", cfg.router):
+    if cfg.router and not re.fullmatch(ENDPOINT_PATTERN, cfg.router):
         problems.append(f"$.services.router: expected an endpoint like tcp/10.0.0.1:7447, "
                         f"got {cfg.router!r}")
     if cfg.remote_agents and not cfg.router:
         problems.append("$.services.remote_agents: needs $.services.router (where they connect)")
     return problems
+
+
+def validation_message(exc: msgspec.ValidationError) -> str:
+    """msgspec's "<what> - at `$.a.b`" as "$.a.b: <what>" ("$" for the top-level table), the
+    form every scenario error takes."""
+    m = re.fullmatch(r"(.*) - at `(\$[^`]*)`", str(exc), re.DOTALL)
+    return f"{m[2]}: {m[1]}" if m else f"$: {exc}"
 
 
 def scenario_from_dict(raw: dict[str, Any], where: str = "<scenario>") -> Scenario:
@@ -176,7 +188,7 @@ def scenario_from_dict(raw: dict[str, Any], where: str = "<scenario>") -> Scenar
     try:
         scenario = msgspec.convert(data, Scenario)
     except msgspec.ValidationError as exc:
-        raise ConfigError(f"{where}: {exc}") from None
+        raise ConfigError(f"{where}: {validation_message(exc)}") from None
     _check(scenario, where)
     return scenario
 

@@ -34,6 +34,7 @@ from typing import Any
 import zenoh
 
 from dqpid import topics
+from dqpid.argtypes import endpoint
 from dqpid.bus import (
     PASSWORD_ENV,
     TLS_CA_ENV,
@@ -141,9 +142,9 @@ def common_parser(name: str, description: str) -> argparse.ArgumentParser:
     p.add_argument("--scenario", type=Path, default=None, help="scenario TOML file")
     p.add_argument("--mode", choices=["peer", "client", "router"], default="peer",
                    help="Zenoh session mode")
-    p.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
+    p.add_argument("--listen", action="append", default=[], metavar="ENDPOINT", type=endpoint,
                    help="Zenoh endpoint to listen on, e.g. tcp/127.0.0.1:7447 (repeatable)")
-    p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
+    p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT", type=endpoint,
                    help="Zenoh endpoint to connect to, e.g. tcp/10.0.0.2:7447 (repeatable)")
     user, password = env_credentials()
     p.add_argument("--user", default=user,
@@ -170,22 +171,6 @@ def common_parser(name: str, description: str) -> argparse.ArgumentParser:
                    help="started by someone other than `dqpid run` (docker compose, another "
                         "machine): repeat 'ready' until the run starts, stop at its 'stop'")
     return p
-
-
-def positive_int(text: str) -> int:
-    """argparse type: an integer > 0 (the message names what was given)."""
-    value = int(text)
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"must be an integer > 0, got {text}")
-    return value
-
-
-def positive_float(text: str) -> float:
-    """argparse type: a finite number > 0."""
-    value = float(text)
-    if not 0 < value < float("inf"):
-        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text}")
-    return value
 
 
 def install_stop_handlers(stop: threading.Event, supervisor: int | None = None) -> None:

@@ -82,6 +82,8 @@ def test_config_has_explicit_endpoints_and_no_multicast() -> None:
                       .get_json("scouting/multicast/enabled")) is True
     with pytest.raises(BusError, match="both user and password"):
         zenoh_config(user="alice")
+    with pytest.raises(BusError, match=r"not a Zenoh endpoint among \['foo'\]"):
+        zenoh_config(connect=["foo"])
 
 
 def test_a_session_that_cannot_listen_is_a_bus_error() -> None:

@@ -74,3 +74,48 @@ def test_unknown_compare_variant_is_a_usage_error() -> None:
     out = dqpid("compare", "scenarios/husky.toml", "--variants", "recommended,best")
     assert out.returncode == 2
     assert "best" in out.stderr and "Traceback" not in out.stderr
+
+
+@pytest.mark.parametrize(
+    ("args", "fragment"),
+    [
+        (["sim", "scenarios/husky.toml", "--seed", "-1"], "--seed: must be an integer >= 0"),
+        (["run", "scenarios/husky.toml", "--steps", "0"], "--steps: must be an integer > 0"),
+        (["compare", "scenarios/husky.toml", "--seeds", "0"], "--seeds: must be an integer > 0"),
+        (["compare", "scenarios/husky.toml", "--workers", "-1"], "--workers: must be an integer"),
+        (["compare", "scenarios/husky.toml", "--variants", ""], "an empty variant name"),
+        (["compare"], "needs a SCENARIO file"),
+        (["run", "scenarios/husky.toml", "--external", "--run-id", "x", "--connect", "foo"],
+         "--connect: expected an endpoint like tcp/"),
+        (["service", "router", "--listen", "foo"], "--listen: expected an endpoint like tcp/"),
+    ],
+)
+def test_bad_flags_are_usage_errors_naming_the_flag(args: list[str], fragment: str) -> None:
+    out = dqpid(*args, timeout=60)
+    assert out.returncode == 2, out.stderr
+    assert fragment in out.stderr and "Traceback" not in out.stderr
+
+
+@pytest.mark.parametrize("command", ["sim", "run"])
+def test_an_out_path_that_is_a_file_is_refused_before_any_work(
+    tmp_path: Path, command: str
+) -> None:
+    path = tmp_path / "a-file"
+    path.write_text("mine\n")
+    out = dqpid(command, "scenarios/husky.toml", "--out", str(path), timeout=60)
+    assert out.returncode == 2
+    assert f"--out {path}: exists and is not a folder" in out.stderr
+    assert "Traceback" not in out.stderr and "sim time" not in out.stdout
+    assert path.read_text() == "mine\n"
+
+
+def test_compare_lists_its_variants_and_dqpid_its_version() -> None:
+    from dqpid import __version__
+    from dqpid.analysis.compare import SWEEP_VARIANTS
+
+    out = dqpid("compare", "--list")
+    assert out.returncode == 0, out.stderr
+    listed = {line.split()[0] for line in out.stdout.splitlines() if line.startswith("  ")}
+    assert listed == set(STANDARD_VARIANTS) | set(SWEEP_VARIANTS)
+    version = dqpid("--version")
+    assert (version.returncode, version.stdout.strip()) == (0, f"dqpid {__version__}")

@@ -42,6 +42,7 @@ from typing import Any
 
 from dqpid import topics
 from dqpid.analysis.recording import RunRecording, read_run
+from dqpid.argtypes import positive_float, positive_int
 from dqpid.bus import Delivery, Inbox, Subscription
 from dqpid.errors import RecordingError
 from dqpid.recording import McapRecorder, part_path, software_versions
@@ -49,8 +50,6 @@ from dqpid.schemas.messages import MAX_TOML_CHARS, RunMetadata
 from dqpid.services.runtime import (
     ServiceContext,
     common_parser,
-    positive_float,
-    positive_int,
     run_service,
 )
 

@@ -36,6 +36,7 @@ from typing import Any
 import zenoh
 
 from dqpid import topics
+from dqpid.argtypes import positive_float, positive_int
 from dqpid.bus import Delivery, Inbox, PendingQuery, Publisher, QueryServer, Subscription
 from dqpid.core.params import AgentParams
 from dqpid.schemas.messages import (
@@ -50,8 +51,6 @@ from dqpid.services.replay.store import ReplayStore
 from dqpid.services.runtime import (
     ServiceContext,
     common_parser,
-    positive_float,
-    positive_int,
     run_service,
 )
 

@@ -31,9 +31,10 @@ from pathlib import Path
 from typing import Any
 
 from dqpid import topics
+from dqpid.argtypes import positive_float
 from dqpid.bus import LivelinessWatch, access_control_rules
 from dqpid.errors import BusError, ConfigError
-from dqpid.services.runtime import ServiceContext, common_parser, positive_float, run_service
+from dqpid.services.runtime import ServiceContext, common_parser, run_service
 
 log = logging.getLogger("dqpid.router")
 POLL_S = 0.2

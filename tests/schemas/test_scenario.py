@@ -31,9 +31,10 @@ def test_preset_supplies_defaults_and_agent_table_overrides() -> None:
 @pytest.mark.parametrize(
     ("raw", "fragment"),
     [
-        ({"name": "x", "bogus": 1}, "bogus"),
-        ({"name": "x", "agent": {"gamam": 0.5}}, "gamam"),
-        ({"name": "x", "agent": {"gamma": "high"}}, "$.agent.gamma"),
+        ({"name": "x", "bogus": 1}, "$: Object contains unknown field `bogus`"),
+        ({"name": "x", "agent": {"gamam": 0.5}}, "$.agent: Object contains unknown field `gamam`"),
+        ({"name": "x", "agent": {"gamma": "high"}}, "$.agent.gamma: Expected `float`"),
+        ({"name": "x", "seed": -3}, "$.seed: must be >= 0, got -3"),
         ({"name": "x", "agent": {"gamma": 1.5}}, "$.agent.gamma"),
         ({"name": "x", "plant": {"kind": "tractor"}}, "$.plant.kind"),
         ({"name": "x", "preset": "best"}, "$.preset"),
