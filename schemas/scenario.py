@@ -7,6 +7,7 @@ learner constant is a scenario key with the preset's value as its default.
 
 from __future__ import annotations
 
+import hashlib
 import re
 import tomllib
 from pathlib import Path
@@ -113,7 +114,9 @@ class Scenario(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=
         return self.timing.control_dt_s * self.timing.ticks_per_step
 
 
-ENDPOINT_PATTERN = r"[a-z0-9]+/\S+"  # <protocol>/<address>, e.g. tcp/10.0.0.1:7447
+# <protocol>/<address>[#config], e.g. tcp/10.0.0.1:7447; IP protocols need the port.
+ENDPOINT_PATTERN = (r"(?:(?:tcp|udp|tls|quic)/[^\s#?]+:\d+"
+                    r"|(?!(?:tcp|udp|tls|quic)/)[a-z0-9-]+/[^\s#?]+)(?:[#?]\S*)?")
 
 
 def _check(scenario: Scenario, where: str) -> None:
@@ -217,10 +220,16 @@ def scenario_to_toml(scenario: Scenario) -> str:
     return str(tomli_w.dumps(raw))
 
 
+def scenario_digest(scenario: Scenario) -> str:
+    """SHA-256 (hex) of the complete scenario: equal for equal scenarios, whatever file layout,
+    comments or key order they were written with."""
+    return hashlib.sha256(scenario_to_toml(scenario).encode()).hexdigest()
+
+
 def with_overrides(scenario: Scenario, **fields: Any) -> Scenario:
     """A copy with top-level fields replaced (seed, steps, preset...), re-validated."""
     raw = msgspec.to_builtins(scenario)
-    if "preset" in fields and fields["preset"] != scenario.preset:
-        raw["agent"] = {}  # a new preset replaces the old preset's values
+    if fields.get("preset") is not None and fields["preset"] != scenario.preset:
+        raw["agent"] = {}  # a new preset replaces the old preset's values (None: no new one)
     raw.update({k: v for k, v in fields.items() if v is not None})
     return scenario_from_dict(raw, f"<{scenario.name}>")

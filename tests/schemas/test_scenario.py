@@ -69,6 +69,15 @@ def test_overrides_revalidate_and_switch_preset() -> None:
         with_overrides(s, steps=-1)
 
 
+def test_overrides_keep_the_files_agent_table_unless_the_preset_changes() -> None:
+    """`dqpid sim/run/compare` pass None for every option not given: no option, no change."""
+    s = scenario_from_dict({"name": "x", "preset": "original",
+                            "agent": {"minibatch": 4, "cer": True}})
+    assert with_overrides(s, seed=None, steps=None, preset=None) == s
+    assert with_overrides(s, seed=5, preset="original").agent == s.agent
+    assert with_overrides(s, preset="recommended").agent == RECOMMENDED
+
+
 def test_a_short_hang_timeout_loads_but_does_not_launch(tmp_path: Path) -> None:
     from dqpid.cli import main
     from dqpid.schemas.scenario import check_launchable, scenario_to_toml
