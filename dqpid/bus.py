@@ -26,6 +26,7 @@ import json
 import math
 import os
 import queue
+import re
 import socket
 import threading
 import time
@@ -305,7 +306,16 @@ def open_session(cfg: zenoh.Config) -> Iterator[zenoh.Session]:
     except zenoh.ZError as exc:
         if opened:
             raise
-        raise BusError(f"cannot open Zenoh session: {exc}") from exc
+        raise BusError(f"cannot open Zenoh session: {zenoh_message(exc)}") from exc
+
+
+def zenoh_message(exc: Exception) -> str:
+    """Zenoh's error text without the Rust source location, with a hint where one helps."""
+    text = re.sub(r"\s+at \S+\.rs:\d+\.?\s*$", "", str(exc).strip())
+    if "Unable to connect" in text:
+        text += (" (is a Zenoh router or peer listening there, and reachable from here? A "
+                 "router must be up before the sessions that connect to it)")
+    return text
 
 
 def free_tcp_port() -> int:

@@ -82,6 +82,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         scenario = with_overrides(scenario, mode=args.mode)
     out: Path = args.out or Path("runs") / scenario.name
     check_out_dir(out)
+    given = [f"--{k}" for k in ("seed", "steps", "preset", "mode") if getattr(args, k) is not None]
+    if scenario.services.remote_agents and given and not (args.prepare or args.external):
+        return fail(f"{', '.join(given)} would change only this machine's copy of the scenario; "
+                    f"its remote agents read their own: change the file on every machine")
     if args.prepare or args.external:
         return cmd_run_external(args, scenario, out)
     print(f"dqpid run {args.scenario} ({scenario.mode}) -> {out}", flush=True)

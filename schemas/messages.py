@@ -287,6 +287,9 @@ class Lifecycle(_Wire, frozen=True, tag="Lifecycle"):
     state: ServiceState
     detail: Text = ""
     wall_t_ns: TimeNs = 0
+    # On "ready": the SHA-256 of the scenario the service runs (scenario.scenario_digest), so the
+    # supervisor can tell a service started elsewhere with another scenario; "": none given.
+    scenario_sha256: Text = ""
 
 
 class RunControl(_Wire, frozen=True, tag="RunControl"):

@@ -54,7 +54,7 @@ from dqpid.bus import (
 )
 from dqpid.errors import BusError, DQPIDError
 from dqpid.schemas.messages import Heartbeat, Lifecycle
-from dqpid.schemas.scenario import Scenario, load_scenario
+from dqpid.schemas.scenario import Scenario, load_scenario, scenario_digest
 from dqpid.services.standalone import standalone
 
 log = logging.getLogger("dqpid.service")
@@ -107,10 +107,13 @@ class ServiceContext:
         with self._state_lock:
             self._ready_detail = detail if state == "ready" else None
             if self._lifecycle is not None:
+                digest = ""
+                if state == "ready" and self.scenario is not None:
+                    digest = scenario_digest(self.scenario)
                 self._lifecycle.put(
                     Lifecycle(
                         service=self.name, id=self.id, state=state, detail=detail,  # type: ignore[arg-type]
-                        wall_t_ns=time.time_ns(),
+                        wall_t_ns=time.time_ns(), scenario_sha256=digest,
                     )
                 )
 
@@ -293,28 +296,32 @@ def run_service(
     except DQPIDError as exc:
         print(f"dqpid service {name}: {exc}", file=sys.stderr)
         return 2
-    with open_session(cfg) as session, declare_alive(session, args.run, name, args.id), \
-            Publisher(session, topics.lifecycle(args.run, name, args.id)) as lifecycle, \
-            Publisher(session, topics.heartbeat(args.run, name, args.id)) as heartbeat:
-        ctx = ServiceContext(name, args, session, stop, scenario, _lifecycle=lifecycle,
-                             _heartbeat=heartbeat)
-        ctx.lifecycle("starting")
-        on_run_stop = (ctx.run_stopped, stop) if stop_on_run_stop else (ctx.run_stopped,)
-        watch = (standalone(session, args.run, ctx.announce_ready, on_run_stop)
-                 if args.standalone else contextlib.nullcontext())
-        try:
-            with watch:
-                code = body(ctx)
-        except DQPIDError as exc:
-            log.error("%s", exc)
-            ctx.lifecycle("failed", str(exc))
-            return 1
-        except Exception as exc:  # a bug: report it, then exit non-zero with the traceback
-            log.exception("unexpected error")
-            ctx.lifecycle("failed", f"{type(exc).__name__}: {exc}")
-            return 1
-        ctx.lifecycle("stopped" if code == 0 else "failed", final_report(ctx, code))
-        return code
+    try:
+        with open_session(cfg) as session, declare_alive(session, args.run, name, args.id), \
+                Publisher(session, topics.lifecycle(args.run, name, args.id)) as lifecycle, \
+                Publisher(session, topics.heartbeat(args.run, name, args.id)) as heartbeat:
+            ctx = ServiceContext(name, args, session, stop, scenario, _lifecycle=lifecycle,
+                                 _heartbeat=heartbeat)
+            ctx.lifecycle("starting")
+            on_run_stop = (ctx.run_stopped, stop) if stop_on_run_stop else (ctx.run_stopped,)
+            watch = (standalone(session, args.run, ctx.announce_ready, on_run_stop)
+                     if args.standalone else contextlib.nullcontext())
+            try:
+                with watch:
+                    code = body(ctx)
+            except DQPIDError as exc:
+                log.error("%s", exc)
+                ctx.lifecycle("failed", str(exc))
+                return 1
+            except Exception as exc:  # a bug: report it, then exit non-zero with the traceback
+                log.exception("unexpected error")
+                ctx.lifecycle("failed", f"{type(exc).__name__}: {exc}")
+                return 1
+            ctx.lifecycle("stopped" if code == 0 else "failed", final_report(ctx, code))
+            return code
+    except BusError as exc:  # no session (e.g. nothing listens where --connect points)
+        print(f"dqpid service {name}: {exc}", file=sys.stderr)
+        return 1
 
 
 def final_report(ctx: ServiceContext, code: int) -> str:

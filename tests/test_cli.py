@@ -88,6 +88,7 @@ def test_unknown_compare_variant_is_a_usage_error() -> None:
         (["run", "scenarios/husky.toml", "--external", "--run-id", "x", "--connect", "foo"],
          "--connect: expected an endpoint like tcp/"),
         (["service", "router", "--listen", "foo"], "--listen: expected an endpoint like tcp/"),
+        (["service", "agent", "--connect", "tcp/10.0.0.1"], "--connect: expected an endpoint"),
     ],
 )
 def test_bad_flags_are_usage_errors_naming_the_flag(args: list[str], fragment: str) -> None:
@@ -119,3 +120,25 @@ def test_compare_lists_its_variants_and_dqpid_its_version() -> None:
     assert listed == set(STANDARD_VARIANTS) | set(SWEEP_VARIANTS)
     version = dqpid("--version")
     assert (version.returncode, version.stdout.strip()) == (0, f"dqpid {__version__}")
+
+
+def test_run_options_are_refused_when_the_agents_read_their_own_scenario(tmp_path: Path) -> None:
+    path = tmp_path / "lab.toml"
+    path.write_text('name = "lab"\n[services]\nremote_agents = true\n'
+                    'router = "tcp/127.0.0.1:7447"\nrun_id = "lab-1"\n')
+    out = dqpid("run", str(path), "--steps", "40", "--seed", "3", "--out", str(tmp_path / "o"))
+    assert out.returncode == 2
+    assert ("--seed, --steps would change only this machine's copy of the scenario; its remote "
+            "agents read their own") in out.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_service_that_finds_nothing_where_it_connects_says_so_in_one_line() -> None:
+    from dqpid.bus import free_tcp_port
+
+    out = dqpid("service", "agent", "--scenario", "scenarios/husky.toml", "--mode", "client",
+                "--connect", f"tcp/127.0.0.1:{free_tcp_port()}", timeout=60)
+    assert out.returncode == 1, out.stderr
+    (line,) = out.stderr.strip().splitlines()
+    assert line.startswith("dqpid service agent: cannot open Zenoh session: Unable to connect")
+    assert "is a Zenoh router or peer listening there" in line and ".rs:" not in line

@@ -227,6 +227,7 @@ class AgentService:
         self.expect = agent.step  # the StepResult number the agent waits for
         self.resyncing: bool = bool(args.resume)
         self.last_stored_seq = -1
+        self.replay_down = False  # the last replay request went unanswered (said once, in log)
         self.inserted = 0  # transitions this process inserted into replay
         self.last_command: GainCommand | None = None
         self.run_started = False  # a RunControl "start" was seen
@@ -282,14 +283,17 @@ class AgentService:
                 if time.monotonic() >= deadline:
                     log.warning("no replay service answers (%s); learning without it until "
                                 "it does", exc)
+                    self.replay_down = True
                     return False
             time.sleep(0.1)
         return False
 
     # --- loop ------------------------------------------------------------------------------
     def serve(self) -> int:
-        log.info("%s controls %s for %d steps (replay scope %s)", self.agent_id, self.plant_id,
-                 self.steps, self.ctx.args.replay_scope)
+        log.info("%s controls %s for %d steps (replay scope %s)%s", self.agent_id,
+                 self.plant_id, self.steps, self.ctx.args.replay_scope,
+                 "" if self.run_started or self.resyncing else
+                 f"; waiting for run {self.ctx.run} to start")
         if self.resyncing:
             self.send_resync()
         while not self.ctx.stop.is_set() and not self.done:
@@ -321,7 +325,7 @@ class AgentService:
             self.ctx.rejects.add("wrong_run")
             return True
         if msg.action == "stop":
-            log.info("RunControl stop: %s", msg.detail)
+            log.info("RunControl stop%s", f": {msg.detail}" if msg.detail else "")
             return False
         self.run_started = True
         self.last_progress = time.monotonic()
@@ -480,8 +484,9 @@ class AgentService:
             reply = request(self.ctx.session, topics.replay_sample(self.ctx.run), req,
                             SampleReply, timeout_s=self.ctx.args.replay_timeout_s)
         except BusError as exc:
-            if self.counts["replay_skipped"] == 0:
+            if not self.replay_down:
                 log.warning("replay unavailable, learning without a minibatch: %s", exc)
+            self.replay_down = True
             self.counts["replay_skipped"] += 1
             # The replay may have lost that insert (killed before it persisted it, or it went
             # out before a restarted replay subscribed): waiting for it again would stall
@@ -492,6 +497,10 @@ class AgentService:
             self.ctx.rejects.add("replay_wrong_learner")
             self.counts["replay_skipped"] += 1
             return []
+        if self.replay_down:
+            log.info("the replay service answers again (%d minibatches skipped so far)",
+                     self.counts["replay_skipped"])
+            self.replay_down = False
         self.counts["replay_samples"] += 1
         log.debug("sample seed %d min_seq %d -> %s", seed, self.last_stored_seq,
                   [t.seq for t in reply.transitions])

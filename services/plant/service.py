@@ -202,7 +202,7 @@ class PlantService:
             self.reject("wrong_run")
             return True
         if msg.action == "stop":
-            log.info("RunControl stop: %s", msg.detail)
+            log.info("RunControl stop%s", f": {msg.detail}" if msg.detail else "")
             return False
         if self.started:
             self.reject("already_started")

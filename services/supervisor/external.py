@@ -50,7 +50,7 @@ from dqpid.bus import (
 )
 from dqpid.errors import ConfigError
 from dqpid.schemas.messages import AgentStatus, Heartbeat, Lifecycle, RunControl
-from dqpid.schemas.scenario import Scenario, check_launchable, scenario_to_toml
+from dqpid.schemas.scenario import Scenario, check_launchable, scenario_digest, scenario_to_toml
 from dqpid.services.supervisor.outdir import set_aside_earlier
 from dqpid.services.supervisor.plan import RunPlan, build_plan, ports_needed
 from dqpid.services.supervisor.process import Child
@@ -126,6 +126,7 @@ class ExternalSupervisor(Supervisor):
         self.watch = Watch()
         self.run_id = topics.check_id(run_id, "run id")
         self.scenario_path = write_scenario(out_dir, scenario)
+        self.scenario_sha256 = scenario_digest(scenario)
         planned = every_service(scenario)
         self.plan: RunPlan = build_plan(planned, self.scenario_path, out_dir, run_id,
                                         [0] * ports_needed(planned))
@@ -140,6 +141,7 @@ class ExternalSupervisor(Supervisor):
         self.connect, self.listen = list(connect), list(listen)
         self._alive: LivelinessWatch | None = None
         self._gone_since: dict[str, float] = {}
+        self._remote_gone: dict[str, float] = {}  # unused here: every service is watched as gone
 
     def execute(self) -> None:
         """Run to completion or raise RunFailed; "stop" is always published on the way out."""

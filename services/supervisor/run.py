@@ -52,7 +52,12 @@ from dqpid.bus import (
 )
 from dqpid.errors import ConfigError, DQPIDError
 from dqpid.schemas.messages import AgentStatus, Heartbeat, Lifecycle, RunControl, RunMetadata
-from dqpid.schemas.scenario import Scenario, check_launchable, scenario_to_toml
+from dqpid.schemas.scenario import (
+    Scenario,
+    check_launchable,
+    scenario_digest,
+    scenario_to_toml,
+)
 from dqpid.services.runtime import SUPERVISOR_PASSWORD_ENV, SUPERVISOR_USER_ENV
 from dqpid.services.supervisor.outdir import set_aside_earlier
 from dqpid.services.supervisor.pids import pids_record, write_pids
@@ -101,12 +106,15 @@ class Watch:
     last_progress: float = field(default_factory=time.monotonic)
     # key -> (monotonic time heard, the beating pid; 0: not given)
     last_beat: dict[str, tuple[float, int]] = field(default_factory=dict)
+    scenario_sha256: dict[str, str] = field(default_factory=dict)  # key -> as its "ready" said
 
     def on_lifecycle(self, ev: Lifecycle) -> None:
         key = f"{ev.service}/{ev.id}"
         if ev.state == "ready":
             self.ready.add(key)
             self.ready_details.setdefault(key, []).append(ev.detail)
+            if ev.scenario_sha256:
+                self.scenario_sha256[key] = ev.scenario_sha256
         elif ev.state == "running":
             self.ready.add(key)
         elif ev.state == "stopping" and ev.detail == "done":
@@ -164,12 +172,15 @@ class Supervisor:
         self.out.mkdir(parents=True, exist_ok=True)
         self.scenario_path = self.out / "scenario.toml"
         self.scenario_path.write_text(scenario_to_toml(scenario))
+        self.scenario_sha256 = scenario_digest(scenario)
         ports = [free_tcp_port() for _ in range(ports_needed(scenario))]
         self.plan: RunPlan = build_plan(scenario, self.scenario_path, out_dir, self.run_id, ports)
         self.children = [Child(s, out_dir / "logs") for s in self.plan.services]
         # "agent/<id>" of learners started elsewhere (services.remote_agents): waited for,
         # never started, restarted or stopped here.
         self.remote_agents = set(remote_agent_keys(scenario))
+        self._alive: LivelinessWatch | None = None  # while execute() runs
+        self._remote_gone: dict[str, float] = {}  # remote agent -> when its token went
         self.progress = ProgressLine(scenario.steps, scenario.step_s, progress)
         self.error: str | None = None
         self.hung: dict[str, int] = {}  # key -> how often it was killed as hung
@@ -203,6 +214,16 @@ class Supervisor:
                 beat = item.message
                 self.watch.last_beat[f"{beat.service}/{beat.id}"] = (time.monotonic(), beat.pid)
 
+    def _check_scenarios(self) -> None:
+        """Every service must run this run's scenario: one started elsewhere reads its own copy,
+        which may differ (an edit on one machine, or options given to `dqpid run` only)."""
+        for key, digest in sorted(self.watch.scenario_sha256.items()):
+            if digest != self.scenario_sha256:
+                raise RunFailed(
+                    f"{key} runs another scenario than this run's ({self.scenario_path}): start "
+                    f"it with a copy of that file (options given to `dqpid run`, such as --steps "
+                    f"or --seed, change only this machine's copy)")
+
     # --- lifecycle of the run ---------------------------------------------------------------
     def _interrupted(self, when: str) -> RunInterrupted:
         signum = self.signum or signal.SIGTERM
@@ -226,6 +247,7 @@ class Supervisor:
                     why = first_line(self.watch.failed.get(c.spec.key, ""))
                     raise RunFailed(f"{c.spec.key} (pid {c.pid}) {describe_exit(code)} during "
                                     f"start-up{': ' + why if why else ''}", c.tail())
+            self._check_scenarios()
             if wanted_alive <= alive.alive() and keys <= self.watch.ready:
                 return
             time.sleep(POLL_S)
@@ -328,15 +350,39 @@ class Supervisor:
             self._drain(lifecycle, status)
             if agents <= self.watch.done:
                 return
+            self._check_scenarios()  # a service restarted elsewhere may read another copy
+            self._watch_remote_agents()
             self._check_children()
             self._check_hangs()
             if time.monotonic() - self.watch.last_progress > timeout:
                 steps = {k: v.step for k, v in sorted(self.watch.last_status.items())}
-                raise RunFailed(f"no learning step for {timeout} s (last steps: {steps})")
+                gone = "".join(f"; {k} (started elsewhere) left {time.monotonic() - t:.0f} s "
+                               f"ago and did not come back"
+                               for k, t in sorted(self._remote_gone.items()))
+                raise RunFailed(f"no learning step for {timeout} s (last steps: {steps}){gone}")
             self.progress.update(self.watch.last_status, self._restarts())
             time.sleep(POLL_S)
         done = min((st.step for st in self.watch.last_status.values()), default=0)
         raise self._interrupted(f"at step {done}/{self.scenario.steps}")
+
+    def _watch_remote_agents(self) -> None:
+        """Say when an agent started elsewhere leaves the run (its liveliness token goes) and
+        when it is back: the supervisor cannot restart it, its user can."""
+        if not self.remote_agents or self._alive is None:
+            return
+        alive, now = self._alive.alive(), time.monotonic()
+        for key in sorted(self.remote_agents - self.watch.done):
+            here = topics.alive(self.run_id, *key.split("/")) in alive
+            if not here and key not in self._remote_gone:
+                self._remote_gone[key] = now
+                log.warning(
+                    "%s (started elsewhere) left the run: its liveliness token is gone. Restart "
+                    "it on its machine with --resume and the same --checkpoint-dir to continue "
+                    "from its newest checkpoint; without a learning step for %g s "
+                    "(services.step_timeout_s) the run fails", key,
+                    self.scenario.services.step_timeout_s)
+            elif here and key in self._remote_gone:
+                log.warning("%s is back after %.1f s", key, now - self._remote_gone.pop(key))
 
     def _settle(
         self, lifecycle: Subscription[Lifecycle], status: Subscription[AgentStatus]
@@ -404,7 +450,7 @@ class Supervisor:
             Publisher(session, topics.control(self.run_id)) as control,
             Subscription(session, topics.heartbeat_all(self.run_id), Heartbeat) as heartbeats,
         ):
-            self._heartbeats = heartbeats
+            self._heartbeats, self._alive = heartbeats, alive
             t1: float | None = None  # when the run phase started
             try:
                 for c in self.children:

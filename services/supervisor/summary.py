@@ -145,7 +145,16 @@ def report_lines(summary: dict[str, Any], out: Path) -> list[str]:
 def final_line(summary: dict[str, Any], out: Path, code: int) -> str:
     """The one line `dqpid run` ends with when the run did not complete."""
     why = summary.get("failed") or "unknown failure"
-    kept = "recording and checkpoints finished" if "recording" in summary else "no recording"
+    if "recording" in summary:
+        kept = "recording finished"
+    elif (out / "run.mcap").exists():
+        kept = "recording kept, without a complete learning step"
+    else:
+        kept = "no recording"
+    checkpoints = out / "checkpoints"
+    if checkpoints.is_dir() and any(p.is_file() for p in checkpoints.rglob("*.npz")):
+        kept += ", checkpoints finished"
     if code > 128:
         return f"dqpid run: STOPPED: {why} ({kept}; exit code {code})"
-    return f"dqpid run: FAILED: {why} (exit code {code}; {kept}; logs in {out / 'logs'})"
+    logs = f"; logs in {out / 'logs'}" if (out / "logs").is_dir() else ""
+    return f"dqpid run: FAILED: {why} (exit code {code}; {kept}{logs})"

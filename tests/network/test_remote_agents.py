@@ -11,13 +11,15 @@ sharing the one replay service on host A.
 
 from __future__ import annotations
 
+import signal
+import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from dqpid.inprocess import run_inprocess
-from dqpid.schemas.messages import ReplayStats
+from dqpid.schemas.messages import GainCommand, ReplayStats
 from dqpid.schemas.scenario import load_scenario
 from tests.network.netns import HostNet
 from tests.network.remote_run import (
@@ -131,3 +133,61 @@ def test_two_remote_agents_share_one_replay(net: HostNet, tmp_path: Path) -> Non
     assert stats.served > 0
     print(f"FIGURES two-agents: replay stored per source {stats.per_source}, served "
           f"{stats.served}")
+
+
+def test_a_remote_agent_with_another_scenario_fails_the_start_naming_it(
+    net: HostNet, tmp_path: Path
+) -> None:
+    a = net.add_host("a")
+    net.add_host("b")
+    site = Site(net, tmp_path / "scenario.toml", "net3", tmp_path)
+    write_scenario(site.scenario, a.endpoint(ROUTER_PORT), run_id="net3", steps=30)
+    # Host B's copy was edited (or host A's run given --steps): 31 steps instead of 30.
+    elsewhere = Site(net, tmp_path / "b" / "scenario.toml", "net3", tmp_path / "b")
+    elsewhere.scenario.parent.mkdir()
+    write_scenario(elsewhere.scenario, a.endpoint(ROUTER_PORT), run_id="net3", steps=31)
+    wait_for_line(site.router(), "routing on")
+    agent = elsewhere.agent("b", 0, "--announce-s", "1", "--replay-wait-s", "0.5")
+    site.supervisor()
+    code = site.procs["supervisor"].wait(90)
+    out = site.procs["supervisor"].log()
+    assert code == 1, out
+    assert ("agent/agent0 runs another scenario than this run's "
+            f"({site.out / 'scenario.toml'})") in out
+    assert agent.wait(20) is not None  # the run's stop reached it
+
+
+def test_a_remote_agent_that_leaves_is_reported_and_rejoins_with_resume(
+    net: HostNet, tmp_path: Path
+) -> None:
+    a = net.add_host("a")
+    net.add_host("b")
+    site = Site(net, tmp_path / "scenario.toml", "net4", tmp_path)
+    scenario_path = write_scenario(site.scenario, a.endpoint(ROUTER_PORT), run_id="net4",
+                                   steps=600)
+    wait_for_line(site.router(), "routing on")
+    ckpt = tmp_path / "agent-checkpoints"
+    args = ("--announce-s", "1", "--replay-wait-s", "0.5", "--checkpoint-dir", str(ckpt),
+            "--checkpoint-every", "20")
+    first = site.agent("b", 0, *args)
+    site.supervisor()
+    deadline = time.monotonic() + 60
+    while not any(ckpt.glob("agent0-*.npz")) and time.monotonic() < deadline:
+        time.sleep(0.02)
+    first.signal(signal.SIGKILL)
+    assert first.wait(10) is not None
+    log = site.procs["supervisor"].log
+    deadline = time.monotonic() + 20
+    while "left the run" not in log() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert "agent/agent0 (started elsewhere) left the run: its liveliness token is gone" in log()
+    second = site.agent("b", 0, *args, "--resume")  # the same command plus --resume
+    site.wait_supervisor(120)
+    assert second.wait(20) == 0, second.log()
+    assert "agent/agent0 is back after" in log()
+    assert "resumed from" in second.log()
+    steps = {m.step for m in site.recording().of_type(GainCommand) if m.agent_id == "agent0"}
+    assert steps == set(range(load_scenario(scenario_path).steps))
+    back = log().split("agent/agent0 is back after ", 1)[1].split(" s", 1)[0]
+    resumed = second.log().split("resumed from ", 1)[1].split("\n", 1)[0]
+    print(f"FIGURES remote-agent rejoin: back after {back} s; resumed from {resumed}")

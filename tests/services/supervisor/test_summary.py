@@ -13,15 +13,24 @@ def test_rejects_are_summed_by_reason_over_services() -> None:
     assert merged_rejects(services) == {"malformed": 5, "wrong_plant": 1}
 
 
-def test_failure_and_stop_end_with_one_line_naming_the_cause() -> None:
-    out = Path("/runs/x")
-    failed = {"failed": "plant/plant0 (pid 7) was killed by SIGKILL", "recording": {}}
-    assert final_line(failed, out, 1) == (
-        "dqpid run: FAILED: plant/plant0 (pid 7) was killed by SIGKILL (exit code 1; recording "
-        "and checkpoints finished; logs in /runs/x/logs)")
+def test_failure_and_stop_end_with_one_line_naming_the_cause(tmp_path: Path) -> None:
+    out = tmp_path / "x"
     stopped = {"failed": "stopped by SIGTERM at step 5/10"}
     assert final_line(stopped, out, 143) == (
         "dqpid run: STOPPED: stopped by SIGTERM at step 5/10 (no recording; exit code 143)")
+    failed = {"failed": "plant/plant0 (pid 7) was killed by SIGKILL", "recording": {}}
+    assert final_line(failed, out, 1) == (
+        "dqpid run: FAILED: plant/plant0 (pid 7) was killed by SIGKILL (exit code 1; recording "
+        "finished)")
+    (out / "logs").mkdir(parents=True)
+    (out / "checkpoints" / "agent0").mkdir(parents=True)
+    (out / "checkpoints" / "agent0" / "agent0-00000020.npz").write_bytes(b"")
+    assert final_line(failed, out, 1) == (
+        "dqpid run: FAILED: plant/plant0 (pid 7) was killed by SIGKILL (exit code 1; recording "
+        f"finished, checkpoints finished; logs in {out / 'logs'})")
+    (out / "run.mcap").write_bytes(b"")  # the run failed before its first step was recorded
+    assert "(exit code 1; recording kept, without a complete learning step, checkpoints" in (
+        final_line({"failed": "services not ready"}, out, 1))
 
 
 def test_report_lines_list_services_fleet_pairs_and_parts() -> None:
