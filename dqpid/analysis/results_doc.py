@@ -120,7 +120,7 @@ def render(aggs: dict[str, Any], sweeps: dict[str, Any], seeds: int, wall_s: flo
         "segment (an unsettled segment counts as its length), and the **ratio of seed means "
         "of whole-run IAE** against the fixed random initial gains and against the tuned fixed "
         "PI (grid search at the scenario's first set point on the nominal plant). Filtered = the "
-        "signal the PID and the learner see; raw = the true measurement, which shows "
+        "signal the PID and the learner see; raw = the measurement before the filter, which shows "
         "overshoot that filtering hides.",
         "",
         "Variants: " + "; ".join(f"`{v.name}`: {v.about}" for v in STANDARD_VARIANTS.values()),
