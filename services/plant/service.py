@@ -329,14 +329,18 @@ class PlantService:
             return
         ended = gate.offer(gains, cmd.step, self.steps_done)
         if ended:
-            self.ctx.lifecycle("running", f"command gap ended at step {self.steps_done}")
+            text = f"command gap ended at step {self.steps_done}"
+            log.info("%s", text)  # the log says what the recording's Lifecycle says
+            self.ctx.lifecycle("running", text)
 
     def mark_gap(self, gate: RealtimeGains) -> None:
         if gate.check_gap(self.steps_done):
             self.counts["gaps"] += 1
             held = "scenario.safe_gains" if gate.safe is not None else "the last good gains"
-            self.ctx.lifecycle("running", f"command gap: no GainCommand for {self.timeout_steps}"
-                                          f" steps at step {self.steps_done}; holding {held}")
+            text = (f"command gap: no GainCommand for {self.timeout_steps} steps at step "
+                    f"{self.steps_done}; holding {held}")
+            log.warning("%s", text)
+            self.ctx.lifecycle("running", text)
 
 
 class RealtimeClock:
