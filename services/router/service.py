@@ -3,7 +3,8 @@
 It opens one session in router mode (the default `--mode` here) listening on the `--listen`
 endpoints (and connecting to any `--connect` ones, e.g. another router), reports "ready" and
 then only waits for SIGTERM/SIGINT; the session does the routing. Clients and peers reach the
-run through it with `--connect <its endpoint>`.
+run through it with `--connect <its endpoint>`. Its log names every service that joins or
+leaves (by its liveliness token, of any run: one started with another run id is pointed out).
 
 Access control (for learners on other machines): `--credentials-file FILE` (lines
 "user:password") makes the router refuse every session without valid credentials;
@@ -103,23 +104,50 @@ def body(ctx: ServiceContext) -> int:
     log.info("routing on %s (mode %s, zid %s)", ", ".join(ctx.args.listen), ctx.args.mode,
              ctx.session.info.zid())
     ctx.lifecycle("ready", "listening on " + ", ".join(ctx.args.listen))
-    if not ctx.args.standalone:
-        while not ctx.stop.wait(POLL_S):
-            ctx.beat()
-        return 0
     own = topics.alive(ctx.run, "router", ctx.id)
-    with LivelinessWatch(ctx.session, topics.alive_all(ctx.run)) as alive:
+    # Every run's tokens, not only --run's: a service started with another run id is named too.
+    with LivelinessWatch(ctx.session, topics.wildcard(topics.ALIVE)) as alive:
+        sessions = SessionLog(ctx.run, {own})
         while not ctx.stop.wait(POLL_S):
             ctx.beat()
-            if ctx.run_stopped.is_set():
+            sessions.update(alive.alive())
+            if ctx.args.standalone and ctx.run_stopped.is_set():
                 break
+        if not ctx.args.standalone:
+            return 0
         deadline = time.monotonic() + ctx.args.linger_s
         while not ctx.stop.is_set() and time.monotonic() < deadline:
-            if not alive.alive() - {own}:
+            sessions.update(alive.alive())
+            if not {k for k in alive.alive() if k.startswith(f"dqpid/{ctx.run}/")} - {own}:
                 log.info("the run has stopped and every other session has left")
                 break
             ctx.stop.wait(POLL_S)
     return 0
+
+
+class SessionLog:
+    """Logs each service that joins or leaves (its liveliness token), so the router's log
+    shows who reached the run through it, and who came with another run id."""
+
+    def __init__(self, run: str, ignore: set[str]) -> None:
+        self.run, self.ignore, self.seen = run, ignore, frozenset[str]()
+
+    def update(self, alive: frozenset[str]) -> None:
+        now = alive - self.ignore
+        for key in sorted(now - self.seen):
+            log.info("%s joined%s", self._name(key), self._other_run(key))
+        for key in sorted(self.seen - now):
+            log.info("%s left", self._name(key))
+        self.seen = now
+
+    @staticmethod
+    def _name(key: str) -> str:
+        parts = key.split("/")  # dqpid/<run>/alive/<service>/<id>
+        return f"{parts[3]}/{parts[4]} of run {parts[1]}" if len(parts) == 5 else key
+
+    def _other_run(self, key: str) -> str:
+        run = key.split("/")[1] if key.count("/") >= 1 else ""
+        return "" if run == self.run else f" (this router was started with --run {self.run})"
 
 
 def main(argv: Sequence[str] | None = None) -> int:

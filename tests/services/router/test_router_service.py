@@ -81,3 +81,28 @@ def test_service_help_lists_the_services_and_forwards_help(
         cli_main(["service", "router"])  # no --listen: a usage error, not a traceback
     assert router.value.code == 2
     assert "--listen" in capsys.readouterr().err
+
+
+def test_the_router_logs_who_joins_and_leaves_and_names_another_run() -> None:
+    from dqpid.bus import declare_alive
+
+    endpoint = loopback(free_tcp_port())
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "dqpid", "service", "router", "--run", RUN, "--listen", endpoint],
+        stderr=subprocess.PIPE, text=True)
+    try:
+        with client(endpoint) as a:
+            with declare_alive(a, RUN, "agent", "agent0"), \
+                    declare_alive(a, "lab-2", "agent", "agent1"):
+                time.sleep(1.0)  # the router polls its liveliness view every 0.2 s
+            time.sleep(1.0)
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=20) == 0
+        err = proc.stderr.read() if proc.stderr else ""
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=10)
+    assert f"agent/agent0 of run {RUN} joined\n" in err
+    assert f"agent/agent1 of run lab-2 joined (this router was started with --run {RUN})" in err
+    assert f"agent/agent0 of run {RUN} left" in err and "agent/agent1 of run lab-2 left" in err
