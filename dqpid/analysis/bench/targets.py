@@ -60,10 +60,12 @@ TARGETS: tuple[Target, ...] = (
            "Zenoh itself: the bare zenoh-python echo (blocking receives, no DQPID layer, no codec)"
            " comes close to the bound or far above it on its own (its row beside the TCP echo's), "
            "and the TCP echo's own p99 ranges from about 15 to 220 us between runs on this "
-           "machine. Each direction crosses Zenoh's tx and rx threads, and each hand-over between "
-           "threads can wake an idle vCPU; the TCP echo is one blocking read and write per "
-           "direction. Letting idle vCPUs poll before they halt speeds every round trip several "
-           "times, the TCP echo's too, so the ratio stays above the bound (docs/latency.md). "
+           "machine: its median is 11 us when its two processes share a vCPU and about 85 us "
+           "when they do not, and Linux usually, not always, keeps them together. Each direction "
+           "crosses Zenoh's tx and rx threads, and each hand-over between threads can wake an "
+           "idle vCPU; the TCP echo is one blocking read and write per direction. Letting idle "
+           "vCPUs poll before they halt speeds every round trip several times, the TCP "
+           "echo's too, so the ratio stays above the bound (docs/latency.md). "
            "Measured worse or unusable: polling Zenoh's channels (longer tails), express puts (no "
            "gain, and the put blocks its caller), Zenoh's lowlatency transport (no fragmentation: "
            "a 300 kB message never arrived), QoS off, batching off, shared memory off, fewer "
@@ -85,8 +87,9 @@ TARGETS: tuple[Target, ...] = (
            "us for the same draw back to back: each request finds the code cold), puts the reply "
            "together from the stored wire bytes (about 11 us; encoding 32 Transitions took about "
            "60 us) and hands it to Zenoh (about 55 us); the querier then decodes and validates "
-           "it (about 40 us). With idle vCPUs polling before they halt, or with every process on "
-           "one vCPU, the target is met (docs/latency.md). Answering on a thread that waits in "
+           "it (about 40 us). With idle vCPUs polling before they halt the target is met; with "
+           "every process on one vCPU it was met in one run and missed in another "
+           "(docs/latency.md). Answering on a thread that waits in "
            "the queryable's channel, instead of in the service loop, measured the same"),
     Target("logger / raw mcap messages per s",
            "logger.msgs_per_s / logger.raw_mcap_msgs_per_s",
