@@ -77,8 +77,9 @@ def format_summary(summary: dict[str, Any]) -> str:
         "                    v_x [m/s]   w_z [rad/s]",
     ]
     plants = summary.get("plants", {})
-    if len(plants) > 1:  # the metrics below are the first pair's; report_lines lists each
-        lines.insert(2, f"plant0/agent0 of {len(plants)} pairs:")
+    if len(plants) > 1:  # the metrics below are one pair's; report_lines lists each
+        pair = f"{summary.get('plant_id', 'plant0')}/{summary.get('agent_id', 'agent0')}"
+        lines.insert(2, f"{pair} of {len(plants)} pairs:")
     for label, key, src in (
         ("RMSE (filtered)", "rmse", m),
         ("RMSE last 25 %", "rmse_final", m),

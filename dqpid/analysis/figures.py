@@ -29,7 +29,8 @@ CAPTIONS = {
     "tracking.png": "Controlled variables against their set points: filtered measurement (what "
                     "the PID and the learner see) and raw measurement.",
     "gains.png": "Gains of each DOF over time, with the depth of the table they came from "
-                 "(right axis) and the refinement events.",
+                 "(right axis) and the refinement events. Gains are in the controller's units: "
+                 "k_p is PID output per unit of error, k_i per unit of error·s.",
     "pose.png": "The robot's path in the plane and its heading over time.",
     "learning.png": "Reward and exploration probability ε per learning step.",
     "tables.png": "Tables and state centroids of the learner's tree per learning step.",
@@ -65,10 +66,28 @@ def plot_tracking(data: ReportData, path: Path) -> Path:
                 label="raw measurement")
         ax.plot(a["t_s"], a["y_filt"][:, d], color="tab:blue", lw=1.5, label="filtered")
         ax.plot(a["t_s"], a["ref"][:, d], "k--", lw=1.2, drawstyle="steps-pre", label="set point")
+        _mark_plant_changes(ax, data)
         ax.set(title=title, ylabel=unit)
-        ax.legend(loc="lower right", fontsize=8)
+    _figure_legend(fig)  # below the panels: a legend inside one covers some set point
     axes[1, 0].set_xlabel("simulated time [s]")
     return _save(fig, path)
+
+
+def _mark_plant_changes(ax: Axes, data: ReportData) -> None:
+    """A dotted line at each of the scenario's plant changes (what the learner must adapt to)."""
+    for change in data.scenario.plant.changes:
+        ax.axvline(change.t_s, color="tab:purple", lw=1.4, ls=":",
+                   label=f"plant change: {change.kind} {change.value:g}")
+
+
+def _figure_legend(fig: Figure) -> None:
+    """One legend for every panel of `fig` (and twin axes), each label once, below them."""
+    handles: dict[str, Any] = {}
+    for ax in fig.axes:  # a panel may lack another's entries
+        more, more_labels = ax.get_legend_handles_labels()
+        handles.update(zip(more_labels, more, strict=True))
+    fig.legend(list(handles.values()), list(handles.keys()), loc="outside lower center",
+               ncol=min(len(handles), 5), fontsize=9)
 
 
 def _learners_of(dof: int, n_learners: int) -> list[int]:
@@ -99,16 +118,13 @@ def plot_gains(data: ReportData, path: Path) -> Path:
         for i, t in enumerate(events):
             ax.axvline(t, color="tab:red", lw=1.0, ls="--", alpha=0.7,
                        label="refinement (new table)" if i == 0 else None)
+        _mark_plant_changes(ax, data)
         ax.set_zorder(twin.get_zorder() + 1)  # gains above the shading, axes stay transparent
         ax.patch.set_visible(False)
         form = "PID" if g == 3 else "PI"
         ax.set(title=f"{DOF_LABELS[name][0]}: {form} gains", ylabel="gain value")
-    handles: dict[str, Any] = {}
-    for ax in fig.axes:  # both panels and their twins: a panel may lack another's events
-        more, more_labels = ax.get_legend_handles_labels()
-        handles.update(zip(more_labels, more, strict=True))
-    fig.legend(list(handles.values()), list(handles.keys()), loc="outside lower center",
-               ncol=len(handles), fontsize=9)
+        ax.set_ylim(bottom=0)  # gains are >= 0: a zoomed axis made a small drop look like a fall
+    _figure_legend(fig)
     axes[1, 0].set_xlabel("simulated time [s]")
     return _save(fig, path)
 
@@ -118,9 +134,10 @@ def plot_pose(data: ReportData, path: Path) -> Path:
     pose, t = a["pose"], a["t_s"]
     fig, axes = _new_figure(f"Path and pose - {data.title}", 1, 2, height=5.0)
     ax: Axes = axes[0, 0]
-    ax.plot(pose[:, 0], pose[:, 1], color="0.75", lw=0.8, label="path")
+    ax.plot(pose[:, 0], pose[:, 1], color="0.75", lw=0.8)
     # Coloured by time: a path that circles over itself stays readable.
-    dots = ax.scatter(pose[:, 0], pose[:, 1], c=t, s=3, cmap="viridis", zorder=2)
+    dots = ax.scatter(pose[:, 0], pose[:, 1], c=t, s=3, cmap="viridis", zorder=2,
+                      label="path (coloured by time)")
     fig.colorbar(dots, ax=ax, label="simulated time [s]", shrink=0.8)
     ax.plot(pose[0, 0], pose[0, 1], "o", color="tab:green", ms=8, zorder=3, label="start")
     ax.plot(pose[-1, 0], pose[-1, 1], "X", color="tab:red", ms=9, zorder=3, label="end")

@@ -49,6 +49,12 @@ def _num(x: Any, digits: int = 4) -> str:
     return escape(str(x))
 
 
+def _counts(counts: dict[str, int]) -> str:
+    """Counts by reason or channel: "none", or "reason: n, ..."."""
+    return (escape(", ".join(f"{k}: {v}" for k, v in sorted(counts.items())))
+            if counts else "none")
+
+
 def _table(header: list[str], rows: list[list[str]]) -> str:
     head = "".join(f"<th class='l'>{h}</th>" if i == 0 else f"<th>{h}</th>"
                    for i, h in enumerate(header))
@@ -65,11 +71,12 @@ def tracking_table(summary: dict[str, Any]) -> str:
     for label, key, *units in _ROWS:
         rows.append([f"{escape(label)} [{escape(' | '.join(dict.fromkeys(units)))}]"]
                     + [_num(m[key][n]) for n in DOF_NAMES] + [_num(raw[key][n]) for n in DOF_NAMES])
-    rows.append(["mean Euclidean distance ‖x_ref − x‖ [mixed units]",
-                 _num(m["mean_euclidean"]), "", _num(raw["mean_euclidean"]), ""])
-    rows.append(["Mahalanobis, the original's figure (see note) [-]",
-                 _num(m["mahalanobis_original"]), "", _num(raw["mahalanobis_original"]), ""])
-    return (_table(header, rows) + segment_table(summary)
+    both = [["mean Euclidean distance ‖x_ref − x‖ [mixed units]",
+             _num(m["mean_euclidean"]), _num(raw["mean_euclidean"])],
+            ["Mahalanobis, the original's figure (see note) [-]",
+             _num(m["mahalanobis_original"]), _num(raw["mahalanobis_original"])]]
+    return (_table(header, rows) + _table(["metric of both DOFs together", "filtered", "raw"], both)
+            + segment_table(summary)
             + f"<p class='note'>{escape(summary['mahalanobis_note'])}</p>")
 
 
@@ -150,9 +157,9 @@ def recording_section(summary: dict[str, Any], warnings: list[str] | tuple[str, 
     html = _table(["channel", "messages read", "recorder wrote"], rows)
     facts = [["complete (footer present)", _num(rec["complete"])],
              ["bytes lost after the last intact record", _num(rec["lost_bytes"])],
-             ["dropped by the recorder", escape(json.dumps(rec["dropped"]))],
-             ["rejected by services (summed)", escape(json.dumps(summary["rejected"]))],
-             ["undecodable messages", escape(json.dumps(rec["undecodable"]))],
+             ["dropped by the recorder", _counts(rec["dropped"])],
+             ["rejected by services (summed)", _counts(summary["rejected"])],
+             ["undecodable messages", _counts(rec["undecodable"])],
              ["plants recorded", escape(", ".join(rec.get("plants", [])))],
              ["parts", escape(", ".join(Path(p).name for p in rec["parts"]))]]
     html += _table(["recording", "value"], facts)
@@ -165,7 +172,8 @@ def recording_section(summary: dict[str, Any], warnings: list[str] | tuple[str, 
         html += _table(["service", "final state", "exit code", "stops", "rejected", "counters",
                         "heartbeats", "longest silence [s]"], services)
     else:
-        html += "<p class='note'>No final Lifecycle of any service was recorded.</p>"
+        html += ("<p class='note'>No service reported in this recording (a `dqpid sim "
+                 "--record` run has none: plant and learner run in one process).</p>")
     return html
 
 
