@@ -198,7 +198,8 @@ def markdown_table(agg: dict[str, Any], signal: str = "metrics") -> str:
             v, w = b.get(f"iae_ratio_{label}.v_x"), b.get(f"iae_ratio_{label}.w_z")
             return "–" if v is None or w is None else f"{v:.2f} / {w:.2f}"
 
-        settle = f"{b['settling_time_s.v_x']['mean']:.1f} / {b['settling_time_s.w_z']['mean']:.1f}"
+        settle = " / ".join("–" if (s := b[f"settling_time_s.{d}"]["mean"]) is None else f"{s:.1f}"
+                            for d in ("v_x", "w_z"))
         lines.append(
             f"| {name} | {ms('iae.v_x')} | {ms('iae.w_z')} | {ms('rmse.v_x')} | {ms('rmse.w_z')} "
             f"| {settle} | {ratio('vs_initial')} | {ratio('vs_tuned')} |"

@@ -8,9 +8,11 @@ the same numbers. Definitions (per DOF, units of the DOF):
 - segments: maximal runs of ticks with one set point; per segment IAE, RMSE, settling time
   (first time after which |e| stays ≤ band, band = max(band_rel·|ref|, band_abs)) and overshoot
   (largest excursion past the new set point, as a fraction of the set-point step from the
-  previous segment's set point, 0 before the first; None for a DOF whose set point did not
-  change there, since a segment starts when either DOF's set point changes);
-- whole-run settling time: mean over segments, an unsettled segment counting as its length;
+  previous segment's set point, 0 before the first). A segment starts when either DOF's set
+  point changes, so a DOF whose own set point did not change there has no step (`stepped`
+  false): its settling time and overshoot are None;
+- whole-run settling time: mean over the segments where that DOF stepped, an unsettled one
+  counting as its length; `settled_fraction` the share of those that settled;
 - whole-run overshoot: mean over the segments where that DOF stepped (None if it never did);
 - Mahalanobis: the original's figure, reported for comparison only (always ≤ √2).
 """
@@ -49,11 +51,14 @@ def settling_time(err: Array, band: float, dt_s: float) -> float | None:
     return (last + 1) * dt_s
 
 
+STEP_EPS = 1e-9  # a set-point change smaller than this is no step
+
+
 def overshoot(y: Array, ref: float, ref_before: float) -> float | None:
     """Excursion past ref in the direction of the set-point step, as a fraction of
     |ref − ref_before|; None without a step (the measurement's noise is no overshoot)."""
     step = ref - ref_before
-    if abs(step) < 1e-9:
+    if abs(step) < STEP_EPS:
         return None
     past = np.max(np.sign(step) * (y - ref))
     return float(max(0.0, past) / abs(step))
@@ -69,11 +74,13 @@ def _segment_metrics(
             e = ref[a:b, d] - y[a:b, d]
             band = max(band_rel * abs(float(ref[a, d])), band_abs)
             ref0 = float(ref[a - 1, d]) if a > 0 else 0.0  # a run starts at rest
+            stepped = abs(float(ref[a, d]) - ref0) >= STEP_EPS
             seg[name] = {
                 "ref": float(ref[a, d]),
                 "iae": float(np.sum(np.abs(e)) * dt_s),
                 "rmse": float(np.sqrt(np.mean(e**2))),
-                "settling_time_s": settling_time(e, band, dt_s),
+                "stepped": stepped,
+                "settling_time_s": settling_time(e, band, dt_s) if stepped else None,
                 "overshoot": overshoot(y[a:b, d], float(ref[a, d]), ref0),
             }
         out.append(seg)
@@ -118,11 +125,13 @@ def tracking_metrics(
         "mahalanobis_original": mahalanobis_mean(e),
     }
     for name in DOF_NAMES:
-        times = [s[name]["settling_time_s"] for s in segments]
-        durations = [s["duration_s"] for s in segments]
-        filled = [t if t is not None else dur for t, dur in zip(times, durations, strict=True)]
-        metrics["settling_time_s"][name] = float(np.mean(filled))
-        metrics["settled_fraction"][name] = sum(t is not None for t in times) / len(times)
+        steps = [s for s in segments if s[name]["stepped"]]
+        times = [s[name]["settling_time_s"] for s in steps]
+        filled = [t if t is not None else s["duration_s"] for t, s in zip(times, steps,
+                                                                           strict=True)]
+        metrics["settling_time_s"][name] = float(np.mean(filled)) if steps else None
+        metrics["settled_fraction"][name] = (sum(t is not None for t in times) / len(times)
+                                             if steps else None)
         stepped = [s[name]["overshoot"] for s in segments if s[name]["overshoot"] is not None]
         metrics["overshoot"][name] = float(np.mean(stepped)) if stepped else None
     return metrics

@@ -34,8 +34,9 @@ _ROWS = (  # (label, key in the metrics dictionary, unit of v_x, unit of w_z)
     ("RMSE, last 25 %", "rmse_final", "m/s", "rad/s"),
     ("IAE = ∫|e| dt, whole run", "iae", "m", "rad"),
     ("IAE, last 25 %", "iae_final", "m", "rad"),
-    ("settling time (mean over set-point segments)", "settling_time_s", "s", "s"),
-    ("segments settled", "settled_fraction", "fraction", "fraction"),
+    ("settling time (mean over that DOF's set-point steps; unsettled: the segment's length)",
+     "settling_time_s", "s", "s"),
+    ("set-point steps settled", "settled_fraction", "fraction", "fraction"),
     ("overshoot (mean over the set-point steps of that DOF)", "overshoot",
      "fraction of the step", "fraction of the step"),
 )
@@ -139,14 +140,18 @@ def segment_table(summary: dict[str, Any]) -> str:
         row = [_num(seg["t_start_s"]), _num(seg["duration_s"])]
         for n in DOF_NAMES:
             m = seg[n]
-            row += [_num(m["ref"]), _num(m["rmse"]), _num(m["iae"]), _num(m["settling_time_s"]),
-                    _num(m["overshoot"])]
+            if m.get("stepped", True):
+                row += [_num(m["ref"]), _num(m["rmse"]), _num(m["iae"]),
+                        _num(m["settling_time_s"]), _num(m["overshoot"])]
+            else:  # segments start when either DOF's set point changes
+                row += [_num(m["ref"]), _num(m["rmse"]), _num(m["iae"]), "no step", "no step"]
         rows.append(row)
     header = ["start [s]", "length [s]"] + [
         f"{n} {what}" for n in DOF_NAMES
         for what in ("set point", "RMSE", "IAE", "settling [s]", "overshoot")]
     return (f"<details><summary>Per set-point segment ({len(rows)}; filtered signal, "
-            f"settling '—' = never settled)</summary>{_table(header, rows)}</details>")
+            f"settling '—' = never settled; 'no step': that DOF's set point did not change "
+            f"there)</summary>{_table(header, rows)}</details>")
 
 
 def recording_section(summary: dict[str, Any], warnings: list[str] | tuple[str, ...]) -> str:

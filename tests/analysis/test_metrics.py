@@ -47,6 +47,8 @@ def test_overshoot_is_measured_against_the_set_point_step_of_the_dof_that_steppe
     first, second = m["segments"]
     assert first["v_x"]["overshoot"] == pytest.approx(0.01)  # 1.01 past 1.0, step 0 -> 1
     assert second["v_x"]["overshoot"] is None  # v_x held 1.0: its 0.02 of noise is no step
+    assert (second["v_x"]["stepped"], second["v_x"]["settling_time_s"]) == (False, None)
+    assert m["settled_fraction"]["v_x"] == 1.0  # over its one step, not two segments
     assert second["w_z"]["overshoot"] == pytest.approx(0.2)  # -0.7 past -0.5, step of 1.0
     assert m["overshoot"]["v_x"] == pytest.approx(0.01)
     assert m["overshoot"]["w_z"] == pytest.approx(0.1)  # mean of 0 (first step) and 0.2
@@ -76,6 +78,8 @@ def test_unsettled_segment_counts_as_its_duration() -> None:
     m = tracking_metrics(np.arange(10) * dt, ref, y, dt)
     assert m["settled_fraction"]["v_x"] == 0.5
     assert m["settling_time_s"]["v_x"] == pytest.approx((0.0 + 0.5) / 2)
+    # w_z's set point is 0 from the start: no step, so no settling time at all
+    assert (m["settling_time_s"]["w_z"], m["settled_fraction"]["w_z"]) == (None, None)
 
 
 def test_mahalanobis_of_original_is_bounded_by_sqrt2_whatever_the_scale() -> None:
