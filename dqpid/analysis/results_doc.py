@@ -116,8 +116,9 @@ def render(aggs: dict[str, Any], sweeps: dict[str, Any], seeds: int, wall_s: flo
         f"{wall_s / 60:.0f} min on this machine. Every number is a mean ± std over seeds "
         f"1..{seeds} of in-process runs (`dqpid sim`, identical to `dqpid run` in lockstep).",
         "",
-        "Columns: whole-run IAE (∫|e|dt) and RMSE per DOF, mean settling time per set-point "
-        "segment (an unsettled segment counts as its length), and the **ratio of seed means "
+        "Columns: whole-run IAE (∫|e|dt) and RMSE per DOF, mean settling time over each DOF's "
+        "set-point steps (an unsettled step counts as its segment's length), and the **ratio "
+        "of seed means "
         "of whole-run IAE** against the fixed random initial gains and against the tuned fixed "
         "PI (grid search at the scenario's first set point on the nominal plant). Filtered = the "
         "signal the PID and the learner see; raw = the measurement before the filter, which shows "

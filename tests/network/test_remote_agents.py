@@ -135,18 +135,24 @@ def test_two_remote_agents_share_one_replay(net: HostNet, tmp_path: Path) -> Non
           f"{stats.served}")
 
 
+def _routed_site(net: HostNet, tmp_path: Path, run_id: str, steps: int) -> Site:
+    """Hosts A (router, supervisor) and B, the scenario written, the router routing."""
+    a = net.add_host("a")
+    net.add_host("b")
+    site = Site(net, tmp_path / "scenario.toml", run_id, tmp_path)
+    write_scenario(site.scenario, a.endpoint(ROUTER_PORT), run_id=run_id, steps=steps)
+    wait_for_line(site.router(), "routing on")
+    return site
+
+
 def test_a_remote_agent_with_another_scenario_fails_the_start_naming_it(
     net: HostNet, tmp_path: Path
 ) -> None:
-    a = net.add_host("a")
-    net.add_host("b")
-    site = Site(net, tmp_path / "scenario.toml", "net3", tmp_path)
-    write_scenario(site.scenario, a.endpoint(ROUTER_PORT), run_id="net3", steps=30)
+    site = _routed_site(net, tmp_path, "net3", steps=30)
     # Host B's copy was edited (or host A's run given --steps): 31 steps instead of 30.
     elsewhere = Site(net, tmp_path / "b" / "scenario.toml", "net3", tmp_path / "b")
     elsewhere.scenario.parent.mkdir()
-    write_scenario(elsewhere.scenario, a.endpoint(ROUTER_PORT), run_id="net3", steps=31)
-    wait_for_line(site.router(), "routing on")
+    write_scenario(elsewhere.scenario, site.router_endpoint, run_id="net3", steps=31)
     agent = elsewhere.agent("b", 0, "--announce-s", "1", "--replay-wait-s", "0.5")
     site.supervisor()
     code = site.procs["supervisor"].wait(90)
@@ -160,12 +166,7 @@ def test_a_remote_agent_with_another_scenario_fails_the_start_naming_it(
 def test_a_remote_agent_that_leaves_is_reported_and_rejoins_with_resume(
     net: HostNet, tmp_path: Path
 ) -> None:
-    a = net.add_host("a")
-    net.add_host("b")
-    site = Site(net, tmp_path / "scenario.toml", "net4", tmp_path)
-    scenario_path = write_scenario(site.scenario, a.endpoint(ROUTER_PORT), run_id="net4",
-                                   steps=600)
-    wait_for_line(site.router(), "routing on")
+    site = _routed_site(net, tmp_path, "net4", steps=600)
     ckpt = tmp_path / "agent-checkpoints"
     args = ("--announce-s", "1", "--replay-wait-s", "0.5", "--checkpoint-dir", str(ckpt),
             "--checkpoint-every", "20")
@@ -187,7 +188,7 @@ def test_a_remote_agent_that_leaves_is_reported_and_rejoins_with_resume(
     assert "agent/agent0 is back after" in log()
     assert "resumed from" in second.log()
     steps = {m.step for m in site.recording().of_type(GainCommand) if m.agent_id == "agent0"}
-    assert steps == set(range(load_scenario(scenario_path).steps))
+    assert steps == set(range(load_scenario(site.scenario).steps))
     back = log().split("agent/agent0 is back after ", 1)[1].split(" s", 1)[0]
     resumed = second.log().split("resumed from ", 1)[1].split("\n", 1)[0]
     print(f"FIGURES remote-agent rejoin: back after {back} s; resumed from {resumed}")
