@@ -142,3 +142,16 @@ def test_a_service_that_finds_nothing_where_it_connects_says_so_in_one_line() ->
     (line,) = out.stderr.strip().splitlines()
     assert line.startswith("dqpid service agent: cannot open Zenoh session: Unable to connect")
     assert "is a Zenoh router or peer listening there" in line and ".rs:" not in line
+
+
+def test_sim_into_a_distributed_runs_folder_keeps_that_run(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    out.mkdir()
+    for name in ("pids.json", "run.mcap", "summary.json"):
+        (out / name).write_text(f"earlier {name}")
+    done = dqpid("sim", "scenarios/husky.toml", "--steps", "2", "--quiet", "--record",
+                 "--out", str(out))
+    assert done.returncode == 0, done.stderr
+    (aside,) = out.glob("previous-*")
+    assert (aside / "run.mcap").read_text() == "earlier run.mcap"
+    assert json.loads((out / "summary.json").read_text())["steps"] == 2

@@ -30,6 +30,12 @@ Array = NDArray[np.float64]
 DOF_NAMES = ("v_x", "w_z")
 
 
+def gain_names(count: int) -> list[str]:
+    """Names of a gain vector's entries, in its order: (k_p, k_i[, k_d]) per DOF, v_x first."""
+    per = count // len(DOF_NAMES)
+    return [f"{k}[{d}]" for d in DOF_NAMES for k in ("k_p", "k_i", "k_d")[:per]]
+
+
 def segment_bounds(ref: Array) -> list[tuple[int, int]]:
     """[start, end) tick ranges over which the set point is constant."""
     n = len(ref)

@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from dqpid.analysis.figures import CAPTIONS
-from dqpid.analysis.metrics import DOF_NAMES
+from dqpid.analysis.metrics import DOF_NAMES, gain_names
 from dqpid.schemas.scenario import Scenario
 
 _STYLE = """
@@ -84,8 +84,7 @@ def tracking_table(summary: dict[str, Any]) -> str:
 def agent_table(summary: dict[str, Any], scenario: Scenario) -> str:
     """Gains at the start and the end, how far they moved, depth and tree size."""
     agent = summary.get("agent", {})
-    per_dof = 2 if scenario.agent.gain_form == "pi" else 3
-    names = [f"{k}[{n}]" for n in DOF_NAMES for k in ("k_p", "k_i", "k_d")[:per_dof]]
+    names = gain_names(2 * (2 if scenario.agent.gain_form == "pi" else 3))
     rows = [[escape(n), _num(a), _num(b), _num(c)] for n, a, b, c in zip(
         names, agent.get("initial_gains", []), agent.get("final_gains", []),
         agent.get("gain_travel", []), strict=False)]

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from dqpid.analysis.metrics import depth_reached_times, tracking_metrics
+from dqpid.analysis.metrics import depth_reached_times, gain_names, tracking_metrics
 from dqpid.schemas.scenario import Scenario
 
 Array = NDArray[np.float64]
@@ -72,6 +72,7 @@ def summarize(
         info.setdefault("initial_gains", gains[0].tolist())
         info.setdefault("final_gains", gains[-1].tolist())
         info["gain_travel"] = (gains[-1] - gains[0]).tolist()
+        info["gain_names"] = gain_names(gains.shape[1])  # the order of the three lists above
     if len(depth):
         info.setdefault("max_depth", int(np.max(depth)))
         info["depth_reached_s"] = depth_reached_times(t_s, depth)
