@@ -41,6 +41,7 @@ from dqpid.analysis.from_recording import (
     summary_from_recording,
     trace_from_recording,
 )
+from dqpid.analysis.metrics import DOF_NAMES, depth_reached_times
 from dqpid.analysis.recording import RunRecording, read_run
 from dqpid.errors import RecordingError
 from dqpid.schemas.messages import SCHEMA_VERSION, AgentStatus, Heartbeat, Lifecycle, PlantState
@@ -260,6 +261,11 @@ def report_metrics(rec: RunRecording, source: Path, data: ReportData) -> dict[st
         steps_recorded=int(data.steps.t_s.size), steps_planned=data.scenario.steps,
     )
     summary["plant_id"], summary["agent_id"] = data.plant_id, data.agent_id
+    if "agent" in summary:  # per DOF: the depths of its own tree (no status: depth 0)
+        depth = np.nan_to_num(data.dof_depth, nan=0.0)
+        summary["agent"]["depth_reached_s_per_dof"] = {
+            name: depth_reached_times(data.arrays["t_s"], depth[:, d])
+            for d, name in enumerate(DOF_NAMES)}
     pairs = [pid for pid in plants if is_pair_plant(pid)]  # a stray id is listed, not paired
     if len(pairs) > 1:  # a fleet: every pair beside the one drawn
         summary["plants"] = {pid: pair_summary(rec, data.scenario, pair_index(pid))

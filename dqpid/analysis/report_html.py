@@ -95,8 +95,15 @@ def agent_table(summary: dict[str, Any], scenario: Scenario) -> str:
              ["refinement events recorded", _num(len(summary.get("refinements", [])))],
              ["mean reward, first quarter", _num(agent.get("reward_first_quarter"))],
              ["mean reward, last quarter", _num(agent.get("reward_last_quarter"))]]
-    facts += [[f"time to reach depth {d} [s]", _num(t)]
-              for d, t in agent.get("depth_reached_s", {}).items()]
+    per_dof = agent.get("depth_reached_s_per_dof")
+    if per_dof:  # each DOF's own tree: one DOF can refine long before the other
+        depths = sorted({int(d) for times in per_dof.values() for d in times})
+        facts += [[f"time to reach depth {d}, {' / '.join(per_dof)} [s]",
+                   " / ".join(_num(times.get(str(d))) for times in per_dof.values())]
+                  for d in depths if d > 1]
+    else:
+        facts += [[f"time to reach depth {d} [s]", _num(t)]
+                  for d, t in agent.get("depth_reached_s", {}).items()]
     return html + _table(["learner", "value"], facts) + refinement_table(summary)
 
 

@@ -106,6 +106,11 @@ def test_metrics_json_equals_numpy_on_the_recorded_messages(run: tuple[Path, Any
     gains = np.array([s["gains"] for s in states])
     assert metrics["agent"]["final_gains"] == gains[-1].tolist()
     assert metrics["agent"]["gain_travel"] == pytest.approx((gains[-1] - gains[0]).tolist())
+    # Per DOF: the whole learner first reaches a depth when the first of its DOFs does.
+    per_dof = metrics["agent"]["depth_reached_s_per_dof"]
+    assert set(per_dof) == {"v_x", "w_z"}
+    for depth, t in metrics["agent"]["depth_reached_s"].items():
+        assert t == min(times[depth] for times in per_dof.values() if depth in times)
     counts: dict[str, int] = {}
     for topic, _, _ in raw_messages(folder / "run.mcap"):
         counts[topic] = counts.get(topic, 0) + 1
