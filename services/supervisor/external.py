@@ -142,6 +142,7 @@ class ExternalSupervisor(Supervisor):
         self._alive: LivelinessWatch | None = None
         self._gone_since: dict[str, float] = {}
         self._remote_gone: dict[str, float] = {}  # unused here: every service is watched as gone
+        self.remote_rejoins: dict[str, int] = {}
 
     def execute(self) -> None:
         """Run to completion or raise RunFailed; "stop" is always published on the way out."""

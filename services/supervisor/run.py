@@ -181,6 +181,7 @@ class Supervisor:
         self.remote_agents = set(remote_agent_keys(scenario))
         self._alive: LivelinessWatch | None = None  # while execute() runs
         self._remote_gone: dict[str, float] = {}  # remote agent -> when its token went
+        self.remote_rejoins: dict[str, int] = {}  # remote agent -> times it came back
         self.progress = ProgressLine(scenario.steps, scenario.step_s, progress)
         self.error: str | None = None
         self.hung: dict[str, int] = {}  # key -> how often it was killed as hung
@@ -383,6 +384,7 @@ class Supervisor:
                     self.scenario.services.step_timeout_s)
             elif here and key in self._remote_gone:
                 log.warning("%s is back after %.1f s", key, now - self._remote_gone.pop(key))
+                self.remote_rejoins[key] = self.remote_rejoins.get(key, 0) + 1
 
     def _settle(
         self, lifecycle: Subscription[Lifecycle], status: Subscription[AgentStatus]
@@ -408,8 +410,10 @@ class Supervisor:
     def _collect_final(
         self, lifecycle: Subscription[Lifecycle], status: Subscription[AgentStatus]
     ) -> None:
-        """Wait briefly for the final report of every service that exited by itself."""
+        """Wait briefly for the final report of every service that exited by itself (and of
+        every remote agent that finished its steps)."""
         wanted = {c.spec.key for c in self.children if c.last_exit == 0}
+        wanted |= self.remote_agents & self.watch.done
         deadline = time.monotonic() + FINAL_REPORT_WAIT_S
         while True:
             self._drain(lifecycle, status)
@@ -483,15 +487,17 @@ class Supervisor:
                 self._heartbeats = None
 
     def final_reports(self) -> dict[str, dict[str, Any]]:
-        """Each service's last lifecycle report (exit code, rejects by reason, counters)."""
+        """Each service's last lifecycle report (exit code, rejects by reason, counters), by
+        id; remote agents' too, as far as they arrived."""
         reports: dict[str, dict[str, Any]] = {}
-        for c in self.children:
-            detail = self.watch.stopped_detail.get(c.spec.key, "")
+        keys = [c.spec.key for c in self.children] + sorted(self.remote_agents)
+        for key in keys:
+            detail = self.watch.stopped_detail.get(key, "")
             try:
                 stats = json.loads(detail) if detail.startswith("{") else {}
             except json.JSONDecodeError:
                 stats = {}
-            reports[c.spec.id] = stats if isinstance(stats, dict) else {}
+            reports[key.split("/", 1)[1]] = stats if isinstance(stats, dict) else {}
         return reports
 
 

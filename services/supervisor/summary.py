@@ -55,6 +55,17 @@ def services_report(sup: Supervisor) -> dict[str, Any]:
         if c.spec.name == "agent":
             entry["resumed_at"] = [int(m.group(1)) for d in starts if (m := _RESUMED.search(d))]
         out[c.spec.id] = entry
+    for key in sorted(sup.remote_agents):  # started elsewhere: what their lifecycles said
+        sid = key.split("/", 1)[1]
+        final = reports.get(sid, {})
+        starts = list(dict.fromkeys(sup.watch.ready_details.get(key, [])))  # announced again
+        out[sid] = {
+            "kind": "agent", "remote": True, "exit_code": final.get("exit_code"),
+            "restarts": sup.remote_rejoins.get(key, 0),  # came back after it had left
+            "rejected": dict(final.get("rejected", {})),
+            "counters": dict(final.get("counters", {})), "starts": starts,
+            "resumed_at": [int(m.group(1)) for d in starts if (m := _RESUMED.search(d))],
+        }
     return out
 
 
@@ -121,8 +132,8 @@ def run_and_summarise(
 def report_lines(summary: dict[str, Any], out: Path) -> list[str]:
     """What `dqpid run` prints after the metrics: services, fleet members, recording, files."""
     lines = ["  services: " + ", ".join(
-        f"{k} exit {v['exit_code']} restarts {v['restarts']}"
-        + (f" (hung {v['hung']})" if v.get("hung") else "")
+        f"{k}{' (remote)' if v.get('remote') else ''} exit {v['exit_code']} "
+        f"restarts {v['restarts']}" + (f" (hung {v['hung']})" if v.get("hung") else "")
         for k, v in summary["services"].items())]
     plants = summary.get("plants", {})
     if len(plants) > 1:

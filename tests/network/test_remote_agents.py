@@ -189,6 +189,11 @@ def test_a_remote_agent_that_leaves_is_reported_and_rejoins_with_resume(
     assert "resumed from" in second.log()
     steps = {m.step for m in site.recording().of_type(GainCommand) if m.agent_id == "agent0"}
     assert steps == set(range(load_scenario(site.scenario).steps))
+    svc = site.summary()["services"]["agent0"]  # started elsewhere, reported all the same
+    assert (svc["remote"], svc["exit_code"], svc["restarts"]) == (True, 0, 1)
+    (resumed,) = svc["resumed_at"]  # a checkpoint step (every 20), taken before the kill
+    assert resumed >= 20 and resumed % 20 == 0
+    assert "agent0 (remote) exit 0 restarts 1" in log()
     back = log().split("agent/agent0 is back after ", 1)[1].split(" s", 1)[0]
     resumed = second.log().split("resumed from ", 1)[1].split("\n", 1)[0]
     print(f"FIGURES remote-agent rejoin: back after {back} s; resumed from {resumed}")
