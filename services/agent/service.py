@@ -555,6 +555,10 @@ class AgentService:
         self.checkpoint()
         if self.done:
             self.ctx.lifecycle("stopping", "done")
+        else:  # stopped early (a signal or the run's stop): the log still says how it went
+            log.info("stopped at step %d of %d: counters %s, rejected %s", self.agent.step,
+                     self.steps, json.dumps(self.counts),
+                     json.dumps(self.ctx.rejects.snapshot()))
 
 
 def _floats(a: Any) -> tuple[float, ...]:
