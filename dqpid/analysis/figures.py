@@ -31,18 +31,20 @@ CAPTIONS = {
     "gains.png": "Gains of each DOF over time, with the depth of the table they came from "
                  "(right axis) and the refinement events. Gains are in the controller's units: "
                  "k_p is PID output per unit of error, k_i per unit of error·s.",
-    "pose.png": "The robot's path in the plane and its heading over time.",
+    "pose.png": "The robot's path in the plane and its heading over time (for the quadrotor "
+                "also its altitude).",
     "learning.png": "Reward and exploration probability ε per learning step.",
     "tables.png": "Tables and state centroids of the learner's tree per learning step.",
 }
 DPI = 110
 
 
-def _new_figure(title: str, rows: int, cols: int = 1, height: float = 6.5) -> tuple[Figure, Any]:
+def _new_figure(title: str, rows: int, cols: int = 1, height: float = 6.5,
+                width: float = 10.0) -> tuple[Figure, Any]:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(10, height), layout="constrained")
+    fig = Figure(figsize=(width, height), layout="constrained")
     FigureCanvasAgg(fig)
     axes = fig.subplots(rows, cols, squeeze=False)
     fig.suptitle(title, fontsize=11)
@@ -132,7 +134,9 @@ def plot_gains(data: ReportData, path: Path) -> Path:
 def plot_pose(data: ReportData, path: Path) -> Path:
     a = data.arrays
     pose, t = a["pose"], a["t_s"]
-    fig, axes = _new_figure(f"Path and pose - {data.title}", 1, 2, height=5.0)
+    flying = data.scenario.plant.kind == "quadrotor"  # its altitude matters too
+    fig, axes = _new_figure(f"Path and pose - {data.title}", 1, 3 if flying else 2, height=5.0,
+                            width=14.0 if flying else 10.0)
     ax: Axes = axes[0, 0]
     ax.plot(pose[:, 0], pose[:, 1], color="0.75", lw=0.8)
     # Coloured by time: a path that circles over itself stays readable.
@@ -151,6 +155,14 @@ def plot_pose(data: ReportData, path: Path) -> Path:
             label="yaw if $\\omega_z$ followed its set point")
     ax.set(title="Heading over time", xlabel="simulated time [s]", ylabel="yaw [rad]")
     ax.legend(fontsize=8)
+    if flying:
+        ax = axes[0, 2]
+        ax.plot(t, pose[:, 2], color="tab:blue", lw=1.5, label="altitude")
+        ax.axhline(data.scenario.plant.hover_z_m, color="k", ls="--", lw=1.0,
+                   label="hover set point")
+        _mark_plant_changes(ax, data)
+        ax.set(title="Altitude over time", xlabel="simulated time [s]", ylabel="z [m]")
+        ax.legend(fontsize=8)
     return _save(fig, path)
 
 
