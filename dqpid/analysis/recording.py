@@ -4,6 +4,8 @@
 exist, as one recording. Each part is read sequentially (no seeking, no summary needed): records
 are taken until the footer or the first incomplete or corrupt record (CRCs are checked), so a file
 whose writer died keeps everything up to its last flush and reports the bytes after it as lost.
+The newest part may hold nothing readable yet (a restarted logger has just opened it): it is
+then left out and counted as lost, and the recording is not complete.
 
 Messages are decoded by schema name (`dqpid.<tag>` into the msgspec type with that tag,
 `foxglove.PoseInFrame` into schemas.foxglove.PoseInFrame) leniently: unknown fields are ignored
@@ -223,10 +225,25 @@ def read_run(path: str | Path) -> RunRecording:
     first = Path(path)
     if not first.is_file():
         raise RecordingError(f"{first}: recording not found")
+    paths: list[Path] = []
+    while part_path(first, len(paths)).is_file():
+        paths.append(part_path(first, len(paths)))
     parts: list[_Part] = []
-    while part_path(first, len(parts)).is_file():
-        parts.append(_read_part(part_path(first, len(parts))))
-    metas = [_run_metadata(p) for p in parts]
+    metas: list[RunMetadata] = []
+    unread = 0  # bytes of a newest part that holds nothing readable yet
+    for i, part_file in enumerate(paths):
+        try:
+            part = _read_part(part_file)
+            meta = _run_metadata(part)
+        except RecordingError:
+            if i == 0 or i < len(paths) - 1:
+                raise
+            # A logger restarted a moment ago has opened its part but not yet written its
+            # header and metadata: the run so far is in the earlier parts.
+            unread = part_file.stat().st_size
+            break
+        parts.append(part)
+        metas.append(meta)
     if any(m.run_id != metas[0].run_id for m in metas):
         raise RecordingError(f"{first}: part files belong to different runs "
                              f"{sorted({m.run_id for m in metas})}")
@@ -241,11 +258,11 @@ def read_run(path: str | Path) -> RunRecording:
             undecodable[k] = undecodable.get(k, 0) + v
         for k, v in _int_map(p.metadata.get(COUNTS_METADATA)).items():
             recorder[k] = recorder.get(k, 0) + v
-    complete = all(p.complete for p in parts)
+    complete = all(p.complete for p in parts) and len(parts) == len(paths)
     return RunRecording(
         metadata=metas[0], parts=tuple(p.path for p in parts), records=records, counts=counts,
         recorder_counts=recorder if complete else None,
         dropped=_latest_dropped(parts), undecodable=undecodable,
         unknown_topics=tuple(sorted(set().union(*(p.unknown for p in parts)))),
-        complete=complete, lost_bytes=sum(p.lost_bytes for p in parts),
+        complete=complete, lost_bytes=sum(p.lost_bytes for p in parts) + unread,
     )

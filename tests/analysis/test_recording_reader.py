@@ -137,3 +137,22 @@ def test_parts_are_read_until_the_first_gap(tmp_path: Path) -> None:
     run = read_run(path)
     assert run.parts == (path,)
     assert [m.tick for m in run.of_type(PlantState)] == [0]
+
+
+def test_a_newest_part_with_nothing_readable_yet_is_left_out_as_lost(tmp_path: Path) -> None:
+    """A logger restarted a moment ago has opened its part but written nothing readable."""
+    path = tmp_path / "run.mcap"
+    with McapRecorder(path, META) as rec:
+        rec.write(STATE, example_plant_state(0))
+    header = part_path(path, 1)
+    for content in (b"", b"\x89MCAP0\r\n"):  # just opened; the magic and nothing after it
+        header.write_bytes(content)
+        run = read_run(path)
+        assert run.parts == (path,) and not run.complete
+        assert run.lost_bytes == len(content)
+        assert [m.tick for m in run.of_type(PlantState)] == [0]
+    # Not the newest part: a damaged part in the middle is an error, not a loss to skip over.
+    with McapRecorder(part_path(path, 2), META) as rec:
+        rec.write(STATE, example_plant_state(2))
+    with pytest.raises(RecordingError, match=r"run\.part1\.mcap"):
+        read_run(path)
