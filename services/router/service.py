@@ -117,8 +117,9 @@ def body(ctx: ServiceContext) -> int:
             return 0
         deadline = time.monotonic() + ctx.args.linger_s
         while not ctx.stop.is_set() and time.monotonic() < deadline:
-            sessions.update(alive.alive())
-            if not {k for k in alive.alive() if k.startswith(f"dqpid/{ctx.run}/")} - {own}:
+            now = alive.alive()
+            sessions.update(now)
+            if not {k for k in now if k.startswith(f"dqpid/{ctx.run}/")} - {own}:
                 log.info("the run has stopped and every other session has left")
                 break
             ctx.stop.wait(POLL_S)
@@ -135,19 +136,20 @@ class SessionLog:
     def update(self, alive: frozenset[str]) -> None:
         now = alive - self.ignore
         for key in sorted(now - self.seen):
-            log.info("%s joined%s", self._name(key), self._other_run(key))
+            name, run = self._describe(key)
+            other = "" if run == self.run else f" (this router was started with --run {self.run})"
+            log.info("%s joined%s", name, other)
         for key in sorted(self.seen - now):
-            log.info("%s left", self._name(key))
+            log.info("%s left", self._describe(key)[0])
         self.seen = now
 
     @staticmethod
-    def _name(key: str) -> str:
-        parts = key.split("/")  # dqpid/<run>/alive/<service>/<id>
-        return f"{parts[3]}/{parts[4]} of run {parts[1]}" if len(parts) == 5 else key
-
-    def _other_run(self, key: str) -> str:
-        run = key.split("/")[1] if key.count("/") >= 1 else ""
-        return "" if run == self.run else f" (this router was started with --run {self.run})"
+    def _describe(key: str) -> tuple[str, str]:
+        """("<service>/<id> of run <run>", run) of a token key dqpid/<run>/alive/<service>/<id>."""
+        parts = key.split("/")
+        if len(parts) != 5:
+            return key, ""
+        return f"{parts[3]}/{parts[4]} of run {parts[1]}", parts[1]
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -168,7 +168,7 @@ class Supervisor:
         self.signum: int | None = None  # the signal that set `stop`
         self.watch = Watch()
         self.run_id = scenario.services.run_id or run_id_for(scenario)
-        self.set_aside = set_aside_earlier(out_dir)  # a new run never mixes with an earlier one
+        set_aside_earlier(out_dir)  # a new run never mixes with an earlier one
         self.out.mkdir(parents=True, exist_ok=True)
         self.scenario_path = self.out / "scenario.toml"
         self.scenario_path.write_text(scenario_to_toml(scenario))
