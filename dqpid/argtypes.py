@@ -32,6 +32,14 @@ def positive_float(text: str) -> float:
     return value
 
 
+def non_negative_float(text: str) -> float:
+    """A finite number >= 0."""
+    value = float(text)
+    if not 0 <= value < float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text}")
+    return value
+
+
 def endpoint(text: str) -> str:
     """A Zenoh endpoint, <protocol>/<address> (checked here, so Zenoh never sees a bad one)."""
     if not re.fullmatch(ENDPOINT_PATTERN, text):

@@ -138,11 +138,15 @@ class ServiceContext:
                 self.lifecycle("ready", self._ready_detail)
 
 
-def common_parser(name: str, description: str) -> argparse.ArgumentParser:
+def common_parser(name: str, description: str,
+                  needs_scenario: bool = False) -> argparse.ArgumentParser:
+    """The flags every service takes; `needs_scenario`: --scenario is required (a usage error
+    without it, before any session opens)."""
     p = argparse.ArgumentParser(prog=f"dqpid service {name}", description=description)
     p.add_argument("--run", default="run", help="run id: the key prefix dqpid/<run>/...")
     p.add_argument("--id", default=f"{name}0", help="this instance's id")
-    p.add_argument("--scenario", type=Path, default=None, help="scenario TOML file")
+    p.add_argument("--scenario", type=Path, default=None, required=needs_scenario,
+                   metavar="FILE", help="scenario TOML file")
     p.add_argument("--mode", choices=["peer", "client", "router"], default="peer",
                    help="Zenoh session mode")
     p.add_argument("--listen", action="append", default=[], metavar="ENDPOINT", type=endpoint,

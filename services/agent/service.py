@@ -53,6 +53,7 @@ from typing import Any
 import numpy as np
 
 from dqpid import topics
+from dqpid.argtypes import non_negative_float, non_negative_int, positive_float, positive_int
 from dqpid.bus import Delivery, Inbox, Publisher, Subscription, request
 from dqpid.core.agent import Agent
 from dqpid.core.checkpoint import load_checkpoint, save_checkpoint
@@ -82,36 +83,37 @@ KEEP_CHECKPOINTS = 3
 
 
 def build_parser(index: int = 0) -> argparse.ArgumentParser:
-    p = common_parser("agent", "A Double Q-PID learner that tunes one plant's PID gains.")
+    p = common_parser("agent", "A Double Q-PID learner that tunes one plant's PID gains.",
+                      needs_scenario=True)
     p.set_defaults(id=f"agent{index}")
-    p.add_argument("--index", type=int, default=index,
+    p.add_argument("--index", type=non_negative_int, default=index,
                    help="agent index I: seeds stream(seed, 'agent', I); default id agent<I>")
     p.add_argument("--plant-id", default=None, help="the plant this agent controls (plant<I>)")
     p.add_argument("--replay-scope", choices=["own", "all"], default=None,
                    help="sample only this learner's transitions (own) or the fleet's (all); "
                         "default scenario.services.replay_scope (own)")
-    p.add_argument("--replay-timeout-s", type=float, default=2.0,
+    p.add_argument("--replay-timeout-s", type=positive_float, default=2.0,
                    help="wait this long for a replay minibatch before learning without one")
     p.add_argument("--checkpoint-dir", type=Path, default=None,
                    help="write checkpoints here (every --checkpoint-every steps and at exit)")
-    p.add_argument("--checkpoint-every", type=int, default=None,
+    p.add_argument("--checkpoint-every", type=positive_int, default=None,
                    help="steps between checkpoints (default scenario.services.checkpoint_every, "
                         "50)")
     p.add_argument("--resume", action="store_true",
                    help="continue from the newest checkpoint in --checkpoint-dir")
-    p.add_argument("--steps", type=int, default=None,
+    p.add_argument("--steps", type=positive_int, default=None,
                    help="learning steps of the run (default scenario.steps)")
-    p.add_argument("--replay-wait-s", type=float, default=5.0,
+    p.add_argument("--replay-wait-s", type=non_negative_float, default=5.0,
                    help="at start, wait this long for the replay service to answer a probe")
-    p.add_argument("--resend-s", type=float, default=2.0,
+    p.add_argument("--resend-s", type=positive_float, default=2.0,
                    help="re-send the last GainCommand after this long without a StepResult")
-    p.add_argument("--stale-s", type=float, default=None,
+    p.add_argument("--stale-s", type=positive_float, default=None,
                    help="report the plant lost (Lifecycle) after this long without a "
                         "StepResult (default: 3 learning steps in realtime, 2 x --resend-s)")
-    p.add_argument("--gap-steps", type=int, default=3,
+    p.add_argument("--gap-steps", type=positive_int, default=3,
                    help="realtime: a StepResult this many steps past the awaited one ends a "
                         "gap; the decision taken before it is dropped, not learned from")
-    p.add_argument("--announce-s", type=float, default=0.0,
+    p.add_argument("--announce-s", type=non_negative_float, default=0.0,
                    help="repeat Lifecycle 'ready' this often until the run starts (0: once); "
                         "for agents started on another machine before the supervisor")
     return p
@@ -149,18 +151,9 @@ def stale_s(args: argparse.Namespace, scenario: Scenario) -> float:
 
 
 def check_args(args: argparse.Namespace) -> None:
-    if args.index < 0 or args.checkpoint_every < 1:
-        raise ConfigError("--index must be >= 0 and --checkpoint-every >= 1")
-    if args.steps is not None and args.steps < 1:
-        raise ConfigError(f"--steps must be >= 1, got {args.steps}")
-    if not (args.replay_timeout_s > 0 and args.resend_s > 0 and args.replay_wait_s >= 0):
-        raise ConfigError("--replay-timeout-s and --resend-s must be > 0, --replay-wait-s >= 0")
+    """What the parser cannot check flag by flag (each flag's own range it checks)."""
     if args.resume and args.checkpoint_dir is None:
         raise ConfigError("--resume needs --checkpoint-dir DIR")
-    if (args.stale_s is not None and not args.stale_s > 0) or args.gap_steps < 1 \
-            or not args.announce_s >= 0:
-        raise ConfigError(f"--stale-s must be > 0, --gap-steps >= 1 and --announce-s >= 0, got "
-                          f"{args.stale_s}, {args.gap_steps}, {args.announce_s}")
 
 
 def initial_agent(ctx: ServiceContext, scenario: Scenario) -> Agent:

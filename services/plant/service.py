@@ -41,6 +41,7 @@ import msgspec
 import numpy as np
 
 from dqpid import topics
+from dqpid.argtypes import non_negative_int, positive_float, positive_int
 from dqpid.bus import Delivery, Inbox, Publisher, Subscription
 from dqpid.errors import ConfigError, PlantError
 from dqpid.schemas.messages import GainCommand, PlantState, RunControl, StepResult
@@ -56,19 +57,20 @@ MATCH_WAIT_S = 5.0
 
 
 def build_parser(index: int = 0) -> argparse.ArgumentParser:
-    p = common_parser("plant", "A simulated robot with its 10 Hz PID loop, on the bus.")
+    p = common_parser("plant", "A simulated robot with its 10 Hz PID loop, on the bus.",
+                      needs_scenario=True)
     p.set_defaults(id=f"plant{index}")
-    p.add_argument("--index", type=int, default=index,
+    p.add_argument("--index", type=non_negative_int, default=index,
                    help="plant index I: seeds stream(seed, 'plant', I); default id plant<I>")
     p.add_argument("--agent-id", default=None, help="whose GainCommands to accept (agent<I>)")
     p.add_argument("--mode-timing", choices=["lockstep", "realtime"], default=None,
                    help="lockstep (wait for each command) or realtime (default: scenario.mode)")
-    p.add_argument("--time-scale", type=float, default=None,
+    p.add_argument("--time-scale", type=positive_float, default=None,
                    help="realtime: simulated seconds per wall second (scenario.timing.time_scale)")
-    p.add_argument("--command-timeout-steps", type=int, default=3,
+    p.add_argument("--command-timeout-steps", type=positive_int, default=3,
                    help="realtime: steps without a GainCommand before the gap is marked and the "
                         "safe (or last good) gains are held")
-    p.add_argument("--steps", type=int, default=None,
+    p.add_argument("--steps", type=positive_int, default=None,
                    help="lockstep: at most this many learning steps (default scenario.steps)")
     return p
 
@@ -78,13 +80,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def body(ctx: ServiceContext) -> int:
-    if ctx.scenario is None:
+    if ctx.scenario is None:  # the parser requires --scenario
         raise ConfigError("the plant service needs --scenario FILE")
-    args = ctx.args
-    if args.index < 0 or args.command_timeout_steps < 1:
-        raise ConfigError("--index must be >= 0 and --command-timeout-steps >= 1")
-    if args.time_scale is not None and not args.time_scale > 0:
-        raise ConfigError(f"--time-scale must be > 0, got {args.time_scale}")
     with PlantService(ctx, ctx.scenario) as plant:
         ctx.lifecycle("ready")
         try:

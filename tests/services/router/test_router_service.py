@@ -83,6 +83,23 @@ def test_service_help_lists_the_services_and_forwards_help(
     assert "--listen" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize(("argv", "named"), [
+    (["plant"], "--scenario"),
+    (["agent"], "--scenario"),
+    (["plant", "--scenario", "scenarios/husky.toml", "--time-scale", "0"], "--time-scale"),
+    (["agent", "--scenario", "scenarios/husky.toml", "--index", "-1"], "--index"),
+    (["agent", "--scenario", "scenarios/husky.toml", "--gap-steps", "0"], "--gap-steps"),
+    (["agent", "--scenario", "scenarios/husky.toml", "--replay-wait-s", "-1"], "--replay-wait-s"),
+])
+def test_a_bad_or_missing_service_flag_is_a_usage_error_naming_it(
+    argv: list[str], named: str, capsys: pytest.CaptureFixture[str],
+) -> None:
+    with pytest.raises(SystemExit) as exc:  # exits before any session opens
+        cli_main(["service", *argv])
+    assert exc.value.code == 2
+    assert named in capsys.readouterr().err
+
+
 def test_the_router_logs_who_joins_and_leaves_and_names_another_run() -> None:
     from dqpid.bus import declare_alive
 
