@@ -33,8 +33,10 @@ CAPTIONS = {
                  "k_p is PID output per unit of error, k_i per unit of error·s.",
     "pose.png": "The robot's path in the plane and its heading over time (for the quadrotor "
                 "also its altitude).",
-    "learning.png": "Reward and exploration probability ε per learning step.",
-    "tables.png": "Tables and state centroids of the learner's tree per learning step.",
+    "learning.png": "Reward and exploration probability ε per learning step (simulated time "
+                    "on the top axis), with the plant changes.",
+    "tables.png": "Tables and state centroids of the learner's tree per learning step "
+                  "(simulated time on the top axis), with the plant changes.",
 }
 DPI = 110
 
@@ -75,11 +77,28 @@ def plot_tracking(data: ReportData, path: Path) -> Path:
     return _save(fig, path)
 
 
-def _mark_plant_changes(ax: Axes, data: ReportData) -> None:
-    """A dotted line at each of the scenario's plant changes (what the learner must adapt to)."""
+def _mark_plant_changes(ax: Axes, data: ReportData, per_step: bool = False) -> None:
+    """A dotted line at each of the scenario's plant changes (what the learner must adapt to);
+    `per_step`: on an axis of learning steps instead of simulated time."""
+    step_s = _step_s(data)
     for change in data.scenario.plant.changes:
-        ax.axvline(change.t_s, color="tab:purple", lw=1.4, ls=":",
+        x = change.t_s / step_s - 1.0 if per_step else change.t_s
+        ax.axvline(x, color="tab:purple", lw=1.4, ls=":",
                    label=f"plant change: {change.kind} {change.value:g}")
+
+
+def _step_s(data: ReportData) -> float:
+    timing = data.scenario.timing
+    return timing.ticks_per_step * timing.control_dt_s
+
+
+def _time_on_top(ax: Axes, data: ReportData) -> None:
+    """Simulated time above an axis of learning steps (step k ends at (k + 1) * step length),
+    so these figures line up with the tracking and gains figures."""
+    step_s = _step_s(data)
+    top = ax.secondary_xaxis("top", functions=(lambda k: (k + 1.0) * step_s,
+                                               lambda t: t / step_s - 1.0))
+    top.set_xlabel("simulated time [s]", fontsize=9)
 
 
 def _figure_legend(fig: Figure) -> None:
@@ -187,10 +206,13 @@ def plot_learning(data: ReportData, path: Path) -> Path:
     x = np.arange(len(s.t_s))
     names = _learner_names(s.reward.shape[1])
     fig, axes = _new_figure(f"Learning - {data.title}", 2)
+    for ax in axes.flat:
+        _mark_plant_changes(ax, data, per_step=True)
     _per_learner(axes[0, 0], x, s.reward, names, marker=".")
     axes[0, 0].set(title="Reward per learning step", ylabel="reward [-]")
     _per_learner(axes[1, 0], x, s.epsilon, names)
     axes[1, 0].set(title="Exploration", ylabel="ε [probability]", xlabel="learning step")
+    _time_on_top(axes[0, 0], data)
     return _save(fig, path)
 
 
@@ -203,6 +225,7 @@ def plot_tables(data: ReportData, path: Path) -> Path:
     fig, axes = _new_figure(f"Incremental discretization - {data.title}", 2)
     for ax, values, what in ((axes[0, 0], s.tables, "tables"),
                              (axes[1, 0], s.centroids, "state centroids")):
+        _mark_plant_changes(ax, data, per_step=True)
         _per_learner(ax, x, values, names, drawstyle="steps-post")
         if values.shape[1] > 1 and np.any(np.isfinite(values)):
             ax.plot(x, values.sum(axis=1), "k", lw=1.8, drawstyle="steps-post",
@@ -212,6 +235,7 @@ def plot_tables(data: ReportData, path: Path) -> Path:
         ax.set_ylim(bottom=0)
         ax.yaxis.set_major_locator(MaxNLocator(integer=True))
     axes[1, 0].set_xlabel("learning step")
+    _time_on_top(axes[0, 0], data)
     return _save(fig, path)
 
 
