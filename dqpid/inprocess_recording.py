@@ -103,7 +103,8 @@ class InprocessRecorder:
                 ref=_floats(res.ref[j]), y_raw=_floats(res.y_raw[j]),
                 y_filt=_floats(res.y_filt[j]), u=_floats(res.u[j]), x_m=float(res.pose[j, 0]),
                 y_m=float(res.pose[j, 1]), z_m=float(res.pose[j, 2]),
-                yaw_rad=float(res.pose[j, 3]), gains=_floats(res.gains[j]),
+                yaw_rad=float(res.pose[j, 3]), roll_rad=float(res.pose[j, 4]),
+                pitch_rad=float(res.pose[j, 5]), gains=_floats(res.gains[j]),
             ))
             self._tick += 1
         if transition is not None:

@@ -87,13 +87,17 @@ POSE_IN_FRAME_SCHEMA: dict[str, Any] = {
 
 
 def pose_from_state(state: PlantState, t_ns: int, frame_id: str = WORLD_FRAME) -> PoseInFrame:
-    """The plant's pose at `t_ns` (yaw about world z; roll and pitch are not on the wire)."""
-    half = 0.5 * state.yaw_rad
+    """The plant's pose at `t_ns`: ZYX Euler angles to a quaternion (level when a state from
+    an older plant carries no roll and pitch)."""
+    cy, sy = math.cos(0.5 * state.yaw_rad), math.sin(0.5 * state.yaw_rad)
+    cp, sp = math.cos(0.5 * (state.pitch_rad or 0.0)), math.sin(0.5 * (state.pitch_rad or 0.0))
+    cr, sr = math.cos(0.5 * (state.roll_rad or 0.0)), math.sin(0.5 * (state.roll_rad or 0.0))
     return PoseInFrame(
         timestamp=Time(sec=t_ns // 1_000_000_000, nsec=t_ns % 1_000_000_000),
         frame_id=frame_id,
         pose=Pose(
             position=Vector3(x=state.x_m, y=state.y_m, z=state.z_m),
-            orientation=Quaternion(x=0.0, y=0.0, z=math.sin(half), w=math.cos(half)),
+            orientation=Quaternion(x=sr * cp * cy - cr * sp * sy, y=cr * sp * cy + sr * cp * sy,
+                                   z=cr * cp * sy - sr * sp * cy, w=cr * cp * cy + sr * sp * sy),
         ),
     )

@@ -77,6 +77,9 @@ class PlantState(_Wire, frozen=True, tag="PlantState"):
     z_m: Finite
     yaw_rad: Finite
     gains: Gains  # gains in force (flat, per DOF)
+    # Attitude (ZYX Euler angles with yaw_rad); None in recordings made before it was sent.
+    roll_rad: Finite | None = None
+    pitch_rad: Finite | None = None
 
 
 class StepResult(_Wire, frozen=True, tag="StepResult"):

@@ -21,6 +21,7 @@ from dqpid.recording import McapRecorder, part_path, software_versions
 from dqpid.schemas.examples import example_messages, example_plant_state
 from dqpid.schemas.foxglove import PoseInFrame
 from dqpid.schemas.messages import Message, PlantState, RunMetadata, tag_of
+from dqpid.services.plant.simulator import roll_pitch_of, yaw_of
 
 RUN = "r1"
 META = RunMetadata(run_id=RUN, scenario_toml='name = "husky"\nsteps = 4\n', seed=1234,
@@ -295,3 +296,20 @@ def test_first_part_continues_a_recording_left_unfinished(tmp_path: Path) -> Non
     assert run.parts == (path, part_path(path, 1)) and not run.complete
     assert [m.tick for m in run.messages(STATE)] == [0, 1, 2, 3, 4]  # type: ignore[attr-defined]
     first.finish()
+
+
+def test_pose_orientation_carries_roll_pitch_and_yaw(tmp_path: Path) -> None:
+    path = tmp_path / "run.mcap"
+    angles = {"roll_rad": 0.1, "pitch_rad": -0.2, "yaw_rad": 2.5}
+    with McapRecorder(path, META) as rec:
+        rec.write(STATE, ms.replace(example_plant_state(), **angles), log_time_ns=1)
+        rec.write(STATE, ms.replace(example_plant_state(), roll_rad=None, pitch_rad=None,
+                                    yaw_rad=2.5), log_time_ns=2)
+    tilted, level = (p.pose.orientation for p in read_run(path).messages(POSE))
+    q = (tilted.w, tilted.x, tilted.y, tilted.z)
+    assert math.fsum(c * c for c in q) == pytest.approx(1.0)
+    # Back to angles with the plant's own conversions (the inverse, written separately).
+    assert roll_pitch_of(*q) == pytest.approx((0.1, -0.2))
+    assert yaw_of(*q) == pytest.approx(2.5)
+    assert (level.x, level.y) == (0.0, 0.0)  # a state without attitude is drawn level
+    assert yaw_of(level.w, level.x, level.y, level.z) == pytest.approx(2.5)

@@ -32,7 +32,7 @@ CAPTIONS = {
                  "(right axis) and the refinement events. Gains are in the controller's units: "
                  "k_p is PID output per unit of error, k_i per unit of error·s.",
     "pose.png": "The robot's path in the plane and its heading over time (for the quadrotor "
-                "also its altitude).",
+                "also its altitude and attitude).",
     "learning.png": "Reward and exploration probability ε per learning step (simulated time "
                     "on the top axis), with the plant changes.",
     "tables.png": "Tables and state centroids of the learner's tree per learning step "
@@ -80,24 +80,25 @@ def plot_tracking(data: ReportData, path: Path) -> Path:
 def _mark_plant_changes(ax: Axes, data: ReportData, per_step: bool = False) -> None:
     """A dotted line at each of the scenario's plant changes (what the learner must adapt to);
     `per_step`: on an axis of learning steps instead of simulated time."""
-    step_s = _step_s(data)
+    step_s = data.scenario.step_s
     for change in data.scenario.plant.changes:
         x = change.t_s / step_s - 1.0 if per_step else change.t_s
         ax.axvline(x, color="tab:purple", lw=1.4, ls=":",
                    label=f"plant change: {change.kind} {change.value:g}")
 
 
-def _step_s(data: ReportData) -> float:
-    timing = data.scenario.timing
-    return timing.ticks_per_step * timing.control_dt_s
-
-
 def _time_on_top(ax: Axes, data: ReportData) -> None:
     """Simulated time above an axis of learning steps (step k ends at (k + 1) * step length),
     so these figures line up with the tracking and gains figures."""
-    step_s = _step_s(data)
-    top = ax.secondary_xaxis("top", functions=(lambda k: (k + 1.0) * step_s,
-                                               lambda t: t / step_s - 1.0))
+    step_s = data.scenario.step_s
+
+    def to_time(k: Any) -> Any:
+        return (k + 1.0) * step_s
+
+    def to_step(t: Any) -> Any:
+        return t / step_s - 1.0
+
+    top = ax.secondary_xaxis("top", functions=(to_time, to_step))
     top.set_xlabel("simulated time [s]", fontsize=9)
 
 
@@ -153,9 +154,9 @@ def plot_gains(data: ReportData, path: Path) -> Path:
 def plot_pose(data: ReportData, path: Path) -> Path:
     a = data.arrays
     pose, t = a["pose"], a["t_s"]
-    flying = data.scenario.plant.kind == "quadrotor"  # its altitude matters too
-    fig, axes = _new_figure(f"Path and pose - {data.title}", 1, 3 if flying else 2, height=5.0,
-                            width=14.0 if flying else 10.0)
+    flying = data.scenario.plant.kind == "quadrotor"  # its altitude and attitude matter too
+    fig, axes = _new_figure(f"Path and pose - {data.title}", 2 if flying else 1, 2,
+                            height=9.0 if flying else 5.0)
     ax: Axes = axes[0, 0]
     ax.plot(pose[:, 0], pose[:, 1], color="0.75", lw=0.8)
     # Coloured by time: a path that circles over itself stays readable.
@@ -175,14 +176,29 @@ def plot_pose(data: ReportData, path: Path) -> Path:
     ax.set(title="Heading over time", xlabel="simulated time [s]", ylabel="yaw [rad]")
     ax.legend(fontsize=8)
     if flying:
-        ax = axes[0, 2]
+        ax = axes[1, 0]
         ax.plot(t, pose[:, 2], color="tab:blue", lw=1.5, label="altitude")
         ax.axhline(data.scenario.plant.hover_z_m, color="k", ls="--", lw=1.0,
                    label="hover set point")
         _mark_plant_changes(ax, data)
         ax.set(title="Altitude over time", xlabel="simulated time [s]", ylabel="z [m]")
         ax.legend(fontsize=8)
+        _plot_attitude(axes[1, 1], t, pose, data)
     return _save(fig, path)
+
+
+def _plot_attitude(ax: Axes, t: Any, pose: Any, data: ReportData) -> None:
+    """Roll and pitch: the quadrotor tilts to accelerate (pitch) and to hold its lateral
+    speed at zero (roll)."""
+    ax.set(title="Attitude over time", xlabel="simulated time [s]", ylabel="angle [deg]")
+    if pose.shape[1] < 6 or not np.any(np.isfinite(pose[:, 4:6])):
+        ax.text(0.5, 0.5, "no attitude in the recording (made before it was sent)",
+                ha="center", va="center", transform=ax.transAxes, color="0.4")
+        return
+    ax.plot(t, np.degrees(pose[:, 5]), color="tab:blue", lw=1.0, label="pitch")
+    ax.plot(t, np.degrees(pose[:, 4]), color="tab:orange", lw=1.0, label="roll")
+    _mark_plant_changes(ax, data)
+    ax.legend(fontsize=8)
 
 
 def _learner_names(n: int) -> list[str]:

@@ -85,7 +85,8 @@ def trace_from_recording(
             y_raw=np.array([s.y_raw for s in chunk]),
             y_filt=np.array([s.y_filt for s in chunk]),
             u=np.array([s.u for s in chunk]),
-            pose=np.array([(s.x_m, s.y_m, s.z_m, s.yaw_rad) for s in chunk]),
+            pose=np.array([(s.x_m, s.y_m, s.z_m, s.yaw_rad, _angle(s.roll_rad),
+                            _angle(s.pitch_rad)) for s in chunk]),
             gains=np.array([s.gains for s in chunk]),
             depth=np.full(len(chunk), depth),
         )
@@ -101,6 +102,11 @@ def trace_from_recording(
                 centroids=sum(after.centroids),
             )
     return trace
+
+
+def _angle(value: float | None) -> float:
+    """An attitude angle, NaN where the recording has none (made before they were sent)."""
+    return float("nan") if value is None else value
 
 
 def _statuses(rec: RunRecording) -> list[AgentStatus]:

@@ -24,6 +24,7 @@ from dqpid.services.plant.simulator import (
     StateGuard,
     check_reading,
     refresh_constants,
+    roll_pitch_of,
     substeps,
     yaw_of,
 )
@@ -122,7 +123,8 @@ class HuskySim:
         self._guard.check(self.kind)
         s = self.data.sensordata
         q = self.data.qpos[:7].tolist()
-        r = Reading(float(s[0]), float(s[5]), q[0], q[1], q[2], yaw_of(q[3], q[4], q[5], q[6]))
+        r = Reading(float(s[0]), float(s[5]), q[0], q[1], q[2], yaw_of(*q[3:7]),
+                    *roll_pitch_of(*q[3:7]))
         return check_reading(r, self.kind)
 
     def set_friction(self, factor: float) -> None:

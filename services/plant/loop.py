@@ -53,7 +53,7 @@ class StepResult:
     y_filt: Array  # (ticks, 2) filtered measurement after the tick
     u: Array  # (ticks, 2) PID output
     u_applied: Array  # (ticks, 2) command the simulator got (delayed u under a delay change)
-    pose: Array  # (ticks, 4) x, y, z, yaw at the tick's end
+    pose: Array  # (ticks, 6) x, y, z, yaw, roll, pitch at the tick's end (m, rad)
     gains: Array  # (ticks, n_gains) gains held during the tick
     e_start: Array  # (2,) error at the first tick (ref − filtered before the PID ran)
     ref_next: Array  # (2,) set point for the next step's first tick
@@ -192,7 +192,7 @@ class ControlLoop:
         return arr
 
 
-_COLUMNS = {"ref": 2, "y_raw": 2, "y_true": 2, "y_filt": 2, "u": 2, "u_applied": 2, "pose": 4}
+_COLUMNS = {"ref": 2, "y_raw": 2, "y_true": 2, "y_filt": 2, "u": 2, "u_applied": 2, "pose": 6}
 
 
 def _as_seed_sequence(seed: int | np.random.SeedSequence) -> np.random.SeedSequence:

@@ -29,6 +29,7 @@ from dqpid.services.plant.simulator import (
     StateGuard,
     check_reading,
     refresh_constants,
+    roll_pitch_of,
     substeps,
     yaw_of,
 )
@@ -153,7 +154,8 @@ class QuadrotorSim:
         vx, vy, _, _, _, r = self.data.qvel.tolist()
         yaw = yaw_of(qw, qx, qy, qz)
         forward = math.cos(yaw) * vx + math.sin(yaw) * vy
-        return check_reading(Reading(forward, r, x, y, z, yaw), self.kind)
+        return check_reading(Reading(forward, r, x, y, z, yaw, *roll_pitch_of(qw, qx, qy, qz)),
+                             self.kind)
 
     def set_friction(self, factor: float) -> None:
         self._drag = factor  # no ground contact in flight: "friction" is the air's drag

@@ -31,7 +31,8 @@ _BAD_STATE_WARNINGS = (
 
 
 class Reading(NamedTuple):
-    """Noise-free measurement and pose at the end of a tick (world frame, yaw in rad)."""
+    """Noise-free measurement and pose at the end of a tick (world frame, angles in rad, ZYX
+    Euler angles: yaw about world z, then pitch, then roll)."""
 
     v_x: float  # forward speed, m/s (Husky: body frame; quadrotor: heading frame)
     w_z: float  # yaw rate, rad/s
@@ -39,6 +40,8 @@ class Reading(NamedTuple):
     y: float
     z: float
     yaw: float
+    roll: float = 0.0
+    pitch: float = 0.0
 
 
 class Simulator(Protocol):
@@ -114,6 +117,13 @@ def check_reading(reading: Reading, kind: str) -> Reading:
 def yaw_of(qw: float, qx: float, qy: float, qz: float) -> float:
     """Heading (rotation about world z) of a unit quaternion (w, x, y, z), ZYX convention."""
     return math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+
+
+def roll_pitch_of(qw: float, qx: float, qy: float, qz: float) -> tuple[float, float]:
+    """Roll and pitch of a unit quaternion (w, x, y, z), ZYX convention (as `yaw_of`)."""
+    roll = math.atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))
+    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (qw * qy - qx * qz))))
+    return roll, pitch
 
 
 def refresh_constants(model: mujoco.MjModel) -> None:

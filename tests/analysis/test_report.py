@@ -18,7 +18,7 @@ from mcap.writer import Writer
 
 from dqpid.analysis.from_recording import summary_from_recording
 from dqpid.analysis.recording import read_run
-from dqpid.analysis.report import build_report
+from dqpid.analysis.report import build_report, load_report_data
 from dqpid.cli import main
 from dqpid.recording import McapRecorder, run_metadata_record
 from dqpid.schemas.messages import Heartbeat, Lifecycle, PlantState, RunMetadata
@@ -233,6 +233,7 @@ def test_older_schema_version_reports(run: tuple[Path, Any], tmp_path: Path) -> 
             if schema == "dqpid.AgentStatus":
                 msg = {k: v for k, v in msg.items() if k not in ("refinements", "t_ns")}
             elif schema == "dqpid.PlantState":
+                msg = {k: v for k, v in msg.items() if k not in ("roll_rad", "pitch_rad")}
                 msg = {**msg, "legacy_quality": 1.0}
             if (topic, schema) not in channels:
                 sid = w.register_schema(schema, "jsonschema", b'{"type": "object"}')
@@ -245,6 +246,9 @@ def test_older_schema_version_reports(run: tuple[Path, Any], tmp_path: Path) -> 
     _assert_close(old.metrics["metrics"], summary_from_recording(folder / "run.mcap")["metrics"],
                   "metrics")
     assert old.metrics["refinements"] == []  # not in that version's AgentStatus
+    # Nor was the attitude in its PlantState: NaN, where the new recording has the plant's.
+    assert np.all(np.isnan(load_report_data(read_run(tmp_path / "run.mcap")).arrays["pose"][:, 4:]))
+    assert np.all(np.isfinite(load_report_data(rec).arrays["pose"][:, 4:]))
 
 
 def _cli_error(args: list[str], capsys: pytest.CaptureFixture[str]) -> str:
@@ -343,3 +347,14 @@ def test_only_run_plan_ids_are_pairs() -> None:
     assert [p for p in ("plant0", "plant12", "rover", "plant", "plantx", "plant-1")
             if is_pair_plant(p)] == ["plant0", "plant12"]
     assert agent_of("plant12") == "agent12"
+
+
+def test_a_quadrotor_report_draws_its_altitude_and_attitude(tmp_path: Path) -> None:
+    record(tmp_path / "run.mcap", scenario("quadrotor", steps=6))
+    data = load_report_data(read_run(tmp_path / "run.mcap"))
+    pose = data.arrays["pose"]
+    assert pose.shape == (60, 6) and np.all(np.isfinite(pose))
+    assert np.max(np.abs(pose[:, 2] - data.scenario.plant.hover_z_m)) < 0.1  # hovering
+    assert np.max(np.abs(pose[:, 4:])) > 1e-4  # it tilts to follow v_x and to hold its lateral
+    rep = build_report(tmp_path)
+    assert (rep.out / "pose.png").stat().st_size > 0

@@ -52,6 +52,10 @@ def strategy_for(t: mi.Type) -> st.SearchStrategy[Any]:
     if isinstance(t, mi.DictType):
         return st.dictionaries(strategy_for(t.key_type), strategy_for(t.value_type),
                                max_size=SMALL)
+    if isinstance(t, mi.NoneType):
+        return st.none()
+    if isinstance(t, mi.UnionType):
+        return st.one_of(*(strategy_for(u) for u in t.types))
     if isinstance(t, mi.StructType):
         fields = {f.name: strategy_for(f.type) for f in t.fields}
         return st.builds(t.cls, **fields)

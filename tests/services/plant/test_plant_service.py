@@ -141,7 +141,7 @@ def check_states(states: list[PlantState], res: LoopStep, first_tick: int) -> No
         assert s.plant_id == PLANT
         assert s.y_filt == tuple(res.y_filt[j]) and s.y_raw == tuple(res.y_raw[j])
         assert s.u == tuple(res.u[j]) and s.ref == tuple(res.ref[j])
-        assert (s.x_m, s.y_m, s.z_m, s.yaw_rad) == tuple(res.pose[j])
+        assert (s.x_m, s.y_m, s.z_m, s.yaw_rad, s.roll_rad, s.pitch_rad) == tuple(res.pose[j])
         assert s.gains == tuple(res.gains[j])
 
 

@@ -67,3 +67,13 @@ def test_reset_clears_drag_and_restores_the_ground_start() -> None:
     first = sim.reset()
     again = QuadrotorSim(PlantConfig()).reset()
     assert first == again  # same state as a fresh simulator: nothing carried over
+
+
+def test_the_reading_carries_the_attitude_the_inner_loops_hold() -> None:
+    sim = QuadrotorSim(PlantConfig())
+    level = sim.reset()
+    assert abs(level.roll) < 1e-3 and abs(level.pitch) < 1e-3
+    # A forward acceleration command of 1 m/s^2 is a pitch set point of asin(1/g), nose down.
+    pitched = [sim.apply(1.0, 0.0) for _ in range(10)][-1]
+    assert pitched.pitch == pytest.approx(math.asin(1.0 / 9.81), abs=0.01)
+    assert abs(pitched.roll) < 0.01
