@@ -847,12 +847,18 @@ def request(
 
     Blocking: call it from a service loop, never from a callback.
     """
+    started = time.monotonic()
     replies = session.get(key, payload=encode_message(msg), timeout=timeout_s,
                           congestion_control=zenoh.CongestionControl.BLOCK)
     problems: list[str] = []
+    timed_out = False
     for reply in replies:
         if reply.ok is None:
-            problems.append(f"error reply: {reply.err.payload.to_bytes()!r}" if reply.err else "?")
+            text = reply.err.payload.to_bytes() if reply.err else b"?"
+            if text == b"Timeout":  # what Zenoh answers when the timeout ends a held query
+                timed_out = True
+            else:
+                problems.append(f"error reply: {text!r}")
             continue
         data: bytes = reply.ok.payload.to_bytes()
         try:
@@ -861,8 +867,16 @@ def request(
             problems.append(f"rejected reply ({exc.reason}): {exc.detail}")
             continue
         return answer
-    detail = "; ".join(problems) if problems else "no reply"
-    raise BusError(f"query {key!r} expected a {expected.__name__} within {timeout_s} s: {detail}")
+    if problems:
+        raise BusError(f"query {key!r} expected a {expected.__name__}: {'; '.join(problems)}")
+    if timed_out:
+        raise BusError(f"query {key!r}: no {expected.__name__} within {timeout_s} s (a service "
+                       "took the query and did not answer in time)")
+    # Zenoh ends a query at once when nothing serves its key, or when the queryable dropped it
+    # unanswered.
+    raise BusError(f"query {key!r} ended after {(time.monotonic() - started) * 1e3:.0f} ms "
+                   f"without a {expected.__name__}: no service took it, or it refused it (is "
+                   "the service running and connected? its log says why it refused)")
 
 
 def declare_alive(

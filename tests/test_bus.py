@@ -241,7 +241,7 @@ def test_query_request_and_reply(pair: Pair) -> None:
 
             eventually(ask, "a reply to the sample request")
             bad = GainCommand(agent_id="a1", plant_id="p1", step=0, gains=(), t_ns=0)
-            with pytest.raises(BusError, match="expected a SampleReply"):
+            with pytest.raises(BusError, match="without a SampleReply: .* refused it"):
                 request(b, key, bad, SampleReply, timeout_s=5.0)
         finally:
             stop.set()
@@ -252,11 +252,29 @@ def test_query_request_and_reply(pair: Pair) -> None:
     assert server.rejects.snapshot() == {"wrong_type": 1}
 
 
-def test_query_without_queryable_is_a_bus_error(pair: Pair) -> None:
+def test_query_without_queryable_is_a_bus_error_that_says_nothing_took_it(pair: Pair) -> None:
     _, b = pair
-    with pytest.raises(BusError, match="no reply"):
+    with pytest.raises(BusError, match="no service took it"):  # at once, not after 5 s
         request(b, topics.replay_sample(RUN), SampleRequest(learner_id="a1", n=1, seed=0),
-                SampleReply, timeout_s=0.5)
+                SampleReply, timeout_s=5.0)
+
+
+def test_a_query_held_unanswered_times_out_and_says_so(pair: Pair) -> None:
+    a, b = pair
+    held: list[zenoh.Query] = []  # a queryable that takes the query and never answers
+    key = topics.replay_sample(RUN)
+    ask = SampleRequest(learner_id="a1", n=1, seed=0)
+    with a.declare_queryable(key, held.append):
+        def taken() -> bool:
+            try:
+                request(b, key, ask, SampleReply, timeout_s=1.0)
+            except BusError as exc:
+                return "no SampleReply within 1.0 s" in str(exc)
+            return False
+
+        eventually(taken, "a query that runs into its timeout")
+        assert held
+        held.clear()
 
 
 def test_liveliness_tokens_are_awaited_and_their_loss_is_seen(pair: Pair) -> None:

@@ -405,7 +405,7 @@ def test_only_service_users_answer_replay_queries(acl_router: Router, user: str,
                 assert request(asking, topics.replay_sample(RUN), ask, SampleReply,
                                timeout_s=10).stored == 0
             else:
-                with pytest.raises(BusError, match="no reply"):
+                with pytest.raises(BusError, match="no service took it"):
                     request(asking, topics.replay_sample(RUN), ask, SampleReply, timeout_s=2)
         finally:
             stop.set()
