@@ -62,8 +62,30 @@ def gains_text(gains: list[float]) -> str:
         for i, dof in enumerate(("v_x", "w_z")))
 
 
-def _cell(x: float | None) -> str:
-    return f"{x:>10.4f}" if x is not None else f"{'—':>10}"
+def _cell(x: float | str | None, spec: str = ".4f") -> str:
+    if x is None:
+        return f"{'—':>10}"
+    return f"{x:>10}" if isinstance(x, str) else f"{x:>10{spec}}"
+
+
+def _stepped(m: dict[str, Any], dof: str) -> list[dict[str, Any]]:
+    """The segments in which `dof`'s set point stepped (settling is measured over these)."""
+    return [s[dof] for s in m.get("segments", ()) if s[dof].get("stepped")]
+
+
+def _settling_cell(m: dict[str, Any], dof: str) -> str:
+    """Mean settling time, or why there is none (an unsettled segment counts as its length,
+    so a mean over segments none of which settled would read as a time)."""
+    steps = _stepped(m, dof)
+    if steps and not any(s["settling_time_s"] is not None for s in steps):
+        return _cell("unsettled")
+    return _cell(m["settling_time_s"][dof], ".2f")
+
+
+def _settled_cell(m: dict[str, Any], dof: str) -> str:
+    steps = _stepped(m, dof)
+    settled = sum(s["settling_time_s"] is not None for s in steps)
+    return _cell(f"{settled} of {len(steps)}" if steps else "no step")
 
 
 def format_summary(summary: dict[str, Any]) -> str:
@@ -85,10 +107,14 @@ def format_summary(summary: dict[str, Any]) -> str:
         ("RMSE last 25 %", "rmse_final", m),
         ("IAE (filtered)", "iae", m),
         ("IAE (raw)", "iae", raw),
-        ("settling [s]", "settling_time_s", m),
-        ("overshoot [frac]", "overshoot", m),
     ):
         lines.append(f"  {label:<17} {_cell(src[key]['v_x'])}   {_cell(src[key]['w_z'])}")
+    # Settling and overshoot are over the set-point steps (segments), not the whole run.
+    lines.append(f"  {'steps settled':<17} {_settled_cell(m, 'v_x')}   {_settled_cell(m, 'w_z')}")
+    lines.append(f"  {'settling [s] mean':<17} {_settling_cell(m, 'v_x')}   "
+                 f"{_settling_cell(m, 'w_z')}")
+    lines.append(f"  {'overshoot [frac]':<17} {_cell(m['overshoot']['v_x'], '.3f')}   "
+                 f"{_cell(m['overshoot']['w_z'], '.3f')}")
     if agent.get("final_gains") is not None:
         lines.append(f"  final gains       {gains_text(agent['final_gains'])}")
     if "max_depth" in agent and summary.get("baseline") is None:

@@ -241,7 +241,7 @@ def test_query_request_and_reply(pair: Pair) -> None:
 
             eventually(ask, "a reply to the sample request")
             bad = GainCommand(agent_id="a1", plant_id="p1", step=0, gains=(), t_ns=0)
-            with pytest.raises(BusError, match="without a SampleReply: .* refused it"):
+            with pytest.raises(BusError, match=r"without a SampleReply: .* refused it"):
                 request(b, key, bad, SampleReply, timeout_s=5.0)
         finally:
             stop.set()

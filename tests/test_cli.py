@@ -6,10 +6,12 @@ import json
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import pytest
 
 from dqpid.analysis.compare import STANDARD_VARIANTS
+from dqpid.cli_common import format_summary
 
 ROOT = Path(__file__).parents[1]
 
@@ -155,3 +157,30 @@ def test_sim_into_a_distributed_runs_folder_keeps_that_run(tmp_path: Path) -> No
     (aside,) = out.glob("previous-*")
     assert (aside / "run.mcap").read_text() == "earlier run.mcap"
     assert json.loads((out / "summary.json").read_text())["steps"] == 2
+
+
+def _segment(v_x: float | None, w_z: float | None, w_z_stepped: bool) -> dict[str, Any]:
+    return {"v_x": {"stepped": True, "settling_time_s": v_x},
+            "w_z": {"stepped": w_z_stepped, "settling_time_s": w_z}}
+
+
+def test_the_summary_says_how_many_steps_settled_and_never_shows_a_mean_of_none_settled() -> None:
+    per_dof = {"v_x": 0.1, "w_z": 0.2}
+    metrics = {"rmse": per_dof, "rmse_final": per_dof, "iae": per_dof,
+               # v_x: 2 steps, neither settled (each counted as its 5 s); w_z never stepped
+               "settling_time_s": {"v_x": 5.0, "w_z": None},
+               "overshoot": {"v_x": 0.25, "w_z": None},
+               "segments": [_segment(None, None, False), _segment(None, None, False)]}
+    summary = {"scenario": "s", "seed": 1, "steps": 10, "sim_time_s": 10.0, "wall_time_s": 1.0,
+               "metrics": metrics, "metrics_raw": metrics}
+    rows = {line[:19].strip(): line[19:].split() for line in format_summary(summary).splitlines()
+            if line.startswith("  ")}
+    assert rows["steps settled"] == ["0", "of", "2", "no", "step"]
+    assert rows["settling [s] mean"] == ["unsettled", "—"]
+    assert rows["overshoot [frac]"] == ["0.250", "—"]
+    metrics["segments"][1] = _segment(1.5, 0.5, True)
+    metrics["settling_time_s"] = {"v_x": 3.25, "w_z": 0.5}
+    rows = {line[:19].strip(): line[19:].split() for line in format_summary(summary).splitlines()
+            if line.startswith("  ")}
+    assert rows["steps settled"] == ["1", "of", "2", "1", "of", "1"]
+    assert rows["settling [s] mean"] == ["3.25", "0.50"]
