@@ -10,7 +10,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, get_args
 
 from dqpid import __version__, topics
 from dqpid.argtypes import endpoint, non_negative_int, positive_int
@@ -22,6 +22,7 @@ from dqpid.cli_common import (
     variant_list,
     write_json,
 )
+from dqpid.core.params import PresetName
 from dqpid.errors import DQPIDError
 from dqpid.schemas.scenario import Scenario
 
@@ -35,7 +36,7 @@ def _add_run_args(p: argparse.ArgumentParser, default_out: str) -> None:
     p.add_argument("--steps", type=positive_int, default=None,
                    help="override the number of learning steps")
     p.add_argument(
-        "--preset", choices=["original", "recommended"], default=None, help="learner preset"
+        "--preset", choices=get_args(PresetName), default=None, help="learner preset"
     )
 
 

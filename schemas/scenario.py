@@ -8,6 +8,7 @@ learner constant is a scenario key with the preset's value as its default.
 from __future__ import annotations
 
 import hashlib
+import math
 import re
 import tomllib
 from pathlib import Path
@@ -15,10 +16,10 @@ from typing import Any, Literal
 
 import msgspec
 
-from dqpid.core.params import PRESETS, AgentParams, validate
+from dqpid.core.params import PRESETS, AgentParams, PresetName, validate
 from dqpid.errors import ConfigError
-from dqpid.schemas.messages import ID_PATTERN
-from dqpid.schemas.plant import PlantConfig
+from dqpid.schemas.messages import ID_PATTERN, MAX_BATCH, MAX_TICKS_PER_STEP
+from dqpid.schemas.plant import PlantConfig, Positive
 
 Mode = Literal["lockstep", "realtime"]
 
@@ -41,11 +42,13 @@ class SetPoint(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=
 
 
 class Timing(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
-    control_dt_s: float = 0.1  # low-level PID period T
-    ticks_per_step: int = 10  # control ticks per learning step (Teval = 1 s)
-    u_max: tuple[float, float] = (0.8, 0.8)  # PID output clamp per DOF
+    control_dt_s: Positive = 0.1  # low-level PID period T
+    # Control ticks per learning step (Teval = 1 s), 1 .. MAX_TICKS_PER_STEP (a StepResult
+    # carries the step's per-tick errors).
+    ticks_per_step: int = 10
+    u_max: tuple[Positive, Positive] = (0.8, 0.8)  # PID output clamp per DOF
     filter_alpha: float = 0.1  # measurement filter y <- (1 - a) y + a meas
-    time_scale: float = 1.0  # realtime mode: simulated seconds per wall second
+    time_scale: Positive = 1.0  # realtime mode: simulated seconds per wall second
 
 
 # The shortest hang timeout a run accepts: above the longest wait inside one pass of a service
@@ -71,9 +74,9 @@ class ServicesConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_f
     logger: bool = True  # record the run to DIR/run.mcap
     restart: Literal["never", "on-failure"] = "on-failure"  # agent, replay, logger restarts
     max_restarts: int = 3  # per service, per run
-    startup_timeout_s: float = 60.0  # until every service is alive and ready
-    stop_timeout_s: float = 10.0  # SIGTERM grace before SIGKILL
-    step_timeout_s: float = 60.0  # lockstep: longest wait for the next learning step
+    startup_timeout_s: Positive = 60.0  # until every service is alive and ready
+    stop_timeout_s: Positive = 10.0  # SIGTERM grace before SIGKILL
+    step_timeout_s: Positive = 60.0  # lockstep: longest wait for the next learning step
     # A running service whose loop has sent no heartbeat for this long is hung: it is killed
     # and, per `restart`, restarted (a plant fails the run). 0: not watched. A run needs at
     # least MIN_HANG_TIMEOUT_S (one pass of an agent's loop may wait 2 s for a minibatch); only
@@ -95,7 +98,7 @@ class ServicesConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_f
 class Scenario(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
     name: str
     description: str = ""
-    preset: Literal["original", "recommended"] = "recommended"
+    preset: PresetName = "recommended"
     seed: int = 1234
     steps: int = 400  # learning steps
     mode: Mode = "lockstep"
@@ -106,7 +109,8 @@ class Scenario(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=
     services: ServicesConfig = ServicesConfig()
     # Gains held fixed for a `fixed-tuned` baseline; empty means "search and cache them".
     tuned_gains: tuple[float, ...] = ()
-    # Gains the plant holds when no learner is reachable (empty: keep the last good gains).
+    # Gains the plant holds when no learner is reachable (empty: keep the last good gains),
+    # each in [0, agent.gain_max] like every gain a learner sends.
     safe_gains: tuple[float, ...] = ()
 
     @property
@@ -121,6 +125,31 @@ ENDPOINT_PATTERN = (r"(?:(?:tcp|udp|tls|quic)/[^\s#?]+:\d+"
 
 def _check(scenario: Scenario, where: str) -> None:
     problems = [f"$.agent.{p}" for p in validate(scenario.agent, 2)]
+    # Every float setting must be finite (`validate` checks the agent table's); the range
+    # checks then see only finite values.
+    non_finite = [p for f in scenario.__struct_fields__ if f != "agent"
+                  for p in _non_finite(getattr(scenario, f), f"$.{f}")]
+    problems.extend(non_finite or _range_problems(scenario))
+    if problems:
+        more = f" (+{len(problems) - 1} more)" if len(problems) > 1 else ""
+        raise ConfigError(f"{where}: {problems[0]}{more}")
+
+
+def _non_finite(value: Any, path: str) -> list[str]:
+    """'path: must be finite' for every NaN or +-inf float in a Struct tree of tuples."""
+    if isinstance(value, float):
+        return [] if math.isfinite(value) else [f"{path}: must be finite, got {value}"]
+    if isinstance(value, tuple):
+        return [p for i, v in enumerate(value) for p in _non_finite(v, f"{path}[{i}]")]
+    if isinstance(value, msgspec.Struct):
+        return [p for f in value.__struct_fields__
+                for p in _non_finite(getattr(value, f), f"{path}.{f}")]
+    return []
+
+
+def _range_problems(scenario: Scenario) -> list[str]:
+    """The limits the types do not hold (values are finite here)."""
+    problems = []
     segs = scenario.setpoint.segments()
     if segs[0].t_s != 0.0:
         problems.append("$.setpoint.schedule[0].t_s: the first segment must start at 0")
@@ -131,30 +160,45 @@ def _check(scenario: Scenario, where: str) -> None:
         problems.append(f"$.steps: must be >= 1, got {scenario.steps}")
     if scenario.seed < 0:  # numpy's SeedSequence takes only non-negative seeds
         problems.append(f"$.seed: must be >= 0, got {scenario.seed}")
-    if scenario.timing.control_dt_s <= 0 or scenario.timing.ticks_per_step < 1:
-        problems.append("$.timing: control_dt_s must be > 0 and ticks_per_step >= 1")
-    if any(u <= 0 for u in scenario.timing.u_max):
-        problems.append("$.timing.u_max: values must be > 0")
+    ticks = scenario.timing.ticks_per_step
+    if not 1 <= ticks <= MAX_TICKS_PER_STEP:  # a longer StepResult would be refused
+        problems.append(f"$.timing.ticks_per_step: must be in [1, {MAX_TICKS_PER_STEP}] "
+                        f"(MAX_TICKS_PER_STEP of a StepResult), got {ticks}")
     if not 0 < scenario.timing.filter_alpha <= 1:
         problems.append("$.timing.filter_alpha: must be in (0, 1]")
+    if scenario.agent.minibatch > MAX_BATCH:  # the replay service would refuse every request
+        problems.append(f"$.agent.minibatch: must be <= {MAX_BATCH} (MAX_BATCH of a "
+                        f"SampleRequest), got {scenario.agent.minibatch}")
     if not 1 <= scenario.services.plants <= 16:
         problems.append("$.services.plants: must be in [1, 16]")
     if scenario.services.max_restarts < 0 or scenario.services.checkpoint_every < 1:
         problems.append("$.services: max_restarts must be >= 0 and checkpoint_every >= 1")
-    if not scenario.services.hang_timeout_s >= 0:  # also refuses NaN
+    if not scenario.services.hang_timeout_s >= 0:
         problems.append(f"$.services.hang_timeout_s: must be >= 0 (0: not watched), got "
                         f"{scenario.services.hang_timeout_s}")
     problems.extend(_network_problems(scenario.services))
-    if scenario.timing.time_scale <= 0:
-        problems.append("$.timing.time_scale: must be > 0")
-    gains = 2 * (2 if scenario.agent.gain_form == "pi" else 3)
+    problems.extend(_gain_problems(scenario))
+    return problems
+
+
+def _gain_problems(scenario: Scenario) -> list[str]:
+    """tuned_gains and safe_gains: one gain vector (2 DOF) of the agent's gain form, every gain
+    >= 0; a safe gain also <= agent.gain_max, the ceiling of every gain a learner sends."""
+    problems = []
+    form, gain_max = scenario.agent.gain_form, scenario.agent.gain_max
+    n = 2 * (2 if form == "pi" else 3)
     for key in ("tuned_gains", "safe_gains"):
         vals = getattr(scenario, key)
-        if vals and (len(vals) != gains or any(not (v >= 0) for v in vals)):
-            problems.append(f"$.{key}: needs {gains} finite gains >= 0")
-    if problems:
-        more = f" (+{len(problems) - 1} more)" if len(problems) > 1 else ""
-        raise ConfigError(f"{where}: {problems[0]}{more}")
+        if vals and len(vals) != n:
+            problems.append(f"$.{key}: needs {n} finite gains >= 0 ({form}, 2 DOF), "
+                            f"got {len(vals)}")
+        for i, v in enumerate(vals):
+            if key == "tuned_gains" and not v >= 0:
+                problems.append(f"$.tuned_gains[{i}]: must be >= 0, got {v}")
+            if key == "safe_gains" and not 0 <= v <= gain_max:
+                problems.append(f"$.safe_gains[{i}]: must be in [0, agent.gain_max = "
+                                f"{gain_max:g}], got {v}")
+    return problems
 
 
 def _network_problems(cfg: ServicesConfig) -> list[str]:

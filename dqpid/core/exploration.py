@@ -15,11 +15,10 @@ never explored index 0).
 from __future__ import annotations
 
 import math
-from typing import Literal
 
 import numpy as np
 
-EpsilonReset = Literal["global", "table", "none"]
+from dqpid.core.params import EpsilonReset
 
 
 def epsilon_at(count: int, epsilon0: float, epsilon1: float, tau: float) -> float:

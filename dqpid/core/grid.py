@@ -25,13 +25,13 @@ non-increasing in d when rho_min ≤ rho_root.
 from __future__ import annotations
 
 import itertools
-from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from dqpid.core.params import GridKind
+
 Array = NDArray[np.float64]
-GridKind = Literal["additive", "multiplicative", "hybrid"]
 
 # The original's "correction factor" for the step of depths >= 2.
 STEP_CORRECTION = 0.75

@@ -10,9 +10,7 @@ steps entirely (they neither count nor become "previous").
 
 from __future__ import annotations
 
-from typing import Literal
-
-MemoryKey = Literal["table_state_action", "table_action"]
+from dqpid.core.params import MemoryKey
 
 
 class InvarianceMemory:

@@ -7,10 +7,12 @@ is a complete `AgentParams`; a scenario may override single fields on top of it.
 
 from __future__ import annotations
 
+import math
 from typing import Literal
 
 import msgspec
 
+# The options' Literal types are defined here, once; the modules that act on them import them.
 GainForm = Literal["pi", "pid"]
 StateKind = Literal["velocity", "error"]
 RewardKind = Literal["joint", "per_dof", "iae", "rel"]
@@ -126,6 +128,16 @@ def preset(name: str) -> AgentParams:
 def validate(params: AgentParams, n_dof: int) -> list[str]:
     """Problems with a parameter set as 'field: message' strings (empty when valid)."""
     problems: list[str] = []
+    # Every float setting must be finite (a comparison like `x > 0` lets inf through and, as
+    # `x <= 0`, NaN too); the range checks below then only ever see finite values.
+    for field in params.__struct_fields__:
+        value = getattr(params, field)
+        bad = [v for v in (value if isinstance(value, tuple) else (value,))
+               if isinstance(v, float) and not math.isfinite(v)]
+        if bad:
+            problems.append(f"{field}: must be finite, got {bad[0]}")
+    if problems:
+        return problems
 
     def need(ok: bool, field: str, msg: str) -> None:
         if not ok:
@@ -133,8 +145,10 @@ def validate(params: AgentParams, n_dof: int) -> list[str]:
 
     need(0 < params.alpha <= 1, "alpha", f"must be in (0, 1], got {params.alpha}")
     need(0 <= params.gamma < 1, "gamma", f"must be in [0, 1), got {params.gamma}")
-    need(params.epsilon0 >= 0 and params.epsilon1 >= 0, "epsilon0", "epsilons must be >= 0")
-    need(params.epsilon0 + params.epsilon1 <= 1, "epsilon1", "epsilon0 + epsilon1 must be <= 1")
+    need(params.epsilon0 >= 0, "epsilon0", f"must be >= 0, got {params.epsilon0}")
+    need(params.epsilon1 >= 0, "epsilon1", f"must be >= 0, got {params.epsilon1}")
+    need(params.epsilon0 + params.epsilon1 <= 1, "epsilon1",
+         f"epsilon0 + epsilon1 must be <= 1, got {params.epsilon0 + params.epsilon1:g}")
     need(params.epsilon_tau > 0, "epsilon_tau", f"must be > 0, got {params.epsilon_tau}")
     need(0 <= params.k_min <= params.k_max, "k_min", "need 0 <= k_min <= k_max")
     need(params.k_max <= params.gain_max, "k_max", "must be <= gain_max")
@@ -145,8 +159,10 @@ def validate(params: AgentParams, n_dof: int) -> list[str]:
     need(len(params.state_scale) == n_dof, "state_scale", f"needs {n_dof} values")
     need(all(s > 0 for s in params.state_scale), "state_scale", "values must be > 0")
     need(len(params.sigma_dof) == n_dof, "sigma_dof", f"needs {n_dof} values")
-    need(all(s > 0 for s in params.sigma_dof) and params.sigma > 0, "sigma", "widths must be > 0")
-    need(params.band_rel >= 0 and params.band_abs > 0, "band_abs", "band must be > 0")
+    need(params.sigma > 0, "sigma", f"must be > 0, got {params.sigma}")
+    need(all(s > 0 for s in params.sigma_dof), "sigma_dof", "values must be > 0")
+    need(params.band_rel >= 0, "band_rel", f"must be >= 0, got {params.band_rel}")
+    need(params.band_abs > 0, "band_abs", f"must be > 0, got {params.band_abs}")
     need(params.n_invariance >= 1, "n_invariance", "must be >= 1")
     need(params.warmup_steps >= 0, "warmup_steps", "must be >= 0")
     need(params.minibatch >= 0, "minibatch", "must be >= 0")

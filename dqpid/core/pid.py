@@ -8,12 +8,10 @@ switching gains is bumpless: with e ≈ 0 the output does not move whatever the 
 
 from __future__ import annotations
 
-from typing import Literal
-
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-GainForm = Literal["pi", "pid"]
+from dqpid.core.params import GainForm
 
 Array = NDArray[np.float64]
 

@@ -14,15 +14,13 @@ value stays within max(|Q_0|, 1/(1 − γ)), so Q stays finite.
 
 from __future__ import annotations
 
-from typing import Literal
-
 import numpy as np
 from numpy.typing import NDArray
 
+from dqpid.core.params import UpdateRule
 from dqpid.core.tables import Table
 
 Array = NDArray[np.float64]
-UpdateRule = Literal["van_hasselt", "cross_max", "single"]
 
 
 def greedy_action(t: Table, state: int, rule: UpdateRule) -> int:

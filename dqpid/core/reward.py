@@ -19,15 +19,13 @@ gives D values, DOF d scored on its own error alone (both Gaussian kinds then us
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from dqpid.core.params import Factoring, RewardKind, RewardWindow
+
 Array = NDArray[np.float64]
-RewardKind = Literal["joint", "per_dof", "iae", "rel"]
-RewardWindow = Literal["end", "mean"]
-Factoring = Literal["joint", "per_dof"]
 
 
 def settling_band(ref: ArrayLike, band_rel: float, band_abs: float) -> Array:

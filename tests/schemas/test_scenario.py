@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import pytest
 
 from dqpid.core.params import ORIGINAL, RECOMMENDED
 from dqpid.errors import ConfigError
+from dqpid.schemas.messages import MAX_BATCH, MAX_TICKS_PER_STEP
 from dqpid.schemas.scenario import load_scenario, scenario_from_dict, with_overrides
 
 SCENARIOS = sorted((Path(__file__).parents[2] / "scenarios").glob("*.toml"))
@@ -50,6 +52,105 @@ def test_config_errors_name_the_key(raw: dict[str, object], fragment: str) -> No
         scenario_from_dict(raw, "file.toml")
     assert "file.toml" in str(info.value)
     assert fragment in str(info.value)
+
+
+NAN, INF = float("nan"), float("inf")
+CHANGE = {"t_s": 1.0, "kind": "friction", "value": 1.0}
+
+
+@pytest.mark.parametrize(
+    ("raw", "message"),
+    [
+        ({"setpoint": {"v_x": NAN}}, "$.setpoint.v_x: must be finite, got nan"),
+        ({"setpoint": {"w_z": -INF}}, "$.setpoint.w_z: must be finite, got -inf"),
+        ({"setpoint": {"schedule": [{"t_s": 0, "v_x": INF, "w_z": 0}]}},
+         "$.setpoint.schedule[0].v_x: must be finite, got inf"),
+        ({"setpoint": {"schedule": [{"t_s": 0, "v_x": 0, "w_z": 0},
+                                    {"t_s": NAN, "v_x": 0, "w_z": 0}]}},
+         "$.setpoint.schedule[1].t_s: must be finite, got nan"),
+        ({"timing": {"control_dt_s": NAN}}, "$.timing.control_dt_s: Expected `float` > 0.0"),
+        ({"timing": {"control_dt_s": INF}}, "$.timing.control_dt_s: must be finite, got inf"),
+        ({"timing": {"time_scale": NAN}}, "$.timing.time_scale: Expected `float` > 0.0"),
+        ({"timing": {"time_scale": INF}}, "$.timing.time_scale: must be finite, got inf"),
+        ({"timing": {"u_max": [0.8, NAN]}}, "$.timing.u_max[1]: Expected `float` > 0.0"),
+        ({"timing": {"u_max": [INF, 0.8]}}, "$.timing.u_max[0]: must be finite, got inf"),
+        ({"timing": {"filter_alpha": NAN}}, "$.timing.filter_alpha: must be finite, got nan"),
+        ({"plant": {"hover_s": INF}}, "$.plant.hover_s: must be finite, got inf"),
+        ({"plant": {"hover_s": NAN}}, "$.plant.hover_s: Expected `float` >= 0.0"),
+        ({"plant": {"hover_z_m": INF}}, "$.plant.hover_z_m: must be finite, got inf"),
+        ({"plant": {"noise_v_mps": INF}}, "$.plant.noise_v_mps: must be finite, got inf"),
+        ({"plant": {"changes": [{**CHANGE, "value": NAN}]}},
+         "$.plant.changes[0]: friction value must be finite, got nan"),
+        ({"plant": {"changes": [{**CHANGE, "t_s": INF}]}},
+         "$.plant.changes[0].t_s: must be finite, got inf"),
+        ({"services": {"startup_timeout_s": INF}},
+         "$.services.startup_timeout_s: must be finite, got inf"),
+        ({"services": {"stop_timeout_s": NAN}},
+         "$.services.stop_timeout_s: Expected `float` > 0.0"),
+        ({"services": {"step_timeout_s": INF}},
+         "$.services.step_timeout_s: must be finite, got inf"),
+        ({"services": {"hang_timeout_s": INF}},
+         "$.services.hang_timeout_s: must be finite, got inf"),
+        ({"agent": {"gain_max": INF}}, "$.agent.gain_max: must be finite, got inf"),
+        ({"agent": {"sigma_dof": [0.035, NAN]}}, "$.agent.sigma_dof: must be finite, got nan"),
+        ({"tuned_gains": [1.0, 1.0, NAN, 1.0]}, "$.tuned_gains[2]: must be finite, got nan"),
+        ({"safe_gains": [1.0, INF, 1.0, 1.0]}, "$.safe_gains[1]: must be finite, got inf"),
+    ],
+)
+def test_non_finite_settings_are_refused(raw: dict[str, Any], message: str) -> None:
+    with pytest.raises(ConfigError) as info:
+        scenario_from_dict({"name": "x", **raw}, "file.toml")
+    assert str(info.value) == f"file.toml: {message}"
+
+
+def test_non_finite_toml_literals_are_refused(tmp_path: Path) -> None:
+    path = tmp_path / "nan.toml"
+    path.write_text('name = "nan"\n[setpoint]\nv_x = nan\n')
+    with pytest.raises(ConfigError, match=r"\$\.setpoint\.v_x: must be finite, got nan"):
+        load_scenario(path)
+
+
+@pytest.mark.parametrize("key", ["startup_timeout_s", "stop_timeout_s", "step_timeout_s"])
+@pytest.mark.parametrize("value", [-1.0, 0.0])
+def test_timeouts_must_be_positive(key: str, value: float) -> None:
+    with pytest.raises(ConfigError, match=rf"\$\.services\.{key}: Expected `float` > 0\.0"):
+        scenario_from_dict({"name": "x", "services": {key: value}})
+
+
+def test_minibatch_and_ticks_per_step_stay_within_the_wire_limits() -> None:
+    """A larger SampleRequest.n or StepResult would be refused: the run would stall."""
+    scenario_from_dict({"name": "x", "agent": {"minibatch": MAX_BATCH},
+                        "timing": {"ticks_per_step": MAX_TICKS_PER_STEP}})
+    with pytest.raises(ConfigError) as info:
+        scenario_from_dict({"name": "x", "agent": {"minibatch": MAX_BATCH + 1}})
+    assert str(info.value).endswith(
+        f"$.agent.minibatch: must be <= {MAX_BATCH} (MAX_BATCH of a SampleRequest), "
+        f"got {MAX_BATCH + 1}")
+    for ticks in (0, MAX_TICKS_PER_STEP + 1):
+        with pytest.raises(ConfigError) as info:
+            scenario_from_dict({"name": "x", "timing": {"ticks_per_step": ticks}})
+        assert str(info.value).endswith(
+            f"$.timing.ticks_per_step: must be in [1, {MAX_TICKS_PER_STEP}] "
+            f"(MAX_TICKS_PER_STEP of a StepResult), got {ticks}")
+
+
+def test_safe_gains_lie_within_zero_and_gain_max() -> None:
+    ok = scenario_from_dict({"name": "x", "agent": {"gain_max": 50.0},
+                             "safe_gains": [0.0, 50.0, 1.0, 2.0]})
+    assert ok.safe_gains == (0.0, 50.0, 1.0, 2.0)
+    for gains, message in [
+        ([1.0, 1e6, 1.0, 1.0],
+         "$.safe_gains[1]: must be in [0, agent.gain_max = 50], got 1000000.0"),
+        ([1.0, 1.0, -0.5, 1.0], "$.safe_gains[2]: must be in [0, agent.gain_max = 50], got -0.5"),
+        ([1.0, 1.0, 1.0], "$.safe_gains: needs 4 finite gains >= 0 (pi, 2 DOF), got 3"),
+    ]:
+        with pytest.raises(ConfigError) as info:
+            scenario_from_dict({"name": "x", "agent": {"gain_max": 50.0}, "safe_gains": gains})
+        assert str(info.value) == f"<scenario>: {message}"
+    with pytest.raises(ConfigError, match=r"\$\.tuned_gains\[0\]: must be >= 0, got -1"):
+        scenario_from_dict({"name": "x", "tuned_gains": [-1.0, 1.0, 1.0, 1.0]})
+    big = scenario_from_dict({"name": "x", "tuned_gains": [1e3, 1.0, 1.0, 1.0]})
+    assert big.tuned_gains[0] == 1e3  # a fixed baseline is not bound to the learner's ceiling
 
 
 def test_missing_and_malformed_files(tmp_path: Path) -> None:
