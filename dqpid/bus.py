@@ -232,7 +232,7 @@ def access_control_rules(
                        f"non-empty user names without ':', got agents {sorted(agents)}, "
                        f"services {sorted(services)}, supervisors {sorted(supervisors)}")
     fixed = {} if run is None else {"run": run}
-    everything = f"dqpid/{topics.check_id(run, 'run id')}/**" if run else "dqpid/**"
+    everything = topics.everything(topics.check_id(run, "run id") if run else None)
     pubsub = [spec for spec in topics.TOPICS if spec.kind == "pubsub"]
     run_wide = [s for s in pubsub if s.publisher == "supervisor"]  # control, meta
     per_service = (topics.LIFECYCLE, topics.HEARTBEAT)  # keyed by service kind and id

@@ -176,7 +176,7 @@ def replay_insert(run: str, agent_id: str) -> str:
 
 def replay_insert_all(run: str) -> str:
     """Every agent's insert key of the run (for the replay service)."""
-    return f"dqpid/{check_id(run, 'run')}/replay/insert/*"
+    return wildcard(REPLAY_INSERT, run=run)
 
 
 def replay_sample(run: str) -> str:
@@ -209,27 +209,37 @@ def alive(run: str, service: str, service_id: str) -> str:
 
 def alive_all(run: str) -> str:
     """Every liveliness token of the run (for the supervisor's liveliness subscriber)."""
-    return f"dqpid/{check_id(run, 'run')}/alive/**"
+    return wildcard(ALIVE, run=run)
 
 
 def lifecycle_all(run: str) -> str:
     """Every lifecycle key of the run (for the supervisor)."""
-    return f"dqpid/{check_id(run, 'run')}/lifecycle/**"
+    return wildcard(LIFECYCLE, run=run)
 
 
 def heartbeat_all(run: str) -> str:
     """Every heartbeat key of the run (for the supervisor's hang watch)."""
-    return f"dqpid/{check_id(run, 'run')}/heartbeat/**"
+    return wildcard(HEARTBEAT, run=run)
 
 
 def agent_status_all(run: str) -> str:
     """Every agent's status key of the run (for the supervisor's progress display)."""
-    return f"dqpid/{check_id(run, 'run')}/agent/*/status"
+    return wildcard(AGENT_STATUS, run=run)
 
 
-def everything(run: str) -> str:
-    """Every key of the run (the logger's subscription)."""
-    return _build(ALL, run=run)
+def everything(run: str | None = None) -> str:
+    """Every key of the run (the logger's subscription), or of every run (run None)."""
+    return wildcard(ALL) if run is None else _build(ALL, run=run)
+
+
+def in_run(key: str, run: str) -> bool:
+    """Whether a concrete key belongs to run `run`."""
+    return key.startswith(_build(ALL, run=run).removesuffix("**"))
+
+
+def relative(key: str, run: str) -> str:
+    """`key` without its run's prefix (plant/plant0/state), for logs and counters."""
+    return key.removeprefix(_build(ALL, run=run).removesuffix("**"))
 
 
 def _regex(spec: TopicSpec) -> re.Pattern[str]:

@@ -11,7 +11,8 @@ lifecycle event, and it signals each child at the end. Started elsewhere neither
 
 Invariants: the Zenoh callback only enqueues (bus.Subscription); one watcher thread republishes
 and sets the events. Only "start"/"stop" for this service's own run count; anything else on the
-control key is ignored, counted apart from the service's own rejects (which it does not distort).
+control key is ignored here (the service's own control subscription, where it has one, counts
+what it refuses; this one adds nothing to its rejects).
 """
 
 from __future__ import annotations
@@ -55,7 +56,7 @@ def _watch(
         if msg.action == "start":
             started = True
         elif msg.action == "stop":
-            log.info("RunControl stop (--standalone): stopping")
+            log.info("the run is stopping (its supervisor's stop, --standalone)")
             for event in on_stop:
                 event.set()
             return

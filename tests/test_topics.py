@@ -78,6 +78,19 @@ def test_wildcards_cover_the_run_only() -> None:
     assert alive.includes(topics.alive("r1", "plant", "p1"))
     assert not alive.includes(topics.lifecycle("r1", "plant", "p1"))
     assert zenoh.KeyExpr(topics.lifecycle_all("r1")).includes(topics.lifecycle("r1", "x", "y"))
+    for every, one in ((topics.heartbeat_all, topics.heartbeat("r1", "x", "y")),
+                       (topics.agent_status_all, topics.agent_status("r1", "a1")),
+                       (topics.replay_insert_all, topics.replay_insert("r1", "a1"))):
+        assert zenoh.KeyExpr(every("r1")).includes(one)
+        assert not zenoh.KeyExpr(every("r2")).includes(one)
+    assert zenoh.KeyExpr(topics.everything()).includes(topics.plant_state("r2", "p1"))
+
+
+def test_keys_are_told_apart_by_run_and_shortened_for_logs() -> None:
+    key = topics.plant_state("r1", "p1")
+    assert topics.in_run(key, "r1") and not topics.in_run(key, "r")
+    assert topics.relative(key, "r1") == "plant/p1/state"
+    assert topics.relative(key, "r2") == key  # another run's key keeps its prefix
 
 
 def test_match_names_the_placeholders() -> None:

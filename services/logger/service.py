@@ -198,15 +198,18 @@ def drain(logger: RunLogger, inbox: Inbox, quiet_s: float) -> int:
 def report(ctx: ServiceContext, recorder: McapRecorder) -> None:
     """Log the counts and put them into ctx.counters for the final Lifecycle."""
     written, dropped = recorder.counts, recorder.dropped
-    log.info("wrote %d messages on %d channels %s; dropped %s; rejected at the edge %s",
-             sum(written.values()), len(written), json.dumps(written, sort_keys=True), dropped,
-             ctx.rejects.snapshot())
+    log.info("wrote %d messages on %d channels to %s; dropped %s; rejected at the edge %s",
+             sum(written.values()), len(written), recorder.path,
+             json.dumps(dropped, sort_keys=True) if dropped else "none",
+             json.dumps(ctx.rejects.snapshot(), sort_keys=True) if ctx.rejects.total() else "none")
+    log.info("messages per channel: %s", ", ".join(
+        f"{topics.relative(topic, ctx.run)} {n}" for topic, n in sorted(written.items())))
     ctx.counters["written"] = sum(written.values())
     ctx.counters["dropped"] = sum(dropped.values())
     ctx.counters.update({f"dropped:{k}": v for k, v in dropped.items()})
-    prefix, budget = f"dqpid/{ctx.run}/", _COUNTS_BUDGET
+    budget = _COUNTS_BUDGET
     for topic, n in sorted(written.items()):
-        entry = f"written:{topic.removeprefix(prefix)}"
+        entry = f"written:{topics.relative(topic, ctx.run)}"
         budget -= len(entry) + 12
         if budget < 0:
             ctx.counters["channels_not_listed"] = ctx.counters.get("channels_not_listed", 0) + 1
@@ -227,6 +230,7 @@ def body(ctx: ServiceContext) -> int:
     with Subscription(ctx.session, topics.everything(ctx.run), None, inbox=inbox,
                       rejects=ctx.rejects, wait=True):
         ctx.lifecycle("ready", f"recording to {path}")
+        log.info("recording run %s to %s", ctx.run, path)
         try:
             loop(logger, inbox, ctx)
             drain(logger, inbox, ctx.args.drain_s)

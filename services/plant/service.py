@@ -200,7 +200,7 @@ class PlantService:
             self.reject("wrong_run")
             return True
         if msg.action == "stop":
-            log.info("RunControl stop%s", f": {msg.detail}" if msg.detail else "")
+            log.info("the run is stopping%s", f" ({msg.detail})" if msg.detail else "")
             return False
         if self.started:
             self.reject("already_started")

@@ -119,7 +119,7 @@ def body(ctx: ServiceContext) -> int:
         while not ctx.stop.is_set() and time.monotonic() < deadline:
             now = alive.alive()
             sessions.update(now)
-            if not {k for k in now if k.startswith(f"dqpid/{ctx.run}/")} - {own}:
+            if not {k for k in now if topics.in_run(k, ctx.run)} - {own}:
                 log.info("the run has stopped and every other session has left")
                 break
             ctx.stop.wait(POLL_S)
@@ -145,11 +145,14 @@ class SessionLog:
 
     @staticmethod
     def _describe(key: str) -> tuple[str, str]:
-        """("<service>/<id> of run <run>", run) of a token key dqpid/<run>/alive/<service>/<id>."""
-        parts = key.split("/")
-        if len(parts) != 5:
+        """("<service>/<id> of run <run>", run) of a liveliness token's key."""
+        try:
+            spec, parts = topics.match(key)
+        except BusError:
             return key, ""
-        return f"{parts[3]}/{parts[4]} of run {parts[1]}", parts[1]
+        if spec is not topics.ALIVE:
+            return key, ""
+        return f"{parts['service']}/{parts['id']} of run {parts['run']}", parts["run"]
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -103,7 +103,8 @@ def bench_logger_service(states: list[PlantState], workdir: Path) -> float:
         finally:
             stop(proc)
     counters = json.loads(done.detail).get("counters", {})
-    written = int(counters.get(f"written:plant/{PLANT}/state", 0))
+    channel = topics.relative(topics.plant_state(run, PLANT), run)
+    written = int(counters.get(f"written:{channel}", 0))
     if written != len(states):
         raise BenchError(f"the logger wrote {written} of {len(states)} PlantStates")
     return rate(written, t1 - t0)

@@ -133,7 +133,7 @@ def test_sigterm_finishes_a_recording_with_exact_counts(
     assert report["counters"]["written"] == sum(run.counts.values())
     assert report["counters"]["dropped:unknown_topic"] == 1
     assert report["counters"]["written:plant/p1/pose"] == COPIES
-    assert "wrote" in proc.stderr() and "dropped {'unknown_topic': 1}" in proc.stderr()
+    assert "wrote" in proc.stderr() and 'dropped {"unknown_topic": 1}' in proc.stderr()
 
 
 def check_schemas(path: Path) -> None:
