@@ -64,8 +64,9 @@ def cmd_sim(args: argparse.Namespace) -> int:
     print(f"dqpid sim {args.scenario} -> {out}", flush=True)
     if args.record:
         from dqpid.inprocess_recording import record_inprocess
+        from dqpid.recording import RECORDING_FILE
 
-        result = record_inprocess(scenario, out / "run.mcap", baseline=args.baseline,
+        result = record_inprocess(scenario, out / RECORDING_FILE, baseline=args.baseline,
                                   progress=progress)
     else:
         result = run_inprocess(scenario, baseline=args.baseline, progress=progress)

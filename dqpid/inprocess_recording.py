@@ -18,7 +18,6 @@ StepResult(0).
 from __future__ import annotations
 
 import math
-import subprocess
 import time
 from pathlib import Path
 from typing import Any
@@ -29,7 +28,7 @@ from dqpid import __version__, topics
 from dqpid.core.agent import Agent
 from dqpid.core.observation import StepObservation, Transition
 from dqpid.inprocess import Baseline, InprocessResult, Progress, run_inprocess
-from dqpid.recording import McapRecorder, software_versions
+from dqpid.recording import McapRecorder, git_revision, software_versions
 from dqpid.schemas.messages import (
     AgentStatus,
     GainCommand,
@@ -51,17 +50,8 @@ def sim_metadata(scenario: Scenario, run_id: str = RUN_ID) -> RunMetadata:
     return RunMetadata(
         run_id=run_id, scenario_toml=scenario_to_toml(scenario), seed=scenario.seed,
         scenario_name=scenario.name, versions={**software_versions(), "dqpid": __version__},
-        git_revision=_git_revision(), wall_t_ns=time.time_ns(),
+        git_revision=git_revision(), wall_t_ns=time.time_ns(),
     )
-
-
-def _git_revision() -> str:
-    try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
-                             timeout=5, cwd=Path(__file__).parent, check=False)
-    except (OSError, subprocess.SubprocessError):
-        return ""
-    return out.stdout.strip() if out.returncode == 0 else ""
 
 
 def _ns(t_s: float) -> int:

@@ -35,6 +35,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import subprocess
 import time
 from collections.abc import Callable
 from importlib import metadata
@@ -64,6 +65,17 @@ PART_METADATA = "dqpid.part"
 COUNTS_METADATA = "dqpid.counts"
 DROPPED_METADATA = "dqpid.dropped"
 SCHEMA_PREFIX = "dqpid."
+RECORDING_FILE = "run.mcap"  # a run's recording in its output folder (parts: run.partN.mcap)
+
+
+def git_revision() -> str:
+    """The commit of the installed DQPID source ("" when it is not a git checkout)."""
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
+                             timeout=5, cwd=Path(__file__).parent, check=False)
+    except (OSError, subprocess.SubprocessError):
+        return ""
+    return out.stdout.strip() if out.returncode == 0 else ""
 
 
 def software_versions() -> dict[str, str]:

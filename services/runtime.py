@@ -53,7 +53,7 @@ from dqpid.bus import (
     zenoh_config,
 )
 from dqpid.errors import BusError, DQPIDError
-from dqpid.schemas.messages import Heartbeat, Lifecycle
+from dqpid.schemas.messages import Heartbeat, Lifecycle, ServiceState
 from dqpid.schemas.scenario import Scenario, load_scenario, scenario_digest
 from dqpid.services.standalone import standalone
 
@@ -103,7 +103,7 @@ class ServiceContext:
     def id(self) -> str:
         return str(self.args.id)
 
-    def lifecycle(self, state: str, detail: str = "") -> None:
+    def lifecycle(self, state: ServiceState, detail: str = "") -> None:
         with self._state_lock:
             self._ready_detail = detail if state == "ready" else None
             if self._lifecycle is not None:
@@ -112,7 +112,7 @@ class ServiceContext:
                     digest = scenario_digest(self.scenario)
                 self._lifecycle.put(
                     Lifecycle(
-                        service=self.name, id=self.id, state=state, detail=detail,  # type: ignore[arg-type]
+                        service=self.name, id=self.id, state=state, detail=detail,
                         wall_t_ns=time.time_ns(), scenario_sha256=digest,
                     )
                 )

@@ -19,7 +19,6 @@ the same numbers. Definitions (per DOF, units of the DOF):
 
 from __future__ import annotations
 
-import math
 from itertools import pairwise
 from typing import Any
 
@@ -155,7 +154,3 @@ def depth_reached_times(t_s: Array, depth: Array) -> dict[str, float]:
         if len(hit):
             out[str(d)] = float(t_s[hit[0]])
     return out
-
-
-def finite_or_none(x: float) -> float | None:
-    return None if not math.isfinite(x) else x

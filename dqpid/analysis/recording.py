@@ -29,6 +29,7 @@ from mcap.records import Channel, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
 from dqpid.errors import RecordingError
+from dqpid.mcap_writer import MAGIC
 from dqpid.recording import (
     COUNTS_METADATA,
     DROPPED_METADATA,
@@ -109,7 +110,7 @@ def _schema_type(name: str) -> type[msgspec.Struct] | None:
     return found
 
 
-MCAP_MAGIC = b"\x89MCAP0\r\n"
+MCAP_MAGIC = MAGIC
 
 
 def _not_mcap(path: Path, size: int) -> str:

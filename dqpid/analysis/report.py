@@ -44,11 +44,12 @@ from dqpid.analysis.from_recording import (
 from dqpid.analysis.metrics import DOF_NAMES, depth_reached_times
 from dqpid.analysis.recording import RunRecording, read_run
 from dqpid.errors import RecordingError
+from dqpid.recording import RECORDING_FILE
 from dqpid.schemas.messages import SCHEMA_VERSION, AgentStatus, Heartbeat, Lifecycle, PlantState
 from dqpid.schemas.scenario import Scenario
 
 Array = NDArray[np.float64]
-RUN_FILE = "run.mcap"
+RUN_FILE = RECORDING_FILE
 MAHALANOBIS_NOTE = (
     "The original's figure: the mean of sqrt(e' C^-1 e) with C the covariance of these same "
     "errors. Because C is estimated from the errors themselves, mean(d^2) = D(n-1)/n < D, so the "

@@ -13,7 +13,6 @@ import argparse
 import datetime as dt
 import json
 import platform
-import subprocess
 import sys
 import time
 from collections.abc import Sequence
@@ -28,6 +27,7 @@ from dqpid.analysis.compare import (
     resolve_variants,
     run_compare,
 )
+from dqpid.recording import git_revision
 from dqpid.schemas.scenario import load_scenario
 
 SCENARIOS = ("husky", "husky-schedule", "quadrotor", "quadrotor-schedule")
@@ -75,15 +75,6 @@ def losses_section(aggs: dict[str, dict[str, Any]]) -> list[str]:
     return lines or ["- Nowhere on these scenarios (by whole-run IAE)."]
 
 
-def _git_revision() -> str:
-    try:
-        out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                             text=True, timeout=5, check=False)
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
-    return out.stdout.strip() or "unknown"
-
-
 def generate(
     seeds: int, scenarios_dir: Path, workers: int | None
 ) -> tuple[str, dict[str, Any]]:
@@ -111,7 +102,7 @@ def render(aggs: dict[str, Any], sweeps: dict[str, Any], seeds: int, wall_s: flo
         "# Results",
         "",
         "Measured by `make results` (`python -m dqpid.analysis.results_doc --seeds "
-        f"{seeds}`) on {dt.date.today().isoformat()}, revision {_git_revision()}, "
+        f"{seeds}`) on {dt.date.today().isoformat()}, revision {git_revision()[:7] or 'unknown'}, "
         f"{platform.processor() or platform.machine()}, Python {platform.python_version()}; "
         f"{wall_s / 60:.0f} min on this machine. Every number is a mean ± std over seeds "
         f"1..{seeds} of in-process runs (`dqpid sim`, identical to `dqpid run` in lockstep).",

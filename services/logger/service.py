@@ -45,7 +45,7 @@ from dqpid.analysis.recording import RunRecording, read_run
 from dqpid.argtypes import positive_float, positive_int
 from dqpid.bus import Delivery, Inbox, Subscription
 from dqpid.errors import RecordingError
-from dqpid.recording import McapRecorder, part_path, software_versions
+from dqpid.recording import RECORDING_FILE, McapRecorder, part_path, software_versions
 from dqpid.schemas.messages import MAX_TOML_CHARS, RunMetadata
 from dqpid.services.runtime import (
     ServiceContext,
@@ -57,7 +57,7 @@ log = logging.getLogger("dqpid.services.logger")
 
 NAME = "logger"
 POLL_S = 0.05
-RECORDING = "run.mcap"
+RECORDING = RECORDING_FILE
 PLACEHOLDER = "(placeholder: no RunMetadata received)"
 _COUNTS_BUDGET = 3000  # characters of per-channel counts in the final Lifecycle (max 4096)
 

@@ -26,6 +26,7 @@ from dqpid.analysis.bench.procs import BenchError, PeakRssSampler
 from dqpid.analysis.bench.stats import ratio
 from dqpid.inprocess import run_inprocess
 from dqpid.inprocess_recording import record_inprocess
+from dqpid.recording import RECORDING_FILE
 from dqpid.schemas.scenario import Scenario, load_scenario, with_overrides
 from dqpid.services.supervisor.summary import run_and_summarise
 
@@ -61,7 +62,7 @@ def bench_husky(path: Path, steps: int | None, repeats: int,
     """husky_lockstep figures and the services' peak RSS."""
     scenario = scenario_for(path, steps)
     plain = [run_inprocess(scenario).summary for _ in range(repeats)]
-    inproc = [record_inprocess(scenario, _fresh(workdir / f"sim-run{i}") / "run.mcap").summary
+    inproc = [record_inprocess(scenario, _fresh(workdir / f"sim-run{i}") / RECORDING_FILE).summary
               for i in range(repeats)]
     dist: list[dict[str, Any]] = []
     rss: dict[str, float] = {}

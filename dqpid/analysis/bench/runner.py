@@ -30,7 +30,7 @@ from dqpid.analysis.bench.replay import bench_replay
 from dqpid.analysis.bench.rtt import bench_rtt
 from dqpid.analysis.bench.targets import check_targets
 from dqpid.analysis.bench.wake import bench_wake
-from dqpid.services.supervisor.run import git_revision
+from dqpid.recording import git_revision
 
 AGENT_SIZES = (100, 1_000, 10_000, 100_000)
 SERVICES = ("logger", "replay", "plant", "agent")
