@@ -302,9 +302,17 @@ def load_report_data(rec: RunRecording, plant_id: str = DEFAULT_PLANT) -> Report
             raise RecordingError(f"{rec.parts[0]}: no plant {plant_id!r} in this recording; "
                                  f"plants recorded: {', '.join(plants)} (choose one with "
                                  f"--plant){cut}")
+        if not rec.complete:  # a cut file: what is missing is the point, not what is there
+            others = (f"; the readable part holds {len(rec.records)} messages of other kinds"
+                      if rec.records else "")
+            raise RecordingError(
+                f"{rec.parts[0]}: no PlantState of {plant_id!r} in the readable part: the file "
+                f"is cut short, {rec.lost_bytes} bytes after its last intact record cannot be "
+                "read (a recording is readable up to the last chunk its logger flushed, about "
+                f"once a second){others}")
         unknown = (f"; channels of unknown schemas: {list(rec.unknown_topics)}"
                    if rec.unknown_topics else "")
-        raise RecordingError(f"{rec.parts[0]}: no PlantState of {plant_id!r} recorded{cut} "
+        raise RecordingError(f"{rec.parts[0]}: no PlantState of {plant_id!r} recorded "
                              f"(decoded topics: {list(rec.topics)}{unknown})")
     scenario = scenario_of(rec)
     tps = scenario.timing.ticks_per_step

@@ -182,6 +182,17 @@ def _chunk_spans(path: Path) -> list[tuple[int, int]]:
     return spans
 
 
+def test_a_recording_cut_inside_its_first_chunk_says_so(
+    run: tuple[Path, Any], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    folder, _ = run
+    start, end = _chunk_spans(folder / "run.mcap")[0]
+    (tmp_path / "run.mcap").write_bytes((folder / "run.mcap").read_bytes()[:(start + end) // 2])
+    err = _cli_error(["report", str(tmp_path)], capsys)
+    assert "no PlantState of 'plant0' in the readable part: the file is cut short" in err
+    assert "decoded topics" not in err
+
+
 def test_truncated_recording_reports_with_the_loss_stated(
     run: tuple[Path, Any], tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
