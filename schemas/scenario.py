@@ -7,6 +7,7 @@ learner constant is a scenario key with the preset's value as its default.
 
 from __future__ import annotations
 
+import difflib
 import hashlib
 import math
 import re
@@ -15,6 +16,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import msgspec
+import msgspec.inspect
 
 from dqpid.core.params import PRESETS, AgentParams, PresetName, validate
 from dqpid.errors import ConfigError
@@ -131,8 +133,8 @@ def _check(scenario: Scenario, where: str) -> None:
                   for p in _non_finite(getattr(scenario, f), f"$.{f}")]
     problems.extend(non_finite or _range_problems(scenario))
     if problems:
-        more = f" (+{len(problems) - 1} more)" if len(problems) > 1 else ""
-        raise ConfigError(f"{where}: {problems[0]}{more}")
+        # Every problem at once: fixing a file one error per run is slow.
+        raise ConfigError(f"{where}: " + "; ".join(problems))
 
 
 def _non_finite(value: Any, path: str) -> list[str]:
@@ -215,11 +217,38 @@ def _network_problems(cfg: ServicesConfig) -> list[str]:
     return problems
 
 
-def validation_message(exc: msgspec.ValidationError) -> str:
+def validation_message(exc: msgspec.ValidationError, root: type[msgspec.Struct] | None = None
+                       ) -> str:
     """msgspec's "<what> - at `$.a.b`" as "$.a.b: <what>" ("$" for the top-level table), the
-    form every scenario error takes."""
+    form every scenario error takes; an unknown key of a `root` table gets the closest known
+    one suggested (a typo is the usual cause)."""
     m = re.fullmatch(r"(.*) - at `(\$[^`]*)`", str(exc), re.DOTALL)
-    return f"{m[2]}: {m[1]}" if m else f"$: {exc}"
+    what, path = (m[1], m[2]) if m else (str(exc), "$")
+    unknown = re.fullmatch(r"Object contains unknown field `([^`]*)`", what)
+    if unknown and root is not None:
+        known = _fields_at(root, path)
+        close = difflib.get_close_matches(unknown[1], known, n=1, cutoff=0.6)
+        if close:
+            what += f" (did you mean `{close[0]}`?)"
+    return f"{path}: {what}"
+
+
+def _fields_at(root: type[msgspec.Struct], path: str) -> list[str]:
+    """The keys of the table at `path` ($.a.b[0]...) in the Struct tree `root` ([] if unknown)."""
+    info: Any = msgspec.inspect.type_info(root)
+    for part in re.findall(r"\.(\w+)", path):
+        while isinstance(info, (msgspec.inspect.VarTupleType, msgspec.inspect.TupleType)):
+            info = info.item_type if hasattr(info, "item_type") else info.item_types[0]
+        if not isinstance(info, msgspec.inspect.StructType):
+            return []
+        field = next((f for f in info.fields if f.encode_name == part), None)
+        if field is None:
+            return []
+        info = field.type
+    while isinstance(info, (msgspec.inspect.VarTupleType, msgspec.inspect.TupleType)):
+        info = info.item_type if hasattr(info, "item_type") else info.item_types[0]
+    return ([f.encode_name for f in info.fields]
+            if isinstance(info, msgspec.inspect.StructType) else [])
 
 
 def scenario_from_dict(raw: dict[str, Any], where: str = "<scenario>") -> Scenario:
@@ -235,7 +264,7 @@ def scenario_from_dict(raw: dict[str, Any], where: str = "<scenario>") -> Scenar
     try:
         scenario = msgspec.convert(data, Scenario)
     except msgspec.ValidationError as exc:
-        raise ConfigError(f"{where}: {validation_message(exc)}") from None
+        raise ConfigError(f"{where}: {validation_message(exc, Scenario)}") from None
     _check(scenario, where)
     return scenario
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import Any
 
@@ -52,6 +53,29 @@ def test_config_errors_name_the_key(raw: dict[str, object], fragment: str) -> No
         scenario_from_dict(raw, "file.toml")
     assert "file.toml" in str(info.value)
     assert fragment in str(info.value)
+
+
+@pytest.mark.parametrize(("raw", "suggested"), [
+    ({"name": "x", "stpes": 3}, "$: Object contains unknown field `stpes` (did you mean `steps`?)"),
+    ({"name": "x", "agent": {"gamam": 0.5}}, "(did you mean `gamma`?)"),
+    ({"name": "x", "timing": {"tick_per_step": 5}}, "(did you mean `ticks_per_step`?)"),
+    ({"name": "x", "plant": {"changes": [{**{"t_s": 1.0, "kind": "friction", "value": 1.0},
+                                          "valeu": 2.0}]}}, "(did you mean `value`?)"),
+])
+def test_an_unknown_key_gets_the_closest_known_one_suggested(raw: dict[str, Any],
+                                                             suggested: str) -> None:
+    with pytest.raises(ConfigError, match=re.escape(suggested)):
+        scenario_from_dict(raw, "file.toml")
+
+
+def test_a_key_like_none_gets_no_suggestion_and_every_problem_is_listed() -> None:
+    with pytest.raises(ConfigError) as info:
+        scenario_from_dict({"name": "x", "zzzz": 1}, "file.toml")
+    assert str(info.value).endswith("unknown field `zzzz`")
+    with pytest.raises(ConfigError) as info:
+        scenario_from_dict({"name": "x", "seed": -1, "steps": 0}, "file.toml")
+    assert "$.seed: must be >= 0, got -1" in str(info.value)
+    assert "$.steps: must be >= 1, got 0" in str(info.value)
 
 
 NAN, INF = float("nan"), float("inf")
