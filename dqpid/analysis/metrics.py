@@ -74,7 +74,9 @@ def _segment_metrics(
 ) -> list[dict[str, Any]]:
     out: list[dict[str, Any]] = []
     for a, b in segment_bounds(ref):
-        seg: dict[str, Any] = {"t_start_s": float(t_s[a]), "duration_s": (b - a) * dt_s}
+        # t_s is each tick's end; the set point changed at the start of tick a.
+        seg: dict[str, Any] = {"t_start_s": round(float(t_s[a]) - dt_s, 9),
+                               "duration_s": (b - a) * dt_s}
         for d, name in enumerate(DOF_NAMES):
             e = ref[a:b, d] - y[a:b, d]
             band = max(band_rel * abs(float(ref[a, d])), band_abs)

@@ -39,12 +39,13 @@ def test_overshoot_is_fraction_of_step_past_the_set_point() -> None:
 def test_overshoot_is_measured_against_the_set_point_step_of_the_dof_that_stepped() -> None:
     """Segments start when either DOF's set point changes; the other DOF has no step there."""
     dt = 0.1
-    t = np.arange(6) * dt
+    t = (np.arange(6) + 1) * dt  # each tick's end, as recorded
     ref = np.array([[1.0, 0.5]] * 3 + [[1.0, -0.5]] * 3)  # only w_z steps at tick 3
     y = np.array([[0.0, 0.0], [1.0, 0.5], [1.01, 0.5],
                   [0.99, 0.5], [1.02, -0.7], [1.0, -0.5]])
     m = tracking_metrics(t, ref, y, dt)
     first, second = m["segments"]
+    assert (first["t_start_s"], second["t_start_s"]) == (0.0, 0.3)  # when the set point changed
     assert first["v_x"]["overshoot"] == pytest.approx(0.01)  # 1.01 past 1.0, step 0 -> 1
     assert second["v_x"]["overshoot"] is None  # v_x held 1.0: its 0.02 of noise is no step
     assert (second["v_x"]["stepped"], second["v_x"]["settling_time_s"]) == (False, None)
