@@ -282,7 +282,8 @@ def run_service(
     args = parser.parse_args(argv)
     logging.basicConfig(
         level=args.log_level.upper(), stream=sys.stderr,
-        format=f"%(asctime)s {name}[{args.id}] %(levelname)s %(message)s",
+        # The pid tells a restarted service's lines from its earlier process's in one log.
+        format=f"%(asctime)s {name}[{args.id} pid %(process)d] %(levelname)s %(message)s",
     )
     stop = threading.Event()
     supervisor = supervisor_pid()
