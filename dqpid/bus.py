@@ -26,6 +26,7 @@ import json
 import math
 import os
 import queue
+import random
 import re
 import socket
 import threading
@@ -311,16 +312,44 @@ def open_session(cfg: zenoh.Config) -> Iterator[zenoh.Session]:
 
 def zenoh_message(exc: Exception) -> str:
     """Zenoh's error text without the Rust source location, with a hint where one helps."""
-    text = re.sub(r"\s+at \S+\.rs:\d+\.?\s*$", "", str(exc).strip())
+    text = re.sub(r"\s+at \S+\.rs:\d+\.?(?=\]?\s*$)", "", str(exc).strip())
     if "Unable to connect" in text:
         text += (" (is a Zenoh router or peer listening there, and reachable from here? A "
                  "router must be up before the sessions that connect to it)")
     return text
 
 
+_PORT_RANGE_FILE = "/proc/sys/net/ipv4/ip_local_port_range"
+_LISTEN_PORTS = 12_000  # how many ports below the ephemeral range free_tcp_port picks from
+
+
+def _ephemeral_low() -> int:
+    """The lowest port the kernel hands out to outgoing connections and bind(0)."""
+    try:
+        with open(_PORT_RANGE_FILE, encoding="ascii") as f:
+            return max(int(f.read().split()[0]), 1024 + _LISTEN_PORTS)
+    except (OSError, ValueError, IndexError):
+        return 32768  # Linux's default
+
+
 def free_tcp_port() -> int:
-    """A TCP port on 127.0.0.1 that was free a moment ago (for tests and local runs)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+    """A TCP port on 127.0.0.1 that was free a moment ago (for tests and local runs).
+
+    Picked at random below the ephemeral range: a port from bind(0) comes from the range every
+    outgoing connection draws from, and one of those took it before the service that was to
+    listen there could (seen as "Address already in use" in a busy test run).
+    """
+    low = _ephemeral_low()
+    draw = random.Random(os.urandom(8))
+    for _ in range(100):
+        port = draw.randrange(low - _LISTEN_PORTS, low)
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+            try:
+                s.bind(("127.0.0.1", port))
+            except OSError:
+                continue
+            return port
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:  # all taken: any free one
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
 

@@ -91,8 +91,11 @@ def _settled_cell(m: dict[str, Any], dof: str) -> str:
 def format_summary(summary: dict[str, Any]) -> str:
     """A short human-readable block: the numbers a user looks at first."""
     m, raw, agent = summary["metrics"], summary["metrics_raw"], summary.get("agent", {})
+    done = summary.get("steps_done")  # a run that failed or was stopped early says so
+    steps = (f"{summary['steps']}" if done is None or done >= summary["steps"]
+             else f"{done} of {summary['steps']}")
     lines = [
-        f"scenario {summary['scenario']}  seed {summary['seed']}  steps {summary['steps']}  "
+        f"scenario {summary['scenario']}  seed {summary['seed']}  steps {steps}  "
         f"preset {summary.get('preset')}  baseline {summary.get('baseline') or '-'}",
         f"sim time {summary['sim_time_s']:.0f} s in {summary['wall_time_s']:.2f} s wall "
         f"({summary['sim_time_s'] / max(summary['wall_time_s'], 1e-9):.0f}x real time)",

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import queue
+import socket
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -357,3 +358,23 @@ def test_tls_from_the_environment(monkeypatch: pytest.MonkeyPatch) -> None:
 def test_a_directory_is_no_tls_file(tmp_path: Path) -> None:
     with pytest.raises(BusError, match="not a readable file"):
         zenoh_config("client", connect=["tls/h:1"], tls=TlsFiles(ca=str(tmp_path)))
+
+
+def test_free_ports_come_from_below_the_ephemeral_range_and_are_free() -> None:
+    from dqpid.bus import _LISTEN_PORTS, _ephemeral_low
+
+    low = _ephemeral_low()
+    ports = {free_tcp_port() for _ in range(20)}
+    assert all(low - _LISTEN_PORTS <= p < low for p in ports)  # never one a connect may take
+    assert len(ports) > 1  # drawn at random, not the same one each time
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", ports.pop()))  # free, as promised
+
+
+def test_zenoh_errors_lose_the_rust_source_location_even_inside_brackets() -> None:
+    from dqpid.bus import zenoh_message
+
+    raw = ("Can not create a new TCP listener bound to tcp/127.0.0.1:1: [127.0.0.1:1: Address "
+           "already in use (os error 98) at /root/.cargo/git/x/io/zenoh-link/src/tcp.rs:61.]")
+    assert zenoh_message(Exception(raw)).endswith("Address already in use (os error 98)]")
+    assert zenoh_message(Exception("boom at /a/b/c.rs:3.")) == "boom"

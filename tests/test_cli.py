@@ -184,3 +184,5 @@ def test_the_summary_says_how_many_steps_settled_and_never_shows_a_mean_of_none_
             if line.startswith("  ")}
     assert rows["steps settled"] == ["1", "of", "2", "1", "of", "1"]
     assert rows["settling [s] mean"] == ["3.25", "0.50"]
+    assert "steps 10  " in format_summary(summary)
+    assert "steps 4 of 10  " in format_summary({**summary, "steps_done": 4})  # stopped early

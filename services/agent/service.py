@@ -33,6 +33,10 @@ Re-synchronisation (lockstep, also after a restart with `--resume`):
   plant is further ahead (the agent was killed after its last checkpoint), the stale decision is
   dropped, the learner's step counter is moved to m (transition seqs stay increasing, so the
   replay service never sees a duplicate seq) and it acts on the plant's current observation.
+- "ready" says how the learner starts ("fresh", "resumed at step 50", "fresh (no checkpoint
+  yet)" after --resume without one); the re-synchronisation says what it came to in a
+  Lifecycle "running" ("back at step 89 from its step-50 checkpoint: 39 steps of learning
+  lost"), logged as a WARNING when learning was lost. The supervisor repeats it on its console.
 - While waiting, the agent re-sends its last command every `--resend-s`; a lost command or a
   lost StepResult is recovered the same way.
 """
@@ -130,10 +134,11 @@ def body(ctx: ServiceContext) -> int:
     args.replay_scope = args.replay_scope or services.replay_scope
     args.checkpoint_every = args.checkpoint_every or services.checkpoint_every
     check_args(args)
-    service = AgentService(ctx, ctx.scenario, initial_agent(ctx, ctx.scenario))
+    agent, resumed_from = initial_agent(ctx, ctx.scenario)
+    service = AgentService(ctx, ctx.scenario, agent, resumed_from)
     with service:
         service.wait_for_replay()
-        ctx.lifecycle("ready", f"resumed at step {service.agent.step}" if ctx.args.resume else "")
+        ctx.lifecycle("ready", service.start_detail)
         try:
             code = service.serve()
         finally:
@@ -156,25 +161,47 @@ def check_args(args: argparse.Namespace) -> None:
         raise ConfigError("--resume needs --checkpoint-dir DIR")
 
 
-def initial_agent(ctx: ServiceContext, scenario: Scenario) -> Agent:
-    """A fresh learner (as make_agent builds it, no local replay) or the newest checkpoint."""
-    if not ctx.args.resume:
+def initial_agent(ctx: ServiceContext, scenario: Scenario) -> tuple[Agent, int | None]:
+    """A fresh learner (as make_agent builds it, no local replay) or the newest checkpoint;
+    with the step of the checkpoint it resumed from (None: a fresh learner)."""
+    def fresh() -> tuple[Agent, None]:
         return Agent(scenario.agent, n_dof=N_DOF, seed=stream(scenario.seed, "agent",
-                     ctx.args.index), learner_id=ctx.id, local_replay=False)
+                     ctx.args.index), learner_id=ctx.id, local_replay=False), None
+
+    if not ctx.args.resume:
+        return fresh()
     path = newest_checkpoint(ctx.args.checkpoint_dir, ctx.id)
     if path is None:  # killed before its first checkpoint: a fresh learner joins the run
         log.warning("--resume: no checkpoint of %s in %s; starting a fresh learner", ctx.id,
                     ctx.args.checkpoint_dir)
-        return Agent(scenario.agent, n_dof=N_DOF, seed=stream(scenario.seed, "agent",
-                     ctx.args.index), learner_id=ctx.id, local_replay=False)
+        return fresh()
     agent = load_checkpoint(path)
     if agent.learner_id != ctx.id or agent.params != scenario.agent or agent.local_replay:
         raise ConfigError(f"{path}: a checkpoint of learner {agent.learner_id!r} "
                           f"(local_replay={agent.local_replay}) with other parameters; expected "
                           f"{ctx.id!r} with the scenario's agent parameters and no local replay")
-    log.info("resumed from %s at step %d (pending decision: %s)", path, agent.step,
-             agent.pending is not None)
-    return agent
+    log.info("resumed from %s at step %d%s", path, agent.step,
+             "" if agent.pending is None else
+             f"; its decision for step {agent.pending.seq} was pending and is sent again")
+    return agent, agent.step
+
+
+def start_detail(resume: bool, resumed_from: int | None) -> str:
+    """The detail of "ready": how this process's learner starts (the summary's `starts`)."""
+    if resumed_from is not None:
+        return f"resumed at step {resumed_from}"
+    return "fresh (no checkpoint yet)" if resume else "fresh"
+
+
+def rejoin_detail(step: int, resumed_from: int | None, lost: int) -> str:
+    """What a resumed learner's re-synchronisation at plant step `step` came to: "at step 89
+    from its step-50 checkpoint: 39 steps of learning lost" (Lifecycle "running" says "back "
+    and this)."""
+    source = (f"from its step-{resumed_from} checkpoint" if resumed_from is not None
+              else "as a fresh learner (no checkpoint yet)")
+    loss = f"{lost} step{'s' if lost != 1 else ''} of learning lost" if lost else \
+        "no learning lost"
+    return f"at step {step} {source}: {loss}"
 
 
 def checkpoint_path(directory: Path, agent_id: str, step: int) -> Path:
@@ -211,9 +238,11 @@ def step_problem(msg: StepResult) -> str:
 class AgentService:
     """The learner, its publishers and subscriptions, and the per-step protocol."""
 
-    def __init__(self, ctx: ServiceContext, scenario: Scenario, agent: Agent) -> None:
+    def __init__(self, ctx: ServiceContext, scenario: Scenario, agent: Agent,
+                 resumed_from: int | None = None) -> None:
         args = ctx.args
         self.ctx, self.scenario, self.agent = ctx, scenario, agent
+        self.resumed_from = resumed_from  # the step of the checkpoint resumed (None: fresh)
         self.agent_id: str = ctx.id
         self.plant_id: str = topics.check_id(args.plant_id or f"plant{args.index}", "plant id")
         self.steps: int = args.steps or scenario.steps
@@ -226,6 +255,7 @@ class AgentService:
         self.run_started = False  # a RunControl "start" was seen
         self.last_progress = time.monotonic()
         self.done = False
+        self.done_step = 0  # the StepResult that completed the run
         self.realtime = scenario.mode == "realtime"
         self.link = LinkWatch(stale_s(args, scenario))
         self.announced = time.monotonic()
@@ -250,6 +280,10 @@ class AgentService:
                          inbox=self.inbox, rejects=rej, wait=True),
         ]
         return self
+
+    @property
+    def start_detail(self) -> str:
+        return start_detail(bool(self.ctx.args.resume), self.resumed_from)
 
     def __exit__(self, *exc: object) -> None:
         for entity in reversed(self._open):
@@ -318,7 +352,8 @@ class AgentService:
             self.ctx.rejects.add("wrong_run")
             return True
         if msg.action == "stop":
-            log.info("RunControl stop%s", f": {msg.detail}" if msg.detail else "")
+            log.info("the run is stopping (supervisor's stop%s)",
+                     f": {msg.detail}" if msg.detail else "")
             return False
         self.run_started = True
         self.last_progress = time.monotonic()
@@ -332,7 +367,7 @@ class AgentService:
             every = self.ctx.args.announce_s
             if every > 0 and now - self.announced >= every:
                 self.announced = now
-                self.ctx.lifecycle("ready", "waiting for the run to start")
+                self.ctx.lifecycle("ready", self.start_detail)  # the same start, again
             return
         silence = self.link.check(now)
         if silence is not None and not self.done:
@@ -439,14 +474,19 @@ class AgentService:
             return False
         self.resyncing = False
         self.counts["resynced"] += 1
+        lost = 0
         if p is not None and m == p.seq + 1:
             self.expect = m
         else:  # the plant is ahead of the checkpoint: drop the stale decision, act at m
             if p is not None:
                 log.warning("dropping the checkpoint's pending decision of step %d", p.seq)
+            lost = m - self.agent.step  # learning steps agent.step+1 .. m never happen now
             self.agent.pending = None
             self.agent.step = self.expect = m
-        log.info("re-synchronised with %s at step %d", self.plant_id, m)
+        how = rejoin_detail(m, self.resumed_from, lost)
+        log.log(logging.WARNING if lost else logging.INFO, "re-synchronised with %s %s",
+                self.plant_id, how)
+        self.ctx.lifecycle("running", f"back {how}")  # the supervisor says it (`starts`)
         return True
 
     def learn(self, obs: Any) -> tuple[CoreTransition, tuple[Refinement, ...]]:
@@ -527,10 +567,8 @@ class AgentService:
     def finish(self, msg: StepResult, tr: CoreTransition | None,
                refinements: tuple[Refinement, ...]) -> None:
         self.publish_status(msg.step, msg.t_ns, tr, refinements)
-        self.done = True
+        self.done, self.done_step = True, msg.step
         self.last_command = None
-        log.info("done after step %d: counters %s, rejected %s", msg.step,
-                 json.dumps(self.counts), json.dumps(self.ctx.rejects.snapshot()))
 
     # --- checkpoints and exit --------------------------------------------------------------
     def checkpoint(self) -> None:
@@ -544,14 +582,32 @@ class AgentService:
             old.unlink(missing_ok=True)
 
     def at_exit(self) -> None:
-        """Checkpoint, then "stopping"/"done" if the run was completed."""
+        """Checkpoint, then "stopping"/"done" if the run was completed; the log line after the
+        checkpoint, so its counters are the final report's."""
         self.checkpoint()
+        log.info("%s", self.replay_use())
         if self.done:
+            log.info("done after step %d: counters %s, rejected %s", self.done_step,
+                     json.dumps(self.counts), json.dumps(self.ctx.rejects.snapshot()))
             self.ctx.lifecycle("stopping", "done")
         else:  # stopped early (a signal or the run's stop): the log still says how it went
             log.info("stopped at step %d of %d: counters %s, rejected %s", self.agent.step,
                      self.steps, json.dumps(self.counts),
                      json.dumps(self.ctx.rejects.snapshot()))
+
+
+    def replay_use(self) -> str:
+        """How replay served this learner (a gated learner may store too little to draw)."""
+        c, batch = self.counts, self.agent.params.minibatch
+        text = (f"replay: {self.inserted} transitions stored, {c['replay_samples']} minibatches "
+                "drawn")
+        if c["replay_skipped"]:
+            text += f", {c['replay_skipped']} steps learned without one (the replay did not answer)"
+        if c["replay_samples"] == 0 and self.inserted <= batch:
+            text += (f"; none was needed: replay draws once more than {batch} are stored"
+                     + (" (learn_gate stores only steps outside the settling band)"
+                        if self.agent.params.learn_gate else ""))
+        return text
 
 
 def _floats(a: Any) -> tuple[float, ...]:

@@ -163,6 +163,7 @@ class ExternalSupervisor(Supervisor):
             self._alive = alive
             self._heartbeats = heartbeats
             t1: float | None = None  # when the run phase started
+            failure: BaseException | None = None
             try:
                 log.info("waiting for %s of run %s", ", ".join(c.spec.key for c in self.children),
                          self.run_id)
@@ -179,8 +180,8 @@ class ExternalSupervisor(Supervisor):
                 self._monitor(lifecycle, status)
                 self.run_wall_s = time.perf_counter() - t1
                 self.progress.update(self.watch.last_status, self._restarts(), force=True)
-            except RunFailed as exc:
-                self.error = str(exc)
+            except BaseException as exc:
+                failure = exc
                 raise
             finally:
                 if t1 is not None and self.run_wall_s == 0.0:  # failed or stopped
@@ -189,6 +190,7 @@ class ExternalSupervisor(Supervisor):
                 control.put(RunControl(action="stop", run_id=self.run_id,
                                        wall_t_ns=time.time_ns()))
                 self._collect_final(lifecycle, status)
+                self.finish_failure(failure)  # no pids.json: no processes of its own
                 self._heartbeats = None
 
     def _check_children(self) -> None:

@@ -9,7 +9,8 @@ stop or kill one service, and where the run's bus is:
                              "listen": "tcp/127.0.0.1:P", "exit_codes": [...], "log": "..."}}}
 
 `pids` lists every process started for a service, oldest first (the last one is `pid`);
-`state` is "starting", "running" or "finished".
+`state` is "starting", "running", then (every process stopped) "finished" (the run completed),
+"failed" or "stopped" (by a signal).
 """
 
 from __future__ import annotations

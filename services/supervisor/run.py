@@ -20,7 +20,14 @@ Invariants:
 - A run that completes waits (bounded by startup_timeout_s) for restarted services to be ready
   again before it stops them, so a restarted logger records the end of the run.
 - Failures raise RunFailed whose str() is ONE line naming the service and what happened; the
-  last lines of its log are in `.detail`. A stop signal raises RunInterrupted (exit 128 + sig).
+  last lines of its log are in `.detail`. A stop signal raises RunInterrupted (exit 128 + sig);
+  its line names the step the agents had reached when they stopped (known after the stop, not
+  when the signal came: they go on until the stop command reaches them).
+- A restarted agent's start is reported twice: "ready" (fresh, or resumed at a checkpoint's
+  step) and, once it re-synchronised with its plant, a Lifecycle "running" that says where it
+  joined and how many steps of learning were lost; the supervisor says that on its console and
+  the summary's `starts` keeps it in place of the "ready" detail.
+- DIR/pids.json's final state is "finished" (completed), "failed" or "stopped" (a signal).
 """
 
 from __future__ import annotations
@@ -86,11 +93,19 @@ class RunFailed(DQPIDError):
 
 
 class RunInterrupted(RunFailed):
-    """The supervisor was asked to stop (SIGTERM, SIGINT) before the run completed."""
+    """The supervisor was asked to stop (SIGTERM, SIGINT) before the run completed.
 
-    def __init__(self, message: str, signum: int) -> None:
+    `at_step`: stopped while the run ran; its message is rewritten with the step the agents
+    stopped at once they have (Supervisor.finish_failure).
+    """
+
+    def __init__(self, message: str, signum: int, at_step: bool = False) -> None:
         super().__init__(message)
         self.signum = signum
+        self.at_step = at_step
+
+
+REJOIN_PREFIX = "back at step "  # an agent's Lifecycle "running" after its re-synchronisation
 
 
 @dataclass
@@ -117,6 +132,12 @@ class Watch:
                 self.scenario_sha256[key] = ev.scenario_sha256
         elif ev.state == "running":
             self.ready.add(key)
+            if ev.service == "agent" and ev.detail.startswith(REJOIN_PREFIX):
+                # What the agent's latest start came to: it replaces that start's "ready"
+                # detail ("resumed at step 50") in the summary's `starts`.
+                starts = self.ready_details.setdefault(key, [""])
+                starts[-1] = ev.detail
+                log.warning("%s is %s", ev.id, ev.detail)
         elif ev.state == "stopping" and ev.detail == "done":
             self.done.add(key)
         elif ev.state == "failed":
@@ -226,9 +247,28 @@ class Supervisor:
                     f"or --seed, change only this machine's copy)")
 
     # --- lifecycle of the run ---------------------------------------------------------------
-    def _interrupted(self, when: str) -> RunInterrupted:
+    def _interrupted(self, when: str | None = None) -> RunInterrupted:
+        """The stop by signal; `when` None: while the run ran (at the step reached)."""
         signum = self.signum or signal.SIGTERM
-        return RunInterrupted(f"stopped by {signal.Signals(signum).name} {when}", signum)
+        at = f"at step {self.steps_done()}/{self.scenario.steps}" if when is None else when
+        return RunInterrupted(f"stopped by {signal.Signals(signum).name} {at}", signum,
+                              at_step=when is None)
+
+    def steps_done(self) -> int:
+        """The slowest agent's newest reported step: how far the run got."""
+        return min((st.step for st in self.watch.last_status.values()), default=0)
+
+    def finish_failure(self, failure: BaseException | None) -> str:
+        """After the stop and the final reports: the run's final state for pids.json
+        ("finished", "failed", "stopped"); sets `error`. A stop while running now names the
+        step the agents really stopped at (they go on until the stop command reaches them)."""
+        if isinstance(failure, RunInterrupted) and failure.at_step:
+            failure.args = (str(self._interrupted()),)
+        if isinstance(failure, RunFailed):
+            self.error = str(failure)
+        if failure is None:
+            return "finished"
+        return "stopped" if isinstance(failure, RunInterrupted) else "failed"
 
     def _wait_ready(
         self,
@@ -320,7 +360,10 @@ class Supervisor:
         """Restart a crashed service per policy, or fail the run with one clear line."""
         policy, key = self.scenario.services, c.spec.key
         why = why or first_line(self.watch.failed.get(key, ""))
-        what = f"{key} (pid {c.pid}) {describe_exit(code)}{': ' + why if why else ''}"
+        # Code 0 from a service that should still run: it stopped on a SIGTERM (from someone
+        # else) or by itself; either way too early.
+        how = describe_exit(code) + (" before the run ended" if code == 0 else "")
+        what = f"{key} (pid {c.pid}) {how}{': ' + why if why else ''}"
         if c.spec.name not in RESTARTABLE:
             raise RunFailed(f"{what}; a {c.spec.name} is never restarted (a physical state "
                             "cannot be resumed), so the run stopped", c.tail())
@@ -334,7 +377,8 @@ class Supervisor:
         self.watch.failed.pop(key, None)
         c.start(restart=True)
         log.warning("%s; restarting it (%d/%d)%s", what, c.restarts, policy.max_restarts,
-                    " with --resume" if c.spec.name == "agent" else "")
+                    " with --resume (from its newest checkpoint, if it has one)"
+                    if c.spec.name == "agent" else "")
         self.write_pids("running")
         self.watch.last_progress = time.monotonic()
 
@@ -363,8 +407,7 @@ class Supervisor:
                 raise RunFailed(f"no learning step for {timeout} s (last steps: {steps}){gone}")
             self.progress.update(self.watch.last_status, self._restarts())
             time.sleep(POLL_S)
-        done = min((st.step for st in self.watch.last_status.values()), default=0)
-        raise self._interrupted(f"at step {done}/{self.scenario.steps}")
+        raise self._interrupted()
 
     def _watch_remote_agents(self) -> None:
         """Say when an agent started elsewhere leaves the run (its liveliness token goes) and
@@ -456,6 +499,7 @@ class Supervisor:
         ):
             self._heartbeats, self._alive = heartbeats, alive
             t1: float | None = None  # when the run phase started
+            failure: BaseException | None = None
             try:
                 for c in self.children:
                     c.start()
@@ -473,8 +517,8 @@ class Supervisor:
                 self.run_wall_s = time.perf_counter() - t1
                 self.progress.update(self.watch.last_status, self._restarts(), force=True)
                 self._settle(lifecycle, status)
-            except RunFailed as exc:
-                self.error = str(exc)
+            except BaseException as exc:
+                failure = exc
                 raise
             finally:
                 if t1 is not None and self.run_wall_s == 0.0:  # failed or stopped
@@ -483,7 +527,7 @@ class Supervisor:
                 control.put(RunControl(action="stop", run_id=self.run_id, wall_t_ns=time.time_ns()))
                 self._stop_all()
                 self._collect_final(lifecycle, status)
-                self.write_pids("finished")
+                self.write_pids(self.finish_failure(failure))
                 self._heartbeats = None
 
     def final_reports(self) -> dict[str, dict[str, Any]]:

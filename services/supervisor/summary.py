@@ -6,10 +6,15 @@ so it is what `dqpid report` would see. The supervisor adds what only it knows:
 
 - `services.<id>`: kind, exit_code (of the last process), exit_codes, restarts, hung (how
   often it was killed because its heartbeats stopped), pids, the
-  service's final report (`rejected` by reason, `counters`), `starts` (the detail of each
-  "ready" event) and, parsed from them, `recovered` (replay: transitions recovered at each
-  start) and `resumed_at` (agent: the step each --resume continued from).
+  service's final report (`rejected` by reason, `counters`), `starts` (one per process: the
+  detail of its "ready" event, "fresh" where it gave none; for an agent that re-synchronised
+  after a restart what that came to, e.g. "back at step 89 from its step-50 checkpoint: 39
+  steps of learning lost") and, parsed from them, `recovered` (replay: transitions recovered
+  at each start), `resumed_at` (agent: the checkpoint step each --resume continued from) and
+  `learning_lost` (agent: steps of learning lost at each re-synchronisation).
 - `rejected`: the services' rejects summed by reason (a process killed -9 never reports).
+- `steps_done`: the step the run got to (the slowest agent's last status; `steps` is the
+  scenario's, planned).
 - `plants.<plant id>`: per plant/agent pair, ticks/steps/commands recorded vs expected, the
   whole-run tracking metrics of that pair and its learner's last status (skipped_foreign).
 - `failed`: None, or the one-line reason the run failed.
@@ -17,7 +22,9 @@ so it is what `dqpid report` would see. The supervisor adds what only it knows:
 
 from __future__ import annotations
 
+import contextlib
 import re
+import signal
 import sys
 from pathlib import Path
 from typing import Any
@@ -29,7 +36,21 @@ from dqpid.schemas.scenario import Scenario
 from dqpid.services.supervisor.run import RunFailed, RunInterrupted, Supervisor, install_stop
 
 _RECOVERED = re.compile(r"recovered (\d+) transitions")
-_RESUMED = re.compile(r"resumed at step (\d+)")
+_RESUMED = re.compile(r"resumed at step (\d+)|from its step-(\d+) checkpoint")
+_LOST = re.compile(r"(\d+) steps? of learning lost|(no) learning lost")
+
+
+def _resumed_at(starts: list[str]) -> list[int]:
+    return [int(m.group(1) or m.group(2)) for d in starts if (m := _RESUMED.search(d))]
+
+
+def _learning_lost(starts: list[str]) -> list[int]:
+    return [int(m.group(1) or 0) for d in starts if (m := _LOST.search(d))]
+
+
+def _readable(starts: list[str]) -> list[str]:
+    """A start without a detail (e.g. a plant's) is a fresh one."""
+    return [d or "fresh" for d in starts]
 
 
 def services_report(sup: Supervisor) -> dict[str, Any]:
@@ -37,7 +58,7 @@ def services_report(sup: Supervisor) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for c in sup.children:
         final = reports.get(c.spec.id, {})
-        starts = sup.watch.ready_details.get(c.spec.key, [])
+        starts = _readable(sup.watch.ready_details.get(c.spec.key, []))
         entry: dict[str, Any] = {
             "kind": c.spec.name,
             "exit_code": c.last_exit,
@@ -53,18 +74,19 @@ def services_report(sup: Supervisor) -> dict[str, Any]:
         if c.spec.name == "replay":
             entry["recovered"] = [int(m.group(1)) for d in starts if (m := _RECOVERED.search(d))]
         if c.spec.name == "agent":
-            entry["resumed_at"] = [int(m.group(1)) for d in starts if (m := _RESUMED.search(d))]
+            entry["resumed_at"] = _resumed_at(starts)
+            entry["learning_lost"] = _learning_lost(starts)
         out[c.spec.id] = entry
     for key in sorted(sup.remote_agents):  # started elsewhere: what their lifecycles said
         sid = key.split("/", 1)[1]
         final = reports.get(sid, {})
-        starts = list(dict.fromkeys(sup.watch.ready_details.get(key, [])))  # announced again
+        starts = _readable(list(dict.fromkeys(sup.watch.ready_details.get(key, []))))  # again
         out[sid] = {
             "kind": "agent", "remote": True, "exit_code": final.get("exit_code"),
             "restarts": sup.remote_rejoins.get(key, 0),  # came back after it had left
             "rejected": dict(final.get("rejected", {})),
             "counters": dict(final.get("counters", {})), "starts": starts,
-            "resumed_at": [int(m.group(1)) for d in starts if (m := _RESUMED.search(d))],
+            "resumed_at": _resumed_at(starts), "learning_lost": _learning_lost(starts),
         }
     return out
 
@@ -97,23 +119,28 @@ def run_and_summarise(
     `supervisor`: one built already (e.g. external.ExternalSupervisor); default a Supervisor.
 
     Exit codes: 0 completed, 1 failed (summary["failed"] says why), 128 + N stopped by signal N.
-    The failed service's log tail goes to stderr here; the caller prints the final line.
+    A run that did not complete is said at once on stderr, before anything of its summary is
+    printed (`outcome_line`: FAILED/STOPPED, how far it got, why; a failed service's log tail);
+    the caller prints the final line.
     """
     sup = supervisor if supervisor is not None else Supervisor(scenario, out_dir, progress)
     install_stop(sup)
-    code = 0
+    code, tail = 0, ""
     try:
         sup.execute()
     except RunInterrupted as exc:
         code = 128 + exc.signum
     except RunFailed as exc:
-        code = 1
-        if exc.detail:
-            print(f"dqpid run: {exc}\n  last lines of its log:", file=sys.stderr)
-            print("\n".join(f"    {line}" for line in exc.detail.splitlines()),
-                  file=sys.stderr)
+        code, tail = 1, exc.detail
     except DQPIDError as exc:  # e.g. the supervisor's own session could not be opened
         sup.error, code = str(exc), 1
+    if code != 0:
+        print(outcome_line(sup.error or "unknown failure", sup.steps_done(), scenario.steps, code),
+              file=sys.stderr)
+        if tail:
+            print("  last lines of its log:\n" + "\n".join(f"    {line}"
+                                                          for line in tail.splitlines()),
+                  file=sys.stderr)
     summary: dict[str, Any] = {}
     mcap = out_dir / "run.mcap"
     if scenario.services.logger and mcap.exists():
@@ -124,15 +151,49 @@ def run_and_summarise(
             if code == 0:
                 code, sup.error = 1, f"cannot summarise {mcap}: {exc}"
     services = services_report(sup)
+    summary.setdefault("steps", scenario.steps)  # planned; without a recording too
     summary.update(mode=scenario.mode, run_id=sup.run_id, startup_s=sup.startup_s,
-                   services=services, failed=sup.error, rejected=merged_rejects(services))
+                   steps_done=sup.steps_done(), services=services, failed=sup.error,
+                   rejected=merged_rejects(services))
     return code, summary
+
+
+def outcome_line(why: str, done: int, steps: int, code: int) -> str:
+    """What `dqpid run` says first about a run that did not complete (the summary after it
+    covers only the steps done); the final line (`final_line`) says it again, in full."""
+    if code > 128:
+        with contextlib.suppress(ValueError):
+            return (f"dqpid run: STOPPED by {signal.Signals(code - 128).name} after {done} of "
+                    f"{steps} steps")
+    return f"dqpid run: FAILED after {done} of {steps} steps: {why}"
+
+
+def exits_text(codes: list[int], last: int | None) -> str:
+    """"exit 0", "exit -9 (SIGKILL)", or every process's: "exits -9 (SIGKILL), 0"."""
+    def one(code: int | None) -> str:
+        if code is not None and code < 0:
+            with contextlib.suppress(ValueError):
+                return f"{code} ({signal.Signals(-code).name})"
+        return str(code)
+
+    if len(codes) > 1:
+        return "exits " + ", ".join(one(c) for c in codes)
+    return f"exit {one(last)}"
+
+
+def rejects_text(services: dict[str, Any]) -> str:
+    """"rejected 1 (plant0 duplicate_step 1)": the total, then by service and reason."""
+    parts = [f"{sid} {reason} {n}" for sid, svc in services.items()
+             for reason, n in sorted(svc.get("rejected", {}).items()) if n]
+    total = sum(int(n) for svc in services.values() for n in svc.get("rejected", {}).values())
+    return f"rejected {total}" + (f" ({', '.join(parts)})" if parts else "")
 
 
 def report_lines(summary: dict[str, Any], out: Path) -> list[str]:
     """What `dqpid run` prints after the metrics: services, fleet members, recording, files."""
-    lines = ["  services: " + ", ".join(
-        f"{k}{' (remote)' if v.get('remote') else ''} exit {v['exit_code']} "
+    lines = ["  services: " + "; ".join(
+        f"{k}{' (remote)' if v.get('remote') else ''} "
+        f"{exits_text(v.get('exit_codes', []), v['exit_code'])} "
         f"restarts {v['restarts']}" + (f" (hung {v['hung']})" if v.get("hung") else "")
         for k, v in summary["services"].items())]
     plants = summary.get("plants", {})
@@ -147,7 +208,7 @@ def report_lines(summary: dict[str, Any], out: Path) -> list[str]:
         parts = f" in {len(rec['parts'])} parts" if len(rec["parts"]) > 1 else ""
         lines.append(f"  recorded {sum(rec['messages_per_topic'].values())} messages{parts}, "
                      f"dropped {sum(rec['dropped'].values())}, "
-                     f"rejected {sum(summary['rejected'].values())}")
+                     f"{rejects_text(summary['services'])}")
     lines.append(f"wrote {out / 'summary.json'}"
                  + (f" and {out / 'run.mcap'}" if "recording" in summary else ""))
     return lines
@@ -168,4 +229,6 @@ def final_line(summary: dict[str, Any], out: Path, code: int) -> str:
     if code > 128:
         return f"dqpid run: STOPPED: {why} ({kept}; exit code {code})"
     logs = f"; logs in {out / 'logs'}" if (out / "logs").is_dir() else ""
-    return f"dqpid run: FAILED: {why} (exit code {code}; {kept}{logs})"
+    done = (f"; {summary['steps_done']} of {summary['steps']} steps done"
+            if "steps_done" in summary and "steps" in summary else "")
+    return f"dqpid run: FAILED: {why} (exit code {code}{done}; {kept}{logs})"

@@ -97,7 +97,7 @@ class DqpidRun:
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             info = self.pids_json()
-            if info is not None and info["state"] in (state, "finished"):
+            if info is not None and info["state"] in (state, "finished", "failed", "stopped"):
                 return info
             if self.popen.poll() is not None:
                 pytest.fail(f"dqpid run exited with {self.popen.returncode} before {state!r}:\n"

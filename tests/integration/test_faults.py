@@ -4,7 +4,9 @@ Each test starts a real `dqpid run` (lockstep Husky), waits on the bus until the
 reached a given step, then signals one process by its pid from DIR/pids.json:
 
 - agent (SIGKILL): restarted with --resume, continues from its newest checkpoint, re-synchronises
-  with the plant; the run completes with every tick recorded once; restarts == 1.
+  with the plant; the run completes with every tick recorded once; restarts == 1. The console
+  and summary say where it is back and how many steps of learning were lost, both exits, and
+  which service rejected what (the plant's duplicate step after the resume).
 - replay (SIGKILL): the agent keeps controlling (every tick still runs; samples that found no
   replay are counted as replay_skipped), the restarted replay recovers at least what it had
   reported persisted and says so (summary services.replay0.recovered, ReplayStats.recovered).
@@ -13,7 +15,8 @@ reached a given step, then signals one process by its pid from DIR/pids.json:
 - plant (SIGKILL): the run fails at once with one line naming the plant, exit code 1; every
   other process stops; the recording is finished and readable.
 - `dqpid run` (SIGTERM): every child stops cleanly (exit 0), the recording is finished, the
-  agent's checkpoint written; exit code 143 within the timeout.
+  agent's checkpoint written; exit code 143 within the timeout; the stop line names the step
+  the agent really stopped at, said first too; pids.json ends "stopped".
 - `dqpid run` (SIGKILL): it cannot stop its children, so each notices on its own that its
   supervisor is gone and stops as on SIGTERM: no process left, the recording finished.
 - replay (SIGSTOP, a hung loop): its heartbeats stop; after services.hang_timeout_s the
@@ -28,6 +31,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import time
 from collections.abc import Callable
@@ -115,6 +119,17 @@ def test_killed_agent_resumes_from_its_checkpoint_and_the_run_completes(
     (resumed,) = svc["resumed_at"]
     assert 60 <= resumed < steps and resumed % 20 == 0  # a checkpoint taken before the kill
     assert svc["counters"]["resynced"] == 1
+    fresh, back = svc["starts"]
+    m = re.fullmatch(rf"back at step (\d+) from its step-{resumed} checkpoint: (\d+) steps? of "
+                     r"learning lost", back)
+    assert fresh == "fresh" and m is not None, svc["starts"]
+    at, lost = int(m.group(1)), int(m.group(2))
+    assert at - resumed == lost and svc["learning_lost"] == [lost]
+    assert f"agent0 is {back}" in run.stderr()
+    assert run.pids_json()["state"] == "finished"  # type: ignore[index]
+    out = run.stdout()
+    assert "agent0 exits -9 (SIGKILL), 0 restarts 1" in out
+    assert re.search(r"rejected \d+ \(.*plant0 duplicate_step \d+", out), out
     (aside,) = earlier.glob("previous-*")
     assert (aside / "checkpoints" / "agent0" / "agent0-00000400.npz").read_bytes() == b"earlier run"
     assert "EARLIER RUN" not in (earlier / "logs" / "agent-agent0.log").read_text()
@@ -237,7 +252,6 @@ def test_sigterm_stops_every_child_and_finishes_the_files(launch: Launch, tmp_pa
     assert not [p for p in children if alive(p)]
     assert_nothing_left(run)
     summary = run.summary()
-    assert summary["failed"].startswith("stopped by SIGTERM at step ")
     assert {sid: s["exit_code"] for sid, s in summary["services"].items()} == dict.fromkeys(
         ("logger0", "replay0", "plant0", "agent0"), 0)
     rec = run.recording()
@@ -247,7 +261,16 @@ def test_sigterm_stops_every_child_and_finishes_the_files(launch: Launch, tmp_pa
     checkpoints = sorted((run.out / "checkpoints" / "agent0").glob("agent0-*.npz"))
     last_step = max(m.step for m in rec.of_type(AgentStatus))
     assert checkpoints and checkpoints[-1].name == f"agent0-{last_step:08d}.npz"
-    assert run.stderr().strip().splitlines()[-1].startswith("dqpid run: STOPPED: stopped by ")
+    # The step the agent stopped at (its log says it too), not the one seen at the signal.
+    assert summary["failed"] == f"stopped by SIGTERM at step {last_step}/{steps}"
+    assert summary["steps_done"] == last_step
+    agent_log = (run.out / "logs" / "agent-agent0.log").read_text()
+    assert f"stopped at step {last_step} of {steps}" in agent_log
+    assert "the run is stopping (supervisor's stop)" in agent_log
+    err = run.stderr().strip().splitlines()
+    assert f"dqpid run: STOPPED by SIGTERM after {last_step} of {steps} steps" in err
+    assert err[-1].startswith("dqpid run: STOPPED: stopped by ")
+    assert run.pids_json()["state"] == "stopped"  # type: ignore[index]
     print(f"FIGURES sigterm: stopped at step {last_step}/{steps}, {len(ticks)} ticks recorded, "
           f"recording complete, checkpoint {checkpoints[-1].name}")
 
@@ -294,9 +317,15 @@ def test_a_crash_beyond_max_restarts_fails_the_run_naming_the_service(
         os.kill(victim, signal.SIGKILL)
     assert run.wait(60) == 1
     assert_nothing_left(run)
-    last = run.stderr().strip().splitlines()[-1]
-    assert last.startswith(f"dqpid run: FAILED: agent/agent0 (pid {victim}) was killed by SIGKILL;"
-                           " not restarted again after 0 restarts (services.max_restarts = 0)")
+    err = run.stderr().strip().splitlines()
+    assert err[-1].startswith(f"dqpid run: FAILED: agent/agent0 (pid {victim}) was killed by "
+                              "SIGKILL; not restarted again after 0 restarts "
+                              "(services.max_restarts = 0)")
+    done = run.summary()["steps_done"]
+    assert 30 <= done < steps and f"; {done} of {steps} steps done;" in err[-1]
+    assert any(line.startswith(f"dqpid run: FAILED after {done} of {steps} steps: agent/agent0")
+               for line in err), err
+    assert run.pids_json()["state"] == "failed"  # type: ignore[index]
     svc = run.summary()["services"]["agent0"]
     assert (svc["restarts"], svc["exit_codes"], svc["pids"]) == (0, [-9], [victim])
     assert run.recording().complete

@@ -6,13 +6,16 @@ StepResult again). With the real replay service process in scope "own", the agen
 and final Q tables equal `dqpid.inprocess.run_inprocess` bit for bit; without a replay service it
 learns with empty batches and counts them; a checkpoint + `--resume` continues the run with
 identical tables, and an agent killed mid-run (or before its first checkpoint) resumes and
-finishes it. Last, real plant, agent and replay processes reproduce `dqpid sim` bit for bit.
+finishes it, saying how it started ("ready": fresh, resumed at a checkpoint's step) and what its
+re-synchronisation came to (Lifecycle "running": where it is back, how much learning was lost).
+Last, real plant, agent and replay processes reproduce `dqpid sim` bit for bit.
 """
 
 from __future__ import annotations
 
 import json
 import queue
+import re
 import signal
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager, suppress
@@ -78,6 +81,7 @@ class FakePlant:
     step_pub: Publisher
     applied: list[GainCommand] = field(default_factory=list)
     last: StepResult | None = None
+    finished_events: list[Lifecycle] = field(default_factory=list)  # of the last finish_agent
 
     def __post_init__(self) -> None:
         self.loop = ControlLoop(self.scenario, seed=stream(self.scenario.seed, "plant", 0))
@@ -156,8 +160,23 @@ def finish_agent(plant: FakePlant, proc: ServiceProcess) -> dict[str, Any]:
     plant.serve(plant.agent_done)
     assert proc.wait(20.0) == 0, proc.stderr()
     report: dict[str, Any] = json.loads(plant.lifecycles.wait_for("agent", "stopped").detail)
+    plant.finished_events = list(plant.lifecycles.seen)
     plant.lifecycles.clear()
     return report
+
+
+def rejoin(plant: FakePlant) -> str:
+    """The detail of the agent's re-synchronisation report (Lifecycle "running")."""
+    (detail,) = [lc.detail for lc in plant.finished_events
+                 if lc.service == "agent" and lc.state == "running"]
+    return detail
+
+
+def done_counters(proc: ServiceProcess) -> dict[str, int]:
+    """The counters of the agent's "done after step N" log line."""
+    (found,) = re.findall(r"done after step \d+: counters (\{.*?\}), rejected", proc.stderr())
+    counters: dict[str, int] = json.loads(found)
+    return counters
 
 
 def start_replay(spawn: Spawn, lifecycles: Lifecycles, scenario_path: Path) -> ServiceProcess:
@@ -240,6 +259,8 @@ def test_without_replay_it_learns_from_empty_batches_and_keeps_controlling(
     assert counters["replay_skipped"] + counters["replay_not_needed"] == scenario.steps
     assert counters["replay_skipped"] > 0
     assert report["counters"]["replay_samples"] == 0
+    assert (f"0 minibatches drawn, {counters['replay_skipped']} steps learned without one "
+            "(the replay did not answer)") in proc.stderr()
 
 
 def test_checkpoint_and_resume_continue_with_identical_tables(
@@ -253,12 +274,20 @@ def test_checkpoint_and_resume_continue_with_identical_tables(
     with fake_plant(hub, lifecycles, scenario) as plant:
         first = start_agent(spawn, plant, path, "--steps", "20", "--checkpoint-dir", str(ckpt),
                             "--checkpoint-every", "5")
+        assert plant.agent_event("ready", "fresh") is not None
         plant.start()
-        finish_agent(plant, first)
+        first_report = finish_agent(plant, first)
         assert sorted(p.name for p in ckpt.iterdir()) == [
             f"{AGENT}-{k:08d}.npz" for k in (10, 15, 20)]  # the newest three are kept
+        # The "done" line is logged after the last checkpoint: it has the final counters.
+        assert done_counters(first) == first_report["counters"]
+        assert first_report["counters"]["checkpoints"] == 4  # steps 5, 10, 15 and at the end
         second = start_agent(spawn, plant, path, "--resume", "--checkpoint-dir", str(ckpt))
+        assert plant.agent_event("ready", "resumed at step 20") is not None
         report = finish_agent(plant, second)
+        # It ended after learning from step 20, where the plant still is: nothing was lost.
+        assert rejoin(plant) == "back at step 20 from its step-20 checkpoint: no learning lost"
+        assert "pending decision:" not in second.stderr()
         ref_gains = reference.trace.arrays()["gains"][::scenario.timing.ticks_per_step]
         assert np.array_equal(step_gains(plant), ref_gains)
     assert report["counters"]["resynced"] == 1
@@ -283,8 +312,17 @@ def test_a_killed_agent_resumes_from_its_checkpoint_and_finishes_the_run(
             first.wait(10.0)
             plant.lifecycles.clear()
             second = start_agent(spawn, plant, path, "--resume", "--checkpoint-dir", str(ckpt))
+            at = len(plant.applied)  # the plant's current StepResult: where it will be back
             report = finish_agent(plant, second)
             assert [c.step for c in plant.applied] == list(range(scenario.steps))
+        (ready,) = [lc.detail for lc in plant.finished_events if lc.state == "ready"]
+        resumed = int(ready.removeprefix("resumed at step "))
+        assert resumed % 5 == 0 and resumed <= 13
+        lost = at - resumed
+        assert rejoin(plant) == (f"back at step {at} from its step-{resumed} checkpoint: "
+                                 f"{lost} steps of learning lost")
+        assert (f"WARNING re-synchronised with {PLANT} at step {at} from its step-{resumed} "
+                f"checkpoint: {lost} steps of learning lost") in second.stderr()
         last = None
         while last is None or last.inserted < scenario.steps - 1:  # one step may be lost
             last = stats.inbox.get(timeout=10.0).message
@@ -310,8 +348,12 @@ def test_an_agent_killed_before_any_checkpoint_rejoins_the_run_fresh(
         assert not ckpt.exists() or not any(ckpt.iterdir())
         plant.lifecycles.clear()
         second = start_agent(spawn, plant, path, "--resume", *args)
+        assert plant.agent_event("ready", "fresh (no checkpoint yet)") is not None
+        at = len(plant.applied)
         report = finish_agent(plant, second)
         assert [c.step for c in plant.applied] == list(range(scenario.steps))
+    assert rejoin(plant) == (f"back at step {at} as a fresh learner (no checkpoint yet): "
+                             f"{at} steps of learning lost")
     assert report["counters"]["resynced"] == 1
     assert (ckpt / f"{AGENT}-{scenario.steps:08d}.npz").exists()
 

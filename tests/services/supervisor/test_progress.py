@@ -1,10 +1,14 @@
-"""The progress line: slowest agent's step, per-agent reward/depth, restarts; tty handling."""
+"""The progress line: slowest agent's step, per-agent reward/depth, restarts; tty handling;
+a step that does not move is said to stall."""
 
 from __future__ import annotations
 
 import io
 
+import pytest
+
 from dqpid.schemas.messages import AgentStatus
+from dqpid.services.supervisor import progress
 from dqpid.services.supervisor.process import describe_exit
 from dqpid.services.supervisor.progress import ProgressLine, progress_text
 
@@ -57,3 +61,20 @@ def test_exit_descriptions() -> None:
     assert describe_exit(-9) == "was killed by SIGKILL"
     assert describe_exit(1) == "exited with code 1"
     assert describe_exit(None) == "is still running"
+
+
+def test_a_step_that_does_not_move_is_said_to_stall(monkeypatch: pytest.MonkeyPatch) -> None:
+    now = [100.0]
+    monkeypatch.setattr(progress.time, "monotonic", lambda: now[0])
+    out = io.StringIO()
+    line = ProgressLine(800, 1.0, True, out)  # a pipe: a line every 5 s
+    for t, step in ((101.0, 16), (105.0, 17), (108.0, 17), (111.0, 17), (116.0, 18)):
+        now[0] = t
+        line.update({"agent0": status("agent0", step, ())}, {})
+    assert out.getvalue().splitlines() == [
+        "  step 17/800 (t 17 s)  agent0 reward   -    depth 3",
+        "  step 17/800 (t 17 s), no progress for 6 s  agent0 reward   -    depth 3",
+        "  step 18/800 (t 18 s)  agent0 reward   -    depth 3",
+    ]
+    assert progress_text(800, 1.0, {"agent0": status("agent0", 3, ())}, {}, stalled_s=1.9) == (
+        "  step 3/800 (t 3 s)  agent0 reward   -    depth 3")  # a short wait is no stall

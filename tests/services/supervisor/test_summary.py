@@ -1,10 +1,21 @@
-"""The run summary's own parts: rejects summed by reason, the lines `dqpid run` prints."""
+"""The run summary's own parts: rejects summed by reason, the lines `dqpid run` prints, each
+service's starts (readable words, what a restarted agent's start came to)."""
 
 from __future__ import annotations
 
 from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
 
-from dqpid.services.supervisor.summary import final_line, merged_rejects, report_lines
+from dqpid.schemas.messages import Lifecycle
+from dqpid.services.supervisor.run import Watch
+from dqpid.services.supervisor.summary import (
+    final_line,
+    merged_rejects,
+    outcome_line,
+    report_lines,
+    services_report,
+)
 
 
 def test_rejects_are_summed_by_reason_over_services() -> None:
@@ -22,6 +33,9 @@ def test_failure_and_stop_end_with_one_line_naming_the_cause(tmp_path: Path) -> 
     assert final_line(failed, out, 1) == (
         "dqpid run: FAILED: plant/plant0 (pid 7) was killed by SIGKILL (exit code 1; recording "
         "finished)")
+    assert final_line({**failed, "steps_done": 231, "steps": 800}, out, 1) == (
+        "dqpid run: FAILED: plant/plant0 (pid 7) was killed by SIGKILL (exit code 1; 231 of 800 "
+        "steps done; recording finished)")
     (out / "logs").mkdir(parents=True)
     (out / "checkpoints" / "agent0").mkdir(parents=True)
     (out / "checkpoints" / "agent0" / "agent0-00000020.npz").write_bytes(b"")
@@ -33,21 +47,67 @@ def test_failure_and_stop_end_with_one_line_naming_the_cause(tmp_path: Path) -> 
         final_line({"failed": "services not ready"}, out, 1))
 
 
+def test_the_first_line_says_how_far_a_run_that_did_not_complete_got() -> None:
+    assert outcome_line("stopped by SIGINT at step 231/800", 231, 800, 130) == (
+        "dqpid run: STOPPED by SIGINT after 231 of 800 steps")
+    assert outcome_line("plant/plant0 (pid 7) was killed by SIGKILL", 231, 800, 1) == (
+        "dqpid run: FAILED after 231 of 800 steps: plant/plant0 (pid 7) was killed by SIGKILL")
+
+
 def test_report_lines_list_services_fleet_pairs_and_parts() -> None:
     summary = {
-        "services": {"plant0": {"exit_code": 0, "restarts": 0},
-                     "agent0": {"exit_code": 0, "restarts": 1}},
+        "services": {"plant0": {"exit_code": 0, "restarts": 0, "exit_codes": [0],
+                                "rejected": {"duplicate_step": 1}},
+                     "agent0": {"exit_code": 0, "restarts": 1, "exit_codes": [-9, 0],
+                                "rejected": {"old_step": 2, "wrong_run": 1}},
+                     "replay0": {"exit_code": -15, "restarts": 0, "exit_codes": [-15],
+                                 "hung": 1}},
         "plants": {f"plant{i}": {"agent": f"agent{i}", "skipped_foreign": 3 * i,
                                  "metrics": {"iae": {"v_x": 1.0 + i, "w_z": 2.0}}}
                    for i in range(2)},
         "recording": {"parts": ["a", "b"], "messages_per_topic": {"t": 5, "u": 6},
                       "dropped": {"wrong_type": 1}},
-        "rejected": {"malformed": 4},
+        "rejected": {"duplicate_step": 1, "old_step": 2, "wrong_run": 1},
     }
     assert report_lines(summary, Path("o")) == [
-        "  services: plant0 exit 0 restarts 0, agent0 exit 0 restarts 1",
+        "  services: plant0 exit 0 restarts 0; agent0 exits -9 (SIGKILL), 0 restarts 1; "
+        "replay0 exit -15 (SIGTERM) restarts 0 (hung 1)",
         "  plant0/agent0: IAE v_x 1.0000 w_z 2.0000, skipped foreign 0",
         "  plant1/agent1: IAE v_x 2.0000 w_z 2.0000, skipped foreign 3",
-        "  recorded 11 messages in 2 parts, dropped 1, rejected 4",
+        "  recorded 11 messages in 2 parts, dropped 1, rejected 4 (plant0 duplicate_step 1, "
+        "agent0 old_step 2, agent0 wrong_run 1)",
         "wrote o/summary.json and o/run.mcap",
     ]
+
+
+def test_starts_are_readable_and_say_what_a_restarted_agent_came_to() -> None:
+    watch = Watch()
+    for service, sid, state, detail in (
+        ("plant", "plant0", "ready", ""),
+        ("agent", "agent0", "ready", "fresh"),
+        ("agent", "agent0", "ready", "fresh (no checkpoint yet)"),
+        ("agent", "agent0", "running", "back at step 18 as a fresh learner (no checkpoint yet): "
+                                       "18 steps of learning lost"),
+        ("agent", "agent0", "ready", "resumed at step 50"),
+        ("agent", "agent0", "running", "back at step 89 from its step-50 checkpoint: 39 steps of "
+                                       "learning lost"),
+        ("agent", "agent0", "ready", "resumed at step 100"),  # its re-sync never reported
+    ):
+        watch.on_lifecycle(Lifecycle(service=service, id=sid, state=state, detail=detail))
+
+    def child(kind: str, sid: str) -> Any:
+        return SimpleNamespace(spec=SimpleNamespace(name=kind, id=sid, key=f"{kind}/{sid}"),
+                               last_exit=0, exit_codes=[0], restarts=0, pid=1, pids=[1])
+
+    sup = SimpleNamespace(watch=watch, hung={}, remote_agents=set(), remote_rejoins={},
+                          children=[child("plant", "plant0"), child("agent", "agent0")],
+                          final_reports=lambda: {})
+    services = services_report(sup)  # type: ignore[arg-type]
+    assert services["plant0"]["starts"] == ["fresh"]
+    agent = services["agent0"]
+    assert agent["starts"] == [
+        "fresh",
+        "back at step 18 as a fresh learner (no checkpoint yet): 18 steps of learning lost",
+        "back at step 89 from its step-50 checkpoint: 39 steps of learning lost",
+        "resumed at step 100"]
+    assert (agent["resumed_at"], agent["learning_lost"]) == ([50, 100], [18, 39])

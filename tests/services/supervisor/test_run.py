@@ -1,0 +1,92 @@
+"""The supervisor's bookkeeping without processes: what it says about restarts and stops.
+
+- A restarted agent's re-synchronisation report replaces its start's "ready" detail and is said
+  on the console ("agent0 is back at step 89 from its step-50 checkpoint: ...").
+- A stop names the step the agents really stopped at (known only after the stop), and the
+  run's final state (pids.json) tells completed, failed and stopped runs apart.
+- A service that exits with code 0 while the run goes on is said to have exited too early.
+"""
+
+from __future__ import annotations
+
+import logging
+import signal
+from pathlib import Path
+
+import msgspec
+import pytest
+
+from dqpid.schemas.messages import AgentStatus, Lifecycle
+from dqpid.schemas.scenario import Scenario, load_scenario, with_overrides
+from dqpid.services.supervisor.run import RunFailed, RunInterrupted, Supervisor, Watch
+
+REPO = Path(__file__).resolve().parents[3]
+
+
+def _husky(**services: object) -> Scenario:
+    sc = with_overrides(load_scenario(REPO / "scenarios" / "husky.toml"), steps=800)
+    return msgspec.structs.replace(sc, services=msgspec.structs.replace(sc.services, **services))
+
+
+def _status(step: int) -> AgentStatus:
+    return AgentStatus(agent_id="agent0", step=step, reward=(), epsilon=(0.1, 0.1),
+                       depth=(1, 1), max_depth=(1, 1), tables=(1, 1), centroids=(1, 1),
+                       actions=(0, 0), gains=(1.0, 1.0, 1.0, 1.0), t_ns=0)
+
+
+def _life(state: str, detail: str, service: str = "agent", sid: str = "agent0") -> Lifecycle:
+    return Lifecycle(service=service, id=sid, state=state, detail=detail)  # type: ignore[arg-type]
+
+
+def test_a_rejoin_report_replaces_the_start_it_completes_and_is_said(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    watch = Watch()
+    watch.on_lifecycle(_life("ready", "fresh"))
+    watch.on_lifecycle(_life("ready", "resumed at step 50"))
+    with caplog.at_level(logging.WARNING, logger="dqpid.supervisor"):
+        watch.on_lifecycle(_life(
+            "running", "back at step 89 from its step-50 checkpoint: 39 steps of learning lost"))
+        # a link report is no rejoin: it changes nothing and is not repeated here
+        watch.on_lifecycle(_life("running", "plant0 back after 1.0 s at step 90 (missed 0)"))
+    assert watch.ready_details["agent/agent0"] == [
+        "fresh", "back at step 89 from its step-50 checkpoint: 39 steps of learning lost"]
+    assert [r.getMessage() for r in caplog.records] == [
+        "agent0 is back at step 89 from its step-50 checkpoint: 39 steps of learning lost"]
+
+
+def test_a_stop_names_the_step_the_agents_stopped_at(tmp_path: Path) -> None:
+    sup = Supervisor(_husky(), tmp_path / "out", progress=False)
+    sup.watch.last_status["agent0"] = _status(181)  # what it had seen when the signal came
+    sup.request_stop(signal.SIGINT)
+    exc = sup._interrupted()
+    assert str(exc) == "stopped by SIGINT at step 181/800"
+    sup.watch.last_status["agent0"] = _status(186)  # the statuses sent until the stop arrived
+    assert sup.finish_failure(exc) == "stopped"
+    assert str(exc) == sup.error == "stopped by SIGINT at step 186/800"
+    assert sup.steps_done() == 186
+    early = sup._interrupted("during start-up")  # no step to name: left as it is
+    assert sup.finish_failure(early) == "stopped"
+    assert sup.error == "stopped by SIGINT during start-up"
+
+
+def test_the_final_state_tells_finished_failed_and_stopped(tmp_path: Path) -> None:
+    sup = Supervisor(_husky(), tmp_path / "out", progress=False)
+    assert sup.finish_failure(None) == "finished" and sup.error is None
+    assert sup.finish_failure(RunFailed("plant/plant0 hung")) == "failed"
+    assert sup.error == "plant/plant0 hung"
+    assert sup.finish_failure(RunInterrupted("stopped by SIGTERM", 15)) == "stopped"
+    assert sup.finish_failure(OSError("no session")) == "failed"
+
+
+def test_an_exit_with_code_0_during_the_run_is_called_too_early(tmp_path: Path) -> None:
+    sup = Supervisor(_husky(max_restarts=0), tmp_path / "out", progress=False)
+    (replay,) = [c for c in sup.children if c.spec.key == "replay/replay0"]
+    with pytest.raises(RunFailed) as failed:
+        sup._on_exit(replay, 0)
+    assert str(failed.value) == (
+        "replay/replay0 (pid None) exited with code 0 before the run ended; not restarted "
+        "again after 0 restarts (services.max_restarts = 0)")
+    with pytest.raises(RunFailed) as killed:
+        sup._on_exit(replay, -9)
+    assert str(killed.value).startswith("replay/replay0 (pid None) was killed by SIGKILL; not")
