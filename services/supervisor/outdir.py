@@ -14,9 +14,11 @@ import re
 import time
 from pathlib import Path
 
+from dqpid.recording import RECORDING_FILE
+
 log = logging.getLogger("dqpid.supervisor")
 
-RUN_FILES = frozenset({"run.mcap", "summary.json", "scenario.toml", "pids.json", "replay",
+RUN_FILES = frozenset({RECORDING_FILE, "summary.json", "scenario.toml", "pids.json", "replay",
                        "checkpoints", "logs", "report"})
 _PART = re.compile(r"run\.part\d+\.mcap")
 

@@ -37,7 +37,6 @@ import logging
 import os
 import queue
 import signal
-import subprocess
 import threading
 import time
 from dataclasses import dataclass, field
@@ -58,6 +57,7 @@ from dqpid.bus import (
     zenoh_config,
 )
 from dqpid.errors import ConfigError, DQPIDError
+from dqpid.recording import git_revision
 from dqpid.schemas.messages import AgentStatus, Heartbeat, Lifecycle, RunControl, RunMetadata
 from dqpid.schemas.scenario import (
     Scenario,
@@ -145,17 +145,6 @@ class Watch:
             self.stopped_detail[key] = ev.detail
         elif ev.state == "stopped":
             self.stopped_detail[key] = ev.detail
-
-
-def git_revision() -> str:
-    try:
-        out = subprocess.run(
-            ["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5,
-            cwd=Path(__file__).parent, check=False,
-        )
-    except (OSError, subprocess.SubprocessError):
-        return ""
-    return out.stdout.strip() if out.returncode == 0 else ""
 
 
 def run_id_for(scenario: Scenario) -> str:

@@ -32,6 +32,7 @@ from typing import Any
 from dqpid.analysis.from_recording import pair_summary, summary_from_recording
 from dqpid.analysis.recording import read_run
 from dqpid.errors import DQPIDError
+from dqpid.recording import RECORDING_FILE
 from dqpid.schemas.scenario import Scenario
 from dqpid.services.supervisor.run import RunFailed, RunInterrupted, Supervisor, install_stop
 
@@ -142,7 +143,7 @@ def run_and_summarise(
                                                           for line in tail.splitlines()),
                   file=sys.stderr)
     summary: dict[str, Any] = {}
-    mcap = out_dir / "run.mcap"
+    mcap = out_dir / RECORDING_FILE
     if scenario.services.logger and mcap.exists():
         try:
             summary = recording_summary(mcap, scenario, sup.run_wall_s)
@@ -202,7 +203,8 @@ def report_lines(summary: dict[str, Any], out: Path) -> list[str]:
             iae = p.get("metrics", {}).get("iae", {})
             lines.append(f"  {pid}/{p['agent']}: IAE v_x {iae.get('v_x', float('nan')):.4f} "
                          f"w_z {iae.get('w_z', float('nan')):.4f}, "
-                         f"skipped foreign {p.get('skipped_foreign', 0)}")
+                         f"{p.get('skipped_foreign', 0)} replayed transitions of other "
+                         "learners it could not map")
     if "recording" in summary:
         rec = summary["recording"]
         parts = f" in {len(rec['parts'])} parts" if len(rec["parts"]) > 1 else ""
@@ -219,7 +221,7 @@ def final_line(summary: dict[str, Any], out: Path, code: int) -> str:
     why = summary.get("failed") or "unknown failure"
     if "recording" in summary:
         kept = "recording finished"
-    elif (out / "run.mcap").exists():
+    elif (out / RECORDING_FILE).exists():
         kept = "recording kept, without a complete learning step"
     else:
         kept = "no recording"

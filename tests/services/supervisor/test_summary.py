@@ -72,8 +72,10 @@ def test_report_lines_list_services_fleet_pairs_and_parts() -> None:
     assert report_lines(summary, Path("o")) == [
         "  services: plant0 exit 0 restarts 0; agent0 exits -9 (SIGKILL), 0 restarts 1; "
         "replay0 exit -15 (SIGTERM) restarts 0 (hung 1)",
-        "  plant0/agent0: IAE v_x 1.0000 w_z 2.0000, skipped foreign 0",
-        "  plant1/agent1: IAE v_x 2.0000 w_z 2.0000, skipped foreign 3",
+        "  plant0/agent0: IAE v_x 1.0000 w_z 2.0000, 0 replayed transitions of other learners it "
+        "could not map",
+        "  plant1/agent1: IAE v_x 2.0000 w_z 2.0000, 3 replayed transitions of other learners it "
+        "could not map",
         "  recorded 11 messages in 2 parts, dropped 1, rejected 4 (plant0 duplicate_step 1, "
         "agent0 old_step 2, agent0 wrong_run 1)",
         "wrote o/summary.json and o/run.mcap",
