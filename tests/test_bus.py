@@ -361,7 +361,7 @@ def test_a_directory_is_no_tls_file(tmp_path: Path) -> None:
 
 
 def test_free_ports_come_from_below_the_ephemeral_range_and_are_free() -> None:
-    from dqpid.bus import _LISTEN_PORTS, _ephemeral_low
+    from dqpid.bus.session import _LISTEN_PORTS, _ephemeral_low
 
     low = _ephemeral_low()
     ports = {free_tcp_port() for _ in range(20)}

@@ -10,12 +10,13 @@ from typing import Any
 
 import pytest
 
-from dqpid import bus
 from dqpid.bus import Inbox
+from dqpid.bus import inbox as inbox_module
+from dqpid.errors import BusError
 
 
 class Source:
-    """A poll function over a fixed list of items (bus._SKIP stands for a rejected sample)."""
+    """A poll function over a fixed list of items (`_SKIP` stands for a rejected sample)."""
 
     def __init__(self, items: Iterable[Any]) -> None:
         self.items = deque(items)
@@ -28,7 +29,7 @@ class Source:
 
 def test_items_of_one_source_keep_their_order_and_skips_are_dropped() -> None:
     inbox = Inbox()
-    inbox.attach(Source([1, bus._SKIP, 2, bus._SKIP, bus._SKIP, 3]))
+    inbox.attach(Source([1, inbox_module._SKIP, 2, inbox_module._SKIP, inbox_module._SKIP, 3]))
     assert [inbox.get(timeout=1.0) for _ in range(3)] == [1, 2, 3]
     assert inbox.empty()
 
@@ -38,7 +39,7 @@ def test_sources_take_turns_so_a_flood_does_not_starve_another() -> None:
     flood, quiet = Source(f"f{i}" for i in range(1000)), Source(["q0", "q1"])
     inbox.attach(flood)
     inbox.attach(quiet)
-    first = [inbox.get(timeout=1.0) for _ in range(2 * bus.STREAM_BURST + 2)]
+    first = [inbox.get(timeout=1.0) for _ in range(2 * inbox_module.STREAM_BURST + 2)]
     assert {"q0", "q1"} <= set(first)  # within two passes, not after the whole flood
 
 
@@ -98,7 +99,7 @@ def test_a_pushed_sample_wakes_a_waiting_get_and_is_converted_in_the_loop() -> N
 
     def convert(raw: Any) -> Any:
         converted_on.append(threading.current_thread().name)
-        return bus._SKIP if raw == "bad" else raw.upper()
+        return inbox_module._SKIP if raw == "bad" else raw.upper()
 
     def pusher() -> None:
         time.sleep(0.05)
@@ -143,7 +144,7 @@ class Waited:
 
     def ring(self) -> None:
         self.rings += 1
-        self.q.put(bus._SKIP)
+        self.q.put(inbox_module._SKIP)
 
 
 def test_a_blocking_source_is_waited_in_and_its_items_come_in_order() -> None:
@@ -151,7 +152,7 @@ def test_a_blocking_source_is_waited_in_and_its_items_come_in_order() -> None:
 
     inbox, src = Inbox(), Waited()
     inbox.attach_blocking(src)
-    threading.Timer(0.05, lambda: [src.q.put(x) for x in ("a", bus._SKIP, "b")]).start()
+    threading.Timer(0.05, lambda: [src.q.put(x) for x in ("a", inbox_module._SKIP, "b")]).start()
     assert [inbox.get(timeout=5.0), inbox.get(timeout=5.0)] == ["a", "b"]
     assert src.blocks >= 1 and src.rings == 0  # woken by the item itself, not by the bell
     inbox.detach_blocking(src)
@@ -170,7 +171,7 @@ def test_the_bell_ends_a_blocking_wait_on_timeout_and_on_a_pushed_sample() -> No
     assert inbox.get(timeout=5.0) == "pushed"
     assert src.rings == 2
     # A bell that rang after the wait ended is a skip the next pass drops.
-    src.q.put(bus._SKIP)
+    src.q.put(inbox_module._SKIP)
     src.q.put("late")
     assert inbox.get(timeout=5.0) == "late"
     inbox.detach_blocking(src)
@@ -220,9 +221,9 @@ def test_a_shorter_timeout_after_a_longer_one_still_ends_on_time() -> None:
 def test_a_blocking_source_excludes_streams_and_a_second_one() -> None:
     inbox = Inbox()
     inbox.attach_blocking(src := Waited())
-    with pytest.raises(bus.BusError, match="one blocking source"):
+    with pytest.raises(BusError, match="one blocking source"):
         inbox.attach_blocking(Waited())
-    with pytest.raises(bus.BusError, match="no streams"):
+    with pytest.raises(BusError, match="no streams"):
         inbox.attach(Source([]))
     inbox.detach_blocking(src)
     inbox.attach(Source(["s"]))  # detached: streams are fine again

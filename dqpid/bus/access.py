@@ -1,0 +1,110 @@
+"""Zenoh access-control rules for a run's router: who may publish, subscribe and query what."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from typing import Any
+
+from dqpid import topics
+from dqpid.errors import BusError
+
+# Zenoh 1.x ACL message names. What any listed session may do anywhere in the run (both ways):
+# subscribe and query, for data and liveliness.
+_OBSERVE = ("declare_subscriber", "query", "declare_liveliness_subscriber", "liveliness_query")
+# What the router may hand any listed session (egress): samples, replies, the declarations.
+_DELIVER = ("put", "reply", "declare_queryable", "liveliness_token")
+# What only the role that answers a query may send the router (ingress).
+_ANSWER = ("declare_queryable", "reply")
+
+
+def access_control_rules(
+    agents: Mapping[str, str | None], services: Iterable[str] = (), *,
+    supervisors: Iterable[str] = (), run: str | None = None,
+) -> dict[str, Any]:
+    """A Zenoh `access_control` block for a router: each user publishes only what its role
+    publishes in the topic table (`dqpid.topics`).
+
+    `agents` maps a user name to the agent id it may act as (None: any agent's): it may publish
+    that agent's gain commands and status, its own lifecycle and heartbeat, and replay inserts
+    (never plant data, the run's control or metadata), and declare that agent's liveliness
+    token. `services` are the other services' user names (plant, replay, logger, router): the
+    plant data, replay stats and their own lifecycles, the replay's queryable and its replies,
+    and their liveliness tokens. `supervisors`, if given, are the only users that may publish
+    the run's control (start/stop) and metadata and declare the supervisor's token, which the
+    services then may not; without them the services' users may (a supervisor that shares
+    their user). Everyone listed may subscribe and query anywhere under `dqpid/`. Anything
+    else, and every session whose user is not listed, is denied (default_permission "deny").
+    `run` limits the rules to one run id (default: every run). Only traffic that crosses the
+    router is filtered: sessions must reach each other through it (client mode, or peers whose
+    own endpoints the others cannot reach).
+    """
+    services, supervisors = tuple(services), tuple(supervisors)
+    users = [*agents, *services, *supervisors]
+    if not agents or len(set(users)) != len(users) or not all(_user_ok(u) for u in users):
+        raise BusError(f"access_control_rules: need at least one agent user and distinct, "
+                       f"non-empty user names without ':', got agents {sorted(agents)}, "
+                       f"services {sorted(services)}, supervisors {sorted(supervisors)}")
+    fixed = {} if run is None else {"run": run}
+    everything = topics.everything(topics.check_id(run, "run id") if run else None)
+    pubsub = [spec for spec in topics.TOPICS if spec.kind == "pubsub"]
+    run_wide = [s for s in pubsub if s.publisher == "supervisor"]  # control, meta
+    per_service = (topics.LIFECYCLE, topics.HEARTBEAT)  # keyed by service kind and id
+    by_services = [s for s in pubsub if s.publisher not in ("agent", "any")
+                   and not (supervisors and s in run_wide)]
+    own_kinds = [k for k in topics.SERVICE_KINDS if k != "agent"]
+    token_kinds = own_kinds if supervisors else [*own_kinds, topics.SUPERVISOR_KIND]
+    rules: list[dict[str, Any]] = [
+        _rule("dqpid-observe", _OBSERVE, ["ingress", "egress"], [everything]),
+        _rule("dqpid-deliver", _DELIVER, ["egress"], [everything]),
+        _rule("dqpid-publish", ["put"], ["ingress"], [
+            *(topics.wildcard(spec, **fixed) for spec in by_services),
+            *(topics.wildcard(spec, **fixed, service=kind)
+              for spec in per_service for kind in own_kinds)]),
+        _rule("dqpid-answer", _ANSWER, ["ingress"],
+              [topics.wildcard(topics.REPLAY_SAMPLE, **fixed)]),
+        _rule("dqpid-alive", ["liveliness_token"], ["ingress"],
+              [topics.wildcard(topics.ALIVE, **fixed, service=kind) for kind in token_kinds]),
+    ]
+    subjects: list[dict[str, Any]] = []
+    policies: list[dict[str, Any]] = []
+    base = ["dqpid-observe", "dqpid-deliver"]
+    for i, (user, agent_id) in enumerate(agents.items()):
+        own = fixed if agent_id is None else {**fixed, "agent": agent_id}
+        me = {**fixed, "service": "agent", **({} if agent_id is None else {"id": agent_id})}
+        rules.append(_rule(f"dqpid-agent-{i}", ["put"], ["ingress"], [
+            topics.wildcard(topics.AGENT_GAINS, **own),
+            topics.wildcard(topics.AGENT_STATUS, **own),
+            topics.wildcard(topics.REPLAY_INSERT, **own),
+            topics.wildcard(topics.LIFECYCLE, **me),
+            topics.wildcard(topics.HEARTBEAT, **me),
+        ]))
+        rules.append(_rule(f"dqpid-agent-{i}-alive", ["liveliness_token"], ["ingress"],
+                           [topics.wildcard(topics.ALIVE, **me)]))
+        subjects.append({"id": f"dqpid-agent-{i}", "usernames": [user]})
+        policies.append({"id": f"dqpid-agent-{i}", "subjects": [f"dqpid-agent-{i}"],
+                         "rules": [*base, f"dqpid-agent-{i}", f"dqpid-agent-{i}-alive"]})
+    if services:
+        subjects.append({"id": "dqpid-services", "usernames": list(services)})
+        policies.append({"id": "dqpid-services", "subjects": ["dqpid-services"],
+                         "rules": [*base, "dqpid-publish", "dqpid-answer", "dqpid-alive"]})
+    if supervisors:
+        rules.append(_rule("dqpid-supervise", ["put"], ["ingress"], [
+            topics.wildcard(spec, **fixed) for spec in run_wide]))
+        rules.append(_rule("dqpid-supervise-alive", ["liveliness_token"], ["ingress"], [
+            topics.wildcard(topics.ALIVE, **fixed, service=topics.SUPERVISOR_KIND)]))
+        subjects.append({"id": "dqpid-supervisors", "usernames": list(supervisors)})
+        policies.append({"id": "dqpid-supervisors", "subjects": ["dqpid-supervisors"],
+                         "rules": [*base, "dqpid-supervise", "dqpid-supervise-alive"]})
+    return {"enabled": True, "default_permission": "deny", "rules": rules,
+            "subjects": subjects, "policies": policies}
+
+
+def _rule(rid: str, messages: Iterable[str], flows: list[str], keys: list[str]) -> dict[str, Any]:
+    return {"id": rid, "permission": "allow", "messages": list(messages), "flows": flows,
+            "key_exprs": keys}
+
+
+def _user_ok(user: str) -> bool:
+    return bool(user) and ":" not in user and user.strip() == user
+
+
