@@ -293,6 +293,8 @@ class Lifecycle(_Wire, frozen=True, tag="Lifecycle"):
     # On "ready": the SHA-256 of the scenario the service runs (scenario.scenario_digest), so the
     # supervisor can tell a service started elsewhere with another scenario; "": none given.
     scenario_sha256: Text = ""
+    # On "ready": the DQPID version the service runs ("": not given, e.g. an older one).
+    version: Text = ""
 
 
 class RunControl(_Wire, frozen=True, tag="RunControl"):

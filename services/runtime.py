@@ -33,7 +33,7 @@ from typing import Any
 
 import zenoh
 
-from dqpid import topics
+from dqpid import __version__, topics
 from dqpid.argtypes import endpoint
 from dqpid.bus import (
     PASSWORD_ENV,
@@ -114,6 +114,7 @@ class ServiceContext:
                     Lifecycle(
                         service=self.name, id=self.id, state=state, detail=detail,
                         wall_t_ns=time.time_ns(), scenario_sha256=digest,
+                        version=__version__ if state == "ready" else "",
                     )
                 )
 

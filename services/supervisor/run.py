@@ -122,6 +122,7 @@ class Watch:
     # key -> (monotonic time heard, the beating pid; 0: not given)
     last_beat: dict[str, tuple[float, int]] = field(default_factory=dict)
     scenario_sha256: dict[str, str] = field(default_factory=dict)  # key -> as its "ready" said
+    versions: dict[str, str] = field(default_factory=dict)  # key -> DQPID version, as it said
 
     def on_lifecycle(self, ev: Lifecycle) -> None:
         key = f"{ev.service}/{ev.id}"
@@ -130,6 +131,8 @@ class Watch:
             self.ready_details.setdefault(key, []).append(ev.detail)
             if ev.scenario_sha256:
                 self.scenario_sha256[key] = ev.scenario_sha256
+            if ev.version:
+                self.versions[key] = ev.version
         elif ev.state == "running":
             self.ready.add(key)
             if ev.service == "agent" and ev.detail.startswith(REJOIN_PREFIX):
@@ -230,10 +233,14 @@ class Supervisor:
         which may differ (an edit on one machine, or options given to `dqpid run` only)."""
         for key, digest in sorted(self.watch.scenario_sha256.items()):
             if digest != self.scenario_sha256:
+                version = self.watch.versions.get(key, "")
+                # Two versions may write the same file's complete scenario differently.
+                other = (f"; it runs DQPID {version}, this run {__version__}: run one version "
+                         "on every machine" if version and version != __version__ else "")
                 raise RunFailed(
                     f"{key} runs another scenario than this run's ({self.scenario_path}): start "
                     f"it with a copy of that file (options given to `dqpid run`, such as --steps "
-                    f"or --seed, change only this machine's copy)")
+                    f"or --seed, change only this machine's copy){other}")
 
     # --- lifecycle of the run ---------------------------------------------------------------
     def _interrupted(self, when: str | None = None) -> RunInterrupted:

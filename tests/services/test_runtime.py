@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import threading
+from pathlib import Path
 
 import pytest
 
@@ -179,3 +180,19 @@ def test_beat_publishes_at_most_once_per_period_with_increasing_seq(
     assert [(m.service, m.id, m.seq) for m in sent.messages] == [("replay", "replay0", 1),
                                                                  ("replay", "replay0", 2)]
     assert all(m.wall_t_ns > 0 and m.pid == os.getpid() for m in sent.messages)
+
+
+def test_ready_carries_the_scenario_digest_and_the_version_and_other_states_neither() -> None:
+    from dqpid import __version__
+    from dqpid.schemas.scenario import load_scenario, scenario_digest
+
+    scenario = load_scenario(Path(__file__).resolve().parents[2] / "scenarios" / "husky.toml")
+    sent = _Sent()
+    ctx = ServiceContext("agent", argparse.Namespace(run="r1", id="agent0"), None,  # type: ignore[arg-type]
+                         threading.Event(), scenario, _lifecycle=sent)  # type: ignore[arg-type]
+    ctx.lifecycle("starting")
+    ctx.lifecycle("ready", "fresh")
+    starting, ready = sent.messages
+    assert (starting.scenario_sha256, starting.version) == ("", "")  # type: ignore[attr-defined]
+    assert ready.scenario_sha256 == scenario_digest(scenario)  # type: ignore[attr-defined]
+    assert ready.version == __version__  # type: ignore[attr-defined]

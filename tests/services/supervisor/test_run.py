@@ -90,3 +90,22 @@ def test_an_exit_with_code_0_during_the_run_is_called_too_early(tmp_path: Path) 
     with pytest.raises(RunFailed) as killed:
         sup._on_exit(replay, -9)
     assert str(killed.value).startswith("replay/replay0 (pid None) was killed by SIGKILL; not")
+
+
+def test_a_service_with_another_scenario_is_named_with_its_version_when_that_differs(
+    tmp_path: Path,
+) -> None:
+    from dqpid import __version__
+
+    sup = Supervisor(_husky(), tmp_path / "out", progress=False)
+    same = Lifecycle(service="agent", id="agent0", state="ready",
+                     scenario_sha256=sup.scenario_sha256, version="0.0.1")
+    sup.watch.on_lifecycle(same)
+    sup._check_scenarios()  # the same scenario: another version is no reason to fail
+    for version, named in ((__version__, False), ("", False), ("0.0.1", True)):
+        sup.watch.on_lifecycle(msgspec.structs.replace(same, scenario_sha256="0" * 64,
+                                                       version=version))
+        with pytest.raises(RunFailed, match="agent/agent0 runs another scenario") as exc:
+            sup._check_scenarios()
+        assert (f"it runs DQPID 0.0.1, this run {__version__}" in str(exc.value)) == named
+        sup.watch.versions.clear()
