@@ -105,6 +105,8 @@ class RunInterrupted(RunFailed):
         self.at_step = at_step
 
 
+# Services whose loops every BLOCK put of the others may wait on (a hang there stalls those).
+CONSUMERS = frozenset({"logger", "replay"})
 REJOIN_PREFIX = "back at step "  # an agent's Lifecycle "running" after its re-synchronisation
 
 
@@ -313,10 +315,12 @@ class Supervisor:
         return heard[0]
 
     def _longest_silent(self) -> tuple[Child, str] | None:
-        """The child silent the longest past services.hang_timeout_s, and how long (text).
+        """The child to kill of those silent past services.hang_timeout_s, and how long (text).
 
-        The longest: a stuck consumer holds up its producers' BLOCK puts, so they go silent
-        too, after it.
+        A stuck consumer holds up its producers' BLOCK puts, so they go silent too, after it:
+        the consumers others' puts wait on (logger, replay) go first, then the one silent the
+        longest. Beats come once a second, so "longest" alone could pick a producer whose last
+        beat happened to fall before the stuck consumer's.
         """
         timeout = self.scenario.services.hang_timeout_s
         if timeout <= 0:
@@ -326,7 +330,7 @@ class Supervisor:
                   if (since := self._silent_since(c)) is not None and now - since > timeout]
         if not silent:
             return None
-        since, c = min(silent, key=lambda sc: sc[0])
+        since, c = min(silent, key=lambda sc: (sc[1].spec.name not in CONSUMERS, sc[0]))
         return c, f"hung: no heartbeat for {now - since:.1f} s (services.hang_timeout_s = " \
                   f"{timeout:g})"
 

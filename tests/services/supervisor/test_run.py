@@ -109,3 +109,23 @@ def test_a_service_with_another_scenario_is_named_with_its_version_when_that_dif
             sup._check_scenarios()
         assert (f"it runs DQPID 0.0.1, this run {__version__}" in str(exc.value)) == named
         sup.watch.versions.clear()
+
+
+def test_of_the_silent_services_a_consumer_is_killed_before_its_producers(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import time
+
+    sup = Supervisor(_husky(hang_timeout_s=5.0), tmp_path / "out", progress=False)
+    now = time.monotonic()
+    # A stuck replay holds up the agent's inserts; the agent's last beat happened to come first.
+    last_beat = {"agent/agent0": now - 9.0, "replay/replay0": now - 6.0}
+    monkeypatch.setattr(sup, "_silent_since", lambda c: last_beat.get(c.spec.key))
+    found = sup._longest_silent()
+    assert found is not None and found[0].spec.key == "replay/replay0"
+    assert found[1].startswith("hung: no heartbeat for 6.0 s")
+    last_beat = {"agent/agent0": now - 9.0, "plant/plant0": now - 7.0}  # no consumer: longest
+    found = sup._longest_silent()
+    assert found is not None and found[0].spec.key == "agent/agent0"
+    last_beat = {"logger/logger0": now - 4.0}  # not past the timeout yet
+    assert sup._longest_silent() is None
