@@ -131,7 +131,10 @@ def _check(scenario: Scenario, where: str) -> None:
     # checks then see only finite values.
     non_finite = [p for f in scenario.__struct_fields__ if f != "agent"
                   for p in _non_finite(getattr(scenario, f), f"$.{f}")]
-    problems.extend(non_finite or _range_problems(scenario))
+    if not problems:  # the range checks use agent values (gain_max, minibatch)
+        problems.extend(non_finite or _range_problems(scenario))
+    else:
+        problems.extend(non_finite)
     if problems:
         # Every problem at once: fixing a file one error per run is slow.
         raise ConfigError(f"{where}: " + "; ".join(problems))

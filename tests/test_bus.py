@@ -360,15 +360,31 @@ def test_a_directory_is_no_tls_file(tmp_path: Path) -> None:
         zenoh_config("client", connect=["tls/h:1"], tls=TlsFiles(ca=str(tmp_path)))
 
 
-def test_free_ports_come_from_below_the_ephemeral_range_and_are_free() -> None:
-    from dqpid.bus.session import _LISTEN_PORTS, _ephemeral_low
+def test_free_ports_come_from_outside_the_ephemeral_range_and_are_free() -> None:
+    from dqpid.bus.session import _ephemeral_range
 
-    low = _ephemeral_low()
+    low, high = _ephemeral_range()
     ports = {free_tcp_port() for _ in range(20)}
-    assert all(low - _LISTEN_PORTS <= p < low for p in ports)  # never one a connect may take
+    assert all(1024 <= p < low or high < p <= 65535 for p in ports)  # none a connect may take
     assert len(ports) > 1  # drawn at random, not the same one each time
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind(("127.0.0.1", ports.pop()))  # free, as promised
+
+
+@pytest.mark.parametrize(("kernel", "drawn"), [
+    ("32768\t60999\n", range(20768, 32768)),  # Linux's default: below it
+    ("1024 50000", range(50001, 62001)),  # no room below: above it
+    ("1024 65000", None),  # no room either side: bind(0)
+])
+def test_the_listen_range_avoids_the_kernels_whatever_it_is(
+    kernel: str, drawn: range | None, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from dqpid.bus import session
+
+    (tmp_path / "range").write_text(kernel)
+    monkeypatch.setattr(session, "_PORT_RANGE_FILE", str(tmp_path / "range"))
+    assert session._listen_ports() == drawn
+    assert 0 < free_tcp_port() <= 65535
 
 
 def test_zenoh_errors_lose_the_rust_source_location_even_inside_brackets() -> None:

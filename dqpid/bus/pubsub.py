@@ -246,7 +246,7 @@ class PendingQuery(Generic[M]):
             _drop(self.query)
 
     def decline(self) -> None:
-        """Finalize without a reply (e.g. at shutdown); the querier sees "no reply" at once."""
+        """Finalize without a reply (e.g. at shutdown): the querier's request ends at once."""
         _drop(self.query)
 
 

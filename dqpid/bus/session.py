@@ -180,36 +180,48 @@ def zenoh_message(exc: Exception) -> str:
 
 
 _PORT_RANGE_FILE = "/proc/sys/net/ipv4/ip_local_port_range"
-_LISTEN_PORTS = 12_000  # how many ports below the ephemeral range free_tcp_port picks from
+_LISTEN_PORTS = 12_000  # how many ports outside the ephemeral range free_tcp_port picks from
 
 
-def _ephemeral_low() -> int:
-    """The lowest port the kernel hands out to outgoing connections and bind(0)."""
+def _ephemeral_range() -> tuple[int, int]:
+    """The ports the kernel hands out to outgoing connections and bind(0), low and high."""
     try:
         with open(_PORT_RANGE_FILE, encoding="ascii") as f:
-            return max(int(f.read().split()[0]), 1024 + _LISTEN_PORTS)
-    except (OSError, ValueError, IndexError):
-        return 32768  # Linux's default
+            low, high = (int(v) for v in f.read().split()[:2])
+        return low, high
+    except (OSError, ValueError):
+        return 32768, 60999  # Linux's default
+
+
+def _listen_ports() -> range | None:
+    """Where free_tcp_port draws: below the ephemeral range, else above it (None: no room)."""
+    low, high = _ephemeral_range()
+    if low - _LISTEN_PORTS >= 1024:
+        return range(low - _LISTEN_PORTS, low)
+    if high + _LISTEN_PORTS <= 65535:
+        return range(high + 1, high + 1 + _LISTEN_PORTS)
+    return None
 
 
 def free_tcp_port() -> int:
     """A TCP port on 127.0.0.1 that was free a moment ago (for tests and local runs).
 
-    Picked at random below the ephemeral range: a port from bind(0) comes from the range every
+    Picked at random outside the ephemeral range: a port from bind(0) comes from the range every
     outgoing connection draws from, and one of those took it before the service that was to
     listen there could (seen as "Address already in use" in a busy test run).
     """
-    low = _ephemeral_low()
+    ports = _listen_ports()
     draw = random.Random(os.urandom(8))
-    for _ in range(100):
-        port = draw.randrange(low - _LISTEN_PORTS, low)
+    for _ in range(100 if ports is not None else 0):
+        assert ports is not None
+        port = draw.choice(ports)
         with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
             try:
                 s.bind(("127.0.0.1", port))
             except OSError:
                 continue
             return port
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:  # all taken: any free one
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:  # no room or all taken
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
 

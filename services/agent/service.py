@@ -602,7 +602,8 @@ class AgentService:
         text = (f"replay: {self.inserted} transitions stored, {c['replay_samples']} minibatches "
                 "drawn")
         if c["replay_skipped"]:
-            text += f", {c['replay_skipped']} steps learned without one (the replay did not answer)"
+            text += (f", {c['replay_skipped']} steps learned without one (the replay did not "
+                     "answer, or answered another learner)")
         if c["replay_samples"] == 0 and self.inserted <= batch:
             text += (f"; none was needed: replay draws once more than {batch} are stored"
                      + (" (learn_gate stores only steps outside the settling band)"

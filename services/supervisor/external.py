@@ -219,7 +219,8 @@ class ExternalSupervisor(Supervisor):
         return None if heard is None or c.spec.key in self.watch.done else heard[0]
 
     def _check_hangs(self) -> None:
-        """Fail the run naming the service silent the longest: it cannot be killed here."""
+        """Fail the run naming the silent service `_longest_silent` picks: it cannot be
+        killed here."""
         found = self._longest_silent()
         if found is not None:
             c, why = found

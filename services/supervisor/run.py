@@ -142,7 +142,8 @@ class Watch:
                 # detail ("resumed at step 50") in the summary's `starts`.
                 starts = self.ready_details.setdefault(key, [""])
                 starts[-1] = ev.detail
-                log.warning("%s is %s", ev.id, ev.detail)
+                lost = not ev.detail.endswith("no learning lost")
+                log.log(logging.WARNING if lost else logging.INFO, "%s is %s", ev.id, ev.detail)
         elif ev.state == "stopping" and ev.detail == "done":
             self.done.add(key)
         elif ev.state == "failed":
@@ -335,7 +336,7 @@ class Supervisor:
                   f"{timeout:g})"
 
     def _check_hangs(self) -> None:
-        """Kill the child silent the longest past the timeout, then handle it as an exit.
+        """Kill the silent child `_longest_silent` picks, then handle it as an exit.
 
         One per pass: once the cause is gone the others get a fresh window to beat again
         before they are judged.

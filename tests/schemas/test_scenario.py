@@ -215,3 +215,11 @@ def test_a_short_hang_timeout_loads_but_does_not_launch(tmp_path: Path) -> None:
     path.write_text(scenario_to_toml(short))
     assert main(["run", str(path), "--out", str(tmp_path / "out")]) == 2  # before anything starts
     assert not (tmp_path / "out" / "pids.json").exists()
+
+
+def test_a_bad_agent_value_is_not_also_blamed_on_settings_checked_against_it() -> None:
+    with pytest.raises(ConfigError) as info:
+        scenario_from_dict({"name": "x", "agent": {"gain_max": float("nan")},
+                            "safe_gains": [1.0, 1.0, 1.0, 1.0]}, "file.toml")
+    assert "$.agent.gain_max: must be finite, got nan" in str(info.value)
+    assert "safe_gains" not in str(info.value)  # valid gains, checked against a bad ceiling

@@ -260,7 +260,7 @@ def test_without_replay_it_learns_from_empty_batches_and_keeps_controlling(
     assert counters["replay_skipped"] > 0
     assert report["counters"]["replay_samples"] == 0
     assert (f"0 minibatches drawn, {counters['replay_skipped']} steps learned without one "
-            "(the replay did not answer)") in proc.stderr()
+            "(the replay did not answer, or answered another learner)") in proc.stderr()
 
 
 def test_checkpoint_and_resume_continue_with_identical_tables(
