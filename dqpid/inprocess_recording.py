@@ -20,9 +20,6 @@ from __future__ import annotations
 import math
 import time
 from pathlib import Path
-from typing import Any
-
-import numpy as np
 
 from dqpid import __version__, topics
 from dqpid.core.agent import Agent
@@ -36,6 +33,8 @@ from dqpid.schemas.messages import (
     Refinement,
     RunMetadata,
     StepResult,
+    sim_time_ns,
+    wire_floats,
 )
 from dqpid.schemas.scenario import Scenario, scenario_to_toml
 from dqpid.services.plant.loop import StepResult as LoopStep
@@ -54,12 +53,6 @@ def sim_metadata(scenario: Scenario, run_id: str = RUN_ID) -> RunMetadata:
     )
 
 
-def _ns(t_s: float) -> int:
-    return round(float(t_s) * 1e9)  # as the plant service converts simulated time
-
-
-def _floats(a: Any) -> tuple[float, ...]:
-    return tuple(float(x) for x in np.asarray(a, dtype=np.float64).ravel())
 
 
 class InprocessRecorder:
@@ -78,23 +71,24 @@ class InprocessRecorder:
         if step == 0:
             self._write_observation(0, obs)
         cmd = GainCommand(agent_id=AGENT_ID, plant_id=PLANT_ID, step=step,
-                          gains=_floats(agent.gains), t_ns=self._t_ns, wall_t_ns=time.time_ns())
+                          gains=wire_floats(agent.gains), t_ns=self._t_ns, wall_t_ns=time.time_ns())
         self.recorder.write(topics.agent_gains(self.run, AGENT_ID), cmd)
         self._write_status(step, agent)
 
     def stepped(self, step: int, res: LoopStep, transition: Transition | None) -> None:
         topic = topics.plant_state(self.run, PLANT_ID)
         now = time.time_ns()
-        self._t_ns = _ns(res.t_s[-1])
+        self._t_ns = sim_time_ns(res.t_s[-1])
         self._write_observation(step + 1, res.observation())
         for j in range(len(res.t_s)):
             self.recorder.write(topic, PlantState(
-                plant_id=PLANT_ID, tick=self._tick, t_ns=_ns(res.t_s[j]), wall_t_ns=now,
-                ref=_floats(res.ref[j]), y_raw=_floats(res.y_raw[j]),
-                y_filt=_floats(res.y_filt[j]), u=_floats(res.u[j]), x_m=float(res.pose[j, 0]),
+                plant_id=PLANT_ID, tick=self._tick, t_ns=sim_time_ns(res.t_s[j]), wall_t_ns=now,
+                ref=wire_floats(res.ref[j]), y_raw=wire_floats(res.y_raw[j]),
+                y_filt=wire_floats(res.y_filt[j]), u=wire_floats(res.u[j]),
+                x_m=float(res.pose[j, 0]),
                 y_m=float(res.pose[j, 1]), z_m=float(res.pose[j, 2]),
                 yaw_rad=float(res.pose[j, 3]), roll_rad=float(res.pose[j, 4]),
-                pitch_rad=float(res.pose[j, 5]), gains=_floats(res.gains[j]),
+                pitch_rad=float(res.pose[j, 5]), gains=wire_floats(res.gains[j]),
             ))
             self._tick += 1
         if transition is not None:
@@ -131,7 +125,7 @@ class InprocessRecorder:
         self._tables = [len(s.tree.tables) for s in agent.subs]
         return tuple(
             Refinement(learner=i, parent=max(t.parent, 0), child=t.id, depth=t.depth,
-                       centre=_floats(t.centre))
+                       centre=wire_floats(t.centre))
             for i, (sub, n) in enumerate(zip(agent.subs, before, strict=True))
             for t in sub.tree.tables[n:]
         )

@@ -57,6 +57,16 @@ Reason = Literal["malformed", "wrong_type", "non_finite", "oversized", "out_of_r
 REASONS: tuple[str, ...] = get_args(Reason)
 
 
+def wire_floats(a: Any) -> tuple[float, ...]:
+    """An array or sequence as a flat tuple of Python floats (no numpy on the wire)."""
+    return tuple(float(x) for x in np.asarray(a, dtype=np.float64).ravel())
+
+
+def sim_time_ns(t_s: float) -> int:
+    """Simulated seconds as the integer nanoseconds every message carries."""
+    return round(float(t_s) * 1e9)
+
+
 class _Wire(msgspec.Struct, frozen=True, kw_only=True, tag_field="type"):
     """Base of every top-level message: frozen, keyword-only, tagged by field "type"."""
 
@@ -99,13 +109,11 @@ class StepResult(_Wire, frozen=True, tag="StepResult"):
     def from_observation(
         obs: StepObservation, *, plant_id: str, step: int, t_ns: int, wall_t_ns: int = 0
     ) -> StepResult:
-        def floats(a: Any) -> tuple[float, ...]:
-            return tuple(float(x) for x in np.asarray(a, float).ravel())
-
         return StepResult(
-            plant_id=plant_id, step=step, t_ns=t_ns, wall_t_ns=wall_t_ns, y=floats(obs.y),
-            ref=floats(obs.ref), ref_step=floats(obs.ref_step), e_start=floats(obs.e_start),
-            e_ticks=tuple(floats(row) for row in np.asarray(obs.e_ticks, float)),
+            plant_id=plant_id, step=step, t_ns=t_ns, wall_t_ns=wall_t_ns, y=wire_floats(obs.y),
+            ref=wire_floats(obs.ref), ref_step=wire_floats(obs.ref_step),
+            e_start=wire_floats(obs.e_start),
+            e_ticks=tuple(wire_floats(row) for row in np.asarray(obs.e_ticks, float)),
         )
 
     def observation(self) -> StepObservation:

@@ -73,6 +73,7 @@ from dqpid.schemas.messages import (
     SampleRequest,
     StepResult,
     Transition,
+    wire_floats,
 )
 from dqpid.schemas.scenario import Scenario
 from dqpid.seeding import stream
@@ -429,7 +430,7 @@ class AgentService:
 
     def command(self, step: int, gains: np.ndarray, t_ns: int) -> GainCommand:
         return GainCommand(agent_id=self.agent_id, plant_id=self.plant_id, step=step,
-                           gains=_floats(gains), t_ns=t_ns, wall_t_ns=time.time_ns())
+                           gains=wire_floats(gains), t_ns=t_ns, wall_t_ns=time.time_ns())
 
     def send_command(self, step: int, gains: np.ndarray, t_ns: int) -> None:
         cmd = self.command(step, gains, t_ns)
@@ -545,7 +546,7 @@ class AgentService:
         for i, (sub, n) in enumerate(zip(self.agent.subs, before, strict=True)):
             for t in sub.tree.tables[n:]:
                 events.append(Refinement(learner=i, parent=max(t.parent, 0), child=t.id,
-                                         depth=t.depth, centre=_floats(t.centre)))
+                                         depth=t.depth, centre=wire_floats(t.centre)))
         return tuple(events)
 
     def publish_status(self, k: int, t_ns: int, tr: CoreTransition | None,
@@ -609,7 +610,3 @@ class AgentService:
                      + (" (learn_gate stores only steps outside the settling band)"
                         if self.agent.params.learn_gate else ""))
         return text
-
-
-def _floats(a: Any) -> tuple[float, ...]:
-    return tuple(float(x) for x in np.asarray(a, dtype=np.float64).ravel())

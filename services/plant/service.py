@@ -44,7 +44,14 @@ from dqpid import topics
 from dqpid.argtypes import non_negative_int, positive_float, positive_int
 from dqpid.bus import Delivery, Inbox, Publisher, Subscription
 from dqpid.errors import ConfigError, PlantError
-from dqpid.schemas.messages import GainCommand, PlantState, RunControl, StepResult
+from dqpid.schemas.messages import (
+    GainCommand,
+    PlantState,
+    RunControl,
+    StepResult,
+    sim_time_ns,
+    wire_floats,
+)
 from dqpid.schemas.scenario import Scenario
 from dqpid.seeding import stream
 from dqpid.services.plant.loop import ControlLoop
@@ -116,12 +123,13 @@ def tick_states(res: LoopStep, plant_id: str, first_tick: int) -> list[PlantStat
     now = time.time_ns()
     return [
         PlantState(
-            plant_id=plant_id, tick=first_tick + j, t_ns=_ns(res.t_s[j]), wall_t_ns=now,
-            ref=_floats(res.ref[j]), y_raw=_floats(res.y_raw[j]), y_filt=_floats(res.y_filt[j]),
-            u=_floats(res.u[j]), x_m=float(res.pose[j, 0]), y_m=float(res.pose[j, 1]),
+            plant_id=plant_id, tick=first_tick + j, t_ns=sim_time_ns(res.t_s[j]), wall_t_ns=now,
+            ref=wire_floats(res.ref[j]), y_raw=wire_floats(res.y_raw[j]),
+            y_filt=wire_floats(res.y_filt[j]),
+            u=wire_floats(res.u[j]), x_m=float(res.pose[j, 0]), y_m=float(res.pose[j, 1]),
             z_m=float(res.pose[j, 2]), yaw_rad=float(res.pose[j, 3]),
             roll_rad=float(res.pose[j, 4]), pitch_rad=float(res.pose[j, 5]),
-            gains=_floats(res.gains[j]),
+            gains=wire_floats(res.gains[j]),
         )
         for j in range(len(res.t_s))
     ]
@@ -231,7 +239,7 @@ class PlantService:
         self.counts["steps"] += 1
         self.publish_result(StepResult.from_observation(
             res.observation(), plant_id=self.plant_id, step=self.steps_done,
-            t_ns=_ns(res.t_s[-1]), wall_t_ns=time.time_ns()))
+            t_ns=sim_time_ns(res.t_s[-1]), wall_t_ns=time.time_ns()))
         for state in tick_states(res, self.plant_id, first_tick):
             self.state_pub.put(state)
 
@@ -393,11 +401,3 @@ class RealtimeGains:
         if self.safe is not None:
             self._new = self.safe
         return True
-
-
-def _floats(a: Any) -> tuple[float, ...]:
-    return tuple(float(x) for x in np.asarray(a, dtype=np.float64).ravel())
-
-
-def _ns(t_s: float) -> int:
-    return round(float(t_s) * 1e9)
