@@ -48,7 +48,6 @@ import json
 import logging
 import math
 import queue
-import re
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -60,7 +59,6 @@ from dqpid import topics
 from dqpid.argtypes import non_negative_float, non_negative_int, positive_float, positive_int
 from dqpid.bus import Delivery, Inbox, Publisher, Subscription, request
 from dqpid.core.agent import Agent
-from dqpid.core.checkpoint import load_checkpoint, save_checkpoint
 from dqpid.core.observation import Transition as CoreTransition
 from dqpid.errors import BusError, ConfigError
 from dqpid.schemas.messages import (
@@ -76,15 +74,19 @@ from dqpid.schemas.messages import (
     wire_floats,
 )
 from dqpid.schemas.scenario import Scenario
-from dqpid.seeding import stream
 from dqpid.services.agent.link import LinkWatch
+from dqpid.services.agent.resume import (
+    N_DOF,
+    initial_agent,
+    rejoin_detail,
+    start_detail,
+    write_checkpoint,
+)
 from dqpid.services.runtime import ServiceContext, common_parser, pre_parse_index, run_service
 
 log = logging.getLogger("dqpid.agent")
 POLL_S = 0.05
 MATCH_WAIT_S = 5.0
-N_DOF = 2
-KEEP_CHECKPOINTS = 3
 
 
 def build_parser(index: int = 0) -> argparse.ArgumentParser:
@@ -135,7 +137,8 @@ def body(ctx: ServiceContext) -> int:
     args.replay_scope = args.replay_scope or services.replay_scope
     args.checkpoint_every = args.checkpoint_every or services.checkpoint_every
     check_args(args)
-    agent, resumed_from = initial_agent(ctx, ctx.scenario)
+    agent, resumed_from = initial_agent(ctx.scenario, ctx.id, ctx.args.index,
+                                        ctx.args.resume, ctx.args.checkpoint_dir)
     service = AgentService(ctx, ctx.scenario, agent, resumed_from)
     with service:
         service.wait_for_replay()
@@ -160,69 +163,6 @@ def check_args(args: argparse.Namespace) -> None:
     """What the parser cannot check flag by flag (each flag's own range it checks)."""
     if args.resume and args.checkpoint_dir is None:
         raise ConfigError("--resume needs --checkpoint-dir DIR")
-
-
-def initial_agent(ctx: ServiceContext, scenario: Scenario) -> tuple[Agent, int | None]:
-    """A fresh learner (as make_agent builds it, no local replay) or the newest checkpoint;
-    with the step of the checkpoint it resumed from (None: a fresh learner)."""
-    def fresh() -> tuple[Agent, None]:
-        return Agent(scenario.agent, n_dof=N_DOF, seed=stream(scenario.seed, "agent",
-                     ctx.args.index), learner_id=ctx.id, local_replay=False), None
-
-    if not ctx.args.resume:
-        return fresh()
-    path = newest_checkpoint(ctx.args.checkpoint_dir, ctx.id)
-    if path is None:  # killed before its first checkpoint: a fresh learner joins the run
-        log.warning("--resume: no checkpoint of %s in %s; starting a fresh learner", ctx.id,
-                    ctx.args.checkpoint_dir)
-        return fresh()
-    agent = load_checkpoint(path)
-    if agent.learner_id != ctx.id or agent.params != scenario.agent or agent.local_replay:
-        raise ConfigError(f"{path}: a checkpoint of learner {agent.learner_id!r} "
-                          f"(local_replay={agent.local_replay}) with other parameters; expected "
-                          f"{ctx.id!r} with the scenario's agent parameters and no local replay")
-    log.info("resumed from %s at step %d%s", path, agent.step,
-             "" if agent.pending is None else
-             f"; its decision for step {agent.pending.seq} was pending and is sent again")
-    return agent, agent.step
-
-
-def start_detail(resume: bool, resumed_from: int | None) -> str:
-    """The detail of "ready": how this process's learner starts (the summary's `starts`)."""
-    if resumed_from is not None:
-        return f"resumed at step {resumed_from}"
-    return "fresh (no checkpoint yet)" if resume else "fresh"
-
-
-def rejoin_detail(step: int, resumed_from: int | None, lost: int) -> str:
-    """What a resumed learner's re-synchronisation at plant step `step` came to: "at step 89
-    from its step-50 checkpoint: 39 steps of learning lost" (Lifecycle "running" says "back "
-    and this)."""
-    source = (f"from its step-{resumed_from} checkpoint" if resumed_from is not None
-              else "as a fresh learner (no checkpoint yet)")
-    loss = f"{lost} step{'s' if lost != 1 else ''} of learning lost" if lost else \
-        "no learning lost"
-    return f"at step {step} {source}: {loss}"
-
-
-def checkpoint_path(directory: Path, agent_id: str, step: int) -> Path:
-    return directory / f"{agent_id}-{step:08d}.npz"
-
-
-def checkpoints(directory: Path, agent_id: str) -> list[tuple[int, Path]]:
-    """This agent's checkpoint files in `directory`, oldest step first."""
-    pattern = re.compile(re.escape(agent_id) + r"-(\d{8,})\.npz")
-    found = []
-    for path in directory.glob(f"{agent_id}-*.npz") if directory.is_dir() else ():
-        m = pattern.fullmatch(path.name)
-        if m:
-            found.append((int(m.group(1)), path))
-    return sorted(found)
-
-
-def newest_checkpoint(directory: Path, agent_id: str) -> Path | None:
-    found = checkpoints(directory, agent_id)
-    return found[-1][1] if found else None
 
 
 def step_problem(msg: StepResult) -> str:
@@ -576,11 +516,8 @@ class AgentService:
         directory: Path | None = self.ctx.args.checkpoint_dir
         if directory is None:
             return
-        directory.mkdir(parents=True, exist_ok=True)
-        save_checkpoint(self.agent, checkpoint_path(directory, self.agent_id, self.agent.step))
+        write_checkpoint(self.agent, directory)
         self.counts["checkpoints"] += 1
-        for _, old in checkpoints(directory, self.agent_id)[:-KEEP_CHECKPOINTS]:
-            old.unlink(missing_ok=True)
 
     def at_exit(self) -> None:
         """Checkpoint, then "stopping"/"done" if the run was completed; the log line after the
