@@ -78,7 +78,10 @@ def tracking_table(summary: dict[str, Any]) -> str:
              _num(m["mahalanobis_original"]), _num(raw["mahalanobis_original"])]]
     return (_table(header, rows) + _table(["metric of both DOFs together", "filtered", "raw"], both)
             + segment_table(summary)
-            + f"<p class='note'>{escape(summary['mahalanobis_note'])}</p>")
+            + f"<p class='note'>{escape(summary['mahalanobis_note'])}</p>"
+            + "<p class='note'>Settling and overshoot of the raw signal count its sensor noise: "
+              "one noisy tick outside the band keeps a step unsettled, and one past the set point "
+              "is overshoot. The filtered columns are what the PID and the learner act on.</p>")
 
 
 def agent_table(summary: dict[str, Any], scenario: Scenario) -> str:
