@@ -29,15 +29,15 @@ figure { margin: 1em 0; } figure img { max-width: 100%; border: 1px solid #ddd; 
 pre { background: #f7f7f7; padding: 0.8em; overflow-x: auto; font-size: 0.8em; }
 """
 
-_ROWS = (  # (label, key in the metrics dictionary, unit of v_x, unit of w_z)
-    ("RMSE, whole run", "rmse", "m/s", "rad/s"),
-    ("RMSE, last 25 %", "rmse_final", "m/s", "rad/s"),
-    ("IAE = ∫|e| dt, whole run", "iae", "m", "rad"),
-    ("IAE, last 25 %", "iae_final", "m", "rad"),
+_ROWS = (  # (label, key in the metrics dictionary, decimals, unit of v_x, unit of w_z)
+    ("RMSE, whole run", "rmse", 4, "m/s", "rad/s"),
+    ("RMSE, last 25 %", "rmse_final", 4, "m/s", "rad/s"),
+    ("IAE = ∫|e| dt, whole run", "iae", 3, "m", "rad"),
+    ("IAE, last 25 %", "iae_final", 3, "m", "rad"),
     ("settling time (mean over that DOF's set-point steps; unsettled: the segment's length)",
-     "settling_time_s", "s", "s"),
-    ("set-point steps settled", "settled_fraction", "fraction", "fraction"),
-    ("overshoot (mean over the set-point steps of that DOF)", "overshoot",
+     "settling_time_s", 2, "s", "s"),
+    ("set-point steps settled", "settled_fraction", 2, "fraction", "fraction"),
+    ("overshoot (mean over the set-point steps of that DOF)", "overshoot", 3,
      "fraction of the step", "fraction of the step"),
 )
 
@@ -69,9 +69,10 @@ def tracking_table(summary: dict[str, Any]) -> str:
     m, raw = summary["metrics"], summary["metrics_raw"]
     header = ["metric"] + [f"{n} filtered" for n in DOF_NAMES] + [f"{n} raw" for n in DOF_NAMES]
     rows = []
-    for label, key, *units in _ROWS:
+    for label, key, digits, *units in _ROWS:  # decimals no finer than the quantity means
         rows.append([f"{escape(label)} [{escape(' | '.join(dict.fromkeys(units)))}]"]
-                    + [_num(m[key][n]) for n in DOF_NAMES] + [_num(raw[key][n]) for n in DOF_NAMES])
+                    + [_num(m[key][n], digits) for n in DOF_NAMES]
+                    + [_num(raw[key][n], digits) for n in DOF_NAMES])
     both = [["mean Euclidean distance ‖x_ref − x‖ [mixed units]",
              _num(m["mean_euclidean"]), _num(raw["mean_euclidean"])],
             ["Mahalanobis, the original's figure (see note) [-]",
@@ -146,14 +147,14 @@ def segment_table(summary: dict[str, Any]) -> str:
     """Per set-point segment metrics of the filtered signal (folded: runs can have many)."""
     rows = []
     for seg in summary["metrics"]["segments"]:
-        row = [_num(seg["t_start_s"]), _num(seg["duration_s"])]
+        row = [_num(seg["t_start_s"], 1), _num(seg["duration_s"], 1)]
         for n in DOF_NAMES:
             m = seg[n]
+            row += [_num(m["ref"], 3), _num(m["rmse"]), _num(m["iae"], 3)]
             if m.get("stepped", True):
-                row += [_num(m["ref"]), _num(m["rmse"]), _num(m["iae"]),
-                        _num(m["settling_time_s"]), _num(m["overshoot"])]
+                row += [_num(m["settling_time_s"], 2), _num(m["overshoot"], 3)]
             else:  # segments start when either DOF's set point changes
-                row += [_num(m["ref"]), _num(m["rmse"]), _num(m["iae"]), "no step", "no step"]
+                row += ["no step", "no step"]
         rows.append(row)
     header = ["start [s]", "length [s]"] + [
         f"{n} {what}" for n in DOF_NAMES
