@@ -104,7 +104,8 @@ def format_summary(summary: dict[str, Any]) -> str:
     plants = summary.get("plants", {})
     if len(plants) > 1:  # the metrics below are one pair's; report_lines lists each
         pair = f"{summary.get('plant_id', 'plant0')}/{summary.get('agent_id', 'agent0')}"
-        lines.insert(2, f"{pair} of {len(plants)} pairs:")
+        lines.insert(2, f"metrics of {pair}, one of {len(plants)} plant/agent pairs (each pair's "
+                        "IAE is listed below):")
     for label, key, src in (
         ("RMSE (filtered)", "rmse", m),
         ("RMSE last 25 %", "rmse_final", m),
