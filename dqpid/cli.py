@@ -23,7 +23,7 @@ from dqpid.cli_common import (
     write_json,
 )
 from dqpid.core.params import PresetName
-from dqpid.errors import DQPIDError
+from dqpid.errors import ConfigError, DQPIDError
 from dqpid.schemas.scenario import Scenario
 
 
@@ -80,12 +80,16 @@ def cmd_sim(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from dqpid.schemas.scenario import with_overrides
+    from dqpid.schemas.scenario import check_launchable, with_overrides
     from dqpid.services.supervisor.summary import run_and_summarise
 
     scenario = scenario_with_args(args.scenario, args.seed, args.steps, args.preset)
     if args.mode:
         scenario = with_overrides(scenario, mode=args.mode)
+    try:  # before anything is printed: a scenario error is one line naming the file
+        check_launchable(scenario)
+    except ConfigError as exc:
+        return fail(f"{args.scenario}: {exc}")
     out: Path = args.out or Path("runs") / scenario.name
     check_out_dir(out)
     given = [f"--{k}" for k in ("seed", "steps", "preset", "mode") if getattr(args, k) is not None]

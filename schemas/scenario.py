@@ -176,8 +176,12 @@ def _range_problems(scenario: Scenario) -> list[str]:
                         f"SampleRequest), got {scenario.agent.minibatch}")
     if not 1 <= scenario.services.plants <= 16:
         problems.append("$.services.plants: must be in [1, 16]")
-    if scenario.services.max_restarts < 0 or scenario.services.checkpoint_every < 1:
-        problems.append("$.services: max_restarts must be >= 0 and checkpoint_every >= 1")
+    if scenario.services.max_restarts < 0:
+        problems.append(f"$.services.max_restarts: must be >= 0, got "
+                        f"{scenario.services.max_restarts}")
+    if scenario.services.checkpoint_every < 1:
+        problems.append(f"$.services.checkpoint_every: must be >= 1, got "
+                        f"{scenario.services.checkpoint_every}")
     if not scenario.services.hang_timeout_s >= 0:
         problems.append(f"$.services.hang_timeout_s: must be >= 0 (0: not watched), got "
                         f"{scenario.services.hang_timeout_s}")
@@ -223,35 +227,66 @@ def _network_problems(cfg: ServicesConfig) -> list[str]:
 def validation_message(exc: msgspec.ValidationError, root: type[msgspec.Struct] | None = None
                        ) -> str:
     """msgspec's "<what> - at `$.a.b`" as "$.a.b: <what>" ("$" for the top-level table), the
-    form every scenario error takes; an unknown key of a `root` table gets the closest known
-    one suggested (a typo is the usual cause)."""
+    form every scenario error takes. With the `root` Struct: an unknown key gets the closest
+    known one suggested (a typo is the usual cause), or the table it belongs to; a value
+    outside a choice gets the choices listed."""
     m = re.fullmatch(r"(.*) - at `(\$[^`]*)`", str(exc), re.DOTALL)
     what, path = (m[1], m[2]) if m else (str(exc), "$")
+    if root is None:
+        return f"{path}: {what}"
     unknown = re.fullmatch(r"Object contains unknown field `([^`]*)`", what)
-    if unknown and root is not None:
-        known = _fields_at(root, path)
-        close = difflib.get_close_matches(unknown[1], known, n=1, cutoff=0.6)
-        if close:
+    if unknown:
+        key = unknown[1]
+        home = [t for t, keys in _tables(msgspec.inspect.type_info(root), "$") if key in keys]
+        close = difflib.get_close_matches(key, _keys(_type_at(root, path)), n=1, cutoff=0.6)
+        if home:  # a key of another table (e.g. written below the wrong [table] header)
+            where = ("at the top level, above every [table]" if home[0] == "$"
+                     else f"in [{home[0][2:]}]")
+            what += f" (`{key}` belongs {where})"
+        elif close:
             what += f" (did you mean `{close[0]}`?)"
+    elif what.startswith("Invalid enum value"):
+        info = _type_at(root, path)
+        if isinstance(info, msgspec.inspect.LiteralType):
+            what += f" (expected one of {', '.join(repr(v) for v in info.values)})"
     return f"{path}: {what}"
 
 
-def _fields_at(root: type[msgspec.Struct], path: str) -> list[str]:
-    """The keys of the table at `path` ($.a.b[0]...) in the Struct tree `root` ([] if unknown)."""
-    info: Any = msgspec.inspect.type_info(root)
-    for part in re.findall(r"\.(\w+)", path):
-        while isinstance(info, (msgspec.inspect.VarTupleType, msgspec.inspect.TupleType)):
-            info = info.item_type if hasattr(info, "item_type") else info.item_types[0]
-        if not isinstance(info, msgspec.inspect.StructType):
-            return []
-        field = next((f for f in info.fields if f.encode_name == part), None)
-        if field is None:
-            return []
-        info = field.type
+def _items(info: Any) -> Any:
+    """The type of a tuple's items (the first, for a fixed tuple), or `info` itself."""
     while isinstance(info, (msgspec.inspect.VarTupleType, msgspec.inspect.TupleType)):
         info = info.item_type if hasattr(info, "item_type") else info.item_types[0]
-    return ([f.encode_name for f in info.fields]
-            if isinstance(info, msgspec.inspect.StructType) else [])
+    return info
+
+
+def _type_at(root: type[msgspec.Struct], path: str) -> Any:
+    """The msgspec type at `path` ($.a.b[0]...) in the Struct tree `root` (None if unknown)."""
+    info: Any = msgspec.inspect.type_info(root)
+    for part in re.findall(r"\.(\w+)", path):
+        info = _items(info)
+        if not isinstance(info, msgspec.inspect.StructType):
+            return None
+        field = next((f for f in info.fields if f.encode_name == part), None)
+        if field is None:
+            return None
+        info = field.type
+    return _items(info)
+
+
+def _keys(info: Any) -> list[str]:
+    return [f.encode_name for f in info.fields] if isinstance(info,
+                                                              msgspec.inspect.StructType) else []
+
+
+def _tables(info: Any, path: str) -> list[tuple[str, list[str]]]:
+    """(path, keys) of every table in a Struct tree, the root first."""
+    info = _items(info)
+    if not isinstance(info, msgspec.inspect.StructType):
+        return []
+    out = [(path, _keys(info))]
+    for f in info.fields:
+        out += _tables(f.type, f"{path}.{f.encode_name}")
+    return out
 
 
 def scenario_from_dict(raw: dict[str, Any], where: str = "<scenario>") -> Scenario:

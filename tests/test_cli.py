@@ -188,3 +188,17 @@ def test_the_summary_says_how_many_steps_settled_and_never_shows_a_mean_of_none_
     assert "steps 4 of 10  " in format_summary({**summary, "steps_done": 4})  # stopped early
     fleet = format_summary({**summary, "plants": {"plant0": {}, "plant1": {}}})
     assert "metrics of plant0/agent0, one of 2 plant/agent pairs" in fleet
+
+
+def test_run_refuses_a_scenario_a_run_must_not_start_with_before_printing_anything(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str],
+) -> None:
+    from dqpid.cli import main
+
+    path = tmp_path / "hang.toml"
+    path.write_text('name = "x"\n[services]\nhang_timeout_s = 2.0\n')
+    assert main(["run", str(path), "--out", str(tmp_path / "out")]) == 2
+    out, err = capsys.readouterr()
+    assert out == ""
+    assert err == f"dqpid: {path}: $.services.hang_timeout_s: must be 0 (not watched) or >= 5 s, " \
+                  "got 2\n"

@@ -81,7 +81,11 @@ def _mark_plant_changes(ax: Axes, data: ReportData, per_step: bool = False) -> N
     """A dotted line at each of the scenario's plant changes (what the learner must adapt to);
     `per_step`: on an axis of learning steps instead of simulated time."""
     step_s = data.scenario.step_s
+    t = data.arrays["t_s"]
+    end = float(t[-1]) if len(t) else 0.0
     for change in data.scenario.plant.changes:
+        if change.t_s > end:  # the run ended before it (e.g. --steps): nothing to mark
+            continue
         x = change.t_s / step_s - 1.0 if per_step else change.t_s
         ax.axvline(x, color="tab:purple", lw=1.4, ls=":",
                    label=f"plant change: {change.kind} {change.value:g}")
@@ -136,10 +140,18 @@ def plot_gains(data: ReportData, path: Path) -> Path:
             ax.plot(a["t_s"], a["gains"][:, d * g + j], lw=1.3, drawstyle="steps-pre",
                     label=GAIN_NAMES[j])
         learners = _learners_of(d, data.steps.depth.shape[1])
-        events = [e["t_s"] for e in data.refinements if e["learner"] in learners]
-        for i, t in enumerate(events):
-            ax.axvline(t, color="tab:red", lw=1.0, ls="--", alpha=0.7,
-                       label="refinement (new table)" if i == 0 else None)
+        # A zoom makes a finer table (one level deeper); a move recentres one at its depth.
+        labelled: set[str] = set()
+        for e in data.refinements:
+            if e["learner"] not in learners:
+                continue
+            zoom = e["kind"] == "zoom"
+            label = ("new finer table (zoom)" if zoom else
+                     "new table recentred at its depth (move)")
+            ax.axvline(e["t_s"], color="tab:red" if zoom else "tab:orange", lw=1.0,
+                       ls="--" if zoom else ":", alpha=0.7,
+                       label=None if label in labelled else label)
+            labelled.add(label)
         _mark_plant_changes(ax, data)
         ax.set_zorder(twin.get_zorder() + 1)  # gains above the shading, axes stay transparent
         ax.patch.set_visible(False)
@@ -198,7 +210,9 @@ def _plot_attitude(ax: Axes, t: Any, pose: Any, data: ReportData) -> None:
     ax.plot(t, np.degrees(pose[:, 5]), color="tab:blue", lw=1.0, label="pitch")
     ax.plot(t, np.degrees(pose[:, 4]), color="tab:orange", lw=1.0, label="roll")
     _mark_plant_changes(ax, data)
-    ax.legend(fontsize=8)
+    low, high = ax.get_ylim()
+    ax.set_ylim(low, high + 0.3 * (high - low))  # room above the peaks for the legend
+    ax.legend(fontsize=8, loc="upper left", ncol=3)
 
 
 def _learner_names(n: int) -> list[str]:

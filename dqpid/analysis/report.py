@@ -156,9 +156,13 @@ def refinement_events(statuses: list[AgentStatus], step_s: float) -> list[dict[s
             parent = depth_of.get((r.learner, r.parent), 1 if r.parent == 0 else None)
             depth_of[r.learner, r.child] = r.depth
             kind = "?" if parent is None else ("zoom" if r.depth > parent else "move")
+            n = len(s.tables)  # sub-learners: one per DOF, or one joint learner
+            tunes = DOF_NAMES[r.learner] if n == len(DOF_NAMES) and r.learner < n else (
+                "both DOFs" if n == 1 else str(r.learner))
             events.append({
                 "step": s.step - 1, "t_s": s.t_ns / 1e9 if s.t_ns else s.step * step_s,
-                "learner": r.learner, "parent": r.parent, "child": r.child, "depth": r.depth,
+                "learner": r.learner, "tunes": tunes, "parent": r.parent, "child": r.child,
+                "depth": r.depth,
                 "kind": kind, "centre": list(r.centre),
             })
     return events
@@ -195,15 +199,34 @@ def heartbeat_figures(rec: RunRecording) -> dict[str, dict[str, Any]]:
     return out
 
 
+def _new_service() -> dict[str, Any]:
+    return {"stops": 0, "starts": 0, "rejected": {}, "events": []}
+
+
 def service_reports(rec: RunRecording) -> dict[str, dict[str, Any]]:
     """Per service, its final Lifecycle (stopped/failed), rejects summed over its restarts,
-    and its heartbeat figures."""
+    how often a process of it started (`starts`; a process killed with -9 never reports its
+    stop, but its successor's start is recorded), what its starts came to (`events`: e.g.
+    "resumed at step 100", "back at step 124 from its step-100 checkpoint: 24 steps of
+    learning lost") and its heartbeat figures."""
     out: dict[str, dict[str, Any]] = {}
     for r in rec.records:
         msg = r.message
-        if not isinstance(msg, Lifecycle) or msg.state not in ("stopped", "failed"):
+        if not isinstance(msg, Lifecycle):
             continue
-        entry = out.setdefault(f"{msg.service}/{msg.id}", {"stops": 0, "rejected": {}})
+        key = f"{msg.service}/{msg.id}"
+        if msg.state == "starting":
+            out.setdefault(key, _new_service())["starts"] += 1
+            continue
+        if msg.state == "ready" and msg.detail.startswith("resumed at step"):
+            out.setdefault(key, _new_service())["events"].append(msg.detail)
+            continue
+        if msg.state == "running" and msg.detail.startswith("back at step"):
+            out.setdefault(key, _new_service())["events"].append(msg.detail)
+            continue
+        if msg.state not in ("stopped", "failed"):
+            continue
+        entry = out.setdefault(key, _new_service())
         entry.update(state=msg.state, stops=entry["stops"] + 1)
         detail = _json_object(msg.detail)
         if detail is None:
@@ -215,7 +238,7 @@ def service_reports(rec: RunRecording) -> dict[str, dict[str, Any]]:
         entry.update(exit_code=detail.get("exit_code"), counters=dict(_int_items(
             detail.get("counters"))), detail="")
     for key, figures in heartbeat_figures(rec).items():
-        out.setdefault(key, {"stops": 0, "rejected": {}}).update(figures)
+        out.setdefault(key, _new_service()).update(figures)
     return out
 
 
@@ -344,7 +367,8 @@ def loss_warnings(rec: RunRecording, data: ReportData) -> list[str]:
     recorded, planned = data.steps.t_s.size, data.scenario.steps
     if recorded < planned:
         out.append(f"{recorded} of the scenario's {planned} learning steps are in the recording "
-                   f"(steps {recorded}..{planned - 1} are missing)")
+                   f"(the run was stopped, failed or cut short after its step {recorded}, or "
+                   f"planned fewer with --steps)")
     if rec.undecodable:
         out.append(f"messages that did not decode with their schema: {rec.undecodable}")
     if rec.unknown_topics:

@@ -136,11 +136,12 @@ def refinement_table(summary: dict[str, Any]) -> str:
     events = summary.get("refinements", [])
     if not events:
         return "<p class='note'>No refinement events recorded.</p>"
-    rows = [[_num(e["step"]), _num(e["t_s"]), _num(e["learner"]), escape(e["kind"]),
+    rows = [[_num(e["step"]), _num(e["t_s"], 1), escape(str(e.get("tunes", e["learner"]))),
+             escape(e["kind"]),
              f"{e['parent']} → {e['child']}", _num(e["depth"]),
              escape(", ".join(f"{c:.3f}" for c in e["centre"]))] for e in events]
-    return _table(["learning step", "t [s]", "learner", "kind", "table", "depth",
-                   "gain centre"], rows)
+    return _table(["learning step", "t [s]", "learner of", "kind (zoom: finer; move: recentred)",
+                   "table", "depth", "gain centre"], rows)
 
 
 def segment_table(summary: dict[str, Any]) -> str:
@@ -179,12 +180,15 @@ def recording_section(summary: dict[str, Any], warnings: list[str] | tuple[str, 
              ["parts", escape(", ".join(Path(p).name for p in rec["parts"]))]]
     html += _table(["recording", "value"], facts)
     services = [[escape(k), _num(v.get("state")), _num(v.get("exit_code")),
-                 _num(v.get("stops")), escape(json.dumps(v.get("rejected", {}))),
+                 _num(v.get("starts")), _num(v.get("stops")),
+                 escape("; ".join(v.get("events", ())) or "—"),
+                 escape(json.dumps(v.get("rejected", {}))),
                  escape(json.dumps(v["counters"]) if v.get("counters") else v.get("detail", "")),
                  _num(v.get("heartbeats")), _num(v.get("longest_silence_s"))]
                 for k, v in sorted(summary["services"].items())]
     if services:
-        html += _table(["service", "final state", "exit code", "stops", "rejected", "counters",
+        html += _table(["service", "final state", "exit code", "processes started",
+                        "stops reported", "restarts came to", "rejected", "counters",
                         "heartbeats", "longest silence [s]"], services)
     else:
         html += ("<p class='note'>No service reported in this recording (a `dqpid sim "

@@ -202,9 +202,9 @@ class AgentService:
         self.announced = time.monotonic()
         # Reported in the final lifecycle event (runtime.final_report).
         self.counts = ctx.counters
-        self.counts.update(replay_skipped=0, replay_samples=0, replay_not_needed=0, resent=0,
-                           gap_steps=0,
-                           resynced=0, checkpoints=0, links_lost=0, gap_dropped=0)
+        self.counts.update(replay_skipped=0, replay_samples=0, replay_empty=0,
+                           replay_not_needed=0, resent=0, gap_steps=0, resynced=0,
+                           checkpoints=0, links_lost=0, gap_dropped=0)
         self.inbox = Inbox()
         self._open: list[Any] = []
 
@@ -476,6 +476,8 @@ class AgentService:
                      self.counts["replay_skipped"])
             self.replay_down = False
         self.counts["replay_samples"] += 1
+        if not reply.transitions:  # fewer than a minibatch stored there yet
+            self.counts["replay_empty"] += 1
         log.debug("sample seed %d min_seq %d -> %s", seed, self.last_stored_seq,
                   [t.seq for t in reply.transitions])
         return [t.to_core() for t in reply.transitions]
@@ -537,12 +539,15 @@ class AgentService:
     def replay_use(self) -> str:
         """How replay served this learner (a gated learner may store too little to draw)."""
         c, batch = self.counts, self.agent.params.minibatch
-        text = (f"replay: {self.inserted} transitions stored, {c['replay_samples']} minibatches "
-                "drawn")
+        drawn = c["replay_samples"] - c["replay_empty"]
+        text = f"replay: {self.inserted} transitions stored, {drawn} minibatches drawn"
+        if c["replay_empty"]:
+            text += (f", {c['replay_empty']} requests answered empty (the replay held no more "
+                     f"than {batch} transitions of the scope asked for)")
         if c["replay_skipped"]:
             text += (f", {c['replay_skipped']} steps learned without one (the replay did not "
                      "answer, or answered another learner)")
-        if c["replay_samples"] == 0 and self.inserted <= batch:
+        if drawn == 0 and self.inserted <= batch:
             text += (f"; none was needed: replay draws once more than {batch} are stored"
                      + (" (learn_gate stores only steps outside the settling band)"
                         if self.agent.params.learn_gate else ""))

@@ -400,6 +400,9 @@ class Supervisor:
             self._watch_remote_agents()
             self._check_children()
             self._check_hangs()
+            # Those checks may have waited seconds for a process to stop: take what came
+            # meanwhile before judging or showing progress.
+            self._drain(lifecycle, status)
             if time.monotonic() - self.watch.last_progress > timeout:
                 steps = {k: v.step for k, v in sorted(self.watch.last_status.items())}
                 gone = "".join(f"; {k} (started elsewhere) left {time.monotonic() - t:.0f} s "

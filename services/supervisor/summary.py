@@ -229,7 +229,8 @@ def final_line(summary: dict[str, Any], out: Path, code: int) -> str:
     if checkpoints.is_dir() and any(p.is_file() for p in checkpoints.rglob("*.npz")):
         kept += ", checkpoints finished"
     if code > 128:
-        return f"dqpid run: STOPPED: {why} ({kept}; exit code {code})"
+        how = why[len("stopped "):] if why.startswith("stopped ") else why
+        return f"dqpid run: STOPPED {how} ({kept}; exit code {code})"
     logs = f"; logs in {out / 'logs'}" if (out / "logs").is_dir() else ""
     done = (f"; {summary['steps_done']} of {summary['steps']} steps done"
             if "steps_done" in summary and "steps" in summary else "")

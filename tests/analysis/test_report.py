@@ -46,13 +46,24 @@ BEATS = (
     Heartbeat(service="replay", id="replay", seq=1, wall_t_ns=100 * S, pid=9),
 )
 RESTART = (Lifecycle(service="logger", id="logger0", state="starting", wall_t_ns=110 * S),)
+# agent0 is killed with -9 (no stop reported) and restarted from its step-50 checkpoint.
+AGENT_STARTS = (
+    Lifecycle(service="agent", id="agent0", state="starting"),
+    Lifecycle(service="agent", id="agent0", state="ready", detail="fresh"),
+    Lifecycle(service="agent", id="agent0", state="starting"),
+    Lifecycle(service="agent", id="agent0", state="ready", detail="resumed at step 50"),
+    Lifecycle(service="agent", id="agent0", state="running", detail="link lost"),
+    Lifecycle(service="agent", id="agent0", state="running",
+              detail="back at step 60 from its step-50 checkpoint: 10 steps of learning lost"),
+)
 
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, Any]]:
     """A real 30-step Husky run recorded to run.mcap, and its in-process summary."""
     folder = tmp_path_factory.mktemp("run")
-    result = record(folder / "run.mcap", scenario(steps=30), lifecycles=STOPS + RESTART,
+    result = record(folder / "run.mcap", scenario(steps=30),
+                    lifecycles=AGENT_STARTS + STOPS + RESTART,
                     heartbeats=BEATS)
     return folder, result.summary
 
@@ -122,6 +133,11 @@ def test_rejects_are_aggregated_from_the_final_lifecycles(report: Path) -> None:
     assert metrics["rejected"] == {"malformed": 5, "old_step": 1, "non_finite": 5}
     agent = metrics["services"]["agent/agent0"]
     assert (agent["state"], agent["exit_code"], agent["stops"]) == ("stopped", 0, 2)
+    # What the recording alone says of its restart, though the killed process reported nothing
+    assert agent["starts"] == 2 and agent["events"] == [
+        "resumed at step 50", "back at step 60 from its step-50 checkpoint: 10 steps of "
+        "learning lost"]
+    assert "10 steps of learning lost" in (report / "report.html").read_text()
     assert agent["counters"] == {"ck": 4}
     assert metrics["services"]["replay/replay"]["detail"] == "done"
     assert metrics["recording"]["dropped"] == {}

@@ -269,7 +269,7 @@ def test_sigterm_stops_every_child_and_finishes_the_files(launch: Launch, tmp_pa
     assert "the run is stopping (supervisor's stop)" in agent_log
     err = run.stderr().strip().splitlines()
     assert f"dqpid run: STOPPED by SIGTERM after {last_step} of {steps} steps" in err
-    assert err[-1].startswith("dqpid run: STOPPED: stopped by ")
+    assert err[-1].startswith("dqpid run: STOPPED by ")
     assert run.pids_json()["state"] == "stopped"  # type: ignore[index]
     print(f"FIGURES sigterm: stopped at step {last_step}/{steps}, {len(ticks)} ticks recorded, "
           f"recording complete, checkpoint {checkpoints[-1].name}")

@@ -68,12 +68,28 @@ def test_an_unknown_key_gets_the_closest_known_one_suggested(raw: dict[str, Any]
         scenario_from_dict(raw, "file.toml")
 
 
+@pytest.mark.parametrize(("raw", "said"), [
+    ({"name": "x", "agent": {"steps": 3}},
+     "$.agent: Object contains unknown field `steps` (`steps` belongs at the top level, above "
+     "every [table])"),
+    ({"name": "x", "timing": {"hang_timeout_s": 3.0}}, "(`hang_timeout_s` belongs in [services])"),
+    ({"name": "x", "plant": {"kind": "huskyy"}},
+     "$.plant.kind: Invalid enum value 'huskyy' (expected one of 'husky', 'quadrotor')"),
+])
+def test_a_key_in_the_wrong_table_or_a_bad_choice_says_where_and_what(raw: dict[str, Any],
+                                                                      said: str) -> None:
+    with pytest.raises(ConfigError, match=re.escape(said)):
+        scenario_from_dict(raw, "file.toml")
+
+
 def test_a_key_like_none_gets_no_suggestion_and_every_problem_is_listed() -> None:
     with pytest.raises(ConfigError) as info:
         scenario_from_dict({"name": "x", "zzzz": 1}, "file.toml")
     assert str(info.value).endswith("unknown field `zzzz`")
     with pytest.raises(ConfigError) as info:
-        scenario_from_dict({"name": "x", "seed": -1, "steps": 0}, "file.toml")
+        scenario_from_dict({"name": "x", "seed": -1, "steps": 0,
+                            "services": {"max_restarts": -1}}, "file.toml")
+    assert "$.services.max_restarts: must be >= 0, got -1" in str(info.value)
     assert "$.seed: must be >= 0, got -1" in str(info.value)
     assert "$.steps: must be >= 1, got 0" in str(info.value)
 

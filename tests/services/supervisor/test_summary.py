@@ -28,7 +28,7 @@ def test_failure_and_stop_end_with_one_line_naming_the_cause(tmp_path: Path) -> 
     out = tmp_path / "x"
     stopped = {"failed": "stopped by SIGTERM at step 5/10"}
     assert final_line(stopped, out, 143) == (
-        "dqpid run: STOPPED: stopped by SIGTERM at step 5/10 (no recording; exit code 143)")
+        "dqpid run: STOPPED by SIGTERM at step 5/10 (no recording; exit code 143)")
     failed = {"failed": "plant/plant0 (pid 7) was killed by SIGKILL", "recording": {}}
     assert final_line(failed, out, 1) == (
         "dqpid run: FAILED: plant/plant0 (pid 7) was killed by SIGKILL (exit code 1; recording "
