@@ -232,14 +232,18 @@ def everything(run: str | None = None) -> str:
     return wildcard(ALL) if run is None else _build(ALL, run=run)
 
 
+def _run_prefix(run: str) -> str:
+    return _build(ALL, run=run).removesuffix("**")  # dqpid/<run>/
+
+
 def in_run(key: str, run: str) -> bool:
     """Whether a concrete key belongs to run `run`."""
-    return key.startswith(_build(ALL, run=run).removesuffix("**"))
+    return key.startswith(_run_prefix(run))
 
 
 def relative(key: str, run: str) -> str:
     """`key` without its run's prefix (plant/plant0/state), for logs and counters."""
-    return key.removeprefix(_build(ALL, run=run).removesuffix("**"))
+    return key.removeprefix(_run_prefix(run))
 
 
 def _regex(spec: TopicSpec) -> re.Pattern[str]:

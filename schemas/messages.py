@@ -305,6 +305,12 @@ class Lifecycle(_Wire, frozen=True, tag="Lifecycle"):
     version: Text = ""
 
 
+# How an agent's Lifecycle details begin when it resumed ("ready") and once it re-synchronised
+# after a restart ("running"); the supervisor and the report read them.
+RESUMED_AT = "resumed at step "  # + the step of the checkpoint it resumed from
+REJOINED_AT = "back at step "  # + the plant step it joined at, where from, learning lost
+
+
 class RunControl(_Wire, frozen=True, tag="RunControl"):
     """Start or stop a run."""
 

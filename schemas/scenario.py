@@ -131,10 +131,8 @@ def _check(scenario: Scenario, where: str) -> None:
     # checks then see only finite values.
     non_finite = [p for f in scenario.__struct_fields__ if f != "agent"
                   for p in _non_finite(getattr(scenario, f), f"$.{f}")]
-    if not problems:  # the range checks use agent values (gain_max, minibatch)
-        problems.extend(non_finite or _range_problems(scenario))
-    else:
-        problems.extend(non_finite)
+    # The range checks need finite values, and agent values (gain_max, minibatch) that passed.
+    problems.extend(non_finite if non_finite or problems else _range_problems(scenario))
     if problems:
         # Every problem at once: fixing a file one error per run is slow.
         raise ConfigError(f"{where}: " + "; ".join(problems))
@@ -224,16 +222,14 @@ def _network_problems(cfg: ServicesConfig) -> list[str]:
     return problems
 
 
-def validation_message(exc: msgspec.ValidationError, root: type[msgspec.Struct] | None = None
-                       ) -> str:
+def validation_message(exc: msgspec.ValidationError) -> str:
     """msgspec's "<what> - at `$.a.b`" as "$.a.b: <what>" ("$" for the top-level table), the
-    form every scenario error takes. With the `root` Struct: an unknown key gets the closest
-    known one suggested (a typo is the usual cause), or the table it belongs to; a value
-    outside a choice gets the choices listed."""
+    form every scenario error takes. An unknown key gets the closest known one suggested (a
+    typo is the usual cause), or the table it belongs to; a value outside a choice gets the
+    choices listed."""
     m = re.fullmatch(r"(.*) - at `(\$[^`]*)`", str(exc), re.DOTALL)
     what, path = (m[1], m[2]) if m else (str(exc), "$")
-    if root is None:
-        return f"{path}: {what}"
+    root = Scenario
     unknown = re.fullmatch(r"Object contains unknown field `([^`]*)`", what)
     if unknown:
         key = unknown[1]
@@ -302,7 +298,7 @@ def scenario_from_dict(raw: dict[str, Any], where: str = "<scenario>") -> Scenar
     try:
         scenario = msgspec.convert(data, Scenario)
     except msgspec.ValidationError as exc:
-        raise ConfigError(f"{where}: {validation_message(exc, Scenario)}") from None
+        raise ConfigError(f"{where}: {validation_message(exc)}") from None
     _check(scenario, where)
     return scenario
 

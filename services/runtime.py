@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import ctypes
+import functools
 import json
 import logging
 import os
@@ -95,6 +96,11 @@ class ServiceContext:
     # Held while a state is published, so a repeated "ready" never follows a later state.
     _state_lock: threading.RLock = field(default_factory=threading.RLock)
 
+    @functools.cached_property
+    def scenario_sha256(self) -> str:
+        """What every "ready" carries (the scenario never changes while the service runs)."""
+        return "" if self.scenario is None else scenario_digest(self.scenario)
+
     @property
     def run(self) -> str:
         return str(self.args.run)
@@ -107,14 +113,13 @@ class ServiceContext:
         with self._state_lock:
             self._ready_detail = detail if state == "ready" else None
             if self._lifecycle is not None:
-                digest = ""
-                if state == "ready" and self.scenario is not None:
-                    digest = scenario_digest(self.scenario)
+                ready = state == "ready"
                 self._lifecycle.put(
                     Lifecycle(
                         service=self.name, id=self.id, state=state, detail=detail,
-                        wall_t_ns=time.time_ns(), scenario_sha256=digest,
-                        version=__version__ if state == "ready" else "",
+                        wall_t_ns=time.time_ns(),
+                        scenario_sha256=self.scenario_sha256 if ready else "",
+                        version=__version__ if ready else "",
                     )
                 )
 

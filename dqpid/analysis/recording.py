@@ -110,7 +110,6 @@ def _schema_type(name: str) -> type[msgspec.Struct] | None:
     return found
 
 
-MCAP_MAGIC = MAGIC
 
 
 def _not_mcap(path: Path, size: int) -> str:
@@ -118,10 +117,10 @@ def _not_mcap(path: Path, size: int) -> str:
     if size == 0:
         return "an empty file, not an MCAP recording"
     with open(path, "rb") as f:
-        head = f.read(len(MCAP_MAGIC))
-    if head == MCAP_MAGIC:
+        head = f.read(len(MAGIC))
+    if head == MAGIC:
         return f"an MCAP file cut short or damaged before its first record ({size} bytes)"
-    if MCAP_MAGIC.startswith(head):
+    if MAGIC.startswith(head):
         return f"an MCAP file cut short after {size} bytes"
     text = head.isascii() and all(32 <= b < 127 or b in b"\t\r\n" for b in head)
     return "not an MCAP file" + (" (it starts with text)" if text else

@@ -45,11 +45,18 @@ from dqpid.analysis.metrics import DOF_NAMES, depth_reached_times
 from dqpid.analysis.recording import RunRecording, read_run
 from dqpid.errors import RecordingError
 from dqpid.recording import RECORDING_FILE
-from dqpid.schemas.messages import SCHEMA_VERSION, AgentStatus, Heartbeat, Lifecycle, PlantState
+from dqpid.schemas.messages import (
+    REJOINED_AT,
+    RESUMED_AT,
+    SCHEMA_VERSION,
+    AgentStatus,
+    Heartbeat,
+    Lifecycle,
+    PlantState,
+)
 from dqpid.schemas.scenario import Scenario
 
 Array = NDArray[np.float64]
-RUN_FILE = RECORDING_FILE
 MAHALANOBIS_NOTE = (
     "The original's figure: the mean of sqrt(e' C^-1 e) with C the covariance of these same "
     "errors. Because C is estimated from the errors themselves, mean(d^2) = D(n-1)/n < D, so the "
@@ -99,11 +106,11 @@ def resolve_source(source: str | Path) -> tuple[Path, Path]:
     """(first MCAP file, run folder) of RUN.mcap or RUN_DIR; RecordingError if there is none."""
     p = Path(source)
     if p.is_dir():
-        if not (p / RUN_FILE).is_file():
+        if not (p / RECORDING_FILE).is_file():
             hint = ("; `dqpid sim` writes one only with --record"
                     if (p / "trace.npz").is_file() else "; give the recording's path")
-            raise RecordingError(f"{p}: a folder without {RUN_FILE}{hint}")
-        return p / RUN_FILE, p
+            raise RecordingError(f"{p}: a folder without {RECORDING_FILE}{hint}")
+        return p / RECORDING_FILE, p
     if not p.exists():
         raise RecordingError(f"{p}: recording not found")
     return p, p.parent
@@ -218,10 +225,10 @@ def service_reports(rec: RunRecording) -> dict[str, dict[str, Any]]:
         if msg.state == "starting":
             out.setdefault(key, _new_service())["starts"] += 1
             continue
-        if msg.state == "ready" and msg.detail.startswith("resumed at step"):
+        if msg.state == "ready" and msg.detail.startswith(RESUMED_AT):
             out.setdefault(key, _new_service())["events"].append(msg.detail)
             continue
-        if msg.state == "running" and msg.detail.startswith("back at step"):
+        if msg.state == "running" and msg.detail.startswith(REJOINED_AT):
             out.setdefault(key, _new_service())["events"].append(msg.detail)
             continue
         if msg.state not in ("stopped", "failed"):

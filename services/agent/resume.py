@@ -14,6 +14,7 @@ from pathlib import Path
 from dqpid.core.agent import Agent
 from dqpid.core.checkpoint import load_checkpoint, save_checkpoint
 from dqpid.errors import ConfigError
+from dqpid.schemas.messages import RESUMED_AT
 from dqpid.schemas.scenario import Scenario
 from dqpid.seeding import stream
 
@@ -52,7 +53,7 @@ def initial_agent(scenario: Scenario, agent_id: str, index: int, resume: bool,
 def start_detail(resume: bool, resumed_from: int | None) -> str:
     """The detail of "ready": how this process's learner starts (the summary's `starts`)."""
     if resumed_from is not None:
-        return f"resumed at step {resumed_from}"
+        return f"{RESUMED_AT}{resumed_from}"
     return "fresh (no checkpoint yet)" if resume else "fresh"
 
 

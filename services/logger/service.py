@@ -57,14 +57,14 @@ log = logging.getLogger("dqpid.services.logger")
 
 NAME = "logger"
 POLL_S = 0.05
-RECORDING = RECORDING_FILE
 PLACEHOLDER = "(placeholder: no RunMetadata received)"
 _COUNTS_BUDGET = 3000  # characters of per-channel counts in the final Lifecycle (max 4096)
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = common_parser(NAME, "Record every message of a DQPID run into MCAP.")
-    p.add_argument("--out", type=Path, required=True, help=f"directory; writes DIR/{RECORDING}")
+    p.add_argument("--out", type=Path, required=True,
+                   help=f"directory; writes DIR/{RECORDING_FILE}")
     p.add_argument("--part-bytes", type=positive_int, default=None,
                    help="continue in run.part1.mcap, ... once a part is this large (bytes)")
     p.add_argument("--flush-interval-s", type=positive_float, default=1.0,
@@ -220,7 +220,7 @@ def report(ctx: ServiceContext, recorder: McapRecorder) -> None:
 def body(ctx: ServiceContext) -> int:
     out: Path = ctx.args.out
     out.mkdir(parents=True, exist_ok=True)
-    path = out / RECORDING
+    path = out / RECORDING_FILE
     earlier = earlier_recording(path, ctx.run)
     logger = RunLogger(path, ctx.run, lambda: placeholder_metadata(ctx), ctx.args,
                        first_part=len(earlier.parts) if earlier else 0)

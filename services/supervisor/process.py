@@ -29,16 +29,20 @@ log = logging.getLogger("dqpid.supervisor")
 KILL_WAIT_S = 10.0  # how long a SIGKILLed child may take to be reaped
 
 
+def signal_name(signum: int) -> str:
+    """'SIGKILL', or 'signal 77' for a number Python has no name for."""
+    try:
+        return signal.Signals(signum).name
+    except ValueError:
+        return f"signal {signum}"
+
+
 def describe_exit(code: int | None) -> str:
     """'exited with code 1', 'was killed by SIGKILL', 'is still running'."""
     if code is None:
         return "is still running"
     if code < 0:
-        try:
-            name = signal.Signals(-code).name
-        except ValueError:
-            name = f"signal {-code}"
-        return f"was killed by {name}"
+        return f"was killed by {signal_name(-code)}"
     return f"exited with code {code}"
 
 

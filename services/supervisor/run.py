@@ -58,7 +58,14 @@ from dqpid.bus import (
 )
 from dqpid.errors import ConfigError, DQPIDError
 from dqpid.recording import git_revision
-from dqpid.schemas.messages import AgentStatus, Heartbeat, Lifecycle, RunControl, RunMetadata
+from dqpid.schemas.messages import (
+    REJOINED_AT,
+    AgentStatus,
+    Heartbeat,
+    Lifecycle,
+    RunControl,
+    RunMetadata,
+)
 from dqpid.schemas.scenario import (
     Scenario,
     check_launchable,
@@ -107,7 +114,6 @@ class RunInterrupted(RunFailed):
 
 # Services whose loops every BLOCK put of the others may wait on (a hang there stalls those).
 CONSUMERS = frozenset({"logger", "replay"})
-REJOIN_PREFIX = "back at step "  # an agent's Lifecycle "running" after its re-synchronisation
 
 
 @dataclass
@@ -137,7 +143,7 @@ class Watch:
                 self.versions[key] = ev.version
         elif ev.state == "running":
             self.ready.add(key)
-            if ev.service == "agent" and ev.detail.startswith(REJOIN_PREFIX):
+            if ev.service == "agent" and ev.detail.startswith(REJOINED_AT):
                 # What the agent's latest start came to: it replaces that start's "ready"
                 # detail ("resumed at step 50") in the summary's `starts`.
                 starts = self.ready_details.setdefault(key, [""])

@@ -22,9 +22,7 @@ so it is what `dqpid report` would see. The supervisor adds what only it knows:
 
 from __future__ import annotations
 
-import contextlib
 import re
-import signal
 import sys
 from pathlib import Path
 from typing import Any
@@ -33,11 +31,13 @@ from dqpid.analysis.from_recording import pair_summary, summary_from_recording
 from dqpid.analysis.recording import read_run
 from dqpid.errors import DQPIDError
 from dqpid.recording import RECORDING_FILE
+from dqpid.schemas.messages import RESUMED_AT
 from dqpid.schemas.scenario import Scenario
+from dqpid.services.supervisor.process import signal_name
 from dqpid.services.supervisor.run import RunFailed, RunInterrupted, Supervisor, install_stop
 
 _RECOVERED = re.compile(r"recovered (\d+) transitions")
-_RESUMED = re.compile(r"resumed at step (\d+)|from its step-(\d+) checkpoint")
+_RESUMED = re.compile(re.escape(RESUMED_AT) + r"(\d+)|from its step-(\d+) checkpoint")
 _LOST = re.compile(r"(\d+) steps? of learning lost|(no) learning lost")
 
 
@@ -163,19 +163,14 @@ def outcome_line(why: str, done: int, steps: int, code: int) -> str:
     """What `dqpid run` says first about a run that did not complete (the summary after it
     covers only the steps done); the final line (`final_line`) says it again, in full."""
     if code > 128:
-        with contextlib.suppress(ValueError):
-            return (f"dqpid run: STOPPED by {signal.Signals(code - 128).name} after {done} of "
-                    f"{steps} steps")
+        return f"dqpid run: STOPPED by {signal_name(code - 128)} after {done} of {steps} steps"
     return f"dqpid run: FAILED after {done} of {steps} steps: {why}"
 
 
 def exits_text(codes: list[int], last: int | None) -> str:
     """"exit 0", "exit -9 (SIGKILL)", or every process's: "exits -9 (SIGKILL), 0"."""
     def one(code: int | None) -> str:
-        if code is not None and code < 0:
-            with contextlib.suppress(ValueError):
-                return f"{code} ({signal.Signals(-code).name})"
-        return str(code)
+        return f"{code} ({signal_name(-code)})" if code is not None and code < 0 else str(code)
 
     if len(codes) > 1:
         return "exits " + ", ".join(one(c) for c in codes)
