@@ -287,7 +287,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "report lists every pair (default plant0)")
     p.set_defaults(func=cmd_report)
 
-    from dqpid.analysis.bench.command import add_bench_parser
+    from dqpid.bench.command import add_bench_parser
 
     add_bench_parser(sub)
     return parser

@@ -18,9 +18,9 @@ from dqpid import __version__
 from dqpid.analysis.trace import RunTrace, summarize_run
 from dqpid.core.agent import Agent
 from dqpid.core.observation import StepObservation, Transition
+from dqpid.plants.loop import ControlLoop, StepResult
 from dqpid.schemas.scenario import Scenario
 from dqpid.seeding import stream
-from dqpid.services.plant.loop import ControlLoop, StepResult
 
 Baseline = Literal["fixed-initial", "fixed-tuned", "fixed-autotune"]
 Progress = Callable[[int, dict[str, Any]], None]
@@ -65,7 +65,7 @@ def baseline_gains(scenario: Scenario, baseline: Baseline) -> np.ndarray:
     """The fixed gains a baseline holds for the whole run."""
     if baseline == "fixed-initial":
         return make_agent(scenario).root_gains.copy()
-    from dqpid.services.plant.tuning import cached_gains
+    from dqpid.plants.tuning import cached_gains
 
     method: Literal["grid", "relay"] = "grid" if baseline == "fixed-tuned" else "relay"
     if baseline == "fixed-tuned" and scenario.tuned_gains:

@@ -25,6 +25,7 @@ from dqpid import __version__, topics
 from dqpid.core.agent import Agent
 from dqpid.core.observation import StepObservation, Transition
 from dqpid.inprocess import Baseline, InprocessResult, Progress, run_inprocess
+from dqpid.plants.loop import StepResult as LoopStep
 from dqpid.recording import McapRecorder, git_revision, software_versions
 from dqpid.schemas.messages import (
     AgentStatus,
@@ -37,7 +38,6 @@ from dqpid.schemas.messages import (
     wire_floats,
 )
 from dqpid.schemas.scenario import Scenario, scenario_to_toml
-from dqpid.services.plant.loop import StepResult as LoopStep
 
 RUN_ID = "sim"
 PLANT_ID = "plant0"

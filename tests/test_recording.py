@@ -17,11 +17,11 @@ from mcap.reader import make_reader
 
 from dqpid import topics
 from dqpid.analysis.recording import read_run
+from dqpid.plants.simulator import roll_pitch_of, yaw_of
 from dqpid.recording import McapRecorder, part_path, software_versions
 from dqpid.schemas.examples import example_messages, example_plant_state
 from dqpid.schemas.foxglove import PoseInFrame
 from dqpid.schemas.messages import Message, PlantState, RunMetadata, tag_of
-from dqpid.services.plant.simulator import roll_pitch_of, yaw_of
 
 RUN = "r1"
 META = RunMetadata(run_id=RUN, scenario_toml='name = "husky"\nsteps = 4\n', seed=1234,

@@ -44,6 +44,8 @@ from dqpid import topics
 from dqpid.argtypes import non_negative_int, positive_float, positive_int
 from dqpid.bus import Delivery, Inbox, Publisher, Subscription
 from dqpid.errors import ConfigError, PlantError
+from dqpid.plants.loop import ControlLoop
+from dqpid.plants.loop import StepResult as LoopStep
 from dqpid.schemas.messages import (
     GainCommand,
     PlantState,
@@ -54,8 +56,6 @@ from dqpid.schemas.messages import (
 )
 from dqpid.schemas.scenario import Scenario
 from dqpid.seeding import stream
-from dqpid.services.plant.loop import ControlLoop
-from dqpid.services.plant.loop import StepResult as LoopStep
 from dqpid.services.runtime import ServiceContext, common_parser, pre_parse_index, run_service
 
 log = logging.getLogger("dqpid.plant")

@@ -14,10 +14,10 @@ from dqpid.cli_common import scenario_with_args
 from dqpid.core.observation import Transition
 from dqpid.inprocess import InprocessResult, run_inprocess
 from dqpid.inprocess_recording import RUN_ID, InprocessRecorder, sim_metadata
+from dqpid.plants.loop import StepResult as LoopStep
 from dqpid.recording import McapRecorder
 from dqpid.schemas.messages import Heartbeat, Lifecycle
 from dqpid.schemas.scenario import Scenario
-from dqpid.services.plant.loop import StepResult as LoopStep
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -22,10 +22,10 @@ import numpy as np
 
 from dqpid.analysis.recording import RunRecording, read_run
 from dqpid.inprocess import make_agent
+from dqpid.plants.loop import ControlLoop
 from dqpid.schemas.messages import GainCommand, Lifecycle
 from dqpid.schemas.scenario import Scenario
 from dqpid.seeding import stream
-from dqpid.services.plant.loop import ControlLoop
 from tests.network.netns import HostNet, HostProcess
 
 PY = sys.executable

@@ -31,6 +31,7 @@ from dqpid.bus import Publisher, Subscription
 from dqpid.core.agent import Agent
 from dqpid.core.checkpoint import load_checkpoint
 from dqpid.inprocess import run_inprocess
+from dqpid.plants.loop import ControlLoop
 from dqpid.schemas.messages import (
     AgentStatus,
     GainCommand,
@@ -42,7 +43,6 @@ from dqpid.schemas.messages import (
 )
 from dqpid.schemas.scenario import Scenario, load_scenario
 from dqpid.seeding import stream
-from dqpid.services.plant.loop import ControlLoop
 from tests.services.conftest import Hub, Lifecycles, ServiceProcess, Spawn
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(90)]

@@ -1,10 +1,10 @@
-"""Fixtures of the plant tests."""
+"""Fixtures of the plant service tests."""
 
 from __future__ import annotations
 
 import pytest
 
-from tests.services.plant.plant_helpers import MakeScenario, build_scenario
+from tests.plants.plant_helpers import MakeScenario, build_scenario
 
 
 @pytest.fixture

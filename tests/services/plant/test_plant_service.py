@@ -24,6 +24,8 @@ import zenoh
 
 from dqpid import topics
 from dqpid.bus import Publisher, Subscription
+from dqpid.plants.loop import ControlLoop
+from dqpid.plants.loop import StepResult as LoopStep
 from dqpid.schemas.messages import (
     GainCommand,
     Message,
@@ -34,8 +36,6 @@ from dqpid.schemas.messages import (
 )
 from dqpid.schemas.scenario import Scenario, load_scenario
 from dqpid.seeding import stream
-from dqpid.services.plant.loop import ControlLoop
-from dqpid.services.plant.loop import StepResult as LoopStep
 from tests.services.conftest import Hub, Lifecycles, ServiceProcess, Spawn
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(60)]

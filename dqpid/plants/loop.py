@@ -1,0 +1,204 @@
+"""The plant-side low-level loop: incremental PID and measurement filter at 10 Hz on a plant.
+
+Per tick, exactly (spec "Timing"): measure (the filtered value) → error = ref − filtered → PID →
+apply the command for the tick → update the filter with the raw (noisy) measurement taken at
+the end of the tick. A learning step is `ticks_per_step` ticks with one gain vector held; the
+PID history is never reset between steps (bumpless gain changes). Set points follow
+`scenario.setpoint.segments()` in simulated seconds from the start of learning; plant changes
+apply at the first tick whose start time reaches their t_s.
+
+Per-tick arrays in `StepResult` are sampled at the end of each tick: t_s is that time, ref the
+set point that was in force during the tick, y_* the measurement at its end, u the PID output
+(u_applied the command the plant actually got, which differs under a delay change).
+
+Seeding follows Gymnasium: `reset(seed)` starts a new noise stream from that seed; `reset()`
+without a seed continues the current stream (the first reset uses the constructor's seed).
+"""
+
+from __future__ import annotations
+
+import bisect
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from dqpid.core.observation import StepObservation
+from dqpid.core.pid import (
+    IncrementalPid,
+    MeasurementFilter,
+    gains_per_dof,
+    pid_coefficients,
+    split_gains,
+)
+from dqpid.errors import PlantError
+from dqpid.plants.disturbance import DisturbedPlant
+from dqpid.plants.registry import make_simulator
+from dqpid.schemas.plant import PlantChange
+from dqpid.schemas.scenario import Scenario
+
+Array = NDArray[np.float64]
+N_DOF = 2  # u1 → v_x, u2 → w_z
+_SEG_EPS_S = 1e-9
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """One learning step, tick by tick (row k = end of tick k)."""
+
+    step: int  # learning step index, from 0
+    t_s: Array  # (ticks,) simulated time at the end of each tick, from the start of learning
+    ref: Array  # (ticks, 2) set point in force during the tick
+    y_raw: Array  # (ticks, 2) noisy measurement at the tick's end (what the filter got)
+    y_true: Array  # (ticks, 2) noise-free value at the tick's end
+    y_filt: Array  # (ticks, 2) filtered measurement after the tick
+    u: Array  # (ticks, 2) PID output
+    u_applied: Array  # (ticks, 2) command the simulator got (delayed u under a delay change)
+    pose: Array  # (ticks, 6) x, y, z, yaw, roll, pitch at the tick's end (m, rad)
+    gains: Array  # (ticks, n_gains) gains held during the tick
+    e_start: Array  # (2,) error at the first tick (ref − filtered before the PID ran)
+    ref_next: Array  # (2,) set point for the next step's first tick
+    changes: tuple[PlantChange, ...] = ()  # plant changes that took effect during the step
+
+    def observation(self) -> StepObservation:
+        return StepObservation(
+            y=self.y_filt[-1].copy(),
+            ref=self.ref_next.copy(),
+            ref_step=self.ref[0].copy(),
+            e_start=self.e_start.copy(),
+            e_ticks=self.ref - self.y_filt,
+        )
+
+
+class ControlLoop:
+    """PID + filter + disturbed plant of one scenario, stepped one learning step at a time."""
+
+    def __init__(self, scenario: Scenario, seed: int | np.random.SeedSequence):
+        t = scenario.timing
+        self.scenario = scenario
+        self.dt_s = t.control_dt_s
+        self.ticks_per_step = t.ticks_per_step
+        self.n_gains = N_DOF * gains_per_dof(scenario.agent.gain_form)
+        self.plant = DisturbedPlant(make_simulator(scenario.plant, t.control_dt_s), scenario.plant)
+        self.pid = IncrementalPid(N_DOF, t.control_dt_s, t.u_max, scenario.agent.gain_form)
+        self.filter = MeasurementFilter(N_DOF, t.filter_alpha)
+        segments = scenario.setpoint.segments()
+        self._seg_t = [s.t_s for s in segments]
+        self._seg_ref = [np.array([s.v_x, s.w_z], dtype=np.float64) for s in segments]
+        self._seed = _as_seed_sequence(seed)
+        self._rng: np.random.Generator | None = None
+        self._ready = False
+        self._y_before_step = np.zeros(N_DOF)
+        self._tick = 0
+        self._step = 0
+
+    @property
+    def t_s(self) -> float:
+        """Simulated learning time (seconds since reset)."""
+        return float(self._tick * self.dt_s)
+
+    @property
+    def steps_done(self) -> int:
+        return self._step
+
+    def ref_at(self, t_s: float) -> Array:
+        """Set point in force at simulated learning time t_s."""
+        i = bisect.bisect_right(self._seg_t, t_s + _SEG_EPS_S) - 1
+        return self._seg_ref[max(i, 0)].copy()
+
+    def reset(self, seed: int | np.random.SeedSequence | None = None) -> StepObservation:
+        """Nominal plant at rest, PID and filter history zero, gains zero; the first observation."""
+        if seed is not None:
+            self._seed = _as_seed_sequence(seed)
+            self._rng = None
+        if self._rng is None:
+            self._rng = np.random.default_rng(self._seed)
+        self.plant.reset(self._rng)
+        self.pid.reset()
+        self.pid.set_gains(np.zeros(self.n_gains))
+        self.filter.reset()
+        self._tick = self._step = 0
+        self._ready = True
+        return StepObservation.initial(self.filter.y.copy(), self.ref_at(0.0))
+
+    def step(self, gains: ArrayLike | None = None) -> StepResult:
+        """Run one learning step with these gains (None: hold the last gains given).
+
+        Bad gains raise PlantError before anything runs. A PlantError from the plant (unstable
+        state, non-finite command) leaves the loop unusable until `reset()`.
+        """
+        if not self._ready:
+            raise PlantError("ControlLoop.step() before reset() (or after a plant failure): "
+                             "call reset() first")
+        if gains is not None:
+            self.pid.set_gains(self.check_gains(gains))
+        n = self.ticks_per_step
+        rec = {k: np.empty((n, w)) for k, w in _COLUMNS.items()}
+        changes: list[PlantChange] = []
+        first_tick = self._tick
+        self._ready = False  # until the step completes
+        for k in range(n):
+            changes.extend(self._run_tick(k, rec))
+        self._ready = True
+        self._step += 1
+        return StepResult(
+            step=self._step - 1,
+            t_s=(first_tick + 1 + np.arange(n, dtype=np.float64)) * self.dt_s,
+            gains=np.tile(self.pid.gains, (n, 1)),
+            e_start=rec["ref"][0] - self._y_before_step,
+            ref_next=self.ref_at(self.t_s),
+            changes=tuple(changes),
+            **rec,
+        )
+
+    def _run_tick(self, k: int, rec: dict[str, Array]) -> tuple[PlantChange, ...]:
+        """Tick k of the step: measure → error → PID → apply → filter; fills row k of rec."""
+        t0 = self._tick * self.dt_s
+        changes = self.plant.apply_due_changes(t0)
+        ref = self.ref_at(t0)
+        if k == 0:
+            self._y_before_step = self.filter.y.copy()
+        error = ref - self.filter.y
+        u = self.pid.update(error)
+        if not np.all(np.isfinite(u)):
+            raise PlantError(f"PID output is not finite ({u.tolist()}) with gains "
+                             f"{self.pid.gains.tolist()} and error {error.tolist()}")
+        reading, measured, applied = self.plant.tick(u)
+        self._tick += 1
+        rec["ref"][k], rec["y_raw"][k], rec["u"][k] = ref, measured, u
+        rec["y_filt"][k] = self.filter.update(measured)
+        rec["y_true"][k] = (reading.v_x, reading.w_z)
+        rec["u_applied"][k] = applied
+        rec["pose"][k] = reading[2:]
+        return tuple(changes)
+
+    def check_gains(self, gains: ArrayLike) -> Array:
+        """Gains as a float vector, or PlantError saying what is wrong with them."""
+        try:
+            arr = np.asarray(gains, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise PlantError(f"gains must be {self.n_gains} numbers, got {gains!r}") from None
+        form = self.scenario.agent.gain_form
+        if arr.shape != (self.n_gains,):
+            raise PlantError(f"expected {self.n_gains} gains ({N_DOF} DOF, {form}), "
+                             f"got shape {arr.shape}")
+        if not np.all(np.isfinite(arr)):
+            raise PlantError(f"gains must be finite, got {arr.tolist()}")
+        if np.any(arr < 0):
+            raise PlantError(f"gains must be >= 0, got {arr.tolist()}")
+        with np.errstate(over="ignore"):
+            coefficients = pid_coefficients(*split_gains(arr, N_DOF, form), self.dt_s)
+        if not all(np.all(np.isfinite(c)) for c in coefficients):
+            raise PlantError(f"gains {arr.tolist()} overflow the PID coefficients (kd/T etc.)")
+        return arr
+
+
+_COLUMNS = {"ref": 2, "y_raw": 2, "y_true": 2, "y_filt": 2, "u": 2, "u_applied": 2, "pose": 6}
+
+
+def _as_seed_sequence(seed: int | np.random.SeedSequence) -> np.random.SeedSequence:
+    if isinstance(seed, np.random.SeedSequence):
+        return seed
+    if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool) and seed >= 0:
+        return np.random.SeedSequence(int(seed))
+    raise PlantError(f"seed must be an int >= 0 or a SeedSequence, got {seed!r}")

@@ -1,0 +1,33 @@
+"""Which simulator a scenario's `plant.kind` names: one table, name → factory.
+
+A new plant is a module with a `Simulator` class and one row here (and its name in
+`dqpid.schemas.plant.PlantKind`, which the scenario loader checks; a test keeps the two equal).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from types import MappingProxyType
+
+from dqpid.errors import PlantError
+from dqpid.plants.husky import HuskySim
+from dqpid.plants.quadrotor import QuadrotorSim
+from dqpid.plants.simulator import Simulator
+from dqpid.schemas.plant import PlantConfig
+
+SimulatorFactory = Callable[[PlantConfig, float], Simulator]  # (config, tick_s) -> simulator
+
+PLANTS: Mapping[str, SimulatorFactory] = MappingProxyType({
+    "husky": HuskySim,
+    "quadrotor": QuadrotorSim,
+})
+
+
+def make_simulator(config: PlantConfig, tick_s: float) -> Simulator:
+    """The simulator of `config.kind`, ticking every `tick_s` simulated seconds."""
+    try:
+        factory = PLANTS[config.kind]
+    except KeyError:
+        known = ", ".join(repr(k) for k in PLANTS)
+        raise PlantError(f"unknown plant kind {config.kind!r}; expected one of {known}") from None
+    return factory(config, tick_s)

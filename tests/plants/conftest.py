@@ -1,0 +1,12 @@
+"""Fixtures of the plant tests."""
+
+from __future__ import annotations
+
+import pytest
+
+from tests.plants.plant_helpers import MakeScenario, build_scenario
+
+
+@pytest.fixture
+def make_scenario() -> MakeScenario:
+    return build_scenario
