@@ -17,30 +17,35 @@ import numpy as np
 from dqpid import __version__
 from dqpid.analysis.trace import RunTrace, summarize_run
 from dqpid.core.agent import Agent
-from dqpid.core.observation import StepObservation, Transition
+from dqpid.core.observation import StepObservation
+from dqpid.learning.ports import LocalReplay, NoOutbox, Outbox
+from dqpid.learning.step import LearningStep
 from dqpid.plants.loop import ControlLoop, StepResult
+from dqpid.schemas.messages import sim_time_ns
 from dqpid.schemas.scenario import Scenario
 from dqpid.seeding import stream
 
 Baseline = Literal["fixed-initial", "fixed-tuned", "fixed-autotune"]
 Progress = Callable[[int, dict[str, Any]], None]
+PLANT_ID, AGENT_ID = "plant0", "agent0"  # the ids of a `dqpid run` with one pair
 
 
-class StepObserver(Protocol):
-    """Sees the run at the points where the distributed services publish (e.g. a recorder)."""
+class RunObserver(Outbox, Protocol):
+    """Sees the run where the distributed services publish (e.g. a recorder): the agent's
+    messages through `Outbox`, the plant's through these two."""
 
-    def decided(self, step: int, obs: StepObservation, agent: Agent) -> None:
-        """The agent chose step `step`'s gains answering `obs` (never called without agent)."""
+    def started(self, obs: StepObservation) -> None:
+        """The plant was reset: StepResult(0), before the first decision (agent runs only)."""
 
-    def stepped(self, step: int, res: StepResult, transition: Transition | None) -> None:
-        """Step `step` ran and the agent (if any) learned from it."""
+    def stepped(self, step: int, res: StepResult) -> None:
+        """Step `step` ran: StepResult(step + 1), then its ticks."""
 
 
-class _NoObserver:
-    def decided(self, step: int, obs: StepObservation, agent: Agent) -> None:
+class _NoObserver(NoOutbox):
+    def started(self, obs: StepObservation) -> None:
         pass
 
-    def stepped(self, step: int, res: StepResult, transition: Transition | None) -> None:
+    def stepped(self, step: int, res: StepResult) -> None:
         pass
 
 
@@ -51,13 +56,14 @@ class InprocessResult:
     agent: Agent | None
 
 
-def make_agent(scenario: Scenario, index: int = 0) -> Agent:
+def make_agent(scenario: Scenario, index: int = 0, *, local_replay: bool = True) -> Agent:
     """The learner of a scenario, seeded from the run's seed (the same in every process)."""
     return Agent(
         scenario.agent,
         n_dof=2,
         seed=stream(scenario.seed, "agent", index),
         learner_id=f"agent{index}",
+        local_replay=local_replay,
     )
 
 
@@ -93,32 +99,35 @@ def run_inprocess(
     *,
     baseline: Baseline | None = None,
     progress: Progress | None = None,
-    observer: StepObserver | None = None,
+    observer: RunObserver | None = None,
 ) -> InprocessResult:
     """Run a scenario for `scenario.steps` learning steps and summarise it."""
-    seen: StepObserver = observer if observer is not None else _NoObserver()
+    seen: RunObserver = observer if observer is not None else _NoObserver()
     loop = ControlLoop(scenario, seed=stream(scenario.seed, "plant"))
-    agent = make_agent(scenario) if baseline is None else None
-    fixed = None if baseline is None else baseline_gains(scenario, baseline)
     trace = RunTrace()
     obs = loop.reset()
     start = time.perf_counter()
-    for step in range(scenario.steps):
-        if agent is None:
-            assert fixed is not None
+    if baseline is not None:
+        fixed = baseline_gains(scenario, baseline)
+        for step in range(scenario.steps):
             res = loop.step(fixed)
             record_step(trace, res, 0, _fixed_step_extra(fixed))
-            seen.stepped(step, res, None)
-            obs = res.observation()
-            continue
-        gains = agent.act(obs)
-        seen.decided(step, obs, agent)
+            seen.stepped(step, res)
+        wall = time.perf_counter() - start
+        return InprocessResult(summarize_inprocess(scenario, trace, None, baseline, wall),
+                               trace, None)
+    agent = make_agent(scenario, local_replay=False)
+    learner = LearningStep(agent, LocalReplay(agent.params.replay_capacity), seen,
+                           agent_id=AGENT_ID, plant_id=PLANT_ID)
+    seen.started(obs)
+    t_ns = 0
+    for step in range(scenario.steps):
+        gains = learner.act(step, obs, t_ns)
         depth = max(agent.status().depth)  # depth of the tables this step's action came from
         res = loop.step(gains)
-        obs = res.observation()
-        transition = agent.observe(obs)
-        agent.learn(transition)
-        seen.stepped(step, res, transition)
+        seen.stepped(step, res)
+        obs, t_ns = res.observation(), sim_time_ns(res.t_s[-1])
+        transition = learner.learn(obs).transition
         status = agent.status()
         extra = {
             "reward": list(transition.reward),
@@ -130,6 +139,7 @@ def run_inprocess(
         record_step(trace, res, depth, extra)
         if progress is not None:
             progress(step, extra)
+    learner.finish(scenario.steps, t_ns)
     wall = time.perf_counter() - start
     summary = summarize_inprocess(scenario, trace, agent, baseline, wall)
     return InprocessResult(summary=summary, trace=trace, agent=agent)

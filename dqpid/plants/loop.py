@@ -18,6 +18,8 @@ without a seed continues the current stream (the first reset uses the constructo
 from __future__ import annotations
 
 import bisect
+import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -174,23 +176,43 @@ class ControlLoop:
 
     def check_gains(self, gains: ArrayLike) -> Array:
         """Gains as a float vector, or PlantError saying what is wrong with them."""
+        arr, _, message = self.vet_gains(gains)
+        if arr is None:
+            raise PlantError(message)
+        return arr
+
+    def vet_gains(self, gains: ArrayLike, gain_max: float = math.inf
+                  ) -> tuple[Array | None, str, str]:
+        """(gains, "", "") if they may reach the actuators, else (None, reason, message): the
+        reason is the counter a service adds the refusal to."""
         try:
             arr = np.asarray(gains, dtype=np.float64)
         except (TypeError, ValueError):
-            raise PlantError(f"gains must be {self.n_gains} numbers, got {gains!r}") from None
+            return None, "gains_invalid", f"gains must be {self.n_gains} numbers, got {gains!r}"
         form = self.scenario.agent.gain_form
         if arr.shape != (self.n_gains,):
-            raise PlantError(f"expected {self.n_gains} gains ({N_DOF} DOF, {form}), "
-                             f"got shape {arr.shape}")
+            return None, "gains_wrong_length", (f"expected {self.n_gains} gains ({N_DOF} DOF, "
+                                                f"{form}), got shape {arr.shape}")
         if not np.all(np.isfinite(arr)):
-            raise PlantError(f"gains must be finite, got {arr.tolist()}")
+            return None, "gains_non_finite", f"gains must be finite, got {arr.tolist()}"
         if np.any(arr < 0):
-            raise PlantError(f"gains must be >= 0, got {arr.tolist()}")
+            return None, "gains_negative", f"gains must be >= 0, got {arr.tolist()}"
+        if np.any(arr > gain_max):
+            return None, "gains_above_max", f"gains must be <= {gain_max}, got {arr.tolist()}"
         with np.errstate(over="ignore"):
             coefficients = pid_coefficients(*split_gains(arr, N_DOF, form), self.dt_s)
         if not all(np.all(np.isfinite(c)) for c in coefficients):
-            raise PlantError(f"gains {arr.tolist()} overflow the PID coefficients (kd/T etc.)")
-        return arr
+            return None, "gains_invalid", (f"gains {arr.tolist()} overflow the PID coefficients "
+                                           "(kd/T etc.)")
+        return arr, "", ""
+
+
+def merge_ticks(parts: Sequence[StepResult], step: int) -> StepResult:
+    """Single-tick loop steps joined into one learning step (what a multi-tick step returns)."""
+    columns = ("t_s", "ref", "y_raw", "y_true", "y_filt", "u", "u_applied", "pose", "gains")
+    merged = {c: np.concatenate([getattr(p, c) for p in parts]) for c in columns}
+    return StepResult(step=step, e_start=parts[0].e_start, ref_next=parts[-1].ref_next,
+                      changes=tuple(c for p in parts for c in p.changes), **merged)
 
 
 _COLUMNS = {"ref": 2, "y_raw": 2, "y_true": 2, "y_filt": 2, "u": 2, "u_applied": 2, "pose": 6}

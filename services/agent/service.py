@@ -1,17 +1,16 @@
 """The agent service: one Double Q-PID learner on the bus (protocol §3).
 
-The learner is built exactly as `dqpid.inprocess.make_agent` builds it, but with
-`local_replay=False`: per StepResult(step=k) from its plant it observes and learns (k > 0),
-drawing `next_sample_seed()` every learning step exactly as `Agent.learn` does with a local
-buffer; stores the transition in the replay service when `agent.stores(tr)`; samples through
-the `replay/sample` query; then (k < steps) acts and publishes GainCommand(step=k) and
-AgentStatus(step=k). With the replay service answering in scope "own", a lockstep run is
-bit-identical to `dqpid sim`. At k == steps it publishes the final AgentStatus, checkpoints and
-publishes Lifecycle "stopping"/"done".
+The learning step is `dqpid.learning.LearningStep`, the one `dqpid sim` runs; this service is
+its bus adapter. The learner is built as `dqpid.inprocess.make_agent` builds it (no local
+replay); its `Replay` port is `BusReplay` (replay_link.py) and its `Outbox` is this service.
+Per StepResult(step=k) from its plant it learns (k > 0), then (k < steps) acts, publishing
+GainCommand(step=k) and AgentStatus(step=k). With the replay service answering in scope "own",
+a lockstep run is bit-identical to `dqpid sim`. At k == steps it publishes the final
+AgentStatus, checkpoints and publishes Lifecycle "stopping"/"done".
 
 Invariants:
 - The robot never waits for replay: an unreachable or failing replay service means
-  `learn(tr, batch=[])`, counted as "replay_skipped".
+  learning without a minibatch, counted as "replay_skipped" (replay_link.py).
 - Every StepResult is checked (plant id, step number, shapes) before it reaches the learner;
   anything else is counted in ctx.rejects and ignored.
 - A plant silent for longer than `--stale-s` after the start (a lost link) is reported once
@@ -46,7 +45,6 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import math
 import queue
 import time
 from collections.abc import Sequence
@@ -57,24 +55,20 @@ import numpy as np
 
 from dqpid import topics
 from dqpid.argtypes import non_negative_float, non_negative_int, positive_float, positive_int
-from dqpid.bus import Delivery, Inbox, Publisher, Subscription, request
+from dqpid.bus import Delivery, Inbox, Publisher, Subscription
 from dqpid.core.agent import Agent
-from dqpid.core.observation import Transition as CoreTransition
-from dqpid.errors import BusError, ConfigError
+from dqpid.errors import ConfigError
+from dqpid.learning.step import LearningStep
 from dqpid.schemas.messages import (
     AgentStatus,
     GainCommand,
-    Refinement,
-    ReplayInsert,
     RunControl,
-    SampleReply,
-    SampleRequest,
     StepResult,
-    Transition,
     wire_floats,
 )
 from dqpid.schemas.scenario import Scenario
 from dqpid.services.agent.link import LinkWatch
+from dqpid.services.agent.replay_link import BusReplay
 from dqpid.services.agent.resume import (
     N_DOF,
     initial_agent,
@@ -189,9 +183,6 @@ class AgentService:
         self.steps: int = args.steps or scenario.steps
         self.expect = agent.step  # the StepResult number the agent waits for
         self.resyncing: bool = bool(args.resume)
-        self.last_stored_seq = -1
-        self.replay_down = False  # the last replay request went unanswered (said once, in log)
-        self.inserted = 0  # transitions this process inserted into replay
         self.last_command: GainCommand | None = None
         self.run_started = False  # a RunControl "start" was seen
         self.last_progress = time.monotonic()
@@ -202,8 +193,13 @@ class AgentService:
         self.announced = time.monotonic()
         # Reported in the final lifecycle event (runtime.final_report).
         self.counts = ctx.counters
-        self.counts.update(replay_skipped=0, replay_samples=0, replay_empty=0,
-                           replay_not_needed=0, resent=0, gap_steps=0, resynced=0,
+        self.replay = BusReplay(ctx.session, ctx.run, self.agent_id,
+                                scope=args.replay_scope, timeout_s=args.replay_timeout_s,
+                                resumed=bool(args.resume), counts=self.counts,
+                                rejects=ctx.rejects)
+        self.learner = LearningStep(agent, self.replay, self, agent_id=self.agent_id,
+                                    plant_id=self.plant_id)
+        self.counts.update(resent=0, gap_steps=0, resynced=0,
                            checkpoints=0, links_lost=0, gap_dropped=0)
         self.inbox = Inbox()
         self._open: list[Any] = []
@@ -212,9 +208,8 @@ class AgentService:
         s, run, rej = self.ctx.session, self.ctx.run, self.ctx.rejects
         self.gains_pub = Publisher(s, topics.agent_gains(run, self.agent_id))
         self.status_pub = Publisher(s, topics.agent_status(run, self.agent_id))
-        self.insert_pub = Publisher(s, topics.replay_insert(run, self.agent_id))
         self._open = [
-            self.gains_pub, self.status_pub, self.insert_pub,
+            self.gains_pub, self.status_pub, self.replay,
             Subscription(s, topics.control(run), RunControl, inbox=self.inbox, rejects=rej),
             # The loop waits in this channel itself (one wake-up per StepResult).
             Subscription(s, topics.plant_step(run, self.plant_id), StepResult,
@@ -231,30 +226,8 @@ class AgentService:
             entity.close()
 
     def wait_for_replay(self) -> bool:
-        """Probe `replay/sample` until the replay service answers (or --replay-wait-s passes).
-
-        The first ReplayInsert must not be published before this session knows the replay's
-        subscription (a put nobody is known to want is dropped, and scope "own" would then
-        differ from the local buffer). The replay declares that subscription before its
-        queryable, over the same link, so an answered probe means the insert route exists.
-        """
-        probe = SampleRequest(learner_id=self.agent_id, n=0, seed=0,
-                              scope=self.ctx.args.replay_scope)
-        deadline = time.monotonic() + self.ctx.args.replay_wait_s
-        while not self.ctx.stop.is_set():
-            self.ctx.beat()
-            try:
-                request(self.ctx.session, topics.replay_sample(self.ctx.run), probe, SampleReply,
-                        timeout_s=self.ctx.args.replay_timeout_s)
-                return True
-            except BusError as exc:
-                if time.monotonic() >= deadline:
-                    log.warning("no replay service answers (%s); learning without it until "
-                                "it does", exc)
-                    self.replay_down = True
-                    return False
-            time.sleep(0.1)
-        return False
+        return self.replay.wait_until_answering(self.ctx.args.replay_wait_s, self.ctx.stop.is_set,
+                                                self.ctx.beat)
 
     # --- loop ------------------------------------------------------------------------------
     def serve(self) -> int:
@@ -352,7 +325,7 @@ class AgentService:
         if self.last_command is not None:
             self.gains_pub.put(self.last_command)
         elif self.run_started:
-            self.gains_pub.put(self.command(self.steps, self.agent.gains, 0))
+            self.gains_pub.put(self.gain_command(self.steps, self.agent.gains, 0))
         else:
             return
         self.counts["resent"] += 1
@@ -368,17 +341,24 @@ class AgentService:
         self.gains_pub.wait_matched(MATCH_WAIT_S)
         self.send_command(k, gains, round(k * self.scenario.step_s * 1e9))
 
-    def command(self, step: int, gains: np.ndarray, t_ns: int) -> GainCommand:
+    def gain_command(self, step: int, gains: np.ndarray, t_ns: int) -> GainCommand:
         return GainCommand(agent_id=self.agent_id, plant_id=self.plant_id, step=step,
                            gains=wire_floats(gains), t_ns=t_ns, wall_t_ns=time.time_ns())
 
     def send_command(self, step: int, gains: np.ndarray, t_ns: int) -> None:
-        cmd = self.command(step, gains, t_ns)
+        self.command(self.gain_command(step, gains, t_ns))
+
+    # --- the learning step's Outbox ---------------------------------------------------------
+    def command(self, cmd: GainCommand) -> None:
+        """Publish a command and remember it for re-sending (the first waits for the plant)."""
         if self.last_command is None:
             self.gains_pub.wait_matched(MATCH_WAIT_S)
         self.last_command = cmd
         self.last_progress = time.monotonic()
         self.gains_pub.put(cmd)
+
+    def status(self, status: AgentStatus) -> None:
+        self.status_pub.put(status)
 
     # --- one step --------------------------------------------------------------------------
     def on_step(self, msg: StepResult) -> None:
@@ -396,15 +376,13 @@ class AgentService:
         self.counts["gap_steps"] += k - self.expect
         self.last_progress = time.monotonic()
         obs = msg.observation()
-        tr, refinements = self.learn(obs) if self.agent.pending is not None else (None, ())
+        learned = self.learner.learn(obs) if self.agent.pending is not None else None
         if k >= self.steps:
-            self.finish(msg, tr, refinements)
+            self.finish(msg)
             return
-        if tr is not None and k % self.ctx.args.checkpoint_every == 0:
+        if learned is not None and k % self.ctx.args.checkpoint_every == 0:
             self.checkpoint()
-        gains = self.agent.act(obs)
-        self.send_command(k, gains, msg.t_ns)
-        self.publish_status(k, msg.t_ns, tr, refinements)
+        self.learner.act(k, obs, msg.t_ns)  # publishes GainCommand(k), then AgentStatus(k)
         self.expect = k + 1
 
     def resync(self, m: int) -> bool:
@@ -430,86 +408,8 @@ class AgentService:
         self.ctx.lifecycle("running", f"back {how}")  # the supervisor says it (`starts`)
         return True
 
-    def learn(self, obs: Any) -> tuple[CoreTransition, tuple[Refinement, ...]]:
-        """observe → seed → store → sample → learn; the transition and the tables it made."""
-        tables_before = [len(s.tree.tables) for s in self.agent.subs]
-        tr = self.agent.observe(obs)
-        seed = self.agent.next_sample_seed()  # every step, as Agent.learn does locally
-        if self.agent.stores(tr):
-            self.insert_pub.put(ReplayInsert(source=self.agent_id,
-                                             transitions=(Transition.from_core(tr),)))
-            self.last_stored_seq = tr.seq
-            self.inserted += 1
-        self.agent.learn(tr, batch=self.sample(seed))
-        return tr, self.refinements_since(tables_before)
-
-    def sample(self, seed: int) -> list[CoreTransition]:
-        prm = self.agent.params
-        if (self.ctx.args.replay_scope == "own" and not self.ctx.args.resume
-                and self.inserted <= prm.minibatch):
-            # Exact shortcut: replay draws nothing until more than a minibatch is stored, and
-            # with scope "own" in a fresh run this agent's inserts are all that is stored.
-            self.counts["replay_not_needed"] += 1
-            return []
-        req = SampleRequest(learner_id=self.agent_id, n=prm.minibatch, seed=seed,
-                            scope=self.ctx.args.replay_scope, min_seq=self.last_stored_seq,
-                            cer=prm.cer)
-        try:
-            reply = request(self.ctx.session, topics.replay_sample(self.ctx.run), req,
-                            SampleReply, timeout_s=self.ctx.args.replay_timeout_s)
-        except BusError as exc:
-            if not self.replay_down:
-                log.warning("replay unavailable, learning without a minibatch: %s", exc)
-            self.replay_down = True
-            self.counts["replay_skipped"] += 1
-            # The replay may have lost that insert (killed before it persisted it, or it went
-            # out before a restarted replay subscribed): waiting for it again would stall
-            # every later step by the full timeout until the next stored transition.
-            self.last_stored_seq = -1
-            return []
-        if reply.learner_id != self.agent_id:
-            self.ctx.rejects.add("replay_wrong_learner")
-            self.counts["replay_skipped"] += 1
-            return []
-        if self.replay_down:
-            log.info("the replay service answers again (%d minibatches skipped so far)",
-                     self.counts["replay_skipped"])
-            self.replay_down = False
-        self.counts["replay_samples"] += 1
-        if not reply.transitions:  # fewer than a minibatch stored there yet
-            self.counts["replay_empty"] += 1
-        log.debug("sample seed %d min_seq %d -> %s", seed, self.last_stored_seq,
-                  [t.seq for t in reply.transitions])
-        return [t.to_core() for t in reply.transitions]
-
-    def refinements_since(self, before: list[int]) -> tuple[Refinement, ...]:
-        """Tables the last learning step created (zoom/move), as Refinement events."""
-        events = []
-        for i, (sub, n) in enumerate(zip(self.agent.subs, before, strict=True)):
-            for t in sub.tree.tables[n:]:
-                events.append(Refinement(learner=i, parent=max(t.parent, 0), child=t.id,
-                                         depth=t.depth, centre=wire_floats(t.centre)))
-        return tuple(events)
-
-    def publish_status(self, k: int, t_ns: int, tr: CoreTransition | None,
-                       refinements: tuple[Refinement, ...] = ()) -> None:
-        st, subs = self.agent.status(), self.agent.subs
-        reward = tuple(float(r) for r in tr.reward) if tr is not None else ()
-        self.status_pub.put(AgentStatus(
-            agent_id=self.agent_id, step=k,
-            reward=reward if all(math.isfinite(r) for r in reward) else (),
-            epsilon=tuple(min(max(e, 0.0), 1.0) for e in st.epsilon),
-            depth=st.depth, max_depth=tuple(s.tree.max_depth() for s in subs),
-            tables=tuple(len(s.tree.tables) for s in subs),
-            centroids=tuple(s.tree.centroid_count() for s in subs),
-            actions=tuple(max(a, 0) for a in st.last_action), gains=st.gains,
-            refinements=refinements, skipped_foreign=st.skipped_foreign, t_ns=t_ns,
-            wall_t_ns=time.time_ns(),
-        ))
-
-    def finish(self, msg: StepResult, tr: CoreTransition | None,
-               refinements: tuple[Refinement, ...]) -> None:
-        self.publish_status(msg.step, msg.t_ns, tr, refinements)
+    def finish(self, msg: StepResult) -> None:
+        self.learner.finish(msg.step, msg.t_ns)
         self.done, self.done_step = True, msg.step
         self.last_command = None
 
@@ -525,7 +425,7 @@ class AgentService:
         """Checkpoint, then "stopping"/"done" if the run was completed; the log line after the
         checkpoint, so its counters are the final report's."""
         self.checkpoint()
-        log.info("%s", self.replay_use())
+        log.info("%s", self.replay.use(self.agent.params.minibatch, self.agent.params.learn_gate))
         if self.done:
             log.info("done after step %d: counters %s, rejected %s", self.done_step,
                      json.dumps(self.counts), json.dumps(self.ctx.rejects.snapshot()))
@@ -534,21 +434,3 @@ class AgentService:
             log.info("stopped at step %d of %d: counters %s, rejected %s", self.agent.step,
                      self.steps, json.dumps(self.counts),
                      json.dumps(self.ctx.rejects.snapshot()))
-
-
-    def replay_use(self) -> str:
-        """How replay served this learner (a gated learner may store too little to draw)."""
-        c, batch = self.counts, self.agent.params.minibatch
-        drawn = c["replay_samples"] - c["replay_empty"]
-        text = f"replay: {self.inserted} transitions stored, {drawn} minibatches drawn"
-        if c["replay_empty"]:
-            text += (f", {c['replay_empty']} requests answered empty (the replay held no more "
-                     f"than {batch} transitions of the scope asked for)")
-        if c["replay_skipped"]:
-            text += (f", {c['replay_skipped']} steps learned without one (the replay did not "
-                     "answer, or answered another learner)")
-        if drawn == 0 and self.inserted <= batch:
-            text += (f"; none was needed: replay draws once more than {batch} are stored"
-                     + (" (learn_gate stores only steps outside the settling band)"
-                        if self.agent.params.learn_gate else ""))
-        return text

@@ -38,24 +38,22 @@ from collections.abc import Sequence
 from typing import Any
 
 import msgspec
-import numpy as np
 
 from dqpid import topics
 from dqpid.argtypes import non_negative_int, positive_float, positive_int
 from dqpid.bus import Delivery, Inbox, Publisher, Subscription
-from dqpid.errors import ConfigError, PlantError
-from dqpid.plants.loop import ControlLoop
+from dqpid.errors import ConfigError
+from dqpid.plants.loop import ControlLoop, merge_ticks
 from dqpid.plants.loop import StepResult as LoopStep
+from dqpid.plants.messages import step_result, tick_states
 from dqpid.schemas.messages import (
     GainCommand,
-    PlantState,
     RunControl,
     StepResult,
-    sim_time_ns,
-    wire_floats,
 )
 from dqpid.schemas.scenario import Scenario
 from dqpid.seeding import stream
+from dqpid.services.plant.realtime import RealtimeClock, RealtimeGains
 from dqpid.services.runtime import ServiceContext, common_parser, pre_parse_index, run_service
 
 log = logging.getLogger("dqpid.plant")
@@ -97,50 +95,6 @@ def body(ctx: ServiceContext) -> int:
             log.info("%d steps, %d ticks; counters %s; rejected %s", ctx.counters["steps"],
                      ctx.counters["ticks"], json.dumps(ctx.counters),
                      json.dumps(ctx.rejects.snapshot()))
-
-
-def check_command(
-    cmd: GainCommand, loop: ControlLoop, gain_max: float
-) -> tuple[np.ndarray | None, str]:
-    """(gains, "") if the command's gains may reach the actuators, else (None, reason)."""
-    arr = np.asarray(cmd.gains, dtype=np.float64)
-    if arr.shape != (loop.n_gains,):
-        return None, "gains_wrong_length"
-    if not np.all(np.isfinite(arr)):
-        return None, "gains_non_finite"
-    if np.any(arr < 0):
-        return None, "gains_negative"
-    if np.any(arr > gain_max):
-        return None, "gains_above_max"
-    try:
-        return loop.check_gains(arr), ""
-    except PlantError:
-        return None, "gains_invalid"
-
-
-def tick_states(res: LoopStep, plant_id: str, first_tick: int) -> list[PlantState]:
-    """One PlantState per tick of a loop step (rows in tick order)."""
-    now = time.time_ns()
-    return [
-        PlantState(
-            plant_id=plant_id, tick=first_tick + j, t_ns=sim_time_ns(res.t_s[j]), wall_t_ns=now,
-            ref=wire_floats(res.ref[j]), y_raw=wire_floats(res.y_raw[j]),
-            y_filt=wire_floats(res.y_filt[j]),
-            u=wire_floats(res.u[j]), x_m=float(res.pose[j, 0]), y_m=float(res.pose[j, 1]),
-            z_m=float(res.pose[j, 2]), yaw_rad=float(res.pose[j, 3]),
-            roll_rad=float(res.pose[j, 4]), pitch_rad=float(res.pose[j, 5]),
-            gains=wire_floats(res.gains[j]),
-        )
-        for j in range(len(res.t_s))
-    ]
-
-
-def merge_ticks(parts: Sequence[LoopStep], step: int) -> LoopStep:
-    """Single-tick loop steps joined into one learning step (what a multi-tick step returns)."""
-    columns = ("t_s", "ref", "y_raw", "y_true", "y_filt", "u", "u_applied", "pose", "gains")
-    merged = {c: np.concatenate([getattr(p, c) for p in parts]) for c in columns}
-    return LoopStep(step=step, e_start=parts[0].e_start, ref_next=parts[-1].ref_next,
-                    changes=tuple(c for p in parts for c in p.changes), **merged)
 
 
 class PlantService:
@@ -237,9 +191,7 @@ class PlantService:
         first_tick = self.counts["ticks"]
         self.counts["ticks"] += len(res.t_s)
         self.counts["steps"] += 1
-        self.publish_result(StepResult.from_observation(
-            res.observation(), plant_id=self.plant_id, step=self.steps_done,
-            t_ns=sim_time_ns(res.t_s[-1]), wall_t_ns=time.time_ns()))
+        self.publish_result(step_result(res, self.plant_id, self.steps_done))
         for state in tick_states(res, self.plant_id, first_tick):
             self.state_pub.put(state)
 
@@ -280,7 +232,7 @@ class PlantService:
                 self.counts["republished"] += 1
                 self.step_pub.put(self.last_result)
             return
-        gains, reason = check_command(cmd, self.loop, self.scenario.agent.gain_max)
+        gains, reason, _ = self.loop.vet_gains(cmd.gains, self.scenario.agent.gain_max)
         if gains is None:
             self.reject(reason)  # the step still runs, with the gains already in force
         self.publish_step(self.loop.step(gains))
@@ -329,7 +281,7 @@ class PlantService:
         if cmd.step <= gate.last_step:
             self.reject("stale_step")
             return
-        gains, reason = check_command(cmd, self.loop, self.scenario.agent.gain_max)
+        gains, reason, _ = self.loop.vet_gains(cmd.gains, self.scenario.agent.gain_max)
         if gains is None:
             self.reject(reason)
             return
@@ -347,57 +299,3 @@ class PlantService:
                     f"{self.steps_done}; holding {held}")
             log.warning("%s", text)
             self.ctx.lifecycle("running", text)
-
-
-class RealtimeClock:
-    """Tick deadlines on the monotonic clock; a late plant skips ahead instead of bursting."""
-
-    def __init__(self, period_s: float) -> None:
-        self.period_s = period_s
-        self.next = time.monotonic()
-
-    def restart(self) -> None:
-        self.next = time.monotonic() + self.period_s
-
-    def remaining(self) -> float:
-        return self.next - time.monotonic()
-
-    def due(self) -> bool:
-        now = time.monotonic()
-        if now < self.next:
-            return False
-        # More than one period late (a stalled machine): resume the cadence from now.
-        self.next = max(self.next + self.period_s, now)
-        return True
-
-
-class RealtimeGains:
-    """Which gains the next tick gets: the newest valid command, or the safe/held gains."""
-
-    def __init__(self, timeout_steps: int, safe_gains: Sequence[float]) -> None:
-        self.timeout_steps = timeout_steps
-        self.safe = np.asarray(safe_gains, dtype=np.float64) if safe_gains else None
-        self.last_step = -1  # step number of the newest accepted command
-        self.last_at = 0  # plant step when it arrived (the start counts as one)
-        self.in_gap = False
-        self._new: np.ndarray | None = None
-
-    def offer(self, gains: np.ndarray, step: int, at_step: int) -> bool:
-        """Accept a valid command; True if it ends a marked gap."""
-        self._new, self.last_step, self.last_at = gains, step, at_step
-        ended, self.in_gap = self.in_gap, False
-        return ended
-
-    def take(self) -> np.ndarray | None:
-        """Gains to set at this tick boundary (None: keep what the loop holds)."""
-        gains, self._new = self._new, None
-        return gains
-
-    def check_gap(self, at_step: int) -> bool:
-        """True once when a gap starts; queues the safe gains for the next tick."""
-        if self.in_gap or at_step - self.last_at < self.timeout_steps:
-            return False
-        self.in_gap = True
-        if self.safe is not None:
-            self._new = self.safe
-        return True

@@ -11,7 +11,6 @@ from mcap.reader import make_reader
 
 from dqpid import topics
 from dqpid.cli_common import scenario_with_args
-from dqpid.core.observation import Transition
 from dqpid.inprocess import InprocessResult, run_inprocess
 from dqpid.inprocess_recording import RUN_ID, InprocessRecorder, sim_metadata
 from dqpid.plants.loop import StepResult as LoopStep
@@ -29,8 +28,8 @@ def scenario(name: str = "husky", steps: int = 30, preset: str | None = None) ->
 class _FlushingRecorder(InprocessRecorder):
     """Flushes after every step, so that `part_bytes` splits the file at step boundaries."""
 
-    def stepped(self, step: int, res: LoopStep, transition: Transition | None) -> None:
-        super().stepped(step, res, transition)
+    def stepped(self, step: int, res: LoopStep) -> None:
+        super().stepped(step, res)
         self.recorder.flush()
 
 
@@ -50,7 +49,6 @@ def record(path: Path, sc: Scenario, *, chunk_size: int = 8192, part_bytes: int 
                       part_bytes=part_bytes) as rec:
         observer = (_FlushingRecorder if flush_every_step else InprocessRecorder)(rec)
         result = run_inprocess(sc, observer=observer)
-        observer.final(result.agent, sc.steps)
         for msg in lifecycles:
             rec.write(topics.lifecycle(RUN_ID, msg.service, msg.id), msg)
         for beat in heartbeats:
