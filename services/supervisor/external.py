@@ -28,6 +28,7 @@ Invariants:
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import threading
@@ -37,6 +38,7 @@ from pathlib import Path
 from typing import Any
 
 import msgspec
+import zenoh
 
 from dqpid import topics
 from dqpid.bus import (
@@ -45,11 +47,10 @@ from dqpid.bus import (
     Subscription,
     declare_alive,
     env_tls,
-    open_session,
     zenoh_config,
 )
 from dqpid.errors import ConfigError
-from dqpid.schemas.messages import AgentStatus, Heartbeat, Lifecycle, RunControl
+from dqpid.schemas.messages import AgentStatus, Heartbeat, Lifecycle
 from dqpid.schemas.scenario import Scenario, check_launchable, scenario_digest, scenario_to_toml
 from dqpid.services.supervisor.outdir import set_aside_earlier
 from dqpid.services.supervisor.plan import RunPlan, build_plan, ports_needed
@@ -144,54 +145,36 @@ class ExternalSupervisor(Supervisor):
         self._remote_gone: dict[str, float] = {}  # unused here: every service is watched as gone
         self.remote_rejoins: dict[str, int] = {}
 
-    def execute(self) -> None:
-        """Run to completion or raise RunFailed; "stop" is always published on the way out."""
+    # --- hooks of Supervisor.execute --------------------------------------------------------
+    def _session_config(self) -> zenoh.Config:
         user, password = supervisor_credentials()
-        cfg = zenoh_config("peer", self.listen, self.connect, user=user, password=password,
-                           tls=env_tls())
-        t0 = time.perf_counter()
-        with (
-            open_session(cfg) as session,
-            declare_alive(session, self.run_id, topics.SUPERVISOR_KIND, SUPERVISOR_ID),
-            Subscription(session, topics.lifecycle_all(self.run_id), Lifecycle) as lifecycle,
-            Subscription(session, topics.agent_status_all(self.run_id), AgentStatus) as status,
-            LivelinessWatch(session, topics.alive_all(self.run_id)) as alive,
-            Publisher(session, topics.meta(self.run_id)) as meta,
-            Publisher(session, topics.control(self.run_id)) as control,
-            Subscription(session, topics.heartbeat_all(self.run_id), Heartbeat) as heartbeats,
-        ):
-            self._alive = alive
-            self._heartbeats = heartbeats
-            t1: float | None = None  # when the run phase started
-            failure: BaseException | None = None
-            try:
-                log.info("waiting for %s of run %s", ", ".join(c.spec.key for c in self.children),
-                         self.run_id)
-                self._wait_ready(lifecycle, status, alive)
-                if self.scenario.services.logger:
-                    meta.wait_matched(MATCH_WAIT_S)
-                meta.put(self.metadata())
-                control.wait_matched(MATCH_WAIT_S)
-                self.startup_s = time.perf_counter() - t0
-                t1 = time.perf_counter()
-                control.put(RunControl(action="start", run_id=self.run_id,
-                                       wall_t_ns=time.time_ns()))
-                self.watch.last_progress = time.monotonic()
-                self._monitor(lifecycle, status)
-                self.run_wall_s = time.perf_counter() - t1
-                self.progress.update(self.watch.last_status, self._restarts(), force=True)
-            except BaseException as exc:
-                failure = exc
-                raise
-            finally:
-                if t1 is not None and self.run_wall_s == 0.0:  # failed or stopped
-                    self.run_wall_s = time.perf_counter() - t1
-                self.progress.close()
-                control.put(RunControl(action="stop", run_id=self.run_id,
-                                       wall_t_ns=time.time_ns()))
-                self._collect_final(lifecycle, status)
-                self.finish_failure(failure)  # no pids.json: no processes of its own
-                self._heartbeats = None
+        return zenoh_config("peer", self.listen, self.connect, user=user, password=password,
+                            tls=env_tls())
+
+    def _enter_extra(self, session: zenoh.Session, stack: contextlib.ExitStack) -> None:
+        stack.enter_context(declare_alive(session, self.run_id, topics.SUPERVISOR_KIND,
+                                          SUPERVISOR_ID))
+
+    def _launch(self) -> None:
+        log.info("waiting for %s of run %s", ", ".join(c.spec.key for c in self.children),
+                 self.run_id)
+
+    def _before_start(self, meta: Publisher, control: Publisher) -> None:
+        if self.scenario.services.logger:
+            meta.wait_matched(MATCH_WAIT_S)
+        control.wait_matched(MATCH_WAIT_S)
+
+    def _started(self) -> None:
+        pass  # no pids.json: no processes of its own
+
+    def _settle(self, lifecycle: Subscription[Lifecycle],
+                status: Subscription[AgentStatus]) -> None:
+        pass  # nothing of its own restarts
+
+    def _wind_down(self, lifecycle: Subscription[Lifecycle], status: Subscription[AgentStatus],
+                   failure: BaseException | None) -> None:
+        self._collect_final(lifecycle, status)
+        self.finish_failure(failure)
 
     def _check_children(self) -> None:
         """A failed or gone service (token gone for good) fails the run (done agents

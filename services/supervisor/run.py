@@ -32,6 +32,7 @@ Invariants:
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import os
@@ -43,6 +44,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from types import FrameType
 from typing import Any
+
+import zenoh
 
 from dqpid import __version__, topics
 from dqpid.bus import (
@@ -488,18 +491,12 @@ class Supervisor:
         )
 
     def execute(self) -> None:
-        """Run to completion or raise RunFailed; children are always stopped on the way out."""
-        router = self.scenario.services.router
-        user, password = supervisor_credentials()
-        if router:  # a client of the router, like every service of the run (see plan.py)
-            cfg = zenoh_config("client", [], [router], user=user, password=password,
-                               tls=env_tls())
-        else:
-            cfg = zenoh_config("peer", [self.plan.hub], [], user=user, password=password,
-                               credentials_file=env_credentials_file(), tls=env_tls())
+        """Run to completion or raise RunFailed; on every way out "stop" is published and the
+        run wound down (`_wind_down`). `ExternalSupervisor` overrides the hooks, not this."""
         t0 = time.perf_counter()
         with (
-            open_session(cfg) as session,
+            open_session(self._session_config()) as session,
+            contextlib.ExitStack() as extra,
             Subscription(session, topics.lifecycle_all(self.run_id), Lifecycle) as lifecycle,
             Subscription(session, topics.agent_status_all(self.run_id), AgentStatus) as status,
             LivelinessWatch(session, topics.alive_all(self.run_id)) as alive,
@@ -507,21 +504,21 @@ class Supervisor:
             Publisher(session, topics.control(self.run_id)) as control,
             Subscription(session, topics.heartbeat_all(self.run_id), Heartbeat) as heartbeats,
         ):
+            self._enter_extra(session, extra)
             self._heartbeats, self._alive = heartbeats, alive
             t1: float | None = None  # when the run phase started
             failure: BaseException | None = None
             try:
-                for c in self.children:
-                    c.start()
-                self.write_pids("starting")
+                self._launch()
                 self._wait_ready(lifecycle, status, alive)
+                self._before_start(meta, control)
                 meta.put(self.metadata())
                 self.startup_s = time.perf_counter() - t0
                 t1 = time.perf_counter()
                 control.put(
                     RunControl(action="start", run_id=self.run_id, wall_t_ns=time.time_ns())
                 )
-                self.write_pids("running")
+                self._started()
                 self.watch.last_progress = time.monotonic()
                 self._monitor(lifecycle, status)
                 self.run_wall_s = time.perf_counter() - t1
@@ -535,10 +532,38 @@ class Supervisor:
                     self.run_wall_s = time.perf_counter() - t1
                 self.progress.close()
                 control.put(RunControl(action="stop", run_id=self.run_id, wall_t_ns=time.time_ns()))
-                self._stop_all()
-                self._collect_final(lifecycle, status)
-                self.write_pids(self.finish_failure(failure))
+                self._wind_down(lifecycle, status, failure)
                 self._heartbeats = None
+
+    # --- hooks of execute (ExternalSupervisor overrides them) -------------------------------
+    def _session_config(self) -> zenoh.Config:
+        router = self.scenario.services.router
+        user, password = supervisor_credentials()
+        if router:  # a client of the router, like every service of the run (see plan.py)
+            return zenoh_config("client", [], [router], user=user, password=password,
+                                tls=env_tls())
+        return zenoh_config("peer", [self.plan.hub], [], user=user, password=password,
+                            credentials_file=env_credentials_file(), tls=env_tls())
+
+    def _enter_extra(self, session: zenoh.Session, stack: contextlib.ExitStack) -> None:
+        """Entities of the session besides the supervisor's subscriptions and publishers."""
+
+    def _launch(self) -> None:
+        for c in self.children:
+            c.start()
+        self.write_pids("starting")
+
+    def _before_start(self, meta: Publisher, control: Publisher) -> None:
+        """The services are ready; the metadata and the start command go out next."""
+
+    def _started(self) -> None:
+        self.write_pids("running")
+
+    def _wind_down(self, lifecycle: Subscription[Lifecycle], status: Subscription[AgentStatus],
+                   failure: BaseException | None) -> None:
+        self._stop_all()
+        self._collect_final(lifecycle, status)
+        self.write_pids(self.finish_failure(failure))
 
     def final_reports(self) -> dict[str, dict[str, Any]]:
         """Each service's last lifecycle report (exit code, rejects by reason, counters), by
