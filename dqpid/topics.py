@@ -11,8 +11,7 @@ All keys live under `dqpid/<run>/`. Ids (`<run>`, `<plant>`, `<agent>`, `<servic
 | plant/<plant>/pose | foxglove.PoseInFrame | each tick | logger → MCAP | MCAP only |
 | agent/<agent>/gains | GainCommand | each step | agent → plant, logger | BLOCK reliable |
 | agent/<agent>/status | AgentStatus | each step | agent → logger, supervisor | BLOCK reliable |
-| replay/insert/<agent> | ReplayInsert | each step | agent → replay, logger | BLOCK reliable |
-| replay/sample | SampleRequest/SampleReply | each step | agent → replay | query BLOCK |
+| replay/sample/<agent> | SampleRequest/SampleReply | each step | agent → replay | query BLOCK |
 | replay/stats | ReplayStats | 1 Hz wall | replay → logger, supervisor | BLOCK reliable |
 | lifecycle/<service>/<id> | Lifecycle | on change | any → supervisor, logger | BLOCK reliable |
 | heartbeat/<service>/<id> | Heartbeat | 1 Hz wall | any → supervisor | DROP best_effort |
@@ -28,9 +27,11 @@ Notes on the table:
   Only heartbeats use DROP; liveliness tokens, not heartbeats, decide whether a service is alive.
 - `agent/<agent>/gains` is addressed to the plant named in the GainCommand; in lockstep mode it
   also tells that plant to run the next learning step.
-- `replay/sample` is a queryable: the agent's `get` carries a SampleRequest, the replay service
-  replies with one SampleReply. Queries are not seen by subscribers, so the logger does not
-  record samples (inserts and stats are recorded).
+- `replay/sample/<agent>` is a queryable: once per learning step that stores or draws, the
+  agent's `get` carries a SampleRequest with the transitions to store, and the replay service
+  stores them and replies with one SampleReply (one round trip). The key names the agent, so
+  access control binds a learner's user to storing in its own name. Queries are not seen by
+  subscribers, so the logger does not record transitions or samples (replay stats it does).
 - `plant/<plant>/pose` is never published on the bus: the recorder derives it from PlantState so
   that Foxglove's 3D panel can draw the trajectory.
 - The logger subscribes to `**` (every key of the run); liveliness tokens are not samples and do
@@ -99,10 +100,8 @@ PLANT_POSE = _t("plant/<plant>/pose", "foxglove.PoseInFrame", "each tick", "logg
 AGENT_GAINS = _t("agent/<agent>/gains", "GainCommand", "each step", "agent", "plant, logger")
 AGENT_STATUS = _t("agent/<agent>/status", "AgentStatus", "each step", "agent",
                   "logger, supervisor")
-REPLAY_INSERT = _t("replay/insert/<agent>", "ReplayInsert", "each step", "agent",
-                   "replay, logger")
-REPLAY_SAMPLE = _t("replay/sample", "SampleRequest/SampleReply", "each step", "agent", "replay",
-                   kind="query")
+REPLAY_SAMPLE = _t("replay/sample/<agent>", "SampleRequest/SampleReply", "each step", "agent",
+                   "replay", kind="query")
 REPLAY_STATS = _t("replay/stats", "ReplayStats", "1 Hz wall", "replay", "logger, supervisor")
 LIFECYCLE = _t("lifecycle/<service>/<id>", "Lifecycle", "on change", "any",
                "supervisor, logger")
@@ -114,8 +113,8 @@ ALIVE = _t("alive/<service>/<id>", "-", "while alive", "any", "supervisor", kind
 ALL = _t("**", "-", "-", "-", "logger", kind="wildcard")
 
 TOPICS: tuple[TopicSpec, ...] = (
-    PLANT_STATE, PLANT_STEP, PLANT_POSE, AGENT_GAINS, AGENT_STATUS, REPLAY_INSERT,
-    REPLAY_SAMPLE, REPLAY_STATS, LIFECYCLE, HEARTBEAT, CONTROL, META, ALIVE, ALL,
+    PLANT_STATE, PLANT_STEP, PLANT_POSE, AGENT_GAINS, AGENT_STATUS, REPLAY_SAMPLE, REPLAY_STATS,
+    LIFECYCLE, HEARTBEAT, CONTROL, META, ALIVE, ALL,
 )
 
 
@@ -168,19 +167,15 @@ def agent_status(run: str, agent_id: str) -> str:
     return _build(AGENT_STATUS, run=run, agent=agent_id)
 
 
-def replay_insert(run: str, agent_id: str) -> str:
-    """Where `agent_id` publishes its transitions (the key names the agent, so access control
-    can bind a learner's user to its own inserts)."""
-    return _build(REPLAY_INSERT, run=run, agent=agent_id)
+def replay_sample(run: str, agent_id: str) -> str:
+    """Where `agent_id` asks the replay to store and draw (the key names the agent, so access
+    control can bind a learner's user to storing in its own name)."""
+    return _build(REPLAY_SAMPLE, run=run, agent=agent_id)
 
 
-def replay_insert_all(run: str) -> str:
-    """Every agent's insert key of the run (for the replay service)."""
-    return wildcard(REPLAY_INSERT, run=run)
-
-
-def replay_sample(run: str) -> str:
-    return _build(REPLAY_SAMPLE, run=run)
+def replay_sample_all(run: str) -> str:
+    """Every agent's sample key of the run (the replay service's queryable)."""
+    return wildcard(REPLAY_SAMPLE, run=run)
 
 
 def replay_stats(run: str) -> str:
@@ -261,3 +256,12 @@ def match(key: str) -> tuple[TopicSpec, dict[str, str]]:
         if m and all(_ID.fullmatch(v) for v in m.groupdict().values()):
             return spec, m.groupdict()
     raise BusError(f"key {key!r} is not a DQPID topic (see dqpid.topics.TOPICS)")
+
+
+def spec_of(key_expr: str) -> TopicSpec:
+    """The table row of a key or of a row's wildcard (`*` in place of ids); BusError if none."""
+    for spec, rx in _MATCHERS:
+        m = rx.fullmatch(key_expr)
+        if m and all(v == "*" or _ID.fullmatch(v) for v in m.groupdict().values()):
+            return spec
+    raise BusError(f"key {key_expr!r} is not a DQPID topic (see dqpid.topics.TOPICS)")

@@ -220,24 +220,18 @@ class Transition(_Wire, frozen=True, tag="Transition"):
 Batch = Annotated[tuple[Transition, ...], msgspec.Meta(max_length=MAX_BATCH)]
 
 
-class ReplayInsert(_Wire, frozen=True, tag="ReplayInsert"):
-    """Transitions an agent adds to the shared replay memory (in seq order)."""
-
-    source: Id
-    transitions: Batch
-
-
 class SampleRequest(_Wire, frozen=True, tag="SampleRequest"):
-    """A learner asks the replay service for a minibatch (query payload)."""
+    """A learner's one exchange with the replay service per learning step (query payload):
+    store its new transitions, then draw a minibatch from the memory that holds them."""
 
     learner_id: Id
-    n: Annotated[int, msgspec.Meta(ge=0, le=MAX_BATCH)]
+    n: Annotated[int, msgspec.Meta(ge=0, le=MAX_BATCH)]  # 0: store only, draw nothing
     seed: Seed  # seeds the service's draw for this request, so replays are reproducible
     scope: Literal["own", "all"] = "all"  # own: only this learner's transitions
-    # Serve only once the service holds this learner's transition `min_seq` (-1: do not wait),
-    # so a lockstep learner always samples a memory that contains its newest transition.
-    min_seq: Annotated[int, msgspec.Meta(ge=-1)] = -1
     cer: bool = False  # combined experience replay: include the learner's newest transition
+    # This learner's transitions to store before the draw, in seq order (each one's source is
+    # `learner_id`); stored first, so the draw always sees the learner's newest transition.
+    store: Batch = ()
 
 
 class SampleReply(_Wire, frozen=True, tag="SampleReply"):
@@ -274,8 +268,6 @@ class ReplayStats(_Wire, frozen=True, tag="ReplayStats"):
     wall_t_ns: TimeNs = 0
     recovered: Count = 0  # transitions read back from the data directory at start
     persisted: Count = 0  # transitions fsynced to the data directory (recovered included)
-    waiting: Count = 0  # sample requests deferred until their min_seq arrives
-    late: Count = 0  # deferred requests answered at their deadline without their min_seq
     rejected_by_reason: Annotated[dict[ReasonName, Count], msgspec.Meta(max_length=64)] = {}
 
 
@@ -334,8 +326,8 @@ class RunMetadata(_Wire, frozen=True, tag="RunMetadata"):
 
 
 Message = (
-    PlantState | StepResult | GainCommand | AgentStatus | Transition | ReplayInsert
-    | SampleRequest | SampleReply | ReplayStats | Heartbeat | Lifecycle | RunControl | RunMetadata
+    PlantState | StepResult | GainCommand | AgentStatus | Transition | SampleRequest | SampleReply
+    | ReplayStats | Heartbeat | Lifecycle | RunControl | RunMetadata
 )
 MESSAGE_TYPES: tuple[type[Message], ...] = get_args(Message)
 TYPES_BY_TAG: dict[str, type[Message]] = {str(t.__struct_config__.tag): t for t in MESSAGE_TYPES}

@@ -99,7 +99,7 @@ def _topic_for(msg: Message) -> str:
     keys = {
         "PlantState": topics.plant_state(RUN, "p1"), "StepResult": topics.plant_step(RUN, "p1"),
         "GainCommand": topics.agent_gains(RUN, "a1"), "AgentStatus": topics.agent_status(RUN, "a1"),
-        "ReplayInsert": topics.replay_insert(RUN, "a1"), "ReplayStats": topics.replay_stats(RUN),
+        "ReplayStats": topics.replay_stats(RUN),
         "Heartbeat": topics.heartbeat(RUN, "agent", "a1"),
         "Lifecycle": topics.lifecycle(RUN, "agent", "a1"), "RunControl": topics.control(RUN),
         "RunMetadata": topics.meta(RUN),
@@ -131,7 +131,7 @@ def test_publisher_enforces_the_table(pair: Pair) -> None:
             pytest.raises(BusError, match="carries PlantState, not GainCommand"):
         pub.put(GainCommand(agent_id="a1", plant_id="p1", step=0, gains=(), t_ns=0))
     with pytest.raises(BusError, match="query key"):
-        Publisher(b, topics.replay_sample(RUN))
+        Publisher(b, topics.replay_sample(RUN, "a1"))
     with pytest.raises(BusError, match="not a DQPID topic"):
         Publisher(b, "dqpid/r1/somewhere")
 
@@ -224,7 +224,7 @@ def _serve(server: QueryServer[SampleRequest], stop: threading.Event) -> None:
 
 def test_query_request_and_reply(pair: Pair) -> None:
     a, b = pair
-    key = topics.replay_sample(RUN)
+    key = topics.replay_sample(RUN, "a1")
     stop = threading.Event()
     with QueryServer(a, key, SampleRequest) as server:
         worker = threading.Thread(target=_serve, args=(server, stop))
@@ -256,14 +256,14 @@ def test_query_request_and_reply(pair: Pair) -> None:
 def test_query_without_queryable_is_a_bus_error_that_says_nothing_took_it(pair: Pair) -> None:
     _, b = pair
     with pytest.raises(BusError, match="no service took it"):  # at once, not after 5 s
-        request(b, topics.replay_sample(RUN), SampleRequest(learner_id="a1", n=1, seed=0),
+        request(b, topics.replay_sample(RUN, "a1"), SampleRequest(learner_id="a1", n=1, seed=0),
                 SampleReply, timeout_s=5.0)
 
 
 def test_a_query_held_unanswered_times_out_and_says_so(pair: Pair) -> None:
     a, b = pair
     held: list[zenoh.Query] = []  # a queryable that takes the query and never answers
-    key = topics.replay_sample(RUN)
+    key = topics.replay_sample(RUN, "a1")
     ask = SampleRequest(learner_id="a1", n=1, seed=0)
     with a.declare_queryable(key, held.append):
         def taken() -> bool:

@@ -35,8 +35,8 @@ def topic_for(msg: Message) -> str:
     return {
         "PlantState": STATE, "StepResult": topics.plant_step(RUN, "p1"),
         "GainCommand": topics.agent_gains(RUN, "a1"), "AgentStatus": topics.agent_status(RUN, "a1"),
-        "ReplayInsert": topics.replay_insert(RUN, "a1"),
-        "SampleRequest": topics.replay_sample(RUN), "SampleReply": topics.replay_sample(RUN),
+        "SampleRequest": topics.replay_sample(RUN, "a1"),
+        "SampleReply": topics.replay_sample(RUN, "a1"),
         "ReplayStats": topics.replay_stats(RUN), "Heartbeat": topics.heartbeat(RUN, "agent", "a1"),
         "Lifecycle": topics.lifecycle(RUN, "agent", "a1"), "RunControl": topics.control(RUN),
         "RunMetadata": topics.meta(RUN),
@@ -48,7 +48,7 @@ def write_states(rec: McapRecorder, ticks: range) -> None:
         assert rec.write(STATE, example_plant_state(tick), log_time_ns=5_000 + tick)
 
 
-# A bare Transition has no topic of its own (it travels inside ReplayInsert/SampleReply).
+# A bare Transition has no topic of its own (it travels inside SampleRequest/SampleReply).
 RECORDABLE = tuple(m for m in example_messages(RUN) if tag_of(type(m)) != "Transition")
 
 
@@ -76,7 +76,8 @@ def test_times_log_is_given_or_wall_publish_is_sim(tmp_path: Path) -> None:
     state = example_plant_state(tick=30)  # t_ns = 3 s simulated
     with McapRecorder(path, META, clock_ns=lambda: 42) as rec:
         rec.write(STATE, state, log_time_ns=7_000_000_123)
-        rec.write(topics.control(RUN), example_messages(RUN)[11])  # no t_ns: publish = log
+        control = next(m for m in example_messages(RUN) if tag_of(type(m)) == "RunControl")
+        rec.write(topics.control(RUN), control)  # no t_ns: publish = log
     recs = read_run(path).records
     assert [(r.topic, r.log_time_ns, r.publish_time_ns) for r in recs] == [
         (STATE, 7_000_000_123, 3_000_000_000), (POSE, 7_000_000_123, 3_000_000_000),
@@ -114,7 +115,7 @@ def test_file_layout_for_foxglove(tmp_path: Path) -> None:
         assert channel.message_encoding == "json" and schema.encoding == "jsonschema"
         assert json.loads(schema.data)["type"] == "object"
         assert schema.name.startswith("foxglove." if channel.topic == POSE else "dqpid.")
-    query = [c for c in summary.channels.values() if c.topic == topics.replay_sample(RUN)]
+    query = [c for c in summary.channels.values() if c.topic == topics.replay_sample(RUN, "a1")]
     assert sorted(summary.schemas[c.schema_id].name for c in query) == [
         "dqpid.SampleReply", "dqpid.SampleRequest"]  # one channel per type on the query key
     assert len(summary.channels) == len({topic_for(m) for m in RECORDABLE}) + 2

@@ -44,8 +44,7 @@ BUILT = {
     "dqpid/r1/plant/p1/pose": topics.plant_pose("r1", "p1"),
     "dqpid/r1/agent/a1/gains": topics.agent_gains("r1", "a1"),
     "dqpid/r1/agent/a1/status": topics.agent_status("r1", "a1"),
-    "dqpid/r1/replay/insert/agent0": topics.replay_insert("r1", "agent0"),
-    "dqpid/r1/replay/sample": topics.replay_sample("r1"),
+    "dqpid/r1/replay/sample/agent0": topics.replay_sample("r1", "agent0"),
     "dqpid/r1/replay/stats": topics.replay_stats("r1"),
     "dqpid/r1/lifecycle/agent/a1": topics.lifecycle("r1", "agent", "a1"),
     "dqpid/r1/heartbeat/agent/a1": topics.heartbeat("r1", "agent", "a1"),
@@ -80,7 +79,7 @@ def test_wildcards_cover_the_run_only() -> None:
     assert zenoh.KeyExpr(topics.lifecycle_all("r1")).includes(topics.lifecycle("r1", "x", "y"))
     for every, one in ((topics.heartbeat_all, topics.heartbeat("r1", "x", "y")),
                        (topics.agent_status_all, topics.agent_status("r1", "a1")),
-                       (topics.replay_insert_all, topics.replay_insert("r1", "a1"))):
+                       (topics.replay_sample_all, topics.replay_sample("r1", "a1"))):
         assert zenoh.KeyExpr(every("r1")).includes(one)
         assert not zenoh.KeyExpr(every("r2")).includes(one)
     assert zenoh.KeyExpr(topics.everything()).includes(topics.plant_state("r2", "p1"))

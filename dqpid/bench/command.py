@@ -23,6 +23,9 @@ def add_bench_parser(sub: Any) -> None:
                    help="write the results page (e.g. docs/benchmarks.md)")
     p.add_argument("--husky", type=Path, default=Path("scenarios/husky.toml"),
                    help="Husky scenario (default scenarios/husky.toml)")
+    p.add_argument("--husky-schedule", type=Path, default=Path("scenarios/husky-schedule.toml"),
+                   help="Husky set-point schedule, where the learner samples replay "
+                        "(default scenarios/husky-schedule.toml)")
     p.add_argument("--quadrotor", type=Path, default=Path("scenarios/quadrotor.toml"),
                    help="quadrotor scenario (default scenarios/quadrotor.toml)")
     p.add_argument("--workdir", type=Path, default=None,
@@ -32,17 +35,22 @@ def add_bench_parser(sub: Any) -> None:
 
 def summary_lines(result: dict[str, Any]) -> list[str]:
     h, t, rp, lg = result["husky_lockstep"], result["rtt"], result["replay"], result["logger"]
+    hs = result["husky_schedule_lockstep"]
     step = result["agent"]["step_ms"]
     lines = [
         f"husky lockstep: distributed {h['distributed_wall_s']:.2f} s vs in-process "
         f"{h['inprocess_wall_s']:.2f} s (x{h['ratio']:.2f}), {h['sim_speed_x']:.0f}x real "
         f"time, start-up {h['startup_s']:.2f} s; quadrotor in-process "
         f"{result['quadrotor_lockstep']['sim_speed_x']:.0f}x real time",
-        f"round trip p50/p99: zenoh {t['zenoh_p50_us']:.0f}/{t['zenoh_p99_us']:.0f} us, tcp "
+        f"husky-schedule lockstep: distributed {hs['distributed_wall_s']:.2f} s vs in-process "
+        f"{hs['inprocess_wall_s']:.2f} s (x{hs['ratio']:.2f})",
+        f"round trip p50/p99: zenoh {t['zenoh_p50_us']:.0f}/{t['zenoh_p99_us']:.0f} us, bare "
+        f"zenoh-python {t['zenoh_raw_p50_us']:.0f}/{t['zenoh_raw_p99_us']:.0f} us, tcp "
         f"{t['tcp_p50_us']:.0f}/{t['tcp_p99_us']:.0f} us",
         f"replay: {rp['inserts_per_s']:,.0f} inserts/s (in-process "
         f"{rp['inprocess_inserts_per_s']:,.0f}), sample p50/p99 {rp['sample_p50_ms']:.2f}/"
-        f"{rp['sample_p99_ms']:.2f} ms",
+        f"{rp['sample_p99_ms']:.2f} ms, an agent's store-and-sample p99 "
+        f"{rp['after_insert_p99_ms']:.2f} ms",
         f"logger: {lg['msgs_per_s']:,.0f} msgs/s vs raw mcap {lg['raw_mcap_msgs_per_s']:,.0f} "
         f"(x{lg['ratio']:.2f})",
         "agent step ms: " + ", ".join(f"{int(n):,} centroids {v:.3f}" for n, v in step.items()),
@@ -62,7 +70,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
     cfg = QUICK if args.quick else FULL
     print(f"dqpid bench ({cfg.mode})", flush=True)
-    result = run_bench(cfg, args.husky, args.quadrotor, args.workdir,
+    result = run_bench(cfg, args.husky, args.husky_schedule, args.quadrotor, args.workdir,
                        log=lambda line: print(line, flush=True))
     command = "dqpid " + shlex.join(sys.argv[1:]) if sys.argv[1:2] == ["bench"] else "dqpid bench"
     result["command"] = command

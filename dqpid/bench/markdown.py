@@ -96,6 +96,13 @@ def _lockstep(r: dict[str, Any]) -> list[str]:
         ("Husky wall time added per learning step (ms)", _n(h["overhead_ms_per_step"]), "-",
          ""),
         ("Quadrotor simulated s per wall s", "", _n(q["sim_speed_x"]), ""),
+    ]
+    hs = r.get("husky_schedule_lockstep")  # older results have none
+    if hs is not None:
+        rows.append((f"Husky schedule ({hs['steps']} steps, learning with replay): wall time "
+                     "of the run phase (s)", _n(hs["distributed_wall_s"]),
+                     _n(hs["inprocess_wall_s"]), _n(hs["ratio"])))
+    rows += [
         ("process start-up until every service is ready (s)", _n(h["startup_s"]), "-", ""),
     ]
     lines += _table(("", "distributed (`dqpid run`)", side, "ratio"), rows)
@@ -119,6 +126,9 @@ def _transport(r: dict[str, Any]) -> list[str]:
         ("bare zenoh-python echo, blocking receives, no codec",
          _n(t.get("zenoh_raw_p50_us", math.nan)), _n(t.get("zenoh_raw_p99_us", math.nan))),
         ("raw TCP echo, two processes (floor)", _n(t["tcp_p50_us"]), _n(t["tcp_p99_us"])),
+        ("ratio `dqpid.bus` / bare zenoh-python",
+         _n(t["zenoh_p50_us"] / t.get("zenoh_raw_p50_us", math.nan)),
+         _n(t["zenoh_p99_us"] / t.get("zenoh_raw_p99_us", math.nan))),
         ("ratio `dqpid.bus` / TCP", _n(t["p50_ratio"]), _n(t["p99_ratio"])),
     ])
     lines += [f"## Replay memory ({rp['inserts']:.0f} inserts, minibatch 32)", ""]
@@ -134,9 +144,9 @@ def _transport(r: dict[str, Any]) -> list[str]:
          _n(rp["inprocess_sample_p50_ms"])),
         ("sample p99 (ms)", _n(rp["sample_p99_ms"]), opt("floor_sample_p99_ms"),
          _n(rp["inprocess_sample_p99_ms"])),
-        (f"insert, then sample it: an agent's step ({samples}), p50 (ms)",
+        (f"store and sample in one request: an agent's step ({samples}), p50 (ms)",
          opt("after_insert_p50_ms"), "-", "-"),
-        (f"insert, then sample it: an agent's step ({samples}), p99 (ms)",
+        (f"store and sample in one request: an agent's step ({samples}), p99 (ms)",
          opt("after_insert_p99_ms"), "-", "-"),
     ])
     lines += [f"## Logger ({lg['messages']:.0f} PlantStates, each also written as a pose)", ""]
@@ -172,11 +182,11 @@ METHOD = """## How each figure is measured
   service built like the plant service (its loop waits in the subscription's Zenoh channel
   through an Inbox, decodes and publishes),
   against a raw TCP echo (TCP_NODELAY) sending the same bytes without any codec.
-- Replay: one-transition ReplayInserts as fast as BLOCK allows, ended by a SampleRequest whose
-  `min_seq` is the last insert (answered once it is stored); then minibatch requests one at a
-  time; then an agent's step: one insert and at once a request whose `min_seq` is that insert,
-  2 ms apart. Floor: the same requests to a bare zenoh-python queryable answering with a
-  prepared reply of the same size, its bytes taken undecoded. In-process:
+- Replay: the transitions stored by SampleRequests of 256 that draw nothing, one after
+  another; then minibatch requests one at a time; then an agent's step: one request that stores
+  the step's transition and draws its minibatch (one round trip), 2 ms apart. Floor: the same
+  minibatch requests to a bare zenoh-python queryable answering with a prepared reply of the
+  same size, its bytes taken undecoded. In-process:
   `ReplayBuffer.append` / `sample` on the same transitions.
 - Waking: a replay draw of 32 from 10,000 stored wire transitions and its reply's bytes put
   together, in blocks of 20 calls back to back alternating with blocks of 20 calls each after a

@@ -1,14 +1,12 @@
 """Replay memory: the replay service process over Zenoh vs the agent's in-process ReplayBuffer.
 
 Service: the real `dqpid.services.replay` process, persisting to a segment log as in a run.
-Inserts are one-transition ReplayInserts (what an agent publishes per step), published as fast
-as BLOCK allows; the insert phase ends when a SampleRequest with `min_seq` = the last seq is
-answered (the service defers it until that insert is stored, protocol §5), so the rate counts
-stored transitions, not sent ones. Then `samples` minibatch requests (n = 32, scope "own", the
-newest seq already held) are timed one at a time with `bus.request`. Then what an agent does
-each step, timed as one: publish one insert and at once request a minibatch whose `min_seq` is
-that insert (the request usually arrives first and waits for it), with a 2 ms pause between
-steps as an agent's own work would leave.
+Transitions reach it inside SampleRequests (`store`), as an agent's do. The store phase sends
+them in requests of `STORE_BATCH` that draw nothing (n = 0), one after another, so the rate
+counts stored transitions. Then `samples` minibatch requests (n = 32, scope "own") are timed one
+at a time with `bus.request`. Then what an agent does each step, timed as one: one request that
+stores that step's transition and draws the minibatch (one round trip), with a 2 ms pause
+between steps as an agent's own work would leave.
 Floor: the same request to a bare zenoh-python queryable (`zenoh_raw_query`) that answers with
 the bytes of a minibatch reply prepared once; the querier takes the reply's bytes undecoded.
 In-process: `dqpid.core.replay.ReplayBuffer` fed the same transitions, and its `sample`.
@@ -28,7 +26,6 @@ from dqpid.bench.procs import BenchError, log_tail, spawn, stop, wait_lifecycle
 from dqpid.bench.samples import SOURCE, core_transitions, wire_transitions
 from dqpid.bench.stats import percentile, rate
 from dqpid.bus import (
-    Publisher,
     Subscription,
     free_tcp_port,
     loopback,
@@ -38,9 +35,9 @@ from dqpid.bus import (
 )
 from dqpid.core.params import AgentParams
 from dqpid.core.replay import ReplayBuffer
+from dqpid.errors import BusError
 from dqpid.schemas.messages import (
     Lifecycle,
-    ReplayInsert,
     SampleReply,
     SampleRequest,
     Transition,
@@ -53,39 +50,42 @@ QUERY_TIMEOUT_S = 120.0
 STEP_PAUSE_S = 0.002  # between an agent's steps in the insert-then-sample timing
 
 
-def _sample_request(seed: int, min_seq: int) -> SampleRequest:
-    return SampleRequest(learner_id=SOURCE, n=MINIBATCH, seed=seed, scope="own", min_seq=min_seq)
+STORE_BATCH = 256  # transitions per request in the store phase
+
+
+def _sample_request(seed: int, store: tuple[Transition, ...] = (), n: int = MINIBATCH
+                    ) -> SampleRequest:
+    return SampleRequest(learner_id=SOURCE, n=n, seed=seed, scope="own", store=store)
 
 
 def bench_replay_service(inserts: int, samples: int, workdir: Path) -> dict[str, float]:
-    """inserts/s and sample latency percentiles (ms) of the replay service process."""
+    """Stored transitions per s and sample latency percentiles (ms) of the replay process."""
     run = f"bench-replay-{os.getpid()}"
     hub, own = free_tcp_port(), free_tcp_port()
     log = workdir / "logs" / "replay.log"
+    key = topics.replay_sample(run, SOURCE)
     transitions = wire_transitions(inserts + samples)  # then `samples` agent steps
-    batches = [ReplayInsert(source=SOURCE, transitions=(t,)) for t in transitions[:inserts]]
+    batches = [tuple(transitions[i:min(i + STORE_BATCH, inserts)])
+               for i in range(0, inserts, STORE_BATCH)]
     with open_session(zenoh_config("peer", [loopback(hub)])) as session, \
-            Subscription(session, topics.lifecycle_all(run), Lifecycle) as life, \
-            Publisher(session, topics.replay_insert(run, SOURCE)) as pub:
+            Subscription(session, topics.lifecycle_all(run), Lifecycle) as life:
         proc = spawn("dqpid.services.replay",
                      ["--run", run, "--id", "replay0", "--listen", loopback(own), "--connect",
                       loopback(hub), "--data-dir", str(workdir / "replay-data"),
-                      "--defer-timeout-s", str(QUERY_TIMEOUT_S), "--log-level", "WARNING"], log)
+                      "--log-level", "WARNING"], log)
         try:
             wait_lifecycle(life, "replay", "ready", proc, log)
-            if not pub.wait_matched(10.0):
-                raise BenchError(f"the replay service never subscribed:\n{log_tail(log)}")
+            _wait_answering(session, key, proc, log)
             t0 = time.perf_counter()
-            for b in batches:
-                pub.put(b)
-            reply = request(session, topics.replay_sample(run), _sample_request(0, inserts - 1),
-                            SampleReply, timeout_s=QUERY_TIMEOUT_S)
+            for batch in batches:
+                reply = request(session, key, _sample_request(0, batch, n=0), SampleReply,
+                                timeout_s=QUERY_TIMEOUT_S)
             insert_s = time.perf_counter() - t0
             if reply.stored != min(inserts, CAPACITY):
                 raise BenchError(f"replay holds {reply.stored} transitions after {inserts} "
-                                 f"inserts, expected {min(inserts, CAPACITY)}")
-            latencies = _time_samples(session, run, samples, inserts - 1)
-            after_insert = _time_insert_then_sample(session, pub, run, transitions[inserts:])
+                                 f"stored, expected {min(inserts, CAPACITY)}")
+            latencies = _time_samples(session, key, samples)
+            after_insert = _time_insert_then_sample(session, key, transitions[inserts:])
         finally:
             stop(proc)
     return {"inserts_per_s": rate(inserts, insert_s), "sample_p50_ms": percentile(latencies, 50),
@@ -94,27 +94,39 @@ def bench_replay_service(inserts: int, samples: int, workdir: Path) -> dict[str,
             "after_insert_p99_ms": percentile(after_insert, 99)}
 
 
-def _time_samples(session: zenoh.Session, run: str, samples: int, min_seq: int) -> list[float]:
+def _wait_answering(session: zenoh.Session, key: str, proc: object, log: Path) -> None:
+    deadline = time.monotonic() + 20.0
+    while True:
+        try:
+            request(session, key, _sample_request(0, n=0), SampleReply, timeout_s=1.0)
+            return
+        except BusError as exc:
+            if time.monotonic() > deadline:
+                raise BenchError(f"the replay service never answered ({exc}):\n"
+                                 f"{log_tail(log)}") from None
+            time.sleep(0.05)
+
+
+def _time_samples(session: zenoh.Session, key: str, samples: int) -> list[float]:
     out = []
     for i in range(samples):
         t0 = time.perf_counter_ns()
-        reply = request(session, topics.replay_sample(run),
-                        _sample_request(i + 1, min_seq), SampleReply, timeout_s=QUERY_TIMEOUT_S)
+        reply = request(session, key, _sample_request(i + 1), SampleReply,
+                        timeout_s=QUERY_TIMEOUT_S)
         out.append((time.perf_counter_ns() - t0) / 1e6)
         if len(reply.transitions) != MINIBATCH:
             raise BenchError(f"a minibatch of {len(reply.transitions)}, expected {MINIBATCH}")
     return out
 
 
-def _time_insert_then_sample(session: zenoh.Session, pub: Publisher, run: str,
+def _time_insert_then_sample(session: zenoh.Session, key: str,
                              transitions: list[Transition]) -> list[float]:
     out = []
     for t in transitions:
         time.sleep(STEP_PAUSE_S)
         t0 = time.perf_counter_ns()
-        pub.put(ReplayInsert(source=SOURCE, transitions=(t,)))
-        reply = request(session, topics.replay_sample(run), _sample_request(t.seq, t.seq),
-                        SampleReply, timeout_s=QUERY_TIMEOUT_S)
+        reply = request(session, key, _sample_request(t.seq, (t,)), SampleReply,
+                        timeout_s=QUERY_TIMEOUT_S)
         out.append((time.perf_counter_ns() - t0) / 1e6)
         if len(reply.transitions) != MINIBATCH:
             raise BenchError(f"a minibatch of {len(reply.transitions)}, expected {MINIBATCH}")
@@ -125,9 +137,9 @@ def bench_replay_floor(samples: int, workdir: Path) -> dict[str, float]:
     """Latency percentiles (ms) of the same request to a bare zenoh-python queryable."""
     run = f"bench-replay-raw-{os.getpid()}"
     hub, own = free_tcp_port(), free_tcp_port()
-    key = topics.replay_sample(run)
+    key = topics.replay_sample(run, SOURCE)
     log = workdir / "logs" / "zenoh-raw-query.log"
-    data = encode_message(_sample_request(0, -1))
+    data = encode_message(_sample_request(0))
     size = len(zenoh_raw_query.reply_bytes(MINIBATCH))
     with open_session(zenoh_config("peer", [loopback(hub)])) as session:
         proc = spawn("dqpid.bench.zenoh_raw_query",

@@ -1,9 +1,10 @@
 """The whole bench: sizes per mode, the order of the sections, the result's keys.
 
 The result is a JSON object (other tools read these keys, see `KEYS`):
-`husky_lockstep.{distributed_wall_s,inprocess_wall_s,ratio,sim_speed_x,startup_s}`,
-`quadrotor_lockstep.sim_speed_x`, `rtt.{zenoh,tcp}_{p50,p99}_us`,
-`replay.{inserts_per_s,sample_p50_ms,sample_p99_ms,inprocess_inserts_per_s}`,
+`{husky,husky_schedule}_lockstep.{distributed_wall_s,inprocess_wall_s,ratio,sim_speed_x,
+startup_s}`, `quadrotor_lockstep.sim_speed_x`, `rtt.{zenoh,zenoh_raw,tcp}_{p50,p99}_us`,
+`replay.{inserts_per_s,sample_p50_ms,sample_p99_ms,floor_sample_p99_ms,after_insert_p99_ms,
+inprocess_inserts_per_s}`,
 `logger.{msgs_per_s,raw_mcap_msgs_per_s}`, `agent.step_ms.{100,1000,10000,100000}`,
 `rss_mb.<service kind>`; plus `machine`, `load`, `wake`, `targets`, `mode`, `command`, extra
 figures.
@@ -35,11 +36,13 @@ from dqpid.recording import git_revision
 AGENT_SIZES = (100, 1_000, 10_000, 100_000)
 SERVICES = ("logger", "replay", "plant", "agent")
 KEYS: tuple[str, ...] = (
-    *(f"husky_lockstep.{k}" for k in ("distributed_wall_s", "inprocess_wall_s", "ratio",
-                                      "sim_speed_x", "startup_s")),
+    *(f"{run}.{k}" for run in ("husky_lockstep", "husky_schedule_lockstep")
+      for k in ("distributed_wall_s", "inprocess_wall_s", "ratio", "sim_speed_x", "startup_s")),
     "quadrotor_lockstep.sim_speed_x",
-    *(f"rtt.{k}" for k in ("zenoh_p50_us", "zenoh_p99_us", "tcp_p50_us", "tcp_p99_us")),
+    *(f"rtt.{k}" for k in ("zenoh_p50_us", "zenoh_p99_us", "zenoh_raw_p50_us",
+                           "zenoh_raw_p99_us", "tcp_p50_us", "tcp_p99_us")),
     *(f"replay.{k}" for k in ("inserts_per_s", "sample_p50_ms", "sample_p99_ms",
+                              "floor_sample_p99_ms", "after_insert_p99_ms",
                               "inprocess_inserts_per_s")),
     "logger.msgs_per_s", "logger.raw_mcap_msgs_per_s",
     *(f"agent.step_ms.{n}" for n in AGENT_SIZES),
@@ -98,7 +101,8 @@ def _timed(name: str, log: Callable[[str], None], fn: Callable[[], T]) -> T:
     return value
 
 
-def run_bench(cfg: BenchConfig, husky: Path, quadrotor: Path, workdir: Path | None = None,
+def run_bench(cfg: BenchConfig, husky: Path, husky_schedule: Path, quadrotor: Path,
+              workdir: Path | None = None,
               log: Callable[[str], None] = print) -> dict[str, Any]:
     """Every measurement of `cfg`, the machine, its load and the targets (see module doc)."""
     meter = CpuMeter()
@@ -108,7 +112,12 @@ def run_bench(cfg: BenchConfig, husky: Path, quadrotor: Path, workdir: Path | No
         work.mkdir(parents=True, exist_ok=True)
         husky_r, rss = _timed("husky lockstep, distributed vs in-process", log, lambda: (
             bench_husky(husky, cfg.lockstep_steps, cfg.repeats, work / "lockstep")))
-        result: dict[str, Any] = {"husky_lockstep": husky_r, "rss_mb": rss}
+        schedule_r, rss_s = _timed("husky-schedule lockstep, distributed vs in-process", log,
+                                   lambda: bench_husky(husky_schedule, cfg.lockstep_steps,
+                                                       cfg.repeats, work / "schedule"))
+        rss = {k: max(v, rss_s.get(k, 0.0)) for k, v in rss.items()}
+        result: dict[str, Any] = {"husky_lockstep": husky_r,
+                                  "husky_schedule_lockstep": schedule_r, "rss_mb": rss}
         result["quadrotor_lockstep"] = _timed("quadrotor lockstep, in-process", log, lambda: (
             bench_quadrotor(quadrotor, cfg.lockstep_steps, cfg.repeats)))
         result["rtt"] = _timed("round trip, zenoh vs tcp", log, lambda: (

@@ -35,7 +35,7 @@ def _step(result: Result, n: int) -> float:
 
 TARGETS: tuple[Target, ...] = (
     Target("distributed / in-process wall time, Husky lockstep",
-           "husky_lockstep.ratio", lambda r: r["husky_lockstep"]["ratio"], "<=", 1.3,
+           "husky_lockstep.ratio", lambda r: r["husky_lockstep"]["ratio"], "<=", 1.15,
            "the in-process side is `dqpid sim --record`, which writes the same run.mcap as the "
            "distributed run's logger (the row below the ratio has the run without a recording). "
            "Per learning step two Zenoh hops sit on the critical path, each waking a process that "
@@ -51,34 +51,26 @@ TARGETS: tuple[Target, ...] = (
            "the wait, pinning services to cores, a lower priority for the logger. Waiting in the "
            "subscription's channel, which the services do, saves about 0.1 ms per hop over a "
            "callback"),
+    Target("distributed / in-process wall time, Husky schedule lockstep (learning with replay)",
+           "husky_schedule_lockstep.ratio", lambda r: r["husky_schedule_lockstep"]["ratio"],
+           "<=", 1.15,
+           "as on husky.toml, plus one replay query per learning step that stores or draws (most "
+           "steps of this schedule): the query's round trip and the replay's draw sit on the "
+           "agent's critical path"),
     Target("Husky distributed run, simulated s per wall s",
-           "husky_lockstep.sim_speed_x", lambda r: r["husky_lockstep"]["sim_speed_x"], ">=", 100,
+           "husky_lockstep.sim_speed_x", lambda r: r["husky_lockstep"]["sim_speed_x"], ">=", 150,
            "the MuJoCo plant and the learner's step, plus the transport above"),
-    Target("Zenoh round trip p99 / raw TCP p99",
-           "rtt.zenoh_p99_us / rtt.tcp_p99_us",
-           lambda r: r["rtt"]["zenoh_p99_us"] / r["rtt"]["tcp_p99_us"], "<=", 2.0,
-           "Zenoh itself: the bare zenoh-python echo (blocking receives, no DQPID layer, no codec)"
-           " comes close to the bound or far above it on its own (its row beside the TCP echo's), "
-           "and the TCP echo's own p99 ranges from about 15 to 220 us between runs on this "
-           "machine: its median is 11 us when its two processes share a vCPU and about 85 us "
-           "when they do not, and Linux usually, not always, keeps them together. Each direction "
-           "crosses Zenoh's tx and rx threads, and each hand-over between threads can wake an "
-           "idle vCPU; the TCP echo is one blocking read and write per direction. Letting idle "
-           "vCPUs poll before they halt speeds every round trip several times, the TCP "
-           "echo's too, so the ratio stays above the bound (docs/latency.md). "
-           "Measured worse or unusable: polling Zenoh's channels (longer tails), express puts (no "
-           "gain, and the put blocks its caller), Zenoh's lowlatency transport (no fragmentation: "
-           "a 300 kB message never arrived), QoS off, batching off, shared memory off, fewer "
-           "runtime threads (no change), Zenoh's runtime hand-over (ZENOH_RUNTIME with the rx "
-           "and accept tasks on the app runtime: the bare echo about 30 % faster, still many "
-           "times the TCP echo; the round trip through dqpid.bus and the lockstep unchanged), "
-           "every process on one vCPU (the bare echo about 4x faster at p50, the TCP echo "
-           "unchanged; the lockstep ratio 1.55, since the logger and the replay then share the "
-           "plant's and agent's vCPU)"),
+    Target("DQPID bus round trip p99 / bare zenoh-python echo p99",
+           "rtt.zenoh_p99_us / rtt.zenoh_raw_p99_us",
+           lambda r: r["rtt"]["zenoh_p99_us"] / r["rtt"]["zenoh_raw_p99_us"], "<=", 1.15,
+           "what dqpid.bus adds to a bare zenoh-python echo: decoding and validating each "
+           "message, the Inbox hand-over to the service loop and the bell thread that ends its "
+           "wait. Both echoes cross Zenoh's tx and rx threads in each direction (the bare echo "
+           "alone is about twice a raw TCP echo at p99, the TCP row)"),
     Target("replay service inserts per s",
            "replay.inserts_per_s", lambda r: r["replay"]["inserts_per_s"], ">=", 50_000,
-           "inserts wait in Zenoh's channel and the loop takes them in bursts; each is "
-           "decoded, stored and appended to the segment log in Python"),
+           "transitions arrive 256 to a request; each is decoded, stored and appended to the "
+           "segment log in Python"),
     Target("replay minibatch sample p99 (ms)",
            "replay.sample_p99_ms", lambda r: r["replay"]["sample_p99_ms"], "<=", 1.0,
            "the bare zenoh-python queryable answering the same bytes (the floor column) already "
@@ -91,9 +83,19 @@ TARGETS: tuple[Target, ...] = (
            "every process on one vCPU it was met in one run and missed in another "
            "(docs/latency.md). Answering on a thread that waits in "
            "the queryable's channel, instead of in the service loop, measured the same"),
+    Target("replay minibatch sample p99 / bare zenoh-python queryable p99",
+           "replay.sample_p99_ms / replay.floor_sample_p99_ms",
+           lambda r: r["replay"]["sample_p99_ms"] / r["replay"]["floor_sample_p99_ms"], "<=", 2.0,
+           "the replay service's own work on top of the same query: its loop waking, the draw of "
+           "32 and putting the reply together from stored wire bytes, and the querier decoding "
+           "and validating 32 transitions"),
+    Target("an agent's store-and-sample request p99 (ms)",
+           "replay.after_insert_p99_ms", lambda r: r["replay"]["after_insert_p99_ms"], "<=", 1.0,
+           "one round trip that carries the step's transition: the sample's cost plus decoding, "
+           "storing and appending that transition to the segment log"),
     Target("logger / raw mcap messages per s",
            "logger.msgs_per_s / logger.raw_mcap_msgs_per_s",
-           lambda r: r["logger"]["msgs_per_s"] / r["logger"]["raw_mcap_msgs_per_s"], ">=", 0.7,
+           lambda r: r["logger"]["msgs_per_s"] / r["logger"]["raw_mcap_msgs_per_s"], ">=", 0.9,
            "taking each PlantState from Zenoh's channel and decoding it (about 3 us), then "
            "the recorder (the 'McapRecorder in this process' row, its own chunk writer); on two "
            "cores the publishing process and Zenoh's threads share the CPU with the logger"),

@@ -9,10 +9,12 @@ from dqpid import topics
 from dqpid.errors import BusError
 
 # Zenoh 1.x ACL message names. What any listed session may do anywhere in the run (both ways):
-# subscribe and query, for data and liveliness.
-_OBSERVE = ("declare_subscriber", "query", "declare_liveliness_subscriber", "liveliness_query")
-# What the router may hand any listed session (egress): samples, replies, the declarations.
-_DELIVER = ("put", "reply", "declare_queryable", "liveliness_token")
+# subscribe, for data and liveliness, and query liveliness. Data queries are not among them: a
+# replay query stores transitions, so an agent may send one only on its own key.
+_OBSERVE = ("declare_subscriber", "declare_liveliness_subscriber", "liveliness_query")
+# What the router may hand any listed session (egress): samples, queries (to the queryable),
+# replies, the declarations.
+_DELIVER = ("put", "query", "reply", "declare_queryable", "liveliness_token")
 # What only the role that answers a query may send the router (ingress).
 _ANSWER = ("declare_queryable", "reply")
 
@@ -24,19 +26,20 @@ def access_control_rules(
     """A Zenoh `access_control` block for a router: each user publishes only what its role
     publishes in the topic table (`dqpid.topics`).
 
-    `agents` maps a user name to the agent id it may act as (None: any agent's): it may publish
-    that agent's gain commands and status, its own lifecycle and heartbeat, and replay inserts
-    (never plant data, the run's control or metadata), and declare that agent's liveliness
-    token. `services` are the other services' user names (plant, replay, logger, router): the
-    plant data, replay stats and their own lifecycles, the replay's queryable and its replies,
-    and their liveliness tokens. `supervisors`, if given, are the only users that may publish
-    the run's control (start/stop) and metadata and declare the supervisor's token, which the
-    services then may not; without them the services' users may (a supervisor that shares
-    their user). Everyone listed may subscribe and query anywhere under `dqpid/`. Anything
-    else, and every session whose user is not listed, is denied (default_permission "deny").
-    `run` limits the rules to one run id (default: every run). Only traffic that crosses the
-    router is filtered: sessions must reach each other through it (client mode, or peers whose
-    own endpoints the others cannot reach).
+    `agents` maps a user name to the agent id it
+    may act as (None: any agent's): it may publish that agent's gain commands and status, its
+    own lifecycle and heartbeat (never plant data, the run's control or metadata), query the
+    replay on that agent's key (which stores transitions in its name), and declare that agent's
+    liveliness token. `services` are the other services' user names (plant, replay, logger,
+    router): the plant data, replay stats and their own lifecycles, the replay's queryable and
+    its replies, and their liveliness tokens. `supervisors`, if given, are the only users that
+    may publish the run's control (start/stop) and metadata and declare the supervisor's token,
+    which the services then may not; without them the services' users may (a supervisor that
+    shares their user). Everyone listed may subscribe (and query liveliness) anywhere under
+    `dqpid/`. Anything else, and every session whose user is not listed, is denied
+    (default_permission "deny"). `run` limits the rules to one run id (default: every run). Only
+    traffic that crosses the router is filtered: sessions must reach each other through it
+    (client mode, or peers whose own endpoints the others cannot reach).
     """
     services, supervisors = tuple(services), tuple(supervisors)
     users = [*agents, *services, *supervisors]
@@ -74,15 +77,17 @@ def access_control_rules(
         rules.append(_rule(f"dqpid-agent-{i}", ["put"], ["ingress"], [
             topics.wildcard(topics.AGENT_GAINS, **own),
             topics.wildcard(topics.AGENT_STATUS, **own),
-            topics.wildcard(topics.REPLAY_INSERT, **own),
             topics.wildcard(topics.LIFECYCLE, **me),
             topics.wildcard(topics.HEARTBEAT, **me),
         ]))
+        rules.append(_rule(f"dqpid-agent-{i}-replay", ["query"], ["ingress"],
+                           [topics.wildcard(topics.REPLAY_SAMPLE, **own)]))
         rules.append(_rule(f"dqpid-agent-{i}-alive", ["liveliness_token"], ["ingress"],
                            [topics.wildcard(topics.ALIVE, **me)]))
         subjects.append({"id": f"dqpid-agent-{i}", "usernames": [user]})
         policies.append({"id": f"dqpid-agent-{i}", "subjects": [f"dqpid-agent-{i}"],
-                         "rules": [*base, f"dqpid-agent-{i}", f"dqpid-agent-{i}-alive"]})
+                         "rules": [*base, f"dqpid-agent-{i}", f"dqpid-agent-{i}-replay",
+                                   f"dqpid-agent-{i}-alive"]})
     if services:
         subjects.append({"id": "dqpid-services", "usernames": list(services)})
         policies.append({"id": "dqpid-services", "subjects": ["dqpid-services"],

@@ -230,12 +230,12 @@ class _WaitedChannel:
 class PendingQuery(Generic[M]):
     """A validated request waiting for the service loop's reply (exactly one reply or decline).
 
-    A request may be held (e.g. until the replay memory holds `min_seq`); the querier waits
-    until its own timeout.
+    The reply goes out on the query's own key (a queryable may serve a wildcard), which is
+    also the key the service checks the request's claims against.
     """
 
     query: zenoh.Query
-    reply_key: str
+    reply_key: str  # the query's key
     message: M
 
     def reply(self, msg: Message | EncodedSampleReply) -> None:
@@ -261,7 +261,7 @@ class QueryServer(Generic[M]):
         self, session: zenoh.Session, key: str, expected: type[M], *,
         inbox: Inbox | None = None, rejects: RejectCounter | None = None,
     ) -> None:
-        spec, _ = topics.match(key)
+        spec = topics.spec_of(key)
         if spec.kind != "query":
             raise BusError(f"{key!r} is a {spec.kind} key, not a queryable")
         self.key = key
@@ -279,7 +279,7 @@ class QueryServer(Generic[M]):
             self.rejects.add(exc.reason)
             _drop(query)
             return _SKIP
-        return PendingQuery(query, self.key, msg)
+        return PendingQuery(query, str(query.key_expr), msg)
 
     def close(self) -> None:
         _undeclare(self._queryable)

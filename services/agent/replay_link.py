@@ -1,17 +1,17 @@
-"""The agent's `Replay` port on the bus: ReplayInsert puts and `replay/sample` queries.
+"""The agent's `Replay` port on the bus: one `replay/sample/<agent>` query per learning step.
 
-`exchange(store, n, seed, cer)` publishes the stored transition (BLOCK, so it is never dropped)
-and asks for a minibatch with `min_seq` = the newest seq this learner stored, so the replay
-answers only once that insert has landed (the put and the query take different routes). That
-keeps scope "own" identical to the learner's local buffer, hence a lockstep run bit-identical to
-`dqpid sim`.
+`exchange(store, n, seed, cer)` is one round trip: the query carries the transition to store
+and asks for the minibatch; the replay stores first and draws after, so the draw always sees
+the learner's newest transition. Scope "own" therefore equals the learner's local buffer, and a
+lockstep run is bit-identical to `dqpid sim`.
 
 Invariants:
 - The robot never waits for replay longer than `timeout_s`: an unreachable or failing replay
-  means an empty batch, counted as "replay_skipped", and said once in the log until it answers.
-- With scope "own" in a fresh run, no query is sent while this learner has stored at most a
-  minibatch: the replay draws nothing until it holds more (`dqpid.core.replay`), so the answer
-  is known ("replay_not_needed").
+  means an empty batch, counted as "replay_skipped" (and the transition it carried as
+  "replay_unstored"), said once in the log until the replay answers again.
+- No query goes out for a step that stores nothing and needs no draw: with scope "own" in a
+  fresh run, while this learner has stored at most a minibatch, the replay would answer empty
+  (`dqpid.core.replay`), so a storing step then asks for n = 0 ("replay_not_needed").
 """
 
 from __future__ import annotations
@@ -19,53 +19,46 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable
+from typing import Literal
 
 import zenoh
 
 from dqpid import topics
-from dqpid.bus import Publisher, RejectCounter, request
+from dqpid.bus import RejectCounter, request
 from dqpid.core.observation import Transition as CoreTransition
 from dqpid.errors import BusError
-from dqpid.schemas.messages import ReplayInsert, SampleReply, SampleRequest, Transition
+from dqpid.schemas.messages import SampleReply, SampleRequest, Transition
 
 log = logging.getLogger("dqpid.agent")
-COUNTERS = ("replay_skipped", "replay_samples", "replay_empty", "replay_not_needed")
+COUNTERS = ("replay_skipped", "replay_samples", "replay_empty", "replay_not_needed",
+            "replay_stored", "replay_unstored")
 
 
 class BusReplay:
     """The replay service as this learner sees it."""
 
-    def __init__(self, session: zenoh.Session, run: str, learner_id: str, *, scope: str,
+    def __init__(self, session: zenoh.Session, run: str, learner_id: str, *,
+                 scope: Literal["own", "all"],
                  timeout_s: float, resumed: bool, counts: dict[str, int],
                  rejects: RejectCounter) -> None:
         self.session, self.run, self.learner_id = session, run, learner_id
         self.scope, self.timeout_s, self.resumed = scope, timeout_s, resumed
         self.counts, self.rejects = counts, rejects
         self.counts.update(dict.fromkeys(COUNTERS, 0))
-        self.insert_pub = Publisher(session, topics.replay_insert(run, learner_id))
-        self.inserted = 0  # transitions this process stored
-        self.last_stored_seq = -1
+        self.key = topics.replay_sample(run, learner_id)
+        self.inserted = 0  # transitions this process sent to be stored
         self.down = False  # the last request went unanswered (said once, in the log)
-
-    def close(self) -> None:
-        self.insert_pub.close()
 
     def wait_until_answering(self, wait_s: float, stop: Callable[[], bool],
                              beat: Callable[[], None]) -> bool:
-        """Probe `replay/sample` until the replay answers (or `wait_s` passes).
-
-        The first ReplayInsert must not be published before this session knows the replay's
-        subscription (a put nobody is known to want is dropped, and scope "own" would then
-        differ from the local buffer). The replay declares that subscription before its
-        queryable, over the same link, so an answered probe means the insert route exists.
-        """
-        probe = SampleRequest(learner_id=self.learner_id, n=0, seed=0, scope=self.scope)
+        """Probe the replay (a request that stores and draws nothing) until it answers or
+        `wait_s` passes; False: learn without it until it does."""
         deadline = time.monotonic() + wait_s
         while not stop():
             beat()
             try:
-                request(self.session, topics.replay_sample(self.run), probe, SampleReply,
-                        timeout_s=self.timeout_s)
+                self.request(SampleRequest(learner_id=self.learner_id, n=0, seed=0,
+                                           scope=self.scope))
                 return True
             except BusError as exc:
                 if time.monotonic() >= deadline:
@@ -76,33 +69,29 @@ class BusReplay:
             time.sleep(0.1)
         return False
 
+    def request(self, req: SampleRequest) -> SampleReply:
+        return request(self.session, self.key, req, SampleReply, timeout_s=self.timeout_s)
+
     def exchange(self, store: CoreTransition | None, n: int, seed: int, cer: bool
                  ) -> list[CoreTransition]:
-        if store is not None:
-            self.insert_pub.put(ReplayInsert(source=self.learner_id,
-                                             transitions=(Transition.from_core(store),)))
-            self.last_stored_seq = store.seq
-            self.inserted += 1
+        stores = () if store is None else (Transition.from_core(store),)
+        self.inserted += len(stores)
+        self.counts["replay_stored"] += len(stores)
         if self.scope == "own" and not self.resumed and self.inserted <= n:
             self.counts["replay_not_needed"] += 1  # exact: the replay would answer empty
-            return []
-        return self.sample(n, seed, cer)
-
-    def sample(self, n: int, seed: int, cer: bool) -> list[CoreTransition]:
+            if not stores:
+                return []
+            n = 0
         req = SampleRequest(learner_id=self.learner_id, n=n, seed=seed, scope=self.scope,
-                            min_seq=self.last_stored_seq, cer=cer)
+                            cer=cer, store=stores)
         try:
-            reply = request(self.session, topics.replay_sample(self.run), req, SampleReply,
-                            timeout_s=self.timeout_s)
+            reply = self.request(req)
         except BusError as exc:
             if not self.down:
                 log.warning("replay unavailable, learning without a minibatch: %s", exc)
             self.down = True
-            self.counts["replay_skipped"] += 1
-            # The replay may have lost that insert (killed before it persisted it, or it went
-            # out before a restarted replay subscribed): waiting for it again would stall
-            # every later step by the full timeout until the next stored transition.
-            self.last_stored_seq = -1
+            self.counts["replay_skipped"] += n > 0
+            self.counts["replay_unstored"] += len(stores)
             return []
         if reply.learner_id != self.learner_id:
             self.rejects.add("replay_wrong_learner")
@@ -112,11 +101,12 @@ class BusReplay:
             log.info("the replay service answers again (%d minibatches skipped so far)",
                      self.counts["replay_skipped"])
             self.down = False
+        if n == 0:
+            return []
         self.counts["replay_samples"] += 1
         if not reply.transitions:  # fewer than a minibatch stored there yet
             self.counts["replay_empty"] += 1
-        log.debug("sample seed %d min_seq %d -> %s", seed, self.last_stored_seq,
-                  [t.seq for t in reply.transitions])
+        log.debug("sample seed %d -> %s", seed, [t.seq for t in reply.transitions])
         return [t.to_core() for t in reply.transitions]
 
     def use(self, minibatch: int, learn_gate: bool) -> str:

@@ -209,7 +209,7 @@ class AgentService:
         self.gains_pub = Publisher(s, topics.agent_gains(run, self.agent_id))
         self.status_pub = Publisher(s, topics.agent_status(run, self.agent_id))
         self._open = [
-            self.gains_pub, self.status_pub, self.replay,
+            self.gains_pub, self.status_pub,
             Subscription(s, topics.control(run), RunControl, inbox=self.inbox, rejects=rej),
             # The loop waits in this channel itself (one wake-up per StepResult).
             Subscription(s, topics.plant_step(run, self.plant_id), StepResult,

@@ -1,22 +1,23 @@
 """The replay service: the fleet's shared experience replay memory (protocol §5).
 
-Inputs: `replay/insert/<agent>` (ReplayInsert, subscription; the key must name the message's
-source) and `replay/sample` (SampleRequest query, answered with one SampleReply). Output:
-`replay/stats` (ReplayStats, every `--stats-interval-s` and once more on stop). Storage and
-draws live in `store.py`, persistence in `segments.py`; this module only wires them to the bus.
+Input: `replay/sample/<agent>` (SampleRequest queries, each answered with one SampleReply): a
+request stores the agent's new transitions (`store`), then draws its minibatch from the memory
+that holds them, so a learner needs one round trip per learning step and never waits for an
+insert to land. Output: `replay/stats` (ReplayStats, every `--stats-interval-s` and once more on
+stop). Storage and draws live in `store.py`, persistence in `segments.py`; this module only
+wires them to the bus.
 
 Invariants:
-- One loop does all the work, from ONE inbox: inserts are a streamed subscription (they wait in
-  Zenoh's channel, no callback per insert), requests are pushed by the queryable's callback and
-  wake the loop. An insert that arrived with or just before a request may be taken after it;
-  the request's `min_seq` makes that harmless (next point).
-- A request whose `min_seq` the store does not hold yet waits (at most `--defer-timeout-s`)
-  and is answered right after the insert that satisfies it; at the deadline it is answered with
-  what there is and counted as late.
+- One loop does all the work: the queryable's callback only enqueues, requests are handled in
+  arrival order.
+- A request is answered only in the name its key gives: a key whose agent is not the request's
+  `learner_id`, or a stored transition whose source is not it, is refused as "source_mismatch"
+  (the key is what access control binds to a learner's user).
 - Anything rejected (undecodable, wrong type, non-finite, oversized, n larger than the scope's
   capacity, duplicate seq, source mismatch, too many sources) is counted by reason in
   `ctx.rejects` and published in ReplayStats; a rejected request gets an error reply (semantic)
-  or is declined (undecodable), and the service goes on.
+  or is declined (undecodable), and the service goes on. A refused transition in an otherwise
+  good request is counted and the draw still answered.
 - With `--data-dir`, every stored transition is appended to the run's segment log, fsynced at
   least every `--flush-interval-s` and on stop; on start everything good is recovered before the
   service reports ready ("recovered N transitions").
@@ -37,13 +38,13 @@ import zenoh
 
 from dqpid import topics
 from dqpid.argtypes import positive_float, positive_int
-from dqpid.bus import Delivery, Inbox, PendingQuery, Publisher, QueryServer, Subscription
+from dqpid.bus import Inbox, PendingQuery, Publisher, QueryServer
 from dqpid.core.params import AgentParams
 from dqpid.schemas.messages import (
     EncodedSampleReply,
-    ReplayInsert,
     ReplayStats,
     SampleRequest,
+    Transition,
     encode_message,
 )
 from dqpid.services.replay.segments import SegmentLog
@@ -76,10 +77,6 @@ def build_parser() -> argparse.ArgumentParser:
                    help="fsync the segment log at least this often (s)")
     p.add_argument("--stats-interval-s", type=positive_float, default=1.0,
                    help="publish ReplayStats this often (wall s)")
-    p.add_argument("--defer-timeout-s", type=positive_float, default=1.0,
-                   help="longest a request waits for its min_seq before it is answered late (s); "
-                        "keep it below the agents' --replay-timeout-s (2 s), so that a lost "
-                        "insert costs the agent one late minibatch, not a skipped one")
     p.add_argument("--segment-bytes", type=positive_int, default=16 * 1024 * 1024,
                    help="start a new segment file past this size (bytes)")
     return p
@@ -95,12 +92,6 @@ def capacities(ctx: ServiceContext) -> tuple[int, int]:
     return int(per_source), int(total)
 
 
-@dataclass
-class _Deferred:
-    deadline: float
-    pending: PendingQuery[SampleRequest]
-
-
 def reply_error(pending: PendingQuery[Any], detail: str) -> None:
     """An error reply (the querier's bus.request reports it), then finalize the query."""
     try:
@@ -113,7 +104,7 @@ def reply_error(pending: PendingQuery[Any], detail: str) -> None:
 
 @dataclass
 class ReplayServer:
-    """The service loop's state: store, optional log, counters, deferred requests."""
+    """The service loop's state: store, optional log, counters."""
 
     ctx: ServiceContext
     store: ReplayStore
@@ -122,33 +113,35 @@ class ReplayServer:
     recovered: int = 0
     inserted: int = 0
     served: int = 0
-    late: int = 0
-    deferred: list[_Deferred] = field(default_factory=list)
     _next_key: int = 0
     _warned_global: bool = False
-    _insert_keys: dict[str, str] = field(default_factory=dict)
+    _sample_keys: dict[str, str] = field(default_factory=dict)
 
-    def handle(self, item: Delivery[ReplayInsert] | PendingQuery[SampleRequest]) -> None:
-        if isinstance(item, Delivery):
-            if item.key != self.insert_key(item.message.source):
-                # An insert in another agent's name: the key is what access control binds.
-                self.ctx.rejects.add("source_mismatch")
-                return
-            self.insert(item.message)
-            self.serve_ready()
-        else:
-            self.request(item)
-
-    def insert_key(self, source: str) -> str:
-        """The key `source` inserts on (built once per source: inserts are the hot path)."""
-        key = self._insert_keys.get(source)
+    def sample_key(self, learner: str) -> str:
+        """The key `learner` queries on (built once per learner: requests are the hot path)."""
+        key = self._sample_keys.get(learner)
         if key is None:
-            key = self._insert_keys[source] = topics.replay_insert(self.ctx.run, source)
+            key = self._sample_keys[learner] = topics.replay_sample(self.ctx.run, learner)
         return key
 
-    def insert(self, msg: ReplayInsert) -> None:
-        for t in msg.transitions:
-            if t.source != msg.source:
+    def request(self, pending: PendingQuery[SampleRequest]) -> None:
+        req = pending.message
+        if pending.reply_key != self.sample_key(req.learner_id):
+            self.ctx.rejects.add("source_mismatch")  # a request in another learner's name
+            reply_error(pending, f"learner {req.learner_id!r} must query on its own key "
+                                 f"{self.sample_key(req.learner_id)}")
+            return
+        limit = self.store.per_source_capacity if req.scope == "own" else self.store.capacity
+        if req.n > limit:
+            self.ctx.rejects.add("n_too_large")
+            reply_error(pending, f"n={req.n} exceeds the {req.scope!r} capacity {limit}")
+            return
+        self.insert(req.learner_id, req.store)
+        self.answer(pending)
+
+    def insert(self, source: str, transitions: tuple[Transition, ...]) -> None:
+        for t in transitions:
+            if t.source != source:
                 self.ctx.rejects.add("source_mismatch")
                 continue
             key = self.segments.next_ordinal if self.segments else self._next_key
@@ -166,19 +159,6 @@ class ReplayServer:
             log.warning("the global bound (%d) evicts now: scope 'own' draws no longer match "
                         "the agents' local buffers", self.store.capacity)
 
-    def request(self, pending: PendingQuery[SampleRequest]) -> None:
-        req = pending.message
-        limit = self.store.per_source_capacity if req.scope == "own" else self.store.capacity
-        if req.n > limit:
-            self.ctx.rejects.add("n_too_large")
-            reply_error(pending, f"n={req.n} exceeds the {req.scope!r} capacity {limit}")
-            return
-        if self.store.holds(req.learner_id, req.min_seq):
-            self.answer(pending)
-        else:
-            deadline = time.monotonic() + self.ctx.args.defer_timeout_s
-            self.deferred.append(_Deferred(deadline, pending))
-
     def answer(self, pending: PendingQuery[SampleRequest]) -> None:
         req = pending.message
         batch = self.store.sample_encoded(req.learner_id, req.n, req.seed, req.scope, req.cer)
@@ -190,27 +170,6 @@ class ReplayServer:
             self.ctx.rejects.add("reply_failed")
             return
         self.served += len(batch)
-
-    def serve_ready(self) -> None:
-        """Answer the deferred requests whose min_seq has arrived (in arrival order)."""
-        waiting = []
-        for d in self.deferred:
-            req = d.pending.message
-            if self.store.holds(req.learner_id, req.min_seq):
-                self.answer(d.pending)
-            else:
-                waiting.append(d)
-        self.deferred = waiting
-
-    def expire(self, now: float) -> None:
-        """Answer the requests whose wait is over with what the store has (counted late)."""
-        for d in [d for d in self.deferred if d.deadline <= now]:
-            req = d.pending.message
-            log.warning("%s: min_seq %d not here after %.1f s; answering with what there is",
-                        req.learner_id, req.min_seq, self.ctx.args.defer_timeout_s)
-            self.late += 1
-            self.answer(d.pending)
-        self.deferred = [d for d in self.deferred if d.deadline > now]
 
     def flush(self) -> None:
         if self.segments is not None:
@@ -229,19 +188,16 @@ class ReplayServer:
             stored=len(self.store), capacity=self.store.capacity, inserted=self.inserted,
             served=self.served, rejected=sum(rejects.values()), per_source=self.store.per_source(),
             wall_t_ns=time.time_ns(), recovered=self.recovered, persisted=self.persisted(),
-            waiting=len(self.deferred), late=self.late, rejected_by_reason=rejects,
+            rejected_by_reason=rejects,
         ))
 
     def shut_down(self) -> None:
-        """Decline what still waits, make the log durable, publish the final stats."""
-        for d in self.deferred:
-            d.pending.decline()
-        self.deferred = []
+        """Make the log durable, publish the final stats."""
         if self.segments is not None:
             self.segments.close()
         self.publish_stats()
         self.ctx.counters.update(stored=len(self.store), inserted=self.inserted,
-                                 served=self.served, recovered=self.recovered, late=self.late,
+                                 served=self.served, recovered=self.recovered,
                                  persisted=self.persisted())
 
 
@@ -267,9 +223,8 @@ def loop(server: ReplayServer, inbox: Inbox) -> None:
         except queue.Empty:
             item = None
         if item is not None:
-            server.handle(item)
+            server.request(item)
         now = time.monotonic()
-        server.expire(now)
         if now >= next_flush:
             server.flush()
             next_flush = now + args.flush_interval_s
@@ -288,10 +243,8 @@ def body(ctx: ServiceContext) -> int:
         segments = SegmentLog(data_dir, ctx.run, segment_bytes=ctx.args.segment_bytes)
         recovered = recover(store, segments)
     inbox = Inbox()
-    with Subscription(ctx.session, topics.replay_insert_all(ctx.run), ReplayInsert, inbox=inbox,
-                      rejects=ctx.rejects, stream=True), \
-            QueryServer(ctx.session, topics.replay_sample(ctx.run), SampleRequest, inbox=inbox,
-                        rejects=ctx.rejects), \
+    with QueryServer(ctx.session, topics.replay_sample_all(ctx.run), SampleRequest, inbox=inbox,
+                     rejects=ctx.rejects), \
             Publisher(ctx.session, topics.replay_stats(ctx.run)) as stats_pub:
         server = ReplayServer(ctx, store, segments, stats_pub, recovered=recovered)
         log.info("ready: capacity %d per source, %d in all; %s", per_source, total,

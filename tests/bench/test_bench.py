@@ -40,7 +40,11 @@ def synthetic_result() -> dict[str, Any]:
                            "inprocess_unrecorded_sim_speed_x": 200.0,
                            "inprocess_unrecorded_runs_wall_s": [0.2]},
         "quadrotor_lockstep": {"sim_speed_x": 300.0},
-        "rtt": {"zenoh_p50_us": 100.0, "zenoh_p99_us": 300.0, "tcp_p50_us": 10.0,
+        "husky_schedule_lockstep": {"steps": 40, "sim_time_s": 40.0, "distributed_wall_s": 0.6,
+                                    "inprocess_wall_s": 0.5, "ratio": 1.2, "sim_speed_x": 66.0,
+                                    "startup_s": 1.0},
+        "rtt": {"zenoh_p50_us": 100.0, "zenoh_p99_us": 300.0, "zenoh_raw_p50_us": 90.0,
+                "zenoh_raw_p99_us": 250.0, "tcp_p50_us": 10.0,
                 "tcp_p99_us": 200.0, "p50_ratio": 10.0, "p99_ratio": 1.5, "round_trips": 300.0},
         "replay": {"inserts_per_s": 60_000.0, "sample_p50_ms": 0.5, "sample_p99_ms": 2.0,
                    "inprocess_inserts_per_s": 1e7, "inprocess_sample_p50_ms": 0.02,
@@ -65,13 +69,17 @@ def synthetic_result() -> dict[str, Any]:
 
 def test_targets_are_judged_from_the_figures() -> None:
     verdicts = {t["figure"]: t for t in check_targets(synthetic_result())}
-    assert len(verdicts) == len(TARGETS) == 8
+    assert len(verdicts) == len(TARGETS) == 11
     ratio = verdicts["husky_lockstep.ratio"]
     assert ratio["value"] == 2.0 and not ratio["met"] and ratio["limit"]
-    assert not verdicts["husky_lockstep.sim_speed_x"]["met"]  # 80 < 100
-    assert verdicts["rtt.zenoh_p99_us / rtt.tcp_p99_us"]["value"] == 1.5
-    assert verdicts["rtt.zenoh_p99_us / rtt.tcp_p99_us"]["met"]
+    assert not verdicts["husky_schedule_lockstep.ratio"]["met"]  # 1.2 > 1.15
+    assert not verdicts["husky_lockstep.sim_speed_x"]["met"]  # 80 < 150
+    bus = verdicts["rtt.zenoh_p99_us / rtt.zenoh_raw_p99_us"]
+    assert bus["value"] == 1.2 and not bus["met"]  # against the bare zenoh-python echo
     assert verdicts["replay.inserts_per_s"]["met"] and not verdicts["replay.sample_p99_ms"]["met"]
+    floor = verdicts["replay.sample_p99_ms / replay.floor_sample_p99_ms"]
+    assert math.isclose(floor["value"], 2.0 / 0.75) and not floor["met"]
+    assert not verdicts["replay.after_insert_p99_ms"]["met"]  # 2.5 > 1
     assert verdicts["logger.msgs_per_s / logger.raw_mcap_msgs_per_s"]["value"] == 0.5
     assert verdicts["agent.step_ms.10000"]["met"]  # 0.6 <= 1
     growth = verdicts["agent.step_ms.100000 / agent.step_ms.1000"]
@@ -98,15 +106,16 @@ def test_markdown_page_has_machine_targets_and_every_section() -> None:
     assert page.startswith("# Benchmarks\n")
     assert "`dqpid bench --quick`" in page and "Test CPU" in page
     assert "at commit" not in page  # the synthetic result names no revision
-    assert page.count("**MISSED**") == sum(not t["met"] for t in result["targets"]) == 5
-    assert "5 of 8 targets missed" in page
+    assert page.count("**MISSED**") == sum(not t["met"] for t in result["targets"]) == 9
+    assert "9 of 11 targets missed" in page
+    assert "Husky schedule (40 steps, learning with replay)" in page
     for heading in ("## Machine", "## Targets", "## Lockstep runs", "## Round trip",
                     "## Replay memory", "## Logger", "## Agent learning step",
                     "## Peak memory", "## How each figure is measured"):
         assert heading in page
     assert "| 100,000 | 1.5 | 1.5 |" in page
     assert "| sample p99 (ms) | 2 | 0.75 | 0.05 |" in page  # the service beside its floor
-    assert "an agent's step (steps), p50 (ms) | 1.25 |" in page
+    assert "store and sample in one request: an agent's step (steps), p50 (ms) | 1.25 |" in page
     assert "after a 0.4 ms sleep (**2.5×**" in page
     assert "driver `haltpoll`" in page and "polls 200 µs before it halts" in page
     assert "| Husky wall time of the run phase (s) | 0.5 | 0.25 | 2 |" in page
@@ -115,11 +124,11 @@ def test_markdown_page_has_machine_targets_and_every_section() -> None:
 
 def test_markdown_page_renders_results_without_the_newer_figures() -> None:
     result = synthetic_result()
-    del result["wake"]
+    result["targets"] = check_targets(result)  # judged when it was measured
+    del result["wake"], result["husky_schedule_lockstep"]
     for key in ("floor_sample_p50_ms", "floor_sample_p99_ms", "after_insert_p50_ms",
                 "after_insert_p99_ms"):
         del result["replay"][key]
-    result["targets"] = check_targets(result)
     page = render_markdown(result, "dqpid bench")
     assert "| sample p99 (ms) | 2 | - | 0.05 |" in page and "ms sleep (**" not in page
 
@@ -168,7 +177,8 @@ def test_quick_bench_writes_every_key_finite(tmp_path: Path) -> None:
     out, page = tmp_path / "bench.json", tmp_path / "bench.md"
     proc = subprocess.run(
         [sys.executable, "-m", "dqpid", "bench", "--quick", "--json", str(out), "--markdown",
-         str(page), "--husky", str(ROOT / "scenarios/husky.toml"), "--quadrotor",
+         str(page), "--husky", str(ROOT / "scenarios/husky.toml"), "--husky-schedule",
+         str(ROOT / "scenarios/husky-schedule.toml"), "--quadrotor",
          str(ROOT / "scenarios/quadrotor.toml"), "--workdir", str(tmp_path / "work")],
         capture_output=True, text=True, timeout=280, cwd=tmp_path, check=False,
     )

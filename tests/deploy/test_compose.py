@@ -178,7 +178,7 @@ def test_the_recording_declares_every_schema(compose_run: ComposeRun) -> None:
     assert summary is not None
     names = {s.name for s in summary.schemas.values()}
     assert {"dqpid.PlantState", "dqpid.GainCommand", "dqpid.StepResult", "dqpid.AgentStatus",
-            "dqpid.RunMetadata", "dqpid.ReplayInsert", "foxglove.PoseInFrame"} <= names
+            "dqpid.RunMetadata", "dqpid.ReplayStats", "foxglove.PoseInFrame"} <= names
 
 
 def test_summary_equals_the_in_process_run(compose_run: ComposeRun) -> None:

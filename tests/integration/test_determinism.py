@@ -2,7 +2,7 @@
 
 Two `dqpid run`s of the same scenario and seed (started together, so their processes
 interleave differently on the shared cores) must record the same PlantState, StepResult,
-GainCommand, AgentStatus and ReplayInsert payloads in the same order, byte for byte once the
+GainCommand and AgentStatus payloads in the same order, byte for byte once the
 wall-clock fields are zeroed; and their summary metrics must equal an in-process run's to 1e-9
 (the per-tick gains and filtered measurements exactly).
 """
@@ -17,13 +17,13 @@ import numpy as np
 import pytest
 
 from dqpid.inprocess import run_inprocess
-from dqpid.schemas.messages import AgentStatus, GainCommand, PlantState, ReplayInsert, StepResult
+from dqpid.schemas.messages import AgentStatus, GainCommand, PlantState, StepResult
 from tests.integration.conftest import Launch
 from tests.integration.run_harness import scenario_variant, wall_free_payloads
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(120)]
 
-COMPARED = (PlantState, StepResult, GainCommand, AgentStatus, ReplayInsert)
+COMPARED = (PlantState, StepResult, GainCommand, AgentStatus)
 
 
 def assert_close(a: Any, b: Any, where: str = "$") -> None:
@@ -54,7 +54,8 @@ def test_two_lockstep_runs_are_identical_and_equal_dqpid_sim(launch: Launch, tmp
     a, b = (wall_free_payloads(run.recording(), COMPARED) for run in runs)
     assert set(a) == set(b)
     assert len(a["plant/plant0/state"]) == 400 and len(a["agent/agent0/gains"]) == 40
-    assert len(a.get("replay/insert/agent0", [])) > 0  # the replay path was exercised
+    stored = [run.summary()["services"]["agent0"]["counters"]["replay_stored"] for run in runs]
+    assert stored[0] == stored[1] > 0  # the replay path was exercised, the same way
     for topic in a:
         assert a[topic] == b[topic], f"{topic} differs between two runs of the same seed"
 

@@ -50,7 +50,6 @@ from dqpid.schemas.messages import (
     GainCommand,
     Heartbeat,
     PlantState,
-    ReplayInsert,
     ReplayStats,
 )
 from dqpid.schemas.scenario import load_scenario, scenario_to_toml, with_overrides
@@ -164,7 +163,7 @@ def test_killed_replay_is_restarted_and_recovers_what_it_persisted(
     replay, agent = summary["services"]["replay0"], summary["services"]["agent0"]
     assert (replay["restarts"], replay["exit_codes"]) == (1, [-9, 0])
     first, recovered = replay["recovered"]
-    inserted = sum(len(m.transitions) for m in run.recording().of_type(ReplayInsert))
+    inserted = agent["counters"]["replay_stored"]  # sent to be stored, in the whole run
     assert first == 0 and stats.persisted <= recovered <= inserted
     assert replay["counters"]["recovered"] == recovered
     assert recovered in {s.recovered for s in run.recording().of_type(ReplayStats)}

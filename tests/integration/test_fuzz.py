@@ -64,11 +64,10 @@ def test_fuzzed_payloads_on_every_key_are_counted_and_never_applied(
         run_id, session = probe.run_id, probe.session
         probe.wait_step("agent0", 10, run)
         keys = [topics.agent_gains(run_id, "agent0"), topics.control(run_id),
-                topics.replay_insert(run_id, "agent0"), topics.plant_step(run_id, "plant0"),
-                topics.meta(run_id)]
+                topics.plant_step(run_id, "plant0"), topics.meta(run_id)]
         pubs = [session.declare_publisher(k, congestion_control=zenoh.CongestionControl.BLOCK,
                                           reliability=zenoh.Reliability.RELIABLE) for k in keys]
-        sample_key = topics.replay_sample(run_id)
+        sample_key = topics.replay_sample(run_id, "agent0")
 
         @settings(max_examples=150, deadline=None, database=None,
                   suppress_health_check=list(HealthCheck))

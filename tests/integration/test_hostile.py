@@ -24,8 +24,8 @@ from dqpid.schemas.messages import (
     GainCommand,
     Heartbeat,
     PlantState,
-    ReplayInsert,
     RunControl,
+    SampleRequest,
     StepResult,
     Transition,
     encode_message,
@@ -51,7 +51,7 @@ def nan_message(key: str) -> bytes:
     tr = Transition(source="agent0", seq=10**6, y=(0.0, 0.0), ref=(0.0, 0.0),
                     gains=(1.0, 1.0, 1.0, 1.0), reward=(NAN, 0.0), y_next=(0.0, 0.0),
                     ref_next=(0.0, 0.0), excited=(True, True))
-    return encode_message(ReplayInsert(source="agent0", transitions=(tr,)))
+    return encode_message(SampleRequest(learner_id="agent0", n=0, seed=0, store=(tr,)))
 
 
 def hostile_payloads(key: str, rng: random.Random) -> dict[str, bytes]:
@@ -86,7 +86,6 @@ def test_hostile_messages_are_counted_and_the_run_completes(launch: Launch, tmp_
         subscribers = {  # key -> services whose subscription expects one type there
             topics.agent_gains(run_id, "agent0"): ["plant0"],
             topics.control(run_id): ["plant0", "agent0"],
-            topics.replay_insert(run_id, "agent0"): ["replay0"],
             topics.plant_step(run_id, "plant0"): ["agent0"],
             topics.meta(run_id): [],
         }
@@ -113,8 +112,9 @@ def test_hostile_messages_are_counted_and_the_run_completes(launch: Launch, tmp_
         add(expected["plant0"], "wrong_run")
         add(expected["agent0"], "wrong_plant")
         add(expected["agent0"], "wrong_run")
-        for reason, payload in hostile_payloads(topics.replay_sample(run_id), rng).items():
-            replies = list(s.get(topics.replay_sample(run_id), payload=payload, timeout=5.0))
+        sample_key = topics.replay_sample(run_id, "agent0")
+        for reason, payload in hostile_payloads(sample_key, rng).items():
+            replies = list(s.get(sample_key, payload=payload, timeout=5.0))
             assert all(r.ok is None for r in replies), reason  # declined, never answered
             add(expected["replay0"], reason)
         probe.poll()

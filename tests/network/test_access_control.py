@@ -57,7 +57,6 @@ from dqpid.schemas.messages import (
     Heartbeat,
     Lifecycle,
     PlantState,
-    ReplayInsert,
     RunControl,
     SampleReply,
     SampleRequest,
@@ -84,23 +83,28 @@ def test_rules_allow_gains_only_to_agent_users() -> None:
     subjects = {s["id"]: s["usernames"] for s in acl["subjects"]}
     assert rules["dqpid-agent-0"]["key_exprs"] == [
         "dqpid/r1/agent/agent0/gains", "dqpid/r1/agent/agent0/status",
-        "dqpid/r1/replay/insert/agent0",
         "dqpid/r1/lifecycle/agent/agent0", "dqpid/r1/heartbeat/agent/agent0"]
+    replay = rules["dqpid-agent-0-replay"]
+    assert (replay["messages"], replay["flows"]) == (["query"], ["ingress"])
+    assert replay["key_exprs"] == ["dqpid/r1/replay/sample/agent0"]
+    assert rules["dqpid-agent-1-replay"]["key_exprs"] == ["dqpid/r1/replay/sample/*"]
+    assert "query" not in rules["dqpid-observe"]["messages"]  # nobody else sends a query
     assert rules["dqpid-agent-1"]["key_exprs"][0] == "dqpid/r1/agent/*/gains"
     assert all(r["permission"] == "allow" for r in acl["rules"])
     publish = rules["dqpid-publish"]
     assert publish["messages"] == ["put"] and publish["flows"] == ["ingress"]
     assert "dqpid/r1/plant/*/state" in publish["key_exprs"]
     assert "dqpid/r1/control" in publish["key_exprs"]  # no supervisor user: the services'
-    assert not any("/agent/" in k or "insert" in k for k in publish["key_exprs"])
+    assert not any("/agent/" in k or "replay/sample" in k for k in publish["key_exprs"])
     assert subjects == {"dqpid-agent-0": ["learner"], "dqpid-agent-1": ["fleet"],
                         "dqpid-services": ["plantsvc"]}
     assert policies["dqpid-services"]["rules"] == ["dqpid-observe", "dqpid-deliver",
                                                    "dqpid-publish", "dqpid-answer", "dqpid-alive"]
     assert policies["dqpid-agent-0"]["rules"] == ["dqpid-observe", "dqpid-deliver",
-                                                  "dqpid-agent-0", "dqpid-agent-0-alive"]
+                                                  "dqpid-agent-0", "dqpid-agent-0-replay",
+                                                  "dqpid-agent-0-alive"]
     # Only the services answer replay queries; each agent declares only its own token.
-    assert rules["dqpid-answer"]["key_exprs"] == ["dqpid/r1/replay/sample"]
+    assert rules["dqpid-answer"]["key_exprs"] == ["dqpid/r1/replay/sample/*"]
     assert "reply" not in rules["dqpid-observe"]["messages"]
     assert rules["dqpid-agent-0-alive"]["key_exprs"] == ["dqpid/r1/alive/agent/agent0"]
     assert "dqpid/r1/alive/supervisor/*" in rules["dqpid-alive"]["key_exprs"]
@@ -328,18 +332,13 @@ def control(action: str = "stop") -> RunControl:
     return RunControl(action=action, run_id=RUN)
 
 
-def test_agent_users_cannot_stop_the_run_fake_plant_data_or_insert_as_another(
-    acl_router: Router,
-) -> None:
+def test_agent_users_cannot_stop_the_run_or_fake_plant_data(acl_router: Router) -> None:
     router = acl_router
     with open_session(router.config("plantsvc")) as plant, \
             open_session(router.config("learner")) as learner, \
             any_sub(plant, topics.everything(RUN)) as at_plant:
-        other = example_transition(0, source="agent1")
         for key, msg in ((topics.control(RUN), control()),
-                         (topics.plant_state(RUN, "plant0"), state(9)),
-                         (topics.replay_insert(RUN, "agent1"),
-                          ReplayInsert(source="agent1", transitions=(other,)))):
+                         (topics.plant_state(RUN, "plant0"), state(9))):
             publish_then_sentinel(learner, key, msg, sentinel("agent", 2))
             before = received_until_sentinel(at_plant, sentinel("agent", 2))
             assert before == [], (key, before)
@@ -369,8 +368,9 @@ def test_a_supervisor_user_alone_starts_and_stops_the_run(start_router: StartRou
 
 
 def answer_samples(session: zenoh.Session, stop: threading.Event) -> threading.Thread:
-    """A queryable on replay/sample in `session` answering every request, until `stop`."""
-    queryable = session.declare_queryable(topics.replay_sample(RUN),
+    """A queryable on every agent's replay/sample key in `session` answering every request on
+    its own key, until `stop`."""
+    queryable = session.declare_queryable(topics.replay_sample_all(RUN),
                                           zenoh.handlers.FifoChannel(16))
     channel = queryable.handler  # wait in the handler: undeclaring happens on this thread
 
@@ -380,7 +380,7 @@ def answer_samples(session: zenoh.Session, stop: threading.Event) -> threading.T
             if query is None:
                 time.sleep(0.01)
                 continue
-            query.reply(topics.replay_sample(RUN), encode_message(
+            query.reply(str(query.key_expr), encode_message(
                 SampleReply(learner_id="agent0", transitions=(), stored=0)))
             query.drop()
         queryable.undeclare()
@@ -396,17 +396,46 @@ def test_only_service_users_answer_replay_queries(acl_router: Router, user: str,
     router = acl_router
     ask = SampleRequest(learner_id="agent0", n=1, seed=0)
     with open_session(router.config(user)) as answering, \
-            open_session(router.config("plantsvc")) as asking:
+            open_session(router.config("learner")) as asking:
         stop = threading.Event()
         thread = answer_samples(answering, stop)
         try:
             time.sleep(GRACE_S)  # the declaration reaches the router, or is refused there
+            key = topics.replay_sample(RUN, "agent0")
             if answered:
-                assert request(asking, topics.replay_sample(RUN), ask, SampleReply,
-                               timeout_s=10).stored == 0
+                assert request(asking, key, ask, SampleReply, timeout_s=10).stored == 0
             else:
                 with pytest.raises(BusError, match="no service took it"):
-                    request(asking, topics.replay_sample(RUN), ask, SampleReply, timeout_s=2)
+                    request(asking, key, ask, SampleReply, timeout_s=2)
+        finally:
+            stop.set()
+            thread.join(timeout=10)
+
+
+@pytest.mark.parametrize(("user", "agent", "answered"), [
+    ("learner", "agent0", True), ("learner", "agent1", False), ("fleet", "agent1", True),
+    ("plantsvc", "agent0", False),
+])
+def test_an_agent_user_stores_in_replay_only_in_its_own_name(
+    acl_router: Router, user: str, agent: str, answered: bool,
+) -> None:
+    """A replay query stores transitions in its key's name: only that agent's user may send it
+    (a user bound to any agent may send any agent's; a service user none)."""
+    router = acl_router
+    ask = SampleRequest(learner_id=agent, n=0, seed=0,
+                        store=(example_transition(0, source=agent),))
+    with open_session(router.config("watcher")) as answering, \
+            open_session(router.config(user)) as asking:
+        stop = threading.Event()
+        thread = answer_samples(answering, stop)
+        try:
+            time.sleep(GRACE_S)
+            key = topics.replay_sample(RUN, agent)
+            if answered:
+                assert request(asking, key, ask, SampleReply, timeout_s=10).stored == 0
+            else:
+                with pytest.raises(BusError, match="no service took it"):
+                    request(asking, key, ask, SampleReply, timeout_s=2)
         finally:
             stop.set()
             thread.join(timeout=10)

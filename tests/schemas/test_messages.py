@@ -24,7 +24,7 @@ from dqpid.schemas.messages import (
     MESSAGE_TYPES,
     GainCommand,
     PlantState,
-    ReplayInsert,
+    SampleRequest,
     StepResult,
     decode_message,
     encode_message,
@@ -35,7 +35,7 @@ from tests.schemas.message_strategies import messages_of
 
 # The tags are a wire contract: changing one breaks every old recording and older peer.
 FROZEN_TAGS = {
-    "PlantState", "StepResult", "GainCommand", "AgentStatus", "Transition", "ReplayInsert",
+    "PlantState", "StepResult", "GainCommand", "AgentStatus", "Transition",
     "SampleRequest", "SampleReply", "ReplayStats", "Heartbeat", "Lifecycle", "RunControl",
     "RunMetadata",
 }
@@ -74,8 +74,8 @@ def test_non_finite_is_rejected_with_its_reason(bad: float) -> None:
     state = example_plant_state()
     assert reason_of(encode_message(ms.replace(state, x_m=bad))) == "non_finite"
     assert reason_of(encode_message(ms.replace(state, y_filt=(0.1, bad)))) == "non_finite"
-    nested = ReplayInsert(source="a1", transitions=(ms.replace(example_transition(),
-                                                               reward=(bad,)),))
+    nested = SampleRequest(learner_id="a1", n=0, seed=0,
+                           store=(ms.replace(example_transition(), reward=(bad,)),))
     assert reason_of(encode_message(nested)) == "non_finite"
 
 
@@ -120,7 +120,8 @@ def test_oversized_by_item_count_and_by_bytes() -> None:
     state = example_plant_state()
     assert reason_of(encode_message(ms.replace(state, ref=(0.0,) * (MAX_DOF + 1)))) == "oversized"
     batch = (example_transition(),) * (MAX_BATCH + 1)
-    assert reason_of(encode_message(ReplayInsert(source="a1", transitions=batch))) == "oversized"
+    assert reason_of(encode_message(SampleRequest(learner_id="a1", n=0, seed=0, store=batch))
+                     ) == "oversized"
     assert reason_of(b"\x00" * (MAX_MESSAGE_BYTES + 1)) == "oversized"
 
 
@@ -196,8 +197,8 @@ def test_json_schema_root_is_an_object_with_resolvable_refs(cls: type[wire.Messa
 
 
 def test_nested_schema_keeps_its_definitions() -> None:
-    schema = json_schema_for(ReplayInsert)
-    assert schema["properties"]["transitions"]["items"] == {"$ref": "#/$defs/Transition"}
+    schema = json_schema_for(SampleRequest)
+    assert schema["properties"]["store"]["items"] == {"$ref": "#/$defs/Transition"}
     assert set(schema["$defs"]) == {"Transition", "Hint"}
 
 

@@ -40,7 +40,7 @@ def key_for(run: str, msg: Message) -> str:
     return {
         "PlantState": topics.plant_state(run, "p1"), "StepResult": topics.plant_step(run, "p1"),
         "GainCommand": topics.agent_gains(run, "a1"), "AgentStatus": topics.agent_status(run, "a1"),
-        "ReplayInsert": topics.replay_insert(run, "a1"), "ReplayStats": topics.replay_stats(run),
+        "ReplayStats": topics.replay_stats(run),
         "Heartbeat": topics.heartbeat(run, "agent", "a1"),
         "Lifecycle": topics.lifecycle(run, "agent", "a1"), "RunControl": topics.control(run),
         "RunMetadata": topics.meta(run),

@@ -38,13 +38,16 @@ def wait_stats(sub: Subscription[ReplayStats], cond: Callable[[ReplayStats], boo
     pytest.fail(f"replay stats never showed {what} within {timeout_s} s; last: {last}")
 
 
-def wait_queryable(session: zenoh.Session, run: str, timeout_s: float = 15.0) -> None:
-    """Until this session's queries reach the replay service (routing takes a moment)."""
-    probe = SampleRequest(learner_id="probe", n=0, seed=0, scope="own")
+def wait_queryable(session: zenoh.Session, run: str, learner: str = "probe",
+                   timeout_s: float = 15.0) -> None:
+    """Until this session's queries on `learner`'s key reach the replay service (routing takes
+    a moment); the probe stores and draws nothing."""
+    probe = SampleRequest(learner_id=learner, n=0, seed=0, scope="own")
     deadline = time.monotonic() + timeout_s
     while True:
         try:
-            request(session, topics.replay_sample(run), probe, SampleReply, timeout_s=2.0)
+            request(session, topics.replay_sample(run, learner), probe, SampleReply,
+                    timeout_s=2.0)
             return
         except BusError:
             if time.monotonic() > deadline:
