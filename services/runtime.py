@@ -1,40 +1,25 @@
-"""What every DQPID service process shares: arguments, Zenoh session, liveliness, shutdown.
+"""What every DQPID service process shares: arguments, Zenoh session, liveliness, lifecycle.
 
-A service is `main(argv) -> int` around a body `(ctx: ServiceContext) -> int`. `run_service`
-parses the common arguments, turns SIGTERM/SIGINT/SIGHUP into `ctx.stop` (a threading.Event
-the body's loop polls), opens the session in a with-block (an unclosed session hangs the
-interpreter), declares the liveliness token the supervisor waits for, publishes lifecycle
-events and always reports `stopped` or `failed` on the way out. The body's loop calls
-`ctx.beat()` on every pass, which publishes a Heartbeat at most every HEARTBEAT_S, so the
-supervisor can tell a stuck loop from a waiting one (a stuck loop's Zenoh threads keep its
-liveliness token alive). Bad input never raises out of a callback; bodies count it in
-`ctx.rejects`. A service started by `dqpid run` (SUPERVISOR_PID_ENV set) also stops when its
-supervisor is gone, even one killed by SIGKILL that could not stop its children: it finishes
-its files as on SIGTERM instead of running on as an orphan.
+A service is `main(argv) -> int` around a body `(ctx: ServiceContext) -> int` (context.py).
+`run_service` parses the common arguments (`common_parser`), turns SIGTERM/SIGINT/SIGHUP and
+its supervisor's exit into `ctx.stop` (shutdown.py), opens the session in a with-block (an
+unclosed session hangs the interpreter), declares the liveliness token the supervisor waits
+for, publishes lifecycle events and always reports `stopped` or `failed` on the way out.
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
-import ctypes
-import functools
 import json
 import logging
-import os
-import signal
 import sys
 import threading
-import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
-from types import FrameType
 from typing import Any
 
-import zenoh
-
-from dqpid import __version__, topics
+from dqpid import topics
 from dqpid.argtypes import endpoint
 from dqpid.bus import (
     PASSWORD_ENV,
@@ -44,7 +29,6 @@ from dqpid.bus import (
     TLS_MUTUAL_ENV,
     USER_ENV,
     Publisher,
-    RejectCounter,
     TlsFiles,
     declare_alive,
     env_credentials,
@@ -54,94 +38,12 @@ from dqpid.bus import (
     zenoh_config,
 )
 from dqpid.errors import BusError, DQPIDError
-from dqpid.schemas.messages import Heartbeat, Lifecycle, ServiceState
-from dqpid.schemas.scenario import Scenario, load_scenario, scenario_digest
+from dqpid.schemas.scenario import load_scenario
+from dqpid.services.context import ServiceContext
+from dqpid.services.shutdown import install_stop_handlers, supervisor_pid, watch_supervisor
 from dqpid.services.standalone import standalone
 
 log = logging.getLogger("dqpid.service")
-
-# `dqpid run` puts its pid here in every child's environment.
-SUPERVISOR_PID_ENV = "DQPID_SUPERVISOR_PID"
-# The supervisor's own Zenoh user (where the router lets only it start and stop the run);
-# its children never see these.
-SUPERVISOR_USER_ENV = "DQPID_SUPERVISOR_USER"
-SUPERVISOR_PASSWORD_ENV = "DQPID_SUPERVISOR_PASSWORD"
-SUPERVISOR_ONLY_ENV = frozenset({SUPERVISOR_USER_ENV, SUPERVISOR_PASSWORD_ENV})
-SUPERVISOR_CHECK_S = 0.5  # how often a supervised service looks for its supervisor
-PR_SET_PDEATHSIG = 1  # prctl option: the signal to get when the parent exits (linux/prctl.h)
-# What the kernel sends when the supervisor exits: not SIGTERM, so the stop handler can say why.
-PARENT_DEATH_SIGNAL = signal.SIGHUP
-HEARTBEAT_S = 1.0  # a service loop's heartbeat period (the topic table's "1 Hz wall")
-
-
-@dataclass
-class ServiceContext:
-    """Handles a service body works with."""
-
-    name: str
-    args: argparse.Namespace
-    session: zenoh.Session
-    stop: threading.Event
-    scenario: Scenario | None
-    rejects: RejectCounter = field(default_factory=RejectCounter)
-    # Service-specific figures reported when the service stops (e.g. replay_skipped).
-    counters: dict[str, int] = field(default_factory=dict)
-    # Set when the run's RunControl "stop" arrived and --standalone was given (standalone.py).
-    run_stopped: threading.Event = field(default_factory=threading.Event)
-    _lifecycle: Publisher | None = None
-    _heartbeat: Publisher | None = None
-    _beats: int = 0
-    _next_beat: float = 0.0  # monotonic time of the next heartbeat
-    _ready_detail: str | None = None  # the detail of "ready" while it is the latest state
-    # Held while a state is published, so a repeated "ready" never follows a later state.
-    _state_lock: threading.RLock = field(default_factory=threading.RLock)
-
-    @functools.cached_property
-    def scenario_sha256(self) -> str:
-        """What every "ready" carries (the scenario never changes while the service runs)."""
-        return "" if self.scenario is None else scenario_digest(self.scenario)
-
-    @property
-    def run(self) -> str:
-        return str(self.args.run)
-
-    @property
-    def id(self) -> str:
-        return str(self.args.id)
-
-    def lifecycle(self, state: ServiceState, detail: str = "") -> None:
-        with self._state_lock:
-            self._ready_detail = detail if state == "ready" else None
-            if self._lifecycle is not None:
-                ready = state == "ready"
-                self._lifecycle.put(
-                    Lifecycle(
-                        service=self.name, id=self.id, state=state, detail=detail,
-                        wall_t_ns=time.time_ns(),
-                        scenario_sha256=self.scenario_sha256 if ready else "",
-                        version=__version__ if ready else "",
-                    )
-                )
-
-    def beat(self) -> None:
-        """Publish a Heartbeat if HEARTBEAT_S have passed since the last one.
-
-        Call it from the service's own loop (never from another thread): a heartbeat means the
-        loop still runs. Cheap enough for every pass (one clock read when nothing is due).
-        """
-        now = time.monotonic()
-        if now < self._next_beat or self._heartbeat is None:
-            return
-        self._next_beat = now + HEARTBEAT_S
-        self._beats += 1
-        self._heartbeat.put(Heartbeat(service=self.name, id=self.id, seq=self._beats,
-                                      wall_t_ns=time.time_ns(), pid=os.getpid()))
-
-    def announce_ready(self) -> None:
-        """Repeat the "ready" report if it is still the latest state (--standalone)."""
-        with self._state_lock:
-            if self._ready_detail is not None:
-                self.lifecycle("ready", self._ready_detail)
 
 
 def common_parser(name: str, description: str,
@@ -186,88 +88,12 @@ def common_parser(name: str, description: str,
     return p
 
 
-def install_stop_handlers(stop: threading.Event, supervisor: int | None = None) -> None:
-    """SIGTERM, SIGINT and SIGHUP set `stop`. When the `supervisor` pid is this process's
-    parent, SIGHUP is the kernel's `die_with_parent` signal, and is logged so."""
-    from_supervisor = supervisor is not None and os.getppid() == supervisor
-
-    def handler(signum: int, frame: FrameType | None) -> None:
-        if stop.is_set():
-            return  # a repeat: a dying parent signals once per thread it loses
-        if signum == PARENT_DEATH_SIGNAL and from_supervisor:
-            log.error("the supervisor (pid %d) is gone: stopping", supervisor)
-        else:
-            log.info("signal %s: stopping", signal.Signals(signum).name)
-        # Set it from another thread: this handler runs in the main thread, which may hold the
-        # Event's lock right now (inside stop.set(), or inside this handler for an earlier
-        # signal); setting it here would then wait for itself for ever.
-        threading.Thread(target=stop.set, name="dqpid-stop", daemon=True).start()
-
-    for signum in (signal.SIGTERM, signal.SIGINT, PARENT_DEATH_SIGNAL):
-        signal.signal(signum, handler)
-
 
 def tls_of(args: argparse.Namespace) -> TlsFiles | None:
     """The TLS files a service's arguments name (None: no TLS setting at all)."""
     tls = TlsFiles(args.tls_ca, args.tls_cert, args.tls_key, args.tls_mutual)
     return None if tls == TlsFiles() else tls
 
-
-def supervisor_pid() -> int | None:
-    """The supervisor's pid from the environment (None: not started by `dqpid run`)."""
-    text = os.environ.get(SUPERVISOR_PID_ENV, "")
-    return int(text) if text.isdigit() and int(text) > 1 else None
-
-
-def supervisor_gone(pid: int, parent_at_start: int) -> bool:
-    """Whether the supervisor `pid` has exited (or this process was re-parented away)."""
-    if os.getppid() != parent_at_start:
-        return True
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return True
-    except PermissionError:  # alive, another user's
-        return False
-    return False
-
-
-def die_with_parent(signum: int) -> bool:
-    """Have Linux send `signum` to this process once its parent exits (prctl); False where
-    that is not available. It is kept across exec and survives a SIGKILLed parent."""
-    if not sys.platform.startswith("linux"):
-        return False
-    try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        return int(libc.prctl(PR_SET_PDEATHSIG, int(signum), 0, 0, 0)) == 0
-    except (OSError, AttributeError):
-        return False
-
-
-def watch_supervisor(stop: threading.Event, pid: int) -> threading.Thread:
-    """Set `stop` once the supervisor is gone.
-
-    When the supervisor is this process's parent (as `dqpid run` starts it), the kernel sends
-    PARENT_DEATH_SIGNAL the moment it exits (`die_with_parent`); checking the parent right
-    after asking closes the window in which it died first (the stop handler then says why the
-    service stops). A daemon thread checks every 0.5 s as well (another launcher in between, or no
-    prctl).
-    """
-    parent = os.getppid()
-    if parent == pid and die_with_parent(PARENT_DEATH_SIGNAL) and os.getppid() != parent:
-        log.error("the supervisor (pid %d) is gone: stopping", pid)
-        stop.set()  # gone before the kernel was asked: no signal will come
-
-    def watch() -> None:
-        while not stop.wait(SUPERVISOR_CHECK_S):
-            if supervisor_gone(pid, parent):
-                log.error("the supervisor (pid %d) is gone: stopping", pid)
-                stop.set()
-                return
-
-    thread = threading.Thread(target=watch, name="dqpid-supervisor-watch", daemon=True)
-    thread.start()
-    return thread
 
 
 Body = Callable[[ServiceContext], int]

@@ -23,7 +23,8 @@ from dqpid import topics
 from dqpid.bench.samples import AGENT, PLANT, step_result
 from dqpid.bus import Inbox, Publisher, Subscription
 from dqpid.schemas.messages import GainCommand
-from dqpid.services.runtime import ServiceContext, common_parser, run_service
+from dqpid.services.context import ServiceContext
+from dqpid.services.runtime import common_parser, run_service
 
 NAME = "bench-echo"
 POLL_S = 0.05

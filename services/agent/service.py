@@ -76,7 +76,8 @@ from dqpid.services.agent.resume import (
     start_detail,
     write_checkpoint,
 )
-from dqpid.services.runtime import ServiceContext, common_parser, pre_parse_index, run_service
+from dqpid.services.context import ServiceContext
+from dqpid.services.runtime import common_parser, pre_parse_index, run_service
 
 log = logging.getLogger("dqpid.agent")
 POLL_S = 0.05

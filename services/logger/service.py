@@ -47,8 +47,8 @@ from dqpid.bus import Delivery, Inbox, Subscription
 from dqpid.errors import RecordingError
 from dqpid.recording import RECORDING_FILE, McapRecorder, part_path, software_versions
 from dqpid.schemas.messages import MAX_TOML_CHARS, RunMetadata
+from dqpid.services.context import ServiceContext
 from dqpid.services.runtime import (
-    ServiceContext,
     common_parser,
     run_service,
 )

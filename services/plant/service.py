@@ -53,8 +53,9 @@ from dqpid.schemas.messages import (
 )
 from dqpid.schemas.scenario import Scenario
 from dqpid.seeding import stream
+from dqpid.services.context import ServiceContext
 from dqpid.services.plant.realtime import RealtimeClock, RealtimeGains
-from dqpid.services.runtime import ServiceContext, common_parser, pre_parse_index, run_service
+from dqpid.services.runtime import common_parser, pre_parse_index, run_service
 
 log = logging.getLogger("dqpid.plant")
 POLL_S = 0.05

@@ -46,10 +46,10 @@ from dqpid.schemas.messages import (
     SampleRequest,
     encode_message,
 )
+from dqpid.services.context import ServiceContext
 from dqpid.services.replay.segments import SegmentLog
 from dqpid.services.replay.store import ReplayStore
 from dqpid.services.runtime import (
-    ServiceContext,
     common_parser,
     run_service,
 )

@@ -35,7 +35,8 @@ from dqpid import topics
 from dqpid.argtypes import positive_float
 from dqpid.bus import LivelinessWatch, access_control_rules
 from dqpid.errors import BusError, ConfigError
-from dqpid.services.runtime import ServiceContext, common_parser, run_service
+from dqpid.services.context import ServiceContext
+from dqpid.services.runtime import common_parser, run_service
 
 log = logging.getLogger("dqpid.router")
 POLL_S = 0.2

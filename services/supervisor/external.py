@@ -52,19 +52,15 @@ from dqpid.bus import (
 from dqpid.errors import ConfigError
 from dqpid.schemas.messages import AgentStatus, Heartbeat, Lifecycle
 from dqpid.schemas.scenario import Scenario, check_launchable, scenario_digest, scenario_to_toml
+from dqpid.services.supervisor.bus_side import FINAL_REPORT_WAIT_S, POLL_S
+from dqpid.services.supervisor.credentials import supervisor_credentials
+from dqpid.services.supervisor.failures import RunFailed, first_line
 from dqpid.services.supervisor.outdir import set_aside_earlier
 from dqpid.services.supervisor.plan import RunPlan, build_plan, ports_needed
 from dqpid.services.supervisor.process import Child
 from dqpid.services.supervisor.progress import ProgressLine
-from dqpid.services.supervisor.run import (
-    FINAL_REPORT_WAIT_S,
-    POLL_S,
-    RunFailed,
-    Supervisor,
-    Watch,
-    first_line,
-    supervisor_credentials,
-)
+from dqpid.services.supervisor.run import Supervisor
+from dqpid.services.supervisor.watch import Watch
 
 log = logging.getLogger("dqpid.supervisor")
 SUPERVISOR_ID = "supervisor0"

@@ -22,7 +22,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO
 
-from dqpid.services.runtime import SUPERVISOR_ONLY_ENV, SUPERVISOR_PID_ENV
+from dqpid.services.shutdown import SUPERVISOR_PID_ENV
+from dqpid.services.supervisor.credentials import SUPERVISOR_ONLY_ENV
 from dqpid.services.supervisor.plan import ServiceSpec
 
 log = logging.getLogger("dqpid.supervisor")

@@ -33,8 +33,9 @@ from dqpid.errors import DQPIDError
 from dqpid.recording import RECORDING_FILE
 from dqpid.schemas.messages import RESUMED_AT
 from dqpid.schemas.scenario import Scenario
+from dqpid.services.supervisor.failures import RunFailed, RunInterrupted
 from dqpid.services.supervisor.process import signal_name
-from dqpid.services.supervisor.run import RunFailed, RunInterrupted, Supervisor, install_stop
+from dqpid.services.supervisor.run import Supervisor, install_stop
 
 _RECOVERED = re.compile(r"recovered (\d+) transitions")
 _RESUMED = re.compile(re.escape(RESUMED_AT) + r"(\d+)|from its step-(\d+) checkpoint")

@@ -14,11 +14,10 @@ from pathlib import Path
 import pytest
 
 from dqpid.schemas.messages import Heartbeat
-from dqpid.services import runtime
-from dqpid.services.runtime import (
-    HEARTBEAT_S,
+from dqpid.services import context
+from dqpid.services.context import HEARTBEAT_S, ServiceContext
+from dqpid.services.shutdown import (
     SUPERVISOR_PID_ENV,
-    ServiceContext,
     supervisor_gone,
     supervisor_pid,
     watch_supervisor,
@@ -69,7 +68,7 @@ def test_the_watch_sets_stop_when_the_supervisor_exits() -> None:
 
 GRANDCHILD = """
 import signal, sys, time
-from dqpid.services.runtime import die_with_parent
+from dqpid.services.shutdown import die_with_parent
 def on_term(signum, frame):
     print("sigterm", flush=True)
     sys.exit(0)
@@ -104,7 +103,7 @@ def test_die_with_parent_sends_sigterm_when_the_parent_exits() -> None:
 
 
 def test_the_stop_handler_never_waits_for_a_lock_its_own_thread_holds() -> None:
-    from dqpid.services.runtime import install_stop_handlers
+    from dqpid.services.shutdown import install_stop_handlers
 
     signals = (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)
     before = {sig: signal.getsignal(sig) for sig in signals}
@@ -126,7 +125,7 @@ def test_the_stop_handler_never_waits_for_a_lock_its_own_thread_holds() -> None:
 def test_a_child_gets_the_supervisors_pid_but_not_its_credentials(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    from dqpid.services.runtime import SUPERVISOR_PASSWORD_ENV, SUPERVISOR_USER_ENV
+    from dqpid.services.supervisor.credentials import SUPERVISOR_PASSWORD_ENV, SUPERVISOR_USER_ENV
     from dqpid.services.supervisor.process import child_env
 
     monkeypatch.setenv(SUPERVISOR_USER_ENV, "run-boss")
@@ -140,8 +139,11 @@ def test_a_child_gets_the_supervisors_pid_but_not_its_credentials(
 
 def test_the_supervisors_own_user_needs_its_password(monkeypatch: pytest.MonkeyPatch) -> None:
     from dqpid.errors import ConfigError
-    from dqpid.services.runtime import SUPERVISOR_PASSWORD_ENV, SUPERVISOR_USER_ENV
-    from dqpid.services.supervisor.run import supervisor_credentials
+    from dqpid.services.supervisor.credentials import (
+        SUPERVISOR_PASSWORD_ENV,
+        SUPERVISOR_USER_ENV,
+        supervisor_credentials,
+    )
 
     monkeypatch.setenv("DQPID_ZENOH_USER", "svc")
     monkeypatch.setenv("DQPID_ZENOH_PASSWORD", "svc-pw")
@@ -167,7 +169,7 @@ def test_beat_publishes_at_most_once_per_period_with_increasing_seq(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     now = [100.0]
-    monkeypatch.setattr(runtime.time, "monotonic", lambda: now[0])
+    monkeypatch.setattr(context.time, "monotonic", lambda: now[0])
     sent = _Sent()
     ctx = ServiceContext("replay", argparse.Namespace(run="r1", id="replay0"), None,  # type: ignore[arg-type]
                          threading.Event(), None, _heartbeat=sent)  # type: ignore[arg-type]

@@ -18,7 +18,9 @@ import pytest
 
 from dqpid.schemas.messages import AgentStatus, Lifecycle
 from dqpid.schemas.scenario import Scenario, load_scenario, with_overrides
-from dqpid.services.supervisor.run import RunFailed, RunInterrupted, Supervisor, Watch
+from dqpid.services.supervisor.failures import RunFailed, RunInterrupted
+from dqpid.services.supervisor.run import Supervisor
+from dqpid.services.supervisor.watch import Watch
 
 REPO = Path(__file__).resolve().parents[3]
 

@@ -8,7 +8,6 @@ from types import SimpleNamespace
 from typing import Any
 
 from dqpid.schemas.messages import Lifecycle
-from dqpid.services.supervisor.run import Watch
 from dqpid.services.supervisor.summary import (
     final_line,
     merged_rejects,
@@ -16,6 +15,7 @@ from dqpid.services.supervisor.summary import (
     report_lines,
     services_report,
 )
+from dqpid.services.supervisor.watch import Watch
 
 
 def test_rejects_are_summed_by_reason_over_services() -> None:

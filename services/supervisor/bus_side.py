@@ -1,0 +1,125 @@
+"""The supervisor's bus side: what it takes from the run's messages and tokens.
+
+`BusSide` is a base of `Supervisor` (run.py): draining the lifecycle, status and heartbeat
+inboxes into its `Watch`, checking that every service runs this run's scenario, noticing
+agents started elsewhere leave and come back, and waiting for the final reports. It starts
+and stops no process (that is `ProcessSide`, process_side.py); it only reads the bus and
+raises RunFailed.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import queue
+import time
+from pathlib import Path
+from typing import Any
+
+from dqpid import __version__, topics
+from dqpid.bus import LivelinessWatch, Subscription
+from dqpid.schemas.messages import AgentStatus, Heartbeat, Lifecycle
+from dqpid.schemas.scenario import Scenario
+from dqpid.services.supervisor.failures import RunFailed
+from dqpid.services.supervisor.process import Child
+from dqpid.services.supervisor.watch import Watch
+
+log = logging.getLogger("dqpid.supervisor")
+POLL_S = 0.02
+FINAL_REPORT_WAIT_S = 2.0  # for the last services' "stopped" events after their exit
+
+
+class BusSide:
+    """Reads the run's bus into `watch` (the attributes below are set by Supervisor)."""
+
+    scenario: Scenario
+    scenario_path: Path
+    scenario_sha256: str
+    run_id: str
+    watch: Watch
+    children: list[Child]
+    remote_agents: set[str]  # "agent/<id>" of learners started elsewhere
+    remote_rejoins: dict[str, int]
+    _alive: LivelinessWatch | None
+    _remote_gone: dict[str, float]
+    _heartbeats: Subscription[Heartbeat] | None
+
+    def _drain(self, lifecycle: Subscription[Lifecycle], status: Subscription[AgentStatus]) -> None:
+        while True:
+            try:
+                self.watch.on_lifecycle(lifecycle.inbox.get_nowait().message)
+            except queue.Empty:
+                break
+        while True:
+            try:
+                st = status.inbox.get_nowait().message
+            except queue.Empty:
+                break
+            self.watch.last_status[st.agent_id] = st
+            self.watch.last_progress = time.monotonic()
+        if self._heartbeats is not None:
+            for item in self._heartbeats.inbox.drain():
+                beat = item.message
+                self.watch.last_beat[f"{beat.service}/{beat.id}"] = (time.monotonic(), beat.pid)
+
+    def _check_scenarios(self) -> None:
+        """Every service must run this run's scenario: one started elsewhere reads its own copy,
+        which may differ (an edit on one machine, or options given to `dqpid run` only)."""
+        for key, digest in sorted(self.watch.scenario_sha256.items()):
+            if digest != self.scenario_sha256:
+                version = self.watch.versions.get(key, "")
+                # Two versions may write the same file's complete scenario differently.
+                other = (f"; it runs DQPID {version}, this run {__version__}: run one version "
+                         "on every machine" if version and version != __version__ else "")
+                raise RunFailed(
+                    f"{key} runs another scenario than this run's ({self.scenario_path}): start "
+                    f"it with a copy of that file (options given to `dqpid run`, such as --steps "
+                    f"or --seed, change only this machine's copy){other}")
+
+    def _watch_remote_agents(self) -> None:
+        """Say when an agent started elsewhere leaves the run (its liveliness token goes) and
+        when it is back: the supervisor cannot restart it, its user can."""
+        if not self.remote_agents or self._alive is None:
+            return
+        alive, now = self._alive.alive(), time.monotonic()
+        for key in sorted(self.remote_agents - self.watch.done):
+            here = topics.alive(self.run_id, *key.split("/")) in alive
+            if not here and key not in self._remote_gone:
+                self._remote_gone[key] = now
+                log.warning(
+                    "%s (started elsewhere) left the run: its liveliness token is gone. Restart "
+                    "it on its machine with --resume and the same --checkpoint-dir to continue "
+                    "from its newest checkpoint; without a learning step for %g s "
+                    "(services.step_timeout_s) the run fails", key,
+                    self.scenario.services.step_timeout_s)
+            elif here and key in self._remote_gone:
+                log.warning("%s is back after %.1f s", key, now - self._remote_gone.pop(key))
+                self.remote_rejoins[key] = self.remote_rejoins.get(key, 0) + 1
+
+    def _collect_final(
+        self, lifecycle: Subscription[Lifecycle], status: Subscription[AgentStatus]
+    ) -> None:
+        """Wait briefly for the final report of every service that exited by itself (and of
+        every remote agent that finished its steps)."""
+        wanted = {c.spec.key for c in self.children if c.last_exit == 0}
+        wanted |= self.remote_agents & self.watch.done
+        deadline = time.monotonic() + FINAL_REPORT_WAIT_S
+        while True:
+            self._drain(lifecycle, status)
+            if wanted <= set(self.watch.stopped_detail) or time.monotonic() >= deadline:
+                return
+            time.sleep(POLL_S)
+
+    def final_reports(self) -> dict[str, dict[str, Any]]:
+        """Each service's last lifecycle report (exit code, rejects by reason, counters), by
+        id; remote agents' too, as far as they arrived."""
+        reports: dict[str, dict[str, Any]] = {}
+        keys = [c.spec.key for c in self.children] + sorted(self.remote_agents)
+        for key in keys:
+            detail = self.watch.stopped_detail.get(key, "")
+            try:
+                stats = json.loads(detail) if detail.startswith("{") else {}
+            except json.JSONDecodeError:
+                stats = {}
+            reports[key.split("/", 1)[1]] = stats if isinstance(stats, dict) else {}
+        return reports
