@@ -70,9 +70,8 @@ services:
     profiles: ["husky"]
     command: ["service", "agent", "--run", "husky", "--id", "agent0", "--scenario",
               "/runs/husky/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/husky-router:7447", "--index", "0", "--plant-id", "plant0", "--replay-scope",
-              "own", "--checkpoint-dir", "/runs/husky/checkpoints/agent0", "--checkpoint-every",
-              "50", "--standalone"]
+              "tcp/husky-router:7447", "--index", "0", "--plant-id", "plant0", "--checkpoint-dir",
+              "/runs/husky/checkpoints/agent0", "--standalone"]
     depends_on:
       husky-prepare: {condition: service_completed_successfully}
       husky-router: {condition: service_started}
@@ -132,9 +131,7 @@ services:
     command: ["service", "agent", "--run", "husky-fast-turn", "--id", "agent0", "--scenario",
               "/runs/husky-fast-turn/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
               "tcp/husky-fast-turn-router:7447", "--index", "0", "--plant-id", "plant0",
-              "--replay-scope", "own", "--checkpoint-dir",
-              "/runs/husky-fast-turn/checkpoints/agent0", "--checkpoint-every", "50",
-              "--standalone"]
+              "--checkpoint-dir", "/runs/husky-fast-turn/checkpoints/agent0", "--standalone"]
     depends_on:
       husky-fast-turn-prepare: {condition: service_completed_successfully}
       husky-fast-turn-router: {condition: service_started}
@@ -203,8 +200,7 @@ services:
     command: ["service", "agent", "--run", "husky-fleet", "--id", "agent0", "--scenario",
               "/runs/husky-fleet/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
               "tcp/husky-fleet-router:7447", "--index", "0", "--plant-id", "plant0",
-              "--replay-scope", "all", "--checkpoint-dir", "/runs/husky-fleet/checkpoints/agent0",
-              "--checkpoint-every", "50", "--standalone"]
+              "--checkpoint-dir", "/runs/husky-fleet/checkpoints/agent0", "--standalone"]
     depends_on:
       husky-fleet-prepare: {condition: service_completed_successfully}
       husky-fleet-router: {condition: service_started}
@@ -214,8 +210,7 @@ services:
     command: ["service", "agent", "--run", "husky-fleet", "--id", "agent1", "--scenario",
               "/runs/husky-fleet/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
               "tcp/husky-fleet-router:7447", "--index", "1", "--plant-id", "plant1",
-              "--replay-scope", "all", "--checkpoint-dir", "/runs/husky-fleet/checkpoints/agent1",
-              "--checkpoint-every", "50", "--standalone"]
+              "--checkpoint-dir", "/runs/husky-fleet/checkpoints/agent1", "--standalone"]
     depends_on:
       husky-fleet-prepare: {condition: service_completed_successfully}
       husky-fleet-router: {condition: service_started}
@@ -276,8 +271,7 @@ services:
     command: ["service", "agent", "--run", "husky-schedule", "--id", "agent0", "--scenario",
               "/runs/husky-schedule/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
               "tcp/husky-schedule-router:7447", "--index", "0", "--plant-id", "plant0",
-              "--replay-scope", "own", "--checkpoint-dir",
-              "/runs/husky-schedule/checkpoints/agent0", "--checkpoint-every", "50", "--standalone"]
+              "--checkpoint-dir", "/runs/husky-schedule/checkpoints/agent0", "--standalone"]
     depends_on:
       husky-schedule-prepare: {condition: service_completed_successfully}
       husky-schedule-router: {condition: service_started}
@@ -334,9 +328,8 @@ services:
     profiles: ["quadrotor"]
     command: ["service", "agent", "--run", "quadrotor", "--id", "agent0", "--scenario",
               "/runs/quadrotor/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/quadrotor-router:7447", "--index", "0", "--plant-id", "plant0", "--replay-scope",
-              "own", "--checkpoint-dir", "/runs/quadrotor/checkpoints/agent0", "--checkpoint-every",
-              "50", "--standalone"]
+              "tcp/quadrotor-router:7447", "--index", "0", "--plant-id", "plant0",
+              "--checkpoint-dir", "/runs/quadrotor/checkpoints/agent0", "--standalone"]
     depends_on:
       quadrotor-prepare: {condition: service_completed_successfully}
       quadrotor-router: {condition: service_started}
@@ -397,9 +390,7 @@ services:
     command: ["service", "agent", "--run", "quadrotor-schedule", "--id", "agent0", "--scenario",
               "/runs/quadrotor-schedule/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
               "tcp/quadrotor-schedule-router:7447", "--index", "0", "--plant-id", "plant0",
-              "--replay-scope", "own", "--checkpoint-dir",
-              "/runs/quadrotor-schedule/checkpoints/agent0", "--checkpoint-every", "50",
-              "--standalone"]
+              "--checkpoint-dir", "/runs/quadrotor-schedule/checkpoints/agent0", "--standalone"]
     depends_on:
       quadrotor-schedule-prepare: {condition: service_completed_successfully}
       quadrotor-schedule-router: {condition: service_started}

@@ -12,7 +12,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, get_args
 
-from dqpid import __version__, topics
+from dqpid import __version__, service_kinds
 from dqpid.argtypes import endpoint, non_negative_int, positive_int
 from dqpid.cli_common import (
     check_out_dir,
@@ -198,7 +198,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
-SERVICES = topics.SERVICE_KINDS
+SERVICES = service_kinds.SERVICE_KINDS
 
 
 def cmd_service(args: argparse.Namespace) -> int:
@@ -206,7 +206,7 @@ def cmd_service(args: argparse.Namespace) -> int:
     import importlib
 
     try:
-        module = importlib.import_module(f"dqpid.services.{args.name}.service")
+        module = importlib.import_module(service_kinds.kind(args.name).module + ".service")
     except ImportError as exc:
         return fail(f"service {args.name!r} is not available: {exc}")
     code: int = module.main(list(args.args))

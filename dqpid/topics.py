@@ -36,7 +36,8 @@ Notes on the table:
 - The logger subscribes to `**` (every key of the run); liveliness tokens are not samples and do
   not reach it.
 
-`TOPICS` holds this table as data; a test checks that the two agree.
+`TOPICS` holds this table as data; a test checks that the two agree. Which service kinds there
+are, and which rows each publishes, is `dqpid.service_kinds`.
 """
 
 from __future__ import annotations
@@ -51,8 +52,6 @@ from dqpid.schemas.messages import ID_PATTERN
 
 Kind = Literal["pubsub", "query", "recording", "liveliness", "wildcard"]
 PREFIX = "dqpid/<run>/"
-# The <service> chunk of lifecycle/alive/heartbeat keys: every service process a run has.
-SERVICE_KINDS = ("plant", "agent", "replay", "logger", "router")
 SUPERVISOR_KIND = "supervisor"  # the <service> chunk of a supervisor's liveliness token
 _ID = re.compile(ID_PATTERN)
 _PLACEHOLDER = re.compile(r"<(\w+)>")

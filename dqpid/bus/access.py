@@ -7,6 +7,7 @@ from typing import Any
 
 from dqpid import topics
 from dqpid.errors import BusError
+from dqpid.service_kinds import AGENT, KINDS, SUPERVISOR_PUBLISHES
 
 # Zenoh 1.x ACL message names. What any listed session may do anywhere in the run (both ways):
 # subscribe and query, for data and liveliness.
@@ -27,9 +28,10 @@ def access_control_rules(
     `agents` maps a user name to the agent id it may act as (None: any agent's): it may publish
     that agent's gain commands and status, its own lifecycle and heartbeat, and replay inserts
     (never plant data, the run's control or metadata), and declare that agent's liveliness
-    token. `services` are the other services' user names (plant, replay, logger, router): the
-    plant data, replay stats and their own lifecycles, the replay's queryable and its replies,
-    and their liveliness tokens. `supervisors`, if given, are the only users that may publish
+    token. `services` are the other services' user names (plant, replay, logger, router): what
+    those kinds publish in `dqpid.service_kinds` (plant data, replay stats) and their own
+    lifecycles, the queryables they answer (replay/sample) and their replies, and their
+    liveliness tokens. `supervisors`, if given, are the only users that may publish
     the run's control (start/stop) and metadata and declare the supervisor's token, which the
     services then may not; without them the services' users may (a supervisor that shares
     their user). Everyone listed may subscribe and query anywhere under `dqpid/`. Anything
@@ -46,12 +48,15 @@ def access_control_rules(
                        f"services {sorted(services)}, supervisors {sorted(supervisors)}")
     fixed = {} if run is None else {"run": run}
     everything = topics.everything(topics.check_id(run, "run id") if run else None)
-    pubsub = [spec for spec in topics.TOPICS if spec.kind == "pubsub"]
-    run_wide = [s for s in pubsub if s.publisher == "supervisor"]  # control, meta
+    # The services' users act as every kind but the agent (whose user is bound to one id).
+    others = [kind for kind in KINDS if kind is not AGENT]
+    run_wide = list(SUPERVISOR_PUBLISHES)  # control, meta
     per_service = (topics.LIFECYCLE, topics.HEARTBEAT)  # keyed by service kind and id
-    by_services = [s for s in pubsub if s.publisher not in ("agent", "any")
-                   and not (supervisors and s in run_wide)]
-    own_kinds = [k for k in topics.SERVICE_KINDS if k != "agent"]
+    published = {s.key for kind in others for s in kind.publishes}
+    published |= set() if supervisors else {s.key for s in run_wide}
+    by_services = [s for s in topics.TOPICS if s.key in published]  # in the table's order
+    answered = [s for kind in others for s in kind.answers]
+    own_kinds = [kind.name for kind in others]
     token_kinds = own_kinds if supervisors else [*own_kinds, topics.SUPERVISOR_KIND]
     rules: list[dict[str, Any]] = [
         _rule("dqpid-observe", _OBSERVE, ["ingress", "egress"], [everything]),
@@ -61,7 +66,7 @@ def access_control_rules(
             *(topics.wildcard(spec, **fixed, service=kind)
               for spec in per_service for kind in own_kinds)]),
         _rule("dqpid-answer", _ANSWER, ["ingress"],
-              [topics.wildcard(topics.REPLAY_SAMPLE, **fixed)]),
+              [topics.wildcard(spec, **fixed) for spec in answered]),
         _rule("dqpid-alive", ["liveliness_token"], ["ingress"],
               [topics.wildcard(topics.ALIVE, **fixed, service=kind) for kind in token_kinds]),
     ]
@@ -72,9 +77,7 @@ def access_control_rules(
         own = fixed if agent_id is None else {**fixed, "agent": agent_id}
         me = {**fixed, "service": "agent", **({} if agent_id is None else {"id": agent_id})}
         rules.append(_rule(f"dqpid-agent-{i}", ["put"], ["ingress"], [
-            topics.wildcard(topics.AGENT_GAINS, **own),
-            topics.wildcard(topics.AGENT_STATUS, **own),
-            topics.wildcard(topics.REPLAY_INSERT, **own),
+            *(topics.wildcard(spec, **own) for spec in AGENT.publishes),
             topics.wildcard(topics.LIFECYCLE, **me),
             topics.wildcard(topics.HEARTBEAT, **me),
         ]))

@@ -4,8 +4,9 @@
 
 Each scenario file `scenarios/<p>.toml` becomes the profile `<p>` with the services
 `<p>-prepare` (`dqpid run --prepare`: writes /runs/<p>/scenario.toml), `<p>-router`
-(`dqpid service router`), the logger, replay, plants and agents exactly as `plan.build_plan`
-has `dqpid run` start them (run id `<p>`, output folder /runs/<p> in the `runs` volume), and
+(`dqpid service router`), then the services of every kind in `dqpid.service_kinds` exactly
+as `plan.build_plan` has `dqpid run` start them (run id `<p>`, output folder /runs/<p> in the
+`runs` volume), and
 `<p>-supervisor` (`dqpid run --external`). Compared with `dqpid run`'s children each service
 also gets `--standalone` (repeat "ready" until the start, end at the run's stop, so `up`
 returns when the run is over), listens on tcp/0.0.0.0:7447 in its own container and connects
@@ -27,6 +28,7 @@ from typing import Any
 
 from dqpid import topics
 from dqpid.schemas.scenario import Scenario, load_scenario
+from dqpid.service_kinds import LOGGER, ROUTER
 from dqpid.services.supervisor.external import every_service
 from dqpid.services.supervisor.plan import ServiceSpec, build_plan, ports_needed
 
@@ -100,7 +102,7 @@ def service_command(spec: ServiceSpec, scenario: Scenario, router: str) -> list[
     """`dqpid service <name> ...` for one planned service (its argv after `python -m ...`)."""
     args = retarget(spec.argv[3:], LISTEN, router)
     args.append("--standalone")
-    if spec.name == "logger":
+    if spec.name == LOGGER.name:
         args += ["--meta-wait-s", str(scenario.services.startup_timeout_s)]
     return ["service", spec.name, *args]
 
@@ -121,8 +123,8 @@ def profile_services(profile: str, scenario: Scenario, runs: Path = RUNS,
         f"{profile}-prepare": {"command": [
             "run", str(scenarios / f"{profile}.toml"), "--out", str(out), "--prepare"]},
         f"{profile}-router": {"command": [
-            "service", "router", "--run", profile, "--id", "router0", "--listen", LISTEN,
-            "--standalone"]},
+            "service", ROUTER.name, "--run", profile, "--id", f"{ROUTER.name}0", "--listen",
+            LISTEN, "--standalone"]},
     }
     for spec in plan.services:
         services[f"{profile}-{spec.id}"] = {

@@ -1,7 +1,8 @@
 """Which processes a scenario needs, in start order, with their command lines and endpoints.
 
-Pure: no processes are started here. Every service is `python -m dqpid.services.<name>` with
-the common service arguments (the same commands docker compose runs). The supervisor's own
+Pure: no processes are started here. Which kinds, how many of each and in which order come
+from `dqpid.service_kinds`; every service is `python -m dqpid.services.<name>` with the common
+service arguments (the same commands docker compose runs). The supervisor's own
 session listens on `hub`; each service listens on its own port and connects to the hub, and
 Zenoh's gossip lets the peers connect to each other directly. With `services.router` every
 service also connects to that router; with `services.remote_agents` no agent is started here
@@ -11,13 +12,12 @@ service also connects to that router; with `services.remote_agents` no agent is 
 from __future__ import annotations
 
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from dqpid.schemas.scenario import Scenario
-
-# Services the supervisor may restart; a plant cannot resume a physical state, so it fails the run.
-RESTARTABLE = frozenset({"agent", "replay", "logger"})
+from dqpid.service_kinds import AGENT, KINDS, ServiceKind
 
 
 @dataclass(frozen=True)
@@ -49,6 +49,28 @@ def endpoint(host: str, port: int) -> str:
     return f"tcp/{host}:{port}"
 
 
+def instance_count(kind: ServiceKind, scenario: Scenario) -> int:
+    """How many processes of `kind` the supervisor starts for `scenario`."""
+    cfg = scenario.services
+    if kind.instances == "per_plant":
+        return 0 if kind is AGENT and cfg.remote_agents else cfg.plants
+    if kind.instances == "optional":
+        return int(getattr(cfg, kind.name))  # services.logger, services.replay
+    return 0  # started apart (the router)
+
+
+# Each planned kind's own arguments, for instance `i` of a run writing to `out_dir` (a test
+# checks these are exactly the table's planned kinds).
+KindArgs = Callable[[int, Path], list[str]]
+KIND_ARGS: dict[str, KindArgs] = {
+    "logger": lambda i, out: ["--out", str(out)],
+    "replay": lambda i, out: ["--data-dir", str(out / "replay")],
+    "plant": lambda i, out: ["--index", str(i), "--agent-id", f"agent{i}"],
+    "agent": lambda i, out: ["--index", str(i), "--plant-id", f"plant{i}",
+                             "--checkpoint-dir", str(out / "checkpoints" / f"agent{i}")],
+}
+
+
 def build_plan(
     scenario: Scenario,
     scenario_path: Path,
@@ -57,62 +79,34 @@ def build_plan(
     ports: list[int],
     python: str = sys.executable,
 ) -> RunPlan:
-    """Services in start order: logger, replay, plants, agents (stopped in reverse)."""
+    """Services in the start order of `dqpid.service_kinds.KINDS`: logger, replay, plants,
+    agents (stopped in reverse)."""
     cfg = scenario.services
     host = cfg.host
     hub = endpoint(host, ports[0])
     free = iter(ports[1:])
     specs: list[ServiceSpec] = []
-
-    def add(name: str, sid: str, extra: list[str], restart_extra: list[str] | None = None) -> None:
-        listen = endpoint(host, next(free))
-        base = [
-            python,
-            "-m",
-            f"dqpid.services.{name}",
-            "--run",
-            run_id,
-            "--id",
-            sid,
-            "--scenario",
-            str(scenario_path),
-            # With a router every session is its client: all traffic passes the router, whose
-            # authentication and access rules then hold for every flow (a direct peer link
-            # would bypass them, and peers that route partly through a router and partly
-            # directly can miss each other's subscriptions).
-            *(["--mode", "client", "--connect", cfg.router] if cfg.router
-              else ["--listen", listen, "--connect", hub]),
-        ]
-        restart = tuple(base + (restart_extra if restart_extra is not None else extra))
-        specs.append(ServiceSpec(name, sid, tuple(base + extra), listen, restart))
-
-    if cfg.logger:
-        add("logger", "logger0", ["--out", str(out_dir)])
-    if cfg.replay:
-        add("replay", "replay0", ["--data-dir", str(out_dir / "replay")])
-    for i in range(cfg.plants):
-        add("plant", f"plant{i}", ["--index", str(i), "--agent-id", f"agent{i}"])
-    for i in range(0 if cfg.remote_agents else cfg.plants):
-        extra = [
-            "--index",
-            str(i),
-            "--plant-id",
-            f"plant{i}",
-            "--replay-scope",
-            cfg.replay_scope,
-            "--checkpoint-dir",
-            str(out_dir / "checkpoints" / f"agent{i}"),
-            "--checkpoint-every",
-            str(cfg.checkpoint_every),
-        ]
-        add("agent", f"agent{i}", extra, [*extra, "--resume"])
+    for kind in KINDS:
+        for i in range(instance_count(kind, scenario)):
+            sid, listen = f"{kind.name}{i}", endpoint(host, next(free))
+            base = [
+                python, "-m", kind.module, "--run", run_id, "--id", sid,
+                "--scenario", str(scenario_path),
+                # With a router every session is its client: all traffic passes the router,
+                # whose authentication and access rules then hold for every flow (a direct
+                # peer link would bypass them, and peers that route partly through a router
+                # and partly directly can miss each other's subscriptions).
+                *(["--mode", "client", "--connect", cfg.router] if cfg.router
+                  else ["--listen", listen, "--connect", hub]),
+                *KIND_ARGS[kind.name](i, out_dir),
+            ]
+            specs.append(ServiceSpec(kind.name, sid, tuple(base), listen,
+                                     tuple(base) + kind.restart_args))
     return RunPlan(run_id, hub, tuple(specs))
 
 
 def ports_needed(scenario: Scenario) -> int:
-    cfg = scenario.services
-    agents = 0 if cfg.remote_agents else cfg.plants
-    return 1 + int(cfg.logger) + int(cfg.replay) + cfg.plants + agents
+    return 1 + sum(instance_count(kind, scenario) for kind in KINDS)
 
 
 def remote_agent_keys(scenario: Scenario) -> tuple[str, ...]:

@@ -19,15 +19,14 @@ import time
 from pathlib import Path
 
 from dqpid.schemas.scenario import Scenario
+from dqpid.service_kinds import CONSUMERS, RESTARTABLE
 from dqpid.services.supervisor.failures import RunFailed, first_line
 from dqpid.services.supervisor.pids import pids_record, write_pids
-from dqpid.services.supervisor.plan import RESTARTABLE, RunPlan
+from dqpid.services.supervisor.plan import RunPlan
 from dqpid.services.supervisor.process import Child, describe_exit
 from dqpid.services.supervisor.watch import Watch
 
 log = logging.getLogger("dqpid.supervisor")
-# Services whose loops every BLOCK put of the others may wait on (a hang there stalls those).
-CONSUMERS = frozenset({"logger", "replay"})
 HUNG_GRACE_S = 2.0  # SIGTERM to SIGKILL for a hung child (its loop will likely never see it)
 
 

@@ -70,7 +70,7 @@ def test_a_fleet_profile_has_a_plant_and_an_agent_per_pair() -> None:
                               "fleet-supervisor"]
     agent1 = services["fleet-agent1"]["command"]
     assert agent1[agent1.index("--plant-id") + 1] == "plant1"
-    assert agent1[agent1.index("--replay-scope") + 1] == "all"
+    assert "--replay-scope" not in agent1  # the agent reads it from the scenario file
     assert agent1[agent1.index("--connect") + 1] == "tcp/fleet-router:7447"
     for name, body in services.items():
         if name not in ("fleet-prepare", "fleet-router"):

@@ -38,7 +38,7 @@ def test_plan_pairs_agent_i_with_plant_i_on_distinct_ports(plants: int) -> None:
         (agent,) = [s for s in plan.of_kind("agent") if s.id == f"agent{i}"]
         assert arg(plant.argv, "--agent-id") == f"agent{i}" and arg(plant.argv, "--index") == str(i)
         assert arg(agent.argv, "--plant-id") == f"plant{i}" and arg(agent.argv, "--index") == str(i)
-        assert arg(agent.argv, "--replay-scope") == "all"
+        assert "--replay-scope" not in agent.argv  # the agent reads it from the scenario
         assert arg(agent.argv, "--checkpoint-dir") == f"/r/checkpoints/agent{i}"
         assert "--resume" not in agent.argv and agent.restart_argv[-1] == "--resume"
         assert plant.restart_argv == plant.argv  # (never used: plants are not restarted)
