@@ -57,8 +57,8 @@ def test_the_plan_starts_the_tables_kinds_in_its_order_with_its_restart_argument
         kind = service_kinds.kind(spec.name)
         assert spec.argv[1:3] == ("-m", kind.module)
         assert spec.restart_argv == spec.argv + kind.restart_args
-    assert service_kinds.RESTARTABLE == {"logger", "replay", "agent"}  # never the plant
-    assert service_kinds.CONSUMERS == {"logger", "replay"}
+    assert {"logger", "replay", "agent"} == service_kinds.RESTARTABLE  # never the plant
+    assert {"logger", "replay"} == service_kinds.CONSUMERS
 
 
 def test_access_rules_let_each_kind_publish_what_the_table_says() -> None:
