@@ -18,7 +18,7 @@ Invariants:
   StepResult `--gap-steps` or more past the awaited one drops the pending decision instead of
   learning from it ("gap_dropped"): during the gap the plant held other gains.
 - Checkpoints (`<dir>/<agent id>-<step>.npz`, atomic, newest three kept) are taken after the
-  learning update of every `--checkpoint-every`-th step, before the next decision, at the end
+  learning update of every `services.checkpoint_every`-th step, before the next decision, at the end
   and on stop. The file's step is `agent.step`, the plant step the learner has seen.
 
 Re-synchronisation (lockstep, also after a restart with `--resume`):
@@ -91,20 +91,13 @@ def build_parser(index: int = 0) -> argparse.ArgumentParser:
     p.add_argument("--index", type=non_negative_int, default=index,
                    help="agent index I: seeds stream(seed, 'agent', I); default id agent<I>")
     p.add_argument("--plant-id", default=None, help="the plant this agent controls (plant<I>)")
-    p.add_argument("--replay-scope", choices=["own", "all"], default=None,
-                   help="sample only this learner's transitions (own) or the fleet's (all); "
-                        "default scenario.services.replay_scope (own)")
     p.add_argument("--replay-timeout-s", type=positive_float, default=2.0,
                    help="wait this long for a replay minibatch before learning without one")
     p.add_argument("--checkpoint-dir", type=Path, default=None,
-                   help="write checkpoints here (every --checkpoint-every steps and at exit)")
-    p.add_argument("--checkpoint-every", type=positive_int, default=None,
-                   help="steps between checkpoints (default scenario.services.checkpoint_every, "
-                        "50)")
+                   help="write checkpoints here (every services.checkpoint_every steps of "
+                        "the scenario, and at exit)")
     p.add_argument("--resume", action="store_true",
                    help="continue from the newest checkpoint in --checkpoint-dir")
-    p.add_argument("--steps", type=positive_int, default=None,
-                   help="learning steps of the run (default scenario.steps)")
     p.add_argument("--replay-wait-s", type=non_negative_float, default=5.0,
                    help="at start, wait this long for the replay service to answer a probe")
     p.add_argument("--resend-s", type=positive_float, default=2.0,
@@ -129,8 +122,8 @@ def body(ctx: ServiceContext) -> int:
     if ctx.scenario is None:
         raise ConfigError("the agent service needs --scenario FILE")
     args, services = ctx.args, ctx.scenario.services
-    args.replay_scope = args.replay_scope or services.replay_scope
-    args.checkpoint_every = args.checkpoint_every or services.checkpoint_every
+    # From the scenario only (no flag shadows them); the loop reads them beside its flags.
+    args.replay_scope, args.checkpoint_every = services.replay_scope, services.checkpoint_every
     check_args(args)
     agent, resumed_from = initial_agent(ctx.scenario, ctx.id, ctx.args.index,
                                         ctx.args.resume, ctx.args.checkpoint_dir)
@@ -181,7 +174,7 @@ class AgentService:
         self.resumed_from = resumed_from  # the step of the checkpoint resumed (None: fresh)
         self.agent_id: str = ctx.id
         self.plant_id: str = topics.check_id(args.plant_id or f"plant{args.index}", "plant id")
-        self.steps: int = args.steps or scenario.steps
+        self.steps: int = scenario.steps
         self.expect = agent.step  # the StepResult number the agent waits for
         self.resyncing: bool = bool(args.resume)
         self.last_command: GainCommand | None = None

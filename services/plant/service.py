@@ -40,7 +40,7 @@ from typing import Any
 import msgspec
 
 from dqpid import topics
-from dqpid.argtypes import non_negative_int, positive_float, positive_int
+from dqpid.argtypes import non_negative_int, positive_int
 from dqpid.bus import Delivery, Inbox, Publisher, Subscription
 from dqpid.errors import ConfigError
 from dqpid.plants.loop import ControlLoop, merge_ticks
@@ -69,15 +69,9 @@ def build_parser(index: int = 0) -> argparse.ArgumentParser:
     p.add_argument("--index", type=non_negative_int, default=index,
                    help="plant index I: seeds stream(seed, 'plant', I); default id plant<I>")
     p.add_argument("--agent-id", default=None, help="whose GainCommands to accept (agent<I>)")
-    p.add_argument("--mode-timing", choices=["lockstep", "realtime"], default=None,
-                   help="lockstep (wait for each command) or realtime (default: scenario.mode)")
-    p.add_argument("--time-scale", type=positive_float, default=None,
-                   help="realtime: simulated seconds per wall second (scenario.timing.time_scale)")
     p.add_argument("--command-timeout-steps", type=positive_int, default=3,
                    help="realtime: steps without a GainCommand before the gap is marked and the "
                         "safe (or last good) gains are held")
-    p.add_argument("--steps", type=positive_int, default=None,
-                   help="lockstep: at most this many learning steps (default scenario.steps)")
     return p
 
 
@@ -106,9 +100,9 @@ class PlantService:
         self.ctx, self.scenario = ctx, scenario
         self.plant_id: str = ctx.id
         self.agent_id: str = topics.check_id(args.agent_id or f"agent{args.index}", "agent id")
-        self.mode: str = args.mode_timing or scenario.mode
-        self.max_steps: int = scenario.steps if args.steps is None else args.steps
-        self.time_scale: float = args.time_scale or scenario.timing.time_scale
+        self.mode: str = scenario.mode
+        self.max_steps: int = scenario.steps
+        self.time_scale: float = scenario.timing.time_scale
         self.timeout_steps: int = args.command_timeout_steps
         self.seed = stream(scenario.seed, "plant", args.index)
         # Realtime needs a tick boundary for new gains: the same loop, stepped one tick a call.

@@ -49,10 +49,7 @@ from dqpid.schemas.messages import (
 from dqpid.services.context import ServiceContext
 from dqpid.services.replay.segments import SegmentLog
 from dqpid.services.replay.store import ReplayStore
-from dqpid.services.runtime import (
-    common_parser,
-    run_service,
-)
+from dqpid.services.runtime import common_parser, run_service
 
 log = logging.getLogger("dqpid.services.replay")
 
@@ -69,9 +66,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--capacity", type=positive_int, default=None,
                    help=f"global bound on stored transitions (default: max("
                         f"{DEFAULT_GLOBAL_CAPACITY}, per-source capacity))")
-    p.add_argument("--per-source-capacity", type=positive_int, default=None,
-                   help="transitions kept per source (default: the scenario's "
-                        "agent.replay_capacity)")
     p.add_argument("--flush-interval-s", type=positive_float, default=1.0,
                    help="fsync the segment log at least this often (s)")
     p.add_argument("--stats-interval-s", type=positive_float, default=1.0,
@@ -86,13 +80,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def capacities(ctx: ServiceContext) -> tuple[int, int]:
-    """(per source, global) from the arguments, else the scenario, else the defaults."""
-    per_source = ctx.args.per_source_capacity
-    if per_source is None:
-        agent = ctx.scenario.agent if ctx.scenario is not None else AgentParams()
-        per_source = agent.replay_capacity
-    total = ctx.args.capacity or max(DEFAULT_GLOBAL_CAPACITY, per_source)
-    return int(per_source), int(total)
+    """(per source: the scenario's agent.replay_capacity, global: --capacity or the default)."""
+    per_source = (ctx.scenario.agent if ctx.scenario is not None else AgentParams()).replay_capacity
+    return per_source, int(ctx.args.capacity or max(DEFAULT_GLOBAL_CAPACITY, per_source))
 
 
 @dataclass

@@ -56,13 +56,15 @@ router = "{router}"
 run_id = "{run_id}"
 startup_timeout_s = 60
 step_timeout_s = 60
+checkpoint_every = {every}
 """
 
 
 def write_scenario(path: Path, router: str, *, run_id: str = "net", steps: int = 30,
-                   mode: str = "lockstep", plants: int = 1, time_scale: float = 1.0) -> Path:
+                   mode: str = "lockstep", plants: int = 1, time_scale: float = 1.0,
+                   every: int = 50) -> Path:
     path.write_text(TOML.format(router=router, run_id=run_id, steps=steps, mode=mode,
-                                plants=plants, time_scale=time_scale))
+                                plants=plants, time_scale=time_scale, every=every))
     return path
 
 

@@ -135,12 +135,14 @@ def test_two_remote_agents_share_one_replay(net: HostNet, tmp_path: Path) -> Non
           f"{stats.served}")
 
 
-def _routed_site(net: HostNet, tmp_path: Path, run_id: str, steps: int) -> Site:
+def _routed_site(net: HostNet, tmp_path: Path, run_id: str, steps: int,
+                 every: int = 50) -> Site:
     """Hosts A (router, supervisor) and B, the scenario written, the router routing."""
     a = net.add_host("a")
     net.add_host("b")
     site = Site(net, tmp_path / "scenario.toml", run_id, tmp_path)
-    write_scenario(site.scenario, a.endpoint(ROUTER_PORT), run_id=run_id, steps=steps)
+    write_scenario(site.scenario, a.endpoint(ROUTER_PORT), run_id=run_id, steps=steps,
+                   every=every)
     wait_for_line(site.router(), "routing on")
     return site
 
@@ -166,10 +168,9 @@ def test_a_remote_agent_with_another_scenario_fails_the_start_naming_it(
 def test_a_remote_agent_that_leaves_is_reported_and_rejoins_with_resume(
     net: HostNet, tmp_path: Path
 ) -> None:
-    site = _routed_site(net, tmp_path, "net4", steps=600)
+    site = _routed_site(net, tmp_path, "net4", steps=600, every=20)
     ckpt = tmp_path / "agent-checkpoints"
-    args = ("--announce-s", "1", "--replay-wait-s", "0.5", "--checkpoint-dir", str(ckpt),
-            "--checkpoint-every", "20")
+    args = ("--announce-s", "1", "--replay-wait-s", "0.5", "--checkpoint-dir", str(ckpt))
     first = site.agent("b", 0, *args)
     site.supervisor()
     deadline = time.monotonic() + 60

@@ -61,12 +61,15 @@ w_z = -0.2
 [agent]
 minibatch = 4  # replay starts after 4 stored transitions, well inside the run
 cer = true
+[services]
+checkpoint_every = {every}
 """
 
 
-def write_scenario(tmp_path: Path, preset: str = "original", steps: int = 40) -> Path:
-    path = tmp_path / f"{preset}-{steps}.toml"
-    path.write_text(TOML.format(preset=preset, steps=steps))
+def write_scenario(tmp_path: Path, preset: str = "original", steps: int = 40,
+                   every: int = 50) -> Path:
+    path = tmp_path / f"{preset}-{steps}-{every}.toml"
+    path.write_text(TOML.format(preset=preset, steps=steps, every=every))
     return path
 
 
@@ -266,14 +269,15 @@ def test_without_replay_it_learns_from_empty_batches_and_keeps_controlling(
 def test_checkpoint_and_resume_continue_with_identical_tables(
     tmp_path: Path, hub: Hub, spawn: Spawn, lifecycles: Lifecycles
 ) -> None:
-    path = write_scenario(tmp_path, steps=40)
+    path = write_scenario(tmp_path, steps=40, every=5)
     scenario = load_scenario(path)
     reference = run_inprocess(scenario)
     ckpt = tmp_path / "ckpt"
     start_replay(spawn, lifecycles, path)
     with fake_plant(hub, lifecycles, scenario) as plant:
-        first = start_agent(spawn, plant, path, "--steps", "20", "--checkpoint-dir", str(ckpt),
-                            "--checkpoint-every", "5")
+        # The first agent's copy of the scenario ends at step 20; the resumed one's at 40.
+        first = start_agent(spawn, plant, write_scenario(tmp_path, steps=20, every=5),
+                            "--checkpoint-dir", str(ckpt))
         assert plant.agent_event("ready", "fresh") is not None
         plant.start()
         first_report = finish_agent(plant, first)
@@ -298,14 +302,13 @@ def test_checkpoint_and_resume_continue_with_identical_tables(
 def test_a_killed_agent_resumes_from_its_checkpoint_and_finishes_the_run(
     tmp_path: Path, hub: Hub, spawn: Spawn, lifecycles: Lifecycles
 ) -> None:
-    path = write_scenario(tmp_path, steps=30)
+    path = write_scenario(tmp_path, steps=30, every=5)
     scenario = load_scenario(path)
     ckpt = tmp_path / "ckpt"
     with Subscription(hub.session, topics.replay_stats(hub.run), ReplayStats) as stats:
         start_replay(spawn, lifecycles, path)
         with fake_plant(hub, lifecycles, scenario) as plant:
-            first = start_agent(spawn, plant, path, "--checkpoint-dir", str(ckpt),
-                                "--checkpoint-every", "5")
+            first = start_agent(spawn, plant, path, "--checkpoint-dir", str(ckpt))
             plant.start()
             plant.serve(lambda: len(plant.applied) >= 13)
             first.signal(signal.SIGKILL)  # no exit path runs: the newest checkpoint is step 10

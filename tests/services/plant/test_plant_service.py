@@ -52,12 +52,14 @@ kind = "husky"
 [setpoint]
 v_x = 0.4
 w_z = -0.2
+{after}
 """
 
 
-def write_scenario(tmp_path: Path, plant_extra: str = "", extra: str = "") -> Path:
+def write_scenario(tmp_path: Path, plant_extra: str = "", extra: str = "",
+                   after: str = "") -> Path:
     path = tmp_path / "scenario.toml"
-    path.write_text(BASE_TOML.format(plant_extra=plant_extra, extra=extra))
+    path.write_text(BASE_TOML.format(plant_extra=plant_extra, extra=extra, after=after))
     return path
 
 
@@ -231,10 +233,10 @@ def test_realtime_plant_runs_without_an_agent_and_holds_safe_gains(
     tmp_path: Path, spawn: Spawn, lifecycles: Lifecycles, driver: Driver
 ) -> None:
     safe = (0.5, 0.5, 0.5, 0.5)
-    path = write_scenario(tmp_path, extra=f"safe_gains = {list(safe)}")
+    path = write_scenario(tmp_path, extra=f'safe_gains = {list(safe)}\nmode = "realtime"',
+                          after="[timing]\ntime_scale = 20.0")
     scenario = load_scenario(path)
-    proc = start_plant(spawn, lifecycles, path, "--mode-timing", "realtime",
-                       "--time-scale", "20", "--command-timeout-steps", "2")
+    proc = start_plant(spawn, lifecycles, path, "--command-timeout-steps", "2")
     driver.start()
     states: list[PlantState] = []
     results: list[StepResult] = []

@@ -32,6 +32,14 @@ pytestmark = [pytest.mark.integration, pytest.mark.timeout(60)]
 FAST = ("--stats-interval-s", "0.1")
 
 
+def capacity(tmp_path: Path, per_source: int) -> tuple[str, str]:
+    """--scenario FILE for a scenario whose agents keep `per_source` transitions each."""
+    path = tmp_path / f"capacity-{per_source}.toml"
+    path.write_text(f'name = "replay-service-test"\n[plant]\nkind = "husky"\n'
+                    f"[agent]\nreplay_capacity = {per_source}\n")
+    return "--scenario", str(path)
+
+
 @pytest.fixture
 def stats(hub: Hub) -> Iterator[Subscription[ReplayStats]]:
     with Subscription(hub.session, topics.replay_stats(hub.run), ReplayStats) as sub:
@@ -68,9 +76,10 @@ def run_agent(hub: Hub, agent: str, steps: int, capacity: int, errors: list[str]
 
 
 def test_two_agents_insert_and_sample_at_once(
-    hub: Hub, spawn: Spawn, lifecycles: Lifecycles, stats: Subscription[ReplayStats]
+    hub: Hub, spawn: Spawn, lifecycles: Lifecycles, stats: Subscription[ReplayStats],
+    tmp_path: Path,
 ) -> None:
-    proc = spawn("replay", "--per-source-capacity", "15", *FAST)
+    proc = spawn("replay", *capacity(tmp_path, 15), *FAST)
     lifecycles.wait_for("replay", "ready", proc=proc)
     errors: list[str] = []
     threads = [threading.Thread(target=run_agent, args=(hub, a, 30, 15, errors))
@@ -118,7 +127,7 @@ def test_a_restart_recovers_what_was_persisted(
     hub: Hub, spawn: Spawn, lifecycles: Lifecycles, stats: Subscription[ReplayStats],
     tmp_path: Path,
 ) -> None:
-    args = ("--data-dir", str(tmp_path / "replay"), "--per-source-capacity", "30", *FAST)
+    args = ("--data-dir", str(tmp_path / "replay"), *capacity(tmp_path, 30), *FAST)
     first = spawn("replay", *args)
     lifecycles.wait_for("replay", "ready", proc=first)
     sent = [transition("a1", k) for k in range(50)]
@@ -183,9 +192,10 @@ def hostile_requests(hub: Hub) -> None:
 
 
 def test_hostile_input_is_counted_and_valid_requests_still_answered(
-    hub: Hub, spawn: Spawn, lifecycles: Lifecycles, stats: Subscription[ReplayStats]
+    hub: Hub, spawn: Spawn, lifecycles: Lifecycles, stats: Subscription[ReplayStats],
+    tmp_path: Path,
 ) -> None:
-    proc = spawn("replay", "--per-source-capacity", "100", *FAST)
+    proc = spawn("replay", *capacity(tmp_path, 100), *FAST)
     lifecycles.wait_for("replay", "ready", proc=proc)
     with Publisher(hub.session, topics.replay_insert(hub.run, "a1")) as pub:
         assert pub.wait_matched(15.0)

@@ -76,7 +76,7 @@ def test_service_help_lists_the_services_and_forwards_help(
         cli_main(["service", "plant", "--help"])
     assert plant.value.code == 0
     options = capsys.readouterr().out
-    assert "--mode-timing" in options and "--command-timeout-steps" in options
+    assert "--agent-id" in options and "--command-timeout-steps" in options
     with pytest.raises(SystemExit) as router:
         cli_main(["service", "router"])  # no --listen: a usage error, not a traceback
     assert router.value.code == 2
@@ -86,7 +86,8 @@ def test_service_help_lists_the_services_and_forwards_help(
 @pytest.mark.parametrize(("argv", "named"), [
     (["plant"], "--scenario"),
     (["agent"], "--scenario"),
-    (["plant", "--scenario", "scenarios/husky.toml", "--time-scale", "0"], "--time-scale"),
+    (["plant", "--scenario", "scenarios/husky.toml", "--command-timeout-steps", "0"],
+     "--command-timeout-steps"),
     (["agent", "--scenario", "scenarios/husky.toml", "--index", "-1"], "--index"),
     (["agent", "--scenario", "scenarios/husky.toml", "--gap-steps", "0"], "--gap-steps"),
     (["agent", "--scenario", "scenarios/husky.toml", "--replay-wait-s", "-1"], "--replay-wait-s"),
