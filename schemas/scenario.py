@@ -97,17 +97,23 @@ class ServicesConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_f
     run_id: str = ""
 
 
+DEFAULT_PRESET: PresetName = "recommended"  # a scenario without `preset`
+
+
 class Scenario(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
     name: str
     description: str = ""
-    preset: PresetName = "recommended"
+    preset: PresetName = DEFAULT_PRESET
     seed: int = 1234
     steps: int = 400  # learning steps
     mode: Mode = "lockstep"
     plant: PlantConfig = PlantConfig()
     setpoint: SetPoint = SetPoint()
     timing: Timing = Timing()
-    agent: AgentParams = AgentParams()
+    # Decoding always fills this from `preset` plus the [agent] table; the default holds only
+    # for a Scenario built in Python, so it is the default preset's values, as `preset` says
+    # (not `original`: that would name one preset and carry another's constants).
+    agent: AgentParams = PRESETS[DEFAULT_PRESET]
     services: ServicesConfig = ServicesConfig()
     # Gains held fixed for a `fixed-tuned` baseline; empty means "search and cache them".
     tuned_gains: tuple[float, ...] = ()
@@ -288,7 +294,7 @@ def _tables(info: Any, path: str) -> list[tuple[str, list[str]]]:
 def scenario_from_dict(raw: dict[str, Any], where: str = "<scenario>") -> Scenario:
     """Decode a parsed TOML table; the `[agent]` table overrides the preset's fields."""
     data = dict(raw)
-    name = data.get("preset", "recommended")
+    name = data.get("preset", DEFAULT_PRESET)
     if name not in PRESETS:
         raise ConfigError(f"{where}: $.preset: expected one of {sorted(PRESETS)}, got {name!r}")
     overrides = data.get("agent", {})

@@ -28,7 +28,9 @@ PresetName = Literal["original", "recommended"]
 
 
 class AgentParams(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
-    """Learner settings. Defaults are the `original` preset (the paper's constants)."""
+    """Learner settings. Defaults are the paper's constants with the textbook Double-Q update
+    (`van_hasselt`); the `original` preset differs in `rule` alone (`cross_max`, the update the
+    authors' code ran). A scenario's learner is always a preset plus its [agent] table."""
 
     # --- Double-Q update
     rule: UpdateRule = "van_hasselt"  # van_hasselt | cross_max (authors' code) | single (IQ-PID)

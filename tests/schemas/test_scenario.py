@@ -239,3 +239,19 @@ def test_a_bad_agent_value_is_not_also_blamed_on_settings_checked_against_it() -
                             "safe_gains": [1.0, 1.0, 1.0, 1.0]}, "file.toml")
     assert "$.agent.gain_max: must be finite, got nan" in str(info.value)
     assert "safe_gains" not in str(info.value)  # valid gains, checked against a bad ceiling
+
+
+def test_a_scenario_built_in_python_carries_the_preset_it_names() -> None:
+    from dqpid.schemas.scenario import Scenario
+
+    built = Scenario(name="bare")
+    assert built.agent == RECOMMENDED and built.preset == "recommended"
+    assert scenario_from_dict({"name": "bare"}).agent == built.agent
+    assert scenario_from_dict({"name": "bare", "preset": "original"}).agent == ORIGINAL
+
+
+def test_every_shipped_scenario_names_its_preset() -> None:
+    import tomllib
+
+    for path in sorted((Path(__file__).resolve().parents[2] / "scenarios").glob("*.toml")):
+        assert "preset" in tomllib.loads(path.read_text()), path.name
