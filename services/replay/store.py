@@ -69,10 +69,6 @@ class ReplayStore:
         """The highest seq ever accepted from `source` (-1: none)."""
         return self._newest_seq.get(source, -1)
 
-    def holds(self, source: str, min_seq: int) -> bool:
-        """Whether transition `min_seq` of `source` has arrived (min_seq -1: always)."""
-        return self.newest_seq(source) >= min_seq
-
     def oldest_key(self) -> int | None:
         return self._order[0] if self._order else None
 

@@ -120,7 +120,6 @@ def test_duplicates_and_too_many_sources_are_refused() -> None:
     assert store.add(example_transition(seq=0, source="a"), 7) == "duplicate"  # ... still refused
     assert store.add(example_transition(seq=0, source="c"), 8) == "too_many_sources"
     assert store.newest_seq("a") == 1 and store.newest_seq("c") == -1
-    assert store.holds("a", 1) and not store.holds("a", 2) and store.holds("c", -1)
 
 
 def test_keys_must_increase() -> None:
