@@ -3,14 +3,31 @@ PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
+# Exact versions of everything installed into .venv (see `make lock`).
+LOCK   := constraints.txt
 
-.PHONY: demo test lint bench results clean compose
+.PHONY: demo test lint bench results clean compose lock lock-check
 
-$(STAMP): pyproject.toml
-	$(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q -e ".[dev]"
+# .venv is rebuilt from scratch whenever pyproject.toml or the lock changes, so it holds the
+# lock's packages and nothing else. pip, setuptools and wheel come first, at their pins, and
+# build the package (no build isolation: the build backend is the pinned one too).
+$(STAMP): pyproject.toml $(LOCK)
+	$(PYTHON) -m venv --clear $(VENV)
+	$(BIN)/python -m pip install -q -c $(LOCK) --upgrade pip setuptools wheel
+	$(BIN)/python -m pip install -q -c $(LOCK) --no-build-isolation -e ".[dev]"
 	touch $(STAMP)
+
+# Re-resolve the lock after changing pyproject.toml's requirements: pins that still fit are
+# kept. `make lock UPGRADE=all` takes the newest versions the ranges allow, `UPGRADE="numpy
+# msgspec"` only those (name the packages a release pins exactly too: mujoco needs mujoco-core,
+# mujoco-studio and mujoco-studio-wasm). Then measure again (make bench, make results).
+lock:
+	$(PYTHON) .ci/lock.py write $(if $(UPGRADE),--upgrade $(UPGRADE))
+
+# CI: pyproject.toml's requirements are all pinned in the lock, .venv is the lock exactly, and
+# the benchmark pages name the pinned versions. No network.
+lock-check: $(STAMP)
+	$(BIN)/python .ci/lock.py check
 
 demo: $(STAMP)
 	$(BIN)/dqpid run scenarios/husky.toml --out runs/husky
