@@ -20,7 +20,9 @@ from dqpid.core.agent import Agent
 from dqpid.core.observation import StepObservation
 from dqpid.learning.ports import LocalReplay, NoOutbox, Outbox
 from dqpid.learning.step import LearningStep
+from dqpid.plants.autotune import starts_with_autotune
 from dqpid.plants.loop import ControlLoop, StepResult
+from dqpid.plants.relay import RelayResult
 from dqpid.schemas.messages import sim_time_ns
 from dqpid.schemas.scenario import Scenario
 from dqpid.seeding import stream
@@ -34,15 +36,21 @@ class RunObserver(Outbox, Protocol):
     """Sees the run where the distributed services publish (e.g. a recorder): the agent's
     messages through `Outbox`, the plant's through these two."""
 
-    def started(self, obs: StepObservation) -> None:
-        """The plant was reset: StepResult(0), before the first decision (agent runs only)."""
+    def autotuned(self, res: StepResult) -> None:
+        """A step of the autotune prefix ran: its ticks (no StepResult: nothing learns)."""
+
+    def started(self, obs: StepObservation, autotune_gains: tuple[float, ...]) -> None:
+        """Learning starts: StepResult(0), before the first decision (agent runs only)."""
 
     def stepped(self, step: int, res: StepResult) -> None:
         """Step `step` ran: StepResult(step + 1), then its ticks."""
 
 
 class _NoObserver(NoOutbox):
-    def started(self, obs: StepObservation) -> None:
+    def autotuned(self, res: StepResult) -> None:
+        pass
+
+    def started(self, obs: StepObservation, autotune_gains: tuple[float, ...]) -> None:
         pass
 
     def stepped(self, step: int, res: StepResult) -> None:
@@ -68,15 +76,17 @@ def make_agent(scenario: Scenario, index: int = 0, *, local_replay: bool = True)
 
 
 def baseline_gains(scenario: Scenario, baseline: Baseline) -> np.ndarray:
-    """The fixed gains a baseline holds for the whole run."""
+    """The fixed gains a baseline holds for the whole run (fixed-autotune: the run's own
+    autotune prefix finds them, see `run_autotune`)."""
     if baseline == "fixed-initial":
         return make_agent(scenario).root_gains.copy()
+    if baseline != "fixed-tuned":
+        raise ValueError(f"{baseline!r} holds the gains of its run's autotune prefix")
     from dqpid.plants.tuning import cached_gains
 
-    method: Literal["grid", "relay"] = "grid" if baseline == "fixed-tuned" else "relay"
-    if baseline == "fixed-tuned" and scenario.tuned_gains:
+    if scenario.tuned_gains:
         return np.asarray(scenario.tuned_gains, dtype=np.float64)
-    return cached_gains(scenario, method)
+    return cached_gains(scenario, "grid")
 
 
 def record_step(trace: RunTrace, res: StepResult, depth: int, extra: dict[str, Any]) -> None:
@@ -101,26 +111,33 @@ def run_inprocess(
     progress: Progress | None = None,
     observer: RunObserver | None = None,
 ) -> InprocessResult:
-    """Run a scenario for `scenario.steps` learning steps and summarise it."""
+    """Run a scenario for `scenario.steps` learning steps (after its autotune prefix, if it
+    has one) and summarise it."""
     seen: RunObserver = observer if observer is not None else _NoObserver()
     loop = ControlLoop(scenario, seed=stream(scenario.seed, "plant"))
     trace = RunTrace()
     obs = loop.reset()
     start = time.perf_counter()
+    tuned = run_autotune(loop, trace, seen) if starts_with_autotune(scenario, baseline) else None
+    if tuned is not None:
+        obs = loop.observation()
     if baseline is not None:
-        fixed = baseline_gains(scenario, baseline)
+        fixed = (np.asarray(tuned.gains) if tuned is not None
+                 else baseline_gains(scenario, baseline))
         for step in range(scenario.steps):
             res = loop.step(fixed)
             record_step(trace, res, 0, _fixed_step_extra(fixed))
             seen.stepped(step, res)
         wall = time.perf_counter() - start
-        return InprocessResult(summarize_inprocess(scenario, trace, None, baseline, wall),
+        return InprocessResult(summarize_inprocess(scenario, trace, None, baseline, wall, loop),
                                trace, None)
     agent = make_agent(scenario, local_replay=False)
+    if tuned is not None:
+        agent.start_from(tuned.gains)
     learner = LearningStep(agent, LocalReplay(agent.params.replay_capacity), seen,
                            agent_id=AGENT_ID, plant_id=PLANT_ID)
-    seen.started(obs)
-    t_ns = 0
+    seen.started(obs, tuned.gains if tuned is not None else ())
+    t_ns = sim_time_ns(loop.t_s)
     for step in range(scenario.steps):
         gains = learner.act(step, obs, t_ns)
         depth = max(agent.status().depth)  # depth of the tables this step's action came from
@@ -141,8 +158,29 @@ def run_inprocess(
             progress(step, extra)
     learner.finish(scenario.steps, t_ns)
     wall = time.perf_counter() - start
-    summary = summarize_inprocess(scenario, trace, agent, baseline, wall)
+    summary = summarize_inprocess(scenario, trace, agent, baseline, wall, loop)
     return InprocessResult(summary=summary, trace=trace, agent=agent)
+
+
+def run_autotune(loop: ControlLoop, trace: RunTrace, seen: RunObserver) -> RelayResult:
+    """The autotune prefix on a freshly reset loop: its ticks go to the trace (they count in
+    the run's metrics) and to the observer; the relay's result."""
+    loop.start_autotune()
+    while loop.autotuning:
+        res = loop.step()
+        trace.add_ticks(t_s=res.t_s, ref=res.ref, y_raw=res.y_raw, y_filt=res.y_filt, u=res.u,
+                        pose=res.pose, gains=res.gains, depth=np.zeros(len(res.t_s)))
+        seen.autotuned(res)
+    assert loop.autotune_result is not None
+    return loop.autotune_result
+
+
+def autotune_summary(loop: ControlLoop) -> dict[str, Any] | None:
+    """What the summary says of an autotune prefix (None: the run had none)."""
+    if loop.autotune_result is None:
+        return None
+    return {"t1_s": loop.prefix_s, "ticks": round(loop.prefix_s / loop.dt_s),
+            "gains": list(loop.autotune_result.gains)}
 
 
 def _fixed_step_extra(gains: np.ndarray) -> dict[str, Any]:
@@ -155,6 +193,7 @@ def summarize_inprocess(
     agent: Agent | None,
     baseline: str | None,
     wall_time_s: float,
+    loop: ControlLoop | None = None,
 ) -> dict[str, Any]:
     info: dict[str, Any] = {}
     if agent is not None:
@@ -175,4 +214,5 @@ def summarize_inprocess(
         wall_time_s=wall_time_s,
         version=__version__,
         agent=info,
+        autotune=autotune_summary(loop) if loop is not None else None,
     )

@@ -31,6 +31,7 @@ from dqpid.schemas.messages import (
     GainCommand,
     RunMetadata,
     StepResult,
+    sim_time_ns,
 )
 from dqpid.schemas.scenario import Scenario, scenario_to_toml
 
@@ -51,9 +52,10 @@ def sim_metadata(scenario: Scenario, run_id: str = RUN_ID) -> RunMetadata:
 class InprocessRecorder:
     """A `RunObserver` for `run_inprocess` that writes what the services would publish."""
 
-    def __init__(self, recorder: McapRecorder, run_id: str = RUN_ID) -> None:
+    def __init__(self, recorder: McapRecorder, dt_s: float, run_id: str = RUN_ID) -> None:
         self.recorder = recorder
         self.run = run_id
+        self._dt_s = dt_s  # the control tick, for StepResult(0)'s time after a prefix
         self._tick = 0
         recorder.write(topics.meta(run_id), recorder.metadata)
 
@@ -63,14 +65,22 @@ class InprocessRecorder:
     def status(self, status: AgentStatus) -> None:
         self.recorder.write(topics.agent_status(self.run, status.agent_id), status)
 
-    def started(self, obs: StepObservation) -> None:
-        msg = StepResult.from_observation(obs, plant_id=PLANT_ID, step=0, t_ns=0,
-                                          wall_t_ns=time.time_ns())
+    def autotuned(self, res: LoopStep) -> None:
+        self._write_ticks(res)
+
+    def started(self, obs: StepObservation, autotune_gains: tuple[float, ...]) -> None:
+        t_ns = sim_time_ns(self._tick * self._dt_s)  # after the autotune prefix, if any
+        msg = StepResult.from_observation(obs, plant_id=PLANT_ID, step=0, t_ns=t_ns,
+                                          wall_t_ns=time.time_ns(),
+                                          autotune_gains=autotune_gains)
         self.recorder.write(topics.plant_step(self.run, PLANT_ID), msg)
 
     def stepped(self, step: int, res: LoopStep) -> None:
         self.recorder.write(topics.plant_step(self.run, PLANT_ID),
                             step_result(res, PLANT_ID, step + 1))
+        self._write_ticks(res)
+
+    def _write_ticks(self, res: LoopStep) -> None:
         topic = topics.plant_state(self.run, PLANT_ID)
         for state in tick_states(res, PLANT_ID, self._tick):
             self.recorder.write(topic, state)
@@ -92,5 +102,5 @@ def record_inprocess(
     """
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     with McapRecorder(path, sim_metadata(scenario, run_id), chunk_size=chunk_size) as recorder:
-        observer = InprocessRecorder(recorder, run_id)
+        observer = InprocessRecorder(recorder, scenario.timing.control_dt_s, run_id)
         return run_inprocess(scenario, baseline=baseline, progress=progress, observer=observer)

@@ -104,16 +104,21 @@ class StepResult(_Wire, frozen=True, tag="StepResult"):
     e_start: PerDof
     e_ticks: Annotated[tuple[PerDof, ...], msgspec.Meta(max_length=MAX_TICKS_PER_STEP)] = ()
     wall_t_ns: TimeNs = 0
+    # Step 0 of a run that starts with the relay autotune: the gains it found (the PID holds
+    # them, the learner starts centred on them); t_ns is then the end of the autotune prefix.
+    autotune_gains: Gains = ()
 
     @staticmethod
     def from_observation(
-        obs: StepObservation, *, plant_id: str, step: int, t_ns: int, wall_t_ns: int = 0
+        obs: StepObservation, *, plant_id: str, step: int, t_ns: int, wall_t_ns: int = 0,
+        autotune_gains: tuple[float, ...] = (),
     ) -> StepResult:
         return StepResult(
             plant_id=plant_id, step=step, t_ns=t_ns, wall_t_ns=wall_t_ns, y=wire_floats(obs.y),
             ref=wire_floats(obs.ref), ref_step=wire_floats(obs.ref_step),
             e_start=wire_floats(obs.e_start),
             e_ticks=tuple(wire_floats(row) for row in np.asarray(obs.e_ticks, float)),
+            autotune_gains=autotune_gains,
         )
 
     def observation(self) -> StepObservation:

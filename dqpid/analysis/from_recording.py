@@ -3,8 +3,11 @@
 The per-tick columns come from `PlantState` (one per control tick), the per-step columns from
 `AgentStatus`: the status an agent publishes for step k is taken after it learned from step
 k − 1 and chose the gains of step k, so step k's reward, ε and table counts are those of
-status k + 1, and the depth beside step k's ticks is status k's. With these alignments the
-summary equals the in-process one for the same scenario and seed.
+status k + 1, and the depth beside step k's ticks is status k's. A run that began with the
+relay autotune says so in its StepResult(0) (`autotune_gains`, and `t_ns` the prefix's end):
+the ticks before it are the prefix (counted in the metrics, no step row), and learning step k
+is the k-th block of ticks after them. With these alignments the summary equals the in-process
+one for the same scenario and seed.
 """
 
 from __future__ import annotations
@@ -66,18 +69,21 @@ def trace_from_recording(
     if not states:
         raise RecordingError(f"{rec.parts[0]}: no PlantState of {plant_id!r} recorded")
     status = {m.step: m for m in _statuses(rec) if m.agent_id == agent_id}
-    ticks_per_step = scenario_of(rec).timing.ticks_per_step
+    scenario = scenario_of(rec)
+    ticks_per_step = scenario.timing.ticks_per_step
+    prefix = autotune_of(rec, plant_id, scenario)
+    first = 0 if prefix is None else int(prefix["ticks"])
     # Group by tick number, not position: a recording with a gap (a logger restarted after a
     # kill) must not shift later steps against their status; incomplete steps are left out.
     by_step: dict[int, list[PlantState]] = {}
-    for s in states:
-        by_step.setdefault(s.tick // ticks_per_step, []).append(s)
+    for s in states:  # prefix ticks fall in negative steps
+        by_step.setdefault((s.tick - first) // ticks_per_step, []).append(s)
     trace = RunTrace()
     for k in sorted(by_step):
         chunk = by_step[k]
         if len(chunk) != ticks_per_step:
             continue
-        now, after = status.get(k), status.get(k + 1)
+        now, after = (status.get(k), status.get(k + 1)) if k >= 0 else (None, None)
         depth = float(max(now.depth)) if now is not None and now.depth else 0.0
         trace.add_ticks(
             t_s=np.array([s.t_ns for s in chunk]) / 1e9,
@@ -102,6 +108,17 @@ def trace_from_recording(
                 centroids=sum(after.centroids),
             )
     return trace
+
+
+def autotune_of(rec: RunRecording, plant_id: str, scenario: Scenario) -> dict[str, Any] | None:
+    """`{t1_s, ticks, gains}` of the autotune prefix `plant_id` ran (None: it ran none)."""
+    zero = next((m for m in rec.of_type(StepResult) if m.plant_id == plant_id and m.step == 0
+                 and m.autotune_gains), None)
+    if zero is None:
+        return None
+    dt_s = scenario.timing.control_dt_s
+    ticks = round(zero.t_ns / 1e9 / dt_s)
+    return {"t1_s": ticks * dt_s, "ticks": ticks, "gains": list(zero.autotune_gains)}
 
 
 def _angle(value: float | None) -> float:
@@ -148,6 +165,7 @@ def summary_from_recording(
         wall_time_s=wall_time_s if wall_time_s is not None else float("nan"),
         version=rec.metadata.versions.get("dqpid", ""),
         agent=info,
+        autotune=autotune_of(rec, plant_id, scenario),
     )
     summary["recording"] = {
         "messages_per_topic": dict(rec.counts),

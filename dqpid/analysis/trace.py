@@ -58,8 +58,14 @@ def summarize(
     band_abs: float,
     header: dict[str, Any],
     agent: dict[str, Any] | None = None,
+    autotune: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """The summary dictionary: run header, metrics on filtered and raw signal, agent facts."""
+    """The summary dictionary: run header, metrics on filtered and raw signal, agent facts.
+
+    `autotune` (`{t1_s, ticks, gains}`: the run began with that many ticks of relay
+    autotune): said in the summary; the metrics count those ticks, and the initial gains are
+    those of the first tick after them.
+    """
     t_s, ref = arrays["t_s"], arrays["ref"]
     summary: dict[str, Any] = dict(header)
     summary["sim_time_s"] = float(len(t_s) * dt_s)
@@ -68,10 +74,13 @@ def summarize(
     gains = arrays["gains"]
     depth = arrays["depth"]
     info: dict[str, Any] = dict(agent or {})
-    if len(gains):
-        info.setdefault("initial_gains", gains[0].tolist())
+    first = int(autotune["ticks"]) if autotune is not None else 0
+    if autotune is not None:
+        summary["autotune"] = dict(autotune)
+    if len(gains) > first:
+        info.setdefault("initial_gains", gains[first].tolist())
         info.setdefault("final_gains", gains[-1].tolist())
-        info["gain_travel"] = (gains[-1] - gains[0]).tolist()
+        info["gain_travel"] = (gains[-1] - gains[first]).tolist()
         info["gain_names"] = gain_names(gains.shape[1])  # the order of the three lists above
     if len(depth):
         info.setdefault("max_depth", int(np.max(depth)))
@@ -94,6 +103,7 @@ def summarize_run(
     wall_time_s: float,
     version: str,
     agent: dict[str, Any] | None = None,
+    autotune: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """`summarize` with the run header and the scenario's tick period and settling band."""
     header = {
@@ -112,4 +122,5 @@ def summarize_run(
         band_abs=scenario.agent.band_abs,
         header=header,
         agent=agent,
+        autotune=autotune,
     )

@@ -115,13 +115,16 @@ class Agent:
         self.local_replay = local_replay
         self.gains_per_dof = gains_per_dof(params.gain_form)
         ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
-        root_ss, replay_ss, learners_ss = ss.spawn(3)
+        root_ss, replay_ss, self._learners_ss = ss.spawn(3)
         n_gains = n_dof * self.gains_per_dof
-        self.root_gains = np.random.default_rng(root_ss).uniform(
-            params.k_min, params.k_max, size=n_gains
-        )
+        if isinstance(params.initial_gains, tuple):
+            self.root_gains = np.asarray(params.initial_gains, dtype=np.float64)
+        else:  # "autotune" starts here too, until start_from() gives the relay's gains
+            self.root_gains = np.random.default_rng(root_ss).uniform(
+                params.k_min, params.k_max, size=n_gains
+            )
         self.replay_rng = np.random.default_rng(replay_ss)
-        self.subs = self._make_sub_learners(learners_ss)
+        self.subs = self._make_sub_learners(_fresh(self._learners_ss))
         self.buffer: ReplayBuffer[Transition] = ReplayBuffer(params.replay_capacity)
         self.tracker = SetPointTracker(n_dof)
         self.osc = OscillationDetector(
@@ -151,6 +154,22 @@ class Agent:
                 )
             )
         return subs
+
+    def start_from(self, gains: Sequence[float] | Array) -> None:
+        """Centre the root grids on `gains` (e.g. a relay autotune's) before the first decision.
+
+        The sub-learners are rebuilt from the same seeds, so the run is what it would have been
+        with these gains given as `initial_gains`.
+        """
+        arr = np.asarray(gains, dtype=np.float64)
+        if self.step != 0 or self.pending is not None:
+            raise LearnerError(f"start_from() after the first decision (step {self.step})")
+        if arr.shape != self.root_gains.shape or not np.all(np.isfinite(arr)):
+            raise LearnerError(f"start_from() needs {self.root_gains.size} finite gains, "
+                               f"got {arr.tolist()}")
+        self.root_gains = np.clip(arr, 0.0, self.params.gain_max)
+        self.gains = self.root_gains.copy()
+        self.subs = self._make_sub_learners(_fresh(self._learners_ss))
 
     # --- state --------------------------------------------------------------------------------
     def state_of(self, y: Sequence[float] | Array, ref: Sequence[float] | Array) -> Array:
@@ -366,6 +385,11 @@ class Agent:
         if self.pending is None:
             raise LearnerError(f"no pending decision at step {self.step}: call act() first")
         return self.pending
+
+
+def _fresh(ss: np.random.SeedSequence) -> np.random.SeedSequence:
+    """The same seed sequence with nothing spawned from it yet (spawning advances it)."""
+    return np.random.SeedSequence(ss.entropy, spawn_key=ss.spawn_key, pool_size=ss.pool_size)
 
 
 def _floats(a: Sequence[float] | Array) -> tuple[float, ...]:

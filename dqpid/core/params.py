@@ -25,6 +25,9 @@ StateSpace = Literal["centroids", "single"]
 GridKind = Literal["additive", "multiplicative", "hybrid"]
 MemoryKey = Literal["table_state_action", "table_action"]
 PresetName = Literal["original", "recommended"]
+# random: the root centre drawn in [k_min, k_max] (the paper); autotune: the relay experiment
+# run at the start of the run gives it; a tuple: those gains, one per gain of the gain vector.
+InitialGains = Literal["random", "autotune"] | tuple[float, ...]
 
 
 class AgentParams(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
@@ -45,7 +48,8 @@ class AgentParams(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fiel
     epsilon_reset: EpsilonReset = "global"
     # --- gains and their grids
     gain_form: GainForm = "pi"  # pi: (kp, ki) per DOF; pid: (kp, ki, kd) per DOF
-    k_min: float = 0.0  # root gain centre drawn uniformly in [k_min, k_max] per gain
+    initial_gains: InitialGains = "random"  # where the root grid is centred (see InitialGains)
+    k_min: float = 0.0  # initial_gains "random": root centre drawn uniformly in [k_min, k_max]
     k_max: float = 2.0
     k_step: float = 0.3  # root grid step s(1) (additive) or factor 1 + s(1) (multiplicative)
     # additive {c-s, c, c+s} | multiplicative {c/f, c, c*f}, f = 1 + s | hybrid: the larger step
@@ -155,6 +159,13 @@ def validate(params: AgentParams, n_dof: int) -> list[str]:
     need(0 <= params.k_min <= params.k_max, "k_min", "need 0 <= k_min <= k_max")
     need(params.k_max <= params.gain_max, "k_max", "must be <= gain_max")
     need(params.k_step > 0, "k_step", f"must be > 0, got {params.k_step}")
+    if isinstance(params.initial_gains, tuple):
+        n_gains = n_dof * (3 if params.gain_form == "pid" else 2)
+        need(len(params.initial_gains) == n_gains, "initial_gains",
+             f"needs {n_gains} values ({params.gain_form} gains of {n_dof} DOF, in the order "
+             f"of the gain vector), got {len(params.initial_gains)}")
+        need(all(0 <= g <= params.gain_max for g in params.initial_gains), "initial_gains",
+             f"values must be in [0, gain_max = {params.gain_max:g}]")
     need(params.gain_floor > 0, "gain_floor", f"must be > 0, got {params.gain_floor}")
     need(1 <= params.l_max <= 64, "l_max", f"must be in [1, 64], got {params.l_max}")
     need(0 < params.rho_min <= params.rho_root, "rho_min", "need 0 < rho_min <= rho_root")

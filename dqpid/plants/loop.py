@@ -11,6 +11,15 @@ Per-tick arrays in `StepResult` are sampled at the end of each tick: t_s is that
 set point that was in force during the tick, y_* the measurement at its end, u the PID output
 (u_applied the command the plant actually got, which differs under a delay change).
 
+Autotune (`start_autotune()` right after `reset()`): the run begins with a relay experiment on
+this loop (dqpid.plants.relay), before learning: `AUTOTUNE_APPROACH_S` of a conservative PI
+that brings the loop to the first set point, then the relay for `AUTOTUNE_RELAY_S`, rounded up
+to whole learning steps (`autotune_steps`). Those steps hold the first set point and apply no
+plant change; learning time, for the set-point schedule and the changes, starts when they end
+(`prefix_s`). Their results have `autotune=True` and do not count as learning steps. The PID
+then holds the Ziegler–Nichols gains (clipped to [0, gain_max]) and continues from the relay's
+last command, bumplessly; `autotune_result` has them.
+
 Seeding follows Gymnasium: `reset(seed)` starts a new noise stream from that seed; `reset()`
 without a seed continues the current stream (the first reset uses the constructor's seed).
 """
@@ -18,6 +27,7 @@ without a seed continues the current stream (the first reset uses the constructo
 from __future__ import annotations
 
 import bisect
+import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -34,16 +44,21 @@ from dqpid.core.pid import (
     split_gains,
 )
 from dqpid.errors import PlantError
+from dqpid.plants.autotune import (
+    AUTOTUNE_APPROACH_GAINS,
+    AUTOTUNE_APPROACH_S,
+    AUTOTUNE_RELAY_H,
+    autotune_steps,
+)
 from dqpid.plants.disturbance import DisturbedPlant
 from dqpid.plants.registry import make_simulator
+from dqpid.plants.relay import Relay, RelayResult
 from dqpid.schemas.plant import PlantChange
 from dqpid.schemas.scenario import Scenario
 
 Array = NDArray[np.float64]
 N_DOF = 2  # u1 → v_x, u2 → w_z
 _SEG_EPS_S = 1e-9
-
-
 @dataclass(frozen=True)
 class StepResult:
     """One learning step, tick by tick (row k = end of tick k)."""
@@ -61,6 +76,7 @@ class StepResult:
     e_start: Array  # (2,) error at the first tick (ref − filtered before the PID ran)
     ref_next: Array  # (2,) set point for the next step's first tick
     changes: tuple[PlantChange, ...] = ()  # plant changes that took effect during the step
+    autotune: bool = False  # a step of the autotune prefix (relay experiment), not learning
 
     def observation(self) -> StepObservation:
         return StepObservation(
@@ -93,19 +109,29 @@ class ControlLoop:
         self._y_before_step = np.zeros(N_DOF)
         self._tick = 0
         self._step = 0
+        self.prefix_s = 0.0  # simulated s before learning starts (an autotune prefix)
+        self._prefix_ticks = 0
+        self._approach_ticks = 0
+        self._relay: Relay | None = None
+        self.autotune_result: RelayResult | None = None
 
     @property
     def t_s(self) -> float:
-        """Simulated learning time (seconds since reset)."""
+        """Simulated time since reset (the autotune prefix included)."""
         return float(self._tick * self.dt_s)
+
+    @property
+    def autotuning(self) -> bool:
+        """Whether the next step is one of the autotune prefix."""
+        return self._tick < self._prefix_ticks
 
     @property
     def steps_done(self) -> int:
         return self._step
 
     def ref_at(self, t_s: float) -> Array:
-        """Set point in force at simulated learning time t_s."""
-        i = bisect.bisect_right(self._seg_t, t_s + _SEG_EPS_S) - 1
+        """Set point in force at simulated time t_s (the first one during a prefix)."""
+        i = bisect.bisect_right(self._seg_t, t_s - self.prefix_s + _SEG_EPS_S) - 1
         return self._seg_ref[max(i, 0)].copy()
 
     def reset(self, seed: int | np.random.SeedSequence | None = None) -> StepObservation:
@@ -120,8 +146,25 @@ class ControlLoop:
         self.pid.set_gains(np.zeros(self.n_gains))
         self.filter.reset()
         self._tick = self._step = 0
+        self.prefix_s, self._prefix_ticks, self._relay, self.autotune_result = 0.0, 0, None, None
         self._ready = True
         return StepObservation.initial(self.filter.y.copy(), self.ref_at(0.0))
+
+    def start_autotune(self) -> None:
+        """Begin the run with the autotune prefix (see the module docstring); after reset()."""
+        if self._tick != 0 or not self._ready:
+            raise PlantError("start_autotune() must follow reset(), before any step")
+        steps = autotune_steps(self.scenario)
+        self._prefix_ticks = steps * self.ticks_per_step
+        self._approach_ticks = round(AUTOTUNE_APPROACH_S / self.dt_s)
+        self.prefix_s = self._prefix_ticks * self.dt_s
+        per_dof = list(AUTOTUNE_APPROACH_GAINS) + [0.0] * (gains_per_dof(
+            self.scenario.agent.gain_form) - 2)
+        self.pid.set_gains(per_dof * N_DOF)
+
+    def observation(self) -> StepObservation:
+        """What the learner sees now, before its first decision (e.g. after the prefix)."""
+        return StepObservation.initial(self.filter.y.copy(), self.ref_at(self.t_s))
 
     def step(self, gains: ArrayLike | None = None) -> StepResult:
         """Run one learning step with these gains (None: hold the last gains given).
@@ -132,31 +175,76 @@ class ControlLoop:
         if not self._ready:
             raise PlantError("ControlLoop.step() before reset() (or after a plant failure): "
                              "call reset() first")
-        if gains is not None:
+        autotune = self.autotuning
+        if gains is not None and not autotune:
             self.pid.set_gains(self.check_gains(gains))
         n = self.ticks_per_step
         rec = {k: np.empty((n, w)) for k, w in _COLUMNS.items()}
         changes: list[PlantChange] = []
         first_tick = self._tick
         self._ready = False  # until the step completes
+        held = np.empty((n, self.n_gains))
         for k in range(n):
-            changes.extend(self._run_tick(k, rec))
+            relay_tick = self._approach_ticks <= self._tick < self._prefix_ticks
+            if self._tick < self._prefix_ticks:
+                self._autotune_tick(k, rec)
+            else:
+                changes.extend(self._run_tick(k, rec))
+            held[k] = 0.0 if relay_tick else self.pid.gains  # no PID gains hold in the relay
         self._ready = True
-        self._step += 1
+        if not autotune:
+            self._step += 1
         return StepResult(
-            step=self._step - 1,
+            step=self._step - 1 if not autotune else -1,
             t_s=(first_tick + 1 + np.arange(n, dtype=np.float64)) * self.dt_s,
-            gains=np.tile(self.pid.gains, (n, 1)),
+            gains=held,
             e_start=rec["ref"][0] - self._y_before_step,
             ref_next=self.ref_at(self.t_s),
             changes=tuple(changes),
+            autotune=autotune,
             **rec,
         )
+
+    def _autotune_tick(self, k: int, rec: dict[str, Array]) -> None:
+        """A tick of the prefix: the approach PI, then the relay; at the relay's end the PID
+        takes its Ziegler–Nichols gains and continues from the relay's last command."""
+        if self._tick < self._approach_ticks:
+            self._run_tick(k, rec)
+            return
+        if self._relay is None:  # the approach is over: the relay starts from its command
+            u_max = np.broadcast_to(np.asarray(self.scenario.timing.u_max, float), (N_DOF,))
+            self._relay = Relay(self.ref_at(self.t_s), AUTOTUNE_RELAY_H * u_max, u_max=u_max,
+                                ticks=self._prefix_ticks - self._tick, y=self.filter.y,
+                                bias=self.pid.u)
+        if k == 0:
+            self._y_before_step = self.filter.y.copy()
+        ref = self.ref_at(self._tick * self.dt_s)
+        u = self._relay.command(self.filter.y).copy()
+        reading, measured, applied = self.plant.tick(u)
+        self._tick += 1
+        rec["ref"][k], rec["y_raw"][k], rec["u"][k] = ref, measured, u
+        rec["y_filt"][k] = self.filter.update(measured)
+        self._relay.measured(self.filter.y)
+        rec["y_true"][k] = (reading.v_x, reading.w_z)
+        rec["u_applied"][k] = applied
+        rec["pose"][k] = reading[2:]
+        if self._relay.done:
+            self._finish_autotune(ref)
+
+    def _finish_autotune(self, ref: Array) -> None:
+        assert self._relay is not None
+        result = self._relay.result(self.dt_s, self.scenario.agent.gain_form)
+        gains = np.clip(np.asarray(result.gains), 0.0, self.scenario.agent.gain_max)
+        self.autotune_result = dataclasses.replace(result, gains=tuple(gains.tolist()))
+        self.pid.set_gains(self.check_gains(gains))
+        error = ref - self.filter.y
+        self.pid.u, self.pid.e1, self.pid.e2 = self._relay.us[-1].copy(), error, error.copy()
 
     def _run_tick(self, k: int, rec: dict[str, Array]) -> tuple[PlantChange, ...]:
         """Tick k of the step: measure → error → PID → apply → filter; fills row k of rec."""
         t0 = self._tick * self.dt_s
-        changes = self.plant.apply_due_changes(t0)
+        changes = self.plant.apply_due_changes(t0 - self.prefix_s) if self._tick >= \
+            self._prefix_ticks else ()
         ref = self.ref_at(t0)
         if k == 0:
             self._y_before_step = self.filter.y.copy()
@@ -212,7 +300,8 @@ def merge_ticks(parts: Sequence[StepResult], step: int) -> StepResult:
     columns = ("t_s", "ref", "y_raw", "y_true", "y_filt", "u", "u_applied", "pose", "gains")
     merged = {c: np.concatenate([getattr(p, c) for p in parts]) for c in columns}
     return StepResult(step=step, e_start=parts[0].e_start, ref_next=parts[-1].ref_next,
-                      changes=tuple(c for p in parts for c in p.changes), **merged)
+                      changes=tuple(c for p in parts for c in p.changes),
+                      autotune=all(p.autotune for p in parts), **merged)
 
 
 _COLUMNS = {"ref": 2, "y_raw": 2, "y_true": 2, "y_filt": 2, "u": 2, "u_applied": 2, "pose": 6}

@@ -41,6 +41,7 @@ from dqpid.core.pid import MeasurementFilter
 from dqpid.errors import PlantError
 from dqpid.plants.loop import N_DOF, ControlLoop
 from dqpid.plants.mjcf import model_path
+from dqpid.plants.relay import Relay, RelayResult, ziegler_nichols
 from dqpid.schemas.scenario import Scenario, SetPoint
 
 Array = NDArray[np.float64]
@@ -120,53 +121,21 @@ def _best_per_dof(loop: ControlLoop, candidates: list[list[tuple[float, ...]]], 
     return best
 
 
-@dataclass(frozen=True)
-class RelayResult:
-    ku: tuple[float, ...]  # ultimate gain per DOF
-    pu_s: tuple[float, ...]  # ultimate period per DOF, s
-    amplitude: tuple[float, ...]  # half peak-to-peak of the filtered signal per DOF
-    gains: tuple[float, ...]  # Ziegler–Nichols gains, flat per DOF
-
-
 def relay_oscillation(tick: Callable[[Array], Array], ref: Array, h: Array, *, u_max: Array,
                       alpha: float, dt_s: float, ticks: int, bias: Array | None = None,
                       y0: Array | None = None, periods: int = 3) -> tuple[Array, Array]:
     """(amplitude, period) per DOF of a relay loop on the filtered error, last `periods` cycles.
 
-    bias: starting relay centre (the steady command at the set point, if known); y0: starting
-    filter value. The plant must already be near the set point for the relay to switch.
+    tick: runs one control tick with a command, returns the (noisy) measurement. bias: starting
+    relay centre (the steady command at the set point, if known); y0: starting filter value.
+    The plant must already be near the set point for the relay to switch.
     """
     filt = MeasurementFilter(len(ref), alpha)
     filt.reset(y0)
-    bias = np.zeros(len(ref)) if bias is None else np.array(bias, dtype=np.float64)
-    sign = np.where(ref - filt.y >= 0.0, 1.0, -1.0)
-    ys, us = np.empty((ticks, len(ref))), np.empty((ticks, len(ref)))
-    ups: list[list[int]] = [[] for _ in ref]
-    for k in range(ticks):
-        new_sign = np.where(ref - filt.y >= 0.0, 1.0, -1.0)
-        for d in np.flatnonzero((new_sign > 0) & (sign < 0)).tolist():
-            if ups[d]:  # a full period ended: centre the relay on its mean command
-                bias[d] = us[ups[d][-1]:k, d].mean()
-            ups[d].append(k)
-        sign = new_sign
-        us[k] = np.clip(bias + sign * h, -u_max, u_max)
-        ys[k] = filt.update(tick(us[k]))
-    amp, period = np.empty(len(ref)), np.empty(len(ref))
-    for d, marks in enumerate(ups):
-        if len(marks) < periods + 2:
-            raise PlantError(f"relay gave no sustained oscillation on DOF {d}: {len(marks)} "
-                             f"upward switches in {ticks} ticks (need {periods + 2})")
-        window = ys[marks[-periods - 1]:marks[-1], d]
-        amp[d] = 0.5 * (window.max() - window.min())
-        period[d] = (marks[-1] - marks[-periods - 1]) * dt_s / periods
-    return amp, period
-
-
-def ziegler_nichols(ku: float, pu_s: float, gain_form: str) -> tuple[float, ...]:
-    """ZN gains from the ultimate gain and period: PI (kp, ki) or PID (kp, ki, kd)."""
-    if gain_form == "pid":
-        return (0.6 * ku, 1.2 * ku / pu_s, 0.075 * ku * pu_s)
-    return (0.45 * ku, 0.54 * ku / pu_s)
+    relay = Relay(ref, h, u_max=u_max, ticks=ticks, y=filt.y, bias=bias)
+    while not relay.done:
+        relay.measured(filt.update(tick(relay.command(filt.y))))
+    return relay.oscillation(dt_s, periods)
 
 
 def relay_autotune(scenario: Scenario, *, amplitude: Sequence[float] | None = None,

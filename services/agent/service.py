@@ -59,6 +59,7 @@ from dqpid.bus import Delivery, Inbox, Publisher, Subscription
 from dqpid.core.agent import Agent
 from dqpid.errors import ConfigError
 from dqpid.learning.step import LearningStep
+from dqpid.plants.autotune import autotune_wall_s
 from dqpid.schemas.messages import (
     AgentStatus,
     GainCommand,
@@ -264,7 +265,8 @@ class AgentService:
                      f": {msg.detail}" if msg.detail else "")
             return False
         self.run_started = True
-        self.last_progress = time.monotonic()
+        # A realtime autotune prefix runs on the clock before StepResult(0): nothing is late.
+        self.last_progress = time.monotonic() + autotune_wall_s(self.scenario)
         self.link.started(self.last_progress)
         return True
 
@@ -370,6 +372,8 @@ class AgentService:
         self.counts["gap_steps"] += k - self.expect
         self.last_progress = time.monotonic()
         obs = msg.observation()
+        if k == 0:
+            self.start_from_autotune(msg)
         learned = self.learner.learn(obs) if self.agent.pending is not None else None
         if k >= self.steps:
             self.finish(msg)
@@ -378,6 +382,19 @@ class AgentService:
             self.checkpoint()
         self.learner.act(k, obs, msg.t_ns)  # publishes GainCommand(k), then AgentStatus(k)
         self.expect = k + 1
+
+    def start_from_autotune(self, msg: StepResult) -> None:
+        """With `initial_gains = "autotune"`, centre a fresh learner on the gains the plant's
+        relay found (StepResult 0 carries them), as `dqpid sim` does."""
+        if self.agent.params.initial_gains != "autotune" or self.agent.step or self.agent.pending:
+            return
+        if not msg.autotune_gains:
+            self.ctx.rejects.add("no_autotune")
+            log.warning("initial_gains is 'autotune' but %s ran no autotune: the learner starts "
+                        "from its random gains", self.plant_id)
+            return
+        self.agent.start_from(msg.autotune_gains)
+        log.info("starting from the autotune's gains %s", list(msg.autotune_gains))
 
     def resync(self, m: int) -> bool:
         """Align a resumed learner with the plant's step m; False: not the StepResult we need."""

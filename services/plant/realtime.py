@@ -1,4 +1,4 @@
-"""Realtime pacing of the plant service: tick deadlines and which gains the next tick gets.
+"""The plant service's realtime mode: the driver, tick deadlines and which gains a tick gets.
 
 Pure bookkeeping on the monotonic clock and the commands the service accepted, tested without
 a bus: a late plant skips ahead instead of bursting, and a command gap holds the safe gains.
@@ -6,10 +6,24 @@ a bus: a late plant skips ahead instead of bursting, and a command gap holds the
 
 from __future__ import annotations
 
+import logging
+import queue
 import time
 from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+from dqpid.bus import Delivery
+from dqpid.plants.loop import StepResult as LoopStep
+from dqpid.plants.loop import merge_ticks
+from dqpid.schemas.messages import GainCommand, RunControl
+
+if TYPE_CHECKING:
+    from dqpid.services.plant.service import PlantService
+
+log = logging.getLogger("dqpid.plant")
+POLL_S = 0.05
 
 
 class RealtimeClock:
@@ -64,3 +78,81 @@ class RealtimeGains:
         if self.safe is not None:
             self._new = self.safe
         return True
+
+
+class RealtimeDriver:
+    """The plant service's realtime mode: its loop ticks on the clock (see service.py)."""
+
+    def __init__(self, plant: PlantService) -> None:
+        self.plant = plant
+
+    def serve(self) -> int:
+        p = self.plant
+        clock = RealtimeClock(p.scenario.timing.control_dt_s / p.time_scale)
+        gate = RealtimeGains(p.timeout_steps, p.scenario.safe_gains)
+        parts: list[LoopStep] = []
+        while not p.ctx.stop.is_set():
+            p.ctx.beat()
+            for delivery in self._drain(clock.remaining() if p.started else POLL_S):
+                msg = delivery.message
+                if isinstance(msg, RunControl):
+                    was_started = p.started
+                    if not p.on_control(msg):
+                        return 0
+                    if p.started and not was_started:
+                        clock.restart()
+                elif isinstance(msg, GainCommand) and p.addressed(msg):
+                    self.on_command_realtime(msg, gate)
+            if p.started and clock.due():
+                parts.append(p.loop.step(gate.take()))
+                if len(parts) == p.scenario.timing.ticks_per_step:
+                    merged, parts = merge_ticks(parts, p.steps_done), []
+                    if merged.autotune:  # the prefix: ticks only, nothing learns from them
+                        p.publish_ticks(merged)
+                        if not p.loop.autotuning:
+                            p.publish_first()
+                        continue
+                    p.publish_step(merged)
+                    self.mark_gap(gate)
+        return 0
+
+    def _drain(self, wait_s: float) -> list[Delivery[Any]]:
+        """Everything queued, waiting at most wait_s for the first item."""
+        p = self.plant
+        try:
+            items = [p.inbox.get(timeout=max(0.0, min(wait_s, POLL_S)))]
+        except queue.Empty:
+            return []
+        while True:
+            try:
+                items.append(p.inbox.get_nowait())
+            except queue.Empty:
+                return items
+
+    def on_command_realtime(self, cmd: GainCommand, gate: RealtimeGains) -> None:
+        p = self.plant
+        if cmd.step > p.steps_done:
+            p.reject("future_step")
+            return
+        if cmd.step <= gate.last_step:
+            p.reject("stale_step")
+            return
+        gains, reason, _ = p.loop.vet_gains(cmd.gains, p.scenario.agent.gain_max)
+        if gains is None:
+            p.reject(reason)
+            return
+        ended = gate.offer(gains, cmd.step, p.steps_done)
+        if ended:
+            text = f"command gap ended at step {p.steps_done}"
+            log.info("%s", text)  # the log says what the recording's Lifecycle says
+            p.ctx.lifecycle("running", text)
+
+    def mark_gap(self, gate: RealtimeGains) -> None:
+        p = self.plant
+        if gate.check_gap(p.steps_done):
+            p.counts["gaps"] += 1
+            held = "scenario.safe_gains" if gate.safe is not None else "the last good gains"
+            text = (f"command gap: no GainCommand for {p.timeout_steps} steps at step "
+                    f"{p.steps_done}; holding {held}")
+            log.warning("%s", text)
+            p.ctx.lifecycle("running", text)

@@ -41,20 +41,22 @@ import msgspec
 
 from dqpid import topics
 from dqpid.argtypes import non_negative_int, positive_int
-from dqpid.bus import Delivery, Inbox, Publisher, Subscription
+from dqpid.bus import Inbox, Publisher, Subscription
 from dqpid.errors import ConfigError
-from dqpid.plants.loop import ControlLoop, merge_ticks
+from dqpid.plants.autotune import starts_with_autotune
+from dqpid.plants.loop import ControlLoop
 from dqpid.plants.loop import StepResult as LoopStep
 from dqpid.plants.messages import step_result, tick_states
 from dqpid.schemas.messages import (
     GainCommand,
     RunControl,
     StepResult,
+    sim_time_ns,
 )
 from dqpid.schemas.scenario import Scenario
 from dqpid.seeding import stream
 from dqpid.services.context import ServiceContext
-from dqpid.services.plant.realtime import RealtimeClock, RealtimeGains
+from dqpid.services.plant.realtime import RealtimeDriver
 from dqpid.services.runtime import common_parser, pre_parse_index, run_service
 
 log = logging.getLogger("dqpid.plant")
@@ -149,7 +151,7 @@ class PlantService:
                  self.agent_id, self.ctx.args.index)
         if self.mode == "lockstep":
             return self.serve_lockstep()
-        return self.serve_realtime()
+        return RealtimeDriver(self).serve()
 
     def on_control(self, msg: RunControl) -> bool:
         """Handle a RunControl; False when the plant should stop."""
@@ -166,12 +168,40 @@ class PlantService:
         return True
 
     def start(self) -> None:
-        obs = self.loop.reset()
+        """Reset; with an autotune start, run its prefix (lockstep: now; realtime: on the
+        clock, StepResult(0) at its end); else StepResult(0) at once."""
+        self.loop.reset()
         self.started = True
         self.ctx.lifecycle("running", f"started ({self.mode})")
         self.step_pub.wait_matched(MATCH_WAIT_S)  # the agent's subscription, normally at once
+        if starts_with_autotune(self.scenario):
+            self.loop.start_autotune()
+            log.info("autotune: relay experiment for the first %.0f s", self.loop.prefix_s)
+            if self.mode != "lockstep":
+                return
+            while self.loop.autotuning:
+                self.publish_ticks(self.loop.step())
+        self.publish_first()
+
+    def publish_first(self) -> None:
+        """StepResult(0): the observation learning starts from (after an autotune prefix, with
+        the gains it found)."""
+        tuned = self.loop.autotune_result
+        if tuned is not None:
+            text = f"autotune done at {self.loop.t_s:.0f} s: gains {list(tuned.gains)}"
+            log.info("%s", text)
+            self.ctx.lifecycle("running", text)
         self.publish_result(StepResult.from_observation(
-            obs, plant_id=self.plant_id, step=0, t_ns=0, wall_t_ns=time.time_ns()))
+            self.loop.observation(), plant_id=self.plant_id, step=0,
+            t_ns=sim_time_ns(self.loop.t_s), wall_t_ns=time.time_ns(),
+            autotune_gains=tuned.gains if tuned is not None else ()))
+
+    def publish_ticks(self, res: LoopStep) -> None:
+        """The ticks of a step as PlantStates, in order."""
+        first_tick = self.counts["ticks"]
+        self.counts["ticks"] += len(res.t_s)
+        for state in tick_states(res, self.plant_id, first_tick):
+            self.state_pub.put(state)
 
     def publish_result(self, result: StepResult) -> None:
         self.last_result = result
@@ -183,12 +213,9 @@ class PlantService:
         The learner waits for the StepResult; sending it first lets it learn and choose the
         next gains while the ten PlantStates (for the logger) are still going out.
         """
-        first_tick = self.counts["ticks"]
-        self.counts["ticks"] += len(res.t_s)
         self.counts["steps"] += 1
         self.publish_result(step_result(res, self.plant_id, self.steps_done))
-        for state in tick_states(res, self.plant_id, first_tick):
-            self.state_pub.put(state)
+        self.publish_ticks(res)
 
     def addressed(self, cmd: GainCommand) -> bool:
         """Whether a command is for this plant from its agent (else counted)."""
@@ -233,64 +260,3 @@ class PlantService:
         self.publish_step(self.loop.step(gains))
 
     # --- realtime --------------------------------------------------------------------------
-    def serve_realtime(self) -> int:
-        clock = RealtimeClock(self.scenario.timing.control_dt_s / self.time_scale)
-        gate = RealtimeGains(self.timeout_steps, self.scenario.safe_gains)
-        parts: list[LoopStep] = []
-        while not self.ctx.stop.is_set():
-            self.ctx.beat()
-            for delivery in self._drain(clock.remaining() if self.started else POLL_S):
-                msg = delivery.message
-                if isinstance(msg, RunControl):
-                    was_started = self.started
-                    if not self.on_control(msg):
-                        return 0
-                    if self.started and not was_started:
-                        clock.restart()
-                elif isinstance(msg, GainCommand) and self.addressed(msg):
-                    self.on_command_realtime(msg, gate)
-            if self.started and clock.due():
-                parts.append(self.loop.step(gate.take()))
-                if len(parts) == self.scenario.timing.ticks_per_step:
-                    self.publish_step(merge_ticks(parts, self.steps_done))
-                    parts = []
-                    self.mark_gap(gate)
-        return 0
-
-    def _drain(self, wait_s: float) -> list[Delivery[Any]]:
-        """Everything queued, waiting at most wait_s for the first item."""
-        try:
-            items = [self.inbox.get(timeout=max(0.0, min(wait_s, POLL_S)))]
-        except queue.Empty:
-            return []
-        while True:
-            try:
-                items.append(self.inbox.get_nowait())
-            except queue.Empty:
-                return items
-
-    def on_command_realtime(self, cmd: GainCommand, gate: RealtimeGains) -> None:
-        if cmd.step > self.steps_done:
-            self.reject("future_step")
-            return
-        if cmd.step <= gate.last_step:
-            self.reject("stale_step")
-            return
-        gains, reason, _ = self.loop.vet_gains(cmd.gains, self.scenario.agent.gain_max)
-        if gains is None:
-            self.reject(reason)
-            return
-        ended = gate.offer(gains, cmd.step, self.steps_done)
-        if ended:
-            text = f"command gap ended at step {self.steps_done}"
-            log.info("%s", text)  # the log says what the recording's Lifecycle says
-            self.ctx.lifecycle("running", text)
-
-    def mark_gap(self, gate: RealtimeGains) -> None:
-        if gate.check_gap(self.steps_done):
-            self.counts["gaps"] += 1
-            held = "scenario.safe_gains" if gate.safe is not None else "the last good gains"
-            text = (f"command gap: no GainCommand for {self.timeout_steps} steps at step "
-                    f"{self.steps_done}; holding {held}")
-            log.warning("%s", text)
-            self.ctx.lifecycle("running", text)

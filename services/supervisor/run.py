@@ -44,6 +44,7 @@ from dqpid.bus import (
     open_session,
     zenoh_config,
 )
+from dqpid.plants.autotune import autotune_wall_s
 from dqpid.recording import git_revision
 from dqpid.schemas.messages import AgentStatus, Heartbeat, Lifecycle, RunControl, RunMetadata
 from dqpid.schemas.scenario import (
@@ -238,7 +239,8 @@ class Supervisor(BusSide, ProcessSide):
                     RunControl(action="start", run_id=self.run_id, wall_t_ns=time.time_ns())
                 )
                 self._started()
-                self.watch.last_progress = time.monotonic()
+                # A realtime autotune prefix runs on the clock before the first learning step.
+                self.watch.last_progress = time.monotonic() + autotune_wall_s(self.scenario)
                 self._monitor(lifecycle, status)
                 self.run_wall_s = time.perf_counter() - t1
                 self.progress.update(self.watch.last_status, self._restarts(), force=True)

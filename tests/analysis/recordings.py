@@ -47,7 +47,8 @@ def record(path: Path, sc: Scenario, *, chunk_size: int = 8192, part_bytes: int 
     path.parent.mkdir(parents=True, exist_ok=True)
     with McapRecorder(path, sim_metadata(sc), chunk_size=chunk_size,
                       part_bytes=part_bytes) as rec:
-        observer = (_FlushingRecorder if flush_every_step else InprocessRecorder)(rec)
+        observer = (_FlushingRecorder if flush_every_step else InprocessRecorder)(
+            rec, sc.timing.control_dt_s)
         result = run_inprocess(sc, observer=observer)
         for msg in lifecycles:
             rec.write(topics.lifecycle(RUN_ID, msg.service, msg.id), msg)
