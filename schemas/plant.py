@@ -15,6 +15,10 @@ PlantKind = Literal["husky", "quadrotor"]
 ChangeKind = Literal["friction", "torque_derate", "delay", "payload"]
 
 MAX_DELAY_TICKS = 50  # longest command delay a change may ask for (5 s at 10 Hz)
+# A change applies at the first control tick whose start time t satisfies t_s <= t + this: tick
+# times are k·T in floating point, so a change at t_s = k·T applies at tick k (the plant applies
+# them by this rule, the per-phase metrics split a run by it).
+CHANGE_DUE_EPS_S = 1e-9
 
 NonNegative = Annotated[float, msgspec.Meta(ge=0.0)]
 Positive = Annotated[float, msgspec.Meta(gt=0.0)]

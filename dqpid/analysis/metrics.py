@@ -14,16 +14,28 @@ the same numbers. Definitions (per DOF, units of the DOF):
 - whole-run settling time: mean over the segments where that DOF stepped, an unsettled one
   counting as its length; `settled_fraction` the share of those that settled;
 - whole-run overshoot: mean over the segments where that DOF stepped (None if it never did);
-- Mahalanobis: the original's figure, reported for comparison only (always ≤ √2).
+- Mahalanobis: the original's figure, reported for comparison only (always ≤ √2);
+- phases: the intervals between the plant changes (`[plant] changes`) the run reached, with
+  IAE and RMSE per DOF over each. A change applies at the first tick whose start time reaches
+  its t_s (within `CHANGE_DUE_EPS_S`, as the plant applies it), so a phase boundary is that
+  tick's start: the phase before it ends with the tick before, the one after begins with that
+  tick (t0_s = the tick's start, t1_s = the end of the phase's last tick = the next t0_s). The
+  first phase starts with the run, the last ends at its end (the last tick's end). A change at
+  or before the first tick's start makes no boundary (the whole run has it), nor does one no
+  tick reached (at or after the run's end), and changes due at the same tick make one. Without
+  a change in the run there is one phase, whose IAE and RMSE are the whole-run ones, exactly.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from itertools import pairwise
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+
+from dqpid.schemas.plant import CHANGE_DUE_EPS_S
 
 Array = NDArray[np.float64]
 DOF_NAMES = ("v_x", "w_z")
@@ -43,6 +55,36 @@ def segment_bounds(ref: Array) -> list[tuple[int, int]]:
     change = np.flatnonzero(np.any(np.diff(ref, axis=0) != 0, axis=1)) + 1
     edges = [0, *change.tolist(), n]
     return list(pairwise(edges))
+
+
+def phase_bounds(t_s: Array, dt_s: float, change_t_s: Sequence[float]) -> list[tuple[int, int]]:
+    """[start, end) tick ranges between the plant changes at `change_t_s` that the run reached.
+
+    `t_s` holds each tick's end, in order; a change at t starts a phase at the first tick whose
+    start (t_s − dt_s) reaches t (see the module docstring).
+    """
+    n = len(t_s)
+    if n == 0:
+        return []
+    starts = np.asarray(t_s, float) - dt_s
+    cuts = {int(np.searchsorted(starts, t - CHANGE_DUE_EPS_S, side="left")) for t in change_t_s}
+    edges = [0, *sorted(c for c in cuts if 0 < c < n), n]
+    return list(pairwise(edges))
+
+
+def _phase_metrics(
+    t_s: Array, e: Array, dt_s: float, change_t_s: Sequence[float]
+) -> list[dict[str, Any]]:
+    bounds = phase_bounds(t_s, dt_s, change_t_s)
+    # Boundary times from tick starts, the last from the run's last tick end, rounded as the
+    # segments' starts are, so one phase's t1_s is the next one's t0_s.
+    t0 = [round(float(t_s[a]) - dt_s, 9) for a, _ in bounds]
+    t1 = [*t0[1:], round(float(t_s[-1]), 9)]
+    return [{"t0_s": start, "t1_s": end,
+             # the whole-run expressions on a slice: one phase gives the whole-run numbers
+             "iae": _per_dof(np.sum(np.abs(e[a:b]), axis=0) * dt_s),
+             "rmse": _per_dof(np.sqrt(np.mean(e[a:b] ** 2, axis=0)))}
+            for (a, b), start, end in zip(bounds, t0, t1, strict=True)]
 
 
 def settling_time(err: Array, band: float, dt_s: float) -> float | None:
@@ -111,8 +153,10 @@ def tracking_metrics(
     dt_s: float,
     band_rel: float = 0.05,
     band_abs: float = 0.02,
+    change_t_s: Sequence[float] = (),
 ) -> dict[str, Any]:
-    """All tracking metrics of one signal against its set point (see module docstring)."""
+    """All tracking metrics of one signal against its set point (see module docstring);
+    `change_t_s` are the times of the scenario's plant changes, which split it into phases."""
     t_s, ref, y = np.asarray(t_s, float), np.asarray(ref, float), np.asarray(y, float)
     if len(t_s) == 0:
         raise ValueError("no control ticks to compute metrics on")
@@ -129,6 +173,7 @@ def tracking_metrics(
         "settled_fraction": {},
         "overshoot": {},
         "segments": segments,
+        "phases": _phase_metrics(t_s, e, dt_s, change_t_s),
         "mahalanobis_original": mahalanobis_mean(e),
     }
     for name in DOF_NAMES:

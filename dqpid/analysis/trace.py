@@ -7,6 +7,7 @@ report fills it from an MCAP file. `summarize` turns it into the `summary.json` 
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -58,13 +59,15 @@ def summarize(
     band_abs: float,
     header: dict[str, Any],
     agent: dict[str, Any] | None = None,
+    change_t_s: Sequence[float] = (),
 ) -> dict[str, Any]:
-    """The summary dictionary: run header, metrics on filtered and raw signal, agent facts."""
+    """The summary dictionary: run header, metrics on filtered and raw signal (split into
+    phases at the plant changes `change_t_s`), agent facts."""
     t_s, ref = arrays["t_s"], arrays["ref"]
     summary: dict[str, Any] = dict(header)
     summary["sim_time_s"] = float(len(t_s) * dt_s)
-    summary["metrics"] = tracking_metrics(t_s, ref, arrays["y_filt"], dt_s, band_rel, band_abs)
-    summary["metrics_raw"] = tracking_metrics(t_s, ref, arrays["y_raw"], dt_s, band_rel, band_abs)
+    for key, y in (("metrics", arrays["y_filt"]), ("metrics_raw", arrays["y_raw"])):
+        summary[key] = tracking_metrics(t_s, ref, y, dt_s, band_rel, band_abs, change_t_s)
     gains = arrays["gains"]
     depth = arrays["depth"]
     info: dict[str, Any] = dict(agent or {})
@@ -95,7 +98,8 @@ def summarize_run(
     version: str,
     agent: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """`summarize` with the run header and the scenario's tick period and settling band."""
+    """`summarize` with the run header and the scenario's tick period, settling band and plant
+    changes."""
     header = {
         "scenario": scenario.name,
         "seed": scenario.seed,
@@ -112,4 +116,5 @@ def summarize_run(
         band_abs=scenario.agent.band_abs,
         header=header,
         agent=agent,
+        change_t_s=[c.t_s for c in scenario.plant.changes],
     )

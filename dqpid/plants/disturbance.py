@@ -16,11 +16,9 @@ from numpy.typing import NDArray
 
 from dqpid.errors import PlantError
 from dqpid.plants.simulator import Reading, Simulator
-from dqpid.schemas.plant import MAX_DELAY_TICKS, PlantChange, PlantConfig
+from dqpid.schemas.plant import CHANGE_DUE_EPS_S, MAX_DELAY_TICKS, PlantChange, PlantConfig
 
 Array = NDArray[np.float64]
-
-_DUE_EPS_S = 1e-9  # tick times are k·T in floating point; a change at t_s = k·T applies at tick k
 
 
 class DisturbedPlant:
@@ -46,7 +44,8 @@ class DisturbedPlant:
     def apply_due_changes(self, t_s: float) -> tuple[PlantChange, ...]:
         """Apply every change with t_s <= the given time not applied yet; returns them."""
         due: list[PlantChange] = []
-        while self._next < len(self._changes) and self._changes[self._next].t_s <= t_s + _DUE_EPS_S:
+        limit = t_s + CHANGE_DUE_EPS_S
+        while self._next < len(self._changes) and self._changes[self._next].t_s <= limit:
             change = self._changes[self._next]
             self._apply(change)
             due.append(change)

@@ -4,14 +4,18 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from dqpid.analysis.metrics import (
     mahalanobis_mean,
     overshoot,
+    phase_bounds,
     segment_bounds,
     settling_time,
     tracking_metrics,
 )
+from dqpid.schemas.plant import CHANGE_DUE_EPS_S
 
 
 def test_segment_bounds_splits_on_any_dof_change() -> None:
@@ -88,3 +92,69 @@ def test_mahalanobis_of_original_is_bounded_by_sqrt2_whatever_the_scale() -> Non
     for scale in (1e-3, 1.0, 1e3):
         e = rng.normal(size=(500, 2)) * scale
         assert mahalanobis_mean(e) <= np.sqrt(2) + 1e-9
+
+
+def _phased_trace(n: int = 10, dt: float = 0.1) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Tick ends (as recorded), a constant set point, and y off by 1 on v_x in ticks 0-3 and
+    by 2 on w_z in ticks 4-9 (errors e = ref - y: +1 and -2)."""
+    t = (np.arange(n) + 1) * dt
+    ref = np.tile([0.5, -0.5], (n, 1))
+    y = ref.copy()
+    y[:4, 0] -= 1.0
+    y[4:, 1] += 2.0
+    return t, ref, y
+
+
+def test_without_a_plant_change_one_phase_is_the_whole_run_exactly() -> None:
+    t, ref, y = _phased_trace()
+    m = tracking_metrics(t, ref, y, 0.1)
+    (phase,) = m["phases"]
+    assert (phase["t0_s"], phase["t1_s"]) == (0.0, 1.0)
+    assert phase["iae"] == m["iae"] and phase["rmse"] == m["rmse"]  # the same expressions
+
+
+def test_a_change_between_tick_starts_begins_its_phase_with_the_next_tick() -> None:
+    t, ref, y = _phased_trace()
+    # 0.35 s is inside tick 3 (0.3-0.4 s): it applies at tick 4, whose start is 0.4 s.
+    first, second = tracking_metrics(t, ref, y, 0.1, change_t_s=[0.35])["phases"]
+    assert (first["t0_s"], first["t1_s"], second["t0_s"], second["t1_s"]) == (0.0, 0.4, 0.4, 1.0)
+    assert first["iae"] == pytest.approx({"v_x": 4 * 1.0 * 0.1, "w_z": 0.0}, abs=1e-15)
+    assert first["rmse"] == pytest.approx({"v_x": 1.0, "w_z": 0.0}, abs=1e-15)
+    assert second["iae"] == pytest.approx({"v_x": 0.0, "w_z": 6 * 2.0 * 0.1}, abs=1e-15)
+    assert second["rmse"] == pytest.approx({"v_x": 0.0, "w_z": 2.0}, abs=1e-15)
+
+
+def test_a_change_on_a_tick_boundary_begins_its_phase_with_that_tick() -> None:
+    t, ref, y = _phased_trace(20)
+    recorded = np.round(t * 1e9) / 1e9  # as read back from t_ns
+    # In floating point the recorded start of tick 11 (its end minus T) lies below 1.1 s; the
+    # plant applies a change at 1.1 s at tick 11 all the same (1.1 <= 11·T + eps).
+    assert recorded[11] - 0.1 < 1.1 <= 11 * 0.1 + CHANGE_DUE_EPS_S
+    for times in (t, recorded):
+        for change_s, k in ((0.2, 2), (0.4, 4), (0.7, 7), (1.1, 11)):
+            assert phase_bounds(times, 0.1, [change_s]) == [(0, k), (k, 20)], (change_s, k)
+    first, second = tracking_metrics(recorded, ref, y, 0.1, change_t_s=[0.4])["phases"]
+    assert (first["t1_s"], second["t0_s"], second["t1_s"]) == (0.4, 0.4, 2.0)
+    assert first["iae"]["w_z"] == 0.0 and second["iae"]["v_x"] == 0.0
+
+
+def test_changes_the_run_did_not_reach_or_started_with_make_no_boundary() -> None:
+    t, ref, y = _phased_trace()
+    # 1.0 s is the run's end: the tick that would apply it never ran; 0 is in force throughout
+    for changes in ([1.0], [400.0], [0.0], [0.0, 1.0, 400.0]):
+        (phase,) = tracking_metrics(t, ref, y, 0.1, change_t_s=changes)["phases"]
+        assert (phase["t0_s"], phase["t1_s"]) == (0.0, 1.0), changes
+    # changes due at the same tick make one boundary, in any order
+    assert phase_bounds(t, 0.1, [0.8, 0.35, 0.4, 400.0]) == [(0, 4), (4, 8), (8, 10)]
+    assert phase_bounds(np.zeros(0), 0.1, [0.4]) == []
+
+
+@given(change_s=st.floats(0.0, 3.0), dt=st.sampled_from([0.1, 0.05, 0.02]))
+def test_a_phase_begins_at_the_tick_the_plant_applies_the_change(change_s: float,
+                                                                 dt: float) -> None:
+    """DisturbedPlant applies a change at the first tick k with t_s <= k·T + eps."""
+    n = 100
+    t = (np.arange(n) + 1) * dt
+    applied = next((k for k in range(n) if change_s <= k * dt + CHANGE_DUE_EPS_S), n)
+    expected = [(0, applied), (applied, n)] if 0 < applied < n else [(0, n)]
+    assert phase_bounds(t, dt, [change_s]) == expected
