@@ -88,6 +88,24 @@ def _settled_cell(m: dict[str, Any], dof: str) -> str:
     return _cell(f"{settled} of {len(steps)}" if steps else "no step")
 
 
+def _seconds(t_s: float) -> str:
+    return f"{t_s:.3f}".rstrip("0").rstrip(".")
+
+
+def _phase_lines(m: dict[str, Any]) -> list[str]:
+    """Filtered IAE and RMSE per plant phase, when a plant change split the run (one phase
+    would repeat the whole-run rows)."""
+    phases = m.get("phases", ())
+    if len(phases) < 2:
+        return []
+    lines = ["  per plant phase (a plant change the run reached starts one; filtered):"]
+    for label, key in (("RMSE", "rmse"), ("IAE", "iae")):
+        for p in phases:
+            span = f"  {label} {_seconds(p['t0_s'])}–{_seconds(p['t1_s'])} s"
+            lines.append(f"  {span:<17} {_cell(p[key]['v_x'])}   {_cell(p[key]['w_z'])}")
+    return lines
+
+
 def format_summary(summary: dict[str, Any]) -> str:
     """A short human-readable block: the numbers a user looks at first."""
     m, raw, agent = summary["metrics"], summary["metrics_raw"], summary.get("agent", {})
@@ -119,6 +137,7 @@ def format_summary(summary: dict[str, Any]) -> str:
                  f"{_settling_cell(m, 'w_z')}")
     lines.append(f"  {'overshoot [frac]':<17} {_cell(m['overshoot']['v_x'], '.3f')}   "
                  f"{_cell(m['overshoot']['w_z'], '.3f')}")
+    lines += _phase_lines(m)
     if agent.get("final_gains") is not None:
         lines.append(f"  final gains       {gains_text(agent['final_gains'])}")
     if "max_depth" in agent and summary.get("baseline") is None:

@@ -15,6 +15,7 @@ from typing import Any
 
 from dqpid.analysis.figures import CAPTIONS
 from dqpid.analysis.metrics import DOF_NAMES, gain_names
+from dqpid.schemas.plant import CHANGE_DUE_EPS_S, PlantChange
 from dqpid.schemas.scenario import Scenario
 
 _STYLE = """
@@ -165,6 +166,35 @@ def segment_table(summary: dict[str, Any]) -> str:
             f"there)</summary>{_table(header, rows)}</details>")
 
 
+def phase_table(summary: dict[str, Any], changes: tuple[PlantChange, ...]) -> str:
+    """IAE and RMSE per plant phase, filtered and raw, with the plant changes that start each."""
+    phases, raw = summary["metrics"].get("phases", []), summary["metrics_raw"].get("phases", [])
+    starts: list[list[str]] = [[] for _ in phases]
+    unreached: list[str] = []
+    for c in sorted(changes, key=lambda c: c.t_s):
+        text = f"{c.kind} {c.value:g} at {c.t_s:g} s"
+        # the phase beginning with the first tick whose start reaches the change's time
+        i = next((i for i, p in enumerate(phases) if p["t0_s"] >= c.t_s - CHANGE_DUE_EPS_S),
+                 None)
+        (unreached if i is None else starts[i]).append(text)
+    rows = []
+    for p, r, begun in zip(phases, raw, starts, strict=True):
+        row = [escape("; ".join(begun)) or "—", _num(p["t0_s"], 1), _num(p["t1_s"], 1)]
+        for n in DOF_NAMES:
+            row += [_num(p["iae"][n], 3), _num(r["iae"][n], 3), _num(p["rmse"][n]),
+                    _num(r["rmse"][n])]
+        rows.append(row)
+    header = ["plant changes at the start", "from [s]", "to [s]"] + [
+        f"{n} {what}" for n in DOF_NAMES
+        for what in ("IAE filtered", "IAE raw", "RMSE filtered", "RMSE raw")]
+    note = ("A phase starts with the run and at each plant change the run reached, with the "
+            "first tick whose start reaches the change's time (when the plant applies it).")
+    if unreached:
+        note += f" Not reached by this run: {'; '.join(unreached)}."
+    return (f"<h3>Per plant phase ({len(rows)})</h3>{_table(header, rows)}"
+            f"<p class='note'>{escape(note)}</p>")
+
+
 def recording_section(summary: dict[str, Any], warnings: list[str] | tuple[str, ...]) -> str:
     rec = summary["recording"]
     written = rec.get("recorder_counts") or {}
@@ -221,6 +251,7 @@ def render_html(summary: dict[str, Any], scenario_toml: str, figures: list[Path]
 <style>{_STYLE}</style></head><body>
 <h1>DQPID report: {escape(title)}</h1>{warn}
 <h2>Tracking metrics ({escape(summary.get("plant_id", "plant0"))})</h2>{tracking_table(summary)}
+{phase_table(summary, scenario.plant.changes)}
 <h2>Learner ({escape(summary.get("agent_id", "agent0"))})</h2>{agent_table(summary, scenario)}
 {fleet_table(summary)}
 <h2>Figures</h2>{figs}
