@@ -4,7 +4,7 @@ Two `dqpid run`s of the same scenario and seed (started together, so their proce
 interleave differently on the shared cores) must record the same PlantState, StepResult,
 GainCommand and AgentStatus payloads in the same order, byte for byte once the
 wall-clock fields are zeroed; and their summary metrics must equal an in-process run's to 1e-9
-(the per-tick gains and filtered measurements exactly).
+(the per-tick gains and filtered measurements exactly), per plant phase too.
 """
 
 from __future__ import annotations
@@ -13,13 +13,16 @@ import math
 from pathlib import Path
 from typing import Any
 
+import msgspec
 import numpy as np
 import pytest
 
 from dqpid.inprocess import run_inprocess
 from dqpid.schemas.messages import AgentStatus, GainCommand, PlantState, StepResult
+from dqpid.schemas.plant import PlantChange
+from dqpid.schemas.scenario import load_scenario, scenario_to_toml
 from tests.integration.conftest import Launch
-from tests.integration.run_harness import scenario_variant, wall_free_payloads
+from tests.integration.run_harness import SCENARIOS, scenario_variant, wall_free_payloads
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(120)]
 
@@ -70,3 +73,24 @@ def test_two_lockstep_runs_are_identical_and_equal_dqpid_sim(launch: Launch, tmp
     arrays = sim.trace.arrays()
     assert np.array_equal(np.array([s.gains for s in states]), arrays["gains"])
     assert np.array_equal(np.array([s.y_filt for s in states]), arrays["y_filt"])
+
+
+def test_a_lockstep_run_splits_into_the_plant_phases_of_dqpid_sim(launch: Launch,
+                                                                  tmp_path: Path) -> None:
+    """The supervisor rebuilds the summary from the recording: its phases are dqpid sim's."""
+    sc = load_scenario(SCENARIOS / "husky-schedule.toml")
+    # 12.05 s lies inside a tick: the change applies at the next tick's start, 12.1 s; the
+    # 30-step run never reaches the schedule's own change at 400 s.
+    changes = (*sc.plant.changes, PlantChange(t_s=12.05, kind="delay", value=2))
+    sc = msgspec.structs.replace(sc, steps=30,
+                                 plant=msgspec.structs.replace(sc.plant, changes=changes))
+    path = tmp_path / "phases.toml"
+    path.write_text(scenario_to_toml(sc))
+    run = launch(path, "--quiet")
+    assert run.wait(90) == 0, run.stderr()
+    summary, sim = run.summary(), run_inprocess(run.scenario()).summary
+    for key in ("metrics", "metrics_raw"):
+        assert [(p["t0_s"], p["t1_s"]) for p in summary[key]["phases"]] == [
+            (0.0, 12.1), (12.1, 30.0)]
+        assert_close(summary[key]["phases"], sim[key]["phases"], f"{key}.phases")
+    assert "IAE 12.1–30 s" in run.stdout()
