@@ -7,6 +7,7 @@ report fills it from an MCAP file. `summarize` turns it into the `summary.json` 
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -59,8 +60,10 @@ def summarize(
     header: dict[str, Any],
     agent: dict[str, Any] | None = None,
     autotune: dict[str, Any] | None = None,
+    change_t_s: Sequence[float] = (),
 ) -> dict[str, Any]:
-    """The summary dictionary: run header, metrics on filtered and raw signal, agent facts.
+    """The summary dictionary: run header, metrics on filtered and raw signal (split into
+    phases at the plant changes `change_t_s`, in simulated time), agent facts.
 
     `autotune` (`{t1_s, ticks, gains}`: the run began with that many ticks of relay
     autotune): said in the summary; the metrics count those ticks, and the initial gains are
@@ -69,8 +72,8 @@ def summarize(
     t_s, ref = arrays["t_s"], arrays["ref"]
     summary: dict[str, Any] = dict(header)
     summary["sim_time_s"] = float(len(t_s) * dt_s)
-    summary["metrics"] = tracking_metrics(t_s, ref, arrays["y_filt"], dt_s, band_rel, band_abs)
-    summary["metrics_raw"] = tracking_metrics(t_s, ref, arrays["y_raw"], dt_s, band_rel, band_abs)
+    for key, y in (("metrics", arrays["y_filt"]), ("metrics_raw", arrays["y_raw"])):
+        summary[key] = tracking_metrics(t_s, ref, y, dt_s, band_rel, band_abs, change_t_s)
     gains = arrays["gains"]
     depth = arrays["depth"]
     info: dict[str, Any] = dict(agent or {})
@@ -105,7 +108,8 @@ def summarize_run(
     agent: dict[str, Any] | None = None,
     autotune: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """`summarize` with the run header and the scenario's tick period and settling band."""
+    """`summarize` with the run header and the scenario's tick period, settling band and plant
+    changes."""
     header = {
         "scenario": scenario.name,
         "seed": scenario.seed,
@@ -123,4 +127,7 @@ def summarize_run(
         header=header,
         agent=agent,
         autotune=autotune,
+        # Learning time, which the changes' t_s count in, starts after an autotune prefix.
+        change_t_s=[c.t_s + (autotune["t1_s"] if autotune else 0.0)
+                    for c in scenario.plant.changes],
     )
