@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import msgspec
 import numpy as np
 import pytest
 
@@ -83,3 +84,34 @@ def test_recommended_beats_its_random_initial_gains_on_the_husky_schedule() -> N
     for dof in ("v_x", "w_z"):
         ratio = np.mean([x[dof] for x in learned]) / np.mean([x[dof] for x in fixed])
         assert ratio < 0.9, f"{dof}: recommended / fixed initial = {ratio:.2f}"
+
+
+def autotune_start(name: str, steps: int) -> Scenario:
+    sc = scenario(name, steps=steps)
+    return msgspec.structs.replace(
+        sc, agent=msgspec.structs.replace(sc.agent, initial_gains="autotune"))
+
+
+def test_an_autotune_start_counts_its_prefix_and_starts_the_learner_on_its_gains() -> None:
+    sc = autotune_start("husky", 20)
+    result = run_inprocess(sc)
+    tuned = result.summary["autotune"]
+    assert tuned["t1_s"] == pytest.approx(80.0) and tuned["ticks"] == 800
+    assert result.summary["sim_time_s"] == pytest.approx(80.0 + 20 * sc.step_s)
+    assert len(result.trace.arrays()["t_s"]) == 800 + 20 * sc.timing.ticks_per_step
+    assert result.agent is not None
+    assert result.agent.root_gains.tolist() == tuned["gains"]
+    # The same run with those gains given as initial_gains learns the same, bar the prefix.
+    given = msgspec.structs.replace(sc, agent=msgspec.structs.replace(
+        sc.agent, initial_gains=tuple(tuned["gains"])))
+    assert make_agent(given).root_gains.tolist() == tuned["gains"]
+
+
+def test_fixed_autotune_holds_the_gains_of_its_own_prefix() -> None:
+    sc = scenario("husky", steps=15)
+    result = run_inprocess(sc, baseline="fixed-autotune")
+    gains = result.trace.arrays()["gains"]
+    tuned = result.summary["autotune"]["gains"]
+    assert np.all(gains[800:] == tuned) and result.summary["agent"]["initial_gains"] == tuned
+    assert result.summary["sim_time_s"] == pytest.approx(80.0 + 15 * sc.step_s)
+    assert "autotune" not in run_inprocess(sc, baseline="fixed-tuned").summary

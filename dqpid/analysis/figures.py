@@ -83,10 +83,14 @@ def _mark_plant_changes(ax: Axes, data: ReportData, per_step: bool = False) -> N
     step_s = data.scenario.step_s
     t = data.arrays["t_s"]
     end = float(t[-1]) if len(t) else 0.0
+    if data.autotune_s and not per_step:  # learning steps start after the prefix
+        ax.axvspan(0.0, data.autotune_s, color="tab:olive", alpha=0.15, lw=0,
+                   label="relay autotune (no learning)")
     for change in data.scenario.plant.changes:
-        if change.t_s > end:  # the run ended before it (e.g. --steps): nothing to mark
+        at_s = change.t_s + data.autotune_s  # changes count in learning time
+        if at_s > end:  # the run ended before it (e.g. --steps): nothing to mark
             continue
-        x = change.t_s / step_s - 1.0 if per_step else change.t_s
+        x = at_s / step_s - 1.0 if per_step else at_s
         ax.axvline(x, color="tab:purple", lw=1.4, ls=":",
                    label=f"plant change: {change.kind} {change.value:g}")
 

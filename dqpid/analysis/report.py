@@ -34,6 +34,7 @@ from numpy.typing import NDArray
 from dqpid.analysis.from_recording import (
     DEFAULT_PLANT,
     agent_of,
+    autotune_of,
     is_pair_plant,
     pair_index,
     pair_summary,
@@ -90,6 +91,7 @@ class ReportData:
     dof_depth: Array  # (ticks, 2) depth of the tree each DOF's gains came from
     refinements: list[dict[str, Any]]
     title: str
+    autotune_s: float = 0.0  # the run began with this many simulated s of relay autotune
 
 
 @dataclass(frozen=True)
@@ -121,15 +123,18 @@ def _statuses(rec: RunRecording, agent_id: str) -> list[AgentStatus]:
             if isinstance(r.message, AgentStatus) and r.message.agent_id == agent_id]
 
 
-def step_series(statuses: list[AgentStatus], n_steps: int, step_s: float) -> StepSeries:
-    """Per-step learner columns in from_recording's alignment (see the module docstring)."""
+def step_series(statuses: list[AgentStatus], n_steps: int, step_s: float,
+                prefix_steps: int = 0) -> StepSeries:
+    """Per-step learner columns in from_recording's alignment (see the module docstring), one
+    row per block of a step's ticks; the first `prefix_steps` blocks (an autotune prefix) are
+    no learning step and stay NaN."""
     by_step = {s.step: s for s in statuses}
     n_learners = max((len(s.tables) for s in statuses), default=1) or 1
 
     def column(name: str, offset: int) -> Array:
         out = np.full((n_steps, n_learners), np.nan)
         for k in range(n_steps):
-            status = by_step.get(k + offset)
+            status = by_step.get(k - prefix_steps + offset) if k >= prefix_steps else None
             values = getattr(status, name) if status is not None else ()
             if len(values) == n_learners:  # () when the agent had no finite reward to send
                 out[k] = values
@@ -354,14 +359,17 @@ def load_report_data(rec: RunRecording, plant_id: str = DEFAULT_PLANT) -> Report
                              f"than one learning step ({tps} ticks): nothing to report")
     step_s = tps * scenario.timing.control_dt_s
     statuses = _statuses(rec, agent_id)
-    steps = step_series(statuses, n_steps, step_s)
+    autotune = autotune_of(rec, plant_id, scenario)
+    prefix_steps = int(autotune["ticks"]) // tps if autotune else 0
+    steps = step_series(statuses, n_steps, step_s, prefix_steps)
     pair = f", {plant_id}/{agent_id}" if len(plants) > 1 else ""
     title = (f"{scenario.name} - seed {scenario.seed}, preset {scenario.preset}, "
              f"run {rec.metadata.run_id}{pair}")
     return ReportData(scenario=scenario, plant_id=plant_id, agent_id=agent_id, plants=plants,
                       arrays=arrays, steps=steps,
                       dof_depth=dof_depth(steps.depth, tps),
-                      refinements=refinement_events(statuses, step_s), title=title)
+                      refinements=refinement_events(statuses, step_s), title=title,
+                      autotune_s=float(autotune["t1_s"]) if autotune else 0.0)
 
 
 def loss_warnings(rec: RunRecording, data: ReportData) -> list[str]:

@@ -11,7 +11,7 @@ import pytest
 from dqpid.core.agent import Agent
 from dqpid.core.learner import ReplayItem
 from dqpid.core.observation import Hint, StepObservation, Transition
-from dqpid.core.params import ORIGINAL, RECOMMENDED, AgentParams
+from dqpid.core.params import ORIGINAL, RECOMMENDED, AgentParams, preset
 from dqpid.core.replay import ReplayBuffer
 from dqpid.errors import ConfigError, LearnerError
 from tests.core.toy_plant import ToyLoop
@@ -267,3 +267,39 @@ def test_status_fields() -> None:
     assert len(st.gains) == 4 and st.skipped_foreign == 0
     assert all(0.02 <= e <= 0.32 for e in st.epsilon)
     msgspec.json.decode(msgspec.json.encode(st), type=type(st))  # a plain message
+
+
+def test_given_initial_gains_centre_the_root_and_keep_every_other_stream() -> None:
+    gains = (1.5, 3.0, 0.7, 2.2)
+    drawn = Agent(preset("recommended"), seed=42)
+    given = Agent(msgspec.structs.replace(preset("recommended"), initial_gains=gains), seed=42)
+    assert given.root_gains.tolist() == list(gains) != drawn.root_gains.tolist()
+    assert given.next_sample_seed() == drawn.next_sample_seed()  # the replay stream is the same
+
+
+def test_start_from_is_the_same_as_giving_the_gains() -> None:
+    gains = (1.5, 3.0, 0.7, 2.2)
+    later = Agent(msgspec.structs.replace(preset("original"), initial_gains="autotune"), seed=9)
+    later.start_from(gains)
+    given = Agent(msgspec.structs.replace(preset("original"), initial_gains=gains), seed=9)
+    loop_a, loop_b = ToyLoop(seed=4), ToyLoop(seed=4)
+    obs_a, obs_b = loop_a.initial(), loop_b.initial()
+    for _ in range(30):
+        ga, gb = later.act(obs_a), given.act(obs_b)
+        assert ga.tolist() == gb.tolist()
+        obs_a, obs_b = loop_a.run(ga), loop_b.run(gb)
+        later.learn(later.observe(obs_a))
+        given.learn(given.observe(obs_b))
+    with pytest.raises(LearnerError, match="after the first decision"):
+        later.start_from(gains)
+
+
+@pytest.mark.parametrize(("gains", "message"), [
+    ((1.0, 2.0, 3.0), "initial_gains: needs 4 values"),
+    ((1.0, 2.0, 3.0, 99.0), "initial_gains: values must be in \\[0, gain_max = 50\\]"),
+])
+def test_initial_gains_of_the_wrong_size_or_range_are_refused(
+    gains: tuple[float, ...], message: str,
+) -> None:
+    with pytest.raises(ConfigError, match=message):
+        Agent(msgspec.structs.replace(preset("original"), initial_gains=gains))

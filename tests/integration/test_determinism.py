@@ -94,3 +94,27 @@ def test_a_lockstep_run_splits_into_the_plant_phases_of_dqpid_sim(launch: Launch
             (0.0, 12.1), (12.1, 30.0)]
         assert_close(summary[key]["phases"], sim[key]["phases"], f"{key}.phases")
     assert "IAE 12.1–30 s" in run.stdout()
+
+
+@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+def test_an_autotune_start_runs_distributed_as_in_process(launch: Launch, tmp_path: Path,
+                                                          mode: str) -> None:
+    """The plant runs the relay prefix, StepResult(0) carries its gains, the agent starts
+    from them: lockstep equals dqpid sim to 1e-9; realtime (fast) gets the same prefix."""
+    sc = load_scenario(SCENARIOS / "husky-schedule.toml")
+    sc = msgspec.structs.replace(
+        sc, steps=30, mode=mode, timing=msgspec.structs.replace(sc.timing, time_scale=40.0),
+        agent=msgspec.structs.replace(sc.agent, initial_gains="autotune"))
+    path = tmp_path / "autotune.toml"
+    path.write_text(scenario_to_toml(sc))
+    run = launch(path, "--quiet")
+    assert run.wait(120) == 0, run.stderr()
+    summary, sim = run.summary(), run_inprocess(run.scenario()).summary
+    assert summary["autotune"]["ticks"] == sim["autotune"]["ticks"] == 800
+    if mode == "realtime":  # same plant and noise stream, but the learner's timing differs
+        assert summary["autotune"] == sim["autotune"]
+        return
+    for key in ("metrics", "metrics_raw", "sim_time_s", "autotune"):
+        assert_close(summary[key], sim[key], key)
+    for key in ("initial_gains", "final_gains", "tables", "reward_last_quarter"):
+        assert_close(summary["agent"][key], sim["agent"][key], f"agent.{key}")
