@@ -235,9 +235,10 @@ def build_parser() -> argparse.ArgumentParser:
     _add_run_args(p, "runs/<name>-sim")
     p.add_argument(
         "--baseline",
-        choices=["fixed-initial", "fixed-tuned", "fixed-autotune"],
+        choices=["fixed-initial", "fixed-tuned", "fixed-autotune", "adaptive"],
         default=None,
-        help="hold gains fixed (the learner's random initial gains, or tuned gains); no learning",
+        help="no learning: hold gains fixed (the learner's random initial gains, or tuned "
+        "gains), or adapt them with an online model-based tuner (adaptive: RLS + SIMC PI)",
     )
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.add_argument(

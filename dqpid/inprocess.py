@@ -25,7 +25,7 @@ from dqpid.schemas.messages import sim_time_ns
 from dqpid.schemas.scenario import Scenario
 from dqpid.seeding import stream
 
-Baseline = Literal["fixed-initial", "fixed-tuned", "fixed-autotune"]
+Baseline = Literal["fixed-initial", "fixed-tuned", "fixed-autotune", "adaptive"]
 Progress = Callable[[int, dict[str, Any]], None]
 PLANT_ID, AGENT_ID = "plant0", "agent0"  # the ids of a `dqpid run` with one pair
 
@@ -103,6 +103,10 @@ def run_inprocess(
 ) -> InprocessResult:
     """Run a scenario for `scenario.steps` learning steps and summarise it."""
     seen: RunObserver = observer if observer is not None else _NoObserver()
+    if baseline == "adaptive":  # gains from an online model-based tuner, not held fixed
+        from dqpid.inprocess_adaptive import run_adaptive
+
+        return run_adaptive(scenario, seen)
     loop = ControlLoop(scenario, seed=stream(scenario.seed, "plant"))
     trace = RunTrace()
     obs = loop.reset()

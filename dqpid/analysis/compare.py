@@ -43,6 +43,8 @@ STANDARD_VARIANTS: dict[str, Variant] = {
         Variant("fixed-initial", baseline="fixed-initial", about="the random initial gains, fixed"),
         Variant("fixed-tuned", baseline="fixed-tuned", about="grid-searched fixed PI"),
         Variant("fixed-autotune", baseline="fixed-autotune", about="relay autotune + ZN PI"),
+        Variant("adaptive", baseline="adaptive",
+                about="relay start, then RLS model + SIMC PI retuned online"),
     )
 }
 
