@@ -26,7 +26,10 @@ def test_sim_with_the_adaptive_baseline_changes_its_gains(tmp_path: Path) -> Non
     assert summary["metrics"]["iae"]["v_x"] > 0 and summary["metrics_raw"]["iae"]["w_z"] > 0
     with np.load(out / "trace.npz") as trace:
         gains = trace["gains"]
-    assert gains.shape == (100 * 10, 4)  # the gains held at every tick
+    prefix = summary["autotune"]["ticks"]  # the relay autotune it starts from, as fixed-autotune
+    assert prefix == 800 and gains.shape == (prefix + 100 * 10, 4)  # the gains of every tick
+    gains = gains[prefix:]
+    assert np.all(gains[0] == summary["autotune"]["gains"])
     assert np.all((gains >= 0) & (gains <= 50.0))
     changes = np.flatnonzero(np.any(np.diff(gains, axis=0) != 0, axis=1)) + 1
     assert len(changes) > 0 and np.all(changes % 10 == 0)  # only at learning-step boundaries

@@ -19,10 +19,10 @@ AUTOTUNE_RELAY_H = 0.1  # relay half-height as a fraction of u_max
 
 
 def starts_with_autotune(scenario: Scenario, baseline: str | None = None) -> bool:
-    """Whether a run begins with the autotune prefix: the learner starts from its gains, or
-    the fixed-autotune baseline holds them."""
+    """Whether a run begins with the autotune prefix: the learner starts from its gains, the
+    fixed-autotune baseline holds them, the adaptive baseline starts from them."""
     if baseline is not None:
-        return baseline == "fixed-autotune"
+        return baseline in ("fixed-autotune", "adaptive")
     return scenario.agent.initial_gains == "autotune"
 
 
