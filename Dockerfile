@@ -6,9 +6,10 @@
 # A wheelhouse is used when the folder named by WHEELS (default `wheels`, relative to the build
 # context) holds wheels: pip then installs with --no-index from it alone, so the build needs no
 # network (`docker build --network none` works). Make one with
-# `pip wheel --wheel-dir wheels .` on a machine with the same Python (3.11) and platform.
-# Without one the package is built from the source in the context and its dependencies come
-# from the package index. BASE is any image with python3 (>= 3.11) and its venv module.
+# `pip wheel -c constraints.txt --wheel-dir wheels .` on a machine with the same Python (3.11)
+# and platform. Without one the package is built from the source in the context and its
+# dependencies come from the package index, at the versions of constraints.txt (the lock `make`
+# installs), so the image runs what the published figures were measured with. BASE is any image with python3 (>= 3.11) and its venv module.
 ARG BASE=python:3.11-slim
 FROM ${BASE}
 
@@ -31,7 +32,7 @@ RUN set -eu; \
         if ls "${wheels}"/dqpid-*.whl >/dev/null 2>&1; then target=dqpid; fi; \
         pip install --no-index --find-links "${wheels}" "${target}"; \
     else \
-        pip install "${src}"; \
+        pip install -c "${src}/constraints.txt" "${src}"; \
     fi; \
     mkdir -p /opt/dqpid /runs; \
     cp -r "${src}/scenarios" /opt/dqpid/scenarios; \

@@ -38,6 +38,8 @@ STANDARD_VARIANTS: dict[str, Variant] = {
     v.name: v
     for v in (
         Variant("recommended", about="our preset"),
+        Variant("recommended-autotune", agent={"initial_gains": "autotune"},
+                about="our preset, started from the run's relay autotune"),
         Variant("original", preset="original", about="the paper's DQPID (cross_max, as coded)"),
         Variant("iq-pid", preset="original", agent={"rule": "single"}, about="IQ-PID (single Q)"),
         Variant("fixed-initial", baseline="fixed-initial", about="the random initial gains, fixed"),

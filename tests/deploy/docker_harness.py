@@ -43,7 +43,7 @@ STORAGE_DRIVERS = ("overlay2", "vfs")  # the first one this machine's dockerd ca
 SUBNET = "198.19.42.0/24"  # the compose network of the test (inside POOL)
 PATH_ENV = "PATH=/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin"
 # What the Dockerfile reads from the build context (plus wheels/).
-CONTEXT_FILES = ("Dockerfile", ".dockerignore", "pyproject.toml", "README.md")
+CONTEXT_FILES = ("Dockerfile", ".dockerignore", "pyproject.toml", "README.md", "constraints.txt")
 CONTEXT_DIRS = ("dqpid", "schemas", "services", "scenarios")
 
 
@@ -106,8 +106,8 @@ def build_context(dest: Path) -> Path:
         shutil.copy2(REPO / name, dest / name)
     for name in CONTEXT_DIRS:
         shutil.copytree(REPO / name, dest / name, ignore=ignore)
-    run([sys.executable, "-m", "pip", "wheel", "--quiet", "--wheel-dir", str(dest / "wheels"),
-         str(dest)], timeout=900)
+    run([sys.executable, "-m", "pip", "wheel", "--quiet", "-c", str(dest / "constraints.txt"),
+         "--wheel-dir", str(dest / "wheels"), str(dest)], timeout=900)
     shutil.rmtree(dest / "build", ignore_errors=True)
     return dest
 
