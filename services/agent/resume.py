@@ -3,6 +3,24 @@ checkpoint of its id, and what its start and re-synchronisation are reported as.
 
 Files are `<dir>/<agent id>-<step>.npz` (written atomically by `dqpid.core.checkpoint`); the
 newest KEEP_CHECKPOINTS are kept.
+
+Re-synchronisation (lockstep, also after a restart with `--resume`):
+- The plant answers a GainCommand for any step but its current one by re-publishing its newest
+  StepResult. A resumed agent therefore re-sends the command of its pending decision (a
+  checkpoint taken on stop holds one), or a command for step `agent.step - 1` (certainly run),
+  or, without any checkpoint (killed before the first one: it starts a fresh learner), for
+  step `steps` (never run), and gets the plant's current StepResult(m).
+- If m is the step its pending decision was waiting for, learning continues as if nothing
+  happened (a stop/restart at a step boundary is bit-identical to an uninterrupted run). If the
+  plant is further ahead (the agent was killed after its last checkpoint), the stale decision is
+  dropped, the learner's step counter is moved to m (transition seqs stay increasing, so the
+  replay service never sees a duplicate seq) and it acts on the plant's current observation.
+- "ready" says how the learner starts ("fresh", "resumed at step 50", "fresh (no checkpoint
+  yet)" after --resume without one); the re-synchronisation says what it came to in a
+  Lifecycle "running" ("back at step 89 from its step-50 checkpoint: 39 steps of learning
+  lost"), logged as a WARNING when learning was lost. The supervisor repeats it on its console.
+- While waiting, the agent re-sends its last command every `--resend-s`; a lost command or a
+  lost StepResult is recovered the same way.
 """
 
 from __future__ import annotations
@@ -10,6 +28,8 @@ from __future__ import annotations
 import logging
 import re
 from pathlib import Path
+
+import numpy as np
 
 from dqpid.core.agent import Agent
 from dqpid.core.checkpoint import load_checkpoint, save_checkpoint
@@ -21,6 +41,33 @@ from dqpid.seeding import stream
 log = logging.getLogger("dqpid.agent")
 N_DOF = 2
 KEEP_CHECKPOINTS = 3
+
+
+def resync_command(agent: Agent, steps: int) -> tuple[int, np.ndarray]:
+    """(step, gains) of the command a resumed learner re-sends to learn where its plant is:
+    its pending decision's, else step `agent.step - 1` (certainly run), else `steps` (never
+    run); the plant answers any of them with its newest StepResult."""
+    p = agent.pending
+    if p is not None:
+        return p.seq, p.gains
+    return (agent.step - 1 if agent.step > 0 else steps), agent.gains
+
+
+def rejoin(agent: Agent, m: int) -> int | None:
+    """Align a resumed learner with its plant's StepResult(m): None if m is older than the one
+    it needs; else the learning steps lost (0: it continues as if nothing happened). When the
+    plant is ahead, the stale decision is dropped and the step counter moved to m."""
+    p = agent.pending
+    if m < (p.seq + 1 if p is not None else agent.step):
+        return None
+    if p is not None and m == p.seq + 1:
+        return 0
+    if p is not None:
+        log.warning("dropping the checkpoint's pending decision of step %d", p.seq)
+    lost = m - agent.step  # learning steps agent.step+1 .. m never happen now
+    agent.pending = None
+    agent.step = m
+    return lost
 
 
 def initial_agent(scenario: Scenario, agent_id: str, index: int, resume: bool,

@@ -17,6 +17,7 @@ import json
 import queue
 import re
 import signal
+import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager, suppress
 from dataclasses import dataclass, field
@@ -313,11 +314,13 @@ def test_a_killed_agent_resumes_from_its_checkpoint_and_finishes_the_run(
             plant.serve(lambda: len(plant.applied) >= 13)
             first.signal(signal.SIGKILL)  # no exit path runs: the newest checkpoint is step 10
             first.wait(10.0)
+            killed_ns = time.time_ns()  # every command of the first agent is older than this
             plant.lifecycles.clear()
             second = start_agent(spawn, plant, path, "--resume", "--checkpoint-dir", str(ckpt))
-            at = len(plant.applied)  # the plant's current StepResult: where it will be back
             report = finish_agent(plant, second)
             assert [c.step for c in plant.applied] == list(range(scenario.steps))
+        # Where it is back: the steps the first agent's commands ran (a late one included).
+        at = sum(1 for c in plant.applied if c.wall_t_ns < killed_ns)
         (ready,) = [lc.detail for lc in plant.finished_events if lc.state == "ready"]
         resumed = int(ready.removeprefix("resumed at step "))
         assert resumed % 5 == 0 and resumed <= 13
@@ -348,13 +351,17 @@ def test_an_agent_killed_before_any_checkpoint_rejoins_the_run_fresh(
         plant.serve(lambda: len(plant.applied) >= 4)
         first.signal(signal.SIGKILL)
         first.wait(10.0)
+        killed_ns = time.time_ns()  # every command the first agent sent is older than this
         assert not ckpt.exists() or not any(ckpt.iterdir())
         plant.lifecycles.clear()
         second = start_agent(spawn, plant, path, "--resume", *args)
         assert plant.agent_event("ready", "fresh (no checkpoint yet)") is not None
-        at = len(plant.applied)
         report = finish_agent(plant, second)
         assert [c.step for c in plant.applied] == list(range(scenario.steps))
+    # A command the first agent sent just before its kill may reach the plant late: where the
+    # second one joins is the number of steps the first agent's commands ran.
+    at = sum(1 for c in plant.applied if c.wall_t_ns < killed_ns)
+    assert at >= 4
     assert rejoin(plant) == (f"back at step {at} as a fresh learner (no checkpoint yet): "
                              f"{at} steps of learning lost")
     assert report["counters"]["resynced"] == 1
