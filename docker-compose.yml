@@ -84,6 +84,66 @@ services:
       husky-prepare: {condition: service_completed_successfully}
       husky-router: {condition: service_started}
 
+# --- profile husky-adapt: Husky, 20 set points in 800 s, 200 ms of added command latency at 380 s
+  husky-adapt-prepare:
+    <<: *dqpid
+    profiles: ["husky-adapt"]
+    command: ["run", "/opt/dqpid/scenarios/husky-adapt.toml", "--out", "/runs/husky-adapt",
+              "--prepare"]
+  husky-adapt-router:
+    <<: *dqpid
+    profiles: ["husky-adapt"]
+    command: ["service", "router", "--run", "husky-adapt", "--id", "router0", "--listen",
+              "tcp/0.0.0.0:7447", "--standalone"]
+  husky-adapt-logger0:
+    <<: *dqpid
+    profiles: ["husky-adapt"]
+    command: ["service", "logger", "--run", "husky-adapt", "--id", "logger0", "--scenario",
+              "/runs/husky-adapt/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
+              "tcp/husky-adapt-router:7447", "--out", "/runs/husky-adapt", "--standalone",
+              "--meta-wait-s", "60.0"]
+    depends_on:
+      husky-adapt-prepare: {condition: service_completed_successfully}
+      husky-adapt-router: {condition: service_started}
+  husky-adapt-replay0:
+    <<: *dqpid
+    profiles: ["husky-adapt"]
+    command: ["service", "replay", "--run", "husky-adapt", "--id", "replay0", "--scenario",
+              "/runs/husky-adapt/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
+              "tcp/husky-adapt-router:7447", "--data-dir", "/runs/husky-adapt/replay",
+              "--standalone"]
+    depends_on:
+      husky-adapt-prepare: {condition: service_completed_successfully}
+      husky-adapt-router: {condition: service_started}
+  husky-adapt-plant0:
+    <<: *dqpid
+    profiles: ["husky-adapt"]
+    command: ["service", "plant", "--run", "husky-adapt", "--id", "plant0", "--scenario",
+              "/runs/husky-adapt/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
+              "tcp/husky-adapt-router:7447", "--index", "0", "--agent-id", "agent0", "--standalone"]
+    depends_on:
+      husky-adapt-prepare: {condition: service_completed_successfully}
+      husky-adapt-router: {condition: service_started}
+  husky-adapt-agent0:
+    <<: *dqpid
+    profiles: ["husky-adapt"]
+    command: ["service", "agent", "--run", "husky-adapt", "--id", "agent0", "--scenario",
+              "/runs/husky-adapt/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
+              "tcp/husky-adapt-router:7447", "--index", "0", "--plant-id", "plant0",
+              "--checkpoint-dir", "/runs/husky-adapt/checkpoints/agent0", "--standalone"]
+    depends_on:
+      husky-adapt-prepare: {condition: service_completed_successfully}
+      husky-adapt-router: {condition: service_started}
+  husky-adapt-supervisor:
+    <<: *dqpid
+    profiles: ["husky-adapt"]
+    command: ["run", "/runs/husky-adapt/scenario.toml", "--out", "/runs/husky-adapt", "--external",
+              "--run-id", "husky-adapt", "--connect", "tcp/husky-adapt-router:7447", "--listen",
+              "tcp/0.0.0.0:7447"]
+    depends_on:
+      husky-adapt-prepare: {condition: service_completed_successfully}
+      husky-adapt-router: {condition: service_started}
+
 # --- profile husky-fast-turn: Husky with w_ref = -1.9 rad/s: unreachable, shows actuator saturation
   husky-fast-turn-prepare:
     <<: *dqpid
@@ -342,6 +402,67 @@ services:
     depends_on:
       quadrotor-prepare: {condition: service_completed_successfully}
       quadrotor-router: {condition: service_started}
+
+# --- profile quadrotor-adapt: Quadrotor, 20 set points in 800 s, battery sag at 190 s, 300 ms ...
+  quadrotor-adapt-prepare:
+    <<: *dqpid
+    profiles: ["quadrotor-adapt"]
+    command: ["run", "/opt/dqpid/scenarios/quadrotor-adapt.toml", "--out", "/runs/quadrotor-adapt",
+              "--prepare"]
+  quadrotor-adapt-router:
+    <<: *dqpid
+    profiles: ["quadrotor-adapt"]
+    command: ["service", "router", "--run", "quadrotor-adapt", "--id", "router0", "--listen",
+              "tcp/0.0.0.0:7447", "--standalone"]
+  quadrotor-adapt-logger0:
+    <<: *dqpid
+    profiles: ["quadrotor-adapt"]
+    command: ["service", "logger", "--run", "quadrotor-adapt", "--id", "logger0", "--scenario",
+              "/runs/quadrotor-adapt/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
+              "tcp/quadrotor-adapt-router:7447", "--out", "/runs/quadrotor-adapt", "--standalone",
+              "--meta-wait-s", "60.0"]
+    depends_on:
+      quadrotor-adapt-prepare: {condition: service_completed_successfully}
+      quadrotor-adapt-router: {condition: service_started}
+  quadrotor-adapt-replay0:
+    <<: *dqpid
+    profiles: ["quadrotor-adapt"]
+    command: ["service", "replay", "--run", "quadrotor-adapt", "--id", "replay0", "--scenario",
+              "/runs/quadrotor-adapt/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
+              "tcp/quadrotor-adapt-router:7447", "--data-dir", "/runs/quadrotor-adapt/replay",
+              "--standalone"]
+    depends_on:
+      quadrotor-adapt-prepare: {condition: service_completed_successfully}
+      quadrotor-adapt-router: {condition: service_started}
+  quadrotor-adapt-plant0:
+    <<: *dqpid
+    profiles: ["quadrotor-adapt"]
+    command: ["service", "plant", "--run", "quadrotor-adapt", "--id", "plant0", "--scenario",
+              "/runs/quadrotor-adapt/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
+              "tcp/quadrotor-adapt-router:7447", "--index", "0", "--agent-id", "agent0",
+              "--standalone"]
+    depends_on:
+      quadrotor-adapt-prepare: {condition: service_completed_successfully}
+      quadrotor-adapt-router: {condition: service_started}
+  quadrotor-adapt-agent0:
+    <<: *dqpid
+    profiles: ["quadrotor-adapt"]
+    command: ["service", "agent", "--run", "quadrotor-adapt", "--id", "agent0", "--scenario",
+              "/runs/quadrotor-adapt/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
+              "tcp/quadrotor-adapt-router:7447", "--index", "0", "--plant-id", "plant0",
+              "--checkpoint-dir", "/runs/quadrotor-adapt/checkpoints/agent0", "--standalone"]
+    depends_on:
+      quadrotor-adapt-prepare: {condition: service_completed_successfully}
+      quadrotor-adapt-router: {condition: service_started}
+  quadrotor-adapt-supervisor:
+    <<: *dqpid
+    profiles: ["quadrotor-adapt"]
+    command: ["run", "/runs/quadrotor-adapt/scenario.toml", "--out", "/runs/quadrotor-adapt",
+              "--external", "--run-id", "quadrotor-adapt", "--connect",
+              "tcp/quadrotor-adapt-router:7447", "--listen", "tcp/0.0.0.0:7447"]
+    depends_on:
+      quadrotor-adapt-prepare: {condition: service_completed_successfully}
+      quadrotor-adapt-router: {condition: service_started}
 
 # --- profile quadrotor-schedule: Quadrotor, 19 set points in 800 s and a 30 % thrust derating ...
   quadrotor-schedule-prepare:

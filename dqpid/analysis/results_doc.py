@@ -201,6 +201,10 @@ def extras(docs: Path) -> list[str]:
     if fleet.exists():
         body = fleet.read_text().split("\n", 1)[1]
         out += ["## Fleet: does sharing one replay memory speed up learning?", body, ""]
+    adaptation = docs / "adaptation.md"  # python -m dqpid.analysis.adaptation --out
+    if adaptation.exists():
+        body = adaptation.read_text().split("\n", 1)[1]
+        out += ["## Adaptation scenarios", body, ""]
     return out
 
 

@@ -2,7 +2,9 @@
 
 Both work on the nominal plant of a scenario: no measurement noise, no plant changes, the
 scenario's first set point held constant, starting from rest, and both tune the loop the PID
-really closes (plant plus measurement filter, error from the filtered signal).
+really closes (plant plus measurement filter, error from the filtered signal). The grid search
+can instead tune a changed plant (`changes`: applied from t = 0, everything else as above): what
+an oracle that knew the change would pick, the reference an adapting tuner is judged against.
 
 `grid_search_gains` runs one short episode per candidate gain set, applying the candidate to
 both DOFs at once and scoring each DOF by its own IAE of the filtered signal (the DOFs are only
@@ -41,6 +43,7 @@ from dqpid.core.pid import MeasurementFilter
 from dqpid.errors import PlantError
 from dqpid.plants.loop import N_DOF, ControlLoop
 from dqpid.plants.mjcf import model_path
+from dqpid.schemas.plant import PlantChange
 from dqpid.schemas.scenario import Scenario, SetPoint
 
 Array = NDArray[np.float64]
@@ -50,10 +53,13 @@ DEFAULT_KI = (0.0, 0.25, 0.5, 1.0, 2.0, 4.0, 8.0)
 REFINE_FACTORS = (0.7, 1.0, 1.4)
 
 
-def nominal_scenario(scenario: Scenario) -> Scenario:
-    """The scenario without noise and plant changes, at its first set point held constant."""
+def nominal_scenario(scenario: Scenario, changes: Sequence[PlantChange] = ()) -> Scenario:
+    """The scenario without noise, at its first set point held constant, and without plant
+    changes but `changes`, which apply from t = 0 (in their order: a later one of a kind wins)."""
     first = scenario.setpoint.segments()[0]
-    plant = msgspec.structs.replace(scenario.plant, noise_v_mps=0.0, noise_w_radps=0.0, changes=())
+    from_start = tuple(msgspec.structs.replace(c, t_s=0.0) for c in changes)
+    plant = msgspec.structs.replace(scenario.plant, noise_v_mps=0.0, noise_w_radps=0.0,
+                                    changes=from_start)
     return msgspec.structs.replace(scenario, plant=plant,
                                    setpoint=SetPoint(v_x=first.v_x, w_z=first.w_z))
 
@@ -85,9 +91,11 @@ class TunedGains:
 
 def grid_search_gains(scenario: Scenario, *, kp_grid: Sequence[float] = DEFAULT_KP,
                       ki_grid: Sequence[float] = DEFAULT_KI, kd_grid: Sequence[float] = (0.0,),
-                      duration_s: float = 20.0, refine: bool = True) -> TunedGains:
-    """Best fixed gains per DOF by IAE of the filtered signal on the nominal plant."""
-    loop = ControlLoop(nominal_scenario(scenario), 0)
+                      duration_s: float = 20.0, refine: bool = True,
+                      changes: Sequence[PlantChange] = ()) -> TunedGains:
+    """Best fixed gains per DOF by IAE of the filtered signal on the nominal plant, or on the
+    plant with `changes` applied from t = 0 (see `nominal_scenario`)."""
+    loop = ControlLoop(nominal_scenario(scenario, changes), 0)
     pid = scenario.agent.gain_form == "pid"
     kd_values = kd_grid if pid else (0.0,)
     grid = [c if pid else c[:2] for c in itertools.product(kp_grid, ki_grid, kd_values)]

@@ -28,7 +28,7 @@ pytestmark = [pytest.mark.integration, pytest.mark.timeout(120)]
 
 STEPS = 12
 SHIPPED = ("husky", "husky-fast-turn", "husky-schedule", "quadrotor", "quadrotor-schedule",
-           "husky-fleet")
+           "husky-fleet", "husky-adapt", "quadrotor-adapt")
 
 
 def test_every_shipped_scenario_is_covered() -> None:

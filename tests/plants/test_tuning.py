@@ -14,6 +14,7 @@ from numpy.typing import NDArray
 from dqpid.errors import PlantError
 from dqpid.plants.loop import ControlLoop
 from dqpid.plants.tuning import (
+    TunedGains,
     cached_gains,
     compute_gains,
     fixed_gain_iae,
@@ -24,6 +25,7 @@ from dqpid.plants.tuning import (
     tuning_cache_key,
     ziegler_nichols,
 )
+from dqpid.schemas.plant import PlantChange
 from tests.plants.plant_helpers import MakeScenario
 
 
@@ -130,3 +132,33 @@ def test_cached_gains_computes_once_and_survives_corruption(make_scenario: MakeS
     unknown: Any = "bayes"
     with pytest.raises(PlantError, match="unknown tuning method"):
         compute_gains(scenario, unknown)
+
+
+def test_nominal_scenario_applies_the_given_changes_from_the_start(
+        make_scenario: MakeScenario) -> None:
+    s = make_scenario(changes=[{"t_s": 5.0, "kind": "delay", "value": 1}])
+    later = [PlantChange(t_s=40.0, kind="delay", value=3),
+             PlantChange(t_s=90.0, kind="friction", value=0.4)]
+    n = nominal_scenario(s, later)
+    assert n.plant.changes == (PlantChange(t_s=0.0, kind="delay", value=3),
+                               PlantChange(t_s=0.0, kind="friction", value=0.4))
+    assert nominal_scenario(s).plant.changes == ()
+
+
+def test_grid_search_on_a_changed_plant_tunes_it_not_the_nominal_one(
+        make_scenario: MakeScenario) -> None:
+    # 300 ms of command delay: the aggressive gains that win on the direct link limit-cycle.
+    scenario = make_scenario("husky", 0.33, -0.19)
+    delay = [PlantChange(t_s=123.0, kind="delay", value=3)]
+
+    def tune(changes: list[PlantChange]) -> TunedGains:
+        return grid_search_gains(scenario, kp_grid=(0.5, 4.0), ki_grid=(0.5, 8.0),
+                                 duration_s=10.0, refine=False, changes=changes)
+
+    nominal, changed = tune([]), tune(delay)
+    assert nominal.gains != changed.gains
+    assert max(changed.gains) < max(nominal.gains)
+    loop = ControlLoop(nominal_scenario(scenario, delay), 0)
+    assert changed.iae == pytest.approx(fixed_gain_iae(loop, changed.gains, 10.0).tolist())
+    assert np.all(fixed_gain_iae(loop, changed.gains, 10.0)
+                  <= fixed_gain_iae(loop, nominal.gains, 10.0))
