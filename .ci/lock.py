@@ -33,8 +33,8 @@ ROOT = Path(__file__).resolve().parent.parent
 LOCK = ROOT / "constraints.txt"
 PYPROJECT = ROOT / "pyproject.toml"
 PROJECT = "dqpid"
-# The extras `make` installs (its `pip install -e ".[dev]"`). The gym extra is not: the tests
-# run the env's fallback spaces, and gymnasium is not locked.
+# The extras `make` installs (its `pip install -e ".[dev]"`). `dev` includes gymnasium (the
+# `gym` extra), so the tests run the registered envs through Gymnasium's own checker.
 EXTRAS = ("dev",)
 BOOTSTRAP = ("pip", "setuptools", "wheel")
 HEADER = """\
