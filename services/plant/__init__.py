@@ -5,6 +5,7 @@
 - `husky`, `quadrotor`: the two simulators, with their fixed command shaping and inner loops.
 - `disturbance`: plant changes at their time, command delay and measurement noise.
 - `loop`: `ControlLoop`, the 10 Hz incremental PID + filter on a plant, one learning step a call.
-- `env`: `DqpidEnv`, the same loop as a Gymnasium-compatible environment.
+- `env`: `DqpidEnv`, the same loop as a Gymnasium environment (`env_config`: its default
+  scenarios and options; `dqpid.envs` registers it as dqpid/Husky-v1 and dqpid/Quadrotor-v1).
 - `tuning`: fixed-gain baselines (grid search, relay autotune) and their on-disk cache.
 """

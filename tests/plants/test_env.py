@@ -1,10 +1,8 @@
-"""The Gymnasium-compatible environment: spaces, API, reward, truncation, seeding, rendering."""
+"""The Gymnasium-compatible environment: spaces, API, reward, truncation, seeding, the checker."""
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
+import warnings
 
 import numpy as np
 import pytest
@@ -78,7 +76,8 @@ def test_fallback_box_space() -> None:
 
 
 def test_gymnasium_checker_accepts_the_env_when_installed(make_scenario: MakeScenario) -> None:
-    """With gymnasium: a real gymnasium.Env passing its checker. Without: the fallback spaces."""
+    """With gymnasium: both registered ids pass its whole checker (render and close checks
+    included) without a single warning. Without it: the fallback spaces."""
     env = DqpidEnv(make_scenario(raw={"steps": 5}))
     try:
         import gymnasium
@@ -88,23 +87,22 @@ def test_gymnasium_checker_accepts_the_env_when_installed(make_scenario: MakeSce
         return
     from gymnasium.utils.env_checker import check_env
 
+    import dqpid.envs
+
     assert isinstance(env, gymnasium.Env)
     assert isinstance(env.action_space, gymnasium.spaces.Box)
-    check_env(env, skip_render_check=True)
+    for env_id in dqpid.envs.ENV_IDS:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            made = gymnasium.make(env_id, max_steps=5)
+            assert made.unwrapped.spec is not None and made.unwrapped.spec.id == env_id
+            check_env(made.unwrapped)
+            made.close()
+        assert [str(w.message) for w in caught] == [], env_id
 
 
-def test_rgb_render_or_a_clear_error() -> None:
-    """Rendering needs an OpenGL backend; without one the failure must say so."""
-    code = (
-        "from dqpid.schemas.scenario import scenario_from_dict\n"
-        "from dqpid.plants.env import DqpidEnv\n"
-        "env = DqpidEnv(scenario_from_dict({'name': 'r'}), render_mode='rgb_array')\n"
-        "env.reset(); env.step([1, 1, 1, 1]); img = env.render(); env.close()\n"
-        "print(img.shape, img.dtype, int(img.std() > 0))\n"
-    )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         env={**os.environ, "MUJOCO_GL": "egl"}, timeout=60)
-    if out.returncode == 0:
-        assert out.stdout.strip() == "(480, 640, 3) uint8 1"
-    else:
-        assert any(word in out.stderr for word in ("cannot render", "EGL", "OpenGL")), out.stderr
+def test_no_render_modes(make_scenario: MakeScenario) -> None:
+    """The env does not render: it declares no render mode and refuses any."""
+    assert DqpidEnv.metadata["render_modes"] == []
+    with pytest.raises(PlantError, match="render_mode must be None"):
+        DqpidEnv(make_scenario(), render_mode="rgb_array")
