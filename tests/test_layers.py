@@ -48,3 +48,19 @@ def test_the_schemas_import_no_plant_or_service() -> None:
     bad = [f"{p.relative_to(ROOT)}: {m}" for p in sources("schemas") for m in imported_modules(p)
            if m.startswith(("dqpid.plants", "dqpid.services", "dqpid.bus"))]
     assert bad == []
+
+
+def test_every_package_of_the_tree_is_in_the_distribution() -> None:
+    """A package left out of pyproject's list installs from a checkout (editable) but is
+    missing from a wheel, e.g. in the Docker image."""
+    import tomllib
+
+    config = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))
+    listed = set(config["tool"]["setuptools"]["packages"])
+    roots = {"dqpid": "dqpid", "schemas": "dqpid.schemas", "services": "dqpid.services"}
+    found = set()
+    for folder, name in roots.items():
+        for init in (ROOT / folder).rglob("__init__.py"):
+            rel = init.parent.relative_to(ROOT / folder).parts
+            found.add(".".join((name, *rel)))
+    assert found - listed == set()
