@@ -42,8 +42,11 @@ HEADER = """\
 # from pyproject.toml's ranges by `pip install -e ".[{extras}]"`, the package itself left out.
 # Written by `make lock`; do not edit by hand. `make` installs with `-c constraints.txt`,
 # and CI (`make lock-check`) fails when .venv or pyproject.toml disagree with it.
-# The versions docs/benchmarks*.md name were measured with these pins (lock-check compares).
+# The versions docs/benchmarks.md names were measured with these pins (lock-check compares).
 """
+# The bench page `make bench` keeps current; the other docs/benchmarks-*.md are experiments
+# under other machine settings (docs/latency.md), each naming the versions it ran with.
+CURRENT_PAGES = ("benchmarks.json",)
 
 
 def canonical(name: str) -> str:
@@ -146,7 +149,7 @@ def check() -> int:
     problems += [f"{name}=={version} is in the lock, not installed"
                  for key, (name, version) in sorted(lock.items()) if key not in have]
     env_problems = len(problems)
-    for page in sorted((ROOT / "docs").glob("*.json")):
+    for page in (ROOT / "docs" / name for name in CURRENT_PAGES):
         named = json.loads(page.read_text()).get("machine", {}).get("versions", {})
         for dist, version in sorted(named.items()):
             pinned = lock.get(canonical(dist), ("", "absent"))[1]
