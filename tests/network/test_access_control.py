@@ -390,18 +390,17 @@ def answer_samples(session: zenoh.Session, stop: threading.Event) -> threading.T
     return thread
 
 
-@pytest.mark.parametrize(("user", "answered"), [("learner", False), ("watcher", True)])
-def test_only_service_users_answer_replay_queries(acl_router: Router, user: str,
-                                                  answered: bool) -> None:
-    router = acl_router
-    ask = SampleRequest(learner_id="agent0", n=1, seed=0)
-    with open_session(router.config(user)) as answering, \
-            open_session(router.config("learner")) as asking:
+def ask_replay(router: Router, answering_user: str, asking_user: str, ask: SampleRequest,
+               answered: bool) -> None:
+    """`asking_user` queries the replay key of `ask`'s learner, which a queryable of
+    `answering_user` serves: answered, or refused on the way (no service took it)."""
+    with open_session(router.config(answering_user)) as answering, \
+            open_session(router.config(asking_user)) as asking:
         stop = threading.Event()
         thread = answer_samples(answering, stop)
         try:
             time.sleep(GRACE_S)  # the declaration reaches the router, or is refused there
-            key = topics.replay_sample(RUN, "agent0")
+            key = topics.replay_sample(RUN, ask.learner_id)
             if answered:
                 assert request(asking, key, ask, SampleReply, timeout_s=10).stored == 0
             else:
@@ -410,6 +409,13 @@ def test_only_service_users_answer_replay_queries(acl_router: Router, user: str,
         finally:
             stop.set()
             thread.join(timeout=10)
+
+
+@pytest.mark.parametrize(("user", "answered"), [("learner", False), ("watcher", True)])
+def test_only_service_users_answer_replay_queries(acl_router: Router, user: str,
+                                                  answered: bool) -> None:
+    ask_replay(acl_router, user, "learner", SampleRequest(learner_id="agent0", n=1, seed=0),
+               answered)
 
 
 @pytest.mark.parametrize(("user", "agent", "answered"), [
@@ -421,24 +427,9 @@ def test_an_agent_user_stores_in_replay_only_in_its_own_name(
 ) -> None:
     """A replay query stores transitions in its key's name: only that agent's user may send it
     (a user bound to any agent may send any agent's; a service user none)."""
-    router = acl_router
     ask = SampleRequest(learner_id=agent, n=0, seed=0,
                         store=(example_transition(0, source=agent),))
-    with open_session(router.config("watcher")) as answering, \
-            open_session(router.config(user)) as asking:
-        stop = threading.Event()
-        thread = answer_samples(answering, stop)
-        try:
-            time.sleep(GRACE_S)
-            key = topics.replay_sample(RUN, agent)
-            if answered:
-                assert request(asking, key, ask, SampleReply, timeout_s=10).stored == 0
-            else:
-                with pytest.raises(BusError, match="no service took it"):
-                    request(asking, key, ask, SampleReply, timeout_s=2)
-        finally:
-            stop.set()
-            thread.join(timeout=10)
+    ask_replay(acl_router, "watcher", user, ask, answered)
 
 
 def test_an_agent_user_declares_only_its_own_liveliness(acl_router: Router) -> None:
