@@ -26,6 +26,7 @@ depend on (`tuning_cache_key`), so a baseline costs its few seconds once per sce
 from __future__ import annotations
 
 import hashlib
+import importlib.metadata
 import itertools
 import json
 import math
@@ -184,12 +185,14 @@ _CACHE_VERSION = "tuning-v1"  # bump when the tuning procedures change
 def tuning_cache_key(scenario: Scenario, method: TuningMethod) -> str:
     """Hash of everything the tuned gains depend on (not the seed, steps, schedule tail, name).
 
-    Covers the method and its constants, the plant options and model file bytes, the first set
-    point, the timing and the gain form, so a stale cache entry can never be picked up.
+    Covers the method and its constants, the plant options and model file bytes, the MuJoCo
+    version (4.0.1 and 4.2.0 gave gains apart in the 13th digit), the first set point, the
+    timing and the gain form, so a stale cache entry can never be picked up.
     """
     nominal = nominal_scenario(scenario)
     parts = {
         "version": _CACHE_VERSION,
+        "mujoco": importlib.metadata.version("mujoco"),
         "method": method,
         "grid": [DEFAULT_KP, DEFAULT_KI, REFINE_FACTORS],
         "plant": msgspec.to_builtins(nominal.plant),

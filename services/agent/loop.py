@@ -89,8 +89,8 @@ class AgentService:
         self.out = Commands(ctx.session, ctx.run, self.agent_id, self.plant_id)
         self.learner = LearningStep(agent, self.replay, self.out, agent_id=self.agent_id,
                                     plant_id=self.plant_id)
-        self.counts.update(resent=0, gap_steps=0, resynced=0,
-                           checkpoints=0, links_lost=0, gap_dropped=0)
+        self.counts.update(resent=0, gap_steps=0, resynced=0, checkpoints=0, links_lost=0,
+                           gap_dropped=0)
         self.inbox = Inbox()
         self._open: list[Any] = []
 
@@ -119,10 +119,9 @@ class AgentService:
 
     # --- loop ------------------------------------------------------------------------------
     def serve(self) -> int:
+        wait = "" if self.run_started or self.resyncing else f"; run {self.ctx.run} not started"
         log.info("%s controls %s for %d steps (replay scope %s)%s", self.agent_id,
-                 self.plant_id, self.steps, self.ctx.args.replay_scope,
-                 "" if self.run_started or self.resyncing else
-                 f"; waiting for run {self.ctx.run} to start")
+                 self.plant_id, self.steps, self.ctx.args.replay_scope, wait)
         if self.resyncing:
             self.send_resync()
         while not self.ctx.stop.is_set() and not self.done:
