@@ -89,18 +89,13 @@ def baseline_gains(scenario: Scenario, baseline: Baseline) -> np.ndarray:
     return cached_gains(scenario, "grid")
 
 
+def record_ticks(trace: RunTrace, res: StepResult, depth: int) -> None:
+    trace.add_ticks(t_s=res.t_s, ref=res.ref, y_raw=res.y_raw, y_filt=res.y_filt, u=res.u,
+                    pose=res.pose, gains=res.gains, depth=np.full(len(res.t_s), float(depth)))
+
+
 def record_step(trace: RunTrace, res: StepResult, depth: int, extra: dict[str, Any]) -> None:
-    n = len(res.t_s)
-    trace.add_ticks(
-        t_s=res.t_s,
-        ref=res.ref,
-        y_raw=res.y_raw,
-        y_filt=res.y_filt,
-        u=res.u,
-        pose=res.pose,
-        gains=res.gains,
-        depth=np.full(n, float(depth)),
-    )
+    record_ticks(trace, res, depth)
     trace.add_step(step_t_s=float(res.t_s[-1]), **extra)
 
 
@@ -122,7 +117,8 @@ def run_inprocess(
     trace = RunTrace()
     obs = loop.reset()
     start = time.perf_counter()
-    tuned = run_autotune(loop, trace, seen) if starts_with_autotune(scenario, baseline) else None
+    tuned = (run_autotune(loop, trace, seen)[0] if starts_with_autotune(scenario, baseline)
+             else None)
     if tuned is not None:
         obs = loop.observation()
     if baseline is not None:
@@ -166,17 +162,18 @@ def run_inprocess(
     return InprocessResult(summary=summary, trace=trace, agent=agent)
 
 
-def run_autotune(loop: ControlLoop, trace: RunTrace, seen: RunObserver) -> RelayResult:
+def run_autotune(loop: ControlLoop, trace: RunTrace,
+                 seen: RunObserver) -> tuple[RelayResult, list[StepResult]]:
     """The autotune prefix on a freshly reset loop: its ticks go to the trace (they count in
-    the run's metrics) and to the observer; the relay's result."""
+    the run's metrics) and to the observer; the relay's result and the prefix's steps."""
     loop.start_autotune()
+    steps = []
     while loop.autotuning:
-        res = loop.step()
-        trace.add_ticks(t_s=res.t_s, ref=res.ref, y_raw=res.y_raw, y_filt=res.y_filt, u=res.u,
-                        pose=res.pose, gains=res.gains, depth=np.zeros(len(res.t_s)))
+        steps.append(res := loop.step())
+        record_ticks(trace, res, 0)
         seen.autotuned(res)
     assert loop.autotune_result is not None
-    return loop.autotune_result
+    return loop.autotune_result, steps
 
 
 def autotune_summary(loop: ControlLoop) -> dict[str, Any] | None:

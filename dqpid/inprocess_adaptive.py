@@ -19,7 +19,6 @@ from typing import Any
 import numpy as np
 
 from dqpid.analysis.trace import RunTrace
-from dqpid.core.observation import StepObservation
 from dqpid.inprocess import (
     InprocessResult,
     RunObserver,
@@ -29,8 +28,6 @@ from dqpid.inprocess import (
 )
 from dqpid.plants.adaptive import AdaptivePiTuner, AdaptiveSettings
 from dqpid.plants.loop import N_DOF, ControlLoop
-from dqpid.plants.loop import StepResult as LoopStep
-from dqpid.schemas.messages import AgentStatus, GainCommand
 from dqpid.schemas.scenario import Scenario
 from dqpid.seeding import stream
 
@@ -52,11 +49,10 @@ def run_adaptive(scenario: Scenario, observer: RunObserver, *,
     trace = RunTrace()
     start = time.perf_counter()
     first = loop.reset()
-    prefix = _PrefixFeed(observer)
-    tuned = run_autotune(loop, trace, prefix)
+    tuned, prefix = run_autotune(loop, trace, observer)
     tuner = make_tuner(scenario, tuned.gains, settings)
     tuner.start(first.y)
-    for res in prefix.steps:
+    for res in prefix:
         tuner.observe(res.y_filt, res.u)
     gains = tuner.gains.copy()
     for step in range(scenario.steps):
@@ -69,30 +65,6 @@ def run_adaptive(scenario: Scenario, observer: RunObserver, *,
     summary = summarize_inprocess(scenario, trace, None, BASELINE, wall, loop)
     summary["agent"]["retunes"] = tuner.retunes.tolist()
     return InprocessResult(summary=summary, trace=trace, agent=None)
-
-
-class _PrefixFeed:
-    """Passes the prefix on to the run's observer and keeps its steps for the tuner."""
-
-    def __init__(self, observer: RunObserver) -> None:
-        self.observer = observer
-        self.steps: list[LoopStep] = []
-
-    def autotuned(self, res: LoopStep) -> None:
-        self.steps.append(res)
-        self.observer.autotuned(res)
-
-    def command(self, cmd: GainCommand) -> None:
-        self.observer.command(cmd)
-
-    def status(self, status: AgentStatus) -> None:
-        self.observer.status(status)
-
-    def started(self, obs: StepObservation, autotune_gains: tuple[float, ...]) -> None:
-        self.observer.started(obs, autotune_gains)
-
-    def stepped(self, step: int, res: LoopStep) -> None:
-        self.observer.stepped(step, res)
 
 
 def _step_extra() -> dict[str, Any]:

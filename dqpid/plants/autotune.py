@@ -31,11 +31,9 @@ def autotune_wall_s(scenario: Scenario) -> float:
     lockstep, where it runs as fast as the plant can)."""
     if scenario.mode != "realtime" or not starts_with_autotune(scenario):
         return 0.0
-    step_s = scenario.timing.control_dt_s * scenario.timing.ticks_per_step
-    return autotune_steps(scenario) * step_s / scenario.timing.time_scale
+    return autotune_steps(scenario) * scenario.step_s / scenario.timing.time_scale
 
 
 def autotune_steps(scenario: Scenario) -> int:
     """Learning-step-sized blocks the autotune prefix takes (whole steps, rounded up)."""
-    step_s = scenario.timing.control_dt_s * scenario.timing.ticks_per_step
-    return math.ceil((AUTOTUNE_APPROACH_S + AUTOTUNE_RELAY_S) / step_s - 1e-9)
+    return math.ceil((AUTOTUNE_APPROACH_S + AUTOTUNE_RELAY_S) / scenario.step_s - 1e-9)

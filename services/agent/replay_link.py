@@ -46,7 +46,6 @@ class BusReplay:
         self.counts, self.rejects = counts, rejects
         self.counts.update(dict.fromkeys(COUNTERS, 0))
         self.key = topics.replay_sample(run, learner_id)
-        self.inserted = 0  # transitions this process sent to be stored
         self.down = False  # the last request went unanswered (said once, in the log)
 
     def wait_until_answering(self, wait_s: float, stop: Callable[[], bool],
@@ -75,9 +74,8 @@ class BusReplay:
     def exchange(self, store: CoreTransition | None, n: int, seed: int, cer: bool
                  ) -> list[CoreTransition]:
         stores = () if store is None else (Transition.from_core(store),)
-        self.inserted += len(stores)
-        self.counts["replay_stored"] += len(stores)
-        if self.scope == "own" and not self.resumed and self.inserted <= n:
+        self.counts["replay_stored"] += len(stores)  # by this process
+        if self.scope == "own" and not self.resumed and self.counts["replay_stored"] <= n:
             self.counts["replay_not_needed"] += 1  # exact: the replay would answer empty
             if not stores:
                 return []
@@ -113,14 +111,15 @@ class BusReplay:
         """How replay served this learner (a gated learner may store too little to draw)."""
         c = self.counts
         drawn = c["replay_samples"] - c["replay_empty"]
-        text = f"replay: {self.inserted} transitions stored, {drawn} minibatches drawn"
+        stored = c["replay_stored"]
+        text = f"replay: {stored} transitions stored, {drawn} minibatches drawn"
         if c["replay_empty"]:
             text += (f", {c['replay_empty']} requests answered empty (the replay held no more "
                      f"than {minibatch} transitions of the scope asked for)")
         if c["replay_skipped"]:
             text += (f", {c['replay_skipped']} steps learned without one (the replay did not "
                      "answer, or answered another learner)")
-        if drawn == 0 and self.inserted <= minibatch:
+        if drawn == 0 and stored <= minibatch:
             text += (f"; none was needed: replay draws once more than {minibatch} are stored"
                      + (" (learn_gate stores only steps outside the settling band)"
                         if learn_gate else ""))
