@@ -14,6 +14,7 @@ Modules:
 - `exploration`: the ε schedule, its reset modes and the ε-greedy draw;
 - `memory`: temporal memory and invariance detection;
 - `oscillation`: the oscillation guard's detector of sustained limit cycles per DOF;
+- `guard`: the no-harm guard's incumbent gains, step score, revert and promotion;
 - `replay`: the bounded replay buffer and its deterministic minibatch draw;
 - `learner`: one sub-learner (a tree over some gains with its memory and streams);
 - `agent`: `Agent` (act / observe / learn), `AgentStatus`, `LearnReport`;

@@ -38,6 +38,7 @@ import msgspec
 import numpy as np
 from numpy.typing import NDArray
 
+from dqpid.core import guard
 from dqpid.core.learner import Decision, Move, ReplayItem, SubLearner
 from dqpid.core.observation import Hint, StepObservation, Transition
 from dqpid.core.oscillation import OscillationDetector
@@ -193,7 +194,17 @@ class Agent:
         decisions = []
         for sub in self.subs:
             gated = self.params.learn_gate and not bool(np.any(excited[list(sub.dofs)]))
-            decisions.append(sub.decide(sub.scaled(x), gated))
+            g = sub.guard
+            if g is None:
+                decisions.append(sub.decide(sub.scaled(x), gated))
+                continue
+            if g.seg_ref is None:  # the run's first segment
+                self._open_segment(sub, obs)
+            if guard.forced(g, gated):
+                decisions.append(sub.decide_incumbent(sub.scaled(x), gated))
+            else:
+                decisions.append(d := sub.decide(sub.scaled(x), gated))
+                guard.explored(g, guard.Tried(d.table, d.state, d.action))
         gains = np.concatenate([s.gains_of(d) for s, d in zip(self.subs, decisions, strict=True)])
         y, ref = np.asarray(obs.y, float).copy(), np.asarray(obs.ref, float).copy()
         self.pending = Pending(self.step, y, ref, gains, decisions)
@@ -217,6 +228,9 @@ class Agent:
             sub.navigate(d, sub.scaled(x_next), warmup, self._damp_mask(sub, oscillating))
             for sub, d in zip(self.subs, p.decisions, strict=True)
         ]
+        for sub in self.subs:
+            if sub.guard is not None:
+                self._guard_step(sub, obs_next, sub.scaled(x_next))
         p.transition = Transition(
             source=self.learner_id,
             seq=p.seq,
@@ -233,6 +247,28 @@ class Agent:
             ),
         )
         return p.transition
+
+    def _guard_step(self, sub: SubLearner, obs: StepObservation, z_next: Array) -> None:
+        """No-harm guard: count the step just run; at a segment's end, act on the verdict."""
+        g = sub.guard
+        assert g is not None
+        dofs = list(sub.dofs)
+        guard.add_step(g, np.asarray(obs.e_ticks, dtype=np.float64)[:, dofs], self.params)
+        if not guard.starts_segment(g, np.asarray(obs.ref)[dofs], self.params):
+            return
+        verdict = guard.close_segment(g, self.params)
+        if verdict == "promote":
+            guard.promoted(g, sub.promote(guard.most_tried(g), z_next))
+        if verdict in ("revert", "restore", "promote"):
+            sub.current, sub.hold = g.inc_table, 0
+        self._open_segment(sub, obs)
+
+    def _open_segment(self, sub: SubLearner, obs: StepObservation) -> None:
+        assert sub.guard is not None
+        dofs = list(sub.dofs)
+        ref = np.asarray(obs.ref, dtype=np.float64)
+        guard.open_segment(sub.guard, ref[dofs], (ref - np.asarray(obs.y))[dofs],
+                           self._band(ref)[dofs])
 
     def _oscillating(self, obs_next: StepObservation) -> NDArray[np.bool_] | None:
         """Per DOF, whether the oscillation guard fires on this step (None: guard off)."""

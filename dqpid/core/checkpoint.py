@@ -26,6 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dqpid.core.agent import Agent, Pending
+from dqpid.core.guard import GuardState
 from dqpid.core.learner import Decision, Move, SubLearner
 from dqpid.core.observation import Transition
 from dqpid.core.params import AgentParams
@@ -69,6 +70,7 @@ class SubRecord(msgspec.Struct, frozen=True):
     q_rng: RngRecord
     hold: int = 0  # oscillation guard: decisions still holding the damped centre
     damps: int = 0  # oscillation guard: moves so far
+    guard: GuardState | None = None  # no-harm guard (option no_harm)
 
 
 class DecisionRecord(msgspec.Struct, frozen=True):
@@ -180,6 +182,8 @@ def _sub_record(sub: SubLearner) -> SubRecord:
         q_rng=_rng(sub.tree.rng),
         hold=sub.hold,
         damps=sub.damps,
+        guard=None if sub.guard is None else msgspec.structs.replace(
+            sub.guard, costs=list(sub.guard.costs), tried=list(sub.guard.tried)),
     )
 
 
@@ -347,6 +351,11 @@ def _restore_sub(sub: SubLearner, rec: SubRecord, arrays: dict[str, NDArray[Any]
     _set_rng(sub.rng, rec.explore_rng)
     _set_rng(sub.tree.rng, rec.q_rng)
     sub.hold, sub.damps = rec.hold, rec.damps
+    if (rec.guard is None) != (sub.guard is None):
+        raise CheckpointError("checkpoint and params disagree on the no-harm guard (no_harm)")
+    if rec.guard is not None:
+        sub.guard = msgspec.structs.replace(rec.guard, costs=list(rec.guard.costs),
+                                            tried=list(rec.guard.tried))
 
 
 def _restore_table(j: int, rec: TableRecord, arrays: dict[str, NDArray[Any]], key: str) -> Table:

@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 
 from dqpid.core.exploration import Explorer
 from dqpid.core.grid import nearest_action
+from dqpid.core.guard import GuardState, Tried
 from dqpid.core.memory import InvarianceMemory
 from dqpid.core.observation import Hint
 from dqpid.core.params import AgentParams
@@ -94,6 +95,7 @@ class SubLearner:
         self.last_action = -1
         self.hold = 0  # decisions still to hold the centre after a guard move (osc_hold)
         self.damps = 0  # guard moves so far
+        self.guard = GuardState() if params.no_harm else None  # the no-harm guard's incumbent
 
     def scaled(self, x: Array) -> Array:
         return np.asarray(x, dtype=np.float64)[list(self.dofs)] / self.scale
@@ -101,9 +103,7 @@ class SubLearner:
     # --- acting -------------------------------------------------------------------------------
     def decide(self, z: Array, gated: bool) -> Decision:
         """ε-greedy at the centroid of the current table nearest z (gated: greedy, no tick)."""
-        root = self.tree.tables[0]
-        if root.n == 0:  # step 1: the root's first centroid is the first observed state
-            self.tree.add_centroid(root, z)
+        self._first_centroid(z)
         t = self.tree.tables[self.current]
         s, _ = self.tree.nearest(t, z)
         greedy = greedy_action(t, s, self.params.rule)
@@ -123,6 +123,30 @@ class SubLearner:
         use_a = bool(self.rng.random() < 0.5)
         self.last_action = a
         return Decision(t.id, s, a, use_a, False, eps)
+
+    def decide_incumbent(self, z: Array, gated: bool) -> Decision:
+        """The no-harm guard's incumbent: the centre action of its table (no ε tick)."""
+        assert self.guard is not None
+        self._first_centroid(z)
+        self.current = self.guard.inc_table
+        t = self.tree.tables[self.current]
+        s, _ = self.tree.nearest(t, z)
+        a = nearest_action(t.actions, t.centre)
+        use_a = True if gated else bool(self.rng.random() < 0.5)
+        self.last_action = a
+        return Decision(t.id, s, a, use_a, gated, self.explorer.epsilon(t.id))
+
+    def promote(self, tried: Tried, z_next: Array) -> int:
+        """A table centred on the gains of `tried` (its own table when they are its centre)."""
+        t = self.tree.tables[tried.table]
+        if np.array_equal(t.actions[tried.action], t.centre):
+            return t.id
+        return self.tree.move_onto(tried.table, tried.state, tried.action, z_next).child
+
+    def _first_centroid(self, z: Array) -> None:
+        root = self.tree.tables[0]
+        if root.n == 0:  # step 1: the root's first centroid is the first observed state
+            self.tree.add_centroid(root, z)
 
     def gains_of(self, d: Decision) -> Array:
         row: Array = self.tree.tables[d.table].actions[d.action]

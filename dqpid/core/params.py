@@ -89,6 +89,13 @@ class AgentParams(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fiel
     osc_amp: float = 6.0  # crossing threshold |e| > osc_amp * band (2 misfired on small ripple)
     osc_kp_up: bool = False  # damping gains also raise kp (ki/kp is what sets the cycle)
     osc_hold: int = 0  # decisions that hold the damped centre after a guard move (cycle decays)
+    # --- no-harm guard (dqpid.core.guard). Why: from good starting gains, exploration can leave
+    # the loop worse than it found it; the guard falls back to the best measured gains.
+    no_harm: bool = False  # keep an incumbent per sub-learner; settled steps run it
+    nh_eval: int = 20  # steps of a set-point segment that are costed (and its longest length)
+    nh_window: int = 3  # explored segments per comparison with the incumbent
+    nh_measure: int = 2  # segments that measure an incumbent
+    nh_margin: float = 0.1  # relative cost margin for a revert or a promotion
 
 
 # The paper as its code ran it: cross_max was the update the authors actually implemented.
@@ -184,4 +191,8 @@ def validate(params: AgentParams, n_dof: int) -> list[str]:
     need(params.osc_crossings >= 1, "osc_crossings", f"must be >= 1, got {params.osc_crossings}")
     need(params.osc_amp > 0, "osc_amp", f"must be > 0, got {params.osc_amp}")
     need(params.osc_hold >= 0, "osc_hold", f"must be >= 0, got {params.osc_hold}")
+    need(params.nh_eval >= 1, "nh_eval", f"must be >= 1, got {params.nh_eval}")
+    need(params.nh_window >= 1, "nh_window", f"must be >= 1, got {params.nh_window}")
+    need(params.nh_measure >= 1, "nh_measure", f"must be >= 1, got {params.nh_measure}")
+    need(0 <= params.nh_margin < 1, "nh_margin", f"must be in [0, 1), got {params.nh_margin}")
     return problems

@@ -283,6 +283,11 @@ class TableTree:
         t = self.tables[table]
         return self._branch(t, state, action, z_next, "damp", t.depth, t.step)
 
+    def move_onto(self, table: int, state: int, action: int, z_next: Array) -> Refinement:
+        """Move t's grid (same depth and step) onto `action` (the no-harm guard's promotion)."""
+        t = self.tables[table]
+        return self._branch(t, state, action, z_next, "move", t.depth, t.step)
+
     def _branch(self, t: Table, state: int, action: int, z_next: Array, kind: RefineKind,
                 depth: int, step: float) -> Refinement:
         """t's child at (state, action): the existing one ("reuse") or a new one of `kind`

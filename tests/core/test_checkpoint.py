@@ -49,7 +49,12 @@ def continue_both(a: Agent, b: Agent, loop: ToyLoop, obs: Any, n: int) -> None:
     assert_same(a, b)
 
 
-@pytest.mark.parametrize("p", [ORIGINAL, RECOMMENDED], ids=["original", "recommended"])
+NO_HARM = msgspec.structs.replace(RECOMMENDED, no_harm=True, nh_eval=5, nh_window=2,
+                                  nh_measure=1)
+
+
+@pytest.mark.parametrize("p", [ORIGINAL, RECOMMENDED, NO_HARM],
+                         ids=["original", "recommended", "no-harm"])
 def test_round_trip_continues_bit_identically(p: AgentParams, tmp_path: Path) -> None:
     a, loop = Agent(p, seed=21, learner_id="x1"), ToyLoop(seed=4)
     obs = advance(a, loop, loop.initial(), 120)
@@ -57,6 +62,10 @@ def test_round_trip_continues_bit_identically(p: AgentParams, tmp_path: Path) ->
     b = load_checkpoint(tmp_path / "a.npz")
     assert b.learner_id == "x1" and b.params == p and len(b.buffer) == len(a.buffer)
     assert_same(a, b)
+    for sa, sb in zip(a.subs, b.subs, strict=True):
+        assert sa.guard == sb.guard and (sa.guard is None) == (p is not NO_HARM)
+    if p is NO_HARM:  # the guard had something to save: it judged segments
+        assert sum(s.guard.reverts + s.guard.promotions for s in a.subs if s.guard) > 0
     continue_both(a, b, loop, obs, 60)
 
 

@@ -1,0 +1,123 @@
+"""The no-harm guard: segment costs, its phases, and what it does to a learner on the toy plant."""
+
+from __future__ import annotations
+
+import msgspec
+import numpy as np
+import pytest
+
+from dqpid.core import guard
+from dqpid.core.agent import Agent
+from dqpid.core.guard import GuardState, Tried
+from dqpid.core.params import RECOMMENDED, AgentParams, validate
+from tests.core import toy_plant
+from tests.core.toy_plant import ToyLoop, run_agent, run_fixed
+
+P = msgspec.structs.replace(RECOMMENDED, no_harm=True, nh_eval=3, nh_window=2, nh_measure=2,
+                            nh_margin=0.1)
+BAND = np.array([0.02])
+
+
+def segment(g: GuardState, ref: float, e0: float, errors: list[float], tried: int = 0,
+            params: AgentParams = P) -> guard.Verdict:
+    """Run one segment at set point `ref` whose steps have constant errors `errors`."""
+    guard.open_segment(g, np.array([ref]), np.array([e0]), BAND)
+    for _ in range(tried):
+        guard.explored(g, Tried(table=3, state=0, action=4))
+    for e in errors:
+        guard.add_step(g, np.full((10, 1), e), params)
+    return guard.close_segment(g, params)
+
+
+def test_a_segment_costs_its_scored_steps_per_unit_of_its_scale() -> None:
+    g = GuardState()
+    guard.open_segment(g, np.array([0.5, 0.0]), np.array([0.2, 0.01]), np.array([0.02, 0.02]))
+    assert g.seg_scale == (0.2, 0.02)  # no set-point change before the first: |e0|, band
+    guard.open_segment(g, np.array([0.1, 0.0]), np.array([0.05, 0.0]), np.array([0.02, 0.02]))
+    assert g.seg_scale == pytest.approx((0.4, 0.02))  # the set-point change 0.5 → 0.1
+    for e in ([0.2, 0.01], [0.1, 0.01], [0.05, 0.0], [9.0, 9.0]):  # the 4th is past nh_eval
+        guard.add_step(g, np.tile(e, (10, 1)), P)
+    assert g.seg_steps == 4 and guard.starts_segment(g, np.array([0.1, 0.0]), P)
+    assert guard.close_segment(g, P) == ""  # the first of nh_measure = 2 segments
+    assert g.costs == [pytest.approx(np.mean([0.35 / 0.4, 0.02 / 0.02]))]
+
+
+def test_measure_then_revert_when_exploring_costs_more() -> None:
+    g = GuardState()
+    assert segment(g, 0.5, 0.5, [0.25, 0.25]) == ""
+    assert segment(g, 0.0, 0.5, [0.25, 0.25]) == "measured"  # cost (0.25 + 0.25) / 0.5 = 1
+    assert g.inc_cost == pytest.approx(1.0) and g.phase == "explore"
+    assert segment(g, 0.5, 0.5, [0.5, 0.5]) == ""  # the learner never decided: not counted
+    assert g.costs == []
+    assert segment(g, 0.0, 0.5, [0.5, 0.5], tried=2) == ""
+    assert segment(g, 0.5, 0.5, [0.5, 0.5], tried=1) == "revert"  # 2 > 1 × 1.1
+    assert g.phase == "measure" and g.reverts == 1 and g.tried == []
+
+
+def test_promote_then_restore_when_the_new_gains_measure_worse() -> None:
+    g = GuardState(inc_table=1, inc_cost=1.0, phase="explore")
+    assert segment(g, 0.5, 0.5, [0.2, 0.2], tried=3) == ""
+    assert segment(g, 0.0, 0.5, [0.2, 0.2], tried=1) == "promote"  # 0.8 < 1 × 0.9
+    assert guard.most_tried(g) == Tried(3, 0, 4)
+    guard.promoted(g, 7)
+    assert (g.inc_table, g.prev_table, g.phase, g.promotions) == (7, 1, "measure", 1)
+    segment(g, 0.5, 0.5, [0.5, 0.5])
+    assert segment(g, 0.0, 0.5, [0.5, 0.5]) == "restore"  # 2 > the replaced 1 × 1.1
+    assert (g.inc_table, g.phase, g.restores) == (1, "measure", 1)
+
+
+def test_within_the_margin_it_explores_on() -> None:
+    g = GuardState(inc_cost=1.0, phase="explore")
+    segment(g, 0.5, 0.5, [0.26, 0.26], tried=1)
+    assert segment(g, 0.0, 0.5, [0.24, 0.24], tried=1) == "explore_on"
+    assert g.phase == "explore" and g.tried == [] and g.inc_cost == 1.0
+
+
+def test_options_are_validated() -> None:
+    bad = msgspec.structs.replace(P, nh_eval=0, nh_window=0, nh_measure=0, nh_margin=1.0)
+    fields = {p.split(":")[0] for p in validate(bad, 2)}
+    assert fields == {"nh_eval", "nh_window", "nh_measure", "nh_margin"}
+
+
+# --- on the toy plant -------------------------------------------------------------------------
+GOOD = np.array([1.2, 2.5, 1.2, 4.0])  # well-damped PI for the toy plant's lags
+STEPS = 300
+
+
+def guarded(params: AgentParams, gains: np.ndarray, **kw: object) -> AgentParams:
+    return msgspec.structs.replace(params, initial_gains=tuple(float(g) for g in gains), **kw)
+
+
+def test_at_a_fixed_set_point_the_loop_keeps_the_incumbent(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(toy_plant, "SCHEDULE", np.array([[0.3, -0.2]]))
+    agent = Agent(guarded(RECOMMENDED, GOOD, no_harm=True), seed=5)
+    run = run_agent(agent, ToyLoop(seed=5), STEPS)
+    fixed = run_fixed(GOOD, ToyLoop(seed=5), STEPS)
+    np.testing.assert_array_equal(run["gains"], np.tile(GOOD, (STEPS, 1)))
+    np.testing.assert_array_equal(run["abs_err"], fixed)  # the same run as the gains held
+    unguarded = run_agent(Agent(guarded(RECOMMENDED, GOOD), seed=5), ToyLoop(seed=5), STEPS)
+    assert not np.array_equal(unguarded["gains"], run["gains"])  # without it, gains move
+
+
+def test_random_exploration_from_good_gains_does_little_harm() -> None:
+    """ε = 1 and a wide grid (gains ×4 or /4): every excited decision is a random, mostly bad
+    action. The guard reverts the costlier windows: measured at seeds 3 and 4, 1.55 and 1.38
+    of the good gains' IAE held fixed, against 2.5 and 3.1 without it."""
+    wild = dict(epsilon0=1.0, epsilon1=0.0, k_step=3.0)
+    fixed = run_fixed(GOOD, ToyLoop(seed=3), STEPS).sum()
+    agent = Agent(guarded(RECOMMENDED, GOOD, no_harm=True, **wild), seed=3)
+    with_guard = run_agent(agent, ToyLoop(seed=3), STEPS)["abs_err"].sum()
+    without = run_agent(Agent(guarded(RECOMMENDED, GOOD, **wild), seed=3), ToyLoop(seed=3),
+                        STEPS)["abs_err"].sum()
+    assert sum(s.guard.reverts for s in agent.subs if s.guard) > 0
+    assert with_guard < 0.7 * without and without / fixed > 2.0, (with_guard / fixed,
+                                                                  without / fixed)
+
+
+def test_from_poor_gains_it_promotes_better_ones() -> None:
+    poor = np.array([0.2, 0.1, 0.2, 0.1])  # sluggish: the error decays over many steps
+    agent = Agent(guarded(RECOMMENDED, poor, no_harm=True), seed=2)
+    run = run_agent(agent, ToyLoop(seed=2), STEPS)
+    fixed = run_fixed(poor, ToyLoop(seed=2), STEPS)
+    assert all(s.guard is not None and s.guard.promotions > 0 for s in agent.subs)
+    assert run["abs_err"][-100:].sum() < 0.8 * fixed[-100:].sum()
