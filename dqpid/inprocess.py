@@ -15,7 +15,7 @@ from typing import Any, Literal, Protocol
 import numpy as np
 
 from dqpid import __version__
-from dqpid.analysis.trace import RunTrace, summarize_run
+from dqpid.analysis.trace import RunTrace, no_harm_info, summarize_run
 from dqpid.core.agent import Agent
 from dqpid.core.observation import StepObservation
 from dqpid.learning.ports import LocalReplay, NoOutbox, Outbox
@@ -205,6 +205,9 @@ def summarize_inprocess(
             "centroids": status.centroids,
             "refinements": status.refinements,
         }
+        if status.incumbent:
+            info["no_harm"] = no_harm_info(status.reverts, status.promotions, status.restores,
+                                           status.incumbent)
     arrays = trace.arrays()
     if agent is None:
         arrays.pop("reward", None)

@@ -152,6 +152,15 @@ class Refinement(msgspec.Struct, frozen=True, kw_only=True):
     centre: Gains  # gain centre of the child's grid
 
 
+class NoHarm(msgspec.Struct, frozen=True, kw_only=True):
+    """The no-harm guard of an agent (option `no_harm`; nested, untagged): per sub-learner."""
+
+    reverts: IntPerLearner  # explored windows that cost more: back to the incumbent
+    promotions: IntPerLearner  # explored gains that cost less became the incumbent
+    restores: IntPerLearner  # promoted gains that measured worse were dropped again
+    incumbent: Gains  # the incumbent gains, flat in the order of the gain vector
+
+
 class AgentStatus(_Wire, frozen=True, tag="AgentStatus"):
     """What an agent did in one learning step; per-learner tuples have one entry per sub-learner."""
 
@@ -167,6 +176,7 @@ class AgentStatus(_Wire, frozen=True, tag="AgentStatus"):
     gains: Gains
     refinements: Annotated[tuple[Refinement, ...], msgspec.Meta(max_length=MAX_LEARNERS)] = ()
     skipped_foreign: Count = 0  # foreign transitions this agent could not map (cumulative)
+    no_harm: NoHarm | None = None  # the no-harm guard (None: option off)
     t_ns: TimeNs = 0
     wall_t_ns: TimeNs = 0
 

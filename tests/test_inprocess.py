@@ -75,6 +75,7 @@ def test_original_reproduces_the_papers_husky_run() -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(900)  # six 800-step runs: the 120 s hang guard is too short on a busy host
 def test_recommended_beats_its_random_initial_gains_on_the_husky_schedule() -> None:
     learned, fixed = [], []
     for seed in (1, 2, 3):

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from dqpid.analysis.recording import RunRecording, read_run
-from dqpid.analysis.trace import RunTrace, summarize, summarize_run
+from dqpid.analysis.trace import RunTrace, no_harm_info, summarize, summarize_run
 from dqpid.errors import RecordingError
 from dqpid.schemas.messages import AgentStatus, GainCommand, PlantState, StepResult
 from dqpid.schemas.scenario import Scenario, scenario_from_dict
@@ -158,6 +158,9 @@ def summary_from_recording(
             "tables": sum(last.tables),
             "centroids": sum(last.centroids),
         }
+        if last.no_harm is not None:
+            nh = last.no_harm
+            info["no_harm"] = no_harm_info(nh.reverts, nh.promotions, nh.restores, nh.incumbent)
     summary = summarize_run(
         scenario,
         arrays,

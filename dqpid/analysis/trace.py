@@ -131,3 +131,11 @@ def summarize_run(
         change_t_s=[c.t_s + (autotune["t1_s"] if autotune else 0.0)
                     for c in scenario.plant.changes],
     )
+
+
+def no_harm_info(reverts: Sequence[int], promotions: Sequence[int], restores: Sequence[int],
+                 incumbent: Sequence[float]) -> dict[str, list[Any]]:
+    """The summary's `agent.no_harm`: the guard's counts per sub-learner and its incumbent
+    gains (the same from `dqpid sim` and from a recording's last AgentStatus)."""
+    return {"reverts": list(reverts), "promotions": list(promotions),
+            "restores": list(restores), "incumbent": [float(g) for g in incumbent]}

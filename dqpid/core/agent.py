@@ -66,6 +66,12 @@ class AgentStatus(msgspec.Struct, frozen=True):
     last_action: tuple[int, ...]  # action index of the last decision
     gains: tuple[float, ...]  # gains of the last decision (the root centre before any)
     skipped_foreign: int  # replayed transitions that could not be mapped
+    # no-harm guard, per sub-learner (empty when off): reverts, promotions, restores; and the
+    # incumbent gains, flat in the order of the gain vector
+    reverts: tuple[int, ...] = ()
+    promotions: tuple[int, ...] = ()
+    restores: tuple[int, ...] = ()
+    incumbent: tuple[float, ...] = ()
 
 
 class LearnReport(msgspec.Struct, frozen=True):
@@ -415,7 +421,20 @@ class Agent:
             last_action=tuple(s.last_action for s in self.subs),
             gains=_floats(self.gains),
             skipped_foreign=sum(s.skipped_foreign for s in self.subs),
+            **self._guard_status(),
         )
+
+    def _guard_status(self) -> dict[str, tuple[int, ...] | tuple[float, ...]]:
+        guards = [s.guard for s in self.subs if s.guard is not None]
+        if not guards:
+            return {}
+        return {
+            "reverts": tuple(g.reverts for g in guards),
+            "promotions": tuple(g.promotions for g in guards),
+            "restores": tuple(g.restores for g in guards),
+            "incumbent": _floats(np.concatenate(
+                [s.tree.tables[s.guard.inc_table].centre for s in self.subs if s.guard])),
+        }
 
     def _require_pending(self) -> Pending:
         if self.pending is None:

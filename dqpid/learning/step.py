@@ -23,7 +23,7 @@ import numpy as np
 from dqpid.core.agent import Agent, LearnReport
 from dqpid.core.observation import StepObservation, Transition
 from dqpid.learning.ports import Outbox, Replay
-from dqpid.schemas.messages import AgentStatus, GainCommand, Refinement, wire_floats
+from dqpid.schemas.messages import AgentStatus, GainCommand, NoHarm, Refinement, wire_floats
 
 
 @dataclass(frozen=True)
@@ -100,5 +100,8 @@ def agent_status(agent: Agent, agent_id: str, step: int, t_ns: int,
         centroids=tuple(s.tree.centroid_count() for s in subs),
         actions=tuple(max(a, 0) for a in st.last_action), gains=st.gains,
         refinements=learned.refinements if learned is not None else (),
-        skipped_foreign=st.skipped_foreign, t_ns=t_ns, wall_t_ns=time.time_ns(),
+        skipped_foreign=st.skipped_foreign,
+        no_harm=NoHarm(reverts=st.reverts, promotions=st.promotions, restores=st.restores,
+                       incumbent=wire_floats(st.incumbent)) if st.incumbent else None,
+        t_ns=t_ns, wall_t_ns=time.time_ns(),
     )

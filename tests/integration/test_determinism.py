@@ -96,15 +96,20 @@ def test_a_lockstep_run_splits_into_the_plant_phases_of_dqpid_sim(launch: Launch
     assert "IAE 12.1–30 s" in run.stdout()
 
 
-@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+@pytest.mark.parametrize(("mode", "no_harm"),
+                         [("lockstep", False), ("realtime", False), ("lockstep", True)],
+                         ids=["lockstep", "realtime", "lockstep-no-harm"])
 def test_an_autotune_start_runs_distributed_as_in_process(launch: Launch, tmp_path: Path,
-                                                          mode: str) -> None:
+                                                          mode: str, no_harm: bool) -> None:
     """The plant runs the relay prefix, StepResult(0) carries its gains, the agent starts
-    from them: lockstep equals dqpid sim to 1e-9; realtime (fast) gets the same prefix."""
+    from them: lockstep equals dqpid sim to 1e-9, the no-harm guard's counts and incumbent
+    too; realtime (fast) gets the same prefix."""
     sc = load_scenario(SCENARIOS / "husky-schedule.toml")
+    guard = dict(no_harm=True, nh_eval=4, nh_measure=1, nh_window=1) if no_harm else {}
     sc = msgspec.structs.replace(
-        sc, steps=30, mode=mode, timing=msgspec.structs.replace(sc.timing, time_scale=40.0),
-        agent=msgspec.structs.replace(sc.agent, initial_gains="autotune"))
+        sc, steps=60 if no_harm else 30, mode=mode,
+        timing=msgspec.structs.replace(sc.timing, time_scale=40.0),
+        agent=msgspec.structs.replace(sc.agent, initial_gains="autotune", **guard))
     path = tmp_path / "autotune.toml"
     path.write_text(scenario_to_toml(sc))
     run = launch(path, "--quiet")
@@ -118,3 +123,7 @@ def test_an_autotune_start_runs_distributed_as_in_process(launch: Launch, tmp_pa
         assert_close(summary[key], sim[key], key)
     for key in ("initial_gains", "final_gains", "tables", "reward_last_quarter"):
         assert_close(summary["agent"][key], sim["agent"][key], f"agent.{key}")
+    if no_harm:
+        nh = summary["agent"]["no_harm"]
+        assert nh == sim["agent"]["no_harm"]
+        assert sum(nh["reverts"]) + sum(nh["promotions"]) > 0  # the guard judged something
