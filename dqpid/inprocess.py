@@ -207,7 +207,7 @@ def summarize_inprocess(
         }
         if status.incumbent:
             info["no_harm"] = no_harm_info(status.reverts, status.promotions, status.restores,
-                                           status.incumbent)
+                                           status.changes, status.incumbent)
     arrays = trace.arrays()
     if agent is None:
         arrays.pop("reward", None)

@@ -157,7 +157,8 @@ class NoHarm(msgspec.Struct, frozen=True, kw_only=True):
 
     reverts: IntPerLearner  # explored windows that cost more: back to the incumbent
     promotions: IntPerLearner  # explored gains that cost less became the incumbent
-    restores: IntPerLearner  # promoted gains that measured worse were dropped again
+    restores: IntPerLearner  # promoted or detuned gains that measured worse were dropped again
+    changes: IntPerLearner = ()  # plant changes seen (its cost jumped): gains backed off
     incumbent: Gains  # the incumbent gains, flat in the order of the gain vector
 
 

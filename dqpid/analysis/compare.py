@@ -40,6 +40,8 @@ STANDARD_VARIANTS: dict[str, Variant] = {
         Variant("recommended", about="our preset"),
         Variant("recommended-autotune", agent={"initial_gains": "autotune"},
                 about="our preset, started from the run's relay autotune"),
+        Variant("recommended-no-harm", agent={"initial_gains": "autotune", "no_harm": True},
+                about="our preset from the relay autotune, with the no-harm guard"),
         Variant("original", preset="original", about="the paper's DQPID (cross_max, as coded)"),
         Variant("iq-pid", preset="original", agent={"rule": "single"}, about="IQ-PID (single Q)"),
         Variant("fixed-initial", baseline="fixed-initial", about="the random initial gains, fixed"),

@@ -160,7 +160,8 @@ def summary_from_recording(
         }
         if last.no_harm is not None:
             nh = last.no_harm
-            info["no_harm"] = no_harm_info(nh.reverts, nh.promotions, nh.restores, nh.incumbent)
+            info["no_harm"] = no_harm_info(nh.reverts, nh.promotions, nh.restores, nh.changes,
+                                           nh.incumbent)
     summary = summarize_run(
         scenario,
         arrays,

@@ -201,6 +201,10 @@ def extras(docs: Path) -> list[str]:
     if fleet.exists():
         body = fleet.read_text().split("\n", 1)[1]
         out += ["## Fleet: does sharing one replay memory speed up learning?", body, ""]
+    warm = docs / "warm-start.md"  # python -m dqpid.analysis.warm_start --out
+    if warm.exists():
+        body = warm.read_text().split("\n", 1)[1]
+        out += ["## Warm start and adaptation", body.replace("\n## ", "\n### "), ""]
     adaptation = docs / "adaptation.md"  # python -m dqpid.analysis.adaptation --out
     if adaptation.exists():
         body = adaptation.read_text().split("\n", 1)[1]

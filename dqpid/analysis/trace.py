@@ -134,8 +134,9 @@ def summarize_run(
 
 
 def no_harm_info(reverts: Sequence[int], promotions: Sequence[int], restores: Sequence[int],
-                 incumbent: Sequence[float]) -> dict[str, list[Any]]:
+                 changes: Sequence[int], incumbent: Sequence[float]) -> dict[str, list[Any]]:
     """The summary's `agent.no_harm`: the guard's counts per sub-learner and its incumbent
     gains (the same from `dqpid sim` and from a recording's last AgentStatus)."""
     return {"reverts": list(reverts), "promotions": list(promotions),
-            "restores": list(restores), "incumbent": [float(g) for g in incumbent]}
+            "restores": list(restores), "changes": list(changes),
+            "incumbent": [float(g) for g in incumbent]}

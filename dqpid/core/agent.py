@@ -71,6 +71,7 @@ class AgentStatus(msgspec.Struct, frozen=True):
     reverts: tuple[int, ...] = ()
     promotions: tuple[int, ...] = ()
     restores: tuple[int, ...] = ()
+    changes: tuple[int, ...] = ()
     incumbent: tuple[float, ...] = ()
 
 
@@ -265,7 +266,9 @@ class Agent:
         verdict = guard.close_segment(g, self.params)
         if verdict == "promote":
             guard.promoted(g, sub.promote(guard.most_tried(g), z_next))
-        if verdict in ("revert", "restore", "promote"):
+        if verdict == "detune":
+            guard.detuned(g, sub.detune(g.inc_table, self.params.nh_detune, z_next))
+        if verdict in ("revert", "restore", "promote", "detune"):
             sub.current, sub.hold = g.inc_table, 0
         self._open_segment(sub, obs)
 
@@ -432,6 +435,7 @@ class Agent:
             "reverts": tuple(g.reverts for g in guards),
             "promotions": tuple(g.promotions for g in guards),
             "restores": tuple(g.restores for g in guards),
+            "changes": tuple(g.changes for g in guards),
             "incumbent": _floats(np.concatenate(
                 [s.tree.tables[s.guard.inc_table].centre for s in self.subs if s.guard])),
         }

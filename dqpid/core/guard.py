@@ -18,10 +18,17 @@ in a transient it falls:
 - Phases: `nh_measure` measure segments give the incumbent its cost. Then `nh_window` explore
   segments in which the learner decided at least once are compared with it: costlier by more
   than the factor 1 + `nh_margin` → revert (the learner returns to the incumbent, which is
-  measured again, so a plant change that made it worse is noticed); cheaper than 1 − `nh_margin`
-  → promote the (table, action) the learner chose most often on excited steps of the window (a
-  table centred on its gains becomes the incumbent and is measured); else explore on. A
-  promoted incumbent that measures costlier than the one it replaced is dropped for that one.
+  measured again); cheaper than 1 − `nh_margin` → promote the (table, action) the learner chose
+  most often on excited steps of the window (a table centred on its gains becomes the incumbent
+  and is measured); else explore on. One explored segment costlier than `nh_change` × the
+  incumbent's cost reverts at once. New gains (promoted or detuned) that measure costlier than
+  those they replaced are dropped for those (restore), with their newly measured cost.
+- Plant changes: an incumbent re-measured at more than `nh_change` × its own earlier cost means
+  the plant changed under the same gains. Most changes that make a tuned loop that much worse
+  take its stability margin (a delay on the link, more plant gain), so the guard backs off:
+  every gain of the incumbent × `nh_detune`, measured again, up to `nh_detunes` times while
+  the cost stays above `nh_change` × the cost before the change. If backing off costs more,
+  the gains before it are restored, and the learner is judged against their new cost.
 
 Decisions forced onto the incumbent are ordinary (table, state, action) decisions, so the
 learner learns from them like from any other.
@@ -39,7 +46,7 @@ from dqpid.core.params import AgentParams
 
 Array = NDArray[np.float64]
 Phase = Literal["measure", "explore"]
-Verdict = Literal["", "measured", "revert", "promote", "restore", "explore_on"]
+Verdict = Literal["", "measured", "revert", "promote", "restore", "explore_on", "detune"]
 
 
 class Tried(msgspec.Struct, frozen=True, array_like=True):
@@ -65,9 +72,12 @@ class GuardState(msgspec.Struct, kw_only=True):
     seg_sum: tuple[float, ...] = ()  # per DOF summed step mean |e| of its scored steps
     seg_steps: int = 0
     seg_tried: int = 0  # explored decisions in the running segment
+    base_cost: float | None = None  # a detuning chain: the incumbent's cost before the change
+    detunes: int = 0  # detunings in the running chain
     reverts: int = 0
     promotions: int = 0
     restores: int = 0
+    changes: int = 0  # plant changes seen: the same gains measured far costlier
 
 
 def starts_segment(g: GuardState, ref: Array, params: AgentParams) -> bool:
@@ -120,29 +130,58 @@ def close_segment(g: GuardState, params: AgentParams) -> Verdict:
             return ""
         measured = float(np.mean(g.costs))
         g.costs, g.phase = [], "explore"
-        if (g.prev_table >= 0 and g.prev_cost is not None
-                and measured > g.prev_cost * (1.0 + params.nh_margin)):
-            # the promoted gains cost more than those they replaced: back to those, measured anew
-            g.inc_table, g.prev_table, g.prev_cost = g.prev_table, -1, None
-            g.phase, g.restores = "measure", g.restores + 1
-            return "restore"
-        g.inc_cost, g.prev_table, g.prev_cost = measured, -1, None
-        return "measured"
+        return _measured(g, params, measured)
     if g.seg_tried == 0:  # the learner never decided: the segment ran the incumbent
         return ""
     g.costs.append(cost)
-    if len(g.costs) < params.nh_window:
+    inc = g.inc_cost if g.inc_cost is not None else cost
+    # one segment this much costlier ends the window at once (the plant may have changed)
+    alarm = cost > inc * params.nh_change
+    if len(g.costs) < params.nh_window and not alarm:
         return ""
     mean = float(np.mean(g.costs))
-    inc = g.inc_cost if g.inc_cost is not None else mean
     g.costs = []
-    if mean > inc * (1.0 + params.nh_margin):
+    if alarm or mean > inc * (1.0 + params.nh_margin):
         g.tried, g.phase, g.reverts = [], "measure", g.reverts + 1
         return "revert"
     if mean < inc * (1.0 - params.nh_margin) and g.tried:
         return "promote"
     g.tried = []
     return "explore_on"
+
+
+def _measured(g: GuardState, params: AgentParams, measured: float) -> Verdict:
+    """An incumbent's measure is complete: keep it, drop it, or detune it."""
+    if g.prev_table >= 0 and g.prev_cost is not None:  # new gains against those they replaced
+        if measured > g.prev_cost * (1.0 + params.nh_margin):
+            g.inc_table, g.inc_cost = g.prev_table, g.prev_cost
+            g.prev_table, g.prev_cost, g.base_cost = -1, None, None
+            g.restores += 1
+            return "restore"
+        g.prev_table, g.prev_cost = -1, None
+        if (g.base_cost is not None and measured > g.base_cost * params.nh_change
+                and g.detunes < params.nh_detunes):
+            return _detune(g, measured)
+        g.inc_cost, g.base_cost = measured, None
+        return "measured"
+    if g.inc_cost is not None and measured > g.inc_cost * params.nh_change:
+        # the same gains cost far more than when last measured: the plant changed, and the
+        # loop has lost its margin; back off every gain (then measured against the old ones)
+        g.base_cost, g.detunes, g.changes = g.inc_cost, 0, g.changes + 1
+        return _detune(g, measured)
+    g.inc_cost = measured
+    return "measured"
+
+
+def _detune(g: GuardState, measured: float) -> Verdict:
+    """The caller makes a table centred on the incumbent × nh_detune the incumbent."""
+    g.prev_table, g.prev_cost = g.inc_table, measured
+    g.phase, g.detunes, g.tried = "measure", g.detunes + 1, []
+    return "detune"
+
+
+def detuned(g: GuardState, table: int) -> None:
+    g.inc_table = table
 
 
 def most_tried(g: GuardState) -> Tried:

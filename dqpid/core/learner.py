@@ -143,6 +143,13 @@ class SubLearner:
             return t.id
         return self.tree.move_onto(tried.table, tried.state, tried.action, z_next).child
 
+    def detune(self, table: int, factor: float, z: Array) -> int:
+        """A new table like `table`, centred on its centre gains × `factor`."""
+        t = self.tree.tables[table]
+        child = self.tree.new_table(t.depth, t.id, t.centre * factor, t.step)
+        self.tree.add_centroid(child, z)
+        return child.id
+
     def _first_centroid(self, z: Array) -> None:
         root = self.tree.tables[0]
         if root.n == 0:  # step 1: the root's first centroid is the first observed state

@@ -96,6 +96,9 @@ class AgentParams(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fiel
     nh_window: int = 3  # explored segments per comparison with the incumbent
     nh_measure: int = 2  # segments that measure an incumbent
     nh_margin: float = 0.1  # relative cost margin for a revert or a promotion
+    nh_change: float = 3.0  # the incumbent re-measured at this factor of its cost: plant changed
+    nh_detune: float = 0.5  # after a change, every gain of the incumbent × this, ...
+    nh_detunes: int = 3  # ... at most this many times while the cost stays that high
 
 
 # The paper as its code ran it: cross_max was the update the authors actually implemented.
@@ -194,5 +197,8 @@ def validate(params: AgentParams, n_dof: int) -> list[str]:
     need(params.nh_eval >= 1, "nh_eval", f"must be >= 1, got {params.nh_eval}")
     need(params.nh_window >= 1, "nh_window", f"must be >= 1, got {params.nh_window}")
     need(params.nh_measure >= 1, "nh_measure", f"must be >= 1, got {params.nh_measure}")
+    need(params.nh_change > 1, "nh_change", f"must be > 1, got {params.nh_change}")
+    need(0 < params.nh_detune < 1, "nh_detune", f"must be in (0, 1), got {params.nh_detune}")
+    need(params.nh_detunes >= 0, "nh_detunes", f"must be >= 0, got {params.nh_detunes}")
     need(0 <= params.nh_margin < 1, "nh_margin", f"must be in [0, 1), got {params.nh_margin}")
     return problems

@@ -102,6 +102,7 @@ def agent_status(agent: Agent, agent_id: str, step: int, t_ns: int,
         refinements=learned.refinements if learned is not None else (),
         skipped_foreign=st.skipped_foreign,
         no_harm=NoHarm(reverts=st.reverts, promotions=st.promotions, restores=st.restores,
-                       incumbent=wire_floats(st.incumbent)) if st.incumbent else None,
+                       changes=st.changes, incumbent=wire_floats(st.incumbent))
+        if st.incumbent else None,
         t_ns=t_ns, wall_t_ns=time.time_ns(),
     )

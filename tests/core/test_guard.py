@@ -63,7 +63,41 @@ def test_promote_then_restore_when_the_new_gains_measure_worse() -> None:
     assert (g.inc_table, g.prev_table, g.phase, g.promotions) == (7, 1, "measure", 1)
     segment(g, 0.5, 0.5, [0.5, 0.5])
     assert segment(g, 0.0, 0.5, [0.5, 0.5]) == "restore"  # 2 > the replaced 1 × 1.1
-    assert (g.inc_table, g.phase, g.restores) == (1, "measure", 1)
+    assert (g.inc_table, g.inc_cost, g.phase, g.restores) == (1, 1.0, "explore", 1)
+
+
+def test_one_far_costlier_explored_segment_reverts_at_once() -> None:
+    long_window = msgspec.structs.replace(P, nh_window=5)
+    g = GuardState(inc_cost=1.0, phase="explore")
+    assert segment(g, 0.5, 0.5, [0.5, 0.5], tried=1, params=long_window) == ""  # 2 < 3 × 1
+    assert segment(g, 0.0, 0.5, [1.0, 1.0, 1.0], tried=1, params=long_window) == "revert"  # 6
+    assert g.phase == "measure" and g.reverts == 1
+
+
+def test_a_plant_change_backs_the_gains_off_until_the_cost_is_back() -> None:
+    g = GuardState(inc_table=2, inc_cost=1.0, phase="measure")
+    segment(g, 0.5, 0.5, [2.0, 2.0])
+    assert segment(g, 0.0, 0.5, [2.0, 2.0]) == "detune"  # the same gains: 8 > 3 × 1
+    assert (g.changes, g.prev_table, g.prev_cost, g.base_cost) == (1, 2, 8.0, 1.0)
+    guard.detuned(g, 5)
+    segment(g, 0.5, 0.5, [1.0, 1.0])
+    assert segment(g, 0.0, 0.5, [1.0, 1.0]) == "detune"  # better (4 < 8), still > 3 × 1
+    assert (g.prev_table, g.prev_cost, g.detunes) == (5, 4.0, 2)
+    guard.detuned(g, 6)
+    segment(g, 0.5, 0.5, [0.3, 0.3])
+    assert segment(g, 0.0, 0.5, [0.3, 0.3]) == "measured"  # 1.2: back within 3× of before
+    assert (g.inc_table, g.inc_cost, g.base_cost, g.phase) == (6, pytest.approx(1.2), None,
+                                                                "explore")
+
+
+def test_backing_off_that_costs_more_is_undone() -> None:
+    g = GuardState(inc_table=2, inc_cost=1.0, phase="measure")
+    segment(g, 0.5, 0.5, [2.0, 2.0])
+    assert segment(g, 0.0, 0.5, [2.0, 2.0]) == "detune"
+    guard.detuned(g, 5)
+    segment(g, 0.5, 0.5, [3.0, 3.0])
+    assert segment(g, 0.0, 0.5, [3.0, 3.0]) == "restore"  # 12 > 8 × 1.1: the change wants more
+    assert (g.inc_table, g.inc_cost, g.phase) == (2, 8.0, "explore")
 
 
 def test_within_the_margin_it_explores_on() -> None:
@@ -74,9 +108,11 @@ def test_within_the_margin_it_explores_on() -> None:
 
 
 def test_options_are_validated() -> None:
-    bad = msgspec.structs.replace(P, nh_eval=0, nh_window=0, nh_measure=0, nh_margin=1.0)
+    bad = msgspec.structs.replace(P, nh_eval=0, nh_window=0, nh_measure=0, nh_margin=1.0,
+                                  nh_change=1.0, nh_detune=1.0, nh_detunes=-1)
     fields = {p.split(":")[0] for p in validate(bad, 2)}
-    assert fields == {"nh_eval", "nh_window", "nh_measure", "nh_margin"}
+    assert fields == {"nh_eval", "nh_window", "nh_measure", "nh_margin", "nh_change",
+                      "nh_detune", "nh_detunes"}
 
 
 # --- on the toy plant -------------------------------------------------------------------------
@@ -121,3 +157,25 @@ def test_from_poor_gains_it_promotes_better_ones() -> None:
     fixed = run_fixed(poor, ToyLoop(seed=2), STEPS)
     assert all(s.guard is not None and s.guard.promotions > 0 for s in agent.subs)
     assert run["abs_err"][-100:].sum() < 0.8 * fixed[-100:].sum()
+
+
+def test_after_a_latency_change_it_backs_off_and_beats_the_gains_held() -> None:
+    """At step 150 the commands get 0.5 s of latency: the good gains oscillate behind it.
+    The guard sees the cost jump on both DOFs, backs off and ends far below the gains held
+    (measured at seeds 1 and 2: 0.46 and 0.34 of their IAE after the change)."""
+    for seed in (1, 2):
+        runs = []
+        for agent in (Agent(guarded(RECOMMENDED, GOOD, no_harm=True), seed=seed), None):
+            loop, err = ToyLoop(seed=seed), []
+            obs = loop.initial()
+            for k in range(400):
+                loop.delay_ticks = 5 if k >= 150 else 0
+                obs = loop.run(agent.act(obs) if agent is not None else GOOD)
+                if agent is not None:
+                    agent.learn(agent.observe(obs))
+                err.append(np.abs(obs.e_ticks).mean(axis=0))
+            runs.append((agent, np.array(err)))
+        (agent, guarded_err), (_, fixed_err) = runs
+        assert agent is not None
+        assert all(s.guard is not None and s.guard.changes >= 1 for s in agent.subs)
+        assert guarded_err[150:].sum() < 0.6 * fixed_err[150:].sum()

@@ -39,6 +39,8 @@ class ToyLoop:
         self.filter = MeasurementFilter(2, 0.1)
         self.v = np.zeros(2)
         self.step_index = 0
+        self.delay_ticks = 0  # command latency, in ticks (a plant change when set mid-run)
+        self._sent: list[Array] = []
 
     def ref_at(self, step: int) -> Array:
         seg = (step // self.segment_steps) % len(SCHEDULE)
@@ -55,6 +57,8 @@ class ToyLoop:
         e_ticks = np.zeros((self.ticks, 2))
         for k in range(self.ticks):
             u = self.pid.update(ref - self.filter.y)
+            self._sent.append(u)
+            u = self._sent.pop(0) if len(self._sent) > self.delay_ticks else np.zeros(2)
             self.v = u + (self.v - u) * self.decay
             meas = self.v + self.noise * self.rng.standard_normal(2)
             e_ticks[k] = ref - self.filter.update(meas)
