@@ -119,6 +119,8 @@ def format_summary(summary: dict[str, Any]) -> str:
         f"({summary['sim_time_s'] / max(summary['wall_time_s'], 1e-9):.0f}x real time)",
         "                    v_x [m/s]   w_z [rad/s]",
     ]
+    if summary.get("metrics_note"):  # a recording with holes: the metrics do not cover it all
+        lines.insert(2, f"metrics {summary['metrics_note']}")
     plants = summary.get("plants", {})
     if len(plants) > 1:  # the metrics below are one pair's; report_lines lists each
         pair = f"{summary.get('plant_id', 'plant0')}/{summary.get('agent_id', 'agent0')}"

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from dqpid.analysis.coverage import TickCoverage, first_per_tick, ranges_text, tick_coverage
 from dqpid.analysis.recording import RunRecording, read_run
 from dqpid.analysis.trace import RunTrace, summarize, summarize_run
 from dqpid.errors import RecordingError
@@ -63,9 +64,8 @@ def trace_from_recording(
     rec: RunRecording, plant_id: str = "plant0", agent_id: str = "agent0"
 ) -> RunTrace:
     """Columns of one plant/agent pair, in tick and step order."""
-    states = sorted(
-        (m for m in rec.of_type(PlantState) if m.plant_id == plant_id), key=lambda m: m.tick
-    )
+    # One state per tick: a tick recorded twice must not make its step look incomplete.
+    states = first_per_tick(m for m in rec.of_type(PlantState) if m.plant_id == plant_id)
     if not states:
         raise RecordingError(f"{rec.parts[0]}: no PlantState of {plant_id!r} recorded")
     status = {m.step: m for m in _statuses(rec) if m.agent_id == agent_id}
@@ -121,6 +121,30 @@ def autotune_of(rec: RunRecording, plant_id: str, scenario: Scenario) -> dict[st
     return {"t1_s": ticks * dt_s, "ticks": ticks, "gains": list(zero.autotune_gains)}
 
 
+def coverage_of(rec: RunRecording, plant_id: str, scenario: Scenario,
+                steps_done: int = 0) -> TickCoverage:
+    """Which ticks of `plant_id` the recording holds and misses (coverage.py)."""
+    agent_id = agent_of(plant_id) if is_pair_plant(plant_id) else ""
+    states = [r.message for r in rec.records
+              if isinstance(r.message, PlantState) and r.message.plant_id == plant_id]
+    results = [r.message for r in rec.records
+               if isinstance(r.message, StepResult) and r.message.plant_id == plant_id]
+    statuses = [s for s in _statuses(rec) if s.agent_id == agent_id]
+    prefix = autotune_of(rec, plant_id, scenario)
+    return tick_coverage(states, results, statuses,
+                         prefix_ticks=int(prefix["ticks"]) if prefix else 0,
+                         ticks_per_step=scenario.timing.ticks_per_step, steps_done=steps_done)
+
+
+def holes_note(cov: TickCoverage, metric_ticks: int) -> str | None:
+    """What metrics over a recording with holes must say (None: no hole)."""
+    if not cov.missing:
+        return None
+    return (f"computed over the {metric_ticks} ticks of complete learning steps recorded, of "
+            f"{cov.expected} the plant ran: the recording misses {cov.expected - cov.recorded} "
+            f"({ranges_text(cov.missing)})")
+
+
 def _angle(value: float | None) -> float:
     """An attitude angle, NaN where the recording has none (made before they were sent)."""
     return float("nan") if value is None else value
@@ -135,13 +159,15 @@ def _statuses(rec: RunRecording) -> list[AgentStatus]:
 
 def summary_from_recording(
     source: Path | RunRecording, wall_time_s: float | None = None,
-    plant_id: str = DEFAULT_PLANT,
+    plant_id: str = DEFAULT_PLANT, steps_done: int = 0,
 ) -> dict[str, Any]:
     """The summary dictionary of a recorded run's plant/agent pair (same keys and code as
     `dqpid sim`); plant0 and its agent unless told otherwise.
 
     `source` is a recording's path, or a recording already read (so callers that need the
-    messages too read the file once).
+    messages too read the file once). `recording` says what the file holds and misses (its
+    `ticks_*` keys are the pair's, coverage.py; `steps_done`: how far the run got by the
+    supervisor's account); a recording with holes adds `metrics_note` saying so.
     """
     rec = source if isinstance(source, RunRecording) else read_run(source)
     scenario = scenario_of(rec)
@@ -167,7 +193,12 @@ def summary_from_recording(
         agent=info,
         autotune=autotune_of(rec, plant_id, scenario),
     )
+    cov = coverage_of(rec, plant_id, scenario, steps_done)
+    note = holes_note(cov, len(arrays["t_s"]))
+    if note is not None:
+        summary["metrics_note"] = note
     summary["recording"] = {
+        **cov.as_dict(),
         "messages_per_topic": dict(rec.counts),
         "dropped": rec.dropped,
         "undecodable": rec.undecodable,
@@ -178,11 +209,12 @@ def summary_from_recording(
     return summary
 
 
-def pair_summary(rec: RunRecording, scenario: Scenario, index: int) -> dict[str, Any]:
-    """One plant/agent pair of a run: what was recorded of it and its whole-run metrics."""
+def pair_summary(rec: RunRecording, scenario: Scenario, index: int,
+                 steps_done: int = 0) -> dict[str, Any]:
+    """One plant/agent pair of a run: what was recorded of it (`recording`: its ticks
+    expected, recorded and missing) and its whole-run metrics."""
     pid, aid = f"{PLANT_PREFIX}{index}", f"{AGENT_PREFIX}{index}"
-    states = sum(1 for r in rec.records if isinstance(r.message, PlantState)
-                 and r.message.plant_id == pid)
+    cov = coverage_of(rec, pid, scenario, steps_done)
     results = sum(1 for r in rec.records if isinstance(r.message, StepResult)
                   and r.message.plant_id == pid)
     commands = {r.message.step for r in rec.records if isinstance(r.message, GainCommand)
@@ -191,8 +223,7 @@ def pair_summary(rec: RunRecording, scenario: Scenario, index: int) -> dict[str,
                 and r.message.agent_id == aid]
     entry: dict[str, Any] = {
         "agent": aid,
-        "ticks_recorded": states,
-        "ticks_expected": scenario.steps * scenario.timing.ticks_per_step,
+        "recording": cov.as_dict(),
         "step_results_recorded": results,
         "command_steps_recorded": len(commands),
     }
@@ -206,8 +237,12 @@ def pair_summary(rec: RunRecording, scenario: Scenario, index: int) -> dict[str,
     except RecordingError as exc:
         entry["error"] = str(exc)
         return entry
-    s = summarize(trace.arrays(), dt_s=scenario.timing.control_dt_s,
+    arrays = trace.arrays()
+    s = summarize(arrays, dt_s=scenario.timing.control_dt_s,
                   band_rel=scenario.agent.band_rel, band_abs=scenario.agent.band_abs, header={})
     entry["metrics"] = {k: s["metrics"][k] for k in ("iae", "rmse", "iae_final", "rmse_final")}
+    note = holes_note(cov, len(arrays["t_s"]))
+    if note is not None:
+        entry["metrics_note"] = note
     entry["metrics_raw"] = {k: s["metrics_raw"][k] for k in ("iae", "rmse")}
     return entry

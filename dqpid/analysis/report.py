@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from dqpid.analysis.coverage import coverage_text
 from dqpid.analysis.from_recording import (
     DEFAULT_PLANT,
     agent_of,
@@ -372,18 +373,37 @@ def load_report_data(rec: RunRecording, plant_id: str = DEFAULT_PLANT) -> Report
                       autotune_s=float(autotune["t1_s"]) if autotune else 0.0)
 
 
-def loss_warnings(rec: RunRecording, data: ReportData) -> list[str]:
-    """What reading found missing, one sentence each (empty for a clean recording)."""
+def loss_warnings(rec: RunRecording, data: ReportData,
+                  metrics: dict[str, Any] | None = None) -> list[str]:
+    """What reading found missing, one sentence each (empty for a clean recording).
+
+    `metrics`: report_metrics's dictionary, whose `recording` names the holes in the plant's
+    ticks (coverage.py): a hole in the middle is said as such, not as a run cut short.
+    """
     out = []
     if not rec.complete:
         out.append(f"the recording is incomplete (its writer did not finish): {rec.lost_bytes} "
                    f"bytes after the last intact record were lost; the report covers what the "
                    f"complete chunks hold")
-    recorded, planned = data.steps.t_s.size, data.scenario.steps
-    if recorded < planned:
-        out.append(f"{recorded} of the scenario's {planned} learning steps are in the recording "
-                   f"(the run was stopped, failed or cut short after its step {recorded}, or "
-                   f"planned fewer with --steps)")
+    cov = (metrics or {}).get("recording", {})
+    tps = data.scenario.timing.ticks_per_step
+    prefix = round(data.autotune_s / data.scenario.timing.control_dt_s)
+    if cov.get("missing_ticks"):
+        steps = [((a - prefix) // tps, (b - prefix) // tps) for a, b in cov["missing_ticks"]
+                 if b >= prefix]
+        step_text = (" (learning steps " + ", ".join(f"{a}–{b}" if a != b else f"{a}"
+                                                     for a, b in steps[:4])
+                     + (", …" if len(steps) > 4 else "") + ")" if steps else "")
+        out.append(f"{coverage_text(cov)}{step_text}: the metrics cover only the complete "
+                   f"learning steps recorded")
+    reached, planned = _steps_reached(cov, prefix, tps), data.scenario.steps
+    if reached < planned:
+        out.append(f"the run reached learning step {reached} of the scenario's {planned} (as "
+                   f"far as the recording attests: it was stopped or failed there, its logger "
+                   f"stopped recording, or fewer were planned with --steps)")
+    if cov.get("duplicate_ticks"):
+        out.append(f"{cov['duplicate_ticks']} ticks were recorded twice; each counts once "
+                   f"(the first recorded)")
     if rec.undecodable:
         out.append(f"messages that did not decode with their schema: {rec.undecodable}")
     if rec.unknown_topics:
@@ -394,6 +414,11 @@ def loss_warnings(rec: RunRecording, data: ReportData) -> list[str]:
         out.append(f"recorded with schema version {rec.metadata.schema_version} (this reader: "
                    f"{SCHEMA_VERSION}); fields it lacks take their defaults")
     return out
+
+
+def _steps_reached(cov: dict[str, Any], prefix_ticks: int, ticks_per_step: int) -> int:
+    expected = int(cov.get("ticks_expected", 0))
+    return max(0, (expected - prefix_ticks) // ticks_per_step)
 
 
 def finite(value: Any) -> Any:
@@ -418,7 +443,7 @@ def build_report(source: str | Path, out: str | Path | None = None,
     rec = read_run(mcap)
     data = load_report_data(rec, plant_id)
     metrics = report_metrics(rec, mcap, data)
-    warnings = loss_warnings(rec, data)
+    warnings = loss_warnings(rec, data, metrics)
     default = "report" if plant_id == DEFAULT_PLANT else f"report-{plant_id}"
     folder = Path(out) if out is not None else run_dir / default
     folder.mkdir(parents=True, exist_ok=True)

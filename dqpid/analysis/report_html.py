@@ -124,7 +124,8 @@ def fleet_table(summary: dict[str, Any]) -> str:
         iae = p.get("metrics", {}).get("iae", {})
         gains = ", ".join(f"{g:.3g}" for g in p.get("final_gains", []))
         rows.append([escape(f"{pid} / {p['agent']}")] + [_num(iae.get(n)) for n in DOF_NAMES]
-                    + [f"{_num(p['ticks_recorded'])} / {_num(p['ticks_expected'])}",
+                    + [f"{_num(p['recording']['ticks_recorded'])} / "
+                       f"{_num(p['recording']['ticks_expected'])}",
                        _num(p.get("skipped_foreign")), escape(gains or "—")])
     shown = escape(f"{summary['plant_id']} / {summary['agent_id']}")
     return (f"<h2>Fleet ({len(plants)} pairs)</h2>{_table(header, rows)}<p class='note'>The "

@@ -27,6 +27,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from dqpid.analysis.coverage import coverage_text
 from dqpid.analysis.from_recording import pair_summary, summary_from_recording
 from dqpid.analysis.recording import read_run
 from dqpid.errors import DQPIDError
@@ -102,12 +103,13 @@ def merged_rejects(services: dict[str, Any]) -> dict[str, int]:
 
 
 def recording_summary(
-    mcap: Path, scenario: Scenario, wall_time_s: float
+    mcap: Path, scenario: Scenario, wall_time_s: float, steps_done: int = 0
 ) -> dict[str, Any]:
-    """`dqpid sim`'s summary of plant0/agent0 from the recording, plus `plants`."""
+    """`dqpid sim`'s summary of plant0/agent0 from the recording, plus `plants`; the ticks
+    expected count at least the `steps_done` the supervisor heard the agents report."""
     rec = read_run(mcap)
-    summary = summary_from_recording(rec, wall_time_s=wall_time_s)
-    summary["plants"] = {f"plant{i}": pair_summary(rec, scenario, i)
+    summary = summary_from_recording(rec, wall_time_s=wall_time_s, steps_done=steps_done)
+    summary["plants"] = {f"plant{i}": pair_summary(rec, scenario, i, steps_done)
                          for i in range(scenario.services.plants)}
     return summary
 
@@ -147,7 +149,7 @@ def run_and_summarise(
     mcap = out_dir / RECORDING_FILE
     if scenario.services.logger and mcap.exists():
         try:
-            summary = recording_summary(mcap, scenario, sup.run_wall_s)
+            summary = recording_summary(mcap, scenario, sup.run_wall_s, sup.steps_done())
         except DQPIDError as exc:
             summary["summary_error"] = str(exc)
             if code == 0:
@@ -207,8 +209,26 @@ def report_lines(summary: dict[str, Any], out: Path) -> list[str]:
         lines.append(f"  recorded {sum(rec['messages_per_topic'].values())} messages{parts}, "
                      f"dropped {sum(rec['dropped'].values())}, "
                      f"{rejects_text(summary['services'])}")
+        lines += coverage_lines(summary)
     lines.append(f"wrote {out / 'summary.json'}"
                  + (f" and {out / 'run.mcap'}" if "recording" in summary else ""))
+    return lines
+
+
+def coverage_lines(summary: dict[str, Any]) -> list[str]:
+    """"  recording: N of M ticks missing (ticks a–b, …)" for each plant whose recording has
+    holes or a tick twice (each plant of a fleet is named); the parts recovered, if any."""
+    plants = summary.get("plants", {})
+    lines = []
+    for pid, p in plants.items():
+        cov = p.get("recording")
+        if cov and (cov["missing_ticks"] or cov.get("duplicate_ticks")):
+            who = f" of {pid}" if len(plants) > 1 else ""
+            lines.append(f"  {coverage_text(cov).replace('recording:', f'recording{who}:', 1)}")
+    for r in summary.get("recording", {}).get("recovered", []):
+        lines.append(f"  recovered {r['path']}: its logger did not finish it; rewritten as a "
+                     f"complete MCAP with {r['messages']} messages ({r['lost_bytes']} bytes "
+                     "after its last intact record were lost)")
     return lines
 
 

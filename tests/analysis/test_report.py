@@ -221,7 +221,7 @@ def test_truncated_recording_reports_with_the_loss_stated(
     assert main(["report", str(tmp_path / "run.mcap"), "--out", str(tmp_path / "rep")]) == 0
     out = capsys.readouterr().out
     assert f"{cut - start} bytes after the last intact record were lost" in out
-    assert "of the scenario's 30 learning steps are in the recording" in out
+    assert "of the scenario's 30 (as far as the recording attests" in out
     metrics = json.loads((tmp_path / "rep" / "metrics.json").read_text())
     assert metrics["recording"]["complete"] is False
     assert metrics["recording"]["lost_bytes"] == cut - start

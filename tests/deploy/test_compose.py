@@ -218,5 +218,7 @@ def test_the_fleet_runs_two_pairs_across_containers(runs: dict[str, ComposeRun])
     steps = STEPS["husky-fleet"]
     for plant in ("plant0", "plant1"):
         entry = summary["plants"][plant]
-        assert entry["ticks_recorded"] == entry["ticks_expected"] == steps * 10
+        cov = entry["recording"]
+        assert cov["ticks_recorded"] == cov["ticks_expected"] == steps * 10
+        assert cov["missing_ticks"] == []
         assert entry["command_steps_recorded"] == steps

@@ -208,7 +208,7 @@ def test_killed_logger_leaves_a_readable_part_and_continues_in_a_new_one(
     summary = run.summary()
     assert summary["services"]["logger0"]["restarts"] == 1
     assert summary["recording"]["parts"] == [str(p) for p in rec.parts]
-    assert summary["plants"]["plant0"]["ticks_recorded"] == len(ticks)
+    assert summary["plants"]["plant0"]["recording"]["ticks_recorded"] == len(ticks)
     assert summary["failed"] is None and "metrics" in summary
     print(f"FIGURES logger: {sum(before.counts.values())} messages ({len(kept)} PlantStates) "
           f"readable in the killed part, {before.lost_bytes} bytes after its last flush lost; "

@@ -47,7 +47,9 @@ def test_fleet_shares_one_replay_and_scope_own_keeps_pairs_independent(
         assert first["agent0"] != first["agent1"]  # two learners, two seed streams
         for pid in ("plant0", "plant1"):
             p = summary["plants"][pid]
-            assert p["ticks_recorded"] == p["ticks_expected"] == 10 * STEPS
+            cov = p["recording"]
+            assert cov["ticks_recorded"] == cov["ticks_expected"] == 10 * STEPS
+            assert cov["missing_ticks"] == [] and cov["duplicate_ticks"] == 0
             assert p["command_steps_recorded"] == STEPS
             assert p["skipped_foreign"] == 0  # same plant kind: every transition maps
             assert p["metrics"]["iae"]["v_x"] > 0

@@ -1,0 +1,126 @@
+"""Holes and duplicates in a plant's ticks: counted, named, and never silently in the metrics."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from dqpid.analysis.coverage import coverage_text, missing_ranges, tick_ranges
+from dqpid.analysis.from_recording import summary_from_recording
+from dqpid.analysis.recording import RecordedMessage, read_run
+from dqpid.analysis.report import build_report
+from dqpid.cli_common import format_summary
+from dqpid.recording import McapRecorder
+from dqpid.schemas.messages import PlantState
+from tests.analysis.recordings import record, scenario
+
+STEPS, TPS = 30, 10
+
+
+@pytest.fixture(scope="module")
+def whole(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, Any]]:
+    """A complete 30-step recording and its in-process summary."""
+    path = tmp_path_factory.mktemp("whole") / "run.mcap"
+    return path, record(path, scenario(steps=STEPS)).summary
+
+
+def rewrite(src: Path, dest: Path,
+            edit: Callable[[RecordedMessage], list[RecordedMessage]]) -> Path:
+    """`src`'s messages into a new recording, each replaced by what `edit` makes of it."""
+    rec = read_run(src)
+    with McapRecorder(dest, rec.metadata) as out:
+        for r in rec.records:
+            if r.topic.endswith("/pose"):
+                continue  # the recorder writes a pose for every PlantState itself
+            for kept in edit(r):
+                out.write(kept.topic, kept.message, log_time_ns=kept.log_time_ns)  # type: ignore[arg-type]
+    return dest
+
+
+def tick(r: RecordedMessage) -> int | None:
+    return r.message.tick if isinstance(r.message, PlantState) else None
+
+
+@given(st.sets(st.integers(0, 60)), st.integers(0, 70))
+def test_missing_ranges_cover_exactly_what_is_absent(present: set[int], expected: int) -> None:
+    missing = missing_ranges(present, expected)
+    flat = {t for a, b in missing for t in range(a, b + 1)}
+    assert flat == set(range(expected)) - present
+    assert all(a <= b for a, b in missing)
+    assert all(b + 1 < c for (_, b), (c, _) in zip(missing, missing[1:], strict=False))
+
+
+def test_tick_ranges_join_consecutive_ticks() -> None:
+    assert tick_ranges([5, 1, 2, 3, 7, 8]) == [(1, 3), (5, 5), (7, 8)]
+    assert tick_ranges([]) == []
+
+
+def test_a_complete_recording_says_every_tick_is_there(whole: tuple[Path, Any]) -> None:
+    path, _ = whole
+    rec = summary_from_recording(path)["recording"]
+    assert (rec["ticks_expected"], rec["ticks_recorded"]) == (STEPS * TPS, STEPS * TPS)
+    assert rec["missing_ticks"] == [] and rec["duplicate_ticks"] == 0
+    assert coverage_text(rec) == f"recording: all {STEPS * TPS} ticks recorded"
+
+
+def test_a_hole_in_the_middle_is_named_and_the_metrics_say_so(
+    whole: tuple[Path, Any], tmp_path: Path
+) -> None:
+    path, _ = whole
+    holed = rewrite(path, tmp_path / "run.mcap",
+                    lambda r: [] if (t := tick(r)) is not None and 95 <= t <= 204 else [r])
+    summary = summary_from_recording(holed)
+    rec = summary["recording"]
+    assert rec["ticks_expected"] == STEPS * TPS  # the StepResults after the hole attest it
+    assert rec["ticks_recorded"] == STEPS * TPS - 110
+    assert rec["missing_ticks"] == [[95, 204]]
+    assert coverage_text(rec) == f"recording: 110 of {STEPS * TPS} ticks missing (ticks 95–204)"
+    # Steps 9 and 20 are cut by the hole: the metrics cover the 18 complete steps left.
+    assert summary["sim_time_s"] == pytest.approx(18 * TPS * 0.1)
+    assert "computed over the 180 ticks" in summary["metrics_note"]
+    assert "ticks 95–204" in summary["metrics_note"]
+    assert "metrics computed over the 180 ticks" in format_summary(summary)
+    report = build_report(holed, tmp_path / "report")
+    hole = [w for w in report.warnings if "missing" in w]
+    assert hole and "ticks 95–204" in hole[0] and "learning steps 9–20" in hole[0]
+    assert not any("reached learning step" in w for w in report.warnings)  # it reached 30
+
+
+def test_a_tick_recorded_twice_drops_no_step(whole: tuple[Path, Any], tmp_path: Path) -> None:
+    path, expected = whole
+    doubled = rewrite(path, tmp_path / "run.mcap",
+                      lambda r: [r, r] if tick(r) in (42, 43) else [r])
+    summary = summary_from_recording(doubled)
+    assert summary["sim_time_s"] == expected["sim_time_s"] == STEPS * TPS * 0.1
+    assert summary["metrics"] == expected["metrics"]
+    assert summary["metrics_raw"] == expected["metrics_raw"]
+    assert summary["recording"]["duplicate_ticks"] == 2
+    assert summary["recording"]["missing_ticks"] == [] and "metrics_note" not in summary
+
+
+def test_the_supervisors_account_extends_what_is_expected(whole: tuple[Path, Any]) -> None:
+    path, _ = whole
+    # The agents reported 5 steps more than the recording holds (its logger died at the end).
+    rec = summary_from_recording(path, steps_done=STEPS + 5)["recording"]
+    assert rec["ticks_expected"] == (STEPS + 5) * TPS
+    assert rec["missing_ticks"] == [[STEPS * TPS, (STEPS + 5) * TPS - 1]]
+
+
+def test_a_recording_cut_before_the_end_expects_what_it_attests(
+    whole: tuple[Path, Any], tmp_path: Path
+) -> None:
+    path, _ = whole
+    cut = rewrite(path, tmp_path / "run.mcap",
+                  lambda r: [r] if r.message.__struct_config__.tag not in (
+                      "PlantState", "StepResult", "AgentStatus", "GainCommand")
+                  or getattr(r.message, "tick", getattr(r.message, "step", 0) * TPS) < 120
+                  else [])
+    rec = summary_from_recording(cut)["recording"]
+    assert rec["ticks_recorded"] == 120 and rec["missing_ticks"] == []
+    report = build_report(cut, tmp_path / "report")
+    assert any("reached learning step 12 of the scenario's 30" in w for w in report.warnings)
