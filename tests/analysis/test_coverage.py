@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
+from itertools import pairwise
 from pathlib import Path
 from typing import Any
 
@@ -52,7 +53,7 @@ def test_missing_ranges_cover_exactly_what_is_absent(present: set[int], expected
     flat = {t for a, b in missing for t in range(a, b + 1)}
     assert flat == set(range(expected)) - present
     assert all(a <= b for a, b in missing)
-    assert all(b + 1 < c for (_, b), (c, _) in zip(missing, missing[1:], strict=False))
+    assert all(b + 1 < c for (_, b), (c, _) in pairwise(missing))
 
 
 def test_tick_ranges_join_consecutive_ticks() -> None:
