@@ -165,6 +165,36 @@ def cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_recover(args: argparse.Namespace) -> int:
+    from dqpid.recording import RECORDING_FILE
+    from dqpid.recovery import Recovery, recover, recover_parts
+
+    src: Path = args.file
+    if src.is_dir():
+        if args.out is not None:
+            return fail(f"--out: {src} is a folder; give one file to write elsewhere")
+        if not (src / RECORDING_FILE).is_file():
+            return fail(f"{src}: a folder without {RECORDING_FILE}")
+        done: list[Recovery] = recover_parts(src / RECORDING_FILE)
+        if not done:
+            print(f"dqpid recover: every part of {src / RECORDING_FILE} is complete already")
+    elif not src.is_file():
+        return fail(f"{src}: no such file")
+    else:
+        one = recover(src, args.out)
+        if not one.rewritten:
+            print(f"dqpid recover: {src} is complete already (footer and summary read); "
+                  "nothing written")
+        done = [one] if one.rewritten else []
+    for r in done:
+        skipped = (f"; {r.attachments_skipped} attachments not carried over"
+                   if r.attachments_skipped else "")
+        print(f"dqpid recover: wrote {r.path}: a complete MCAP with {r.messages} messages on "
+              f"{r.channels} channels and {r.metadata} metadata records; {r.lost_bytes} of "
+              f"{r.source_bytes} bytes after the last intact record were lost{skipped}")
+    return 0
+
+
 def cmd_compare(args: argparse.Namespace) -> int:
     from dqpid.analysis.compare import (
         STANDARD_VARIANTS,
@@ -287,6 +317,16 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the plant (and its agent) the figures and metrics show; a fleet's "
                         "report lists every pair (default plant0)")
     p.set_defaults(func=cmd_report)
+
+    p = sub.add_parser(
+        "recover", help="rewrite a torn recording (e.g. its logger was killed) as a complete "
+                        "indexed MCAP",
+        description="Read FILE up to its last intact record and write it again with MCAP's "
+                    "summary and footer, so every MCAP tool opens it (as `mcap recover` does). "
+                    "In place unless --out is given; a run folder recovers every torn part.")
+    p.add_argument("file", type=Path, metavar="FILE", help="an MCAP file or a run folder")
+    p.add_argument("--out", type=Path, default=None, help="write here instead of in place")
+    p.set_defaults(func=cmd_recover)
 
     from dqpid.bench.command import add_bench_parser
 

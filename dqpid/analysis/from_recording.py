@@ -204,6 +204,7 @@ def summary_from_recording(
         "undecodable": rec.undecodable,
         "complete": rec.complete,
         "lost_bytes": rec.lost_bytes,
+        "recovered": [dict(r) for r in rec.recovered],
         "parts": [str(p) for p in rec.parts],
     }
     return summary

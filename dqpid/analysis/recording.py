@@ -11,20 +11,19 @@ Messages are decoded by schema name (`dqpid.<tag>` into the msgspec type with th
 `foxglove.PoseInFrame` into schemas.foxglove.PoseInFrame) leniently: unknown fields are ignored
 and missing fields take their defaults, so recordings from older schema versions stay readable.
 A file that is not MCAP, or an MCAP without DQPID's "dqpid.run" metadata, raises RecordingError.
+A part that `dqpid recover` rewrote (dqpid/recovery.py) is complete; what it lost when its writer
+died is in `recovered` and counted in `lost_bytes`.
 """
 
 from __future__ import annotations
 
 import json
-import struct
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
 
 import msgspec
-import zstandard
-from mcap.exceptions import McapError
 from mcap.records import Channel, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
@@ -37,13 +36,12 @@ from dqpid.recording import (
     SCHEMA_PREFIX,
     part_path,
 )
+from dqpid.recovery import DAMAGE, RECOVERED_METADATA
 from dqpid.schemas.foxglove import POSE_IN_FRAME, PoseInFrame
 from dqpid.schemas.messages import TYPES_BY_TAG, RunMetadata
 
 T = TypeVar("T", bound=msgspec.Struct)
-# What a damaged tail can raise inside the mcap reader (short reads, bad CRCs, bad zstd frames,
-# garbage lengths or strings).
-_DAMAGE = (McapError, ValueError, struct.error, EOFError, zstandard.ZstdError)
+_DAMAGE = DAMAGE
 
 
 @dataclass(frozen=True)
@@ -69,7 +67,9 @@ class RunRecording:
     undecodable: dict[str, int]  # messages that did not decode with their schema, per topic
     unknown_topics: tuple[str, ...]  # channels whose schema this reader does not know
     complete: bool  # every part ended with its footer
-    lost_bytes: int  # bytes after the last intact record, over all parts
+    lost_bytes: int  # bytes after the last intact record, over all parts (recovered ones too)
+    # Parts `dqpid recover` rewrote after their writer died: {path, messages, lost_bytes}.
+    recovered: tuple[dict[str, object], ...] = ()
 
     @property
     def topics(self) -> tuple[str, ...]:
@@ -259,10 +259,22 @@ def read_run(path: str | Path) -> RunRecording:
         for k, v in _int_map(p.metadata.get(COUNTS_METADATA)).items():
             recorder[k] = recorder.get(k, 0) + v
     complete = all(p.complete for p in parts) and len(parts) == len(paths)
+    recovered = tuple(_recovered(p) for p in parts if RECOVERED_METADATA in p.metadata)
     return RunRecording(
         metadata=metas[0], parts=tuple(p.path for p in parts), records=records, counts=counts,
-        recorder_counts=recorder if complete else None,
+        # A recovered part lost its writer's counts with its end.
+        recorder_counts=recorder if complete and not recovered else None,
         dropped=_latest_dropped(parts), undecodable=undecodable,
         unknown_topics=tuple(sorted(set().union(*(p.unknown for p in parts)))),
-        complete=complete, lost_bytes=sum(p.lost_bytes for p in parts) + unread,
+        complete=complete, lost_bytes=sum(p.lost_bytes for p in parts) + unread
+        + sum(int(str(r["lost_bytes"])) for r in recovered), recovered=recovered,
     )
+
+
+def _recovered(part: _Part) -> dict[str, object]:
+    raw = part.metadata[RECOVERED_METADATA]
+    try:
+        return {"path": str(part.path), "messages": int(raw.get("messages", "0")),
+                "lost_bytes": int(raw.get("lost_bytes", "0"))}
+    except ValueError:
+        raise RecordingError(f"{part.path}: bad {RECOVERED_METADATA!r} metadata: {raw}") from None

@@ -385,6 +385,9 @@ def loss_warnings(rec: RunRecording, data: ReportData,
         out.append(f"the recording is incomplete (its writer did not finish): {rec.lost_bytes} "
                    f"bytes after the last intact record were lost; the report covers what the "
                    f"complete chunks hold")
+    for r in rec.recovered:
+        out.append(f"{r['path']} was recovered (its writer died before finishing it): "
+                   f"{r['lost_bytes']} bytes after its last intact record were lost")
     cov = (metrics or {}).get("recording", {})
     tps = data.scenario.timing.ticks_per_step
     prefix = round(data.autotune_s / data.scenario.timing.control_dt_s)

@@ -45,7 +45,8 @@ from dqpid.bus import (
     zenoh_config,
 )
 from dqpid.plants.autotune import autotune_wall_s
-from dqpid.recording import git_revision
+from dqpid.recording import RECORDING_FILE, git_revision
+from dqpid.recovery import recover_parts
 from dqpid.schemas.messages import AgentStatus, Heartbeat, Lifecycle, RunControl, RunMetadata
 from dqpid.schemas.scenario import (
     Scenario,
@@ -284,7 +285,16 @@ class Supervisor(BusSide, ProcessSide):
                    failure: BaseException | None) -> None:
         self._stop_all()
         self._collect_final(lifecycle, status)
+        self._complete_recording()
         self.write_pids(self.finish_failure(failure))
+
+    def _complete_recording(self) -> None:
+        """Every process stopped: a part a killed logger left torn is rewritten complete."""
+        if self.scenario.services.logger:
+            for r in recover_parts(self.out / RECORDING_FILE):
+                log.warning("%s was left unfinished by its logger: rewritten as a complete "
+                            "MCAP (%d messages; %d bytes after its last intact record lost)",
+                            r.path, r.messages, r.lost_bytes)
 
 
 def install_stop(sup: Supervisor) -> None:

@@ -8,17 +8,20 @@ back with `read_run` alone.
 from __future__ import annotations
 
 import json
+import shutil
 import signal
 import time
 from collections.abc import Callable
 from pathlib import Path
 
 import pytest
+from mcap.exceptions import McapError
 from mcap.reader import make_reader
 
 from dqpid import topics
 from dqpid.analysis.recording import RunRecording, read_run
 from dqpid.bus import Publisher
+from dqpid.cli import main
 from dqpid.errors import RecordingError
 from dqpid.schemas.examples import example_messages, example_plant_state
 from dqpid.schemas.foxglove import PoseInFrame
@@ -164,6 +167,19 @@ def test_kill_9_after_a_flush_leaves_a_readable_prefix(
     assert run.metadata == run_metadata(hub.run)
     assert run.messages(key) == states
     assert run.counts[topics.plant_pose(hub.run, "p1")] == 20
+    # The killed file has no footer: an indexed reader refuses it until `dqpid recover`.
+    torn = tmp_path / "torn.mcap"
+    shutil.copy(out / "run.mcap", torn)
+    with open(torn, "rb") as f, pytest.raises(McapError):
+        make_reader(f).get_summary()
+    assert main(["recover", str(torn)]) == 0
+    with open(torn, "rb") as f:
+        reader = make_reader(f)
+        assert reader.get_summary() is not None
+        got = [json.loads(m.data)["tick"] for _, c, m in reader.iter_messages()
+               if c.topic == key]
+    assert got == list(range(20))
+    assert read_run(torn).recovered[0]["messages"] == sum(run.counts.values())
     # Restarted on the same directory: the run goes on in a new part, nothing is overwritten.
     lifecycles.clear()
     again = spawn("logger", "--out", str(out), *FAST)

@@ -1,0 +1,176 @@
+"""Make a torn MCAP file complete again: every intact record, rewritten with a summary and footer.
+
+A logger killed with SIGKILL (or a disk that filled up) leaves a file whose records are whole up
+to its last flush but which has no summary and no footer; readers that start from the footer
+(the mcap library's `make_reader`, most MCAP tools) cannot open it. `recover` reads it as a
+stream up to the first incomplete or corrupt record (CRCs checked), writes what it read with
+`McapWriter` into a complete, chunked and indexed MCAP, and adds one Metadata record
+"dqpid.recovered" (`source_bytes`, `lost_bytes`, `messages`) so the loss stays on record.
+
+Invariants:
+- Nothing intact is left out: schemas, channels (their ids renumbered consistently), messages
+  (times, sequence and bytes unchanged, in file order) and metadata records. Attachments are
+  not carried over (DQPID writes none) and are counted.
+- In place, the original is replaced only once the new file is complete and fsynced
+  (temporary file in the same folder, then rename); a file that is complete already is left
+  untouched.
+- A file with no intact record at all (not MCAP, or cut inside its header) is a RecordingError.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import struct
+from dataclasses import dataclass
+from pathlib import Path
+
+import zstandard
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
+from mcap.records import Attachment, Channel, Footer, Header, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
+
+from dqpid.errors import RecordingError
+from dqpid.mcap_writer import McapWriter
+
+log = logging.getLogger(__name__)
+
+RECOVERED_METADATA = "dqpid.recovered"
+# What a damaged tail can raise inside the mcap reader (short reads, bad CRCs, bad zstd frames,
+# garbage lengths or strings).
+DAMAGE = (McapError, ValueError, struct.error, EOFError, zstandard.ZstdError)
+
+
+@dataclass(frozen=True)
+class Recovery:
+    """What `recover` did to one file."""
+
+    path: Path  # the complete file written (or the source, if it was complete already)
+    rewritten: bool  # False: the source was complete, nothing was written
+    messages: int
+    channels: int
+    metadata: int
+    attachments_skipped: int
+    source_bytes: int
+    lost_bytes: int  # bytes after the source's last intact record
+
+    def as_dict(self) -> dict[str, object]:
+        return {"path": str(self.path), "messages": self.messages,
+                "lost_bytes": self.lost_bytes, "source_bytes": self.source_bytes}
+
+
+def is_complete(path: Path) -> bool:
+    """Whether `path` opens with an indexed reader (magic, footer and summary intact)."""
+    try:
+        with open(path, "rb") as f:
+            reader = make_reader(f)
+            return reader.get_summary() is not None
+    except DAMAGE:
+        return False
+
+
+class _Copier:
+    """Feeds the records of a stream into a writer, renumbering schemas and channels."""
+
+    def __init__(self, writer: McapWriter) -> None:
+        self.writer = writer
+        self.schemas: dict[int, int] = {0: 0}  # source id -> written id (0: no schema)
+        self.channels: dict[int, int] = {}
+        self.messages = self.metadata = self.skipped = 0
+        self.started = False
+
+    def take(self, record: object) -> None:
+        w = self.writer
+        if isinstance(record, Header):
+            w.start(profile=record.profile, library=record.library)
+            self.started = True
+        elif isinstance(record, Schema) and record.id not in self.schemas:
+            self.schemas[record.id] = w.register_schema(record.name, record.encoding,
+                                                        record.data)
+        elif isinstance(record, Channel) and record.id not in self.channels:
+            schema = self.schemas.get(record.schema_id)
+            if schema is None:  # its schema record was lost: keep the messages, without it
+                log.warning("channel %s names schema %d, which is not in the file",
+                            record.topic, record.schema_id)
+                schema = 0
+            self.channels[record.id] = w.register_channel(record.topic, record.message_encoding,
+                                                          schema, record.metadata)
+        elif isinstance(record, Message) and record.channel_id in self.channels:
+            w.add_message(self.channels[record.channel_id], record.log_time, record.data,
+                          record.publish_time, record.sequence)
+            self.messages += 1
+        elif isinstance(record, Metadata):
+            w.add_metadata(record.name, record.metadata)
+            self.metadata += 1
+        elif isinstance(record, Attachment):
+            self.skipped += 1
+
+
+def recover(path: str | Path, out: str | Path | None = None) -> Recovery:
+    """Rewrite the torn MCAP `path` as a complete one at `out` (default: in place)."""
+    src = Path(path)
+    size = src.stat().st_size
+    if out is None and is_complete(src):
+        return Recovery(src, False, 0, 0, 0, 0, size, 0)
+    dest = Path(out) if out is not None else src
+    tmp = dest.with_name(f".{dest.name}.recovering")
+    try:
+        with open(src, "rb") as f, open(tmp, "wb") as o:
+            copier = _Copier(McapWriter(o))
+            good_end = _copy(src, f, size, copier)
+            lost = size - good_end
+            copier.writer.add_metadata(RECOVERED_METADATA, {
+                "source_bytes": str(size), "lost_bytes": str(lost),
+                "messages": str(copier.messages)})
+            copier.writer.finish()
+            o.flush()
+            os.fsync(o.fileno())
+        os.replace(tmp, dest)
+    finally:
+        tmp.unlink(missing_ok=True)
+    log.info("recovered %s into %s: %d messages, %d bytes lost", src, dest, copier.messages, lost)
+    return Recovery(dest, True, copier.messages, len(copier.channels), copier.metadata,
+                    copier.skipped, size, lost)
+
+
+def _copy(src: Path, f: object, size: int, copier: _Copier) -> int:
+    """Copy records until the end or the first damage; the end offset of the last intact one."""
+    reader = StreamReader(f, validate_crcs=True, record_size_limit=max(size, 1))  # type: ignore[arg-type]
+    records = iter(reader.records)
+    good_end = 0
+    while True:
+        try:
+            record = next(records)
+        except StopIteration:
+            break
+        except DAMAGE:
+            break
+        if not copier.started and not isinstance(record, Header):
+            break
+        copier.take(record)
+        if isinstance(record, Footer):
+            return size  # a complete file: nothing after it is lost
+        good_end = f.tell()  # type: ignore[attr-defined]
+    if not copier.started:
+        raise RecordingError(f"{src}: no intact MCAP header: nothing to recover "
+                             f"({size} bytes)")
+    return good_end
+
+
+def recover_parts(first: str | Path) -> list[Recovery]:
+    """Recover in place every torn part of the recording `first` (run.mcap, run.part1.mcap,
+    ...); what was rewritten. A part with nothing intact is left as it is (and logged)."""
+    from dqpid.recording import part_path
+
+    done: list[Recovery] = []
+    index = 0
+    while (path := part_path(first, index)).is_file():
+        index += 1
+        if is_complete(path):
+            continue
+        try:
+            done.append(recover(path))
+        except RecordingError as exc:
+            log.warning("%s", exc)
+    return done
