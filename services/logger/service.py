@@ -46,7 +46,7 @@ from dqpid.argtypes import positive_float, positive_int
 from dqpid.bus import Delivery, Inbox, Subscription
 from dqpid.errors import RecordingError
 from dqpid.recording import RECORDING_FILE, McapRecorder, part_path, software_versions
-from dqpid.schemas.messages import MAX_TOML_CHARS, RunMetadata
+from dqpid.schemas.messages import MAX_TOML_CHARS, Lifecycle, RunMetadata
 from dqpid.services.context import ServiceContext
 from dqpid.services.runtime import (
     common_parser,
@@ -218,6 +218,7 @@ def report(ctx: ServiceContext, recorder: McapRecorder) -> None:
 
 
 def body(ctx: ServiceContext) -> int:
+    started_ns = time.time_ns()  # just after run_service published "starting"
     out: Path = ctx.args.out
     out.mkdir(parents=True, exist_ok=True)
     path = out / RECORDING_FILE
@@ -229,6 +230,10 @@ def body(ctx: ServiceContext) -> int:
     inbox = Inbox()
     with Subscription(ctx.session, topics.everything(ctx.run), None, inbox=inbox,
                       rejects=ctx.rejects, wait=True):
+        # Its own "starting" went out before it subscribed: recorded as it was sent.
+        own = topics.lifecycle(ctx.run, NAME, ctx.id)
+        logger.handle(Delivery(own, Lifecycle(service=NAME, id=ctx.id, state="starting",
+                                              wall_t_ns=started_ns), started_ns))
         ctx.lifecycle("ready", f"recording to {path}")
         log.info("recording run %s to %s", ctx.run, path)
         try:

@@ -33,7 +33,7 @@ import json
 import logging
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -151,7 +151,7 @@ class ExternalSupervisor(Supervisor):
         stack.enter_context(declare_alive(session, self.run_id, topics.SUPERVISOR_KIND,
                                           SUPERVISOR_ID))
 
-    def _launch(self) -> None:
+    def _launch(self, wait_ready: Callable[[set[str]], None]) -> None:
         log.info("waiting for %s of run %s", ", ".join(c.spec.key for c in self.children),
                  self.run_id)
 

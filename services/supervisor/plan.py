@@ -3,8 +3,9 @@
 Pure: no processes are started here. Which kinds, how many of each and in which order come
 from `dqpid.service_kinds`; every service is `python -m dqpid.services.<name>` with the common
 service arguments (the same commands docker compose runs). The supervisor's own
-session listens on `hub`; each service listens on its own port and connects to the hub, and
-Zenoh's gossip lets the peers connect to each other directly. With `services.router` every
+session listens on `hub`; each service listens on its own port and connects to the hub (and,
+after the logger, to the logger), and Zenoh's gossip lets the peers connect to each other
+directly. With `services.router` every
 service also connects to that router; with `services.remote_agents` no agent is started here
 (they run on other machines and reach the run through the router).
 """
@@ -17,7 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from dqpid.schemas.scenario import Scenario
-from dqpid.service_kinds import AGENT, KINDS, ServiceKind
+from dqpid.service_kinds import AGENT, KINDS, LOGGER, ServiceKind
 
 
 @dataclass(frozen=True)
@@ -86,9 +87,15 @@ def build_plan(
     hub = endpoint(host, ports[0])
     free = iter(ports[1:])
     specs: list[ServiceSpec] = []
+    recorder: list[str] = []  # the logger's endpoint, once planned
     for kind in KINDS:
         for i in range(instance_count(kind, scenario)):
             sid, listen = f"{kind.name}{i}", endpoint(host, next(free))
+            # Every later service links to the logger as it opens its session (Zenoh returns
+            # from open with the declarations of the peers it connected to), so its first
+            # message ("starting") already reaches the logger's subscription; a link found
+            # by gossip came too late for it in one run of three.
+            direct = [a for e in recorder for a in ("--connect", e)]
             base = [
                 python, "-m", kind.module, "--run", run_id, "--id", sid,
                 "--scenario", str(scenario_path),
@@ -97,9 +104,11 @@ def build_plan(
                 # peer link would bypass them, and peers that route partly through a router
                 # and partly directly can miss each other's subscriptions).
                 *(["--mode", "client", "--connect", cfg.router] if cfg.router
-                  else ["--listen", listen, "--connect", hub]),
+                  else ["--listen", listen, "--connect", hub, *direct]),
                 *KIND_ARGS[kind.name](i, out_dir),
             ]
+            if kind is LOGGER:
+                recorder.append(listen)
             specs.append(ServiceSpec(kind.name, sid, tuple(base), listen,
                                      tuple(base) + kind.restart_args))
     return RunPlan(run_id, hub, tuple(specs))

@@ -1,12 +1,13 @@
 """`dqpid run`'s supervisor: launch a scenario's services, watch them, restart, stop them.
 
-Sequence: move an earlier run's files in DIR aside (outdir.py), write the effective scenario
-to DIR/scenario.toml (what every child reads), open the supervisor's Zenoh session (listening
-on the hub endpoint), start the services in plan order (DIR/pids.json lists them), wait until
-each is alive (liveliness) and ready (lifecycle), publish the run metadata and the start
-command, then watch: progress from AgentStatus, crashes from the processes, completion from the
-agents' "done" lifecycle. Stop in reverse order (the stop command, then SIGTERM, then SIGKILL
-after a timeout) and collect every service's final report. What it reads from the bus is
+Sequence: move an earlier run's files in DIR aside (outdir.py), write the effective scenario to
+DIR/scenario.toml (what every child reads), open the supervisor's Zenoh session (listening on
+the hub endpoint), start the logger and wait until it is ready (subscribed: the recording then
+holds every other service's start-up), start the others in plan order (DIR/pids.json lists
+them), wait until each is alive (liveliness) and ready (lifecycle), publish the run metadata and
+the start command, then watch: progress from AgentStatus, crashes from the processes, completion
+from the agents' "done" lifecycle. Stop in reverse order (the stop command, then SIGTERM, then
+SIGKILL after a timeout) and collect every service's final report. What it reads from the bus is
 `BusSide` (bus_side.py), how it keeps its processes `ProcessSide` (process_side.py).
 
 Invariants:
@@ -19,6 +20,8 @@ Invariants:
   its line names the step the agents had reached when they stopped (known after the stop, not
   when the signal came: they go on until the stop command reaches them).
 - DIR/pids.json's final state is "finished" (completed), "failed" or "stopped" (a signal).
+- Once every process has stopped, a recording part a killed logger left torn is rewritten
+  complete (dqpid.recovery), so every MCAP tool opens the run's files.
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ import logging
 import signal
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from types import FrameType
 
@@ -54,6 +58,7 @@ from dqpid.schemas.scenario import (
     scenario_digest,
     scenario_to_toml,
 )
+from dqpid.service_kinds import LOGGER
 from dqpid.services.supervisor.bus_side import POLL_S, BusSide
 from dqpid.services.supervisor.credentials import supervisor_credentials
 from dqpid.services.supervisor.failures import RunFailed, RunInterrupted, first_line
@@ -135,8 +140,12 @@ class Supervisor(BusSide, ProcessSide):
         lifecycle: Subscription[Lifecycle],
         status: Subscription[AgentStatus],
         alive: LivelinessWatch,
+        only: set[str] | None = None,
     ) -> None:
-        keys = {c.spec.key for c in self.children} | self.remote_agents
+        """Until every service (or those of `only`) is alive and ready; RunFailed if one
+        exits or the start-up times out."""
+        keys = only if only is not None else {c.spec.key for c in self.children} \
+            | self.remote_agents
         wanted_alive = {topics.alive(self.run_id, *k.split("/")) for k in keys}
         timeout = self.scenario.services.startup_timeout_s
         deadline = time.monotonic() + timeout
@@ -230,7 +239,7 @@ class Supervisor(BusSide, ProcessSide):
             t1: float | None = None  # when the run phase started
             failure: BaseException | None = None
             try:
-                self._launch()
+                self._launch(lambda keys: self._wait_ready(lifecycle, status, alive, keys))
                 self._wait_ready(lifecycle, status, alive)
                 self._before_start(meta, control)
                 meta.put(self.metadata())
@@ -270,9 +279,18 @@ class Supervisor(BusSide, ProcessSide):
     def _enter_extra(self, session: zenoh.Session, stack: contextlib.ExitStack) -> None:
         """Entities of the session besides the supervisor's subscriptions and publishers."""
 
-    def _launch(self) -> None:
-        for c in self.children:
+    def _launch(self, wait_ready: Callable[[set[str]], None]) -> None:
+        """Start the services; the logger first, and the others once it is ready (subscribed),
+        so the recording holds their start-up too (their "starting" and "ready")."""
+        first = [c for c in self.children if c.spec.name == LOGGER.name]
+        for c in first:
             c.start()
+        self.write_pids("starting")
+        if first:
+            wait_ready({c.spec.key for c in first})
+        for c in self.children:
+            if c not in first:
+                c.start()
         self.write_pids("starting")
 
     def _before_start(self, meta: Publisher, control: Publisher) -> None:

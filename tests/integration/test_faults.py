@@ -39,8 +39,10 @@ from pathlib import Path
 from typing import TypeVar
 
 import pytest
+from mcap.reader import make_reader
 
 from dqpid import topics
+from dqpid.analysis.coverage import missing_ranges
 from dqpid.analysis.recording import read_run
 from dqpid.bus import Subscription
 from dqpid.cli import main
@@ -201,19 +203,30 @@ def test_killed_logger_leaves_a_readable_part_and_continues_in_a_new_one(
 
     rec = run.recording()
     assert rec.parts == (mcap, run.out / "run.part1.mcap")
-    assert not rec.complete and rec.dropped == {}  # part 0 was never finished
+    # Part 0 was never finished: the end of the run rewrote it complete (indexed readers open
+    # it), keeping what its logger had flushed.
+    assert rec.complete and [r["path"] for r in rec.recovered] == [str(mcap)]
+    with open(mcap, "rb") as f:
+        assert make_reader(f).get_summary() is not None
     ticks = [m.tick for m in rec.of_type(PlantState)]
     assert ticks[: len(kept)] == kept and ticks == sorted(set(ticks))
     assert ticks[-1] == steps * TPS - 1  # the restarted logger recorded to the end
     summary = run.summary()
     assert summary["services"]["logger0"]["restarts"] == 1
     assert summary["recording"]["parts"] == [str(p) for p in rec.parts]
-    assert summary["plants"]["plant0"]["recording"]["ticks_recorded"] == len(ticks)
+    cov = summary["plants"]["plant0"]["recording"]
+    assert cov["ticks_recorded"] == len(ticks) and cov["ticks_expected"] == steps * TPS
+    assert cov["missing_ticks"] == [list(r) for r in missing_ranges(set(ticks), steps * TPS)]
+    lost = steps * TPS - len(ticks)
+    if lost:  # what was published while no logger ran: said, and the metrics say so
+        assert f"recording: {lost} of {steps * TPS} ticks missing (ticks" in run.stdout()
+        assert f"of {steps * TPS} the plant ran" in summary["metrics_note"]
     assert summary["failed"] is None and "metrics" in summary
     print(f"FIGURES logger: {sum(before.counts.values())} messages ({len(kept)} PlantStates) "
           f"readable in the killed part, {before.lost_bytes} bytes after its last flush lost; "
           f"{sum(rec.counts.values()) - sum(before.counts.values())} messages in part 1; "
-          f"{len(ticks)}/{steps * TPS} ticks recorded in all")
+          f"{len(ticks)}/{steps * TPS} ticks recorded in all, missing {cov['missing_ticks']}; "
+          f"part 0 recovered: {rec.recovered[0]}")
 
 
 def test_killed_plant_fails_the_run_with_one_clear_line(launch: Launch, tmp_path: Path) -> None:

@@ -19,7 +19,7 @@ from mcap.reader import make_reader
 
 from dqpid.analysis.recording import RunRecording
 from dqpid.inprocess import run_inprocess
-from dqpid.schemas.messages import AgentStatus, GainCommand, PlantState, StepResult
+from dqpid.schemas.messages import AgentStatus, GainCommand, Lifecycle, PlantState, StepResult
 from dqpid.schemas.scenario import Scenario
 from tests.integration.conftest import Launch
 from tests.integration.run_harness import SCENARIOS, relative_topic
@@ -108,4 +108,13 @@ def test_scenario_runs_end_to_end(name: str, launch: Launch) -> None:
     for topic, n in rec.counts.items():
         assert logger.get(f"written:{relative_topic(topic)}") == n, topic
     assert set(summary["plants"]) == {f"plant{i}" for i in range(sc.services.plants)}
+    for p in summary["plants"].values():
+        assert p["recording"]["missing_ticks"] == [] and p["recording"]["duplicate_ticks"] == 0
+    # The whole run is recorded, its start-up too: the logger was subscribed before any other
+    # service started, and every service linked to it as its session opened.
+    states = {(m.service, m.id, m.state) for m in rec.of_type(Lifecycle)}
+    for sid, svc in summary["services"].items():
+        # (The logger's own "stopped" follows the end of its recording.)
+        for state in ("starting", "ready") + (("stopped",) if sid != "logger0" else ()):
+            assert (svc["kind"], sid, state) in states, (sid, state)
     assert run.stdout().strip().splitlines()[-1].startswith("wrote ")

@@ -42,9 +42,13 @@ def test_plan_pairs_agent_i_with_plant_i_on_distinct_ports(plants: int) -> None:
         assert arg(agent.argv, "--checkpoint-dir") == f"/r/checkpoints/agent{i}"
         assert "--resume" not in agent.argv and agent.restart_argv[-1] == "--resume"
         assert plant.restart_argv == plant.argv  # (never used: plants are not restarted)
+    logger = plan.of_kind("logger")[0]
     for s in plan.services:
         assert arg(s.argv, "--run") == "run-1" and arg(s.argv, "--connect") == plan.hub
         assert arg(s.argv, "--id") == s.id and arg(s.argv, "--listen") == s.listen
+        # Every other service links to the logger at once: its start-up is recorded.
+        connects = [b for a, b in zip(s.argv, s.argv[1:], strict=False) if a == "--connect"]
+        assert connects == ([plan.hub] if s is logger else [plan.hub, logger.listen])
 
 
 def test_plan_without_logger_and_replay_starts_only_the_pairs() -> None:
