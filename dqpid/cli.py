@@ -1,7 +1,8 @@
 """The `dqpid` command: one entry point, one sub-command per task.
 
 Every sub-command is `main`-style: it returns an exit code, prints results to stdout and one
-clear line to stderr for a user error (exit 2), never a traceback for bad input.
+clear line to stderr for a user error (exit 2) or a fault of the machine (a full disk, a
+read-only file system, permissions: exit 1), never a traceback.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from dqpid.cli_common import (
     write_json,
 )
 from dqpid.core.params import PresetName
-from dqpid.errors import ConfigError, DQPIDError
+from dqpid.errors import ConfigError, DQPIDError, OutputError
 from dqpid.schemas.scenario import Scenario
 
 
@@ -140,7 +141,11 @@ def cmd_run_external(args: argparse.Namespace, scenario: Scenario, out: Path) ->
 def _report_run(summary: dict[str, Any], out: Path, code: int) -> int:
     from dqpid.services.supervisor.summary import final_line, report_lines
 
-    write_json(out / "summary.json", summary)
+    try:
+        write_json(out / "summary.json", summary)
+    except OutputError as exc:  # e.g. the disk that filled up during the run
+        summary["failed"] = "; ".join(filter(None, (summary.get("failed"), str(exc))))
+        code = code or 1
     if "metrics" in summary:
         print(format_summary(summary))
     print("\n".join(report_lines(summary, out)), flush=True)
@@ -156,7 +161,7 @@ def cmd_report(args: argparse.Namespace) -> int:
         pair = {} if args.plant is None else {"plant_id": args.plant}
         report = build_report(args.recording, args.out, **pair)
     except OSError as exc:  # an unreadable recording, an output folder that cannot be written
-        return fail(f"{exc.filename or args.recording}: {exc.strerror or exc}")
+        return fail(f"{exc.filename or args.recording}: {exc.strerror or exc}", 1)
     print(f"dqpid report {args.recording} -> {report.out}")
     for warning in report.warnings:
         print(f"  warning: {warning}")
@@ -338,8 +343,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         code: int = args.func(args)
+    except OutputError as exc:  # the machine (disk, permissions), not the input
+        return fail(str(exc), 1)
     except DQPIDError as exc:
         return fail(str(exc))
+    except OSError as exc:  # one not foreseen: still one line, and the machine's fault
+        return fail(f"{exc.filename or 'I/O'}: {exc.strerror or exc}", 1)
     except KeyboardInterrupt:
         return fail("interrupted", 130)
     return code

@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import json
 import sys
+import tempfile
 from pathlib import Path
 from typing import Any
 
-from dqpid.errors import ConfigError
+from dqpid.errors import ConfigError, output_error
 from dqpid.schemas.scenario import Scenario, load_scenario, with_overrides
 
 
@@ -20,9 +21,21 @@ def scenario_with_args(
 
 
 def check_out_dir(out: Path) -> None:
-    """An output folder must be a folder (or not exist yet): say so before any work is done."""
+    """An output folder must be a folder (or not exist yet) we can write in: say so before any
+    work is done, creating nothing. A file in the way is a usage mistake (ConfigError); a
+    folder that takes no file (read-only, permissions, a full disk) is the machine's
+    (OutputError)."""
     if out.exists() and not out.is_dir():
         raise ConfigError(f"--out {out}: exists and is not a folder")
+    blocking = next((p for p in out.parents if p.exists() and not p.is_dir()), None)
+    if blocking is not None:
+        raise ConfigError(f"--out {out}: {blocking} is a file, not a folder")
+    nearest = next(p for p in (out, *out.parents) if p.exists())  # where it would be created
+    try:
+        with tempfile.TemporaryFile(dir=nearest):
+            pass  # a folder on a read-only file system exists, but takes no file
+    except OSError as exc:
+        raise output_error(f"--out {out}", exc, "cannot write there") from None
 
 
 def variant_list() -> str:
@@ -38,10 +51,17 @@ def variant_list() -> str:
 
 
 def write_json(path: Path, data: dict[str, Any]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
+    """Write atomically (temporary file, then rename); OutputError if the disk refuses, and
+    then no temporary file is left."""
+    text = json.dumps(data, indent=2, allow_nan=False, default=_jsonable) + "\n"
     tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(data, indent=2, allow_nan=False, default=_jsonable) + "\n")
-    tmp.replace(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp.write_text(text)
+        tmp.replace(path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise output_error(path, exc) from None
 
 
 def _jsonable(obj: Any) -> Any:

@@ -12,6 +12,16 @@ class ConfigError(DQPIDError):
     """A scenario or parameter set is invalid (the message names the file and key path)."""
 
 
+class OutputError(DQPIDError):
+    """A file or folder could not be written (a full disk, a read-only file system,
+    permissions): a fault of the machine, not of the input (`dqpid` exits with code 1)."""
+
+
+def output_error(path: object, exc: OSError, what: str = "cannot write") -> OutputError:
+    """OutputError "PATH: cannot write: No space left on device" of an OSError."""
+    return OutputError(f"{path}: {what}: {exc.strerror or exc}")
+
+
 class CheckpointError(DQPIDError):
     """A checkpoint file is missing, corrupt, truncated or from another program/version."""
 

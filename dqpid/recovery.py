@@ -160,7 +160,8 @@ def _copy(src: Path, f: object, size: int, copier: _Copier) -> int:
 
 def recover_parts(first: str | Path) -> list[Recovery]:
     """Recover in place every torn part of the recording `first` (run.mcap, run.part1.mcap,
-    ...); what was rewritten. A part with nothing intact is left as it is (and logged)."""
+    ...); what was rewritten. A part with nothing intact, or that cannot be rewritten (no room
+    for the copy), is left as it is (and logged)."""
     from dqpid.recording import part_path
 
     done: list[Recovery] = []
@@ -173,4 +174,6 @@ def recover_parts(first: str | Path) -> list[Recovery]:
             done.append(recover(path))
         except RecordingError as exc:
             log.warning("%s", exc)
+        except OSError as exc:  # e.g. the disk that filled up and tore it has no room
+            log.warning("%s: cannot recover it here: %s", path, exc.strerror or exc)
     return done

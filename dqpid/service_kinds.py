@@ -49,6 +49,9 @@ class ServiceKind(msgspec.Struct, frozen=True, kw_only=True):
     restartable: bool = False  # the supervisor restarts it after a crash or hang
     restart_args: tuple[str, ...] = ()  # added to its command line when it is restarted
     consumer: bool = False  # others' BLOCK puts wait on its loop
+    # SIGTERM to SIGKILL when the supervisor kills it as hung: above its worst measured time
+    # from SIGTERM to exit (docs/reliability.md), so a stuck loop that wakes up stops cleanly.
+    sigterm_grace_s: float = 2.0
 
     @property
     def module(self) -> str:
@@ -56,7 +59,13 @@ class ServiceKind(msgspec.Struct, frozen=True, kw_only=True):
         return f"dqpid.services.{self.name}"
 
 
-LOGGER = ServiceKind(name="logger", subscribes=(topics.ALL,), restartable=True, consumer=True)
+# The logger's longest drain on stop (its --drain-max-s): a hung logger killed while the run
+# goes on never sees its bus go quiet. Its finish and exit add at most LOGGER_EXIT_S (measured
+# 0.3 s worst here, docs/reliability.md; the rest is margin for a busy machine).
+LOGGER_DRAIN_MAX_S = 2.0
+LOGGER_EXIT_S = 2.0
+LOGGER = ServiceKind(name="logger", subscribes=(topics.ALL,), restartable=True, consumer=True,
+                     sigterm_grace_s=LOGGER_DRAIN_MAX_S + LOGGER_EXIT_S)
 REPLAY = ServiceKind(name="replay", publishes=(topics.REPLAY_STATS,),
                      answers=(topics.REPLAY_SAMPLE,),
                      restartable=True, consumer=True)

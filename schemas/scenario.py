@@ -98,6 +98,10 @@ class ServicesConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_f
 
 
 DEFAULT_PRESET: PresetName = "recommended"  # a scenario without `preset`
+# The most learning steps a run may plan: 10^7 steps of 1 s are 116 days of simulated time and
+# about 15 hours of a lockstep Husky run here. A bound, so that a typo such as 2**64 is an
+# error at once instead of a run that never ends.
+MAX_STEPS = 10_000_000
 
 
 class Scenario(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
@@ -105,7 +109,7 @@ class Scenario(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=
     description: str = ""
     preset: PresetName = DEFAULT_PRESET
     seed: int = 1234
-    steps: int = 400  # learning steps
+    steps: int = 400  # learning steps, 1 to MAX_STEPS
     mode: Mode = "lockstep"
     plant: PlantConfig = PlantConfig()
     setpoint: SetPoint = SetPoint()
@@ -165,8 +169,13 @@ def _range_problems(scenario: Scenario) -> list[str]:
     for i in range(1, len(segs)):
         if segs[i].t_s <= segs[i - 1].t_s:
             problems.append(f"$.setpoint.schedule[{i}].t_s: must increase")
-    if scenario.steps < 1:
-        problems.append(f"$.steps: must be >= 1, got {scenario.steps}")
+    if not 1 <= scenario.steps <= MAX_STEPS:
+        problems.append(f"$.steps: must be in [1, {MAX_STEPS}] (MAX_STEPS), got "
+                        f"{scenario.steps}")
+    if not re.fullmatch(ID_PATTERN, scenario.name):
+        problems.append(f"$.name: must be 1-64 letters, digits, '.', '_' or '-', starting with "
+                        f"a letter or digit (it names the output folder runs/<name>), got "
+                        f"{scenario.name!r}")
     if scenario.seed < 0:  # numpy's SeedSequence takes only non-negative seeds
         problems.append(f"$.seed: must be >= 0, got {scenario.seed}")
     ticks = scenario.timing.ticks_per_step
@@ -318,6 +327,9 @@ def load_scenario(path: str | Path) -> Scenario:
         raise ConfigError(f"{p}: scenario file not found") from None
     except OSError as exc:
         raise ConfigError(f"{p}: cannot read: {exc.strerror}") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{p}: not UTF-8 text (byte {exc.object[exc.start]:#04x} at offset "
+                          f"{exc.start}): a scenario is a TOML file") from None
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

@@ -21,7 +21,8 @@ def dqpid(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
                           text=True, timeout=timeout, cwd=ROOT, check=False)
 
 
-@pytest.mark.parametrize("command", ["sim", "run", "compare", "report", "service", "bench"])
+@pytest.mark.parametrize("command", ["sim", "run", "compare", "report", "recover", "service",
+                                     "bench"])
 def test_every_sub_command_has_help(command: str) -> None:
     out = dqpid(command, "--help")
     assert out.returncode == 0
@@ -36,6 +37,11 @@ def test_every_sub_command_has_help(command: str) -> None:
         ('name = "x"\n[agent]\ngamma = 1.5\n', "$.agent.gamma"),  # out of range
         ('name = "x"\n[plant]\nkind = "tractor"\n', "$.plant.kind"),  # unknown plant
         ('name = "x"\nsteps = [\n', "not valid TOML"),  # not TOML
+        ('name = "x"\nsteps = 18446744073709551616\n', "$.steps: must be in [1, 10000000]"),
+        ('name = "x"\nsteps = 0\n', "$.steps"),
+        ('name = "../../x"\n', "$.name"),  # would put runs/<name> outside runs/
+        ('name = ".."\n', "$.name"),
+        ('name = "a/b"\n', "$.name"),
     ],
 )
 @pytest.mark.parametrize("command", ["sim", "run"])
@@ -50,6 +56,26 @@ def test_scenario_mistakes_give_one_line_and_exit_code_2(
     assert len(lines) == 1, out.stderr
     assert str(path) in lines[0] and fragment in lines[0]
     assert "Traceback" not in out.stderr
+
+
+@pytest.mark.parametrize("command", ["sim", "run"])
+def test_a_scenario_that_is_not_utf8_is_one_line(tmp_path: Path, command: str) -> None:
+    path = tmp_path / "latin1.toml"
+    path.write_bytes('name = "caf\u00e9"\n'.encode("latin-1"))
+    out = dqpid(command, str(path), "--out", str(tmp_path / "out"))
+    assert out.returncode == 2 and "Traceback" not in out.stderr
+    assert out.stderr.strip() == f"dqpid: {path}: not UTF-8 text (byte 0xe9 at offset 11): " \
+                                 "a scenario is a TOML file"
+
+
+@pytest.mark.parametrize("command", ["sim", "run"])
+def test_an_out_folder_under_a_file_is_a_usage_error(tmp_path: Path, command: str) -> None:
+    blocker = tmp_path / "a-file"
+    blocker.write_text("x")
+    out = dqpid(command, "scenarios/husky.toml", "--steps", "2", "--out", str(blocker / "out"))
+    assert out.returncode == 2 and "Traceback" not in out.stderr
+    assert out.stderr.strip() == f"dqpid: --out {blocker / 'out'}: {blocker} is a file, not a " \
+                                 "folder"
 
 
 def test_missing_scenario_file(tmp_path: Path) -> None:

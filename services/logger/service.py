@@ -47,6 +47,7 @@ from dqpid.bus import Delivery, Inbox, Subscription
 from dqpid.errors import RecordingError
 from dqpid.recording import RECORDING_FILE, McapRecorder, part_path, software_versions
 from dqpid.schemas.messages import MAX_TOML_CHARS, Lifecycle, RunMetadata
+from dqpid.service_kinds import LOGGER_DRAIN_MAX_S
 from dqpid.services.context import ServiceContext
 from dqpid.services.runtime import (
     common_parser,
@@ -75,6 +76,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="messages kept while waiting for RunMetadata")
     p.add_argument("--drain-s", type=positive_float, default=0.2,
                    help="on stop, record until the inbox has been quiet this long (s)")
+    p.add_argument("--drain-max-s", type=positive_float, default=LOGGER_DRAIN_MAX_S,
+                   help="... but at most this long (s; the supervisor's SIGTERM grace for a "
+                        "hung logger allows this plus its finish)")
     return p
 
 
@@ -182,10 +186,12 @@ def loop(logger: RunLogger, inbox: Inbox, ctx: ServiceContext) -> None:
         logger.tick(time.monotonic())
 
 
-def drain(logger: RunLogger, inbox: Inbox, quiet_s: float) -> int:
-    """Record what is queued or still arriving until `quiet_s` pass without a sample."""
+def drain(logger: RunLogger, inbox: Inbox, quiet_s: float, max_s: float) -> int:
+    """Record what is queued or still arriving until `quiet_s` pass without a sample, for at
+    most `max_s` (a bus still busy, e.g. a hung logger killed while the run goes on, must
+    not hold up the exit past the supervisor's SIGTERM grace)."""
     drained = 0
-    deadline = time.monotonic() + 10 * quiet_s + 2.0  # a busy bus must not stall the exit
+    deadline = time.monotonic() + max_s
     while time.monotonic() < deadline:
         try:
             logger.handle(inbox.get(timeout=quiet_s))
@@ -218,7 +224,16 @@ def report(ctx: ServiceContext, recorder: McapRecorder) -> None:
 
 
 def body(ctx: ServiceContext) -> int:
-    started_ns = time.time_ns()  # just after run_service published "starting"
+    """Record until stopped; a disk that refuses the recording (full, read-only) fails the
+    service with one line naming the folder (what the supervisor then reports)."""
+    try:
+        return record(ctx, started_ns=time.time_ns())  # just after "starting" went out
+    except OSError as exc:
+        raise RecordingError(f"cannot write the recording in {ctx.args.out}: "
+                             f"{exc.strerror or exc}") from None
+
+
+def record(ctx: ServiceContext, started_ns: int) -> int:
     out: Path = ctx.args.out
     out.mkdir(parents=True, exist_ok=True)
     path = out / RECORDING_FILE
@@ -238,9 +253,14 @@ def body(ctx: ServiceContext) -> int:
         log.info("recording run %s to %s", ctx.run, path)
         try:
             loop(logger, inbox, ctx)
-            drain(logger, inbox, ctx.args.drain_s)
+            t0 = time.monotonic()
+            drained = drain(logger, inbox, ctx.args.drain_s, ctx.args.drain_max_s)
+            ctx.counters["drain_ms"] = round((time.monotonic() - t0) * 1000)
+            log.info("stopping: drained %d messages in %d ms", drained, ctx.counters["drain_ms"])
         finally:
+            t1 = time.monotonic()
             recorder = logger.finish()
+            ctx.counters["finish_ms"] = round((time.monotonic() - t1) * 1000)
             report(ctx, recorder)
     return 0
 

@@ -10,18 +10,21 @@ stop or kill one service, and where the run's bus is:
 
 `pids` lists every process started for a service, oldest first (the last one is `pid`);
 `state` is "starting", "running", then (every process stopped) "finished" (the run completed),
-"failed" or "stopped" (by a signal).
+"failed" or "stopped" (by a signal); on a full disk too (see `write_pids`).
 """
 
 from __future__ import annotations
 
 import json
+import logging
 import os
 from pathlib import Path
 from typing import Any
 
+from dqpid.errors import output_error
 from dqpid.services.supervisor.process import Child
 
+log = logging.getLogger("dqpid.supervisor")
 PIDS_FILE = "pids.json"
 
 
@@ -47,8 +50,22 @@ def pids_record(run_id: str, hub: str, children: list[Child], state: str) -> dic
 
 
 def write_pids(out_dir: Path, record: dict[str, Any]) -> Path:
+    """Write the record atomically; on a full disk in place (truncating the old file frees
+    the blocks the new text needs), so the final state is still written; OutputError if
+    that fails too. No temporary file is left either way."""
     path = out_dir / PIDS_FILE
     tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(record, indent=2) + "\n")
-    tmp.replace(path)
+    text = json.dumps(record, indent=2) + "\n"
+    try:
+        tmp.write_text(text)
+        tmp.replace(path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        log.warning("%s: cannot write it atomically (%s): rewriting it in place", path,
+                    exc.strerror or exc)
+        try:
+            with open(path, "w", encoding="utf-8") as f:
+                f.write(text)
+        except OSError:
+            raise output_error(path, exc) from None
     return path

@@ -157,8 +157,14 @@ class Child:
         if proc.poll() is not None:
             return
         proc.send_signal(signal.SIGTERM)
+        # A stopped process (SIGSTOP, or a debugger) would see the SIGTERM only when continued:
+        # continue it, so it can stop cleanly (a logger then finishes its recording).
+        with contextlib.suppress(ProcessLookupError):
+            proc.send_signal(signal.SIGCONT)
+        sent = time.monotonic()
         try:
             proc.wait(timeout=term_wait_s)
+            log.info("%s exited %.2f s after SIGTERM", self.spec.key, time.monotonic() - sent)
             return
         except subprocess.TimeoutExpired:
             log.warning("%s did not stop in %.1f s: SIGKILL", self.spec.key, term_wait_s)

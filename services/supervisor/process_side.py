@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 
 from dqpid.schemas.scenario import Scenario
-from dqpid.service_kinds import CONSUMERS, RESTARTABLE
+from dqpid.service_kinds import BY_NAME, CONSUMERS, RESTARTABLE
 from dqpid.services.supervisor.failures import RunFailed, first_line
 from dqpid.services.supervisor.pids import pids_record, write_pids
 from dqpid.services.supervisor.plan import RunPlan
@@ -27,7 +27,6 @@ from dqpid.services.supervisor.process import Child, describe_exit
 from dqpid.services.supervisor.watch import Watch
 
 log = logging.getLogger("dqpid.supervisor")
-HUNG_GRACE_S = 2.0  # SIGTERM to SIGKILL for a hung child (its loop will likely never see it)
 
 
 class ProcessSide:
@@ -98,7 +97,8 @@ class ProcessSide:
         key = c.spec.key
         log.error("%s (pid %d) %s; killing it", key, c.pid, why)
         self.hung[key] = self.hung.get(key, 0) + 1
-        code = c.kill_hung(min(self.scenario.services.stop_timeout_s, HUNG_GRACE_S))
+        grace = BY_NAME[c.spec.name].sigterm_grace_s
+        code = c.kill_hung(min(self.scenario.services.stop_timeout_s, grace))
         self.watch.last_beat.pop(key, None)
         after = time.monotonic()
         for other, (_, pid) in self.watch.last_beat.items():

@@ -210,8 +210,10 @@ def report_lines(summary: dict[str, Any], out: Path) -> list[str]:
                      f"dropped {sum(rec['dropped'].values())}, "
                      f"{rejects_text(summary['services'])}")
         lines += coverage_lines(summary)
-    lines.append(f"wrote {out / 'summary.json'}"
-                 + (f" and {out / 'run.mcap'}" if "recording" in summary else ""))
+    files = [out / "summary.json"] if (out / "summary.json").is_file() else []
+    files += [out / RECORDING_FILE] if "recording" in summary else []
+    if files:
+        lines.append("wrote " + " and ".join(str(f) for f in files))
     return lines
 
 
@@ -236,7 +238,8 @@ def final_line(summary: dict[str, Any], out: Path, code: int) -> str:
     """The one line `dqpid run` ends with when the run did not complete."""
     why = summary.get("failed") or "unknown failure"
     if "recording" in summary:
-        kept = "recording finished"
+        kept = ("recording finished" if summary["recording"].get("complete", True) else
+                "recording kept up to its last flush, unfinished (`dqpid recover` completes it)")
     elif (out / RECORDING_FILE).exists():
         kept = "recording kept, without a complete learning step"
     else:

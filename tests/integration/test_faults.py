@@ -55,6 +55,7 @@ from dqpid.schemas.messages import (
     ReplayStats,
 )
 from dqpid.schemas.scenario import load_scenario, scenario_to_toml, with_overrides
+from dqpid.service_kinds import LOGGER, LOGGER_DRAIN_MAX_S
 from tests.integration.conftest import Launch
 from tests.integration.run_harness import (
     SCENARIOS,
@@ -365,7 +366,10 @@ def test_a_hung_replay_is_killed_and_restarted(launch: Launch, tmp_path: Path) -
     assert_nothing_left(run)
     services = run.summary()["services"]
     replay, agent = services["replay0"], services["agent0"]
-    assert (replay["hung"], replay["restarts"], replay["exit_codes"]) == (1, 1, [-9, 0])
+    # SIGTERM and SIGCONT: the stopped replay wakes and stops cleanly, unless it needs longer
+    # than its 2 s grace (a busy machine) and is SIGKILLed.
+    assert (replay["hung"], replay["restarts"]) == (1, 1)
+    assert replay["exit_codes"][0] in (0, -9) and replay["exit_codes"][1] == 0
     # The agent waited up to 2 s per step for the stopped replay: slow passes, never silent.
     assert (agent["hung"], agent["restarts"]) == (0, 0)
     assert agent["counters"]["replay_skipped"] > 0
@@ -378,6 +382,40 @@ def test_a_hung_replay_is_killed_and_restarted(launch: Launch, tmp_path: Path) -
     print(f"FIGURES hung replay: killed and restarted {detected_s:.1f} s after SIGSTOP "
           f"(hang_timeout_s 5); agent skipped {agent['counters']['replay_skipped']} samples; "
           f"ticks {steps * TPS}/{steps * TPS}")
+
+
+def test_a_hung_logger_is_continued_stops_within_its_grace_and_finishes_its_file(
+    launch: Launch, tmp_path: Path
+) -> None:
+    steps = 1500
+    run = launch(husky(tmp_path, steps, hang_timeout_s=5.0), "--quiet")
+    with bus_probe(run) as probe:
+        probe.wait_step("agent0", 100, run)
+        victim = run.service_pid("logger0")
+        os.kill(victim, signal.SIGSTOP)  # its loop and Zenoh's threads stop; BLOCK puts wait
+        wait_for("a new logger process", lambda: run.service_pid("logger0") != victim or None,
+                 30, run, probe)
+    assert run.wait(120) == 0, run.stderr()
+    assert_nothing_left(run)
+    summary = run.summary()
+    logger = summary["services"]["logger0"]
+    # SIGTERM, then SIGCONT: it drained (at most LOGGER_DRAIN_MAX_S, the run went on), finished
+    # its part and exited by itself within its grace, instead of being SIGKILLed.
+    assert (logger["hung"], logger["restarts"], logger["exit_codes"]) == (1, 1, [0, 0])
+    assert LOGGER.sigterm_grace_s > LOGGER_DRAIN_MAX_S
+    rec = run.recording()
+    assert rec.parts == (run.out / "run.mcap", run.out / "run.part1.mcap")
+    assert rec.complete and rec.recovered == ()  # both parts finished by their own logger
+    ticks = sorted({m.tick for m in rec.of_type(PlantState)})
+    cov = summary["plants"]["plant0"]["recording"]
+    assert cov["ticks_expected"] == steps * TPS and cov["ticks_recorded"] == len(ticks)
+    assert cov["missing_ticks"] == [list(r) for r in missing_ranges(ticks, steps * TPS)]
+    lost = steps * TPS - len(ticks)
+    if lost:  # published between its drain's end and its successor's start
+        assert f"recording: {lost} of {steps * TPS} ticks missing" in run.stdout()
+    print(f"FIGURES hung logger: exits {logger['exit_codes']}; the stopped logger drained for "
+          f"{logger['counters'].get('drain_ms')} ms (its final report is the restarted one's); "
+          f"{len(ticks)}/{steps * TPS} ticks recorded, missing {cov['missing_ticks']}")
 
 
 def test_a_hung_plant_fails_the_run_saying_so(launch: Launch, tmp_path: Path) -> None:

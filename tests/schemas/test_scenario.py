@@ -11,7 +11,7 @@ import pytest
 from dqpid.core.params import ORIGINAL, RECOMMENDED
 from dqpid.errors import ConfigError
 from dqpid.schemas.messages import MAX_BATCH, MAX_TICKS_PER_STEP
-from dqpid.schemas.scenario import load_scenario, scenario_from_dict, with_overrides
+from dqpid.schemas.scenario import MAX_STEPS, load_scenario, scenario_from_dict, with_overrides
 
 SCENARIOS = sorted((Path(__file__).parents[2] / "scenarios").glob("*.toml"))
 
@@ -91,7 +91,19 @@ def test_a_key_like_none_gets_no_suggestion_and_every_problem_is_listed() -> Non
                             "services": {"max_restarts": -1}}, "file.toml")
     assert "$.services.max_restarts: must be >= 0, got -1" in str(info.value)
     assert "$.seed: must be >= 0, got -1" in str(info.value)
-    assert "$.steps: must be >= 1, got 0" in str(info.value)
+    assert "$.steps: must be in [1, 10000000] (MAX_STEPS), got 0" in str(info.value)
+
+
+@pytest.mark.parametrize("name", ["../../x", ".", "..", "a/b", "-x", "", "x" * 65, "a b"])
+def test_a_name_that_is_no_identifier_is_refused(name: str) -> None:
+    with pytest.raises(ConfigError, match=r"\$\.name: must be 1-64 letters"):
+        scenario_from_dict({"name": name}, "file.toml")
+
+
+def test_steps_have_an_upper_bound() -> None:
+    assert scenario_from_dict({"name": "x", "steps": MAX_STEPS}).steps == MAX_STEPS
+    with pytest.raises(ConfigError, match=r"\$\.steps: must be in \[1, 10000000\]"):
+        scenario_from_dict({"name": "x", "steps": 2**64})
 
 
 NAN, INF = float("nan"), float("inf")

@@ -121,7 +121,8 @@ def test_sigterm_finishes_a_recording_with_exact_counts(
     assert proc.wait(15.0) == 0
     run = read_run(out / "run.mcap")
     assert run.complete and run.lost_bytes == 0 and run.metadata == run_metadata(hub.run)
-    assert [m.state for m in run.messages(own)] == ["ready"]  # type: ignore[attr-defined]
+    # Its own "starting" went out before it subscribed: recorded all the same.
+    assert [m.state for m in run.messages(own)] == ["starting", "ready"]  # type: ignore[attr-defined]
     # The logger records its own heartbeats too: as many as its loop's seconds, in order.
     beats = [m.seq for m in run.messages(own_beat)]  # type: ignore[attr-defined]
     assert beats == list(range(1, len(beats) + 1))

@@ -54,7 +54,12 @@ def test_the_first_line_says_how_far_a_run_that_did_not_complete_got() -> None:
         "dqpid run: FAILED after 231 of 800 steps: plant/plant0 (pid 7) was killed by SIGKILL")
 
 
-def test_report_lines_list_services_fleet_pairs_and_parts() -> None:
+def test_report_lines_list_services_fleet_pairs_and_parts(tmp_path: Path) -> None:
+    (tmp_path / "summary.json").write_text("{}")
+    hole = {"ticks_expected": 3000, "ticks_recorded": 1930, "missing_ticks": [[940, 2009]],
+            "duplicate_ticks": 0}
+    whole = {"ticks_expected": 3000, "ticks_recorded": 3000, "missing_ticks": [],
+             "duplicate_ticks": 0}
     summary = {
         "services": {"plant0": {"exit_code": 0, "restarts": 0, "exit_codes": [0],
                                 "rejected": {"duplicate_step": 1}},
@@ -63,13 +68,15 @@ def test_report_lines_list_services_fleet_pairs_and_parts() -> None:
                      "replay0": {"exit_code": -15, "restarts": 0, "exit_codes": [-15],
                                  "hung": 1}},
         "plants": {f"plant{i}": {"agent": f"agent{i}", "skipped_foreign": 3 * i,
-                                 "metrics": {"iae": {"v_x": 1.0 + i, "w_z": 2.0}}}
+                                 "metrics": {"iae": {"v_x": 1.0 + i, "w_z": 2.0}},
+                                 "recording": (whole, hole)[i]}
                    for i in range(2)},
         "recording": {"parts": ["a", "b"], "messages_per_topic": {"t": 5, "u": 6},
-                      "dropped": {"wrong_type": 1}},
+                      "dropped": {"wrong_type": 1},
+                      "recovered": [{"path": "a", "messages": 5, "lost_bytes": 17}]},
         "rejected": {"duplicate_step": 1, "old_step": 2, "wrong_run": 1},
     }
-    assert report_lines(summary, Path("o")) == [
+    assert report_lines(summary, tmp_path) == [
         "  services: plant0 exit 0 restarts 0; agent0 exits -9 (SIGKILL), 0 restarts 1; "
         "replay0 exit -15 (SIGTERM) restarts 0 (hung 1)",
         "  plant0/agent0: IAE v_x 1.0000 w_z 2.0000, 0 replayed transitions of other learners it "
@@ -78,7 +85,10 @@ def test_report_lines_list_services_fleet_pairs_and_parts() -> None:
         "could not map",
         "  recorded 11 messages in 2 parts, dropped 1, rejected 4 (plant0 duplicate_step 1, "
         "agent0 old_step 2, agent0 wrong_run 1)",
-        "wrote o/summary.json and o/run.mcap",
+        "  recording of plant1: 1070 of 3000 ticks missing (ticks 940–2009)",
+        "  recovered a: its logger did not finish it; rewritten as a complete MCAP with 5 "
+        "messages (17 bytes after its last intact record were lost)",
+        f"wrote {tmp_path / 'summary.json'} and {tmp_path / 'run.mcap'}",
     ]
 
 
