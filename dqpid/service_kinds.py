@@ -60,8 +60,8 @@ class ServiceKind(msgspec.Struct, frozen=True, kw_only=True):
 
 
 # The logger's longest drain on stop (its --drain-max-s): a hung logger killed while the run
-# goes on never sees its bus go quiet. Its finish and exit add at most LOGGER_EXIT_S (measured
-# 0.3 s worst here, docs/reliability.md; the rest is margin for a busy machine).
+# goes on never sees its bus go quiet. Its finish and exit add at most LOGGER_EXIT_S (0.17-0.38 s
+# measured here, docs/reliability.md; the rest is margin for a busy machine).
 LOGGER_DRAIN_MAX_S = 2.0
 LOGGER_EXIT_S = 2.0
 LOGGER = ServiceKind(name="logger", subscribes=(topics.ALL,), restartable=True, consumer=True,

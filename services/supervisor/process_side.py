@@ -7,9 +7,10 @@ Invariants:
   `max_restarts` times each; agents with --resume); a plant is never restarted (a physical
   state cannot be resumed), so its exit fails the run.
 - A child whose heartbeats stop while its process runs (its loop is stuck; its Zenoh threads
-  may still keep its liveliness token) is hung after `hang_timeout_s`: it is killed and then
-  treated as a crash (restarted per policy; a hung plant fails the run). Only a child heard
-  beating since its start is judged, so a service that sends no heartbeats is never killed.
+  may still keep its liveliness token) is hung after `hang_timeout_s`: it is killed (SIGTERM
+  and SIGCONT, SIGKILL after its kind's `sigterm_grace_s`) and then treated as a crash
+  (restarted per policy; a hung plant fails the run). Only a child heard beating since its
+  start is judged, so a service that sends no heartbeats is never killed.
 """
 
 from __future__ import annotations

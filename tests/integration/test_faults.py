@@ -413,9 +413,13 @@ def test_a_hung_logger_is_continued_stops_within_its_grace_and_finishes_its_file
     lost = steps * TPS - len(ticks)
     if lost:  # published between its drain's end and its successor's start
         assert f"recording: {lost} of {steps * TPS} ticks missing" in run.stdout()
-    print(f"FIGURES hung logger: exits {logger['exit_codes']}; the stopped logger drained for "
-          f"{logger['counters'].get('drain_ms')} ms (its final report is the restarted one's); "
-          f"{len(ticks)}/{steps * TPS} ticks recorded, missing {cov['missing_ticks']}")
+    log = (run.out / "logs" / "logger-logger0.log").read_text()
+    drained = re.search(rf"pid {victim}\].*drained (\d+) messages in (\d+) ms", log)
+    assert drained is not None, log[-2000:]
+    print(f"FIGURES hung logger: exits {logger['exit_codes']}; continued, it drained "
+          f"{drained[1]} messages in {drained[2]} ms (bound {LOGGER_DRAIN_MAX_S} s, grace "
+          f"{LOGGER.sigterm_grace_s} s); {len(ticks)}/{steps * TPS} ticks recorded, missing "
+          f"{cov['missing_ticks']}")
 
 
 def test_a_hung_plant_fails_the_run_saying_so(launch: Launch, tmp_path: Path) -> None:
