@@ -104,15 +104,20 @@ class ProcessSide:
         after = time.monotonic()
         for other, (_, pid) in self.watch.last_beat.items():
             self.watch.last_beat[other] = (after, pid)
-        self._on_exit(c, code, why)
+        self._on_exit(c, code, why, stopped_here=True)
 
-    def _on_exit(self, c: Child, code: int, why: str = "") -> None:
-        """Restart a crashed service per policy, or fail the run with one clear line."""
+    def _on_exit(self, c: Child, code: int, why: str = "", stopped_here: bool = False) -> None:
+        """Restart a crashed service per policy, or fail the run with one clear line;
+        `stopped_here`: the supervisor ended it (hung), so an exit by itself came from its
+        SIGTERM."""
         policy, key = self.scenario.services, c.spec.key
         why = why or first_line(self.watch.failed.get(key, ""))
         # Code 0 from a service that should still run: it stopped on a SIGTERM (from someone
         # else) or by itself; either way too early.
-        how = describe_exit(code) + (" before the run ended" if code == 0 else "")
+        if stopped_here and code >= 0:
+            how = "was stopped by SIGTERM"
+        else:
+            how = describe_exit(code) + (" before the run ended" if code == 0 else "")
         what = f"{key} (pid {c.pid}) {how}{': ' + why if why else ''}"
         if c.spec.name not in RESTARTABLE:
             raise RunFailed(f"{what}; a {c.spec.name} is never restarted (a physical state "

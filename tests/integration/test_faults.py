@@ -433,7 +433,9 @@ def test_a_hung_plant_fails_the_run_saying_so(launch: Launch, tmp_path: Path) ->
     failed_s = time.monotonic() - stopped_at
     assert_nothing_left(run)
     last = run.stderr().strip().splitlines()[-1]
-    assert last.startswith(f"dqpid run: FAILED: plant/plant0 (pid {victim}) was killed by ")
+    # Continued after its SIGTERM, it stops by itself, or is SIGKILLed 2 s later.
+    assert re.match(rf"dqpid run: FAILED: plant/plant0 \(pid {victim}\) was (stopped by "
+                    rf"SIGTERM|killed by SIGKILL): ", last), last
     assert "hung: no heartbeat for" in last and "never restarted" in last
     assert failed_s < 30.0  # the learning-step timeout (60 s) would come much later
     summary = run.summary()
