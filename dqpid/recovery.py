@@ -33,6 +33,7 @@ from mcap.stream_reader import StreamReader
 
 from dqpid.errors import RecordingError
 from dqpid.mcap_writer import McapWriter
+from dqpid.recording import part_path
 
 log = logging.getLogger(__name__)
 
@@ -162,16 +163,13 @@ def recover_parts(first: str | Path) -> list[Recovery]:
     """Recover in place every torn part of the recording `first` (run.mcap, run.part1.mcap,
     ...); what was rewritten. A part with nothing intact, or that cannot be rewritten (no room
     for the copy), is left as it is (and logged)."""
-    from dqpid.recording import part_path
-
     done: list[Recovery] = []
     index = 0
     while (path := part_path(first, index)).is_file():
         index += 1
-        if is_complete(path):
-            continue
         try:
-            done.append(recover(path))
+            if not is_complete(path):
+                done.append(recover(path))
         except RecordingError as exc:
             log.warning("%s", exc)
         except OSError as exc:  # e.g. the disk that filled up and tore it has no room
