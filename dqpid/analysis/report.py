@@ -394,11 +394,12 @@ def loss_warnings(rec: RunRecording, data: ReportData,
     if cov.get("missing_ticks"):
         steps = [((a - prefix) // tps, (b - prefix) // tps) for a, b in cov["missing_ticks"]
                  if b >= prefix]
-        step_text = (" (learning steps " + ", ".join(f"{a}–{b}" if a != b else f"{a}"
-                                                     for a, b in steps[:4])
-                     + (", …" if len(steps) > 4 else "") + ")" if steps else "")
-        out.append(f"{coverage_text(cov)}{step_text}: the metrics cover only the complete "
-                   f"learning steps recorded")
+        text = coverage_text(cov)  # "... missing (ticks a–b, ...)"
+        if steps:
+            text = text[:-1] + "; learning steps " + ", ".join(
+                f"{a}–{b}" if a != b else f"{a}" for a, b in steps[:4]) + (
+                ", …" if len(steps) > 4 else "") + ")"
+        out.append(f"{text}: the metrics cover only the complete learning steps recorded")
     reached, planned = _steps_reached(cov, prefix, tps), data.scenario.steps
     if reached < planned:
         out.append(f"the run reached learning step {reached} of the scenario's {planned} (as "
