@@ -301,10 +301,12 @@ class Supervisor(BusSide, ProcessSide):
 
     def _wind_down(self, lifecycle: Subscription[Lifecycle], status: Subscription[AgentStatus],
                    failure: BaseException | None) -> None:
-        self._stop_all()
-        self._collect_final(lifecycle, status)
-        self._complete_recording()
-        self.write_pids(self.finish_failure(failure))
+        try:
+            self._stop_all()
+            self._collect_final(lifecycle, status)
+            self._complete_recording()
+        finally:  # pids.json ends in a final state whatever happened on the way
+            self.write_pids(self.finish_failure(failure))
 
     def _complete_recording(self) -> None:
         """Every process stopped: a part a killed logger left torn is rewritten complete."""
