@@ -1,7 +1,8 @@
 """The `dqpid` command: one entry point, one sub-command per task.
 
 Every sub-command is `main`-style: it returns an exit code, prints results to stdout and one
-clear line to stderr for a user error (exit 2), never a traceback for bad input.
+clear line to stderr for a user error (exit 2) or a fault of the machine (a full disk, a
+read-only file system, permissions: exit 1), never a traceback.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from dqpid.cli_common import (
     write_json,
 )
 from dqpid.core.params import PresetName
-from dqpid.errors import ConfigError, DQPIDError
+from dqpid.errors import ConfigError, DQPIDError, OutputError
 from dqpid.schemas.scenario import Scenario
 
 
@@ -140,7 +141,11 @@ def cmd_run_external(args: argparse.Namespace, scenario: Scenario, out: Path) ->
 def _report_run(summary: dict[str, Any], out: Path, code: int) -> int:
     from dqpid.services.supervisor.summary import final_line, report_lines
 
-    write_json(out / "summary.json", summary)
+    try:
+        write_json(out / "summary.json", summary)
+    except OutputError as exc:  # e.g. the disk that filled up during the run
+        summary["failed"] = "; ".join(filter(None, (summary.get("failed"), str(exc))))
+        code = code or 1
     if "metrics" in summary:
         print(format_summary(summary))
     print("\n".join(report_lines(summary, out)), flush=True)
@@ -156,12 +161,42 @@ def cmd_report(args: argparse.Namespace) -> int:
         pair = {} if args.plant is None else {"plant_id": args.plant}
         report = build_report(args.recording, args.out, **pair)
     except OSError as exc:  # an unreadable recording, an output folder that cannot be written
-        return fail(f"{exc.filename or args.recording}: {exc.strerror or exc}")
+        return fail(f"{exc.filename or args.recording}: {exc.strerror or exc}", 1)
     print(f"dqpid report {args.recording} -> {report.out}")
     for warning in report.warnings:
         print(f"  warning: {warning}")
     print(format_summary(report.metrics))
     print(f"wrote {report.html}, {report.metrics_json.name} and {len(report.figures)} figures")
+    return 0
+
+
+def cmd_recover(args: argparse.Namespace) -> int:
+    from dqpid.recording import RECORDING_FILE
+    from dqpid.recovery import Recovery, recover, recover_parts
+
+    src: Path = args.file
+    if src.is_dir():
+        if args.out is not None:
+            return fail(f"--out: {src} is a folder; give one file to write elsewhere")
+        if not (src / RECORDING_FILE).is_file():
+            return fail(f"{src}: a folder without {RECORDING_FILE}")
+        done: list[Recovery] = recover_parts(src / RECORDING_FILE)
+        if not done:
+            print(f"dqpid recover: every part of {src / RECORDING_FILE} is complete already")
+    elif not src.is_file():
+        return fail(f"{src}: no such file")
+    else:
+        one = recover(src, args.out)
+        if not one.rewritten:
+            print(f"dqpid recover: {src} is complete already (footer and summary read); "
+                  "nothing written")
+        done = [one] if one.rewritten else []
+    for r in done:
+        skipped = (f"; {r.attachments_skipped} attachments not carried over"
+                   if r.attachments_skipped else "")
+        print(f"dqpid recover: wrote {r.path}: a complete MCAP with {r.messages} messages on "
+              f"{r.channels} channels and {r.metadata} metadata records; {r.lost_bytes} of "
+              f"{r.source_bytes} bytes after the last intact record were lost{skipped}")
     return 0
 
 
@@ -288,6 +323,16 @@ def build_parser() -> argparse.ArgumentParser:
                         "report lists every pair (default plant0)")
     p.set_defaults(func=cmd_report)
 
+    p = sub.add_parser(
+        "recover", help="rewrite a torn recording (e.g. its logger was killed) as a complete "
+                        "indexed MCAP",
+        description="Read FILE up to its last intact record and write it again with MCAP's "
+                    "summary and footer, so every MCAP tool opens it (as `mcap recover` does). "
+                    "In place unless --out is given; a run folder recovers every torn part.")
+    p.add_argument("file", type=Path, metavar="FILE", help="an MCAP file or a run folder")
+    p.add_argument("--out", type=Path, default=None, help="write here instead of in place")
+    p.set_defaults(func=cmd_recover)
+
     from dqpid.bench.command import add_bench_parser
 
     add_bench_parser(sub)
@@ -298,8 +343,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         code: int = args.func(args)
+    except OutputError as exc:  # the machine (disk, permissions), not the input
+        return fail(str(exc), 1)
     except DQPIDError as exc:
         return fail(str(exc))
+    except OSError as exc:  # one not foreseen: still one line, and the machine's fault
+        return fail(f"{exc.filename or 'I/O'}: {exc.strerror or exc}", 1)
     except KeyboardInterrupt:
         return fail("interrupted", 130)
     return code

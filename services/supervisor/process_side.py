@@ -7,9 +7,10 @@ Invariants:
   `max_restarts` times each; agents with --resume); a plant is never restarted (a physical
   state cannot be resumed), so its exit fails the run.
 - A child whose heartbeats stop while its process runs (its loop is stuck; its Zenoh threads
-  may still keep its liveliness token) is hung after `hang_timeout_s`: it is killed and then
-  treated as a crash (restarted per policy; a hung plant fails the run). Only a child heard
-  beating since its start is judged, so a service that sends no heartbeats is never killed.
+  may still keep its liveliness token) is hung after `hang_timeout_s`: it is killed (SIGTERM
+  and SIGCONT, SIGKILL after its kind's `sigterm_grace_s`) and then treated as a crash
+  (restarted per policy; a hung plant fails the run). Only a child heard beating since its
+  start is judged, so a service that sends no heartbeats is never killed.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ import time
 from pathlib import Path
 
 from dqpid.schemas.scenario import Scenario
-from dqpid.service_kinds import CONSUMERS, RESTARTABLE
+from dqpid.service_kinds import BY_NAME, CONSUMERS, RESTARTABLE
 from dqpid.services.supervisor.failures import RunFailed, first_line
 from dqpid.services.supervisor.pids import pids_record, write_pids
 from dqpid.services.supervisor.plan import RunPlan
@@ -27,7 +28,6 @@ from dqpid.services.supervisor.process import Child, describe_exit
 from dqpid.services.supervisor.watch import Watch
 
 log = logging.getLogger("dqpid.supervisor")
-HUNG_GRACE_S = 2.0  # SIGTERM to SIGKILL for a hung child (its loop will likely never see it)
 
 
 class ProcessSide:
@@ -98,20 +98,26 @@ class ProcessSide:
         key = c.spec.key
         log.error("%s (pid %d) %s; killing it", key, c.pid, why)
         self.hung[key] = self.hung.get(key, 0) + 1
-        code = c.kill_hung(min(self.scenario.services.stop_timeout_s, HUNG_GRACE_S))
+        grace = BY_NAME[c.spec.name].sigterm_grace_s
+        code = c.kill_hung(min(self.scenario.services.stop_timeout_s, grace))
         self.watch.last_beat.pop(key, None)
         after = time.monotonic()
         for other, (_, pid) in self.watch.last_beat.items():
             self.watch.last_beat[other] = (after, pid)
-        self._on_exit(c, code, why)
+        self._on_exit(c, code, why, stopped_here=True)
 
-    def _on_exit(self, c: Child, code: int, why: str = "") -> None:
-        """Restart a crashed service per policy, or fail the run with one clear line."""
+    def _on_exit(self, c: Child, code: int, why: str = "", stopped_here: bool = False) -> None:
+        """Restart a crashed service per policy, or fail the run with one clear line;
+        `stopped_here`: the supervisor ended it (hung), so an exit by itself came from its
+        SIGTERM."""
         policy, key = self.scenario.services, c.spec.key
         why = why or first_line(self.watch.failed.get(key, ""))
         # Code 0 from a service that should still run: it stopped on a SIGTERM (from someone
         # else) or by itself; either way too early.
-        how = describe_exit(code) + (" before the run ended" if code == 0 else "")
+        if stopped_here and code >= 0:
+            how = "was stopped by SIGTERM"
+        else:
+            how = describe_exit(code) + (" before the run ended" if code == 0 else "")
         what = f"{key} (pid {c.pid}) {how}{': ' + why if why else ''}"
         if c.spec.name not in RESTARTABLE:
             raise RunFailed(f"{what}; a {c.spec.name} is never restarted (a physical state "
