@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import re
 
+from dqpid.schemas.live import live_address
 from dqpid.schemas.scenario import ENDPOINT_PATTERN
 
 
@@ -45,4 +46,13 @@ def endpoint(text: str) -> str:
     if not re.fullmatch(ENDPOINT_PATTERN, text):
         raise argparse.ArgumentTypeError(
             f"expected an endpoint like tcp/127.0.0.1:7447, got {text!r}")
+    return text
+
+
+def live_view_address(text: str) -> str:
+    """`[HOST:]PORT` for the live view (kept as given: the scenario holds it so)."""
+    try:
+        live_address(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
     return text

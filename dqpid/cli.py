@@ -13,13 +13,20 @@ from pathlib import Path
 from typing import Any, get_args
 
 from dqpid import __version__, service_kinds
-from dqpid.argtypes import endpoint, non_negative_int, positive_int
+from dqpid.argtypes import (
+    endpoint,
+    live_view_address,
+    non_negative_int,
+    positive_float,
+    positive_int,
+)
 from dqpid.cli_common import (
     check_out_dir,
     fail,
     format_summary,
     scenario_with_args,
     variant_list,
+    with_service_overrides,
     write_json,
 )
 from dqpid.core.params import PresetName
@@ -80,13 +87,15 @@ def cmd_sim(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    from dqpid.schemas.live import live_address
     from dqpid.schemas.scenario import check_launchable, with_overrides
     from dqpid.services.supervisor.summary import run_and_summarise
 
     scenario = scenario_with_args(args.scenario, args.seed, args.steps, args.preset)
-    if args.mode:
-        scenario = with_overrides(scenario, mode=args.mode)
     try:  # before anything is printed: a scenario error is one line naming the file
+        if args.mode:
+            scenario = with_overrides(scenario, mode=args.mode)
+        scenario = with_service_overrides(scenario, live=args.live, pace=args.pace)
         check_launchable(scenario)
     except ConfigError as exc:
         return fail(f"{args.scenario}: {exc}")
@@ -99,6 +108,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.prepare or args.external:
         return cmd_run_external(args, scenario, out)
     print(f"dqpid run {args.scenario} ({scenario.mode}) -> {out}", flush=True)
+    if scenario.services.live:
+        host, port = live_address(scenario.services.live)
+        print(f"live view: in Foxglove, Open connection -> Foxglove WebSocket -> "
+              f"ws://{host}:{port}", flush=True)
     code, summary = run_and_summarise(scenario, out, progress=not args.quiet)
     return _report_run(summary, out, code)
 
@@ -254,6 +267,12 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="lockstep: the plant waits for the learner; realtime: its own clock",
     )
+    p.add_argument("--live", type=live_view_address, default=None, metavar="[HOST:]PORT",
+                   help="serve the run to Foxglove while it runs (services.live), on loopback "
+                        "unless HOST is given: open ws://HOST:PORT in Foxglove")
+    p.add_argument("--pace", type=positive_float, default=None, metavar="X",
+                   help="lockstep: run at most X times real time, e.g. 10 (services.pace); "
+                        "results are the same at any pace")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     _add_external_args(p)
     p.set_defaults(func=cmd_run)

@@ -7,6 +7,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import msgspec
+
 from dqpid.errors import ConfigError
 from dqpid.schemas.scenario import Scenario, load_scenario, with_overrides
 
@@ -17,6 +19,15 @@ def scenario_with_args(
     """Load a scenario file and apply the command-line overrides (validated again)."""
     scenario = load_scenario(path)
     return with_overrides(scenario, seed=seed, steps=steps, preset=preset)
+
+
+def with_service_overrides(scenario: Scenario, **fields: object) -> Scenario:
+    """A copy with [services] keys replaced where given (not None), validated again."""
+    given = {k: v for k, v in fields.items() if v is not None}
+    if not given:
+        return scenario
+    services = msgspec.to_builtins(scenario.services) | given
+    return with_overrides(scenario, services=services)
 
 
 def check_out_dir(out: Path) -> None:

@@ -48,3 +48,7 @@ class ReplayError(DQPIDError):
 
 class LearnerError(DQPIDError):
     """The learner's API was used out of order (e.g. learn() without a pending act())."""
+
+
+class LiveViewError(DQPIDError):
+    """The live view could not serve (e.g. its port is taken)."""

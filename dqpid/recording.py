@@ -105,7 +105,7 @@ def run_metadata_record(meta: RunMetadata) -> dict[str, str]:
     }
 
 
-def _payload_tags(topic: str) -> frozenset[str]:
+def payload_tags(topic: str) -> frozenset[str]:
     """Message tags the topic table allows on `topic` (empty: not a recordable topic)."""
     try:
         spec = topics.match(topic)[0]
@@ -230,7 +230,7 @@ class McapRecorder:
         if self._finished:
             return "finished"
         if topic not in self._payloads:
-            self._payloads[topic] = _payload_tags(topic)
+            self._payloads[topic] = payload_tags(topic)
         allowed = self._payloads[topic]
         if not allowed:
             return "unknown_topic"

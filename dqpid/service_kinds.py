@@ -9,6 +9,7 @@ Each kind runs as `python -m dqpid.services.<kind>` (`dqpid service <kind>`).
 | kind | publishes (under dqpid/<run>/) | answers | instances | restarted | consumer |
 |---|---|---|---|---|---|
 | logger | - | - | one if services.logger | yes | yes |
+| live | - | - | one if services.live | yes | yes |
 | replay | replay/stats | replay/sample | one if services.replay | yes | yes |
 | plant | plant/<plant>/state and /step | - | per plant | no | no |
 | agent | agent/<agent>/gains and /status | - | per plant | --resume | no |
@@ -33,8 +34,8 @@ import msgspec
 from dqpid import topics
 from dqpid.topics import TopicSpec
 
-# How many processes of a kind the supervisor plans: one (if its `services.<kind>` switch is
-# on), one per plant (`services.plants`), or none (started apart, like the router).
+# How many processes of a kind the supervisor plans: one (if its `services.<kind>` setting is
+# on or non-empty), one per plant (`services.plants`), or none (started apart, like the router).
 Instances = Literal["optional", "per_plant", "apart"]
 
 
@@ -57,6 +58,9 @@ class ServiceKind(msgspec.Struct, frozen=True, kw_only=True):
 
 
 LOGGER = ServiceKind(name="logger", subscribes=(topics.ALL,), restartable=True, consumer=True)
+# The live view (Foxglove WebSocket): a read-only observer like the logger; a viewer must not
+# fail the run, so it is restarted, and killed first if its loop hangs.
+LIVE = ServiceKind(name="live", subscribes=(topics.ALL,), restartable=True, consumer=True)
 REPLAY = ServiceKind(name="replay", publishes=(topics.REPLAY_STATS,),
                      answers=(topics.REPLAY_SAMPLE,),
                      restartable=True, consumer=True)
@@ -69,7 +73,7 @@ AGENT = ServiceKind(name="agent",
 ROUTER = ServiceKind(name="router", subscribes=(topics.CONTROL,), instances="apart")
 
 # In the supervisor's start order (it stops them in reverse).
-KINDS: tuple[ServiceKind, ...] = (LOGGER, REPLAY, PLANT, AGENT, ROUTER)
+KINDS: tuple[ServiceKind, ...] = (LOGGER, LIVE, REPLAY, PLANT, AGENT, ROUTER)
 BY_NAME = {kind.name: kind for kind in KINDS}
 # The <service> chunk of lifecycle/alive/heartbeat keys: every service process a run has.
 SERVICE_KINDS = tuple(kind.name for kind in KINDS)

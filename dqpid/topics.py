@@ -8,9 +8,11 @@ All keys live under `dqpid/<run>/`. Ids (`<run>`, `<plant>`, `<agent>`, `<servic
 |---|---|---|---|---|
 | plant/<plant>/state | PlantState | each tick | plant → logger | BLOCK reliable |
 | plant/<plant>/step | StepResult | each step | plant → agent, logger | BLOCK reliable |
-| plant/<plant>/pose | foxglove.PoseInFrame | each tick | logger → MCAP | MCAP only |
+| plant/<plant>/pose | foxglove.PoseInFrame | each tick | logger, live → MCAP, Foxglove | derived |
+| plant/<plant>/tracking | dqpid.live.PlantTracking | each tick | live → Foxglove | live only |
 | agent/<agent>/gains | GainCommand | each step | agent → plant, logger | BLOCK reliable |
 | agent/<agent>/status | AgentStatus | each step | agent → logger, supervisor | BLOCK reliable |
+| agent/<agent>/learning | dqpid.live.AgentLearning | each step | live → Foxglove | live only |
 | replay/sample/<agent> | SampleRequest/SampleReply | each step | agent → replay | query BLOCK |
 | replay/stats | ReplayStats | 1 Hz wall | replay → logger, supervisor | BLOCK reliable |
 | lifecycle/<service>/<id> | Lifecycle | on change | any → supervisor, logger | BLOCK reliable |
@@ -18,7 +20,7 @@ All keys live under `dqpid/<run>/`. Ids (`<run>`, `<plant>`, `<agent>`, `<servic
 | control | RunControl | on demand | supervisor → all | BLOCK reliable |
 | meta | RunMetadata | once | supervisor → logger | BLOCK reliable |
 | alive/<service>/<id> | - | while alive | any → supervisor | liveliness |
-| ** | - | - | - → logger | wildcard |
+| ** | - | - | - → logger, live | wildcard |
 
 Notes on the table:
 - "each tick" is the control period (0.1 s simulated by default), "each step" a learning step
@@ -32,10 +34,13 @@ Notes on the table:
   stores them and replies with one SampleReply (one round trip). The key names the agent, so
   access control binds a learner's user to storing in its own name. Queries are not seen by
   subscribers, so the logger does not record transitions or samples (replay stats it does).
-- `plant/<plant>/pose` is never published on the bus: the recorder derives it from PlantState so
-  that Foxglove's 3D panel can draw the trajectory.
-- The logger subscribes to `**` (every key of the run); liveliness tokens are not samples and do
-  not reach it.
+- `plant/<plant>/pose` is never published on the bus: the recorder and the live view derive it
+  from PlantState so that Foxglove's 3D panel can draw the trajectory.
+- `tracking` and `learning` are never on the bus nor recorded: the live view
+  (`dqpid run --live`) derives them from PlantState and AgentStatus, named per DOF, so that a
+  Foxglove Plot panel draws set point against measurement, gains, reward and depth by name.
+- The logger and the live view subscribe to `**` (every key of the run); liveliness tokens are
+  not samples and do not reach them.
 
 `TOPICS` holds this table as data; a test checks that the two agree. Which service kinds there
 are, and which rows each publishes, is `dqpid.service_kinds`.
@@ -51,7 +56,8 @@ import msgspec
 from dqpid.errors import BusError
 from dqpid.schemas.messages import ID_PATTERN
 
-Kind = Literal["pubsub", "query", "recording", "liveliness", "wildcard"]
+# recording: derived by the recorder and the live view; live: derived by the live view only.
+Kind = Literal["pubsub", "query", "recording", "live", "liveliness", "wildcard"]
 PREFIX = "dqpid/<run>/"
 SUPERVISOR_KIND = "supervisor"  # the <service> chunk of a supervisor's liveliness token
 _ID = re.compile(ID_PATTERN)
@@ -75,7 +81,8 @@ class TopicSpec(msgspec.Struct, frozen=True, kw_only=True):
             return f"{self.congestion.upper()} {self.reliability}"
         if self.kind == "query":
             return f"query {self.congestion.upper()}"
-        return {"recording": "MCAP only", "liveliness": "liveliness"}.get(self.kind, self.kind)
+        return {"recording": "derived", "live": "live only",
+                "liveliness": "liveliness"}.get(self.kind, self.kind)
 
     def row(self) -> str:
         rel = self.key.removeprefix(PREFIX)
@@ -94,11 +101,15 @@ def _t(
 
 PLANT_STATE = _t("plant/<plant>/state", "PlantState", "each tick", "plant", "logger")
 PLANT_STEP = _t("plant/<plant>/step", "StepResult", "each step", "plant", "agent, logger")
-PLANT_POSE = _t("plant/<plant>/pose", "foxglove.PoseInFrame", "each tick", "logger", "MCAP",
-                kind="recording")
+PLANT_POSE = _t("plant/<plant>/pose", "foxglove.PoseInFrame", "each tick", "logger, live",
+                "MCAP, Foxglove", kind="recording")
+PLANT_TRACKING = _t("plant/<plant>/tracking", "dqpid.live.PlantTracking", "each tick", "live",
+                    "Foxglove", kind="live")
 AGENT_GAINS = _t("agent/<agent>/gains", "GainCommand", "each step", "agent", "plant, logger")
 AGENT_STATUS = _t("agent/<agent>/status", "AgentStatus", "each step", "agent",
                   "logger, supervisor")
+AGENT_LEARNING = _t("agent/<agent>/learning", "dqpid.live.AgentLearning", "each step", "live",
+                    "Foxglove", kind="live")
 REPLAY_SAMPLE = _t("replay/sample/<agent>", "SampleRequest/SampleReply", "each step", "agent",
                    "replay", kind="query")
 REPLAY_STATS = _t("replay/stats", "ReplayStats", "1 Hz wall", "replay", "logger, supervisor")
@@ -109,10 +120,11 @@ HEARTBEAT = _t("heartbeat/<service>/<id>", "Heartbeat", "1 Hz wall", "any", "sup
 CONTROL = _t("control", "RunControl", "on demand", "supervisor", "all")
 META = _t("meta", "RunMetadata", "once", "supervisor", "logger")
 ALIVE = _t("alive/<service>/<id>", "-", "while alive", "any", "supervisor", kind="liveliness")
-ALL = _t("**", "-", "-", "-", "logger", kind="wildcard")
+ALL = _t("**", "-", "-", "-", "logger, live", kind="wildcard")
 
 TOPICS: tuple[TopicSpec, ...] = (
-    PLANT_STATE, PLANT_STEP, PLANT_POSE, AGENT_GAINS, AGENT_STATUS, REPLAY_SAMPLE, REPLAY_STATS,
+    PLANT_STATE, PLANT_STEP, PLANT_POSE, PLANT_TRACKING, AGENT_GAINS, AGENT_STATUS,
+    AGENT_LEARNING, REPLAY_SAMPLE, REPLAY_STATS,
     LIFECYCLE, HEARTBEAT, CONTROL, META, ALIVE, ALL,
 )
 
@@ -156,6 +168,14 @@ def plant_step(run: str, plant_id: str) -> str:
 
 def plant_pose(run: str, plant_id: str) -> str:
     return _build(PLANT_POSE, run=run, plant=plant_id)
+
+
+def plant_tracking(run: str, plant_id: str) -> str:
+    return _build(PLANT_TRACKING, run=run, plant=plant_id)
+
+
+def agent_learning(run: str, agent_id: str) -> str:
+    return _build(AGENT_LEARNING, run=run, agent=agent_id)
 
 
 def agent_gains(run: str, agent_id: str) -> str:

@@ -20,6 +20,7 @@ import msgspec.inspect
 
 from dqpid.core.params import PRESETS, AgentParams, PresetName, validate
 from dqpid.errors import ConfigError
+from dqpid.schemas.live import live_address
 from dqpid.schemas.messages import ID_PATTERN, MAX_BATCH, MAX_TICKS_PER_STEP
 from dqpid.schemas.plant import PlantConfig, Positive
 
@@ -65,6 +66,11 @@ def check_launchable(scenario: Scenario) -> None:
     if 0 < hang < MIN_HANG_TIMEOUT_S:
         raise ConfigError(f"$.services.hang_timeout_s: must be 0 (not watched) or >= "
                           f"{MIN_HANG_TIMEOUT_S:g} s, got {hang:g}")
+    pace = scenario.services.pace
+    if pace and scenario.step_s / pace >= scenario.services.step_timeout_s:
+        raise ConfigError(f"$.services.pace: a learning step would take {scenario.step_s / pace:g}"
+                          f" s of wall time, not under $.services.step_timeout_s = "
+                          f"{scenario.services.step_timeout_s:g} s")
 
 
 class ServicesConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
@@ -95,6 +101,13 @@ class ServicesConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_f
     # The run's key prefix dqpid/<run_id>/; empty: a fresh id per run. Remote agents are
     # started with `--run <run_id>`, so they need it known in advance.
     run_id: str = ""
+    # Serve the run live to Foxglove on [HOST:]PORT (loopback unless a host is named); empty:
+    # no live view. `dqpid run --live` sets it.
+    live: str = ""
+    # Lockstep: run at most this many times real time (a plant publishes each tick no earlier
+    # than its simulated time / pace after the start), so a live view can be watched; 0: as
+    # fast as it runs. Results are the same at any pace. `dqpid run --pace` sets it.
+    pace: float = 0.0
 
 
 DEFAULT_PRESET: PresetName = "recommended"  # a scenario without `preset`
@@ -189,6 +202,9 @@ def _range_problems(scenario: Scenario) -> list[str]:
     if not scenario.services.hang_timeout_s >= 0:
         problems.append(f"$.services.hang_timeout_s: must be >= 0 (0: not watched), got "
                         f"{scenario.services.hang_timeout_s}")
+    if scenario.services.pace and scenario.mode != "lockstep":
+        problems.append("$.services.pace: paces lockstep only; realtime runs on the clock at "
+                        "$.timing.time_scale")
     problems.extend(_network_problems(scenario.services))
     problems.extend(_gain_problems(scenario))
     return problems
@@ -225,6 +241,13 @@ def _network_problems(cfg: ServicesConfig) -> list[str]:
                         f"got {cfg.router!r}")
     if cfg.remote_agents and not cfg.router:
         problems.append("$.services.remote_agents: needs $.services.router (where they connect)")
+    if cfg.live:
+        try:
+            live_address(cfg.live)
+        except ValueError as exc:
+            problems.append(f"$.services.live: {exc}")
+    if not cfg.pace >= 0:
+        problems.append(f"$.services.pace: must be >= 0 (0: as fast as it runs), got {cfg.pace}")
     return problems
 
 

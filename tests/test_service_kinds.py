@@ -52,13 +52,17 @@ def test_the_plan_starts_the_tables_kinds_in_its_order_with_its_restart_argument
     assert set(KIND_ARGS) == {k.name for k in planned}
     assert [s.name for s in plan.services] == [
         k.name for k in planned for _ in range(instance_count(k, scenario))]
-    assert [k.name for k in KINDS if instance_count(k, scenario) == 0] == ["router"]
+    assert [k.name for k in KINDS if instance_count(k, scenario) == 0] == ["live", "router"]
+    live = msgspec.structs.replace(scenario, services=ServicesConfig(plants=2, live="8765"))
+    assert [s.name for s in build_plan(live, Path("/r/scenario.toml"), Path("/r"), "run-1",
+                                       list(range(7000, 7000 + ports_needed(live)))).services
+            ][:2] == ["logger", "live"]
     for spec in plan.services:
         kind = service_kinds.kind(spec.name)
         assert spec.argv[1:3] == ("-m", kind.module)
         assert spec.restart_argv == spec.argv + kind.restart_args
-    assert {"logger", "replay", "agent"} == service_kinds.RESTARTABLE  # never the plant
-    assert {"logger", "replay"} == service_kinds.CONSUMERS
+    assert {"logger", "live", "replay", "agent"} == service_kinds.RESTARTABLE  # never the plant
+    assert {"logger", "live", "replay"} == service_kinds.CONSUMERS
 
 
 def test_access_rules_let_each_kind_publish_what_the_table_says() -> None:

@@ -7,6 +7,7 @@ import zenoh
 
 from dqpid import topics
 from dqpid.errors import BusError
+from dqpid.schemas import live
 from dqpid.schemas.foxglove import POSE_IN_FRAME
 from dqpid.schemas.messages import TYPES_BY_TAG
 
@@ -27,6 +28,9 @@ def test_every_payload_names_a_message_type() -> None:
             assert spec.payload == "-"
         elif spec.kind == "recording":
             assert spec.payload == POSE_IN_FRAME
+        elif spec.kind == "live":
+            name = spec.payload.removeprefix("dqpid.live.")
+            assert isinstance(getattr(live, name), type), spec.payload
         else:
             for tag in spec.payload.split("/"):
                 assert tag in TYPES_BY_TAG, f"{spec.key}: {tag} is not in schemas.messages"
@@ -42,6 +46,8 @@ BUILT = {
     "dqpid/r1/plant/p1/state": topics.plant_state("r1", "p1"),
     "dqpid/r1/plant/p1/step": topics.plant_step("r1", "p1"),
     "dqpid/r1/plant/p1/pose": topics.plant_pose("r1", "p1"),
+    "dqpid/r1/plant/p1/tracking": topics.plant_tracking("r1", "p1"),
+    "dqpid/r1/agent/a1/learning": topics.agent_learning("r1", "a1"),
     "dqpid/r1/agent/a1/gains": topics.agent_gains("r1", "a1"),
     "dqpid/r1/agent/a1/status": topics.agent_status("r1", "a1"),
     "dqpid/r1/replay/sample/agent0": topics.replay_sample("r1", "agent0"),

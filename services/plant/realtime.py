@@ -105,14 +105,14 @@ class RealtimeDriver:
                     self.on_command_realtime(msg, gate)
             if p.started and clock.due():
                 parts.append(p.loop.step(gate.take()))
+                p.publish_ticks(parts[-1])  # when it happens, stamped with its wall time
                 if len(parts) == p.scenario.timing.ticks_per_step:
                     merged, parts = merge_ticks(parts, p.steps_done), []
                     if merged.autotune:  # the prefix: ticks only, nothing learns from them
-                        p.publish_ticks(merged)
                         if not p.loop.autotuning:
                             p.publish_first()
                         continue
-                    p.publish_step(merged)
+                    p.publish_step(merged, ticks=False)  # the step's ticks are out already
                     self.mark_gap(gate)
         return 0
 

@@ -4,11 +4,14 @@ Lockstep (reproduces `dqpid sim` bit for bit): on RunControl "start" the loop is
 `stream(seed, "plant", index)` and StepResult(step=0) is published; each GainCommand(step=k) from
 its agent for the plant's current step k runs learning step k (`loop.step`), publishes
 StepResult(step=k+1) (what the agent waits for) and then one PlantState per tick. Never more
-than `steps` steps are run.
+than `steps` steps are run. With `services.pace` (pacing.py) each PlantState goes out at its
+tick's paced wall time, stamped with it, and the StepResult after the step's last tick; the
+ticks are computed as unpaced.
 
 Realtime: after "start" the plant ticks on its own clock (one tick every control_dt_s /
-time_scale wall seconds), applies the newest valid GainCommand at the next tick boundary and
-publishes a StepResult every ticks_per_step ticks whatever the agent does. After
+time_scale wall seconds), publishes each tick's PlantState when it happens (stamped with its
+wall time), applies the newest valid GainCommand at the next tick boundary and publishes a
+StepResult every ticks_per_step ticks whatever the agent does. After
 `--command-timeout-steps` steps without a command it holds scenario.safe_gains (or the last good
 gains) and marks the gap with a Lifecycle "running" event; a later command ends the gap.
 
@@ -56,6 +59,7 @@ from dqpid.schemas.messages import (
 from dqpid.schemas.scenario import Scenario
 from dqpid.seeding import stream
 from dqpid.services.context import ServiceContext
+from dqpid.services.plant.pacing import Pacer
 from dqpid.services.plant.realtime import RealtimeDriver
 from dqpid.services.runtime import common_parser, pre_parse_index, run_service
 
@@ -112,6 +116,9 @@ class PlantService:
         loop_scenario = (scenario if self.mode == "lockstep"
                          else msgspec.structs.replace(scenario, timing=timing))
         self.loop = ControlLoop(loop_scenario, seed=self.seed)
+        pace = scenario.services.pace
+        self.pacer = (Pacer(scenario.timing.control_dt_s, pace, ctx.stop, ctx.beat)
+                      if pace and self.mode == "lockstep" else None)
         self.started = False
         self.last_result: StepResult | None = None
         # Reported in the final lifecycle event (runtime.final_report).
@@ -172,6 +179,8 @@ class PlantService:
         clock, StepResult(0) at its end); else StepResult(0) at once."""
         self.loop.reset()
         self.started = True
+        if self.pacer is not None:
+            self.pacer.restart()
         self.ctx.lifecycle("running", f"started ({self.mode})")
         self.step_pub.wait_matched(MATCH_WAIT_S)  # the agent's subscription, normally at once
         if starts_with_autotune(self.scenario):
@@ -180,7 +189,8 @@ class PlantService:
             if self.mode != "lockstep":
                 return
             while self.loop.autotuning:
-                self.publish_ticks(self.loop.step())
+                if not self.publish_ticks(self.loop.step()):
+                    return  # stopped while paced
         self.publish_first()
 
     def publish_first(self) -> None:
@@ -196,26 +206,39 @@ class PlantService:
             t_ns=sim_time_ns(self.loop.t_s), wall_t_ns=time.time_ns(),
             autotune_gains=tuned.gains if tuned is not None else ()))
 
-    def publish_ticks(self, res: LoopStep) -> None:
-        """The ticks of a step as PlantStates, in order."""
+    def publish_ticks(self, res: LoopStep) -> bool:
+        """The ticks of a step as PlantStates, in order (paced: each when due, stamped then);
+        False if the plant was stopped while it waited."""
         first_tick = self.counts["ticks"]
         self.counts["ticks"] += len(res.t_s)
         for state in tick_states(res, self.plant_id, first_tick):
+            if self.pacer is not None:
+                if not self.pacer.wait_for(state.tick + 1):
+                    return False
+                state = msgspec.structs.replace(state, wall_t_ns=time.time_ns())
             self.state_pub.put(state)
+        return True
 
     def publish_result(self, result: StepResult) -> None:
         self.last_result = result
         self.step_pub.put(result)
 
-    def publish_step(self, res: LoopStep) -> None:
-        """The step's StepResult, then its ticks as PlantStates (in order).
+    def publish_step(self, res: LoopStep, ticks: bool = True) -> None:
+        """The step's StepResult and (`ticks`) its ticks as PlantStates, in order.
 
         The learner waits for the StepResult; sending it first lets it learn and choose the
-        next gains while the ten PlantStates (for the logger) are still going out.
+        next gains while the ten PlantStates (for the logger) are still going out. Paced, the
+        ticks go first, each when due, and the StepResult when the step has ended. Realtime
+        publishes each tick as it happens (`ticks=False` here).
         """
         self.counts["steps"] += 1
+        if self.pacer is not None and ticks:
+            if self.publish_ticks(res):
+                self.publish_result(step_result(res, self.plant_id, self.steps_done))
+            return
         self.publish_result(step_result(res, self.plant_id, self.steps_done))
-        self.publish_ticks(res)
+        if ticks:
+            self.publish_ticks(res)
 
     def addressed(self, cmd: GainCommand) -> bool:
         """Whether a command is for this plant from its agent (else counted)."""

@@ -55,7 +55,8 @@ def instance_count(kind: ServiceKind, scenario: Scenario) -> int:
     if kind.instances == "per_plant":
         return 0 if kind is AGENT and cfg.remote_agents else cfg.plants
     if kind.instances == "optional":
-        return int(getattr(cfg, kind.name))  # services.logger, services.replay
+        # services.logger, services.replay (switches), services.live (an address or "")
+        return int(bool(getattr(cfg, kind.name)))
     return 0  # started apart (the router)
 
 
@@ -64,6 +65,7 @@ def instance_count(kind: ServiceKind, scenario: Scenario) -> int:
 KindArgs = Callable[[int, Path], list[str]]
 KIND_ARGS: dict[str, KindArgs] = {
     "logger": lambda i, out: ["--out", str(out)],
+    "live": lambda i, out: [],  # it serves on the scenario's services.live
     "replay": lambda i, out: ["--data-dir", str(out / "replay")],
     "plant": lambda i, out: ["--index", str(i), "--agent-id", f"agent{i}"],
     "agent": lambda i, out: ["--index", str(i), "--plant-id", f"plant{i}",
@@ -79,8 +81,8 @@ def build_plan(
     ports: list[int],
     python: str = sys.executable,
 ) -> RunPlan:
-    """Services in the start order of `dqpid.service_kinds.KINDS`: logger, replay, plants,
-    agents (stopped in reverse)."""
+    """Services in the start order of `dqpid.service_kinds.KINDS`: logger, live view, replay,
+    plants, agents (stopped in reverse)."""
     cfg = scenario.services
     host = cfg.host
     hub = endpoint(host, ports[0])

@@ -147,10 +147,13 @@ def check_states(states: list[PlantState], res: LoopStep, first_tick: int) -> No
         assert s.gains == tuple(res.gains[j])
 
 
+@pytest.mark.parametrize("pace", [0.0, 40.0], ids=["unpaced", "paced"])
 def test_lockstep_matches_an_inprocess_loop_bit_for_bit(
-    tmp_path: Path, spawn: Spawn, lifecycles: Lifecycles, driver: Driver
+    tmp_path: Path, spawn: Spawn, lifecycles: Lifecycles, driver: Driver, pace: float
 ) -> None:
-    path = write_scenario(tmp_path)  # measurement noise on: the seed stream matters
+    # Measurement noise on: the seed stream matters. Paced, the same ticks come out, each
+    # stamped when it went out (a tick apart), where unpaced a step's ticks share one stamp.
+    path = write_scenario(tmp_path, after=f"[services]\npace = {pace}")
     scenario = load_scenario(path)
     proc = start_plant(spawn, lifecycles, path)
     loop, first = reference_loop(scenario)
@@ -161,7 +164,10 @@ def test_lockstep_matches_an_inprocess_loop_bit_for_bit(
         driver.command(k, gains)
         res = loop.step(gains)
         assert observation_of(driver.result()) == observation_of(expected_result(res, k + 1))
-        check_states(driver.tick_states(10), res, first_tick=10 * k)
+        states = driver.tick_states(10)
+        check_states(states, res, first_tick=10 * k)
+        stamps = np.diff([s.wall_t_ns for s in states])
+        assert (stamps > 0).all() if pace else (stamps == 0).all()
         assert np.array_equal(res.gains[0], gains)
     driver.command(scenario.steps, gains)  # one more than the scenario's steps: refused
     assert driver.result().step == scenario.steps  # answered with the last result, not run
@@ -269,6 +275,8 @@ def test_realtime_plant_runs_without_an_agent_and_holds_safe_gains(
     assert sum("command gap:" in d for d in details) == 2
     assert sum("command gap ended" in d for d in details) == 1
     check_realtime_against_ticks(scenario, states, results)
+    # Each tick went out when it happened (a step's ticks no longer share one stamp).
+    assert (np.diff([s.wall_t_ns for s in states]) > 0).all()
 
 
 def check_realtime_against_ticks(

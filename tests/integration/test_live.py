@@ -1,0 +1,100 @@
+"""`dqpid run --live`: a real run watched through the Foxglove WebSocket protocol.
+
+A client that speaks the protocol (tests/services/live/foxglove_client.py) connects with
+subprotocol foxglove.sdk.v1, reads serverInfo and the advertised channels, subscribes to every
+channel as it appears and decodes the binary message frames until the run ends and the server
+goes away. What it saw is compared with the run's own MCAP recording: the same topics with the
+same schema names and JSON Schemas, every plant of a fleet, and PlantStates stamped a tick
+apart (paced lockstep and realtime alike), not a step's ten at once.
+"""
+
+from __future__ import annotations
+
+import json
+from collections import defaultdict
+from pathlib import Path
+
+import msgspec
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from dqpid import topics
+from dqpid.bus import free_tcp_port
+from dqpid.schemas.messages import PlantState
+from dqpid.schemas.scenario import load_scenario, scenario_to_toml
+from tests.integration.conftest import Launch
+from tests.integration.run_harness import scenario_variant
+from tests.services.live.foxglove_client import FoxgloveClient
+
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(120)]
+
+
+def watch(url: str) -> FoxgloveClient:
+    """Everything a viewer that stays connected for the whole run receives."""
+    with FoxgloveClient.open(url, timeout_s=60.0) as client:
+        client.next_op("advertise")
+        client.subscribe_new()
+        while client.receive(timeout_s=0.5):
+            client.subscribe_new()
+    return client
+
+
+def mcap_channels(path: Path) -> dict[str, tuple[str, bytes]]:
+    """topic -> (schema name, schema bytes) of a recording."""
+    with path.open("rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None
+    return {c.topic: (summary.schemas[c.schema_id].name, summary.schemas[c.schema_id].data)
+            for c in summary.channels.values()}
+
+
+@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+def test_a_run_is_watched_live_on_the_recordings_channels(launch: Launch, tmp_path: Path,
+                                                          mode: str) -> None:
+    port = free_tcp_port()
+    if mode == "lockstep":  # a fleet of two, paced to 20x real time
+        path = scenario_variant("husky-fleet", tmp_path / "live.toml", steps=15)
+        run = launch(path, "--live", str(port), "--pace", "20", "--quiet")
+    else:  # one plant on the clock, 5x real time
+        path = scenario_variant("husky", tmp_path / "live.toml", steps=8)
+        sc = load_scenario(path)
+        sc = msgspec.structs.replace(sc, timing=msgspec.structs.replace(sc.timing,
+                                                                        time_scale=5.0))
+        path.write_text(scenario_to_toml(sc))
+        run = launch(path, "--live", f"127.0.0.1:{port}", "--mode", "realtime", "--quiet")
+    client = watch(f"ws://127.0.0.1:{port}")
+    assert run.wait(90) == 0, run.stderr()
+    plants = run.scenario().services.plants
+    assert f"ws://127.0.0.1:{port}" in run.stdout()
+    assert run.run_id in client.server_info["name"]
+
+    advertised = {c["topic"]: c for c in client.channels.values()}
+    recorded = mcap_channels(run.out / "run.mcap")
+    shared = set(advertised) & set(recorded)
+    for i in range(plants):
+        for key in (topics.plant_state, topics.plant_step, topics.plant_pose):
+            assert key(run.run_id, f"plant{i}") in shared
+        assert topics.plant_tracking(run.run_id, f"plant{i}") in advertised
+        assert topics.agent_learning(run.run_id, f"agent{i}") in advertised
+    for topic in shared:  # the same schema names and JSON Schemas as the MCAP
+        chan = advertised[topic]
+        assert chan["encoding"] == "json" and chan["schemaEncoding"] == "jsonschema"
+        assert (chan["schemaName"], json.loads(chan["schema"])) == (
+            recorded[topic][0], json.loads(recorded[topic][1])), topic
+    pose = advertised[topics.plant_pose(run.run_id, "plant0")]
+    assert pose["schemaName"] == "foxglove.PoseInFrame"
+
+    states: dict[str, list[tuple[int, PlantState]]] = defaultdict(list)
+    for frame in client.frames:
+        if frame.topic.endswith("/state"):
+            state = msgspec.convert(frame.message, PlantState)
+            states[state.plant_id].append((frame.log_time_ns, state))
+    assert sorted(states) == [f"plant{i}" for i in range(plants)]
+    for seen in states.values():
+        stamps = np.array([t for t, _ in seen])
+        assert (np.diff(stamps) > 0).all()  # one tick at a time, not a step's ten at once
+        assert [s.wall_t_ns for _, s in seen] == list(stamps)  # stamped when the tick happened
+    tracking = [f.message for f in client.frames if f.topic.endswith("/tracking")]
+    some = tracking[-1]["dofs"]["v_x"]
+    assert some["error"] == pytest.approx(some["set_point"] - some["measurement"])
