@@ -6,7 +6,9 @@ the same numbers. Definitions (per DOF, units of the DOF):
 - RMSE and mean Euclidean distance over every tick (the original prints RMSE as "mse");
 - IAE = Σ|e|·T over every tick;
 - segments: maximal runs of ticks with one set point; per segment IAE, RMSE, settling time
-  (first time after which |e| stays ≤ band, band = max(band_rel·|ref|, band_abs)) and overshoot
+  (python-control's `step_info` convention: the time, from the set-point change, of the first
+  sample after the last one with |e| ≥ band, band = max(band_rel·|ref|, band_abs); the samples
+  are the error at the change, then each tick's end) and overshoot
   (largest excursion past the new set point, as a fraction of the set-point step from the
   previous segment's set point, 0 before the first). A segment starts when either DOF's set
   point changes, so a DOF whose own set point did not change there has no step (`stepped`
@@ -88,14 +90,14 @@ def _phase_metrics(
 
 
 def settling_time(err: Array, band: float, dt_s: float) -> float | None:
-    """Seconds from the segment start after which |e| stays within band (None if never)."""
-    outside = np.flatnonzero(np.abs(err) > band)
+    """python-control's `step_info` settling time: the time of the first sample after the last
+    one outside the band (|e| >= band), with err[0] at the step (t = 0) and err[k] at k·dt_s;
+    None if the last sample is outside, 0.0 if none is."""
+    outside = np.flatnonzero(np.abs(err) >= band)
     if len(outside) == 0:
         return 0.0
-    last = int(outside[-1])
-    if last == len(err) - 1:
-        return None
-    return (last + 1) * dt_s
+    settled = int(outside[-1]) + 1
+    return None if settled == len(err) else settled * dt_s
 
 
 STEP_EPS = 1e-9  # a set-point change smaller than this is no step
@@ -124,12 +126,16 @@ def _segment_metrics(
             band = max(band_rel * abs(float(ref[a, d])), band_abs)
             ref0 = float(ref[a - 1, d]) if a > 0 else 0.0  # a run starts at rest
             stepped = abs(float(ref[a, d]) - ref0) >= STEP_EPS
+            # The error at the step itself (the previous tick's measurement; 0 at rest), then
+            # the segment's ticks: the sample times step_info expects, from t = 0.
+            e_step = float(ref[a, d]) - (float(y[a - 1, d]) if a > 0 else 0.0)
             seg[name] = {
                 "ref": float(ref[a, d]),
                 "iae": float(np.sum(np.abs(e)) * dt_s),
                 "rmse": float(np.sqrt(np.mean(e**2))),
                 "stepped": stepped,
-                "settling_time_s": settling_time(e, band, dt_s) if stepped else None,
+                "settling_time_s": (settling_time(np.concatenate(([e_step], e)), band, dt_s)
+                                    if stepped else None),
                 "overshoot": overshoot(y[a:b, d], float(ref[a, d]), ref0),
             }
         out.append(seg)

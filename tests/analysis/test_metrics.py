@@ -23,9 +23,11 @@ def test_segment_bounds_splits_on_any_dof_change() -> None:
     assert segment_bounds(ref) == [(0, 2), (2, 3), (3, 5)]
 
 
-def test_settling_time_is_first_time_after_which_error_stays_in_band() -> None:
+def test_settling_time_is_the_first_sample_after_the_last_one_outside_the_band() -> None:
+    # python-control's step_info: err[0] at the step (t = 0); |e| >= band is outside.
     err = np.array([0.5, 0.1, 0.01, 0.03, 0.01, 0.0])
     assert settling_time(err, band=0.02, dt_s=0.1) == pytest.approx(0.4)
+    assert settling_time(np.array([0.5, 0.02, 0.0]), 0.02, 0.1) == pytest.approx(0.2)  # on it
     assert settling_time(np.array([0.0, 0.01]), 0.02, 0.1) == 0.0
     assert settling_time(np.array([0.0, 0.5]), 0.02, 0.1) is None
 
@@ -71,7 +73,8 @@ def test_tracking_metrics_hand_computed() -> None:
     assert m["iae"]["w_z"] == pytest.approx(0.0)
     assert m["rmse"]["v_x"] == pytest.approx(np.sqrt(4 / 8))
     assert m["rmse_final"]["v_x"] == pytest.approx(0.0)
-    assert m["settling_time_s"]["v_x"] == pytest.approx(0.4)
+    # Outside until tick 3 (its end at 0.4 s); tick 4's end, 0.5 s, is the first sample after.
+    assert m["settling_time_s"]["v_x"] == pytest.approx(0.5)
     assert m["mean_euclidean"] == pytest.approx(0.5)
     assert len(m["segments"]) == 1
 
@@ -82,7 +85,9 @@ def test_unsettled_segment_counts_as_its_duration() -> None:
     y = np.array([[1.0, 0.0]] * 5 + [[1.0, 0.0]] * 5)
     m = tracking_metrics(np.arange(10) * dt, ref, y, dt)
     assert m["settled_fraction"]["v_x"] == 0.5
-    assert m["settling_time_s"]["v_x"] == pytest.approx((0.0 + 0.5) / 2)
+    # The first step (from rest to 1) is outside the band only at the step: settled at the
+    # first tick's end, 0.1 s; the second never settles and counts as its 0.5 s.
+    assert m["settling_time_s"]["v_x"] == pytest.approx((0.1 + 0.5) / 2)
     # w_z's set point is 0 from the start: no step, so no settling time at all
     assert (m["settling_time_s"]["w_z"], m["settled_fraction"]["w_z"]) == (None, None)
 

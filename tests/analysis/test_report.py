@@ -109,11 +109,11 @@ def test_metrics_json_equals_numpy_on_the_recorded_messages(run: tuple[Path, Any
                 np.sqrt(np.mean(e[-75:, d] ** 2)), rel=1e-12)
             assert m["iae"][name] == pytest.approx(np.sum(np.abs(e[:, d])) * 0.1, rel=1e-12)
         assert m["mean_euclidean"] == pytest.approx(np.mean(np.hypot(e[:, 0], e[:, 1])))
-    # Husky's set point is constant: one segment; v_x settles after the last tick outside
-    # max(0.05 |ref|, 0.02).
+    # Husky's set point is constant: one segment; v_x settles at the first tick after the last
+    # one outside max(0.05 |ref|, 0.02) (tick k ends at (k + 1) * 0.1 s).
     e_v = ref[:, 0] - np.array([s["y_filt"][0] for s in states])
-    last_out = np.flatnonzero(np.abs(e_v) > max(0.05 * abs(ref[0, 0]), 0.02))[-1]
-    assert metrics["metrics"]["settling_time_s"]["v_x"] == pytest.approx((last_out + 1) * 0.1)
+    last_out = np.flatnonzero(np.abs(e_v) >= max(0.05 * abs(ref[0, 0]), 0.02))[-1]
+    assert metrics["metrics"]["settling_time_s"]["v_x"] == pytest.approx((last_out + 2) * 0.1)
     gains = np.array([s["gains"] for s in states])
     assert metrics["agent"]["final_gains"] == gains[-1].tolist()
     assert metrics["agent"]["gain_travel"] == pytest.approx((gains[-1] - gains[0]).tolist())
