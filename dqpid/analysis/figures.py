@@ -279,6 +279,7 @@ PLOTS: dict[str, Callable[[ReportData, Path], Path]] = {
 }
 
 
-def write_figures(data: ReportData, folder: Path) -> list[Path]:
-    """Every figure of the report as a PNG in `folder`, in page order."""
-    return [plot(data, folder / name) for name, plot in PLOTS.items()]
+def write_figures(data: ReportData, folder: Path, suffix: str = "") -> list[Path]:
+    """Every figure of the report as a PNG in `folder`, in page order; `suffix` goes before
+    the extension (a fleet's report: "-plant1")."""
+    return [plot(data, folder / f"{Path(name).stem}{suffix}.png") for name, plot in PLOTS.items()]

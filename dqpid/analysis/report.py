@@ -13,8 +13,9 @@ Invariants:
   refinement events.
 - Per-step learner columns follow from_recording's alignment: step k's reward, ε and table
   counts are AgentStatus k + 1's; the depth beside step k's ticks is AgentStatus k's.
-- The figures and metrics are of one plant/agent pair (plant0 and agent0 unless told which
-  plant); a fleet's report also has every recorded pair's summary (`plants`).
+- The tables are of one plant/agent pair (plant0 and agent0 unless told which plant); a
+  fleet's report draws and measures every pair as well (fleet_report.py), unless one is named
+  (`--plant`), when it draws that one and lists every pair's summary (`plants`).
 - A file that is not a DQPID recording, or holds no complete learning step of the pair, raises
   RecordingError; the report writes only inside its output folder.
 """
@@ -408,21 +409,29 @@ def finite(value: Any) -> Any:
 
 
 def build_report(source: str | Path, out: str | Path | None = None,
-                 plant_id: str = DEFAULT_PLANT) -> Report:
-    """Read the recording, write figures, metrics.json and report.html of `plant_id` and its
-    agent into `out` (default RUN_DIR/report, or RUN_DIR/report-<plant> for another plant)."""
+                 plant_id: str | None = None) -> Report:
+    """Read the recording, write figures, metrics.json and report.html into `out` (default
+    RUN_DIR/report, or RUN_DIR/report-<plant> for a plant named other than plant0): of every
+    pair of a fleet (fleet_report.py), or of `plant_id` and its agent when it is given."""
     from dqpid.analysis.figures import write_figures
+    from dqpid.analysis.fleet_report import draw_fleet, fleet_pairs
     from dqpid.analysis.report_html import render_html
 
     mcap, run_dir = resolve_source(source)
     rec = read_run(mcap)
+    pairs = fleet_pairs(rec) if plant_id is None else []
+    plant_id = plant_id or DEFAULT_PLANT
     data = load_report_data(rec, plant_id)
     metrics = report_metrics(rec, mcap, data)
     warnings = loss_warnings(rec, data)
     default = "report" if plant_id == DEFAULT_PLANT else f"report-{plant_id}"
     folder = Path(out) if out is not None else run_dir / default
     folder.mkdir(parents=True, exist_ok=True)
-    figures = write_figures(data, folder)
+    if len(pairs) > 1:
+        figures, not_drawn = draw_fleet(rec, metrics, data, pairs, folder)
+        warnings += not_drawn
+    else:
+        figures = write_figures(data, folder)
     metrics_json = folder / "metrics.json"
     metrics_json.write_text(json.dumps(finite(metrics), indent=2, allow_nan=False) + "\n")
     html = folder / "report.html"

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import datetime as dt
 import json
+import re
 from html import escape
 from pathlib import Path
 from typing import Any
@@ -127,9 +128,26 @@ def fleet_table(summary: dict[str, Any]) -> str:
                     + [f"{_num(p['ticks_recorded'])} / {_num(p['ticks_expected'])}",
                        _num(p.get("skipped_foreign")), escape(gains or "—")])
     shown = escape(f"{summary['plant_id']} / {summary['agent_id']}")
+    if all("figures" in p for p in plants.values()):  # every pair drawn
+        return (f"<h2>Fleet ({len(plants)} pairs)</h2>{_table(header, rows)}"
+                f"{side_by_side(plants)}<p class='note'>The tables above the fleet's are of "
+                f"{shown}; the figures below are of every pair, each file named with its plant "
+                f"id; <code>dqpid report RUN --plant ID</code> draws one pair alone.</p>")
     return (f"<h2>Fleet ({len(plants)} pairs)</h2>{_table(header, rows)}<p class='note'>The "
             f"figures and the tables above are of {shown}; <code>dqpid report RUN --plant "
             f"ID</code> draws another pair.</p>")
+
+
+def side_by_side(plants: dict[str, Any]) -> str:
+    """The filtered tracking metrics of every pair, one column each."""
+    header = ["metric (filtered)"] + [escape(f"{pid} / {p['agent']}") for pid, p in plants.items()]
+    rows = []
+    for label, key, digits, *units in _ROWS:
+        for d, name in enumerate(DOF_NAMES):
+            rows.append([f"{escape(label)}, {name} [{escape(units[d])}]"]
+                        + [_num(p["metrics"].get(key, {}).get(name), digits)
+                           for p in plants.values()])
+    return _table(header, rows)
 
 
 def refinement_table(summary: dict[str, Any]) -> str:
@@ -240,12 +258,18 @@ def metadata_table(summary: dict[str, Any]) -> str:
     return _table(["run", "value"], rows)
 
 
+def _caption(name: str) -> str:
+    """A figure's caption; a fleet's (tracking-plant1.png) begins with its plant id."""
+    m = re.fullmatch(r"(\w+)-(plant\d+)\.png", name)
+    return f"{m[2]}: {CAPTIONS.get(m[1] + '.png', '')}" if m else CAPTIONS.get(name, "")
+
+
 def render_html(summary: dict[str, Any], scenario_toml: str, figures: list[Path],
                 warnings: list[str], title: str, scenario: Scenario) -> str:
     """The whole page as a string."""
     warn = "".join(f"<p class='warn'>⚠ {escape(w)}</p>" for w in warnings)
     figs = "".join(f"<figure><img src='{escape(p.name)}' alt='{escape(p.stem)}'><figcaption>"
-                   f"{escape(CAPTIONS.get(p.name, ''))}</figcaption></figure>" for p in figures)
+                   f"{escape(_caption(p.name))}</figcaption></figure>" for p in figures)
     return f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>DQPID report: {escape(title)}</title>
 <style>{_STYLE}</style></head><body>

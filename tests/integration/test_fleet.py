@@ -73,4 +73,22 @@ def test_fleet_shares_one_replay_and_scope_own_keeps_pairs_independent(
     assert report.figures and all(f.stat().st_size > 0 for f in report.figures)
     page = report.html.read_text()
     assert "Tracking metrics (plant1)" in page and "Fleet (2 pairs)" in page
+
+    # Without --plant it draws every pair, each file named with its plant id, and metrics.json
+    # holds each pair's full metrics under its id (plant1's as its own report has them).
+    fleet = build_report(shared.out)
+    assert fleet.out == shared.out / "report"
+    names = [f.name for f in fleet.figures]
+    assert names == [f"{fig}-{pid}.png" for pid in ("plant0", "plant1")
+                     for fig in ("tracking", "gains", "pose", "learning", "tables")]
+    assert all(f.stat().st_size > 0 for f in fleet.figures)
+    for pid in ("plant0", "plant1"):
+        entry = fleet.metrics["plants"][pid]
+        assert entry["figures"] == [n for n in names if n.endswith(f"-{pid}.png")]
+        for key, value in summary["plants"][pid]["metrics"].items():
+            assert_close(entry["metrics"][key], value, f"{pid}.{key}")
+    assert_close(fleet.metrics["plants"]["plant1"]["metrics"], m["metrics"], "plant1")
+    assert_close(fleet.metrics["plants"]["plant1"]["metrics_raw"], m["metrics_raw"], "raw")
+    page = fleet.html.read_text()
+    assert "tracking-plant1.png" in page and "metric (filtered)" in page
     assert_close(own.summary()["plants"]["plant0"]["metrics"]["iae"], sim["metrics"]["iae"])
