@@ -29,9 +29,11 @@ lock:
 lock-check: $(STAMP)
 	$(BIN)/python .ci/lock.py check
 
+# Learning that shows (scenarios/husky-demo.toml), with the same run's IAE at its initial gains
+# held fixed beside it; scenarios/husky.toml is the paper's run.
 demo: $(STAMP)
-	$(BIN)/dqpid run scenarios/husky.toml --out runs/husky
-	$(BIN)/dqpid report runs/husky
+	$(BIN)/dqpid run scenarios/husky-demo.toml --out runs/husky-demo --against fixed-initial
+	$(BIN)/dqpid report runs/husky-demo
 
 test: $(STAMP)
 	$(BIN)/pytest

@@ -144,6 +144,65 @@ services:
       husky-adapt-prepare: {condition: service_completed_successfully}
       husky-adapt-router: {condition: service_started}
 
+# --- profile husky-demo: Husky from sluggish PI gains, a ±0.3 m/s, ±0.5 rad/s square wave, 300 ...
+  husky-demo-prepare:
+    <<: *dqpid
+    profiles: ["husky-demo"]
+    command: ["run", "/opt/dqpid/scenarios/husky-demo.toml", "--out", "/runs/husky-demo",
+              "--prepare"]
+  husky-demo-router:
+    <<: *dqpid
+    profiles: ["husky-demo"]
+    command: ["service", "router", "--run", "husky-demo", "--id", "router0", "--listen",
+              "tcp/0.0.0.0:7447", "--standalone"]
+  husky-demo-logger0:
+    <<: *dqpid
+    profiles: ["husky-demo"]
+    command: ["service", "logger", "--run", "husky-demo", "--id", "logger0", "--scenario",
+              "/runs/husky-demo/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
+              "tcp/husky-demo-router:7447", "--out", "/runs/husky-demo", "--standalone",
+              "--meta-wait-s", "60.0"]
+    depends_on:
+      husky-demo-prepare: {condition: service_completed_successfully}
+      husky-demo-router: {condition: service_started}
+  husky-demo-replay0:
+    <<: *dqpid
+    profiles: ["husky-demo"]
+    command: ["service", "replay", "--run", "husky-demo", "--id", "replay0", "--scenario",
+              "/runs/husky-demo/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
+              "tcp/husky-demo-router:7447", "--data-dir", "/runs/husky-demo/replay", "--standalone"]
+    depends_on:
+      husky-demo-prepare: {condition: service_completed_successfully}
+      husky-demo-router: {condition: service_started}
+  husky-demo-plant0:
+    <<: *dqpid
+    profiles: ["husky-demo"]
+    command: ["service", "plant", "--run", "husky-demo", "--id", "plant0", "--scenario",
+              "/runs/husky-demo/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
+              "tcp/husky-demo-router:7447", "--index", "0", "--agent-id", "agent0", "--standalone"]
+    depends_on:
+      husky-demo-prepare: {condition: service_completed_successfully}
+      husky-demo-router: {condition: service_started}
+  husky-demo-agent0:
+    <<: *dqpid
+    profiles: ["husky-demo"]
+    command: ["service", "agent", "--run", "husky-demo", "--id", "agent0", "--scenario",
+              "/runs/husky-demo/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
+              "tcp/husky-demo-router:7447", "--index", "0", "--plant-id", "plant0",
+              "--checkpoint-dir", "/runs/husky-demo/checkpoints/agent0", "--standalone"]
+    depends_on:
+      husky-demo-prepare: {condition: service_completed_successfully}
+      husky-demo-router: {condition: service_started}
+  husky-demo-supervisor:
+    <<: *dqpid
+    profiles: ["husky-demo"]
+    command: ["run", "/runs/husky-demo/scenario.toml", "--out", "/runs/husky-demo", "--external",
+              "--run-id", "husky-demo", "--connect", "tcp/husky-demo-router:7447", "--listen",
+              "tcp/0.0.0.0:7447"]
+    depends_on:
+      husky-demo-prepare: {condition: service_completed_successfully}
+      husky-demo-router: {condition: service_started}
+
 # --- profile husky-fast-turn: Husky with w_ref = -1.9 rad/s: unreachable, shows actuator saturation
   husky-fast-turn-prepare:
     <<: *dqpid

@@ -33,6 +33,9 @@ from dqpid.core.params import PresetName
 from dqpid.errors import ConfigError, DQPIDError
 from dqpid.schemas.scenario import Scenario
 
+# dqpid.inprocess.Baseline (not imported here: it loads MuJoCo; a test checks they agree)
+BASELINES = ("fixed-initial", "fixed-tuned", "fixed-autotune", "adaptive")
+
 
 def _add_run_args(p: argparse.ArgumentParser, default_out: str) -> None:
     p.add_argument("scenario", help="scenario TOML file, e.g. scenarios/husky.toml")
@@ -113,6 +116,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"live view: in Foxglove, Open connection -> Foxglove WebSocket -> "
               f"ws://{host}:{port}", flush=True)
     code, summary = run_and_summarise(scenario, out, progress=not args.quiet)
+    if args.against and code == 0 and "metrics" in summary:
+        from dqpid.baseline_comparison import compare_to_baseline
+
+        summary["against"] = compare_to_baseline(summary, scenario, args.against)
     return _report_run(summary, out, code)
 
 
@@ -156,6 +163,10 @@ def _report_run(summary: dict[str, Any], out: Path, code: int) -> int:
     write_json(out / "summary.json", summary)
     if "metrics" in summary:
         print(format_summary(summary))
+    if "against" in summary:
+        from dqpid.baseline_comparison import comparison_lines
+
+        print("\n".join(comparison_lines(summary["against"])))
     print("\n".join(report_lines(summary, out)), flush=True)
     if code != 0:  # the last line says what went wrong, whatever was printed before
         print(final_line(summary, out, code), file=sys.stderr, flush=True)
@@ -248,7 +259,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_run_args(p, "runs/<name>-sim")
     p.add_argument(
         "--baseline",
-        choices=["fixed-initial", "fixed-tuned", "fixed-autotune", "adaptive"],
+        choices=BASELINES,
         default=None,
         help="no learning: hold gains fixed (the learner's random initial gains, or tuned "
         "gains), or adapt them with an online model-based tuner (adaptive: RLS + SIMC PI)",
@@ -273,6 +284,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--pace", type=positive_float, default=None, metavar="X",
                    help="lockstep: run at most X times real time, e.g. 10 (services.pace); "
                         "results are the same at any pace")
+    p.add_argument("--against", choices=BASELINES, default=None,
+                   help="then run this baseline of the same scenario in process (as dqpid sim "
+                        "--baseline) and print its IAE beside the run's")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     _add_external_args(p)
     p.set_defaults(func=cmd_run)
@@ -303,8 +317,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=None,
                    help="output folder (default RUN_DIR/report, RUN_DIR/report-ID for --plant)")
     p.add_argument("--plant", default=None, metavar="ID",
-                   help="the plant (and its agent) the figures and metrics show; a fleet's "
-                        "report lists every pair (default plant0)")
+                   help="draw only this plant and its agent (a fleet's report without it "
+                        "draws every pair, figures named with their plant id)")
     p.set_defaults(func=cmd_report)
 
     from dqpid.bench.command import add_bench_parser

@@ -202,3 +202,12 @@ def test_run_refuses_a_scenario_a_run_must_not_start_with_before_printing_anythi
     assert out == ""
     assert err == f"dqpid: {path}: $.services.hang_timeout_s: must be 0 (not watched) or >= 5 s, " \
                   "got 2\n"
+
+
+def test_the_cli_offers_the_in_process_runners_baselines() -> None:
+    from typing import get_args
+
+    from dqpid.cli import BASELINES
+    from dqpid.inprocess import Baseline
+
+    assert get_args(Baseline) == BASELINES

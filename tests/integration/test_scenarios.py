@@ -28,7 +28,7 @@ pytestmark = [pytest.mark.integration, pytest.mark.timeout(120)]
 
 STEPS = 12
 SHIPPED = ("husky", "husky-fast-turn", "husky-schedule", "quadrotor", "quadrotor-schedule",
-           "husky-fleet", "husky-adapt", "quadrotor-adapt")
+           "husky-fleet", "husky-adapt", "quadrotor-adapt", "husky-demo")
 
 
 def test_every_shipped_scenario_is_covered() -> None:
@@ -109,3 +109,17 @@ def test_scenario_runs_end_to_end(name: str, launch: Launch) -> None:
         assert logger.get(f"written:{relative_topic(topic)}") == n, topic
     assert set(summary["plants"]) == {f"plant{i}" for i in range(sc.services.plants)}
     assert run.stdout().strip().splitlines()[-1].startswith("wrote ")
+
+
+def test_the_demo_prints_its_iae_against_its_initial_gains_held_fixed(launch: Launch) -> None:
+    run = launch(SCENARIOS / "husky-demo.toml", "--steps", "40", "--against", "fixed-initial")
+    assert run.wait(90) == 0, run.stderr()
+    against = run.summary()["against"]
+    fixed = run_inprocess(run.scenario(), baseline="fixed-initial").summary["metrics"]["iae"]
+    assert against["baseline"] == "fixed-initial"
+    assert against["baseline_iae"] == {d: fixed[d] for d in ("v_x", "w_z")}
+    assert against["iae"] == {d: run.summary()["metrics"]["iae"][d] for d in ("v_x", "w_z")}
+    out = run.stdout()
+    assert "against fixed-initial" in out
+    ratio = next(line for line in out.splitlines() if line.strip().startswith("ratio"))
+    assert ratio.split()[1:] == [f"{against['ratio'][d]:.2f}x" for d in ("v_x", "w_z")]
