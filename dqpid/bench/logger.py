@@ -10,7 +10,9 @@ its final counts must show every PlantState written (a loss is an error, not a f
 Recorder: `dqpid.recording.McapRecorder` fed the same messages in this process (no Zenoh), as
 the logger calls it (`checked`: the bus edge validated them).
 Raw: the mcap `Writer` writing the same two records per PlantState (msgspec JSON of the state
-and of its pose, same chunk size and compression): the floor for this file.
+and of its pose, same chunk size and compression): the reference the targets use.
+Writers: DQPID's own MCAP writer and foxglove-sdk's, each alone writing the same records with
+the recorder's flush once a second (`writers.py`), by wall and by CPU time.
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ from dqpid.bench.procs import (
 )
 from dqpid.bench.samples import PLANT, plant_states
 from dqpid.bench.stats import rate
+from dqpid.bench.writers import bench_writers
 from dqpid.bus import Publisher, Subscription, free_tcp_port, loopback, open_session, zenoh_config
 from dqpid.recording import McapRecorder
 from dqpid.schemas.foxglove import POSE_IN_FRAME, POSE_IN_FRAME_SCHEMA, pose_from_state
@@ -147,7 +150,9 @@ def bench_logger(count: int, workdir: Path) -> dict[str, float]:
     states = plant_states(count)
     workdir.mkdir(parents=True, exist_ok=True)
     raw = bench_raw_mcap(states, workdir / "raw.mcap")
+    writers = bench_writers(states, workdir)
     recorder = bench_recorder(states, workdir / "recorder.mcap")
     service = bench_logger_service(states, workdir)
     return {"msgs_per_s": service, "raw_mcap_msgs_per_s": raw, "recorder_msgs_per_s": recorder,
-            "ratio": service / raw, "recorder_ratio": recorder / raw, "messages": float(count)}
+            "ratio": service / raw, "recorder_ratio": recorder / raw, **writers,
+            "messages": float(count)}

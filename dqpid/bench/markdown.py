@@ -152,10 +152,18 @@ def _transport(r: dict[str, Any]) -> list[str]:
     lines += [f"## Logger ({lg['messages']:.0f} PlantStates, each also written as a pose)", ""]
     lines += _table(("", "PlantStates per s", "vs raw mcap"), [
         ("logger service (Zenoh -> McapRecorder)", _n(lg["msgs_per_s"]), _n(lg["ratio"])),
-        ("McapRecorder in this process", _n(lg["recorder_msgs_per_s"]),
+        ("McapRecorder in this process (dqpid/mcap_writer.py)", _n(lg["recorder_msgs_per_s"]),
          _n(lg["recorder_ratio"])),
         ("mcap library's Writer directly", _n(lg["raw_mcap_msgs_per_s"]), "1"),
     ])
+    if "sdk_writer_msgs_per_s" in lg:  # pages from before the writers were compared have none
+        lines += _table(("writer alone, flushed once a second", "PlantStates per s (wall)",
+                         "per s of CPU time"), [
+            ("dqpid/mcap_writer.py (what the recorder uses)", _n(lg["own_writer_msgs_per_s"]),
+             _n(lg["own_writer_cpu_msgs_per_s"])),
+            ("foxglove-sdk's MCAP writer", _n(lg["sdk_writer_msgs_per_s"]),
+             _n(lg["sdk_writer_cpu_msgs_per_s"])),
+        ])
     return lines
 
 
@@ -195,6 +203,24 @@ METHOD = """## How each figure is measured
   stops growing; its final counts must show every message written. The recorder writes with
   DQPID's own MCAP chunk writer (`dqpid/mcap_writer.py`); the reference is the mcap library's
   `Writer` writing the same two JSON records per PlantState with the same chunking and zstd.
+  The writers table has DQPID's writer and foxglove-sdk's (Rust, one compression thread) each
+  alone, with the message encoding, flushing and fsyncing once a second as the recorder does,
+  by wall time and by this process's CPU time (which the run's other services share).
+- Which MCAP writer the recorder uses: its own (`dqpid/mcap_writer.py`), by measurement.
+  foxglove-sdk 0.30.3's writer keeps the guarantees the logger gives (a flush at least every
+  second: its `flush()` ends the open chunk, an fsync follows; readable up to the last flush
+  after kill -9: a writer SIGKILLed right after a flush left 14,758 messages and both JSON
+  Schemas readable; JSON Schemas), but it was not as fast. Alone, writing 50,000 PlantStates
+  and their poses (the writers table), the medians of 6 alternating runs on 2026-12-19 were
+  106,700 PlantStates per CPU-second for DQPID's writer against 89,000 for the SDK's (by
+  wall time 36,700 against 27,600 per s, with 2 cores shared by other work). Inside
+  McapRecorder, the SDK in place of DQPID's writer, the recorder's CPU rate over the mcap
+  library's in the same process fell from 1.56 to 1.26 (medians of 10 interleaved runs):
+  about a fifth more CPU per message, on cores the plant and the learner share. It also
+  writes each message's log time as its publish time (the recorder writes the simulated time
+  there) and streams the open chunk into the file, so a reader during the run finds its first
+  bytes past the last intact record. The SDK serves the live view (`dqpid run --live`), where
+  the Foxglove WebSocket protocol is what it is for.
 - Agent: `state_space="centroids"`, N centroids put into the root through the core API,
   invariance off so every lookup scans that root; median of `observe` + `learn` (32 replayed
   updates included) over synthetic steps.

@@ -53,7 +53,9 @@ def synthetic_result() -> dict[str, Any]:
                    "after_insert_p50_ms": 1.25, "after_insert_p99_ms": 2.5},
         "logger": {"msgs_per_s": 20_000.0, "raw_mcap_msgs_per_s": 40_000.0,
                    "recorder_msgs_per_s": 30_000.0, "ratio": 0.5, "recorder_ratio": 0.75,
-                   "messages": 3000.0},
+                   "messages": 3000.0, "own_writer_msgs_per_s": 50_000.0,
+                   "own_writer_cpu_msgs_per_s": 60_000.0, "sdk_writer_msgs_per_s": 45_000.0,
+                   "sdk_writer_cpu_msgs_per_s": 55_000.0},
         "agent": {"step_ms": steps, "act_ms": dict(steps), "centroids_held": {}},
         "rss_mb": {"logger": 50.0, "replay": 45.0, "plant": 78.0, "agent": 54.0},
         "machine": {"cpu": "Test CPU", "cores": 2, "usable_cores": 2, "python": "CPython 3.11",
@@ -114,6 +116,7 @@ def test_markdown_page_has_machine_targets_and_every_section() -> None:
                     "## Peak memory", "## How each figure is measured"):
         assert heading in page
     assert "| 100,000 | 1.5 | 1.5 |" in page
+    assert "| foxglove-sdk's MCAP writer | 45,000 | 55,000 |" in page  # beside DQPID's own
     assert "| sample p99 (ms) | 2 | 0.75 | 0.05 |" in page  # the service beside its floor
     assert "store and sample in one request: an agent's step (steps), p50 (ms) | 1.25 |" in page
     assert "after a 0.4 ms sleep (**2.5×**" in page
@@ -129,8 +132,12 @@ def test_markdown_page_renders_results_without_the_newer_figures() -> None:
     for key in ("floor_sample_p50_ms", "floor_sample_p99_ms", "after_insert_p50_ms",
                 "after_insert_p99_ms"):
         del result["replay"][key]
+    for key in ("own_writer_msgs_per_s", "own_writer_cpu_msgs_per_s", "sdk_writer_msgs_per_s",
+                "sdk_writer_cpu_msgs_per_s"):
+        del result["logger"][key]
     page = render_markdown(result, "dqpid bench")
     assert "| sample p99 (ms) | 2 | - | 0.05 |" in page and "ms sleep (**" not in page
+    assert "writer alone" not in page
 
 
 def test_wake_bench_sleeps_before_every_woken_call_and_never_between_hot_ones(
@@ -190,7 +197,8 @@ def test_quick_bench_writes_every_key_finite(tmp_path: Path) -> None:
     assert result["mode"] == "quick"
     extra = ("replay.floor_sample_p50_ms", "replay.floor_sample_p99_ms",
              "replay.after_insert_p50_ms", "replay.after_insert_p99_ms", "wake.ratio",
-             "husky_lockstep.inprocess_unrecorded_wall_s", "husky_lockstep.ratio_unrecorded")
+             "husky_lockstep.inprocess_unrecorded_wall_s", "husky_lockstep.ratio_unrecorded",
+             "logger.own_writer_msgs_per_s", "logger.sdk_writer_cpu_msgs_per_s")
     for key in extra:  # figures beside the required keys, which the page shows
         value = lookup(result, key)
         assert isinstance(value, float) and math.isfinite(value) and value > 0, (key, value)
