@@ -13,7 +13,8 @@ Invariants:
   absent viewer never holds back a publisher's BLOCK put for long (the subscription's channel
   of 65536 samples is drained as fast as the messages come).
 - The counts of what it served and refused go into its final Lifecycle (`served`,
-  `served:<key under the run>`, `dropped:<reason>`).
+  `served:<key under the run>` for the first 60 channels, `channels_not_listed` past them,
+  `dropped:<reason>`).
 - The server stops on every exit path; a port already taken is one line and exit 1.
 """
 
@@ -37,6 +38,7 @@ log = logging.getLogger("dqpid.services.live")
 
 NAME = "live"
 POLL_S = 0.05
+_LISTED = 60  # channels counted by name in the final Lifecycle (its detail holds 4096 chars)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -76,8 +78,11 @@ def report(ctx: ServiceContext, view: LiveView) -> None:
              view.dropped or "none")
     ctx.counters["served"] = served
     ctx.counters.update({f"dropped:{k}": v for k, v in view.dropped.items()})
-    for topic, n in sorted(view.counts.items())[:60]:  # the final Lifecycle holds 4096 chars
+    listed = sorted(view.counts.items())
+    for topic, n in listed[:_LISTED]:
         ctx.counters[f"served:{topics.relative(topic, ctx.run)}"] = n
+    if len(listed) > _LISTED:
+        ctx.counters["channels_not_listed"] = len(listed) - _LISTED
 
 
 def main(argv: Sequence[str] | None = None) -> int:

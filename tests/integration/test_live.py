@@ -95,6 +95,13 @@ def test_a_run_is_watched_live_on_the_recordings_channels(launch: Launch, tmp_pa
         stamps = np.array([t for t, _ in seen])
         assert (np.diff(stamps) > 0).all()  # one tick at a time, not a step's ten at once
         assert [s.wall_t_ns for _, s in seen] == list(stamps)  # stamped when the tick happened
+    live = run.summary()["services"]["live0"]
+    assert (live["exit_code"], live["restarts"]) == (0, 0)
+    counts = run.recording().counts
+    for pid, seen in states.items():  # it served every tick the logger recorded
+        served = live["counters"][f"served:plant/{pid}/state"]
+        assert served == counts[topics.plant_state(run.run_id, pid)] >= 10 * run.scenario().steps
+        assert served >= len(seen)  # the viewer saw them from when it joined
     tracking = [f.message for f in client.frames if f.topic.endswith("/tracking")]
     some = tracking[-1]["dofs"]["v_x"]
     assert some["error"] == pytest.approx(some["set_point"] - some["measurement"])
