@@ -14,18 +14,28 @@ from pathlib import Path
 from typing import Any, get_args
 
 from dqpid import __version__, service_kinds
-from dqpid.argtypes import endpoint, non_negative_int, positive_int
+from dqpid.argtypes import (
+    endpoint,
+    live_view_address,
+    non_negative_int,
+    positive_float,
+    positive_int,
+)
 from dqpid.cli_common import (
     check_out_dir,
     fail,
     format_summary,
     scenario_with_args,
     variant_list,
+    with_service_overrides,
     write_json,
 )
 from dqpid.core.params import PresetName
 from dqpid.errors import ConfigError, DQPIDError, OutputError
 from dqpid.schemas.scenario import Scenario
+
+# dqpid.inprocess.Baseline (not imported here: it loads MuJoCo; a test checks they agree)
+BASELINES = ("fixed-initial", "fixed-tuned", "fixed-autotune", "adaptive")
 
 
 def _add_run_args(p: argparse.ArgumentParser, default_out: str) -> None:
@@ -81,13 +91,15 @@ def cmd_sim(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    from dqpid.schemas.live import live_address
     from dqpid.schemas.scenario import check_launchable, with_overrides
     from dqpid.services.supervisor.summary import run_and_summarise
 
     scenario = scenario_with_args(args.scenario, args.seed, args.steps, args.preset)
-    if args.mode:
-        scenario = with_overrides(scenario, mode=args.mode)
     try:  # before anything is printed: a scenario error is one line naming the file
+        if args.mode:
+            scenario = with_overrides(scenario, mode=args.mode)
+        scenario = with_service_overrides(scenario, live=args.live, pace=args.pace)
         check_launchable(scenario)
     except ConfigError as exc:
         return fail(f"{args.scenario}: {exc}")
@@ -100,7 +112,15 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.prepare or args.external:
         return cmd_run_external(args, scenario, out)
     print(f"dqpid run {args.scenario} ({scenario.mode}) -> {out}", flush=True)
+    if scenario.services.live:
+        host, port = live_address(scenario.services.live)
+        print(f"live view: in Foxglove, Open connection -> Foxglove WebSocket -> "
+              f"ws://{host}:{port}", flush=True)
     code, summary = run_and_summarise(scenario, out, progress=not args.quiet)
+    if args.against and code == 0 and "metrics" in summary:
+        from dqpid.baseline_comparison import compare_to_baseline
+
+        summary["against"] = compare_to_baseline(summary, scenario, args.against)
     return _report_run(summary, out, code)
 
 
@@ -148,6 +168,10 @@ def _report_run(summary: dict[str, Any], out: Path, code: int) -> int:
         code = code or 1
     if "metrics" in summary:
         print(format_summary(summary))
+    if "against" in summary:
+        from dqpid.baseline_comparison import comparison_lines
+
+        print("\n".join(comparison_lines(summary["against"])))
     print("\n".join(report_lines(summary, out)), flush=True)
     if code != 0:  # the last line says what went wrong, whatever was printed before
         print(final_line(summary, out, code), file=sys.stderr, flush=True)
@@ -270,7 +294,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_run_args(p, "runs/<name>-sim")
     p.add_argument(
         "--baseline",
-        choices=["fixed-initial", "fixed-tuned", "fixed-autotune", "adaptive"],
+        choices=BASELINES,
         default=None,
         help="no learning: hold gains fixed (the learner's random initial gains, or tuned "
         "gains), or adapt them with an online model-based tuner (adaptive: RLS + SIMC PI)",
@@ -289,6 +313,15 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="lockstep: the plant waits for the learner; realtime: its own clock",
     )
+    p.add_argument("--live", type=live_view_address, default=None, metavar="[HOST:]PORT",
+                   help="serve the run to Foxglove while it runs (services.live), on loopback "
+                        "unless HOST is given: open ws://HOST:PORT in Foxglove")
+    p.add_argument("--pace", type=positive_float, default=None, metavar="X",
+                   help="lockstep: run at most X times real time, e.g. 10 (services.pace); "
+                        "results are the same at any pace")
+    p.add_argument("--against", choices=BASELINES, default=None,
+                   help="then run this baseline of the same scenario in process (as dqpid sim "
+                        "--baseline) and print its IAE beside the run's")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     _add_external_args(p)
     p.set_defaults(func=cmd_run)
@@ -319,8 +352,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=None,
                    help="output folder (default RUN_DIR/report, RUN_DIR/report-ID for --plant)")
     p.add_argument("--plant", default=None, metavar="ID",
-                   help="the plant (and its agent) the figures and metrics show; a fleet's "
-                        "report lists every pair (default plant0)")
+                   help="draw only this plant and its agent (a fleet's report without it "
+                        "draws every pair, figures named with their plant id)")
     p.set_defaults(func=cmd_report)
 
     p = sub.add_parser(
