@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed
 # Exact versions of everything installed into .venv (see `make lock`).
 LOCK   := constraints.txt
 
-.PHONY: demo test lint bench results clean compose lock lock-check
+.PHONY: demo test lint bench results clean compose protocol lock lock-check
 
 # .venv is rebuilt from scratch whenever pyproject.toml or the lock changes, so it holds the
 # lock's packages and nothing else. pip, setuptools and wheel come first, at their pins, and
@@ -37,7 +37,7 @@ test: $(STAMP)
 	$(BIN)/pytest
 
 lint: $(STAMP)
-	$(BIN)/ruff check dqpid schemas services tests
+	$(BIN)/ruff check dqpid schemas services tests examples
 	cd "$$(.ci/typecheck-tree.sh)" && $(CURDIR)/$(BIN)/mypy --config-file $(CURDIR)/pyproject.toml -p dqpid
 
 # Side-by-side performance figures and the targets beside them (about two minutes; run it on an
@@ -49,6 +49,11 @@ bench: $(STAMP)
 # docker-compose.yml is generated from the scenarios (tests check it is current).
 compose: $(STAMP)
 	$(BIN)/python -m dqpid.services.supervisor.compose scenarios > docker-compose.yml
+
+# docs/plant-protocol.md and docs/schemas/*.json are generated from the topic table and the
+# wire Structs (tests check they are current).
+protocol: $(STAMP)
+	$(BIN)/python -m dqpid.plant_protocol docs
 
 results: $(STAMP)
 	$(BIN)/python -m dqpid.analysis.results_doc --seeds 10 --out docs/results.md

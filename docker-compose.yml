@@ -27,6 +27,57 @@ x-dqpid: &dqpid
     - ${DQPID_SCENARIOS:-./scenarios}:/opt/dqpid/scenarios:ro
 
 services:
+# --- profile first-order: An external plant (examples/first_order_plant.py) joins the run; 200 ...
+  first-order-prepare:
+    <<: *dqpid
+    profiles: ["first-order"]
+    command: ["run", "/opt/dqpid/scenarios/first-order.toml", "--out", "/runs/first-order",
+              "--prepare"]
+  first-order-router:
+    <<: *dqpid
+    profiles: ["first-order"]
+    command: ["service", "router", "--run", "first-order", "--id", "router0", "--listen",
+              "tcp/0.0.0.0:7447", "--standalone"]
+  first-order-logger0:
+    <<: *dqpid
+    profiles: ["first-order"]
+    command: ["service", "logger", "--run", "first-order", "--id", "logger0", "--scenario",
+              "/runs/first-order/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
+              "tcp/first-order-router:7447", "--out", "/runs/first-order", "--standalone",
+              "--meta-wait-s", "60.0"]
+    depends_on:
+      first-order-prepare: {condition: service_completed_successfully}
+      first-order-router: {condition: service_started}
+  first-order-replay0:
+    <<: *dqpid
+    profiles: ["first-order"]
+    command: ["service", "replay", "--run", "first-order", "--id", "replay0", "--scenario",
+              "/runs/first-order/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
+              "tcp/first-order-router:7447", "--data-dir", "/runs/first-order/replay",
+              "--standalone"]
+    depends_on:
+      first-order-prepare: {condition: service_completed_successfully}
+      first-order-router: {condition: service_started}
+  first-order-agent0:
+    <<: *dqpid
+    profiles: ["first-order"]
+    command: ["service", "agent", "--run", "first-order", "--id", "agent0", "--scenario",
+              "/runs/first-order/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
+              "tcp/first-order-router:7447", "--index", "0", "--plant-id", "plant0",
+              "--checkpoint-dir", "/runs/first-order/checkpoints/agent0", "--standalone"]
+    depends_on:
+      first-order-prepare: {condition: service_completed_successfully}
+      first-order-router: {condition: service_started}
+  first-order-supervisor:
+    <<: *dqpid
+    profiles: ["first-order"]
+    command: ["run", "/runs/first-order/scenario.toml", "--out", "/runs/first-order", "--external",
+              "--run-id", "first-order", "--connect", "tcp/first-order-router:7447", "--listen",
+              "tcp/0.0.0.0:7447"]
+    depends_on:
+      first-order-prepare: {condition: service_completed_successfully}
+      first-order-router: {condition: service_started}
+
 # --- profile husky: Clearpath Husky, fixed set point (0.33 m/s, -0.19 rad/s), 400 learning steps
   husky-prepare:
     <<: *dqpid

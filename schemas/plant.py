@@ -11,7 +11,10 @@ from typing import Annotated, Literal
 
 import msgspec
 
-PlantKind = Literal["husky", "quadrotor"]
+# The simulators of `dqpid.plants.registry`, or "external": a plant of its own (a robot,
+# another simulator) that joins a `dqpid run` over the bus (docs/plant-protocol.md).
+PlantKind = Literal["husky", "quadrotor", "external"]
+EXTERNAL: PlantKind = "external"
 ChangeKind = Literal["friction", "torque_derate", "delay", "payload"]
 
 MAX_DELAY_TICKS = 50  # longest command delay a change may ask for (5 s at 10 Hz)
@@ -56,7 +59,7 @@ class PlantChange(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fiel
 class PlantConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
     """Options of the simulated robot."""
 
-    kind: PlantKind = "husky"
+    kind: PlantKind = "husky"  # "external": `dqpid run` starts no plant and waits for one
     model_version: Annotated[int, msgspec.Meta(ge=1)] = 1  # MJCF husky_v1.xml / quadrotor_v1.xml
     # Measurement noise std per control tick (white, Gaussian). 0.005 rad/s is the gyro noise
     # Clearpath's Gazebo descriptions give their IMU (hector_gazebo_ros_imu rateGaussianNoise

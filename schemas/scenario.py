@@ -21,7 +21,7 @@ import msgspec.inspect
 from dqpid.core.params import PRESETS, AgentParams, PresetName, validate
 from dqpid.errors import ConfigError
 from dqpid.schemas.messages import ID_PATTERN, MAX_BATCH, MAX_TICKS_PER_STEP
-from dqpid.schemas.plant import PlantConfig, Positive
+from dqpid.schemas.plant import EXTERNAL, PlantConfig, Positive
 
 Mode = Literal["lockstep", "realtime"]
 
@@ -191,6 +191,22 @@ def _range_problems(scenario: Scenario) -> list[str]:
                         f"{scenario.services.hang_timeout_s}")
     problems.extend(_network_problems(scenario.services))
     problems.extend(_gain_problems(scenario))
+    problems.extend(_external_plant_problems(scenario))
+    return problems
+
+
+def _external_plant_problems(scenario: Scenario) -> list[str]:
+    """What only a simulated plant can do: plant changes, and the relay autotune prefix
+    (neither is part of the plant protocol an external plant speaks)."""
+    if scenario.plant.kind != EXTERNAL:
+        return []
+    problems = []
+    if scenario.plant.changes:
+        problems.append("$.plant.changes: an external plant's changes are its own (the "
+                        "supervisor cannot apply them); remove them")
+    if scenario.agent.initial_gains == "autotune":
+        problems.append("$.agent.initial_gains: 'autotune' runs the relay experiment on a "
+                        "simulated plant; an external plant starts from the learner's gains")
     return problems
 
 

@@ -27,6 +27,7 @@ from dqpid.services.supervisor.watch import Watch
 log = logging.getLogger("dqpid.supervisor")
 POLL_S = 0.02
 FINAL_REPORT_WAIT_S = 2.0  # for the last services' "stopped" events after their exit
+PLANT_GONE_S = 2.0  # an external plant's liveliness token missing this long: it has left
 
 
 class BusSide:
@@ -39,6 +40,8 @@ class BusSide:
     watch: Watch
     children: list[Child]
     remote_agents: set[str]  # "agent/<id>" of learners started elsewhere
+    external_plants: set[str]  # "plant/<id>" of plants that join from elsewhere
+    out: Path
     remote_rejoins: dict[str, int]
     _alive: LivelinessWatch | None
     _remote_gone: dict[str, float]
@@ -96,6 +99,39 @@ class BusSide:
                 log.warning("%s is back after %.1f s", key, now - self._remote_gone.pop(key))
                 self.remote_rejoins[key] = self.remote_rejoins.get(key, 0) + 1
 
+    def _say_waiting_for_plants(self) -> None:
+        """Tell the user which plants the run waits for and how to start one."""
+        if self.external_plants:
+            ids = ", ".join(k.split("/", 1)[1] for k in sorted(self.external_plants))
+            print(f"waiting up to {self.scenario.services.startup_timeout_s:g} s for {ids} to "
+                  f"join: python examples/first_order_plant.py --run-dir {self.out} (or a plant "
+                  "of your own, docs/plant-protocol.md)", flush=True)
+
+    def _not_ready(self, missing: list[str], timeout: float) -> RunFailed:
+        """The one line for a start-up that timed out; a plant that never joined first."""
+        absent = [k.split("/", 1)[1] for k in missing if k in self.external_plants]
+        if absent:
+            return RunFailed(f"no plant joined within {timeout:g} s (services.startup_timeout_s):"
+                             f" {', '.join(absent)} never reported ready; start one with "
+                             f"`python examples/first_order_plant.py --run-dir {self.out}`")
+        return RunFailed(f"services not ready after {timeout} s: {', '.join(missing)}")
+
+    def _check_external_plants(self) -> None:
+        """A plant that joined from elsewhere and left (its liveliness token gone) fails the
+        run: a physical state cannot be resumed, and nothing here can restart it."""
+        if not self.external_plants or self._alive is None:
+            return
+        alive, now = self._alive.alive(), time.monotonic()
+        for key in sorted(self.external_plants):
+            why = self.watch.failed.get(key)
+            if why is not None:
+                raise RunFailed(f"{key} (started elsewhere) failed: {why.splitlines()[0]}")
+            if topics.alive(self.run_id, *key.split("/")) in alive:
+                self._remote_gone.pop(key, None)
+            elif now - self._remote_gone.setdefault(key, now) > PLANT_GONE_S:
+                raise RunFailed(f"{key} (started elsewhere) left the run: its liveliness token "
+                                "is gone, and a plant is never restarted")
+
     def _collect_final(
         self, lifecycle: Subscription[Lifecycle], status: Subscription[AgentStatus]
     ) -> None:
@@ -103,6 +139,7 @@ class BusSide:
         every remote agent that finished its steps)."""
         wanted = {c.spec.key for c in self.children if c.last_exit == 0}
         wanted |= self.remote_agents & self.watch.done
+        wanted |= self.external_plants
         deadline = time.monotonic() + FINAL_REPORT_WAIT_S
         while True:
             self._drain(lifecycle, status)
@@ -114,7 +151,8 @@ class BusSide:
         """Each service's last lifecycle report (exit code, rejects by reason, counters), by
         id; remote agents' too, as far as they arrived."""
         reports: dict[str, dict[str, Any]] = {}
-        keys = [c.spec.key for c in self.children] + sorted(self.remote_agents)
+        keys = ([c.spec.key for c in self.children] + sorted(self.remote_agents)
+                + sorted(self.external_plants))
         for key in keys:
             detail = self.watch.stopped_detail.get(key, "")
             try:

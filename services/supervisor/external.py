@@ -56,7 +56,7 @@ from dqpid.services.supervisor.bus_side import FINAL_REPORT_WAIT_S, POLL_S
 from dqpid.services.supervisor.credentials import supervisor_credentials
 from dqpid.services.supervisor.failures import RunFailed, first_line
 from dqpid.services.supervisor.outdir import set_aside_earlier
-from dqpid.services.supervisor.plan import RunPlan, build_plan, ports_needed
+from dqpid.services.supervisor.plan import RunPlan, build_plan, external_plant_keys, ports_needed
 from dqpid.services.supervisor.process import Child
 from dqpid.services.supervisor.progress import ProgressLine
 from dqpid.services.supervisor.run import Supervisor
@@ -129,6 +129,7 @@ class ExternalSupervisor(Supervisor):
                                         [0] * ports_needed(planned))
         self.children = [Child(s, out_dir / "logs") for s in self.plan.services]
         self.remote_agents: set[str] = set()
+        self.external_plants = set(external_plant_keys(scenario))
         self.progress = ProgressLine(scenario.steps, scenario.step_s, progress)
         self.error: str | None = None
         self.hung: dict[str, int] = {}  # key -> 1 once it hung (it then fails the run)
@@ -154,6 +155,7 @@ class ExternalSupervisor(Supervisor):
     def _launch(self) -> None:
         log.info("waiting for %s of run %s", ", ".join(c.spec.key for c in self.children),
                  self.run_id)
+        self._say_waiting_for_plants()
 
     def _before_start(self, meta: Publisher, control: Publisher) -> None:
         if self.scenario.services.logger:
@@ -211,7 +213,7 @@ class ExternalSupervisor(Supervisor):
         self, lifecycle: Subscription[Lifecycle], status: Subscription[AgentStatus]
     ) -> None:
         """After "stop": every service's final report, bounded by services.stop_timeout_s."""
-        keys = {c.spec.key for c in self.children}
+        keys = {c.spec.key for c in self.children} | self.external_plants
         deadline = time.monotonic() + self.scenario.services.stop_timeout_s + FINAL_REPORT_WAIT_S
         while time.monotonic() < deadline:
             self._drain(lifecycle, status)

@@ -6,7 +6,8 @@ service arguments (the same commands docker compose runs). The supervisor's own
 session listens on `hub`; each service listens on its own port and connects to the hub, and
 Zenoh's gossip lets the peers connect to each other directly. With `services.router` every
 service also connects to that router; with `services.remote_agents` no agent is started here
-(they run on other machines and reach the run through the router).
+(they run on other machines and reach the run through the router), and with `plant.kind =
+"external"` no plant (a plant of its own joins the run, docs/plant-protocol.md).
 """
 
 from __future__ import annotations
@@ -16,8 +17,9 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from dqpid.schemas.plant import EXTERNAL
 from dqpid.schemas.scenario import Scenario
-from dqpid.service_kinds import AGENT, KINDS, ServiceKind
+from dqpid.service_kinds import AGENT, KINDS, PLANT, ServiceKind
 
 
 @dataclass(frozen=True)
@@ -53,7 +55,9 @@ def instance_count(kind: ServiceKind, scenario: Scenario) -> int:
     """How many processes of `kind` the supervisor starts for `scenario`."""
     cfg = scenario.services
     if kind.instances == "per_plant":
-        return 0 if kind is AGENT and cfg.remote_agents else cfg.plants
+        elsewhere = ((kind is AGENT and cfg.remote_agents)
+                     or (kind is PLANT and scenario.plant.kind == EXTERNAL))
+        return 0 if elsewhere else cfg.plants
     if kind.instances == "optional":
         return int(getattr(cfg, kind.name))  # services.logger, services.replay
     return 0  # started apart (the router)
@@ -113,3 +117,11 @@ def remote_agent_keys(scenario: Scenario) -> tuple[str, ...]:
     """The "agent/<id>" keys of agents that run elsewhere (none unless services.remote_agents)."""
     cfg = scenario.services
     return tuple(f"agent/agent{i}" for i in range(cfg.plants)) if cfg.remote_agents else ()
+
+
+def external_plant_keys(scenario: Scenario) -> tuple[str, ...]:
+    """The "plant/<id>" keys of plants that join the run from elsewhere (plant.kind =
+    "external"); none otherwise."""
+    if scenario.plant.kind != EXTERNAL:
+        return ()
+    return tuple(f"plant/plant{i}" for i in range(scenario.services.plants))

@@ -57,7 +57,13 @@ from dqpid.services.supervisor.bus_side import POLL_S, BusSide
 from dqpid.services.supervisor.credentials import supervisor_credentials
 from dqpid.services.supervisor.failures import RunFailed, RunInterrupted, first_line
 from dqpid.services.supervisor.outdir import set_aside_earlier
-from dqpid.services.supervisor.plan import RunPlan, build_plan, ports_needed, remote_agent_keys
+from dqpid.services.supervisor.plan import (
+    RunPlan,
+    build_plan,
+    external_plant_keys,
+    ports_needed,
+    remote_agent_keys,
+)
 from dqpid.services.supervisor.process import Child, describe_exit
 from dqpid.services.supervisor.process_side import ProcessSide
 from dqpid.services.supervisor.progress import ProgressLine
@@ -91,6 +97,7 @@ class Supervisor(BusSide, ProcessSide):
         # "agent/<id>" of learners started elsewhere (services.remote_agents): waited for,
         # never started, restarted or stopped here.
         self.remote_agents = set(remote_agent_keys(scenario))
+        self.external_plants = set(external_plant_keys(scenario))  # waited for, like those
         self._alive: LivelinessWatch | None = None  # while execute() runs
         self._remote_gone: dict[str, float] = {}  # remote agent -> when its token went
         self.remote_rejoins: dict[str, int] = {}  # remote agent -> times it came back
@@ -135,7 +142,7 @@ class Supervisor(BusSide, ProcessSide):
         status: Subscription[AgentStatus],
         alive: LivelinessWatch,
     ) -> None:
-        keys = {c.spec.key for c in self.children} | self.remote_agents
+        keys = {c.spec.key for c in self.children} | self.remote_agents | self.external_plants
         wanted_alive = {topics.alive(self.run_id, *k.split("/")) for k in keys}
         timeout = self.scenario.services.startup_timeout_s
         deadline = time.monotonic() + timeout
@@ -153,8 +160,7 @@ class Supervisor(BusSide, ProcessSide):
             time.sleep(POLL_S)
         if self.stop.is_set():
             raise self._interrupted("during start-up")
-        missing = sorted(keys - self.watch.ready)
-        raise RunFailed(f"services not ready after {timeout} s: {', '.join(missing)}")
+        raise self._not_ready(sorted(keys - self.watch.ready), timeout)
 
     def _monitor(
         self, lifecycle: Subscription[Lifecycle], status: Subscription[AgentStatus]
@@ -168,6 +174,7 @@ class Supervisor(BusSide, ProcessSide):
                 return
             self._check_scenarios()  # a service restarted elsewhere may read another copy
             self._watch_remote_agents()
+            self._check_external_plants()
             self._check_children()
             self._check_hangs()
             # Those checks may have waited seconds for a process to stop: take what came
@@ -273,6 +280,7 @@ class Supervisor(BusSide, ProcessSide):
         for c in self.children:
             c.start()
         self.write_pids("starting")
+        self._say_waiting_for_plants()
 
     def _before_start(self, meta: Publisher, control: Publisher) -> None:
         """The services are ready; the metadata and the start command go out next."""

@@ -79,6 +79,15 @@ def services_report(sup: Supervisor) -> dict[str, Any]:
             entry["resumed_at"] = _resumed_at(starts)
             entry["learning_lost"] = _learning_lost(starts)
         out[c.spec.id] = entry
+    for key in sorted(sup.external_plants):  # joined from elsewhere: what it reported
+        sid = key.split("/", 1)[1]
+        final = reports.get(sid, {})
+        out[sid] = {
+            "kind": "plant", "remote": True, "exit_code": final.get("exit_code"),
+            "restarts": 0, "rejected": dict(final.get("rejected", {})),
+            "counters": dict(final.get("counters", {})),
+            "starts": _readable(list(dict.fromkeys(sup.watch.ready_details.get(key, [])))),
+        }
     for key in sorted(sup.remote_agents):  # started elsewhere: what their lifecycles said
         sid = key.split("/", 1)[1]
         final = reports.get(sid, {})

@@ -29,10 +29,12 @@ pytestmark = [pytest.mark.integration, pytest.mark.timeout(120)]
 STEPS = 12
 SHIPPED = ("husky", "husky-fast-turn", "husky-schedule", "quadrotor", "quadrotor-schedule",
            "husky-fleet", "husky-adapt", "quadrotor-adapt")
+# Scenarios whose plant joins from elsewhere: tests/integration/test_external_plant.py.
+EXTERNAL_PLANT = ("first-order",)
 
 
 def test_every_shipped_scenario_is_covered() -> None:
-    assert sorted(p.stem for p in SCENARIOS.glob("*.toml")) == sorted(SHIPPED)
+    assert sorted(p.stem for p in SCENARIOS.glob("*.toml")) == sorted(SHIPPED + EXTERNAL_PLANT)
 
 
 def assert_every_channel_has_a_schema(path: Path) -> int:

@@ -9,11 +9,16 @@ import pytest
 
 from dqpid.errors import PlantError
 from dqpid.plants.registry import PLANTS, make_simulator
-from dqpid.schemas.plant import PlantConfig, PlantKind
+from dqpid.schemas.plant import EXTERNAL, PlantConfig, PlantKind
 
 
 def test_the_registry_and_the_scenario_schema_know_the_same_plants() -> None:
-    assert set(PLANTS) == set(typing.get_args(PlantKind))
+    assert set(PLANTS) | {EXTERNAL} == set(typing.get_args(PlantKind))
+
+
+def test_an_external_plant_has_no_simulator_and_says_where_it_runs() -> None:
+    with pytest.raises(PlantError, match=r"'external' has no simulator here: only `dqpid run`"):
+        make_simulator(PlantConfig(kind="external"), 0.1)
 
 
 @pytest.mark.parametrize("kind", sorted(PLANTS))

@@ -74,7 +74,8 @@ def test_an_unknown_key_gets_the_closest_known_one_suggested(raw: dict[str, Any]
      "every [table])"),
     ({"name": "x", "timing": {"hang_timeout_s": 3.0}}, "(`hang_timeout_s` belongs in [services])"),
     ({"name": "x", "plant": {"kind": "huskyy"}},
-     "$.plant.kind: Invalid enum value 'huskyy' (expected one of 'husky', 'quadrotor')"),
+     "$.plant.kind: Invalid enum value 'huskyy' (expected one of 'external', 'husky', "
+     "'quadrotor')"),
 ])
 def test_a_key_in_the_wrong_table_or_a_bad_choice_says_where_and_what(raw: dict[str, Any],
                                                                       said: str) -> None:
@@ -255,3 +256,13 @@ def test_every_shipped_scenario_names_its_preset() -> None:
 
     for path in sorted((Path(__file__).resolve().parents[2] / "scenarios").glob("*.toml")):
         assert "preset" in tomllib.loads(path.read_text()), path.name
+
+
+def test_an_external_plant_takes_neither_plant_changes_nor_the_autotune() -> None:
+    base = {"name": "x", "plant": {"kind": "external"}}
+    assert scenario_from_dict(base).plant.kind == "external"
+    with pytest.raises(ConfigError, match=r"\$\.plant\.changes: an external plant's changes"):
+        scenario_from_dict({**base, "plant": {"kind": "external", "changes": [
+            {"t_s": 1.0, "kind": "friction", "value": 0.5}]}})
+    with pytest.raises(ConfigError, match=r"\$\.agent\.initial_gains: 'autotune' runs the relay"):
+        scenario_from_dict({**base, "agent": {"initial_gains": "autotune"}})

@@ -52,3 +52,17 @@ def test_plan_without_logger_and_replay_starts_only_the_pairs() -> None:
     plan = build_plan(sc, Path("s.toml"), Path("o"), "r", list(range(ports_needed(sc))))
     assert ports_needed(sc) == 5
     assert [s.name for s in plan.services] == ["plant", "plant", "agent", "agent"]
+
+
+def test_an_external_plant_is_not_started_but_waited_for() -> None:
+    from dqpid.schemas.plant import PlantConfig
+    from dqpid.services.supervisor.plan import external_plant_keys
+
+    sc = Scenario(name="x", plant=PlantConfig(kind="external"),
+                  services=ServicesConfig(plants=2))
+    plan = build_plan(sc, Path("s.toml"), Path("out"), "r", list(range(7000, 7000 +
+                                                                        ports_needed(sc))))
+    assert [s.key for s in plan.services] == ["logger/logger0", "replay/replay0",
+                                              "agent/agent0", "agent/agent1"]
+    assert external_plant_keys(sc) == ("plant/plant0", "plant/plant1")
+    assert external_plant_keys(Scenario(name="y")) == ()

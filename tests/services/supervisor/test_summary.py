@@ -101,7 +101,8 @@ def test_starts_are_readable_and_say_what_a_restarted_agent_came_to() -> None:
         return SimpleNamespace(spec=SimpleNamespace(name=kind, id=sid, key=f"{kind}/{sid}"),
                                last_exit=0, exit_codes=[0], restarts=0, pid=1, pids=[1])
 
-    sup = SimpleNamespace(watch=watch, hung={}, remote_agents=set(), remote_rejoins={},
+    sup = SimpleNamespace(watch=watch, hung={}, remote_agents=set(), external_plants=set(),
+                          remote_rejoins={},
                           children=[child("plant", "plant0"), child("agent", "agent0")],
                           final_reports=lambda: {})
     services = services_report(sup)  # type: ignore[arg-type]

@@ -1,0 +1,538 @@
+#!/usr/bin/env python3
+"""A plant of your own in a DQPID run: two first-order lags behind their own PI loop.
+
+    dqpid run scenarios/first-order.toml --out runs/first-order
+    python examples/first_order_plant.py --run-dir runs/first-order      (another terminal)
+
+The scenario says `[plant] kind = "external"`, so `dqpid run` starts the logger, the replay and
+the learner and waits for a plant to join; this program is that plant. It imports nothing of
+DQPID: only zenoh, msgspec, numpy and the standard library, so it can run on a robot's own
+computer. To drive real hardware, replace `FirstOrderPlant` (apply a command, return a
+measurement and a pose); everything else is the protocol of docs/plant-protocol.md.
+
+The run folder tells it where to connect: `pids.json` (the run id and the supervisor's hub
+endpoint), `credentials.json` where the run has credentials (the hub, this plant's user and
+password, the TLS root certificate), and `scenario.toml` (the timing, the set points, the gain
+layout; its SHA-256 goes into "ready" so the supervisor can tell a plant that read another).
+
+The messages are msgspec Structs that mirror the published JSON Schemas (docs/schemas/): at
+start each Struct's schema is compared with the published file (a mismatch is one line and
+exit 2), every message received is decoded through its Struct (msgspec checks the limits),
+and every message sent is decoded back through it before it goes out. Bad input is counted by
+reason, never raised; SIGTERM and Ctrl-C stop it cleanly.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import math
+import os
+import queue
+import signal
+import sys
+import threading
+import time
+import tomllib
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import msgspec
+import numpy as np
+import zenoh
+
+# --- the wire messages (mirrors of docs/schemas/<Tag>.json) -----------------------------------
+_MAX = 1.7976931348623157e308
+Finite = Annotated[float, msgspec.Meta(ge=-_MAX, le=_MAX)]
+Id = Annotated[str, msgspec.Meta(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$(?!\n)")]
+Count = Annotated[int, msgspec.Meta(ge=0)]
+Text = Annotated[str, msgspec.Meta(max_length=4096)]
+PerDof = Annotated[tuple[Finite, ...], msgspec.Meta(max_length=8)]
+Gains = Annotated[tuple[Finite, ...], msgspec.Meta(max_length=24)]
+State = Literal["starting", "ready", "running", "stopping", "stopped", "failed"]
+
+
+class _Wire(msgspec.Struct, frozen=True, kw_only=True, tag_field="type"):
+    pass
+
+
+class PlantState(_Wire, frozen=True, tag="PlantState"):
+    plant_id: Id
+    tick: Count
+    t_ns: Count
+    wall_t_ns: Count
+    ref: PerDof
+    y_raw: PerDof
+    y_filt: PerDof
+    u: PerDof
+    x_m: Finite
+    y_m: Finite
+    z_m: Finite
+    yaw_rad: Finite
+    gains: Gains
+    roll_rad: Finite | None = None
+    pitch_rad: Finite | None = None
+
+
+class StepResult(_Wire, frozen=True, tag="StepResult"):
+    plant_id: Id
+    step: Count
+    t_ns: Count
+    y: PerDof
+    ref: PerDof
+    ref_step: PerDof
+    e_start: PerDof
+    e_ticks: Annotated[tuple[PerDof, ...], msgspec.Meta(max_length=10_000)] = ()
+    wall_t_ns: Count = 0
+    autotune_gains: Gains = ()
+
+
+class GainCommand(_Wire, frozen=True, tag="GainCommand"):
+    agent_id: Id
+    plant_id: Id
+    step: Count
+    gains: Gains
+    t_ns: Count
+    wall_t_ns: Count = 0
+
+
+class Heartbeat(_Wire, frozen=True, tag="Heartbeat"):
+    service: Id
+    id: Id
+    seq: Count
+    state: State = "running"
+    wall_t_ns: Count = 0
+    pid: Count = 0
+
+
+class Lifecycle(_Wire, frozen=True, tag="Lifecycle"):
+    service: Id
+    id: Id
+    state: State
+    detail: Text = ""
+    wall_t_ns: Count = 0
+    scenario_sha256: Text = ""
+    version: Text = ""
+
+
+class RunControl(_Wire, frozen=True, tag="RunControl"):
+    action: Literal["start", "stop"]
+    run_id: Id
+    detail: Text = ""
+    wall_t_ns: Count = 0
+
+
+MESSAGES = (PlantState, StepResult, GainCommand, Heartbeat, Lifecycle, RunControl)
+DECODERS: dict[type[msgspec.Struct], msgspec.msgpack.Decoder[Any]] = {
+    cls: msgspec.msgpack.Decoder(cls) for cls in MESSAGES}
+CONTROL_DECODER = msgspec.msgpack.Decoder(RunControl)
+GAINS_DECODER = msgspec.msgpack.Decoder(GainCommand)
+ENCODER = msgspec.msgpack.Encoder()
+
+
+def _bare(schema: Any) -> Any:
+    """A JSON Schema without its prose (titles, descriptions), which the mirrors do not copy."""
+    if isinstance(schema, dict):
+        return {k: _bare(v) for k, v in schema.items()
+                if k not in ("title", "description", "$schema")}
+    return [_bare(v) for v in schema] if isinstance(schema, list) else schema
+
+
+def check_schemas(folder: Path) -> None:
+    """Each mirror's JSON Schema equals the published one; SystemExit naming the first that
+    differs (the protocol changed: update the mirror)."""
+    for cls in MESSAGES:
+        path = folder / f"{cls.__name__}.json"
+        try:
+            published = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError) as exc:
+            raise SystemExit(f"first_order_plant: cannot read the schema {path}: {exc}") from None
+        schema = msgspec.json.schema(cls)
+        # Through JSON, as the published file went: a tuple default becomes a list.
+        mine = json.loads(msgspec.json.encode(schema["$defs"][schema["$ref"].rsplit("/", 1)[-1]]))
+        if _bare(mine) != _bare(published):
+            raise SystemExit(f"first_order_plant: {cls.__name__} differs from {path}: "
+                             "update the Struct in this file to the published schema")
+
+
+def floats(a: Any) -> tuple[float, ...]:
+    """An array as wire floats (msgspec encodes Python floats, not numpy's)."""
+    return tuple(float(x) for x in np.ravel(a))
+
+
+def encode(msg: msgspec.Struct) -> bytes:
+    """msgpack bytes of a message, decoded back through its Struct first (limits checked)."""
+    data = ENCODER.encode(msg)
+    DECODERS[type(msg)].decode(data)
+    return data
+
+
+# --- the plant ------------------------------------------------------------------------------
+class FirstOrderPlant:
+    """Forward speed and yaw rate as first-order lags, y' = (gain·u − y) / tau, with noise.
+
+    Replace this class to drive a robot: `tick(u)` applies the command for one control period
+    and returns the measurement at its end; `pose` is where the robot is (for the recording).
+    """
+
+    TAU_S = np.array([0.6, 0.4])  # time constants of v_x and w_z
+    GAIN = np.array([1.0, 1.5])  # steady-state m/s and rad/s per unit of command
+
+    def __init__(self, dt_s: float, noise: tuple[float, float], rng: np.random.Generator):
+        self.dt_s, self.noise, self.rng = dt_s, np.asarray(noise), rng
+        self.decay = np.exp(-dt_s / self.TAU_S)  # exact discretisation of the lag
+        self.y = np.zeros(2)
+        self.pose = np.zeros(4)  # x, y, z, yaw
+
+    def tick(self, u: np.ndarray) -> np.ndarray:
+        self.y = self.decay * self.y + (1.0 - self.decay) * self.GAIN * u
+        x, y, z, yaw = self.pose
+        yaw += self.y[1] * self.dt_s
+        self.pose = np.array([x + self.y[0] * math.cos(yaw) * self.dt_s,
+                              y + self.y[0] * math.sin(yaw) * self.dt_s, z, yaw])
+        return np.asarray(self.y + self.noise * self.rng.standard_normal(2), dtype=float)
+
+
+class PiLoop:
+    """The scenario's low-level loop: error → velocity-form PI (clamped) → plant → filter."""
+
+    def __init__(self, sc: dict[str, Any], seed: int, index: int):
+        t = sc["timing"]
+        self.dt_s, self.alpha = float(t["control_dt_s"]), float(t["filter_alpha"])
+        self.u_max = np.asarray(t["u_max"], float)
+        self.per_dof = 2 if sc["agent"]["gain_form"] == "pi" else 3
+        segs = sc["setpoint"]["schedule"] or [dict(sc["setpoint"], t_s=0.0)]
+        self.seg_t = [float(s["t_s"]) for s in segs]
+        self.seg_ref = [np.array([s["v_x"], s["w_z"]], float) for s in segs]
+        noise = (sc["plant"]["noise_v_mps"], sc["plant"]["noise_w_radps"])
+        self.plant = FirstOrderPlant(self.dt_s, noise, np.random.default_rng([seed, index]))
+        self.gains = np.zeros(2 * self.per_dof)
+        self.u, self.e1, self.e2, self.y = (np.zeros(2) for _ in range(4))
+        self.tick_no = 0
+
+    def ref_at(self, t_s: float) -> np.ndarray:
+        return self.seg_ref[max(j for j, t0 in enumerate(self.seg_t) if t0 <= t_s + 1e-9)]
+
+    def tick(self) -> dict[str, np.ndarray]:
+        """One control tick; the row a PlantState reports."""
+        ref = self.ref_at(self.tick_no * self.dt_s)
+        e = ref - self.y
+        g = self.gains.reshape(2, self.per_dof)
+        kd = g[:, 2] if self.per_dof == 3 else np.zeros(2)
+        k1, k2, k3 = g[:, 0] + g[:, 1] * self.dt_s + kd / self.dt_s, -g[:, 0] - 2 * kd / \
+            self.dt_s, kd / self.dt_s
+        u = np.clip(self.u + k1 * e + k2 * self.e1 + k3 * self.e2, -self.u_max, self.u_max)
+        self.e2, self.e1, self.u = self.e1, e, u
+        y_raw = self.plant.tick(u)
+        self.y = (1 - self.alpha) * self.y + self.alpha * y_raw
+        self.tick_no += 1
+        return {"ref": ref, "y_raw": y_raw, "y_filt": self.y.copy(), "u": u,
+                "pose": self.plant.pose.copy(), "gains": self.gains.copy()}
+
+    def vet(self, gains: tuple[float, ...], gain_max: float) -> str:
+        """"" if the gains may reach the actuators, else the reason they are refused."""
+        if len(gains) != len(self.gains):
+            return "gains_wrong_length"
+        if not all(0.0 <= g <= gain_max for g in gains):
+            return "gains_out_of_range"
+        return ""
+
+
+# --- the run folder and the session ---------------------------------------------------------
+def read_run_dir(run_dir: Path, plant_id: str, wait_s: float) -> dict[str, Any]:
+    """Where and who to connect as: run id, hub, user/password, TLS CA, mode, scenario."""
+    deadline = time.monotonic() + wait_s
+    pids: dict[str, Any] = {}
+    while not pids:
+        try:
+            record = json.loads((run_dir / "pids.json").read_text(encoding="utf-8"))
+            pids = record if record.get("state") in ("starting", "running") else {}
+        except (OSError, json.JSONDecodeError):
+            pass
+        if not pids and time.monotonic() > deadline:
+            raise SystemExit(f"first_order_plant: no run is starting in {run_dir} after "
+                             f"{wait_s:g} s (start `dqpid run ... --out {run_dir}` first)")
+        time.sleep(0 if pids else 0.1)
+    text = (run_dir / "scenario.toml").read_bytes()
+    scenario = tomllib.loads(text.decode("utf-8"))
+    bus = {"run": pids["run_id"], "hub": pids["hub"], "user": None, "password": None,
+           "ca": None, "scenario": scenario, "sha256": hashlib.sha256(text).hexdigest()}
+    creds_path = run_dir / "credentials.json"
+    if creds_path.exists():
+        creds = json.loads(creds_path.read_text(encoding="utf-8"))
+        role = creds["roles"].get(plant_id)
+        if role is None:
+            raise SystemExit(f"first_order_plant: {creds_path} has no role {plant_id!r}")
+        bus.update(hub=creds["hub"], user=role["user"], password=role["password"],
+                   ca=(creds.get("tls") or {}).get("root_ca_certificate"))
+    router = scenario["services"].get("router", "")
+    bus["mode"], bus["hub"] = ("client", router) if router else ("peer", bus["hub"])
+    return bus
+
+
+def zenoh_config(bus: dict[str, Any]) -> zenoh.Config:
+    cfg = zenoh.Config()
+    cfg.insert_json5("mode", json.dumps(bus["mode"]))
+    cfg.insert_json5("connect/endpoints", json.dumps([bus["hub"]]))
+    cfg.insert_json5("listen/endpoints", "[]")  # it connects out: no port to open on a robot
+    cfg.insert_json5("scouting/multicast/enabled", "false")
+    if bus["user"]:
+        cfg.insert_json5("transport/auth/usrpwd/user", json.dumps(bus["user"]))
+        cfg.insert_json5("transport/auth/usrpwd/password", json.dumps(bus["password"]))
+    if bus["ca"]:
+        cfg.insert_json5("transport/link/tls/root_ca_certificate", json.dumps(bus["ca"]))
+    return cfg
+
+
+# --- the protocol ---------------------------------------------------------------------------
+class PlantNode:
+    """One plant on the bus: the lockstep and realtime sequences of docs/plant-protocol.md."""
+
+    def __init__(self, session: zenoh.Session, bus: dict[str, Any], plant_id: str,
+                 agent_id: str, index: int, stop: threading.Event):
+        self.session, self.run, self.id, self.agent_id = session, bus["run"], plant_id, agent_id
+        self.sc, self.sha256, self.stop = bus["scenario"], bus["sha256"], stop
+        self.loop = PiLoop(self.sc, int(self.sc["seed"]), index)
+        self.ticks_per_step = int(self.sc["timing"]["ticks_per_step"])
+        self.inbox: queue.Queue[tuple[str, bytes]] = queue.Queue()
+        self.rejects: dict[str, int] = {}
+        self.counters = {"steps": 0, "ticks": 0, "republished": 0, "gaps": 0}
+        self.started = False
+        self.last: bytes | None = None  # the newest StepResult, sent again to a lost agent
+        self.beats, self.next_beat = 0, 0.0
+        base = f"dqpid/{self.run}/"
+        msgpack = zenoh.Encoding("application/msgpack")
+        self.pubs = {name: session.declare_publisher(  # BLOCK: DROP lost a fast stream's puts
+            base + key, encoding=msgpack, congestion_control=zenoh.CongestionControl.BLOCK,
+            reliability=zenoh.Reliability.RELIABLE) for name, key in (
+            ("state", f"plant/{plant_id}/state"), ("step", f"plant/{plant_id}/step"),
+            ("lifecycle", f"lifecycle/plant/{plant_id}"))}
+        self.pubs["heartbeat"] = session.declare_publisher(
+            base + f"heartbeat/plant/{plant_id}", congestion_control=zenoh.CongestionControl.DROP,
+            reliability=zenoh.Reliability.BEST_EFFORT, encoding=msgpack)
+        self.token = session.liveliness().declare_token(base + f"alive/plant/{plant_id}")
+        # Callbacks only hand the bytes over: the loop decodes, validates and counts.
+        self.subs = [session.declare_subscriber(base + key, self._enqueue(name))
+                     for name, key in (("control", "control"),
+                                       ("gains", f"agent/{agent_id}/gains"))]
+
+    def _enqueue(self, name: str) -> Any:
+        def on_sample(sample: zenoh.Sample) -> None:
+            self.inbox.put((name, sample.payload.to_bytes()))
+        return on_sample
+
+    def close(self) -> None:
+        for sub in self.subs:
+            sub.undeclare()
+        for pub in self.pubs.values():
+            pub.undeclare()
+        self.token.undeclare()
+
+    def reject(self, reason: str) -> None:
+        self.rejects[reason] = self.rejects.get(reason, 0) + 1
+
+    def lifecycle(self, state: State, detail: str = "") -> None:
+        self.pubs["lifecycle"].put(encode(Lifecycle(
+            service="plant", id=self.id, state=state, detail=detail, wall_t_ns=time.time_ns(),
+            scenario_sha256=self.sha256 if state == "ready" else "",
+            version="first_order_plant 1" if state == "ready" else "")))
+
+    def beat(self) -> None:
+        if time.monotonic() >= self.next_beat:
+            self.next_beat, self.beats = time.monotonic() + 1.0, self.beats + 1
+            self.pubs["heartbeat"].put(encode(Heartbeat(
+                service="plant", id=self.id, seq=self.beats, wall_t_ns=time.time_ns(),
+                pid=os.getpid())))
+
+    def take(self, wait_s: float) -> tuple[GainCommand | None, bool]:
+        """The next valid message (None: nothing in time) and whether the run goes on."""
+        try:
+            name, data = self.inbox.get(timeout=max(wait_s, 0.0))
+        except queue.Empty:
+            return None, True
+        try:
+            msg = (CONTROL_DECODER if name == "control" else GAINS_DECODER).decode(data)
+        except msgspec.ValidationError:
+            self.reject("invalid")
+            return None, True
+        except msgspec.DecodeError:
+            self.reject("malformed")
+            return None, True
+        if isinstance(msg, RunControl):
+            if msg.run_id != self.run:
+                self.reject("wrong_run")
+                return None, True
+            if msg.action == "stop":
+                return None, False
+            if self.started:
+                self.reject("already_started")
+                return None, True
+            self.start()
+            return None, True
+        if msg.plant_id != self.id or msg.agent_id != self.agent_id or not self.started:
+            self.reject("not_addressed")
+            return None, True
+        return msg, True
+
+    def start(self) -> None:
+        self.started = True
+        self.lifecycle("running", f"started ({self.sc['mode']})")
+        self.wait_matched(self.pubs["step"])  # the agent's subscription, normally at once
+        y, ref = self.loop.y.copy(), self.loop.ref_at(0.0)
+        self.publish_step(StepResult(plant_id=self.id, step=0, t_ns=0, y=floats(y),
+                                     ref=floats(ref), ref_step=floats(ref),
+                                     e_start=floats(ref - y), wall_t_ns=time.time_ns()))
+
+    def publish_step(self, result: StepResult) -> None:
+        self.last = encode(result)
+        self.pubs["step"].put(self.last)
+
+    def run_ticks(self, n: int) -> list[dict[str, np.ndarray]]:
+        rows = [self.loop.tick() for _ in range(n)]
+        self.counters["ticks"] += n
+        return rows
+
+    def publish_rows(self, rows: list[dict[str, np.ndarray]], first_tick: int,
+                     e_start: np.ndarray) -> None:
+        """StepResult of the step just run (what the learner waits for), then its ticks."""
+        self.counters["steps"] += 1
+        dt = self.loop.dt_s
+        t_ns = round(self.loop.tick_no * dt * 1e9)
+        self.publish_step(StepResult(
+            plant_id=self.id, step=self.counters["steps"], t_ns=t_ns, y=floats(rows[-1]["y_filt"]),
+            ref=floats(self.loop.ref_at(self.loop.tick_no * dt)), ref_step=floats(rows[0]["ref"]),
+            e_start=floats(e_start), e_ticks=tuple(floats(r["ref"] - r["y_filt"]) for r in rows),
+            wall_t_ns=time.time_ns()))
+        now = time.time_ns()
+        for j, r in enumerate(rows):
+            x, y, z, yaw = (float(v) for v in r["pose"])
+            self.pubs["state"].put(encode(PlantState(
+                plant_id=self.id, tick=first_tick + j, t_ns=round((first_tick + j + 1) * dt * 1e9),
+                wall_t_ns=now, ref=floats(r["ref"]), y_raw=floats(r["y_raw"]),
+                y_filt=floats(r["y_filt"]), u=floats(r["u"]), x_m=x, y_m=y, z_m=z, yaw_rad=yaw,
+                gains=floats(r["gains"]), roll_rad=0.0, pitch_rad=0.0)))
+
+    def step(self, n: int) -> None:
+        """Run a learning step of n ticks and publish it."""
+        first, ref = self.loop.tick_no, self.loop.ref_at(self.loop.tick_no * self.loop.dt_s)
+        e_start = ref - self.loop.y
+        self.publish_rows(self.run_ticks(n), first, e_start)
+
+    def apply(self, cmd: GainCommand) -> bool:
+        reason = self.loop.vet(cmd.gains, float(self.sc["agent"]["gain_max"]))
+        if reason:
+            self.reject(reason)  # the gains in force stay
+            return False
+        self.loop.gains = np.asarray(cmd.gains, float)
+        return True
+
+    def wait_matched(self, pub: Any, timeout_s: float = 10.0) -> None:
+        deadline = time.monotonic() + timeout_s
+        while not pub.matching_status.matching and time.monotonic() < deadline:
+            time.sleep(0.01)
+
+    def serve(self) -> int:
+        self.lifecycle("starting")
+        self.wait_matched(self.pubs["lifecycle"])  # the supervisor's subscription
+        self.lifecycle("ready")
+        realtime = self.sc["mode"] == "realtime"
+        try:
+            code = self.serve_realtime() if realtime else self.serve_lockstep()
+        except Exception as exc:  # a bug: say so on the bus, then the traceback
+            self.lifecycle("failed", f"{type(exc).__name__}: {exc}")
+            raise
+        self.lifecycle("stopped", json.dumps({"exit_code": code, "rejected": self.rejects,
+                                              "counters": self.counters}, sort_keys=True))
+        return code
+
+    def serve_lockstep(self) -> int:
+        steps = int(self.sc["steps"])
+        while not self.stop.is_set():
+            self.beat()
+            cmd, going = self.take(0.05)
+            if not going:
+                return 0
+            if cmd is None:
+                continue
+            k = self.counters["steps"]
+            if cmd.step != k or k >= steps:
+                self.reject("duplicate_step" if cmd.step < k else "future_step"
+                            if cmd.step > k else "beyond_steps")
+                if self.last is not None:  # an agent out of step: tell it where we are
+                    self.counters["republished"] += 1
+                    self.pubs["step"].put(self.last)
+                continue
+            self.apply(cmd)
+            self.step(self.ticks_per_step)
+        return 0
+
+    def serve_realtime(self, timeout_steps: int = 3) -> int:
+        t = self.sc["timing"]
+        period_s = float(t["control_dt_s"]) / float(t["time_scale"])
+        safe = self.sc.get("safe_gains") or ()
+        rows: list[dict[str, np.ndarray]] = []
+        next_tick, first, e_start = 0.0, 0, np.zeros(2)
+        newest, heard_at, in_gap = -1, 0, False
+        while not self.stop.is_set():
+            self.beat()
+            wait = next_tick - time.monotonic() if self.started else 0.05
+            cmd, going = self.take(min(wait, 0.05))
+            if not going:
+                return 0
+            if self.started and next_tick == 0.0:
+                next_tick = time.monotonic() + period_s
+            if cmd is not None and newest < cmd.step <= self.counters["steps"] and self.apply(cmd):
+                newest, heard_at = cmd.step, self.counters["steps"]
+                if in_gap:
+                    in_gap = False
+                    self.lifecycle("running", f"command gap ended at step {heard_at}")
+            if not self.started or time.monotonic() < next_tick:
+                continue
+            next_tick = max(next_tick + period_s, time.monotonic())  # late: skip, never burst
+            if not rows:
+                first = self.loop.tick_no
+                e_start = self.loop.ref_at(first * self.loop.dt_s) - self.loop.y
+            rows += self.run_ticks(1)
+            if len(rows) == self.ticks_per_step:
+                self.publish_rows(rows, first, e_start)
+                rows = []
+                if not in_gap and self.counters["steps"] - heard_at >= timeout_steps:
+                    in_gap = True
+                    self.counters["gaps"] += 1
+                    if safe:
+                        self.loop.gains = np.asarray(safe, float)
+                    self.lifecycle("running", f"command gap at step {self.counters['steps']}")
+        return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--run-dir", type=Path, required=True, help="the `dqpid run --out` folder")
+    p.add_argument("--index", type=int, default=0, help="plant I of the run (plant<I>/agent<I>)")
+    p.add_argument("--schemas", type=Path,
+                   default=Path(__file__).resolve().parent.parent / "docs" / "schemas",
+                   help="the published JSON Schemas (docs/schemas of the DQPID checkout)")
+    p.add_argument("--wait-s", type=float, default=60.0, help="how long to wait for the run")
+    args = p.parse_args(argv)
+    check_schemas(args.schemas)
+    plant_id, agent_id = f"plant{args.index}", f"agent{args.index}"
+    bus = read_run_dir(args.run_dir, plant_id, args.wait_s)
+    stop = threading.Event()
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, lambda *_: stop.set())
+    print(f"first_order_plant: {plant_id} joins run {bus['run']} at {bus['hub']} "
+          f"({bus['scenario']['mode']})", flush=True)
+    with zenoh.open(zenoh_config(bus)) as session:
+        node = PlantNode(session, bus, plant_id, agent_id, args.index, stop)
+        try:
+            code = node.serve()
+        finally:
+            node.close()
+    print(f"first_order_plant: {node.counters['steps']} steps, {node.counters['ticks']} ticks, "
+          f"rejected {sum(node.rejects.values())} {node.rejects}", flush=True)
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,119 @@
+"""examples/first_order_plant.py: it imports nothing of DQPID, its message Structs are the
+published schemas, what it sends decodes as DQPID's messages, and it takes its endpoint and
+credentials from the run folder (the run end to end: tests/integration/test_external_plant.py).
+"""
+
+from __future__ import annotations
+
+import ast
+import importlib.util
+import json
+import sys
+from pathlib import Path
+from types import ModuleType
+
+import msgspec
+import pytest
+
+from dqpid.schemas import messages as wire
+from dqpid.schemas.scenario import load_scenario, scenario_to_toml
+
+REPO = Path(__file__).resolve().parents[2]
+EXAMPLE = REPO / "examples" / "first_order_plant.py"
+
+
+@pytest.fixture(scope="module")
+def example() -> ModuleType:
+    spec = importlib.util.spec_from_file_location("first_order_plant", EXAMPLE)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["first_order_plant"] = module  # msgspec resolves the Structs' annotations
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_it_imports_only_zenoh_msgspec_numpy_and_the_standard_library() -> None:
+    tree = ast.parse(EXAMPLE.read_text(encoding="utf-8"))
+    roots = {a.name.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.Import)
+             for a in n.names}
+    roots |= {n.module.split(".")[0] for n in ast.walk(tree)
+              if isinstance(n, ast.ImportFrom) and n.module and n.level == 0}
+    assert roots - set(sys.stdlib_module_names) == {"zenoh", "msgspec", "numpy"}
+
+
+def test_its_structs_are_the_published_schemas(example: ModuleType, tmp_path: Path) -> None:
+    example.check_schemas(REPO / "docs" / "schemas")  # raises SystemExit on a difference
+    changed = json.loads((REPO / "docs" / "schemas" / "GainCommand.json").read_text())
+    changed["properties"]["gains"]["maxItems"] = 99
+    for name in ("PlantState", "StepResult", "Heartbeat", "Lifecycle", "RunControl"):
+        (tmp_path / f"{name}.json").write_bytes((REPO / "docs/schemas" / f"{name}.json")
+                                                .read_bytes())
+    (tmp_path / "GainCommand.json").write_text(json.dumps(changed))
+    with pytest.raises(SystemExit, match="GainCommand differs from"):
+        example.check_schemas(tmp_path)
+
+
+def test_what_it_sends_decodes_as_dqpid_messages(example: ModuleType) -> None:
+    sc = msgspec.to_builtins(load_scenario(REPO / "scenarios" / "first-order.toml"))
+    loop = example.PiLoop(sc, seed=1, index=0)
+    loop.gains = example.np.array([1.0, 0.5, 0.8, 0.3])
+    rows = [loop.tick() for _ in range(10)]
+    result = example.StepResult(
+        plant_id="plant0", step=1, t_ns=10**9, y=example.floats(rows[-1]["y_filt"]),
+        ref=example.floats(rows[-1]["ref"]), ref_step=example.floats(rows[0]["ref"]),
+        e_start=example.floats(rows[0]["ref"]),
+        e_ticks=tuple(example.floats(r["ref"] - r["y_filt"]) for r in rows))
+    got = wire.decode_message(example.encode(result), wire.StepResult)
+    assert got.e_ticks == result.e_ticks and got.observation().e_ticks.shape == (10, 2)
+    with pytest.raises(msgspec.ValidationError):  # a NaN never leaves the plant
+        example.encode(msgspec.structs.replace(result, y=(float("nan"), 0.0)))
+
+
+def test_a_pi_tick_tracks_the_set_point(example: ModuleType) -> None:
+    sc = msgspec.to_builtins(load_scenario(REPO / "scenarios" / "first-order.toml"))
+    loop = example.PiLoop(sc, seed=1, index=0)
+    loop.gains = example.np.array([1.0, 2.0, 0.5, 2.0])
+    for _ in range(300):  # 30 s of the first segment (0.3 m/s, -0.2 rad/s)
+        row = loop.tick()
+    assert abs(row["y_filt"][0] - 0.3) < 0.03 and abs(row["y_filt"][1] + 0.2) < 0.03
+
+
+def write_run_dir(tmp_path: Path, credentials: dict[str, object] | None) -> Path:
+    scenario = load_scenario(REPO / "scenarios" / "first-order.toml")
+    (tmp_path / "scenario.toml").write_text(scenario_to_toml(scenario))
+    (tmp_path / "pids.json").write_text(json.dumps(
+        {"run_id": "r1", "hub": "tcp/127.0.0.1:7001", "state": "starting", "services": {}}))
+    if credentials is not None:
+        (tmp_path / "credentials.json").write_text(json.dumps(credentials))
+    return tmp_path
+
+
+def test_without_credentials_it_connects_to_the_hub_of_pids_json(example: ModuleType,
+                                                                 tmp_path: Path) -> None:
+    from dqpid.schemas.scenario import scenario_digest
+
+    bus = example.read_run_dir(write_run_dir(tmp_path, None), "plant0", 1.0)
+    assert (bus["run"], bus["hub"], bus["mode"], bus["user"]) == ("r1", "tcp/127.0.0.1:7001",
+                                                                  "peer", None)
+    assert bus["sha256"] == scenario_digest(load_scenario(tmp_path / "scenario.toml"))
+
+
+def test_with_credentials_it_logs_in_as_its_role(example: ModuleType, tmp_path: Path) -> None:
+    creds = {"hub": "tls/127.0.0.1:7002", "tls": {"root_ca_certificate": "/x/ca.pem"},
+             "roles": {"plant0": {"user": "p0", "password": "s3cret"},
+                       "agent0": {"user": "a0", "password": "other"}}}
+    bus = example.read_run_dir(write_run_dir(tmp_path, creds), "plant0", 1.0)
+    assert (bus["hub"], bus["user"], bus["password"], bus["ca"]) == (
+        "tls/127.0.0.1:7002", "p0", "s3cret", "/x/ca.pem")
+    cfg = json.loads(str(example.zenoh_config(bus)))
+    assert cfg["transport"]["auth"]["usrpwd"]["user"] == "p0"
+    assert cfg["transport"]["auth"]["usrpwd"]["password"] == "s3cret"
+    assert cfg["transport"]["link"]["tls"]["root_ca_certificate"] == "/x/ca.pem"
+    assert cfg["connect"]["endpoints"] == ["tls/127.0.0.1:7002"]
+    with pytest.raises(SystemExit, match="has no role 'plant1'"):
+        example.read_run_dir(tmp_path, "plant1", 1.0)
+
+
+def test_it_waits_for_a_run_and_then_says_so(example: ModuleType, tmp_path: Path) -> None:
+    with pytest.raises(SystemExit, match=r"no run is starting in .* after 0.2 s"):
+        example.read_run_dir(tmp_path, "plant0", 0.2)
