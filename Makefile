@@ -55,8 +55,11 @@ compose: $(STAMP)
 protocol: $(STAMP)
 	$(BIN)/python -m dqpid.plant_protocol docs
 
+# `make results DASK=tcp://HOST:8786` runs its runs on that Dask scheduler (DASK=local: a
+# LocalCluster here); the figures are the same.
 results: $(STAMP)
-	$(BIN)/python -m dqpid.analysis.results_doc --seeds 10 --out docs/results.md
+	$(BIN)/python -m dqpid.analysis.results_doc --seeds 10 --out docs/results.md \
+		$(if $(DASK),--dask $(DASK))
 
 clean:
 	rm -rf runs .pytest_cache .mypy_cache .ruff_cache

@@ -188,7 +188,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
     seeds = range(args.seed_start, args.seed_start + args.seeds)
     out: Path = args.out or Path("runs") / f"{scenario.name}-compare"
     print(f"dqpid compare {scenario.name}: {len(variants)} variants x {args.seeds} seeds")
-    results = run_compare(scenario, variants, seeds, steps=args.steps, workers=args.workers)
+    results = run_compare(scenario, variants, seeds, steps=args.steps, workers=args.workers,
+                          dask=args.dask)
     agg = aggregate(results)
     for signal, label in (("metrics", "filtered signal"), ("metrics_raw", "raw signal")):
         print(f"\n{scenario.name}, {label} (mean ± std over seeds {seeds.start}..{seeds.stop - 1})")
@@ -272,7 +273,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--steps", type=positive_int, default=None,
                    help="override the learning steps")
     p.add_argument("--workers", type=positive_int, default=None,
-                   help="parallel processes (default: cores)")
+                   help="parallel processes (default: cores; with --dask local: its workers)")
+    p.add_argument("--dask", default=None, metavar="ADDRESS",
+                   help="run the runs as tasks on the Dask scheduler at ADDRESS (e.g. "
+                        "tcp://10.0.0.1:8786; every worker needs DQPID installed), or 'local' "
+                        "for a LocalCluster on this machine")
     p.add_argument("--out", type=Path, default=None, help="output folder for compare.json")
     p.set_defaults(func=cmd_compare)
     _add_service_parser(sub)

@@ -1,9 +1,15 @@
 """Run several learner variants and baselines on the same scenario and seeds, side by side.
 
 A variant is a preset plus agent-field overrides, or a fixed-gain baseline. Runs are in-process
-(`dqpid.inprocess`), spread over the machine's cores in spawned worker processes. The table
-reports mean ± std over seeds and, per DOF, the ratio of seed means of whole-run IAE against
-the fixed random initial gains and against the tuned fixed PI, on the filtered and raw signal.
+(`dqpid.inprocess`), spread over the machine's cores in spawned worker processes, or run as
+tasks on a Dask cluster (`dask=`, see dqpid.analysis.cluster). The table reports mean ± std
+over seeds and, per DOF, the ratio of seed means of whole-run IAE against the fixed random
+initial gains and against the tuned fixed PI, on the filtered and raw signal.
+
+A run travels as plain values, the complete scenario as TOML text and the baseline's name, and
+comes back as its summary in msgspec JSON bytes, wherever it runs: no object of ours is
+pickled on the way to a worker or back, and a local and a cluster sweep of the same seeds
+give equal summaries (the wall time of each run aside).
 """
 
 from __future__ import annotations
@@ -20,7 +26,7 @@ import msgspec
 import numpy as np
 
 from dqpid.errors import ConfigError
-from dqpid.schemas.scenario import Scenario, scenario_from_dict
+from dqpid.schemas.scenario import Scenario, scenario_from_dict, scenario_to_toml
 
 
 @dataclass(frozen=True)
@@ -122,11 +128,21 @@ def scenario_for(base: Scenario, variant: Variant, seed: int, steps: int | None)
     return scenario_from_dict(raw, f"<{base.name}:{variant.name}>")
 
 
-def _run_one(job: tuple[Scenario, str | None]) -> dict[str, Any]:
+def run_job(scenario_toml: str, baseline: str | None) -> bytes:
+    """One run of a sweep, where a worker runs it: the summary of the scenario given as TOML
+    (with that baseline, or learning), as msgspec JSON bytes."""
     from dqpid.inprocess import run_inprocess
 
-    scenario, baseline = job
-    return run_inprocess(scenario, baseline=baseline).summary  # type: ignore[arg-type]
+    scenario = scenario_from_dict(tomllib.loads(scenario_toml), "<sweep job>")
+    summary = run_inprocess(scenario, baseline=baseline).summary  # type: ignore[arg-type]
+    return msgspec.json.encode(summary, enc_hook=_plain)
+
+
+def _plain(obj: Any) -> Any:
+    """A numpy value in a summary as the Python value it holds."""
+    if hasattr(obj, "tolist"):
+        return obj.tolist()
+    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
 
 
 def run_compare(
@@ -135,18 +151,25 @@ def run_compare(
     seeds: Iterable[int],
     steps: int | None = None,
     workers: int | None = None,
+    dask: str | None = None,
 ) -> dict[str, list[dict[str, Any]]]:
-    """Summaries per variant name, one per seed, in seed order."""
+    """Summaries per variant name, one per seed, in seed order. `dask`: the address of a Dask
+    scheduler to run them on ("local": a LocalCluster of `workers` processes); else a pool of
+    `workers` local processes (default: one per core)."""
     seeds = list(seeds)
-    jobs = [
-        (scenario_for(base, v, s, steps), v.baseline) for v in variants for s in seeds
-    ]
-    workers = workers or os.cpu_count() or 1
-    if workers == 1:
-        results = [_run_one(j) for j in jobs]
+    tomls = [scenario_to_toml(scenario_for(base, v, s, steps)) for v in variants for s in seeds]
+    baselines = [v.baseline for v in variants for _ in seeds]
+    if dask is not None:
+        from dqpid.analysis.cluster import run_on_dask
+
+        encoded = run_on_dask(dask, run_job, tomls, baselines, workers=workers)
+    elif (workers or os.cpu_count() or 1) == 1:
+        encoded = [run_job(t, b) for t, b in zip(tomls, baselines, strict=True)]
     else:
-        with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
-            results = list(pool.map(_run_one, jobs))
+        with ProcessPoolExecutor(workers or os.cpu_count(),
+                                 mp_context=get_context("spawn")) as pool:
+            encoded = list(pool.map(run_job, tomls, baselines))
+    results = [msgspec.json.decode(e) for e in encoded]
     out: dict[str, list[dict[str, Any]]] = {}
     for i, v in enumerate(variants):
         out[v.name] = results[i * len(seeds) : (i + 1) * len(seeds)]

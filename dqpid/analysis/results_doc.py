@@ -1,6 +1,7 @@
 """Regenerate docs/results.md: every comparison table of the project, measured in one run.
 
     python -m dqpid.analysis.results_doc --seeds 10 --out docs/results.md     (make results)
+    ... --dask tcp://SCHEDULER:8786           (make results DASK=tcp://SCHEDULER:8786)
 
 It runs `dqpid compare` for the standard variants on every benchmark scenario and the option
 sweep around the recommended preset, then writes the tables, the check of the targets and the
@@ -76,7 +77,7 @@ def losses_section(aggs: dict[str, dict[str, Any]]) -> list[str]:
 
 
 def generate(
-    seeds: int, scenarios_dir: Path, workers: int | None
+    seeds: int, scenarios_dir: Path, workers: int | None, dask: str | None = None
 ) -> tuple[str, dict[str, Any]]:
     """The document and the aggregates it was rendered from."""
     started = time.perf_counter()
@@ -85,13 +86,14 @@ def generate(
     for name in SCENARIOS:
         base = load_scenario(scenarios_dir / f"{name}.toml")
         variants = resolve_variants(list(STANDARD_VARIANTS))
-        aggs[name] = aggregate(run_compare(base, variants, range(1, seeds + 1), workers=workers))
+        aggs[name] = aggregate(run_compare(base, variants, range(1, seeds + 1), workers=workers,
+                                           dask=dask))
         print(f"  {name}: standard variants done", flush=True)
     for name in SWEEP_SCENARIOS:
         base = load_scenario(scenarios_dir / f"{name}.toml")
         names = ["recommended", "fixed-initial", "fixed-tuned", *SWEEP_VARIANTS]
         sweeps[name] = aggregate(run_compare(base, resolve_variants(names), range(1, seeds + 1),
-                                             workers=workers))
+                                             workers=workers, dask=dask))
         print(f"  {name}: sweep done", flush=True)
     text = render(aggs, sweeps, seeds, time.perf_counter() - started)
     return text, {"standard": aggs, "sweep": sweeps}
@@ -213,9 +215,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--seeds", type=int, default=10)
     p.add_argument("--scenarios", type=Path, default=Path("scenarios"))
     p.add_argument("--workers", type=int, default=None)
+    p.add_argument("--dask", default=None, metavar="ADDRESS",
+                   help="run on the Dask scheduler at ADDRESS ('local': a LocalCluster)")
     p.add_argument("--out", type=Path, default=Path("docs/results.md"))
     args = p.parse_args(argv)
-    text, aggregates = generate(args.seeds, args.scenarios, args.workers)
+    text, aggregates = generate(args.seeds, args.scenarios, args.workers, args.dask)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     (args.out.parent / "results.json").write_text(json.dumps(aggregates, indent=1) + "\n")
     args.out.parent.mkdir(parents=True, exist_ok=True)
