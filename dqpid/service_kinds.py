@@ -14,7 +14,9 @@ Each kind runs as `python -m dqpid.services.<kind>` (`dqpid service <kind>`).
 | agent | agent/<agent>/gains and /status | - | per plant | --resume | no |
 | router | - | - | started apart | no | no |
 
-An agent also queries replay/sample/<agent> (its replay exchange). Every kind also publishes
+With `plant.kind = "external"` no plant process is planned: a plant of one's own joins and
+speaks the plant row's topics (docs/plant-protocol.md). An agent also queries
+replay/sample/<agent> (its replay exchange). Every kind also publishes
 its own lifecycle and heartbeat keys and declares its liveliness token (`topics.LIFECYCLE`,
 `HEARTBEAT`, `ALIVE`, keyed by kind and id). Invariants (tests check
 them): a kind's `publishes` are exactly the pub/sub rows of `topics.TOPICS` whose publisher is

@@ -240,11 +240,20 @@ class PiLoop:
 
 
 # --- the run folder and the session ---------------------------------------------------------
-def read_run_dir(run_dir: Path, plant_id: str, wait_s: float) -> dict[str, Any]:
-    """Where and who to connect as: run id, hub, user/password, TLS CA, mode, scenario."""
+def read_run_dir(run_dir: Path, plant_id: str, wait_s: float, run: str | None = None,
+                 connect: str | None = None) -> dict[str, Any]:
+    """Where and who to connect as: run id, hub, user/password, TLS CA, mode, scenario.
+
+    The run id and the hub come from pids.json, which `dqpid run` writes once it listens; a
+    run whose services someone else started (`dqpid run --external`, docker compose) has
+    none: give `run` and `connect` then. A scenario with a router is joined through it.
+    """
     deadline = time.monotonic() + wait_s
     pids: dict[str, Any] = {}
     while not pids:
+        if run is not None and (run_dir / "scenario.toml").exists():
+            pids = {"run_id": run, "hub": connect}
+            break
         try:
             record = json.loads((run_dir / "pids.json").read_text(encoding="utf-8"))
             pids = record if record.get("state") in ("starting", "running") else {}
@@ -256,18 +265,20 @@ def read_run_dir(run_dir: Path, plant_id: str, wait_s: float) -> dict[str, Any]:
         time.sleep(0 if pids else 0.1)
     text = (run_dir / "scenario.toml").read_bytes()
     scenario = tomllib.loads(text.decode("utf-8"))
-    bus = {"run": pids["run_id"], "hub": pids["hub"], "user": None, "password": None,
-           "ca": None, "scenario": scenario, "sha256": hashlib.sha256(text).hexdigest()}
+    router = scenario["services"].get("router", "")
+    bus = {"run": pids["run_id"], "hub": connect or router or pids["hub"],
+           "mode": "client" if router else "peer", "user": None, "password": None, "ca": None,
+           "scenario": scenario, "sha256": hashlib.sha256(text).hexdigest()}
     creds_path = run_dir / "credentials.json"
     if creds_path.exists():
         creds = json.loads(creds_path.read_text(encoding="utf-8"))
         role = creds["roles"].get(plant_id)
         if role is None:
             raise SystemExit(f"first_order_plant: {creds_path} has no role {plant_id!r}")
-        bus.update(hub=creds["hub"], user=role["user"], password=role["password"],
+        bus.update(hub=connect or creds["hub"], user=role["user"], password=role["password"],
                    ca=(creds.get("tls") or {}).get("root_ca_certificate"))
-    router = scenario["services"].get("router", "")
-    bus["mode"], bus["hub"] = ("client", router) if router else ("peer", bus["hub"])
+    if not bus["hub"]:
+        raise SystemExit("first_order_plant: --run needs --connect ENDPOINT (where the run is)")
     return bus
 
 
@@ -482,7 +493,9 @@ class PlantNode:
                 return 0
             if self.started and next_tick == 0.0:
                 next_tick = time.monotonic() + period_s
-            if cmd is not None and newest < cmd.step <= self.counters["steps"] and self.apply(cmd):
+            if cmd is not None and not newest < cmd.step <= self.counters["steps"]:
+                self.reject("stale_step" if cmd.step <= newest else "future_step")
+            elif cmd is not None and self.apply(cmd):
                 newest, heard_at = cmd.step, self.counters["steps"]
                 if in_gap:
                     in_gap = False
@@ -514,10 +527,15 @@ def main(argv: list[str] | None = None) -> int:
                    default=Path(__file__).resolve().parent.parent / "docs" / "schemas",
                    help="the published JSON Schemas (docs/schemas of the DQPID checkout)")
     p.add_argument("--wait-s", type=float, default=60.0, help="how long to wait for the run")
+    p.add_argument("--run", default=None, metavar="ID",
+                   help="the run id, for a run without pids.json (`dqpid run --external`)")
+    p.add_argument("--connect", default=None, metavar="ENDPOINT",
+                   help="where to connect instead of the run folder's hub, e.g. "
+                        "tcp/10.0.0.1:7447")
     args = p.parse_args(argv)
     check_schemas(args.schemas)
     plant_id, agent_id = f"plant{args.index}", f"agent{args.index}"
-    bus = read_run_dir(args.run_dir, plant_id, args.wait_s)
+    bus = read_run_dir(args.run_dir, plant_id, args.wait_s, args.run, args.connect)
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())

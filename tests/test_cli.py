@@ -72,6 +72,20 @@ def test_compare_runs_every_standard_variant(tmp_path: Path) -> None:
         assert all(r["steps"] == 3 for r in runs)
 
 
+@pytest.mark.parametrize(("command", "fragment"), [
+    ("sim", "plant kind 'external' has no simulator here: only `dqpid run` takes it"),
+    ("compare", "$.plant.kind: compare runs simulated plants; an 'external' plant joins"),
+])
+def test_an_external_plant_is_refused_where_there_is_no_run_to_join(
+        command: str, fragment: str, tmp_path: Path) -> None:
+    out = dqpid(command, "scenarios/first-order.toml", "--steps", "2", "--out", str(tmp_path),
+                *(["--seeds", "1"] if command == "compare" else []))
+    assert out.returncode == 2
+    errors = [line for line in out.stderr.splitlines() if line.startswith("dqpid: ")]
+    assert len(errors) == 1 and fragment in errors[0], out.stderr
+    assert "Traceback" not in out.stderr
+
+
 def test_unknown_compare_variant_is_a_usage_error() -> None:
     out = dqpid("compare", "scenarios/husky.toml", "--variants", "recommended,best")
     assert out.returncode == 2

@@ -26,6 +26,7 @@ import msgspec
 import numpy as np
 
 from dqpid.errors import ConfigError
+from dqpid.schemas.plant import EXTERNAL
 from dqpid.schemas.scenario import Scenario, scenario_from_dict, scenario_to_toml
 
 
@@ -156,6 +157,9 @@ def run_compare(
     """Summaries per variant name, one per seed, in seed order. `dask`: the address of a Dask
     scheduler to run them on ("local": a LocalCluster of `workers` processes); else a pool of
     `workers` local processes (default: one per core)."""
+    if base.plant.kind == EXTERNAL:
+        raise ConfigError(f"{base.name}: $.plant.kind: compare runs simulated plants; an "
+                          "'external' plant joins a `dqpid run` (docs/plant-protocol.md)")
     seeds = list(seeds)
     tomls = [scenario_to_toml(scenario_for(base, v, s, steps)) for v in variants for s in seeds]
     baselines = [v.baseline for v in variants for _ in seeds]

@@ -114,6 +114,16 @@ def test_with_credentials_it_logs_in_as_its_role(example: ModuleType, tmp_path: 
         example.read_run_dir(tmp_path, "plant1", 1.0)
 
 
+def test_a_run_started_elsewhere_is_joined_by_its_id_and_endpoint(example: ModuleType,
+                                                                  tmp_path: Path) -> None:
+    write_run_dir(tmp_path, None)
+    (tmp_path / "pids.json").unlink()  # `dqpid run --external` writes none
+    bus = example.read_run_dir(tmp_path, "plant0", 1.0, "first-order", "tcp/10.0.0.1:7447")
+    assert (bus["run"], bus["hub"], bus["mode"]) == ("first-order", "tcp/10.0.0.1:7447", "peer")
+    with pytest.raises(SystemExit, match="--run needs --connect"):
+        example.read_run_dir(tmp_path, "plant0", 1.0, "first-order")
+
+
 def test_it_waits_for_a_run_and_then_says_so(example: ModuleType, tmp_path: Path) -> None:
     with pytest.raises(SystemExit, match=r"no run is starting in .* after 0.2 s"):
         example.read_run_dir(tmp_path, "plant0", 0.2)
