@@ -7,7 +7,8 @@ session listens on `hub`; each service listens on its own port and connects to t
 after the logger, to the logger), and Zenoh's gossip lets the peers connect to each other
 directly. With `services.router` every
 service also connects to that router; with `services.remote_agents` no agent is started here
-(they run on other machines and reach the run through the router).
+(they run on other machines and reach the run through the router), and with `plant.kind =
+"external"` no plant (a plant of its own joins the run, docs/plant-protocol.md).
 """
 
 from __future__ import annotations
@@ -17,8 +18,9 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from dqpid.schemas.plant import EXTERNAL
 from dqpid.schemas.scenario import Scenario
-from dqpid.service_kinds import AGENT, KINDS, LOGGER, ServiceKind
+from dqpid.service_kinds import AGENT, KINDS, LOGGER, PLANT, ServiceKind
 
 
 @dataclass(frozen=True)
@@ -54,7 +56,9 @@ def instance_count(kind: ServiceKind, scenario: Scenario) -> int:
     """How many processes of `kind` the supervisor starts for `scenario`."""
     cfg = scenario.services
     if kind.instances == "per_plant":
-        return 0 if kind is AGENT and cfg.remote_agents else cfg.plants
+        elsewhere = ((kind is AGENT and cfg.remote_agents)
+                     or (kind is PLANT and scenario.plant.kind == EXTERNAL))
+        return 0 if elsewhere else cfg.plants
     if kind.instances == "optional":
         # services.logger, services.replay (switches), services.live (an address or "")
         return int(bool(getattr(cfg, kind.name)))
@@ -124,3 +128,11 @@ def remote_agent_keys(scenario: Scenario) -> tuple[str, ...]:
     """The "agent/<id>" keys of agents that run elsewhere (none unless services.remote_agents)."""
     cfg = scenario.services
     return tuple(f"agent/agent{i}" for i in range(cfg.plants)) if cfg.remote_agents else ()
+
+
+def external_plant_keys(scenario: Scenario) -> tuple[str, ...]:
+    """The "plant/<id>" keys of plants that join the run from elsewhere (plant.kind =
+    "external"); none otherwise."""
+    if scenario.plant.kind != EXTERNAL:
+        return ()
+    return tuple(f"plant/plant{i}" for i in range(scenario.services.plants))
