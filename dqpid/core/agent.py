@@ -412,6 +412,7 @@ class Agent:
     # --- inspection ---------------------------------------------------------------------------
     def status(self) -> AgentStatus:
         trees = [s.tree for s in self.subs]
+        guards = [s.guard for s in self.subs if s.guard is not None]
         return AgentStatus(
             step=self.step,
             epsilon=tuple(s.epsilon() for s in self.subs),
@@ -424,21 +425,14 @@ class Agent:
             last_action=tuple(s.last_action for s in self.subs),
             gains=_floats(self.gains),
             skipped_foreign=sum(s.skipped_foreign for s in self.subs),
-            **self._guard_status(),
+            reverts=tuple(g.reverts for g in guards),
+            promotions=tuple(g.promotions for g in guards),
+            restores=tuple(g.restores for g in guards),
+            changes=tuple(g.changes for g in guards),
+            incumbent=_floats(np.concatenate(
+                [s.tree.tables[s.guard.inc_table].centre for s in self.subs if s.guard]))
+            if guards else (),
         )
-
-    def _guard_status(self) -> dict[str, tuple[int, ...] | tuple[float, ...]]:
-        guards = [s.guard for s in self.subs if s.guard is not None]
-        if not guards:
-            return {}
-        return {
-            "reverts": tuple(g.reverts for g in guards),
-            "promotions": tuple(g.promotions for g in guards),
-            "restores": tuple(g.restores for g in guards),
-            "changes": tuple(g.changes for g in guards),
-            "incumbent": _floats(np.concatenate(
-                [s.tree.tables[s.guard.inc_table].centre for s in self.subs if s.guard])),
-        }
 
     def _require_pending(self) -> Pending:
         if self.pending is None:
