@@ -54,8 +54,9 @@ def test_the_example_plant_completes_a_run(mode: str, launch: Launch, tmp_path: 
     assert summary["services"]["plant0"]["remote"] is True
     assert summary["services"]["plant0"]["exit_code"] == 0
     assert summary["services"]["plant0"]["counters"]["steps"] == steps
-    pair = summary["plants"]["plant0"]
-    assert pair["ticks_recorded"] == pair["ticks_expected"] == 10 * steps
+    rec_of_pair = summary["plants"]["plant0"]["recording"]
+    assert rec_of_pair["ticks_recorded"] == rec_of_pair["ticks_expected"] == 10 * steps
+    assert rec_of_pair["missing_ticks"] == []
     rec = run.recording()
     states = sorted(r.message.tick for r in rec.records if isinstance(r.message, PlantState))
     results = sorted(r.message.step for r in rec.records if isinstance(r.message, StepResult))
