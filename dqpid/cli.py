@@ -26,6 +26,9 @@ from dqpid.core.params import PresetName
 from dqpid.errors import ConfigError, DQPIDError
 from dqpid.schemas.scenario import Scenario
 
+INSECURE_WARNING = ("warning: --insecure: the run's bus is open (no credentials, access rules or "
+                    "TLS): anyone who reaches it can read it and publish on it")
+
 
 def _add_run_args(p: argparse.ArgumentParser, default_out: str) -> None:
     p.add_argument("scenario", help="scenario TOML file, e.g. scenarios/husky.toml")
@@ -99,7 +102,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.prepare or args.external:
         return cmd_run_external(args, scenario, out)
     print(f"dqpid run {args.scenario} ({scenario.mode}) -> {out}", flush=True)
-    code, summary = run_and_summarise(scenario, out, progress=not args.quiet)
+    if args.insecure:
+        print(INSECURE_WARNING, file=sys.stderr, flush=True)
+    code, summary = run_and_summarise(scenario, out, progress=not args.quiet,
+                                      insecure=args.insecure)
     return _report_run(summary, out, code)
 
 
@@ -255,6 +261,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="lockstep: the plant waits for the learner; realtime: its own clock",
     )
     p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.add_argument("--insecure", action="store_true",
+                   help="an open bus: no credentials, access rules or TLS (for third-party "
+                        "tools on the bus); seals and step checks still guard the run")
     _add_external_args(p)
     p.set_defaults(func=cmd_run)
 

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 import zenoh
 
 from dqpid import __version__
-from dqpid.bus import Publisher, RejectCounter
+from dqpid.bus import Publisher, RejectCounter, Seal
 from dqpid.schemas.messages import Heartbeat, Lifecycle, ServiceState
 from dqpid.schemas.scenario import Scenario, scenario_digest
 
@@ -35,6 +35,8 @@ class ServiceContext:
     session: zenoh.Session
     stop: threading.Event
     scenario: Scenario | None
+    # The run's seal (None: not given): control samples without it are refused as "unsealed".
+    seal: Seal | None = None
     rejects: RejectCounter = field(default_factory=RejectCounter)
     # Service-specific figures reported when the service stops (e.g. replay_skipped).
     counters: dict[str, int] = field(default_factory=dict)

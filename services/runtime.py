@@ -29,14 +29,17 @@ from dqpid.bus import (
     TLS_MUTUAL_ENV,
     USER_ENV,
     Publisher,
+    Seal,
     TlsFiles,
     declare_alive,
     env_credentials,
     env_credentials_file,
+    env_seal,
     env_tls,
     open_session,
     zenoh_config,
 )
+from dqpid.bus.run_credentials import load_credentials
 from dqpid.errors import BusError, DQPIDError
 from dqpid.schemas.scenario import load_scenario
 from dqpid.services.context import ServiceContext
@@ -81,6 +84,9 @@ def common_parser(name: str, description: str,
     p.add_argument("--tls-mutual", action=argparse.BooleanOptionalAction, default=tls.mutual,
                    help=f"both sides show certificates signed by --tls-ca (default "
                         f"${TLS_MUTUAL_ENV})")
+    p.add_argument("--credentials", type=Path, default=None, metavar="FILE",
+                   help="a run's credentials.json (from `dqpid run`): join it as the role "
+                        "named by --id, a client of its hub, with its token and CA")
     p.add_argument("--log-level", default="INFO", help="logging level")
     p.add_argument("--standalone", action="store_true",
                    help="started by someone other than `dqpid run` (docker compose, another "
@@ -123,6 +129,7 @@ def run_service(
     if supervisor is not None:
         watch_supervisor(stop, supervisor)
     try:
+        seal = join_with_credentials(args)
         scenario = load_scenario(args.scenario) if args.scenario else None
         extra = session_options(args) if session_options is not None else {}
         extra.setdefault("credentials_file", env_credentials_file())
@@ -135,13 +142,14 @@ def run_service(
         return 2
     try:
         with open_session(cfg) as session, declare_alive(session, args.run, name, args.id), \
-                Publisher(session, topics.lifecycle(args.run, name, args.id)) as lifecycle, \
+                Publisher(session, topics.lifecycle(args.run, name, args.id),
+                          seal=seal) as lifecycle, \
                 Publisher(session, topics.heartbeat(args.run, name, args.id)) as heartbeat:
-            ctx = ServiceContext(name, args, session, stop, scenario, _lifecycle=lifecycle,
-                                 _heartbeat=heartbeat)
+            ctx = ServiceContext(name, args, session, stop, scenario, seal=seal,
+                                 _lifecycle=lifecycle, _heartbeat=heartbeat)
             ctx.lifecycle("starting")
             on_run_stop = (ctx.run_stopped, stop) if stop_on_run_stop else (ctx.run_stopped,)
-            watch = (standalone(session, args.run, ctx.announce_ready, on_run_stop)
+            watch = (standalone(session, args.run, ctx.announce_ready, on_run_stop, seal)
                      if args.standalone else contextlib.nullcontext())
             try:
                 with watch:
@@ -159,6 +167,27 @@ def run_service(
     except BusError as exc:  # no session (e.g. nothing listens where --connect points)
         print(f"dqpid service {name}: {exc}", file=sys.stderr)
         return 1
+
+
+def join_with_credentials(args: argparse.Namespace) -> Seal | None:
+    """Apply --credentials (a run's credentials.json) to `args`; the run's seal, if any.
+
+    The file gives this role's user and password (unless --user is given), the hub to connect
+    to as a client (unless --connect/--listen are), its CA (unless --tls-ca is) and the run's
+    token; without it the token comes from $DQPID_RUN_TOKEN (set by `dqpid run`).
+    """
+    if args.credentials is None:
+        return env_seal()
+    creds = load_credentials(args.credentials)
+    if args.user is None:
+        role = creds.role(args.id)
+        args.user, args.password = role.user, role.password
+    if not args.connect and not args.listen:
+        args.mode, args.connect = "client", [creds.hub]
+    ca = (creds.tls or {}).get("root_ca_certificate")
+    if ca is not None and args.tls_ca is None:
+        args.tls_ca = str(args.credentials.parent / ca)  # relative to the file: a copied folder
+    return creds.seal()
 
 
 def final_report(ctx: ServiceContext, code: int) -> str:

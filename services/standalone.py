@@ -27,7 +27,7 @@ from contextlib import contextmanager
 import zenoh
 
 from dqpid import topics
-from dqpid.bus import Inbox, RejectCounter, Subscription
+from dqpid.bus import Inbox, RejectCounter, Seal, Subscription
 from dqpid.schemas.messages import RunControl
 
 log = logging.getLogger("dqpid.service")
@@ -64,13 +64,14 @@ def _watch(
 
 @contextmanager
 def standalone(
-    session: zenoh.Session, run: str, announce: Announce, on_stop: tuple[threading.Event, ...]
+    session: zenoh.Session, run: str, announce: Announce, on_stop: tuple[threading.Event, ...],
+    seal: Seal | None = None,
 ) -> Iterator[None]:
     """While the block runs: announce readiness until the run starts, set `on_stop` at its stop."""
     inbox = Inbox()
     done = threading.Event()
     with Subscription(session, topics.control(run), RunControl, inbox=inbox,
-                      rejects=RejectCounter()):
+                      rejects=RejectCounter(), seal=seal):
         watcher = threading.Thread(target=_watch, args=(inbox, run, done, announce, on_stop),
                                    name="standalone", daemon=True)
         watcher.start()

@@ -1,8 +1,10 @@
 """Thin helpers over Zenoh 1.x: config, sessions, publishers, subscriptions, queries, liveliness.
 
 Modules: `session` (config, credentials, TLS, opening a session), `access` (a router's
-access-control rules), `inbox` (what a service loop waits on), `pubsub` (publishers,
-subscriptions, queryables, queries), `liveliness`. Import from `dqpid.bus`.
+access-control rules), `roles` (a run's per-role rules), `run_credentials` (a run's
+credentials.json), `seal` (proof a message is the run's own), `inbox` (what a service loop
+waits on), `pubsub` (publishers, subscriptions, queryables, queries), `liveliness`. Import
+from `dqpid.bus`.
 
 Invariants:
 - A session is only opened as a context manager (`with open_session(cfg) as session:`): an
@@ -58,6 +60,7 @@ from dqpid.bus.pubsub import (
     publisher_matched,
     request,
 )
+from dqpid.bus.seal import RUN_TOKEN_ENV, Seal, env_seal
 from dqpid.bus.session import (
     CREDENTIALS_FILE_ENV,
     PASSWORD_ENV,
@@ -87,6 +90,7 @@ __all__ = [
     "NAP_IDLE_S",
     "NAP_MIN_S",
     "PASSWORD_ENV",
+    "RUN_TOKEN_ENV",
     "STREAM_BURST",
     "TLS_CA_ENV",
     "TLS_CERT_ENV",
@@ -104,12 +108,14 @@ __all__ = [
     "Publisher",
     "QueryServer",
     "RejectCounter",
+    "Seal",
     "Subscription",
     "TlsFiles",
     "access_control_rules",
     "declare_alive",
     "env_credentials",
     "env_credentials_file",
+    "env_seal",
     "env_tls",
     "free_tcp_port",
     "loopback",

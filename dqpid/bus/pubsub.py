@@ -13,6 +13,7 @@ import zenoh
 
 from dqpid import topics
 from dqpid.bus.inbox import _SKIP, CHANNEL_CAPACITY, WAKE, Convert, Delivery, Inbox, M
+from dqpid.bus.seal import Seal
 from dqpid.errors import BusError, MessageError
 from dqpid.schemas.messages import (
     TYPES_BY_TAG,
@@ -65,13 +66,17 @@ class RejectCounter:
 
 
 class Publisher:
-    """Publishes messages on one key with the QoS and payload type the topic table gives it."""
+    """Publishes messages on one key with the QoS and payload type the topic table gives it.
 
-    def __init__(self, session: zenoh.Session, key: str) -> None:
+    With `seal` every sample carries its seal as attachment (see `dqpid.bus.seal`).
+    """
+
+    def __init__(self, session: zenoh.Session, key: str, seal: Seal | None = None) -> None:
         spec, _ = topics.match(key)
         if spec.kind != "pubsub":
             raise BusError(f"{key!r} is a {spec.kind} key, not a publish/subscribe topic")
         self.key = key
+        self._seal = seal
         self._payload = TYPES_BY_TAG[spec.payload]
         self._pub = session.declare_publisher(
             key, encoding=zenoh.Encoding(ENCODING), congestion_control=_CONGESTION[spec.congestion],
@@ -86,7 +91,11 @@ class Publisher:
         if type(msg) is not self._payload:
             raise BusError(f"{self.key} carries {self._payload.__name__}, "
                            f"not {type(msg).__name__}")
-        self._pub.put(encode_message(msg))
+        data = encode_message(msg)
+        if self._seal is None:
+            self._pub.put(data)
+        else:
+            self._pub.put(data, attachment=self._seal.of(self.key, data))
 
     def wait_matched(self, timeout_s: float) -> bool:
         """Wait until a subscriber matches this key (True) or the timeout passes (False)."""
@@ -120,6 +129,7 @@ class Subscription(Generic[M]):
         self, session: zenoh.Session, key: str, expected: type[M] | None = None, *,
         inbox: Inbox | None = None, rejects: RejectCounter | None = None,
         stream: bool = False, wait: bool = False, capacity: int = CHANNEL_CAPACITY,
+        seal: Seal | None = None,
     ) -> None:
         if stream and wait:
             raise BusError("a subscription is streamed or waited in, not both")
@@ -127,6 +137,7 @@ class Subscription(Generic[M]):
         self.expected = expected
         self.inbox = inbox if inbox is not None else Inbox()
         self.rejects = rejects if rejects is not None else RejectCounter()
+        self._seal = seal
         self._stream = stream
         self._waited: _WaitedChannel | None = None
         self._sub: Any  # a channel subscriber (try_recv) or a callback subscriber
@@ -156,8 +167,15 @@ class Subscription(Generic[M]):
     def _convert(self, sample: zenoh.Sample) -> Delivery[M]:
         if sample.kind != zenoh.SampleKind.PUT:
             return _SKIP
+        data = sample.payload.to_bytes()
+        if self._seal is not None:
+            attachment = sample.attachment
+            if not self._seal.check(str(sample.key_expr), data,
+                                    None if attachment is None else attachment.to_bytes()):
+                self.rejects.add("unsealed")
+                return _SKIP
         try:
-            msg: Any = decode_message(sample.payload.to_bytes(), self.expected)
+            msg: Any = decode_message(data, self.expected)
         except MessageError as exc:
             self.rejects.add(exc.reason)
             return _SKIP

@@ -12,17 +12,19 @@ import numpy as np
 import zenoh
 
 from dqpid import topics
-from dqpid.bus import Publisher
+from dqpid.bus import Publisher, Seal
 from dqpid.schemas.messages import AgentStatus, GainCommand, wire_floats
 
 MATCH_WAIT_S = 5.0
 
 
 class Commands:
-    def __init__(self, session: zenoh.Session, run: str, agent_id: str, plant_id: str) -> None:
+    def __init__(self, session: zenoh.Session, run: str, agent_id: str, plant_id: str,
+                 seal: Seal | None = None) -> None:
         self.agent_id, self.plant_id = agent_id, plant_id
-        self.gains_pub = Publisher(session, topics.agent_gains(run, agent_id))
-        self.status_pub = Publisher(session, topics.agent_status(run, agent_id))
+        # Sealed (dqpid.bus.seal): the plant and the supervisor take only the run's own.
+        self.gains_pub = Publisher(session, topics.agent_gains(run, agent_id), seal=seal)
+        self.status_pub = Publisher(session, topics.agent_status(run, agent_id), seal=seal)
         self.last: GainCommand | None = None  # the newest command (None: none, or run done)
         self.sent_at = time.monotonic()  # when a command last went out
 

@@ -28,13 +28,13 @@ from dqpid.services.agent.commands import Commands
 from dqpid.services.agent.link import LinkWatch
 from dqpid.services.agent.replay_link import BusReplay
 from dqpid.services.agent.resume import (
-    N_DOF,
     rejoin,
     rejoin_detail,
     resync_command,
     start_detail,
     write_checkpoint,
 )
+from dqpid.services.agent.step_check import step_problem, step_reject, steps_possible
 from dqpid.services.context import ServiceContext
 
 log = logging.getLogger("dqpid.agent")
@@ -48,16 +48,6 @@ def stale_s(args: argparse.Namespace, scenario: Scenario) -> float:
     if scenario.mode == "realtime":
         return 3 * scenario.step_s / scenario.timing.time_scale
     return 2 * float(args.resend_s)
-
-
-def step_problem(msg: StepResult) -> str:
-    """Why a StepResult cannot be an observation of a 2-DOF plant ("" if it can)."""
-    if (not len(msg.y) == len(msg.ref) == len(msg.ref_step) == len(msg.e_start) == N_DOF
-            or any(len(row) != N_DOF for row in msg.e_ticks)):
-        return "wrong_shape"
-    if msg.step > 0 and not msg.e_ticks:
-        return "no_ticks"
-    return ""
 
 
 class AgentService:
@@ -75,6 +65,7 @@ class AgentService:
         self.resyncing: bool = bool(args.resume)
         self.run_started = False  # a RunControl "start" was seen
         self.last_progress = time.monotonic()
+        self.heard_at = self.last_progress  # when a StepResult was last taken (realtime bound)
         self.done = False
         self.done_step = 0  # the StepResult that completed the run
         self.realtime = scenario.mode == "realtime"
@@ -86,7 +77,7 @@ class AgentService:
                                 scope=args.replay_scope, timeout_s=args.replay_timeout_s,
                                 resumed=bool(args.resume), counts=self.counts,
                                 rejects=ctx.rejects)
-        self.out = Commands(ctx.session, ctx.run, self.agent_id, self.plant_id)
+        self.out = Commands(ctx.session, ctx.run, self.agent_id, self.plant_id, ctx.seal)
         self.learner = LearningStep(agent, self.replay, self.out, agent_id=self.agent_id,
                                     plant_id=self.plant_id)
         self.counts.update(resent=0, gap_steps=0, resynced=0, checkpoints=0, links_lost=0,
@@ -98,10 +89,11 @@ class AgentService:
         s, run, rej = self.ctx.session, self.ctx.run, self.ctx.rejects
         self._open = [
             self.out,
-            Subscription(s, topics.control(run), RunControl, inbox=self.inbox, rejects=rej),
+            Subscription(s, topics.control(run), RunControl, inbox=self.inbox, rejects=rej,
+                         seal=self.ctx.seal),
             # The loop waits in this channel itself (one wake-up per StepResult).
             Subscription(s, topics.plant_step(run, self.plant_id), StepResult,
-                         inbox=self.inbox, rejects=rej, wait=True),
+                         inbox=self.inbox, rejects=rej, wait=True, seal=self.ctx.seal),
         ]
         return self
 
@@ -139,13 +131,29 @@ class AgentService:
                     return 0
                 if not isinstance(msg, StepResult):
                     continue
-                if msg.plant_id != self.plant_id or step_problem(msg):
-                    self.on_step(msg)  # counted by reason, never used; cannot mask a good one
-                elif newest is None or msg.step >= newest.step:
-                    newest = msg  # realtime: a backlog is answered at its newest step only
+                problem = self.problem(msg)
+                if problem:  # counted by reason, never used; cannot mask a good one
+                    self.ctx.rejects.add(problem)
+                    continue
+                if newest is not None:  # realtime: a backlog is answered at its newest only
+                    self.ctx.rejects.add("superseded")
+                if newest is None or msg.step >= newest.step:
+                    newest = msg
             if newest is not None:
                 self.on_step(newest)
         return 0
+
+    def problem(self, msg: StepResult) -> str:
+        """Why `msg` is not a StepResult to act on ("" if it is; see step_check.py)."""
+        problem = "wrong_plant" if msg.plant_id != self.plant_id else step_problem(msg)
+        if problem or self.resyncing:  # a resumed learner takes the plant's step (resume.py)
+            return problem or ("beyond_steps" if msg.step > self.steps else "")
+        ahead = None
+        if self.realtime:
+            timing = self.scenario.timing
+            ahead = steps_possible(time.monotonic() - self.heard_at, timing.time_scale,
+                                   self.scenario.step_s)
+        return step_reject(msg.step, self.expect, self.steps, ahead)
 
     def on_control(self, msg: RunControl) -> bool:
         """Note the start (from then on a missing StepResult is asked for); False on stop."""
@@ -159,6 +167,7 @@ class AgentService:
         self.run_started = True
         # A realtime autotune prefix runs on the clock before StepResult(0): nothing is late.
         self.last_progress = time.monotonic() + autotune_wall_s(self.scenario)
+        self.heard_at = self.last_progress
         self.link.started(self.last_progress)
         return True
 
@@ -219,10 +228,7 @@ class AgentService:
 
     # --- one step --------------------------------------------------------------------------
     def on_step(self, msg: StepResult) -> None:
-        problem = "wrong_plant" if msg.plant_id != self.plant_id else step_problem(msg)
-        if problem:
-            self.ctx.rejects.add(problem)
-            return
+        """Act on a StepResult `problem` found nothing against."""
         if self.resyncing and not self.resync(msg.step):
             return
         k = msg.step
@@ -231,7 +237,7 @@ class AgentService:
             return
         self.heard(k)
         self.counts["gap_steps"] += k - self.expect
-        self.last_progress = time.monotonic()
+        self.last_progress = self.heard_at = time.monotonic()
         obs = msg.observation()
         if k == 0:
             self.start_from_autotune(msg)
@@ -265,7 +271,7 @@ class AgentService:
             return False
         self.resyncing = False
         self.counts["resynced"] += 1
-        self.expect = m
+        self.expect, self.heard_at = m, time.monotonic()
         how = rejoin_detail(m, self.resumed_from, lost)
         log.log(logging.WARNING if lost else logging.INFO, "re-synchronised with %s %s",
                 self.plant_id, how)

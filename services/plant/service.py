@@ -123,13 +123,14 @@ class PlantService:
     def __enter__(self) -> PlantService:
         s, run, rej = self.ctx.session, self.ctx.run, self.ctx.rejects
         self.state_pub = Publisher(s, topics.plant_state(run, self.plant_id))
-        self.step_pub = Publisher(s, topics.plant_step(run, self.plant_id))
+        self.step_pub = Publisher(s, topics.plant_step(run, self.plant_id), seal=self.ctx.seal)
         self._open = [
             self.state_pub, self.step_pub,
-            Subscription(s, topics.control(run), RunControl, inbox=self.inbox, rejects=rej),
+            Subscription(s, topics.control(run), RunControl, inbox=self.inbox, rejects=rej,
+                         seal=self.ctx.seal),
             # The lockstep loop waits in this channel itself (one wake-up per command).
             Subscription(s, topics.agent_gains(run, self.agent_id), GainCommand,
-                         inbox=self.inbox, rejects=rej, wait=True),
+                         inbox=self.inbox, rejects=rej, wait=True, seal=self.ctx.seal),
         ]
         return self
 

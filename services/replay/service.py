@@ -14,7 +14,8 @@ Invariants:
   `learner_id`, or a stored transition whose source is not it, is refused as "source_mismatch"
   (the key is what access control binds to a learner's user).
 - Anything rejected (undecodable, wrong type, non-finite, oversized, n larger than the scope's
-  capacity, duplicate seq, source mismatch, too many sources) is counted by reason in
+  capacity, duplicate seq, a seq beyond the run's steps or far past the learner's newest,
+  source mismatch, too many sources) is counted by reason in
   `ctx.rejects` and published in ReplayStats; a rejected request gets an error reply (semantic)
   or is declined (undecodable), and the service goes on. A refused transition in an otherwise
   good request is counted and the draw still answered.
@@ -225,7 +226,8 @@ def loop(server: ReplayServer, inbox: Inbox) -> None:
 
 def body(ctx: ServiceContext) -> int:
     per_source, total = capacities(ctx)
-    store = ReplayStore(per_source, total)
+    store = ReplayStore(per_source, total,
+                        max_seq=ctx.scenario.steps if ctx.scenario is not None else None)
     data_dir: Path | None = ctx.args.data_dir
     segments = None
     recovered = 0

@@ -16,6 +16,10 @@ Invariants:
   (`global_evictions` counts how often, so the service can say so).
 - A source's `seq` strictly increases: a transition whose seq is not above the source's newest
   is refused as "duplicate" (a resent or replayed insert is never stored twice).
+- A seq is a learning step's number, so one past `max_seq` (the run's steps) is refused as
+  "beyond_steps", and one more than `max_ahead` past the source's newest as "seq_ahead": a
+  forged far-ahead seq would otherwise make every real one after it a "duplicate". A real
+  learner jumps only over the steps it missed (a restart, a realtime outage), far fewer.
 - Every stored transition carries a caller-given key (the segment log's record ordinal), strictly
   increasing in arrival order; `oldest_key()` tells the log which files nothing refers to.
 - What is stored is each transition's wire bytes (`encode_message`), not the decoded Struct: a
@@ -36,19 +40,24 @@ from dqpid.schemas.messages import Transition, decode_message, encode_message
 
 Scope = Literal["own", "all"]
 MAX_SOURCES = 256  # ReplayStats.per_source holds at most this many entries
+# How far past a source's newest seq a transition may be: a learner that missed more steps
+# than this (1000 learning steps) would have failed its run first (services.step_timeout_s).
+MAX_SEQ_AHEAD = 1000
 
 
 class ReplayStore:
     """Per-source FIFOs of wire transitions with a global bound; see the module docstring."""
 
     def __init__(self, per_source_capacity: int, capacity: int,
-                 max_sources: int = MAX_SOURCES) -> None:
+                 max_sources: int = MAX_SOURCES, max_seq: int | None = None,
+                 max_ahead: int = MAX_SEQ_AHEAD) -> None:
         if per_source_capacity < 1 or capacity < 1:
             raise ValueError(f"capacities must be >= 1, got per source {per_source_capacity}, "
                              f"global {capacity}")
         self.per_source_capacity = per_source_capacity
         self.capacity = capacity
         self.max_sources = max_sources
+        self.max_seq, self.max_ahead = max_seq, max_ahead
         self.global_evictions = 0
         self._order: list[int] = []  # keys of everything stored, ascending = arrival order
         self._items: dict[int, tuple[str, msgspec.Raw]] = {}  # key -> (source, wire bytes)
@@ -80,8 +89,13 @@ class ReplayStore:
         """
         if key <= self._last_key:
             raise ValueError(f"keys must increase: {key} after {self._last_key}")
-        if t.seq <= self.newest_seq(t.source):
+        newest = self.newest_seq(t.source)
+        if t.seq <= newest:
             return "duplicate"
+        if self.max_seq is not None and t.seq > self.max_seq:
+            return "beyond_steps"
+        if newest >= 0 and t.seq > newest + self.max_ahead:
+            return "seq_ahead"
         if t.source not in self._sources and len(self._sources) >= self.max_sources:
             return "too_many_sources"
         keys = self._sources.setdefault(t.source, deque())

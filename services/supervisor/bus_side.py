@@ -45,22 +45,22 @@ class BusSide:
     _heartbeats: Subscription[Heartbeat] | None
 
     def _drain(self, lifecycle: Subscription[Lifecycle], status: Subscription[AgentStatus]) -> None:
+        # Statuses first: an agent's last status comes before its "done", which it confirms.
         while True:
             try:
-                self.watch.on_lifecycle(lifecycle.inbox.get_nowait().message)
+                item = status.inbox.get_nowait()
             except queue.Empty:
                 break
+            self.watch.on_status(item.message, item.key)
         while True:
             try:
-                st = status.inbox.get_nowait().message
+                item = lifecycle.inbox.get_nowait()
             except queue.Empty:
                 break
-            self.watch.last_status[st.agent_id] = st
-            self.watch.last_progress = time.monotonic()
+            self.watch.on_lifecycle(item.message, item.key)
         if self._heartbeats is not None:
             for item in self._heartbeats.inbox.drain():
-                beat = item.message
-                self.watch.last_beat[f"{beat.service}/{beat.id}"] = (time.monotonic(), beat.pid)
+                self.watch.on_heartbeat(item.message, item.key)
 
     def _check_scenarios(self) -> None:
         """Every service must run this run's scenario: one started elsewhere reads its own copy,

@@ -1,6 +1,9 @@
-"""The supervisor's own Zenoh credentials, kept from its children.
+"""The supervisor's Zenoh credentials: a secured run's fresh ones, or a router's user.
 
-Where a router lets only the supervisor start and stop a run (`dqpid service router
+`dqpid run` (without --insecure) makes a user and password for every process of the run, the
+hub's users file and access rules (`dqpid.bus.roles`), and writes them to the run folder
+(credentials.json, 0600; `dqpid.bus.run_credentials`); each child gets only its own role in
+its environment. Where a router lets only the supervisor start and stop a run (`dqpid service router
 --supervisor-user`), the supervisor logs in with a user of its own; its children are started
 without these variables (process.py), so no service can act as the supervisor.
 """
@@ -8,9 +11,28 @@ without these variables (process.py), so no service can act as the supervisor.
 from __future__ import annotations
 
 import os
+import secrets
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
 
-from dqpid.bus import env_credentials
+from dqpid.bus import (
+    CREDENTIALS_FILE_ENV,
+    PASSWORD_ENV,
+    USER_ENV,
+    env_credentials,
+)
+from dqpid.bus.roles import role_rules
+from dqpid.bus.run_credentials import (
+    CREDENTIALS_FILE,
+    OBSERVER,
+    Role,
+    RunCredentials,
+    save_credentials,
+    write_private,
+)
 from dqpid.errors import ConfigError
+from dqpid.topics import SUPERVISOR_KIND
 
 # The supervisor's own Zenoh user (where the router lets only it start and stop the run);
 # its children never see these.
@@ -30,3 +52,41 @@ def supervisor_credentials() -> tuple[str | None, str | None]:
         raise ConfigError(f"${SUPERVISOR_USER_ENV} is set but ${SUPERVISOR_PASSWORD_ENV} "
                           f"is not")
     return user, password
+
+
+# --- a secured run's own credentials (`dqpid run` without --insecure) -----------------------
+USERS_FILE = "zenoh-users.txt"  # the hub's usrpwd dictionary, next to credentials.json
+# What a child must not inherit from `dqpid run`'s environment in a secured run: it gets its
+# own role's credentials instead, and the hub, not the child, checks the others'.
+INHERITED_ZENOH_ENV = frozenset({USER_ENV, PASSWORD_ENV, CREDENTIALS_FILE_ENV})
+
+
+def fresh_credentials(hub: str, processes: Iterable[tuple[str, str]],
+                      tls: dict[str, str] | None, token: str) -> RunCredentials:
+    """A new user and password for each (kind, id) of the run, the supervisor and an observer."""
+    ids = [sid for _, sid in processes]
+    roles = {sid: Role(user=sid, password=secrets.token_urlsafe(24))
+             for sid in ["supervisor", *ids, OBSERVER]}
+    return RunCredentials(hub=hub, roles=roles, tls=tls, token=token)
+
+
+def write_run_credentials(out_dir: Path, creds: RunCredentials) -> tuple[Path, Path]:
+    """credentials.json and the hub's users file in `out_dir`, both 0600; their paths."""
+    path, users = out_dir / CREDENTIALS_FILE, out_dir / USERS_FILE
+    save_credentials(path, creds)
+    write_private(users, creds.dictionary().encode())
+    return path, users
+
+
+def hub_rules(creds: RunCredentials, processes: Iterable[tuple[str, str]],
+              run: str) -> dict[str, Any]:
+    """The hub's access rules: each process's user acts as its own (kind, id) only."""
+    roles = {creds.role(sid).user: (kind, sid) for kind, sid in processes}
+    roles[creds.role("supervisor").user] = (SUPERVISOR_KIND, "supervisor0")
+    return role_rules(roles, run, observers=[creds.role(OBSERVER).user])
+
+
+def child_secrets(creds: RunCredentials, sid: str) -> dict[str, str]:
+    """The environment that gives child `sid` its own role (never its command line)."""
+    role = creds.role(sid)
+    return {USER_ENV: role.user, PASSWORD_ENV: role.password}

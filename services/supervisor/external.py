@@ -46,6 +46,7 @@ from dqpid.bus import (
     Publisher,
     Subscription,
     declare_alive,
+    env_seal,
     env_tls,
     zenoh_config,
 )
@@ -120,8 +121,12 @@ class ExternalSupervisor(Supervisor):
         self.out = out_dir
         self.stop = threading.Event()
         self.signum: int | None = None
-        self.watch = Watch()
+        self.watch = Watch(steps=scenario.steps)
         self.run_id = topics.check_id(run_id, "run id")
+        # Services started elsewhere seal with the token they were given, if any.
+        self.seal = env_seal()
+        self.creds = None
+        self.insecure = self.seal is None
         self.scenario_path = write_scenario(out_dir, scenario)
         self.scenario_sha256 = scenario_digest(scenario)
         planned = every_service(scenario)

@@ -78,12 +78,19 @@ def build_plan(
     run_id: str,
     ports: list[int],
     python: str = sys.executable,
+    via_hub: bool = False,
 ) -> RunPlan:
     """Services in the start order of `dqpid.service_kinds.KINDS`: logger, replay, plants,
-    agents (stopped in reverse)."""
+    agents (stopped in reverse).
+
+    `via_hub` (a secured run): every service is a client of the hub, where the supervisor's
+    session routes the run and checks each role; the hub is `services.router` if set (remote
+    sessions reach the run there), else `services.host` on the first port.
+    """
     cfg = scenario.services
     host = cfg.host
-    hub = endpoint(host, ports[0])
+    hub = cfg.router if via_hub and cfg.router else endpoint(host, ports[0])
+    upstream = hub if via_hub else cfg.router
     free = iter(ports[1:])
     specs: list[ServiceSpec] = []
     for kind in KINDS:
@@ -96,7 +103,7 @@ def build_plan(
                 # whose authentication and access rules then hold for every flow (a direct
                 # peer link would bypass them, and peers that route partly through a router
                 # and partly directly can miss each other's subscriptions).
-                *(["--mode", "client", "--connect", cfg.router] if cfg.router
+                *(["--mode", "client", "--connect", upstream] if upstream
                   else ["--listen", listen, "--connect", hub]),
                 *KIND_ARGS[kind.name](i, out_dir),
             ]

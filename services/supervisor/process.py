@@ -47,11 +47,17 @@ def describe_exit(code: int | None) -> str:
     return f"exited with code {code}"
 
 
-def child_env() -> dict[str, str]:
+def child_env(extra: dict[str, str] | None = None) -> dict[str, str]:
     """A child's environment: this one, plus the supervisor's pid (so the child stops on its
-    own if the supervisor dies, see runtime), minus the supervisor's own Zenoh credentials."""
+    own if the supervisor dies, see runtime), minus the supervisor's own Zenoh credentials,
+    plus `extra` (its own role and the run's token; an empty value removes the variable)."""
     env = {k: v for k, v in os.environ.items() if k not in SUPERVISOR_ONLY_ENV}
     env.update({"PYTHONUNBUFFERED": "1", SUPERVISOR_PID_ENV: str(os.getpid())})
+    for k, v in (extra or {}).items():
+        if v:
+            env[k] = v
+        else:
+            env.pop(k, None)
     return env
 
 
@@ -59,6 +65,7 @@ def child_env() -> dict[str, str]:
 class Child:
     spec: ServiceSpec
     log_dir: Path
+    env: dict[str, str] = field(default_factory=dict)  # added to child_env (secrets: not argv)
     proc: subprocess.Popen[bytes] | None = None
     restarts: int = 0
     pids: list[int] = field(default_factory=list)
@@ -81,7 +88,7 @@ class Child:
             list(argv),
             stdout=self._log,
             stderr=subprocess.STDOUT,
-            env=child_env(),
+            env=child_env(self.env),
             stdin=subprocess.DEVNULL,
             start_new_session=True,
         )

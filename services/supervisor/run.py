@@ -35,8 +35,10 @@ import zenoh
 
 from dqpid import __version__, topics
 from dqpid.bus import (
+    RUN_TOKEN_ENV,
     LivelinessWatch,
     Publisher,
+    Seal,
     Subscription,
     env_credentials_file,
     env_tls,
@@ -44,6 +46,7 @@ from dqpid.bus import (
     open_session,
     zenoh_config,
 )
+from dqpid.bus.run_credentials import RunCredentials
 from dqpid.plants.autotune import autotune_wall_s
 from dqpid.recording import git_revision
 from dqpid.schemas.messages import AgentStatus, Heartbeat, Lifecycle, RunControl, RunMetadata
@@ -54,7 +57,14 @@ from dqpid.schemas.scenario import (
     scenario_to_toml,
 )
 from dqpid.services.supervisor.bus_side import POLL_S, BusSide
-from dqpid.services.supervisor.credentials import supervisor_credentials
+from dqpid.services.supervisor.credentials import (
+    INHERITED_ZENOH_ENV,
+    child_secrets,
+    fresh_credentials,
+    hub_rules,
+    supervisor_credentials,
+    write_run_credentials,
+)
 from dqpid.services.supervisor.failures import RunFailed, RunInterrupted, first_line
 from dqpid.services.supervisor.outdir import set_aside_earlier
 from dqpid.services.supervisor.plan import RunPlan, build_plan, ports_needed, remote_agent_keys
@@ -72,13 +82,14 @@ def run_id_for(scenario: Scenario) -> str:
 
 
 class Supervisor(BusSide, ProcessSide):
-    def __init__(self, scenario: Scenario, out_dir: Path, progress: bool = True) -> None:
+    def __init__(self, scenario: Scenario, out_dir: Path, progress: bool = True,
+                 insecure: bool = False) -> None:
         check_launchable(scenario)
         self.scenario = scenario
         self.out = out_dir
         self.stop = threading.Event()
         self.signum: int | None = None  # the signal that set `stop`
-        self.watch = Watch()
+        self.watch = Watch(steps=scenario.steps)
         self.run_id = scenario.services.run_id or run_id_for(scenario)
         set_aside_earlier(out_dir)  # a new run never mixes with an earlier one
         self.out.mkdir(parents=True, exist_ok=True)
@@ -86,11 +97,26 @@ class Supervisor(BusSide, ProcessSide):
         self.scenario_path.write_text(scenario_to_toml(scenario))
         self.scenario_sha256 = scenario_digest(scenario)
         ports = [free_tcp_port() for _ in range(ports_needed(scenario))]
-        self.plan: RunPlan = build_plan(scenario, self.scenario_path, out_dir, self.run_id, ports)
-        self.children = [Child(s, out_dir / "logs") for s in self.plan.services]
+        self.insecure = insecure
+        # Secured (the default): every service is a client of the supervisor's own session,
+        # a router that checks each one's user and what its role may send (credentials.py).
+        self.plan: RunPlan = build_plan(scenario, self.scenario_path, out_dir, self.run_id, ports,
+                                        via_hub=not insecure)
         # "agent/<id>" of learners started elsewhere (services.remote_agents): waited for,
         # never started, restarted or stopped here.
         self.remote_agents = set(remote_agent_keys(scenario))
+        # Proves the run's control and lifecycles are its own (dqpid.bus.seal).
+        self.seal: Seal | None = Seal.new()
+        self.creds: RunCredentials | None = None
+        self.users_file: Path | None = None
+        processes = [(s.name, s.id) for s in self.plan.services]
+        processes += [tuple(k.split("/", 1)) for k in sorted(self.remote_agents)]  # type: ignore[misc]
+        self.processes: list[tuple[str, str]] = processes
+        if not insecure:
+            self.creds = fresh_credentials(self.plan.hub, processes, None, self.seal.hex())
+            _, self.users_file = write_run_credentials(out_dir, self.creds)
+        self.children = [Child(s, out_dir / "logs", env=self._child_env(s.id))
+                         for s in self.plan.services]
         self._alive: LivelinessWatch | None = None  # while execute() runs
         self._remote_gone: dict[str, float] = {}  # remote agent -> when its token went
         self.remote_rejoins: dict[str, int] = {}  # remote agent -> times it came back
@@ -100,6 +126,13 @@ class Supervisor(BusSide, ProcessSide):
         self._heartbeats: Subscription[Heartbeat] | None = None  # while execute() runs
         self.run_wall_s = 0.0
         self.startup_s = 0.0
+
+    def _child_env(self, sid: str) -> dict[str, str]:
+        """What child `sid` gets in its environment: the run's token and its own role."""
+        env = {RUN_TOKEN_ENV: self.seal.hex()} if self.seal is not None else {}
+        if self.creds is not None:
+            env.update({k: "" for k in INHERITED_ZENOH_ENV}, **child_secrets(self.creds, sid))
+        return env
 
     def request_stop(self, signum: int) -> None:
         self.signum = signum
@@ -217,12 +250,15 @@ class Supervisor(BusSide, ProcessSide):
         with (
             open_session(self._session_config()) as session,
             contextlib.ExitStack() as extra,
-            Subscription(session, topics.lifecycle_all(self.run_id), Lifecycle) as lifecycle,
-            Subscription(session, topics.agent_status_all(self.run_id), AgentStatus) as status,
+            Subscription(session, topics.lifecycle_all(self.run_id), Lifecycle,
+                         rejects=self.watch.rejects, seal=self.seal) as lifecycle,
+            Subscription(session, topics.agent_status_all(self.run_id), AgentStatus,
+                         rejects=self.watch.rejects, seal=self.seal) as status,
             LivelinessWatch(session, topics.alive_all(self.run_id)) as alive,
             Publisher(session, topics.meta(self.run_id)) as meta,
-            Publisher(session, topics.control(self.run_id)) as control,
-            Subscription(session, topics.heartbeat_all(self.run_id), Heartbeat) as heartbeats,
+            Publisher(session, topics.control(self.run_id), seal=self.seal) as control,
+            Subscription(session, topics.heartbeat_all(self.run_id), Heartbeat,
+                         rejects=self.watch.rejects) as heartbeats,
         ):
             self._enter_extra(session, extra)
             self._heartbeats, self._alive = heartbeats, alive
@@ -258,6 +294,11 @@ class Supervisor(BusSide, ProcessSide):
 
     # --- hooks of execute (ExternalSupervisor overrides them) -------------------------------
     def _session_config(self) -> zenoh.Config:
+        if self.creds is not None and self.users_file is not None:
+            return zenoh_config("router", [self.plan.hub], [],
+                                credentials_file=str(self.users_file),
+                                access_control=hub_rules(self.creds, self.processes,
+                                                         self.run_id), tls=env_tls())
         router = self.scenario.services.router
         user, password = supervisor_credentials()
         if router:  # a client of the router, like every service of the run (see plan.py)
@@ -284,6 +325,7 @@ class Supervisor(BusSide, ProcessSide):
                    failure: BaseException | None) -> None:
         self._stop_all()
         self._collect_final(lifecycle, status)
+        self.watch.unconfirmed()
         self.write_pids(self.finish_failure(failure))
 
 

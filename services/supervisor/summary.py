@@ -114,7 +114,7 @@ def recording_summary(
 
 def run_and_summarise(
     scenario: Scenario, out_dir: Path, progress: bool = True,
-    supervisor: Supervisor | None = None,
+    supervisor: Supervisor | None = None, insecure: bool = False,
 ) -> tuple[int, dict[str, Any]]:
     """Execute a run and build its summary; (exit code, summary).
 
@@ -125,7 +125,8 @@ def run_and_summarise(
     printed (`outcome_line`: FAILED/STOPPED, how far it got, why; a failed service's log tail);
     the caller prints the final line.
     """
-    sup = supervisor if supervisor is not None else Supervisor(scenario, out_dir, progress)
+    sup = (supervisor if supervisor is not None
+           else Supervisor(scenario, out_dir, progress, insecure=insecure))
     install_stop(sup)
     code, tail = 0, ""
     try:
@@ -154,9 +155,12 @@ def run_and_summarise(
                 code, sup.error = 1, f"cannot summarise {mcap}: {exc}"
     services = services_report(sup)
     summary.setdefault("steps", scenario.steps)  # planned; without a recording too
+    # What the supervisor's own subscriptions refused (forged or misaddressed reports).
+    own = {"supervisor": {"rejected": dict(sorted(sup.watch.rejects.snapshot().items()))}}
     summary.update(mode=scenario.mode, run_id=sup.run_id, startup_s=sup.startup_s,
                    steps_done=sup.steps_done(), services=services, failed=sup.error,
-                   rejected=merged_rejects(services))
+                   supervisor=own["supervisor"], rejected=merged_rejects({**services, **own}),
+                   secured=sup.creds is not None)
     return code, summary
 
 

@@ -33,6 +33,7 @@ import zenoh
 from dqpid import topics
 from dqpid.analysis.recording import RunRecording, read_run
 from dqpid.bus import Subscription, free_tcp_port, loopback, open_session, zenoh_config
+from dqpid.bus.run_credentials import CREDENTIALS_FILE, OBSERVER, load_credentials
 from dqpid.schemas.messages import AgentStatus, ReplayStats
 from dqpid.schemas.scenario import Scenario, load_scenario, scenario_to_toml
 
@@ -201,11 +202,20 @@ class BusProbe:
         self.status.close()
 
 
+def probe_config(out: Path, hub: str, role: str = OBSERVER) -> zenoh.Config:
+    """A session on a run's bus: with `role`'s credentials, a client of the hub, where the run
+    is secured (OUT/credentials.json); else a peer of the open bus (--insecure)."""
+    path = out / CREDENTIALS_FILE
+    if not path.exists():
+        return zenoh_config(listen=[loopback(free_tcp_port())], connect=[hub])
+    creds = load_credentials(path).role(role)
+    return zenoh_config("client", [], [hub], user=creds.user, password=creds.password)
+
+
 @contextlib.contextmanager
 def bus_probe(run: DqpidRun) -> Iterator[BusProbe]:
     info = run.wait_state("starting")
-    cfg = zenoh_config(listen=[loopback(free_tcp_port())], connect=[info["hub"]])
-    with open_session(cfg) as session:
+    with open_session(probe_config(run.out, info["hub"])) as session:
         probe = BusProbe(session, info["run_id"])
         try:
             yield probe

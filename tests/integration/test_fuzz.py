@@ -31,6 +31,7 @@ KNOWN_REASONS = set(REASONS) | {
     "future_step", "duplicate_step", "beyond_steps", "gains_above_max", "gains_invalid",
     "gains_negative", "gains_non_finite", "gains_wrong_length", "duplicate",
     "too_many_sources", "n_too_large", "source_mismatch", "replay_wrong_learner",
+    "unsealed", "superseded", "seq_ahead", "key_mismatch",
 }
 
 
@@ -59,7 +60,9 @@ payloads = st.one_of(
 def test_fuzzed_payloads_on_every_key_are_counted_and_never_applied(
     launch: Launch, tmp_path: Path
 ) -> None:
-    run = launch(scenario_variant("husky", tmp_path / "husky.toml", steps=STEPS), "--quiet")
+    # --insecure: an open bus, where the fuzzer's samples reach the services' edges.
+    run = launch(scenario_variant("husky", tmp_path / "husky.toml", steps=STEPS), "--quiet",
+                 "--insecure")
     with bus_probe(run) as probe:
         run_id, session = probe.run_id, probe.session
         probe.wait_step("agent0", 10, run)

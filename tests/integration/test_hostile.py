@@ -75,7 +75,9 @@ def add(counts: dict[str, int], reason: str, n: int = 1) -> None:
 
 def test_hostile_messages_are_counted_and_the_run_completes(launch: Launch, tmp_path: Path,
                                                              ) -> None:
-    run = launch(scenario_variant("husky", tmp_path / "husky.toml", steps=STEPS), "--quiet")
+    # --insecure: an open bus, where the hostile samples reach the services' edges.
+    run = launch(scenario_variant("husky", tmp_path / "husky.toml", steps=STEPS), "--quiet",
+                 "--insecure")
     rng = random.Random(20261213)
     expected: dict[str, dict[str, int]] = {s: {} for s in ("plant0", "agent0", "replay0",
                                                             "logger0")}
@@ -94,8 +96,8 @@ def test_hostile_messages_are_counted_and_the_run_completes(launch: Launch, tmp_
                                       reliability=zenoh.Reliability.RELIABLE)
             for reason, payload in hostile_payloads(key, rng).items():
                 pub.put(payload)
-                for sid in services:
-                    add(expected[sid], reason)
+                for sid in services:  # control must carry the run's seal, checked first
+                    add(expected[sid], "unsealed" if key == topics.control(run_id) else reason)
                 if reason == "wrong_type":  # the logger decodes anything; its recorder refuses
                     add(dropped, reason)
                 else:
@@ -109,9 +111,9 @@ def test_hostile_messages_are_counted_and_the_run_completes(launch: Launch, tmp_
             plant_id="plant9", step=25, t_ns=0, y=(0.0, 0.0), ref=(0.0, 0.0),
             ref_step=(0.0, 0.0), e_start=(0.0, 0.0), e_ticks=((0.0, 0.0),))))
         add(expected["plant0"], "wrong_plant")
-        add(expected["plant0"], "wrong_run")
+        add(expected["plant0"], "unsealed")
         add(expected["agent0"], "wrong_plant")
-        add(expected["agent0"], "wrong_run")
+        add(expected["agent0"], "unsealed")
         sample_key = topics.replay_sample(run_id, "agent0")
         for reason, payload in hostile_payloads(sample_key, rng).items():
             replies = list(s.get(sample_key, payload=payload, timeout=5.0))
@@ -128,6 +130,7 @@ def test_hostile_messages_are_counted_and_the_run_completes(launch: Launch, tmp_
     for want in expected.values():
         for reason, n in want.items():
             add(total, reason, n)
+    assert summary["supervisor"]["rejected"] == {}
     assert summary["rejected"] == dict(sorted(total.items()))
     assert summary["recording"]["dropped"] == dropped == rec.dropped
     ticks = [m.tick for m in rec.of_type(PlantState)]
