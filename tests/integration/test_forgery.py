@@ -80,9 +80,9 @@ def test_forgeries_leave_a_secured_run_exactly_as_unattacked(launch: Launch,
                                                               tmp_path: Path) -> None:
     run = launch(scenario_variant("husky", tmp_path / "husky.toml"), "--quiet")
     info = run.wait_state("starting")
-    with pytest.raises(BusError):  # no credentials: no session at all
-        with open_session(zenoh_config("client", [], [info["hub"]])):
-            pass
+    no_credentials = zenoh_config("client", [], [info["hub"]])
+    with pytest.raises(BusError), open_session(no_credentials):  # no session at all
+        pass
     at = attack(run)
     steps = run.scenario().steps
     assert at < steps, "the run ended before the forgeries"

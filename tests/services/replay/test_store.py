@@ -2,15 +2,22 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
+
 import msgspec.structs as ms
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from dqpid.bus import RejectCounter
 from dqpid.core.replay import ReplayBuffer
 from dqpid.schemas.examples import example_transition
 from dqpid.schemas.messages import Transition, encode_message
+from dqpid.services.replay.segments import SegmentLog
+from dqpid.services.replay.service import ReplayServer
 from dqpid.services.replay.store import ReplayStore, Scope
 
 SOURCES = ("a", "b", "c")
@@ -156,3 +163,30 @@ def test_given_bytes_are_what_is_stored_and_sent() -> None:
                                                                            "own", False)]
     assert marked in drawn
     assert encode_message(t) not in drawn
+
+
+def test_a_seq_beyond_the_runs_steps_or_far_past_the_newest_is_refused() -> None:
+    store = ReplayStore(10, 100, max_seq=400, max_ahead=50)
+    assert store.add(example_transition(seq=0, source="a"), 0) is None
+    assert store.add(example_transition(seq=10**12, source="a"), 1) == "beyond_steps"
+    assert store.add(example_transition(seq=51, source="a"), 2) == "seq_ahead"
+    assert store.add(example_transition(seq=50, source="a"), 3) is None  # a real jump
+    # The forgeries moved nothing: the next real step is still taken.
+    assert store.newest_seq("a") == 50
+    assert store.add(example_transition(seq=51, source="a"), 4) is None
+    # A learner's first transition may start anywhere up to the run's steps (a resumed one).
+    assert store.add(example_transition(seq=300, source="b"), 5) is None
+
+
+def test_a_forged_seq_is_neither_stored_nor_persisted(tmp_path: Path) -> None:
+    segments = SegmentLog(tmp_path, "r1")
+    segments.recover()  # nothing yet; the log appends only after it
+    ctx: Any = SimpleNamespace(rejects=RejectCounter())
+    stats: Any = None  # insert publishes nothing
+    server = ReplayServer(ctx, ReplayStore(10, 100, max_seq=400), segments, stats)
+    server.insert("agent0", (example_transition(seq=0, source="agent0"),
+                             example_transition(seq=10**12, source="agent0"),
+                             example_transition(seq=1, source="agent0")))
+    segments.close()
+    assert ctx.rejects.snapshot() == {"beyond_steps": 1}
+    assert [t.seq for _, t in SegmentLog(tmp_path, "r1").recover().records] == [0, 1]
