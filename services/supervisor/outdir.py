@@ -19,7 +19,8 @@ from dqpid.recording import RECORDING_FILE
 log = logging.getLogger("dqpid.supervisor")
 
 RUN_FILES = frozenset({RECORDING_FILE, "summary.json", "scenario.toml", "pids.json", "replay",
-                       "checkpoints", "logs", "report"})
+                       "checkpoints", "logs", "report", "credentials.json", "zenoh-users.txt",
+                       "tls"})
 _PART = re.compile(r"run\.part\d+\.mcap")
 
 

@@ -79,17 +79,19 @@ def build_plan(
     ports: list[int],
     python: str = sys.executable,
     via_hub: bool = False,
+    hub: str | None = None,
 ) -> RunPlan:
     """Services in the start order of `dqpid.service_kinds.KINDS`: logger, replay, plants,
     agents (stopped in reverse).
 
     `via_hub` (a secured run): every service is a client of the hub, where the supervisor's
     session routes the run and checks each role; the hub is `services.router` if set (remote
-    sessions reach the run there), else `services.host` on the first port.
+    sessions reach the run there), else `services.host` on the first port (`hub_endpoint`);
+    `hub` replaces it (the same address over TLS).
     """
     cfg = scenario.services
     host = cfg.host
-    hub = cfg.router if via_hub and cfg.router else endpoint(host, ports[0])
+    hub = hub or hub_endpoint(scenario, ports, via_hub)
     upstream = hub if via_hub else cfg.router
     free = iter(ports[1:])
     specs: list[ServiceSpec] = []
@@ -110,6 +112,13 @@ def build_plan(
             specs.append(ServiceSpec(kind.name, sid, tuple(base), listen,
                                      tuple(base) + kind.restart_args))
     return RunPlan(run_id, hub, tuple(specs))
+
+
+def hub_endpoint(scenario: Scenario, ports: list[int], via_hub: bool) -> str:
+    """Where the supervisor's session listens: `services.router` in a secured run that names
+    one (it is the run's router then), else `services.host` on the first port."""
+    cfg = scenario.services
+    return cfg.router if via_hub and cfg.router else endpoint(cfg.host, ports[0])
 
 
 def ports_needed(scenario: Scenario) -> int:

@@ -1,13 +1,15 @@
 """`dqpid run`'s supervisor: launch a scenario's services, watch them, restart, stop them.
 
-Sequence: move an earlier run's files in DIR aside (outdir.py), write the effective scenario
-to DIR/scenario.toml (what every child reads), open the supervisor's Zenoh session (listening
-on the hub endpoint), start the services in plan order (DIR/pids.json lists them), wait until
-each is alive (liveliness) and ready (lifecycle), publish the run metadata and the start
-command, then watch: progress from AgentStatus, crashes from the processes, completion from the
-agents' "done" lifecycle. Stop in reverse order (the stop command, then SIGTERM, then SIGKILL
-after a timeout) and collect every service's final report. What it reads from the bus is
-`BusSide` (bus_side.py), how it keeps its processes `ProcessSide` (process_side.py).
+Sequence: move an earlier run's files in DIR aside (outdir.py), write the effective scenario to
+DIR/scenario.toml (what every child reads), make the run's credentials, seal and TLS files
+(security.py), open the supervisor's Zenoh session (listening on the hub endpoint: secured, a
+router every service is a client of), start the services in plan order (DIR/pids.json lists
+them), wait until each is alive (liveliness) and ready (lifecycle), publish the run metadata
+and the start command, then watch: progress from AgentStatus, crashes from the processes,
+completion from the agents' "done" lifecycle. Stop in reverse order (the stop command, then
+SIGTERM, then SIGKILL after a timeout) and collect every service's final report. What it reads
+from the bus is `BusSide` (bus_side.py), how it keeps its processes `ProcessSide`
+(process_side.py).
 
 Invariants:
 - Every child is stopped on every way out of `execute` (success, failure, SIGTERM/SIGINT).
@@ -35,7 +37,6 @@ import zenoh
 
 from dqpid import __version__, topics
 from dqpid.bus import (
-    RUN_TOKEN_ENV,
     LivelinessWatch,
     Publisher,
     Seal,
@@ -57,20 +58,14 @@ from dqpid.schemas.scenario import (
     scenario_to_toml,
 )
 from dqpid.services.supervisor.bus_side import POLL_S, BusSide
-from dqpid.services.supervisor.credentials import (
-    INHERITED_ZENOH_ENV,
-    child_secrets,
-    fresh_credentials,
-    hub_rules,
-    supervisor_credentials,
-    write_run_credentials,
-)
+from dqpid.services.supervisor.credentials import supervisor_credentials
 from dqpid.services.supervisor.failures import RunFailed, RunInterrupted, first_line
 from dqpid.services.supervisor.outdir import set_aside_earlier
 from dqpid.services.supervisor.plan import RunPlan, build_plan, ports_needed, remote_agent_keys
 from dqpid.services.supervisor.process import Child, describe_exit
 from dqpid.services.supervisor.process_side import ProcessSide
 from dqpid.services.supervisor.progress import ProgressLine
+from dqpid.services.supervisor.security import RunSecurity
 from dqpid.services.supervisor.watch import Watch
 
 log = logging.getLogger("dqpid.supervisor")
@@ -98,24 +93,21 @@ class Supervisor(BusSide, ProcessSide):
         self.scenario_sha256 = scenario_digest(scenario)
         ports = [free_tcp_port() for _ in range(ports_needed(scenario))]
         self.insecure = insecure
-        # Secured (the default): every service is a client of the supervisor's own session,
-        # a router that checks each one's user and what its role may send (credentials.py).
+        # Secured (the default) every service is a client of the hub (security.py).
+        self.security = RunSecurity.make(scenario, out_dir, self.run_id, ports, insecure)
         self.plan: RunPlan = build_plan(scenario, self.scenario_path, out_dir, self.run_id, ports,
-                                        via_hub=not insecure)
+                                        via_hub=not insecure, hub=self.security.hub)
         # "agent/<id>" of learners started elsewhere (services.remote_agents): waited for,
         # never started, restarted or stopped here.
         self.remote_agents = set(remote_agent_keys(scenario))
-        # Proves the run's control and lifecycles are its own (dqpid.bus.seal).
-        self.seal: Seal | None = Seal.new()
-        self.creds: RunCredentials | None = None
-        self.users_file: Path | None = None
-        processes = [(s.name, s.id) for s in self.plan.services]
-        processes += [tuple(k.split("/", 1)) for k in sorted(self.remote_agents)]  # type: ignore[misc]
-        self.processes: list[tuple[str, str]] = processes
+        self.processes = [(s.name, s.id) for s in self.plan.services]
+        self.processes += [(k.split("/")[0], k.split("/")[1]) for k in sorted(self.remote_agents)]
         if not insecure:
-            self.creds = fresh_credentials(self.plan.hub, processes, None, self.seal.hex())
-            _, self.users_file = write_run_credentials(out_dir, self.creds)
-        self.children = [Child(s, out_dir / "logs", env=self._child_env(s.id))
+            self.security.secure(out_dir, self.processes)
+        # Proves the run's control and lifecycles are its own (dqpid.bus.seal).
+        self.seal: Seal | None = self.security.seal
+        self.creds: RunCredentials | None = self.security.creds
+        self.children = [Child(s, out_dir / "logs", env=self.security.child_env(s.id))
                          for s in self.plan.services]
         self._alive: LivelinessWatch | None = None  # while execute() runs
         self._remote_gone: dict[str, float] = {}  # remote agent -> when its token went
@@ -126,13 +118,6 @@ class Supervisor(BusSide, ProcessSide):
         self._heartbeats: Subscription[Heartbeat] | None = None  # while execute() runs
         self.run_wall_s = 0.0
         self.startup_s = 0.0
-
-    def _child_env(self, sid: str) -> dict[str, str]:
-        """What child `sid` gets in its environment: the run's token and its own role."""
-        env = {RUN_TOKEN_ENV: self.seal.hex()} if self.seal is not None else {}
-        if self.creds is not None:
-            env.update({k: "" for k in INHERITED_ZENOH_ENV}, **child_secrets(self.creds, sid))
-        return env
 
     def request_stop(self, signum: int) -> None:
         self.signum = signum
@@ -294,11 +279,9 @@ class Supervisor(BusSide, ProcessSide):
 
     # --- hooks of execute (ExternalSupervisor overrides them) -------------------------------
     def _session_config(self) -> zenoh.Config:
-        if self.creds is not None and self.users_file is not None:
-            return zenoh_config("router", [self.plan.hub], [],
-                                credentials_file=str(self.users_file),
-                                access_control=hub_rules(self.creds, self.processes,
-                                                         self.run_id), tls=env_tls())
+        secured = self.security.hub_config(self.processes, self.run_id)
+        if secured is not None:
+            return secured
         router = self.scenario.services.router
         user, password = supervisor_credentials()
         if router:  # a client of the router, like every service of the run (see plan.py)

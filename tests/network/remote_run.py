@@ -99,17 +99,23 @@ class Site:
             PY, "-m", "dqpid.services.router", "--run", self.run_id,
             "--listen", self.router_endpoint, *extra])
 
-    def supervisor(self, env: dict[str, str] | None = None) -> HostProcess:
+    def supervisor(self, env: dict[str, str] | None = None,
+                   insecure: bool = True) -> HostProcess:
+        """`dqpid run`; `insecure`: next to a router the test started (`router()`), which holds
+        the run's credentials and rules, if any; False: the default, where `dqpid run` is the
+        router itself (on the scenario's `services.router`) and secures the run."""
         return self._spawn(self.hub, "supervisor", [
-            PY, "-m", "dqpid", "run", str(self.scenario), "--out", str(self.out), "--quiet"],
-            env=env)
+            PY, "-m", "dqpid", "run", str(self.scenario), "--out", str(self.out), "--quiet",
+            *(["--insecure"] if insecure else [])], env=env)
 
-    def agent(self, host: str, index: int, *extra: str, mode: str = "client") -> HostProcess:
+    def agent(self, host: str, index: int, *extra: str, mode: str = "client",
+              connect: bool = True) -> HostProcess:
+        """An agent on `host`; `connect` False: it finds the hub in its --credentials file."""
         listen = ["--listen", self.net.hosts[host].endpoint(7448)] if mode == "peer" else []
+        to = ["--mode", mode, "--connect", self.router_endpoint] if connect else []
         return self._spawn(host, f"agent{index}", [
             PY, "-m", "dqpid.services.agent", "--run", self.run_id, "--id", f"agent{index}",
-            "--index", str(index), "--scenario", str(self.scenario), "--mode", mode,
-            "--connect", self.router_endpoint, *listen, *extra])
+            "--index", str(index), "--scenario", str(self.scenario), *to, *listen, *extra])
 
     def probe(self) -> tuple[HostProcess, Path]:
         path = self.tmp / "liveliness.jsonl"

@@ -12,12 +12,14 @@ sharing the one replay service on host A.
 from __future__ import annotations
 
 import signal
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from dqpid.bus.run_credentials import load_credentials
 from dqpid.inprocess import run_inprocess
 from dqpid.schemas.messages import GainCommand, ReplayStats
 from dqpid.schemas.scenario import load_scenario
@@ -105,6 +107,48 @@ def test_remote_agent_run_equals_one_process(net: HostNet, tmp_path: Path,
     rx, tx = net.link_bytes("b")
     print(f"FIGURES remote-agent {security}: host B link rx {rx} B, tx {tx} B, "
           f"run wall {summary.get('wall_time_s')} s, startup {summary.get('startup_s')} s")
+
+
+def test_a_default_run_secures_its_remote_learner_with_one_copied_file(
+    net: HostNet, tmp_path: Path,
+) -> None:
+    """No router of ours, no credential or certificate made by hand: `dqpid run` is the hub on
+    `services.router`, over TLS with a CA it made, and the learner joins with the run's
+    credentials.json (host B reads the run folder as a copy would be read). A session from host
+    B without the file reaches nothing: plain TCP finds no listener, TLS without credentials
+    is refused."""
+    a = net.add_host("a")
+    net.add_host("b")
+    site = Site(net, tmp_path / "scenario.toml", "net5", tmp_path)
+    write_scenario(site.scenario, site.router_endpoint, run_id="net5", steps=30)
+    site.supervisor(insecure=False)
+    creds = site.out / "credentials.json"
+    deadline = time.monotonic() + 30
+    while not creds.exists():  # written before any service starts
+        assert site.procs["supervisor"].alive() and time.monotonic() < deadline
+        time.sleep(0.05)
+    hub = load_credentials(creds).hub
+    assert hub == f"tls/{a.addr}:{ROUTER_PORT}"
+    assert (creds.stat().st_mode & 0o777) == 0o600
+    base = [sys.executable, "-m", "dqpid.services.agent", "--run", "net5", "--index", "0",
+            "--scenario", str(site.scenario), "--mode", "client", "--replay-wait-s", "0.5"]
+    intruders = [site._spawn("b", "intruder-tcp", [*base, "--connect", site.router_endpoint]),
+                 site._spawn("b", "intruder-tls", [*base, "--connect", hub, "--tls-ca",
+                                                   str(site.out / "tls" / "ca.pem")])]
+    for intruder in intruders:
+        assert intruder.wait(30) != 0, intruder.log()  # no session: nothing reached the run
+    agent = site.agent("b", 0, "--announce-s", "1", "--replay-wait-s", "5", "--credentials",
+                       str(creds), connect=False)
+    site.wait_supervisor(120)
+    assert agent.wait(20) == 0, agent.log()
+    scenario = load_scenario(site.scenario)
+    np.testing.assert_array_equal(as_array(recorded_gains(site.recording(), "agent0")),
+                                  as_array(reference_gains(scenario, 0)))
+    summary = site.summary()
+    assert summary["secured"] is True and summary["failed"] is None
+    rx, tx = net.link_bytes("b")
+    print(f"FIGURES remote-agent default (usrpwd + rules + TLS): host B link rx {rx} B, "
+          f"tx {tx} B, run wall {summary.get('wall_time_s')} s")
 
 
 def test_two_remote_agents_share_one_replay(net: HostNet, tmp_path: Path) -> None:

@@ -1,0 +1,93 @@
+"""How `dqpid run` secures a run: its hub, TLS, credentials, seal, and what each child gets.
+
+`RunSecurity.make` decides, before the plan is built, where the hub listens and over what:
+secured (the default) the supervisor's session is a Zenoh router on the hub that every service
+reaches as a client, checking each one's user (a fresh one per process, credentials.py) and
+what its role may send (`dqpid.bus.roles`); beyond loopback the hub is a `tls/` endpoint with
+a fresh CA (certificates.py). With --insecure there is no credential, rule or TLS, and the
+services are peers as before. Either way the run has a seal (`dqpid.bus.seal`) whose token
+only its processes get, in their environment (`child_env`), never on a command line.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import zenoh
+
+from dqpid.bus import (
+    RUN_TOKEN_ENV,
+    TLS_CA_ENV,
+    TLS_CERT_ENV,
+    TLS_KEY_ENV,
+    TLS_MUTUAL_ENV,
+    Seal,
+    TlsFiles,
+    env_tls,
+    zenoh_config,
+)
+from dqpid.bus.run_credentials import RunCredentials
+from dqpid.schemas.scenario import Scenario
+from dqpid.services.supervisor.certificates import (
+    HubTls,
+    endpoint_host,
+    is_loopback,
+    write_hub_tls,
+)
+from dqpid.services.supervisor.credentials import (
+    INHERITED_ZENOH_ENV,
+    child_secrets,
+    fresh_credentials,
+    hub_rules,
+    write_run_credentials,
+)
+from dqpid.services.supervisor.plan import hub_endpoint
+
+
+@dataclass
+class RunSecurity:
+    hub: str  # where the supervisor's session listens
+    seal: Seal
+    hub_tls: HubTls | None = None
+    creds: RunCredentials | None = None  # None: --insecure
+    users_file: Path | None = None
+
+    @classmethod
+    def make(cls, scenario: Scenario, out_dir: Path, run_id: str, ports: list[int],
+             insecure: bool) -> RunSecurity:
+        hub = hub_endpoint(scenario, ports, via_hub=not insecure)
+        protocol, host, port = endpoint_host(hub)
+        hub_tls = None
+        if not insecure and protocol in ("tcp", "tls") and not is_loopback(host):
+            hub_tls = write_hub_tls(out_dir, host, run_id)
+            hub = f"tls/{host}:{port}"
+        return cls(hub, Seal.new(), hub_tls)
+
+    def secure(self, out_dir: Path, processes: list[tuple[str, str]]) -> None:
+        """Fresh credentials for `processes` ((kind, id), remote ones too), written to
+        `out_dir` (credentials.json, the hub's users file)."""
+        tls = (None if self.hub_tls is None
+               else {"root_ca_certificate": str(self.hub_tls.ca.relative_to(out_dir))})
+        self.creds = fresh_credentials(self.hub, processes, tls, self.seal.hex())
+        _, self.users_file = write_run_credentials(out_dir, self.creds)
+
+    def child_env(self, sid: str) -> dict[str, str]:
+        """What child `sid` gets in its environment: the run's token and its own role
+        (an empty value removes a variable it would otherwise inherit)."""
+        env = {RUN_TOKEN_ENV: self.seal.hex()}
+        if self.creds is not None:
+            env.update({k: "" for k in INHERITED_ZENOH_ENV}, **child_secrets(self.creds, sid))
+        if self.hub_tls is not None:  # a client of the hub checks it with the run's CA
+            env.update({k: "" for k in (TLS_CERT_ENV, TLS_KEY_ENV, TLS_MUTUAL_ENV)},
+                       **{TLS_CA_ENV: str(self.hub_tls.ca)})
+        return env
+
+    def hub_config(self, processes: list[tuple[str, str]], run_id: str) -> zenoh.Config | None:
+        """The secured hub's session (a router with the run's rules); None with --insecure."""
+        if self.creds is None or self.users_file is None:
+            return None
+        tls = (env_tls() if self.hub_tls is None
+               else TlsFiles(cert=str(self.hub_tls.cert), key=str(self.hub_tls.key)))
+        return zenoh_config("router", [self.hub], [], credentials_file=str(self.users_file),
+                            access_control=hub_rules(self.creds, processes, run_id), tls=tls)
