@@ -31,19 +31,22 @@ services:
   husky-prepare:
     <<: *dqpid
     profiles: ["husky"]
-    command: ["run", "/opt/dqpid/scenarios/husky.toml", "--out", "/runs/husky", "--prepare"]
+    command: ["run", "/opt/dqpid/scenarios/husky.toml", "--out", "/runs/husky", "--prepare",
+              "--run-id", "husky", "--connect", "tls/husky-router:7447"]
   husky-router:
     <<: *dqpid
     profiles: ["husky"]
     command: ["service", "router", "--run", "husky", "--id", "router0", "--listen",
-              "tcp/0.0.0.0:7447", "--standalone"]
+              "tls/0.0.0.0:7447", "--credentials", "/runs/husky/credentials.json", "--standalone"]
+    depends_on:
+      husky-prepare: {condition: service_completed_successfully}
   husky-logger0:
     <<: *dqpid
     profiles: ["husky"]
     command: ["service", "logger", "--run", "husky", "--id", "logger0", "--scenario",
-              "/runs/husky/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/husky-router:7447", "--out", "/runs/husky", "--standalone", "--meta-wait-s",
-              "60.0"]
+              "/runs/husky/scenario.toml", "--out", "/runs/husky", "--mode", "client", "--connect",
+              "tls/husky-router:7447", "--credentials", "/runs/husky/credentials.json",
+              "--standalone", "--meta-wait-s", "60.0"]
     depends_on:
       husky-prepare: {condition: service_completed_successfully}
       husky-router: {condition: service_started}
@@ -51,8 +54,9 @@ services:
     <<: *dqpid
     profiles: ["husky"]
     command: ["service", "replay", "--run", "husky", "--id", "replay0", "--scenario",
-              "/runs/husky/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/husky-router:7447", "--data-dir", "/runs/husky/replay", "--standalone"]
+              "/runs/husky/scenario.toml", "--data-dir", "/runs/husky/replay", "--mode", "client",
+              "--connect", "tls/husky-router:7447", "--credentials", "/runs/husky/credentials.json",
+              "--standalone"]
     depends_on:
       husky-prepare: {condition: service_completed_successfully}
       husky-router: {condition: service_started}
@@ -60,8 +64,9 @@ services:
     <<: *dqpid
     profiles: ["husky"]
     command: ["service", "plant", "--run", "husky", "--id", "plant0", "--scenario",
-              "/runs/husky/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/husky-router:7447", "--index", "0", "--agent-id", "agent0", "--standalone"]
+              "/runs/husky/scenario.toml", "--index", "0", "--agent-id", "agent0", "--mode",
+              "client", "--connect", "tls/husky-router:7447", "--credentials",
+              "/runs/husky/credentials.json", "--standalone"]
     depends_on:
       husky-prepare: {condition: service_completed_successfully}
       husky-router: {condition: service_started}
@@ -69,9 +74,10 @@ services:
     <<: *dqpid
     profiles: ["husky"]
     command: ["service", "agent", "--run", "husky", "--id", "agent0", "--scenario",
-              "/runs/husky/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/husky-router:7447", "--index", "0", "--plant-id", "plant0", "--checkpoint-dir",
-              "/runs/husky/checkpoints/agent0", "--standalone"]
+              "/runs/husky/scenario.toml", "--index", "0", "--plant-id", "plant0",
+              "--checkpoint-dir", "/runs/husky/checkpoints/agent0", "--mode", "client", "--connect",
+              "tls/husky-router:7447", "--credentials", "/runs/husky/credentials.json",
+              "--standalone"]
     depends_on:
       husky-prepare: {condition: service_completed_successfully}
       husky-router: {condition: service_started}
@@ -79,7 +85,7 @@ services:
     <<: *dqpid
     profiles: ["husky"]
     command: ["run", "/runs/husky/scenario.toml", "--out", "/runs/husky", "--external", "--run-id",
-              "husky", "--connect", "tcp/husky-router:7447", "--listen", "tcp/0.0.0.0:7447"]
+              "husky", "--connect", "tls/husky-router:7447"]
     depends_on:
       husky-prepare: {condition: service_completed_successfully}
       husky-router: {condition: service_started}
@@ -89,19 +95,22 @@ services:
     <<: *dqpid
     profiles: ["husky-adapt"]
     command: ["run", "/opt/dqpid/scenarios/husky-adapt.toml", "--out", "/runs/husky-adapt",
-              "--prepare"]
+              "--prepare", "--run-id", "husky-adapt", "--connect", "tls/husky-adapt-router:7447"]
   husky-adapt-router:
     <<: *dqpid
     profiles: ["husky-adapt"]
     command: ["service", "router", "--run", "husky-adapt", "--id", "router0", "--listen",
-              "tcp/0.0.0.0:7447", "--standalone"]
+              "tls/0.0.0.0:7447", "--credentials", "/runs/husky-adapt/credentials.json",
+              "--standalone"]
+    depends_on:
+      husky-adapt-prepare: {condition: service_completed_successfully}
   husky-adapt-logger0:
     <<: *dqpid
     profiles: ["husky-adapt"]
     command: ["service", "logger", "--run", "husky-adapt", "--id", "logger0", "--scenario",
-              "/runs/husky-adapt/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/husky-adapt-router:7447", "--out", "/runs/husky-adapt", "--standalone",
-              "--meta-wait-s", "60.0"]
+              "/runs/husky-adapt/scenario.toml", "--out", "/runs/husky-adapt", "--mode", "client",
+              "--connect", "tls/husky-adapt-router:7447", "--credentials",
+              "/runs/husky-adapt/credentials.json", "--standalone", "--meta-wait-s", "60.0"]
     depends_on:
       husky-adapt-prepare: {condition: service_completed_successfully}
       husky-adapt-router: {condition: service_started}
@@ -109,9 +118,9 @@ services:
     <<: *dqpid
     profiles: ["husky-adapt"]
     command: ["service", "replay", "--run", "husky-adapt", "--id", "replay0", "--scenario",
-              "/runs/husky-adapt/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/husky-adapt-router:7447", "--data-dir", "/runs/husky-adapt/replay",
-              "--standalone"]
+              "/runs/husky-adapt/scenario.toml", "--data-dir", "/runs/husky-adapt/replay", "--mode",
+              "client", "--connect", "tls/husky-adapt-router:7447", "--credentials",
+              "/runs/husky-adapt/credentials.json", "--standalone"]
     depends_on:
       husky-adapt-prepare: {condition: service_completed_successfully}
       husky-adapt-router: {condition: service_started}
@@ -119,8 +128,9 @@ services:
     <<: *dqpid
     profiles: ["husky-adapt"]
     command: ["service", "plant", "--run", "husky-adapt", "--id", "plant0", "--scenario",
-              "/runs/husky-adapt/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/husky-adapt-router:7447", "--index", "0", "--agent-id", "agent0", "--standalone"]
+              "/runs/husky-adapt/scenario.toml", "--index", "0", "--agent-id", "agent0", "--mode",
+              "client", "--connect", "tls/husky-adapt-router:7447", "--credentials",
+              "/runs/husky-adapt/credentials.json", "--standalone"]
     depends_on:
       husky-adapt-prepare: {condition: service_completed_successfully}
       husky-adapt-router: {condition: service_started}
@@ -128,9 +138,10 @@ services:
     <<: *dqpid
     profiles: ["husky-adapt"]
     command: ["service", "agent", "--run", "husky-adapt", "--id", "agent0", "--scenario",
-              "/runs/husky-adapt/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/husky-adapt-router:7447", "--index", "0", "--plant-id", "plant0",
-              "--checkpoint-dir", "/runs/husky-adapt/checkpoints/agent0", "--standalone"]
+              "/runs/husky-adapt/scenario.toml", "--index", "0", "--plant-id", "plant0",
+              "--checkpoint-dir", "/runs/husky-adapt/checkpoints/agent0", "--mode", "client",
+              "--connect", "tls/husky-adapt-router:7447", "--credentials",
+              "/runs/husky-adapt/credentials.json", "--standalone"]
     depends_on:
       husky-adapt-prepare: {condition: service_completed_successfully}
       husky-adapt-router: {condition: service_started}
@@ -138,8 +149,7 @@ services:
     <<: *dqpid
     profiles: ["husky-adapt"]
     command: ["run", "/runs/husky-adapt/scenario.toml", "--out", "/runs/husky-adapt", "--external",
-              "--run-id", "husky-adapt", "--connect", "tcp/husky-adapt-router:7447", "--listen",
-              "tcp/0.0.0.0:7447"]
+              "--run-id", "husky-adapt", "--connect", "tls/husky-adapt-router:7447"]
     depends_on:
       husky-adapt-prepare: {condition: service_completed_successfully}
       husky-adapt-router: {condition: service_started}
@@ -149,19 +159,23 @@ services:
     <<: *dqpid
     profiles: ["husky-fast-turn"]
     command: ["run", "/opt/dqpid/scenarios/husky-fast-turn.toml", "--out", "/runs/husky-fast-turn",
-              "--prepare"]
+              "--prepare", "--run-id", "husky-fast-turn", "--connect",
+              "tls/husky-fast-turn-router:7447"]
   husky-fast-turn-router:
     <<: *dqpid
     profiles: ["husky-fast-turn"]
     command: ["service", "router", "--run", "husky-fast-turn", "--id", "router0", "--listen",
-              "tcp/0.0.0.0:7447", "--standalone"]
+              "tls/0.0.0.0:7447", "--credentials", "/runs/husky-fast-turn/credentials.json",
+              "--standalone"]
+    depends_on:
+      husky-fast-turn-prepare: {condition: service_completed_successfully}
   husky-fast-turn-logger0:
     <<: *dqpid
     profiles: ["husky-fast-turn"]
     command: ["service", "logger", "--run", "husky-fast-turn", "--id", "logger0", "--scenario",
-              "/runs/husky-fast-turn/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/husky-fast-turn-router:7447", "--out", "/runs/husky-fast-turn", "--standalone",
-              "--meta-wait-s", "60.0"]
+              "/runs/husky-fast-turn/scenario.toml", "--out", "/runs/husky-fast-turn", "--mode",
+              "client", "--connect", "tls/husky-fast-turn-router:7447", "--credentials",
+              "/runs/husky-fast-turn/credentials.json", "--standalone", "--meta-wait-s", "60.0"]
     depends_on:
       husky-fast-turn-prepare: {condition: service_completed_successfully}
       husky-fast-turn-router: {condition: service_started}
@@ -169,9 +183,9 @@ services:
     <<: *dqpid
     profiles: ["husky-fast-turn"]
     command: ["service", "replay", "--run", "husky-fast-turn", "--id", "replay0", "--scenario",
-              "/runs/husky-fast-turn/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/husky-fast-turn-router:7447", "--data-dir", "/runs/husky-fast-turn/replay",
-              "--standalone"]
+              "/runs/husky-fast-turn/scenario.toml", "--data-dir", "/runs/husky-fast-turn/replay",
+              "--mode", "client", "--connect", "tls/husky-fast-turn-router:7447", "--credentials",
+              "/runs/husky-fast-turn/credentials.json", "--standalone"]
     depends_on:
       husky-fast-turn-prepare: {condition: service_completed_successfully}
       husky-fast-turn-router: {condition: service_started}
@@ -179,9 +193,9 @@ services:
     <<: *dqpid
     profiles: ["husky-fast-turn"]
     command: ["service", "plant", "--run", "husky-fast-turn", "--id", "plant0", "--scenario",
-              "/runs/husky-fast-turn/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/husky-fast-turn-router:7447", "--index", "0", "--agent-id", "agent0",
-              "--standalone"]
+              "/runs/husky-fast-turn/scenario.toml", "--index", "0", "--agent-id", "agent0",
+              "--mode", "client", "--connect", "tls/husky-fast-turn-router:7447", "--credentials",
+              "/runs/husky-fast-turn/credentials.json", "--standalone"]
     depends_on:
       husky-fast-turn-prepare: {condition: service_completed_successfully}
       husky-fast-turn-router: {condition: service_started}
@@ -189,9 +203,10 @@ services:
     <<: *dqpid
     profiles: ["husky-fast-turn"]
     command: ["service", "agent", "--run", "husky-fast-turn", "--id", "agent0", "--scenario",
-              "/runs/husky-fast-turn/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/husky-fast-turn-router:7447", "--index", "0", "--plant-id", "plant0",
-              "--checkpoint-dir", "/runs/husky-fast-turn/checkpoints/agent0", "--standalone"]
+              "/runs/husky-fast-turn/scenario.toml", "--index", "0", "--plant-id", "plant0",
+              "--checkpoint-dir", "/runs/husky-fast-turn/checkpoints/agent0", "--mode", "client",
+              "--connect", "tls/husky-fast-turn-router:7447", "--credentials",
+              "/runs/husky-fast-turn/credentials.json", "--standalone"]
     depends_on:
       husky-fast-turn-prepare: {condition: service_completed_successfully}
       husky-fast-turn-router: {condition: service_started}
@@ -200,7 +215,7 @@ services:
     profiles: ["husky-fast-turn"]
     command: ["run", "/runs/husky-fast-turn/scenario.toml", "--out", "/runs/husky-fast-turn",
               "--external", "--run-id", "husky-fast-turn", "--connect",
-              "tcp/husky-fast-turn-router:7447", "--listen", "tcp/0.0.0.0:7447"]
+              "tls/husky-fast-turn-router:7447"]
     depends_on:
       husky-fast-turn-prepare: {condition: service_completed_successfully}
       husky-fast-turn-router: {condition: service_started}
@@ -210,19 +225,22 @@ services:
     <<: *dqpid
     profiles: ["husky-fleet"]
     command: ["run", "/opt/dqpid/scenarios/husky-fleet.toml", "--out", "/runs/husky-fleet",
-              "--prepare"]
+              "--prepare", "--run-id", "husky-fleet", "--connect", "tls/husky-fleet-router:7447"]
   husky-fleet-router:
     <<: *dqpid
     profiles: ["husky-fleet"]
     command: ["service", "router", "--run", "husky-fleet", "--id", "router0", "--listen",
-              "tcp/0.0.0.0:7447", "--standalone"]
+              "tls/0.0.0.0:7447", "--credentials", "/runs/husky-fleet/credentials.json",
+              "--standalone"]
+    depends_on:
+      husky-fleet-prepare: {condition: service_completed_successfully}
   husky-fleet-logger0:
     <<: *dqpid
     profiles: ["husky-fleet"]
     command: ["service", "logger", "--run", "husky-fleet", "--id", "logger0", "--scenario",
-              "/runs/husky-fleet/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/husky-fleet-router:7447", "--out", "/runs/husky-fleet", "--standalone",
-              "--meta-wait-s", "60.0"]
+              "/runs/husky-fleet/scenario.toml", "--out", "/runs/husky-fleet", "--mode", "client",
+              "--connect", "tls/husky-fleet-router:7447", "--credentials",
+              "/runs/husky-fleet/credentials.json", "--standalone", "--meta-wait-s", "60.0"]
     depends_on:
       husky-fleet-prepare: {condition: service_completed_successfully}
       husky-fleet-router: {condition: service_started}
@@ -230,9 +248,9 @@ services:
     <<: *dqpid
     profiles: ["husky-fleet"]
     command: ["service", "replay", "--run", "husky-fleet", "--id", "replay0", "--scenario",
-              "/runs/husky-fleet/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/husky-fleet-router:7447", "--data-dir", "/runs/husky-fleet/replay",
-              "--standalone"]
+              "/runs/husky-fleet/scenario.toml", "--data-dir", "/runs/husky-fleet/replay", "--mode",
+              "client", "--connect", "tls/husky-fleet-router:7447", "--credentials",
+              "/runs/husky-fleet/credentials.json", "--standalone"]
     depends_on:
       husky-fleet-prepare: {condition: service_completed_successfully}
       husky-fleet-router: {condition: service_started}
@@ -240,8 +258,9 @@ services:
     <<: *dqpid
     profiles: ["husky-fleet"]
     command: ["service", "plant", "--run", "husky-fleet", "--id", "plant0", "--scenario",
-              "/runs/husky-fleet/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/husky-fleet-router:7447", "--index", "0", "--agent-id", "agent0", "--standalone"]
+              "/runs/husky-fleet/scenario.toml", "--index", "0", "--agent-id", "agent0", "--mode",
+              "client", "--connect", "tls/husky-fleet-router:7447", "--credentials",
+              "/runs/husky-fleet/credentials.json", "--standalone"]
     depends_on:
       husky-fleet-prepare: {condition: service_completed_successfully}
       husky-fleet-router: {condition: service_started}
@@ -249,8 +268,9 @@ services:
     <<: *dqpid
     profiles: ["husky-fleet"]
     command: ["service", "plant", "--run", "husky-fleet", "--id", "plant1", "--scenario",
-              "/runs/husky-fleet/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/husky-fleet-router:7447", "--index", "1", "--agent-id", "agent1", "--standalone"]
+              "/runs/husky-fleet/scenario.toml", "--index", "1", "--agent-id", "agent1", "--mode",
+              "client", "--connect", "tls/husky-fleet-router:7447", "--credentials",
+              "/runs/husky-fleet/credentials.json", "--standalone"]
     depends_on:
       husky-fleet-prepare: {condition: service_completed_successfully}
       husky-fleet-router: {condition: service_started}
@@ -258,9 +278,10 @@ services:
     <<: *dqpid
     profiles: ["husky-fleet"]
     command: ["service", "agent", "--run", "husky-fleet", "--id", "agent0", "--scenario",
-              "/runs/husky-fleet/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/husky-fleet-router:7447", "--index", "0", "--plant-id", "plant0",
-              "--checkpoint-dir", "/runs/husky-fleet/checkpoints/agent0", "--standalone"]
+              "/runs/husky-fleet/scenario.toml", "--index", "0", "--plant-id", "plant0",
+              "--checkpoint-dir", "/runs/husky-fleet/checkpoints/agent0", "--mode", "client",
+              "--connect", "tls/husky-fleet-router:7447", "--credentials",
+              "/runs/husky-fleet/credentials.json", "--standalone"]
     depends_on:
       husky-fleet-prepare: {condition: service_completed_successfully}
       husky-fleet-router: {condition: service_started}
@@ -268,9 +289,10 @@ services:
     <<: *dqpid
     profiles: ["husky-fleet"]
     command: ["service", "agent", "--run", "husky-fleet", "--id", "agent1", "--scenario",
-              "/runs/husky-fleet/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/husky-fleet-router:7447", "--index", "1", "--plant-id", "plant1",
-              "--checkpoint-dir", "/runs/husky-fleet/checkpoints/agent1", "--standalone"]
+              "/runs/husky-fleet/scenario.toml", "--index", "1", "--plant-id", "plant1",
+              "--checkpoint-dir", "/runs/husky-fleet/checkpoints/agent1", "--mode", "client",
+              "--connect", "tls/husky-fleet-router:7447", "--credentials",
+              "/runs/husky-fleet/credentials.json", "--standalone"]
     depends_on:
       husky-fleet-prepare: {condition: service_completed_successfully}
       husky-fleet-router: {condition: service_started}
@@ -278,8 +300,7 @@ services:
     <<: *dqpid
     profiles: ["husky-fleet"]
     command: ["run", "/runs/husky-fleet/scenario.toml", "--out", "/runs/husky-fleet", "--external",
-              "--run-id", "husky-fleet", "--connect", "tcp/husky-fleet-router:7447", "--listen",
-              "tcp/0.0.0.0:7447"]
+              "--run-id", "husky-fleet", "--connect", "tls/husky-fleet-router:7447"]
     depends_on:
       husky-fleet-prepare: {condition: service_completed_successfully}
       husky-fleet-router: {condition: service_started}
@@ -289,19 +310,23 @@ services:
     <<: *dqpid
     profiles: ["husky-schedule"]
     command: ["run", "/opt/dqpid/scenarios/husky-schedule.toml", "--out", "/runs/husky-schedule",
-              "--prepare"]
+              "--prepare", "--run-id", "husky-schedule", "--connect",
+              "tls/husky-schedule-router:7447"]
   husky-schedule-router:
     <<: *dqpid
     profiles: ["husky-schedule"]
     command: ["service", "router", "--run", "husky-schedule", "--id", "router0", "--listen",
-              "tcp/0.0.0.0:7447", "--standalone"]
+              "tls/0.0.0.0:7447", "--credentials", "/runs/husky-schedule/credentials.json",
+              "--standalone"]
+    depends_on:
+      husky-schedule-prepare: {condition: service_completed_successfully}
   husky-schedule-logger0:
     <<: *dqpid
     profiles: ["husky-schedule"]
     command: ["service", "logger", "--run", "husky-schedule", "--id", "logger0", "--scenario",
-              "/runs/husky-schedule/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/husky-schedule-router:7447", "--out", "/runs/husky-schedule", "--standalone",
-              "--meta-wait-s", "60.0"]
+              "/runs/husky-schedule/scenario.toml", "--out", "/runs/husky-schedule", "--mode",
+              "client", "--connect", "tls/husky-schedule-router:7447", "--credentials",
+              "/runs/husky-schedule/credentials.json", "--standalone", "--meta-wait-s", "60.0"]
     depends_on:
       husky-schedule-prepare: {condition: service_completed_successfully}
       husky-schedule-router: {condition: service_started}
@@ -309,9 +334,9 @@ services:
     <<: *dqpid
     profiles: ["husky-schedule"]
     command: ["service", "replay", "--run", "husky-schedule", "--id", "replay0", "--scenario",
-              "/runs/husky-schedule/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/husky-schedule-router:7447", "--data-dir", "/runs/husky-schedule/replay",
-              "--standalone"]
+              "/runs/husky-schedule/scenario.toml", "--data-dir", "/runs/husky-schedule/replay",
+              "--mode", "client", "--connect", "tls/husky-schedule-router:7447", "--credentials",
+              "/runs/husky-schedule/credentials.json", "--standalone"]
     depends_on:
       husky-schedule-prepare: {condition: service_completed_successfully}
       husky-schedule-router: {condition: service_started}
@@ -319,9 +344,9 @@ services:
     <<: *dqpid
     profiles: ["husky-schedule"]
     command: ["service", "plant", "--run", "husky-schedule", "--id", "plant0", "--scenario",
-              "/runs/husky-schedule/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/husky-schedule-router:7447", "--index", "0", "--agent-id", "agent0",
-              "--standalone"]
+              "/runs/husky-schedule/scenario.toml", "--index", "0", "--agent-id", "agent0",
+              "--mode", "client", "--connect", "tls/husky-schedule-router:7447", "--credentials",
+              "/runs/husky-schedule/credentials.json", "--standalone"]
     depends_on:
       husky-schedule-prepare: {condition: service_completed_successfully}
       husky-schedule-router: {condition: service_started}
@@ -329,9 +354,10 @@ services:
     <<: *dqpid
     profiles: ["husky-schedule"]
     command: ["service", "agent", "--run", "husky-schedule", "--id", "agent0", "--scenario",
-              "/runs/husky-schedule/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/husky-schedule-router:7447", "--index", "0", "--plant-id", "plant0",
-              "--checkpoint-dir", "/runs/husky-schedule/checkpoints/agent0", "--standalone"]
+              "/runs/husky-schedule/scenario.toml", "--index", "0", "--plant-id", "plant0",
+              "--checkpoint-dir", "/runs/husky-schedule/checkpoints/agent0", "--mode", "client",
+              "--connect", "tls/husky-schedule-router:7447", "--credentials",
+              "/runs/husky-schedule/credentials.json", "--standalone"]
     depends_on:
       husky-schedule-prepare: {condition: service_completed_successfully}
       husky-schedule-router: {condition: service_started}
@@ -340,7 +366,7 @@ services:
     profiles: ["husky-schedule"]
     command: ["run", "/runs/husky-schedule/scenario.toml", "--out", "/runs/husky-schedule",
               "--external", "--run-id", "husky-schedule", "--connect",
-              "tcp/husky-schedule-router:7447", "--listen", "tcp/0.0.0.0:7447"]
+              "tls/husky-schedule-router:7447"]
     depends_on:
       husky-schedule-prepare: {condition: service_completed_successfully}
       husky-schedule-router: {condition: service_started}
@@ -349,19 +375,23 @@ services:
   quadrotor-prepare:
     <<: *dqpid
     profiles: ["quadrotor"]
-    command: ["run", "/opt/dqpid/scenarios/quadrotor.toml", "--out", "/runs/quadrotor", "--prepare"]
+    command: ["run", "/opt/dqpid/scenarios/quadrotor.toml", "--out", "/runs/quadrotor", "--prepare",
+              "--run-id", "quadrotor", "--connect", "tls/quadrotor-router:7447"]
   quadrotor-router:
     <<: *dqpid
     profiles: ["quadrotor"]
     command: ["service", "router", "--run", "quadrotor", "--id", "router0", "--listen",
-              "tcp/0.0.0.0:7447", "--standalone"]
+              "tls/0.0.0.0:7447", "--credentials", "/runs/quadrotor/credentials.json",
+              "--standalone"]
+    depends_on:
+      quadrotor-prepare: {condition: service_completed_successfully}
   quadrotor-logger0:
     <<: *dqpid
     profiles: ["quadrotor"]
     command: ["service", "logger", "--run", "quadrotor", "--id", "logger0", "--scenario",
-              "/runs/quadrotor/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/quadrotor-router:7447", "--out", "/runs/quadrotor", "--standalone",
-              "--meta-wait-s", "60.0"]
+              "/runs/quadrotor/scenario.toml", "--out", "/runs/quadrotor", "--mode", "client",
+              "--connect", "tls/quadrotor-router:7447", "--credentials",
+              "/runs/quadrotor/credentials.json", "--standalone", "--meta-wait-s", "60.0"]
     depends_on:
       quadrotor-prepare: {condition: service_completed_successfully}
       quadrotor-router: {condition: service_started}
@@ -369,8 +399,9 @@ services:
     <<: *dqpid
     profiles: ["quadrotor"]
     command: ["service", "replay", "--run", "quadrotor", "--id", "replay0", "--scenario",
-              "/runs/quadrotor/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/quadrotor-router:7447", "--data-dir", "/runs/quadrotor/replay", "--standalone"]
+              "/runs/quadrotor/scenario.toml", "--data-dir", "/runs/quadrotor/replay", "--mode",
+              "client", "--connect", "tls/quadrotor-router:7447", "--credentials",
+              "/runs/quadrotor/credentials.json", "--standalone"]
     depends_on:
       quadrotor-prepare: {condition: service_completed_successfully}
       quadrotor-router: {condition: service_started}
@@ -378,8 +409,9 @@ services:
     <<: *dqpid
     profiles: ["quadrotor"]
     command: ["service", "plant", "--run", "quadrotor", "--id", "plant0", "--scenario",
-              "/runs/quadrotor/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/quadrotor-router:7447", "--index", "0", "--agent-id", "agent0", "--standalone"]
+              "/runs/quadrotor/scenario.toml", "--index", "0", "--agent-id", "agent0", "--mode",
+              "client", "--connect", "tls/quadrotor-router:7447", "--credentials",
+              "/runs/quadrotor/credentials.json", "--standalone"]
     depends_on:
       quadrotor-prepare: {condition: service_completed_successfully}
       quadrotor-router: {condition: service_started}
@@ -387,9 +419,10 @@ services:
     <<: *dqpid
     profiles: ["quadrotor"]
     command: ["service", "agent", "--run", "quadrotor", "--id", "agent0", "--scenario",
-              "/runs/quadrotor/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/quadrotor-router:7447", "--index", "0", "--plant-id", "plant0",
-              "--checkpoint-dir", "/runs/quadrotor/checkpoints/agent0", "--standalone"]
+              "/runs/quadrotor/scenario.toml", "--index", "0", "--plant-id", "plant0",
+              "--checkpoint-dir", "/runs/quadrotor/checkpoints/agent0", "--mode", "client",
+              "--connect", "tls/quadrotor-router:7447", "--credentials",
+              "/runs/quadrotor/credentials.json", "--standalone"]
     depends_on:
       quadrotor-prepare: {condition: service_completed_successfully}
       quadrotor-router: {condition: service_started}
@@ -397,8 +430,7 @@ services:
     <<: *dqpid
     profiles: ["quadrotor"]
     command: ["run", "/runs/quadrotor/scenario.toml", "--out", "/runs/quadrotor", "--external",
-              "--run-id", "quadrotor", "--connect", "tcp/quadrotor-router:7447", "--listen",
-              "tcp/0.0.0.0:7447"]
+              "--run-id", "quadrotor", "--connect", "tls/quadrotor-router:7447"]
     depends_on:
       quadrotor-prepare: {condition: service_completed_successfully}
       quadrotor-router: {condition: service_started}
@@ -408,19 +440,23 @@ services:
     <<: *dqpid
     profiles: ["quadrotor-adapt"]
     command: ["run", "/opt/dqpid/scenarios/quadrotor-adapt.toml", "--out", "/runs/quadrotor-adapt",
-              "--prepare"]
+              "--prepare", "--run-id", "quadrotor-adapt", "--connect",
+              "tls/quadrotor-adapt-router:7447"]
   quadrotor-adapt-router:
     <<: *dqpid
     profiles: ["quadrotor-adapt"]
     command: ["service", "router", "--run", "quadrotor-adapt", "--id", "router0", "--listen",
-              "tcp/0.0.0.0:7447", "--standalone"]
+              "tls/0.0.0.0:7447", "--credentials", "/runs/quadrotor-adapt/credentials.json",
+              "--standalone"]
+    depends_on:
+      quadrotor-adapt-prepare: {condition: service_completed_successfully}
   quadrotor-adapt-logger0:
     <<: *dqpid
     profiles: ["quadrotor-adapt"]
     command: ["service", "logger", "--run", "quadrotor-adapt", "--id", "logger0", "--scenario",
-              "/runs/quadrotor-adapt/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/quadrotor-adapt-router:7447", "--out", "/runs/quadrotor-adapt", "--standalone",
-              "--meta-wait-s", "60.0"]
+              "/runs/quadrotor-adapt/scenario.toml", "--out", "/runs/quadrotor-adapt", "--mode",
+              "client", "--connect", "tls/quadrotor-adapt-router:7447", "--credentials",
+              "/runs/quadrotor-adapt/credentials.json", "--standalone", "--meta-wait-s", "60.0"]
     depends_on:
       quadrotor-adapt-prepare: {condition: service_completed_successfully}
       quadrotor-adapt-router: {condition: service_started}
@@ -428,9 +464,9 @@ services:
     <<: *dqpid
     profiles: ["quadrotor-adapt"]
     command: ["service", "replay", "--run", "quadrotor-adapt", "--id", "replay0", "--scenario",
-              "/runs/quadrotor-adapt/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/quadrotor-adapt-router:7447", "--data-dir", "/runs/quadrotor-adapt/replay",
-              "--standalone"]
+              "/runs/quadrotor-adapt/scenario.toml", "--data-dir", "/runs/quadrotor-adapt/replay",
+              "--mode", "client", "--connect", "tls/quadrotor-adapt-router:7447", "--credentials",
+              "/runs/quadrotor-adapt/credentials.json", "--standalone"]
     depends_on:
       quadrotor-adapt-prepare: {condition: service_completed_successfully}
       quadrotor-adapt-router: {condition: service_started}
@@ -438,9 +474,9 @@ services:
     <<: *dqpid
     profiles: ["quadrotor-adapt"]
     command: ["service", "plant", "--run", "quadrotor-adapt", "--id", "plant0", "--scenario",
-              "/runs/quadrotor-adapt/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/quadrotor-adapt-router:7447", "--index", "0", "--agent-id", "agent0",
-              "--standalone"]
+              "/runs/quadrotor-adapt/scenario.toml", "--index", "0", "--agent-id", "agent0",
+              "--mode", "client", "--connect", "tls/quadrotor-adapt-router:7447", "--credentials",
+              "/runs/quadrotor-adapt/credentials.json", "--standalone"]
     depends_on:
       quadrotor-adapt-prepare: {condition: service_completed_successfully}
       quadrotor-adapt-router: {condition: service_started}
@@ -448,9 +484,10 @@ services:
     <<: *dqpid
     profiles: ["quadrotor-adapt"]
     command: ["service", "agent", "--run", "quadrotor-adapt", "--id", "agent0", "--scenario",
-              "/runs/quadrotor-adapt/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/quadrotor-adapt-router:7447", "--index", "0", "--plant-id", "plant0",
-              "--checkpoint-dir", "/runs/quadrotor-adapt/checkpoints/agent0", "--standalone"]
+              "/runs/quadrotor-adapt/scenario.toml", "--index", "0", "--plant-id", "plant0",
+              "--checkpoint-dir", "/runs/quadrotor-adapt/checkpoints/agent0", "--mode", "client",
+              "--connect", "tls/quadrotor-adapt-router:7447", "--credentials",
+              "/runs/quadrotor-adapt/credentials.json", "--standalone"]
     depends_on:
       quadrotor-adapt-prepare: {condition: service_completed_successfully}
       quadrotor-adapt-router: {condition: service_started}
@@ -459,7 +496,7 @@ services:
     profiles: ["quadrotor-adapt"]
     command: ["run", "/runs/quadrotor-adapt/scenario.toml", "--out", "/runs/quadrotor-adapt",
               "--external", "--run-id", "quadrotor-adapt", "--connect",
-              "tcp/quadrotor-adapt-router:7447", "--listen", "tcp/0.0.0.0:7447"]
+              "tls/quadrotor-adapt-router:7447"]
     depends_on:
       quadrotor-adapt-prepare: {condition: service_completed_successfully}
       quadrotor-adapt-router: {condition: service_started}
@@ -469,19 +506,24 @@ services:
     <<: *dqpid
     profiles: ["quadrotor-schedule"]
     command: ["run", "/opt/dqpid/scenarios/quadrotor-schedule.toml", "--out",
-              "/runs/quadrotor-schedule", "--prepare"]
+              "/runs/quadrotor-schedule", "--prepare", "--run-id", "quadrotor-schedule",
+              "--connect", "tls/quadrotor-schedule-router:7447"]
   quadrotor-schedule-router:
     <<: *dqpid
     profiles: ["quadrotor-schedule"]
     command: ["service", "router", "--run", "quadrotor-schedule", "--id", "router0", "--listen",
-              "tcp/0.0.0.0:7447", "--standalone"]
+              "tls/0.0.0.0:7447", "--credentials", "/runs/quadrotor-schedule/credentials.json",
+              "--standalone"]
+    depends_on:
+      quadrotor-schedule-prepare: {condition: service_completed_successfully}
   quadrotor-schedule-logger0:
     <<: *dqpid
     profiles: ["quadrotor-schedule"]
     command: ["service", "logger", "--run", "quadrotor-schedule", "--id", "logger0", "--scenario",
-              "/runs/quadrotor-schedule/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/quadrotor-schedule-router:7447", "--out", "/runs/quadrotor-schedule",
-              "--standalone", "--meta-wait-s", "60.0"]
+              "/runs/quadrotor-schedule/scenario.toml", "--out", "/runs/quadrotor-schedule",
+              "--mode", "client", "--connect", "tls/quadrotor-schedule-router:7447",
+              "--credentials", "/runs/quadrotor-schedule/credentials.json", "--standalone",
+              "--meta-wait-s", "60.0"]
     depends_on:
       quadrotor-schedule-prepare: {condition: service_completed_successfully}
       quadrotor-schedule-router: {condition: service_started}
@@ -489,9 +531,10 @@ services:
     <<: *dqpid
     profiles: ["quadrotor-schedule"]
     command: ["service", "replay", "--run", "quadrotor-schedule", "--id", "replay0", "--scenario",
-              "/runs/quadrotor-schedule/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/quadrotor-schedule-router:7447", "--data-dir", "/runs/quadrotor-schedule/replay",
-              "--standalone"]
+              "/runs/quadrotor-schedule/scenario.toml", "--data-dir",
+              "/runs/quadrotor-schedule/replay", "--mode", "client", "--connect",
+              "tls/quadrotor-schedule-router:7447", "--credentials",
+              "/runs/quadrotor-schedule/credentials.json", "--standalone"]
     depends_on:
       quadrotor-schedule-prepare: {condition: service_completed_successfully}
       quadrotor-schedule-router: {condition: service_started}
@@ -499,9 +542,9 @@ services:
     <<: *dqpid
     profiles: ["quadrotor-schedule"]
     command: ["service", "plant", "--run", "quadrotor-schedule", "--id", "plant0", "--scenario",
-              "/runs/quadrotor-schedule/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/quadrotor-schedule-router:7447", "--index", "0", "--agent-id", "agent0",
-              "--standalone"]
+              "/runs/quadrotor-schedule/scenario.toml", "--index", "0", "--agent-id", "agent0",
+              "--mode", "client", "--connect", "tls/quadrotor-schedule-router:7447",
+              "--credentials", "/runs/quadrotor-schedule/credentials.json", "--standalone"]
     depends_on:
       quadrotor-schedule-prepare: {condition: service_completed_successfully}
       quadrotor-schedule-router: {condition: service_started}
@@ -509,9 +552,10 @@ services:
     <<: *dqpid
     profiles: ["quadrotor-schedule"]
     command: ["service", "agent", "--run", "quadrotor-schedule", "--id", "agent0", "--scenario",
-              "/runs/quadrotor-schedule/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/quadrotor-schedule-router:7447", "--index", "0", "--plant-id", "plant0",
-              "--checkpoint-dir", "/runs/quadrotor-schedule/checkpoints/agent0", "--standalone"]
+              "/runs/quadrotor-schedule/scenario.toml", "--index", "0", "--plant-id", "plant0",
+              "--checkpoint-dir", "/runs/quadrotor-schedule/checkpoints/agent0", "--mode", "client",
+              "--connect", "tls/quadrotor-schedule-router:7447", "--credentials",
+              "/runs/quadrotor-schedule/credentials.json", "--standalone"]
     depends_on:
       quadrotor-schedule-prepare: {condition: service_completed_successfully}
       quadrotor-schedule-router: {condition: service_started}
@@ -520,7 +564,7 @@ services:
     profiles: ["quadrotor-schedule"]
     command: ["run", "/runs/quadrotor-schedule/scenario.toml", "--out", "/runs/quadrotor-schedule",
               "--external", "--run-id", "quadrotor-schedule", "--connect",
-              "tcp/quadrotor-schedule-router:7447", "--listen", "tcp/0.0.0.0:7447"]
+              "tls/quadrotor-schedule-router:7447"]
     depends_on:
       quadrotor-schedule-prepare: {condition: service_completed_successfully}
       quadrotor-schedule-router: {condition: service_started}

@@ -113,7 +113,9 @@ def _add_external_args(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("services started elsewhere (docker compose, other machines)")
     g.add_argument("--prepare", action="store_true",
                    help="only write OUT/scenario.toml for them (an earlier run's files in OUT "
-                        "move to OUT/previous-<ns>/) and exit")
+                        "move to OUT/previous-<ns>/) and exit; with --run-id and --connect "
+                        "(the router's endpoint; default services.router) also the run's "
+                        "credentials (OUT/credentials.json; not with --insecure)")
     g.add_argument("--external", action="store_true",
                    help="start no services: wait for the ones the scenario names (run with "
                         "--run RUN_ID --scenario OUT/scenario.toml), start, watch, stop and "
@@ -129,17 +131,22 @@ def _add_external_args(p: argparse.ArgumentParser) -> None:
 def cmd_run_external(args: argparse.Namespace, scenario: Scenario, out: Path) -> int:
     from dqpid.services.supervisor.external import prepare, run_external
 
-    if args.prepare:
-        print(f"dqpid run --prepare: wrote {prepare(scenario, out)}", flush=True)
-        return 0
     run_id = args.run_id or scenario.services.run_id
+    if args.prepare:
+        # With the router's endpoint and the run id known, the run's credentials too.
+        hub = None if args.insecure else (args.connect or [scenario.services.router or None])[0]
+        path = prepare(scenario, out, run_id, hub)
+        secured = " and credentials.json" if hub is not None and run_id else ""
+        print(f"dqpid run --prepare: wrote {path}{secured}", flush=True)
+        return 0
     if not run_id:
         return fail("--external needs --run-id ID (or services.run_id): the id the services "
                     "were started with")
     print(f"dqpid run {args.scenario} ({scenario.mode}, services started elsewhere, run "
           f"{run_id}) -> {out}", flush=True)
     code, summary = run_external(scenario, out, run_id, connect=args.connect,
-                                 listen=args.listen, progress=not args.quiet)
+                                 listen=args.listen, progress=not args.quiet,
+                                 insecure=args.insecure)
     return _report_run(summary, out, code)
 
 

@@ -22,6 +22,7 @@ from collections.abc import Iterable, Mapping
 from typing import Any
 
 from dqpid import topics
+from dqpid.bus.run_credentials import RunCredentials
 from dqpid.errors import BusError
 from dqpid.service_kinds import BY_NAME, SUPERVISOR_PUBLISHES
 
@@ -81,3 +82,12 @@ def role_rules(roles: Mapping[str, tuple[str, str]], run: str,
 def _rule(rid: str, messages: Iterable[str], flows: list[str], keys: list[str]) -> dict[str, Any]:
     return {"id": rid, "permission": "allow", "messages": list(messages), "flows": flows,
             "key_exprs": keys}
+
+
+def credential_rules(creds: RunCredentials, run: str) -> dict[str, Any]:
+    """The hub's rules for a credentials file: each role's user acts as its own (kind, id)
+    only; roles without a kind (the observer) may only watch."""
+    roles = {r.user: (r.kind, "supervisor0" if r.kind == topics.SUPERVISOR_KIND else sid)
+             for sid, r in creds.roles.items() if r.kind}
+    return role_rules(roles, run, observers=[r.user for r in creds.roles.values()
+                                             if not r.kind])

@@ -8,7 +8,8 @@ machine gets a copy and joins with `dqpid service ... --credentials credentials.
      "tls": null or {"root_ca_certificate": "<path>", ...},
      "token": "<hex>"}
 
-`roles` holds one entry per process of the run (the supervisor, each service by its id) and
+`roles` holds one entry per process of the run (the supervisor, each service by its id; each
+also names its service `kind`, which a hub started apart reads to build its rules) and
 "observer" (may subscribe to everything, publish nothing: for viewers and tests). `tls` holds
 Zenoh's `transport/link/tls` settings of the hub's certificate authority (paths next to the
 file) or null; `token` is the run's seal secret (`dqpid.bus.seal`). Whoever holds the file can
@@ -26,12 +27,15 @@ from dqpid.bus.seal import Seal
 from dqpid.errors import BusError
 
 CREDENTIALS_FILE = "credentials.json"
+USERS_FILE = "zenoh-users.txt"  # the hub's usrpwd dictionary, next to credentials.json
+TLS_DIR = "tls"  # the run's CA and the hub's certificate, next to credentials.json
 OBSERVER = "observer"  # the role that may watch the run and publish nothing
 
 
-class Role(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+class Role(msgspec.Struct, frozen=True, forbid_unknown_fields=True, omit_defaults=True):
     user: str
     password: str
+    kind: str = ""  # the service kind the role acts as ("" for the observer), for a hub's rules
 
 
 class RunCredentials(msgspec.Struct, frozen=True, forbid_unknown_fields=True):

@@ -65,7 +65,9 @@ class AgentService:
         self.resyncing: bool = bool(args.resume)
         self.run_started = False  # a RunControl "start" was seen
         self.last_progress = time.monotonic()
-        self.heard_at = self.last_progress  # when a StepResult was last taken (realtime bound)
+        # Realtime: the earliest the plant's clock can have started (its step 0), which bounds
+        # how far it can be now (step_check.py).
+        self.clock_t0 = self.last_progress
         self.done = False
         self.done_step = 0  # the StepResult that completed the run
         self.realtime = scenario.mode == "realtime"
@@ -150,9 +152,9 @@ class AgentService:
             return problem or ("beyond_steps" if msg.step > self.steps else "")
         ahead = None
         if self.realtime:
-            timing = self.scenario.timing
-            ahead = steps_possible(time.monotonic() - self.heard_at, timing.time_scale,
-                                   self.scenario.step_s)
+            reached = steps_possible(time.monotonic() - self.clock_t0,
+                                     self.scenario.timing.time_scale, self.scenario.step_s)
+            ahead = max(reached - self.expect, 0)
         return step_reject(msg.step, self.expect, self.steps, ahead)
 
     def on_control(self, msg: RunControl) -> bool:
@@ -167,7 +169,7 @@ class AgentService:
         self.run_started = True
         # A realtime autotune prefix runs on the clock before StepResult(0): nothing is late.
         self.last_progress = time.monotonic() + autotune_wall_s(self.scenario)
-        self.heard_at = self.last_progress
+        self.clock_t0 = time.monotonic()
         self.link.started(self.last_progress)
         return True
 
@@ -237,7 +239,7 @@ class AgentService:
             return
         self.heard(k)
         self.counts["gap_steps"] += k - self.expect
-        self.last_progress = self.heard_at = time.monotonic()
+        self.last_progress = time.monotonic()
         obs = msg.observation()
         if k == 0:
             self.start_from_autotune(msg)
@@ -271,7 +273,10 @@ class AgentService:
             return False
         self.resyncing = False
         self.counts["resynced"] += 1
-        self.expect, self.heard_at = m, time.monotonic()
+        self.expect = m
+        # The plant ran m steps on its clock before this one arrived: its clock began earlier.
+        wall_step_s = self.scenario.step_s / self.scenario.timing.time_scale
+        self.clock_t0 = min(self.clock_t0, time.monotonic() - m * wall_step_s)
         how = rejoin_detail(m, self.resumed_from, lost)
         log.log(logging.WARNING if lost else logging.INFO, "re-synchronised with %s %s",
                 self.plant_id, how)

@@ -7,9 +7,11 @@ would end the learner's run at once or skip its steps, so it is refused and coun
 - "beyond_steps": its step is past the run's last (`steps`): no plant sends one;
 - "old_step": already answered (a resent or duplicated result);
 - "future_step": in lockstep anything but the very next step (the plant runs a step only when
-  the agent's command for the one before arrives, so it can never be ahead); in realtime more
-  steps ahead than the plant's clock can have run since the agent last heard it (plus
-  `REALTIME_SLACK` for jitter), a bound that grows with a real outage.
+  the agent's command for the one before arrives, so it can never be ahead); in realtime a
+  step the plant's clock cannot have reached yet: more than it runs in the wall time since the
+  run's start (plus `REALTIME_SLACK` for jitter). The bound is the start, not the last step
+  heard: after a partition the queued results arrive late and the plant is further ahead than
+  the time since the agent last heard it says.
 """
 
 from __future__ import annotations
@@ -22,9 +24,10 @@ from dqpid.services.agent.resume import N_DOF
 REALTIME_SLACK = 2  # steps a realtime plant may be ahead beyond what the clock allows
 
 
-def steps_possible(silent_s: float, time_scale: float, step_s: float) -> int:
-    """How many learning steps a realtime plant can run in `silent_s` wall seconds."""
-    return math.ceil(max(silent_s, 0.0) * time_scale / step_s) + REALTIME_SLACK
+def steps_possible(elapsed_s: float, time_scale: float, step_s: float) -> int:
+    """The furthest step a realtime plant can have reached `elapsed_s` wall seconds after its
+    clock started (with REALTIME_SLACK for jitter)."""
+    return math.ceil(max(elapsed_s, 0.0) * time_scale / step_s) + REALTIME_SLACK
 
 
 def step_reject(k: int, expect: int, steps: int, ahead: int | None) -> str:

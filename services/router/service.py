@@ -17,6 +17,10 @@ unlisted users get nothing); `--acl FILE` instead loads a hand-written Zenoh `ac
 block (JSON5). The rules filter what crosses the router,
 so the sessions it protects must reach each other only through it.
 
+`--credentials FILE` (a run's credentials.json, written by `dqpid run --prepare`): the router
+is that run's hub, with its users file, the per-role rules of `dqpid.bus.roles` and, on a
+`tls/` endpoint, the hub certificate of the file's tls/ folder (how docker compose runs).
+
 `--standalone` (docker compose, where nobody signals the router): after the run's "stop" the
 router keeps routing until no other session of the run holds a liveliness token (so the last
 lifecycle reports still reach the supervisor), at most `--linger-s`, then exits.
@@ -34,6 +38,8 @@ from typing import Any
 from dqpid import topics
 from dqpid.argtypes import positive_float
 from dqpid.bus import LivelinessWatch, access_control_rules
+from dqpid.bus.roles import credential_rules
+from dqpid.bus.run_credentials import TLS_DIR, USERS_FILE, load_credentials
 from dqpid.errors import BusError, ConfigError
 from dqpid.services.context import ServiceContext
 from dqpid.services.runtime import common_parser, run_service
@@ -67,6 +73,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def session_options(args: argparse.Namespace) -> dict[str, Any]:
     """The credentials file and access control of the router's session (ConfigError: usage)."""
+    if args.credentials is not None:
+        return run_hub_options(args)
     options: dict[str, Any] = {}
     if args.credentials_file is not None:
         if not args.credentials_file.is_file():
@@ -92,6 +100,26 @@ def session_options(args: argparse.Namespace) -> dict[str, Any]:
         except BusError as exc:
             raise ConfigError(str(exc)) from None
     return options
+
+
+def run_hub_options(args: argparse.Namespace) -> dict[str, Any]:
+    """With --credentials (a run's credentials.json, from `dqpid run --prepare`): the router is
+    the run's hub, as `dqpid run` is its own: the users file next to it, the per-role rules
+    of `dqpid.bus.roles` and, for a tls/ listener, the hub's certificate from its tls/
+    folder."""
+    if args.acl is not None or args.agent_user or args.service_user or args.supervisor_user:
+        raise ConfigError("--credentials makes the rules of the run's roles: give no --acl, "
+                          "--agent-user, --service-user or --supervisor-user with it")
+    folder = args.credentials.parent
+    creds = load_credentials(args.credentials)
+    if args.tls_cert is None and (folder / TLS_DIR / "hub.pem").is_file():
+        args.tls_cert = str(folder / TLS_DIR / "hub.pem")
+        args.tls_key = str(folder / TLS_DIR / "hub.key")
+    try:
+        rules = credential_rules(creds, args.run)
+    except BusError as exc:
+        raise ConfigError(str(exc)) from None
+    return {"credentials_file": str(folder / USERS_FILE), "access_control": rules}
 
 
 def _agent_user(text: str) -> tuple[str, str | None]:

@@ -22,9 +22,8 @@ from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
-from dqpid.bus.run_credentials import write_private
+from dqpid.bus.run_credentials import TLS_DIR, write_private
 
-TLS_DIR = "tls"
 VALID_DAYS = 30  # a run's certificates outlive any run; they are made again for the next one
 LOOPBACK_NAMES = frozenset({"localhost", "localhost.localdomain"})
 

@@ -9,9 +9,17 @@ as `plan.build_plan` has `dqpid run` start them (run id `<p>`, output folder /ru
 `runs` volume), and
 `<p>-supervisor` (`dqpid run --external`). Compared with `dqpid run`'s children each service
 also gets `--standalone` (repeat "ready" until the start, end at the run's stop, so `up`
-returns when the run is over), listens on tcp/0.0.0.0:7447 in its own container and connects
-to `<p>-router` instead of the supervisor's hub; the logger waits for the run metadata as long
-as the supervisor waits for the services (containers start in no fixed order).
+returns when the run is over) and is a client of `<p>-router` instead of the supervisor's
+hub; the logger waits for the run metadata as long as the supervisor waits for the services
+(containers start in no fixed order).
+
+Secured as `dqpid run` is: the prepare service writes the run's credentials
+(/runs/<p>/credentials.json, 0600, with a CA and the router's certificate for `<p>-router` in
+/runs/<p>/tls/) into the `runs` volume, which every container of the profile mounts; the
+router (`--credentials`) is the run's hub with the per-role rules, listening on
+tls/0.0.0.0:7447, and every other service and the supervisor log in with their own role from
+that file (`--credentials`). Compose's own `secrets:` are files on the docker host, made before
+`up`; a run's credentials are made fresh by the run, inside the volume.
 
 Pure and deterministic: the same scenarios give the same text (tests compare it with the
 shipped file). Strings are written as JSON strings, which YAML reads as the same strings.
@@ -27,13 +35,14 @@ from pathlib import Path
 from typing import Any
 
 from dqpid import topics
+from dqpid.bus.run_credentials import CREDENTIALS_FILE
 from dqpid.schemas.scenario import Scenario, load_scenario
 from dqpid.service_kinds import LOGGER, ROUTER
 from dqpid.services.supervisor.external import every_service
 from dqpid.services.supervisor.plan import ServiceSpec, build_plan, ports_needed
 
 PORT = 7447
-LISTEN = f"tcp/0.0.0.0:{PORT}"
+LISTEN = f"tls/0.0.0.0:{PORT}"  # the router's; every other session is a client of it
 RUNS = Path("/runs")
 SCENARIOS = Path("/opt/dqpid/scenarios")  # in the image; compose mounts ./scenarios there
 
@@ -79,7 +88,25 @@ networks:
 
 
 def router_endpoint(profile: str) -> str:
-    return f"tcp/{profile}-router:{PORT}"
+    """Where every session of a profile's run connects: its router, over TLS (the prepare
+    service makes the CA and the router's certificate for this name)."""
+    return f"tls/{profile}-router:{PORT}"
+
+
+def credentials_path(profile: str, runs: Path = RUNS) -> Path:
+    return runs / profile / CREDENTIALS_FILE
+
+
+def as_client(argv: Sequence[str], connect: str) -> list[str]:
+    """Arguments of a client of `connect`: no --listen, --mode client, one --connect."""
+    out: list[str] = []
+    it = iter(argv)
+    for arg in it:
+        if arg in ("--listen", "--connect", "--mode"):
+            next(it)
+        else:
+            out.append(arg)
+    return [*out, "--mode", "client", "--connect", connect]
 
 
 def retarget(argv: Sequence[str], listen: str, connect: str) -> list[str]:
@@ -98,10 +125,12 @@ def retarget(argv: Sequence[str], listen: str, connect: str) -> list[str]:
     return out
 
 
-def service_command(spec: ServiceSpec, scenario: Scenario, router: str) -> list[str]:
-    """`dqpid service <name> ...` for one planned service (its argv after `python -m ...`)."""
-    args = retarget(spec.argv[3:], LISTEN, router)
-    args.append("--standalone")
+def service_command(spec: ServiceSpec, scenario: Scenario, router: str,
+                    credentials: Path) -> list[str]:
+    """`dqpid service <name> ...` for one planned service (its argv after `python -m ...`):
+    a client of the router, logged in as its role from the run's credentials."""
+    args = as_client(spec.argv[3:], router)
+    args += ["--credentials", str(credentials), "--standalone"]
     if spec.name == LOGGER.name:
         args += ["--meta-wait-s", str(scenario.services.startup_timeout_s)]
     return ["service", spec.name, *args]
@@ -117,21 +146,23 @@ def profile_services(profile: str, scenario: Scenario, runs: Path = RUNS,
     router = router_endpoint(profile)
     plan = build_plan(scenario, out / "scenario.toml", out, profile,
                       [PORT] * ports_needed(scenario), python="python")
-    after = {f"{profile}-prepare": "service_completed_successfully",
-             f"{profile}-router": "service_started"}
+    creds = credentials_path(profile, runs)
+    prepared = {f"{profile}-prepare": "service_completed_successfully"}
+    after = {**prepared, f"{profile}-router": "service_started"}
     services: dict[str, dict[str, Any]] = {
         f"{profile}-prepare": {"command": [
-            "run", str(scenarios / f"{profile}.toml"), "--out", str(out), "--prepare"]},
+            "run", str(scenarios / f"{profile}.toml"), "--out", str(out), "--prepare",
+            "--run-id", profile, "--connect", router]},
         f"{profile}-router": {"command": [
             "service", ROUTER.name, "--run", profile, "--id", f"{ROUTER.name}0", "--listen",
-            LISTEN, "--standalone"]},
+            LISTEN, "--credentials", str(creds), "--standalone"], "depends_on": prepared},
     }
     for spec in plan.services:
         services[f"{profile}-{spec.id}"] = {
-            "command": service_command(spec, scenario, router), "depends_on": after}
+            "command": service_command(spec, scenario, router, creds), "depends_on": after}
     services[f"{profile}-supervisor"] = {
         "command": ["run", str(out / "scenario.toml"), "--out", str(out), "--external",
-                    "--run-id", profile, "--connect", router, "--listen", LISTEN],
+                    "--run-id", profile, "--connect", router],
         "depends_on": after,
     }
     return services

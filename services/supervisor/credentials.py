@@ -14,7 +14,6 @@ import os
 import secrets
 from collections.abc import Iterable
 from pathlib import Path
-from typing import Any
 
 from dqpid.bus import (
     CREDENTIALS_FILE_ENV,
@@ -22,10 +21,10 @@ from dqpid.bus import (
     USER_ENV,
     env_credentials,
 )
-from dqpid.bus.roles import role_rules
 from dqpid.bus.run_credentials import (
     CREDENTIALS_FILE,
     OBSERVER,
+    USERS_FILE,
     Role,
     RunCredentials,
     save_credentials,
@@ -55,7 +54,6 @@ def supervisor_credentials() -> tuple[str | None, str | None]:
 
 
 # --- a secured run's own credentials (`dqpid run` without --insecure) -----------------------
-USERS_FILE = "zenoh-users.txt"  # the hub's usrpwd dictionary, next to credentials.json
 # What a child must not inherit from `dqpid run`'s environment in a secured run: it gets its
 # own role's credentials instead, and the hub, not the child, checks the others'.
 INHERITED_ZENOH_ENV = frozenset({USER_ENV, PASSWORD_ENV, CREDENTIALS_FILE_ENV})
@@ -64,9 +62,10 @@ INHERITED_ZENOH_ENV = frozenset({USER_ENV, PASSWORD_ENV, CREDENTIALS_FILE_ENV})
 def fresh_credentials(hub: str, processes: Iterable[tuple[str, str]],
                       tls: dict[str, str] | None, token: str) -> RunCredentials:
     """A new user and password for each (kind, id) of the run, the supervisor and an observer."""
-    ids = [sid for _, sid in processes]
-    roles = {sid: Role(user=sid, password=secrets.token_urlsafe(24))
-             for sid in ["supervisor", *ids, OBSERVER]}
+    kinds = {"supervisor": SUPERVISOR_KIND, **{sid: kind for kind, sid in processes},
+             OBSERVER: ""}
+    roles = {sid: Role(user=sid, password=secrets.token_urlsafe(24), kind=kind)
+             for sid, kind in kinds.items()}
     return RunCredentials(hub=hub, roles=roles, tls=tls, token=token)
 
 
@@ -76,14 +75,6 @@ def write_run_credentials(out_dir: Path, creds: RunCredentials) -> tuple[Path, P
     save_credentials(path, creds)
     write_private(users, creds.dictionary().encode())
     return path, users
-
-
-def hub_rules(creds: RunCredentials, processes: Iterable[tuple[str, str]],
-              run: str) -> dict[str, Any]:
-    """The hub's access rules: each process's user acts as its own (kind, id) only."""
-    roles = {creds.role(sid).user: (kind, sid) for kind, sid in processes}
-    roles[creds.role("supervisor").user] = (SUPERVISOR_KIND, "supervisor0")
-    return role_rules(roles, run, observers=[creds.role(OBSERVER).user])
 
 
 def child_secrets(creds: RunCredentials, sid: str) -> dict[str, str]:

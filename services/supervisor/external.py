@@ -44,17 +44,26 @@ from dqpid import topics
 from dqpid.bus import (
     LivelinessWatch,
     Publisher,
+    Seal,
     Subscription,
+    TlsFiles,
     declare_alive,
     env_seal,
     env_tls,
     zenoh_config,
 )
+from dqpid.bus.run_credentials import CREDENTIALS_FILE, RunCredentials, load_credentials
 from dqpid.errors import ConfigError
 from dqpid.schemas.messages import AgentStatus, Heartbeat, Lifecycle
 from dqpid.schemas.scenario import Scenario, check_launchable, scenario_digest, scenario_to_toml
+from dqpid.service_kinds import ROUTER
 from dqpid.services.supervisor.bus_side import FINAL_REPORT_WAIT_S, POLL_S
-from dqpid.services.supervisor.credentials import supervisor_credentials
+from dqpid.services.supervisor.certificates import endpoint_host, is_loopback, write_hub_tls
+from dqpid.services.supervisor.credentials import (
+    fresh_credentials,
+    supervisor_credentials,
+    write_run_credentials,
+)
 from dqpid.services.supervisor.failures import RunFailed, first_line
 from dqpid.services.supervisor.outdir import set_aside_earlier
 from dqpid.services.supervisor.plan import RunPlan, build_plan, ports_needed
@@ -88,11 +97,37 @@ def write_scenario(out_dir: Path, scenario: Scenario) -> Path:
     return path
 
 
-def prepare(scenario: Scenario, out_dir: Path) -> Path:
-    """Make DIR ready for a run started elsewhere; the path of DIR/scenario.toml."""
+def prepare(scenario: Scenario, out_dir: Path, run_id: str | None = None,
+            hub: str | None = None) -> Path:
+    """Make DIR ready for a run started elsewhere; the path of DIR/scenario.toml.
+
+    With `hub` (the endpoint of the router every session of the run will be a client of, and
+    `run_id`) it also writes the run's credentials (`write_prepared_credentials`)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     set_aside_earlier(out_dir)
-    return write_scenario(out_dir, scenario)
+    path = write_scenario(out_dir, scenario)
+    if hub is not None and run_id is not None:
+        write_prepared_credentials(scenario, out_dir, run_id, hub)
+    return path
+
+
+def write_prepared_credentials(scenario: Scenario, out_dir: Path, run_id: str,
+                               hub: str) -> RunCredentials:
+    """DIR/credentials.json (and the users file) for every planned service, the router and
+    the supervisor; beyond loopback the hub becomes `tls/` with a CA and certificate made for
+    it in DIR/tls/ (the router started with `--credentials` uses them)."""
+    planned = every_service(scenario)
+    plan = build_plan(planned, out_dir / "scenario.toml", out_dir, run_id,
+                      [0] * ports_needed(planned))
+    processes = [(s.name, s.id) for s in plan.services] + [(ROUTER.name, f"{ROUTER.name}0")]
+    protocol, host, port = endpoint_host(hub)
+    tls = None
+    if protocol in ("tcp", "tls") and not is_loopback(host):
+        files = write_hub_tls(out_dir, host, run_id)
+        hub, tls = f"tls/{host}:{port}", {"root_ca_certificate": str(files.ca.relative_to(out_dir))}
+    creds = fresh_credentials(hub, processes, tls, Seal.new().hex())
+    write_run_credentials(out_dir, creds)
+    return creds
 
 
 def reported_exit(detail: str) -> int | None:
@@ -110,7 +145,7 @@ class ExternalSupervisor(Supervisor):
 
     def __init__(self, scenario: Scenario, out_dir: Path, run_id: str, *,
                  connect: Sequence[str], listen: Sequence[str] = (),
-                 progress: bool = True) -> None:
+                 progress: bool = True, insecure: bool = False) -> None:
         # Supervisor.__init__ is not called: it picks ports, rewrites the scenario file and
         # plans processes; here the plan only names the services to wait for.
         if not connect and not listen:
@@ -123,10 +158,13 @@ class ExternalSupervisor(Supervisor):
         self.signum: int | None = None
         self.watch = Watch(steps=scenario.steps)
         self.run_id = topics.check_id(run_id, "run id")
-        # Services started elsewhere seal with the token they were given, if any.
-        self.seal = env_seal()
-        self.creds = None
-        self.insecure = self.seal is None
+        # Prepared with credentials (`dqpid run --prepare`, docker compose): the services
+        # seal with the file's token and the supervisor logs in as its role; else they seal
+        # with the token they were given, if any.
+        path = out_dir / CREDENTIALS_FILE
+        self.creds = load_credentials(path) if path.is_file() and not insecure else None
+        self.seal = self.creds.seal() if self.creds is not None else env_seal()
+        self.insecure = self.creds is None
         self.scenario_path = write_scenario(out_dir, scenario)
         self.scenario_sha256 = scenario_digest(scenario)
         planned = every_service(scenario)
@@ -148,6 +186,12 @@ class ExternalSupervisor(Supervisor):
 
     # --- hooks of Supervisor.execute --------------------------------------------------------
     def _session_config(self) -> zenoh.Config:
+        if self.creds is not None:  # prepared: a client of the run's hub, as "supervisor"
+            role = self.creds.role("supervisor")
+            ca = (self.creds.tls or {}).get("root_ca_certificate")
+            tls = None if ca is None else TlsFiles(ca=str(self.out / ca))
+            return zenoh_config("client", [], self.connect or [self.creds.hub], user=role.user,
+                                password=role.password, tls=tls)
         user, password = supervisor_credentials()
         return zenoh_config("peer", self.listen, self.connect, user=user, password=password,
                             tls=env_tls())
@@ -241,11 +285,11 @@ def _distinct(details: list[str]) -> list[str]:
 
 def run_external(
     scenario: Scenario, out_dir: Path, run_id: str, *, connect: Sequence[str],
-    listen: Sequence[str] = (), progress: bool = True,
+    listen: Sequence[str] = (), progress: bool = True, insecure: bool = False,
 ) -> tuple[int, dict[str, Any]]:
     """Supervise the externally started run and summarise it; (exit code, summary)."""
     from dqpid.services.supervisor.summary import run_and_summarise
 
     sup = ExternalSupervisor(scenario, out_dir, run_id, connect=connect, listen=listen,
-                             progress=progress)
+                             progress=progress, insecure=insecure)
     return run_and_summarise(scenario, out_dir, progress, supervisor=sup)

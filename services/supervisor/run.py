@@ -104,7 +104,10 @@ class Supervisor(BusSide, ProcessSide):
         self.processes += [(k.split("/")[0], k.split("/")[1]) for k in sorted(self.remote_agents)]
         if not insecure:
             self.security.secure(out_dir, self.processes)
-        # Proves the run's control and lifecycles are its own (dqpid.bus.seal).
+        # Proves the run's control and lifecycles are its own (dqpid.bus.seal). An open run
+        # cannot hand its token to learners started elsewhere: nothing is sealed then.
+        if insecure and self.remote_agents:
+            self.security.seal_off()
         self.seal: Seal | None = self.security.seal
         self.creds: RunCredentials | None = self.security.creds
         self.children = [Child(s, out_dir / "logs", env=self.security.child_env(s.id))
@@ -279,7 +282,7 @@ class Supervisor(BusSide, ProcessSide):
 
     # --- hooks of execute (ExternalSupervisor overrides them) -------------------------------
     def _session_config(self) -> zenoh.Config:
-        secured = self.security.hub_config(self.processes, self.run_id)
+        secured = self.security.hub_config(self.run_id)
         if secured is not None:
             return secured
         router = self.scenario.services.router

@@ -27,6 +27,7 @@ from dqpid.bus import (
     env_tls,
     zenoh_config,
 )
+from dqpid.bus.roles import credential_rules
 from dqpid.bus.run_credentials import RunCredentials
 from dqpid.schemas.scenario import Scenario
 from dqpid.services.supervisor.certificates import (
@@ -39,7 +40,6 @@ from dqpid.services.supervisor.credentials import (
     INHERITED_ZENOH_ENV,
     child_secrets,
     fresh_credentials,
-    hub_rules,
     write_run_credentials,
 )
 from dqpid.services.supervisor.plan import hub_endpoint
@@ -48,7 +48,7 @@ from dqpid.services.supervisor.plan import hub_endpoint
 @dataclass
 class RunSecurity:
     hub: str  # where the supervisor's session listens
-    seal: Seal
+    seal: Seal | None  # None: nothing sealed (an open run with learners started elsewhere)
     hub_tls: HubTls | None = None
     creds: RunCredentials | None = None  # None: --insecure
     users_file: Path | None = None
@@ -69,13 +69,19 @@ class RunSecurity:
         `out_dir` (credentials.json, the hub's users file)."""
         tls = (None if self.hub_tls is None
                else {"root_ca_certificate": str(self.hub_tls.ca.relative_to(out_dir))})
+        assert self.seal is not None  # a secured run always seals
         self.creds = fresh_credentials(self.hub, processes, tls, self.seal.hex())
         _, self.users_file = write_run_credentials(out_dir, self.creds)
+
+    def seal_off(self) -> None:
+        """No seal (--insecure with remote agents: the run has no way to give them its token,
+        so its own processes must take their unsealed messages)."""
+        self.seal = None
 
     def child_env(self, sid: str) -> dict[str, str]:
         """What child `sid` gets in its environment: the run's token and its own role
         (an empty value removes a variable it would otherwise inherit)."""
-        env = {RUN_TOKEN_ENV: self.seal.hex()}
+        env = {RUN_TOKEN_ENV: self.seal.hex() if self.seal is not None else ""}
         if self.creds is not None:
             env.update({k: "" for k in INHERITED_ZENOH_ENV}, **child_secrets(self.creds, sid))
         if self.hub_tls is not None:  # a client of the hub checks it with the run's CA
@@ -83,11 +89,11 @@ class RunSecurity:
                        **{TLS_CA_ENV: str(self.hub_tls.ca)})
         return env
 
-    def hub_config(self, processes: list[tuple[str, str]], run_id: str) -> zenoh.Config | None:
+    def hub_config(self, run_id: str) -> zenoh.Config | None:
         """The secured hub's session (a router with the run's rules); None with --insecure."""
         if self.creds is None or self.users_file is None:
             return None
         tls = (env_tls() if self.hub_tls is None
                else TlsFiles(cert=str(self.hub_tls.cert), key=str(self.hub_tls.key)))
         return zenoh_config("router", [self.hub], [], credentials_file=str(self.users_file),
-                            access_control=hub_rules(self.creds, processes, run_id), tls=tls)
+                            access_control=credential_rules(self.creds, run_id), tls=tls)

@@ -54,10 +54,18 @@ def test_every_command_parses_as_its_service_does(profile: str) -> None:
             args = parser.parse_args(cmd[2:])
             assert args.standalone, name
             assert args.run == profile, name
-            assert args.listen == [LISTEN], name
+            # The router is the run's hub; every other session is a client of it, logged in
+            # with its own role from the run's credentials.
+            assert args.credentials == Path(f"/runs/{profile}/credentials.json"), name
+            if cmd[1] == "router":
+                assert args.listen == [LISTEN], name
+            else:
+                assert args.listen == [] and args.mode == "client", name
+                assert args.connect == [f"tls/{profile}-router:7447"], name
         else:
             args = cli_parser().parse_args(cmd)
             assert args.command == "run" and (args.prepare or args.external), name
+            assert args.connect == [f"tls/{profile}-router:7447"] and not args.insecure, name
 
 
 def test_a_fleet_profile_has_a_plant_and_an_agent_per_pair() -> None:
@@ -71,7 +79,7 @@ def test_a_fleet_profile_has_a_plant_and_an_agent_per_pair() -> None:
     agent1 = services["fleet-agent1"]["command"]
     assert agent1[agent1.index("--plant-id") + 1] == "plant1"
     assert "--replay-scope" not in agent1  # the agent reads it from the scenario file
-    assert agent1[agent1.index("--connect") + 1] == "tcp/fleet-router:7447"
+    assert agent1[agent1.index("--connect") + 1] == "tls/fleet-router:7447"
     for name, body in services.items():
         if name not in ("fleet-prepare", "fleet-router"):
             assert body["depends_on"] == {"fleet-prepare": "service_completed_successfully",

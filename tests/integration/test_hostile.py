@@ -7,7 +7,11 @@ the wrong type, a message with NaN values, a message with too many values, a pay
 the size limit and a message with an out-of-range field; plus well-formed messages addressed to
 the wrong plant or run. The run must still complete every step exactly as planned, and
 summary.json must count each rejection by reason for each service that received it (the
-logger records what is valid but not wanted on a key as dropped "wrong_type").
+logger records what is valid but not wanted on a key as dropped "wrong_type"). The run is
+`--insecure` (an open bus the peer can join); the gains, control and step keys carry the
+run's seal, which the plant and the agent check before anything else: whatever the peer sends
+there is "unsealed" (the reasons of each payload are counted where no seal is checked: the
+replay's queries, the logger, and the services' own tests).
 """
 
 from __future__ import annotations
@@ -96,8 +100,8 @@ def test_hostile_messages_are_counted_and_the_run_completes(launch: Launch, tmp_
                                       reliability=zenoh.Reliability.RELIABLE)
             for reason, payload in hostile_payloads(key, rng).items():
                 pub.put(payload)
-                for sid in services:  # control must carry the run's seal, checked first
-                    add(expected[sid], "unsealed" if key == topics.control(run_id) else reason)
+                for sid in services:  # these keys must carry the run's seal, checked first
+                    add(expected[sid], "unsealed")
                 if reason == "wrong_type":  # the logger decodes anything; its recorder refuses
                     add(dropped, reason)
                 else:
@@ -110,10 +114,8 @@ def test_hostile_messages_are_counted_and_the_run_completes(launch: Launch, tmp_
         s.put(topics.plant_step(run_id, "plant0"), encode_message(StepResult(
             plant_id="plant9", step=25, t_ns=0, y=(0.0, 0.0), ref=(0.0, 0.0),
             ref_step=(0.0, 0.0), e_start=(0.0, 0.0), e_ticks=((0.0, 0.0),))))
-        add(expected["plant0"], "wrong_plant")
-        add(expected["plant0"], "unsealed")
-        add(expected["agent0"], "wrong_plant")
-        add(expected["agent0"], "unsealed")
+        add(expected["plant0"], "unsealed", 2)  # not the run's, whatever it says
+        add(expected["agent0"], "unsealed", 2)
         sample_key = topics.replay_sample(run_id, "agent0")
         for reason, payload in hostile_payloads(sample_key, rng).items():
             replies = list(s.get(sample_key, payload=payload, timeout=5.0))

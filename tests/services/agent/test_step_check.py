@@ -17,7 +17,7 @@ def test_lockstep_takes_only_the_next_step() -> None:
 
 
 def test_realtime_takes_what_the_plants_clock_can_have_run() -> None:
-    ahead = steps_possible(silent_s=3.0, time_scale=1.0, step_s=1.0)
+    ahead = steps_possible(elapsed_s=3.0, time_scale=1.0, step_s=1.0)
     assert ahead == 3 + REALTIME_SLACK
     assert step_reject(50 + ahead, 50, 400, ahead) == ""  # a real gap after an outage
     assert step_reject(51 + ahead, 50, 400, ahead) == "future_step"

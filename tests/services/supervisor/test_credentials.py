@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 from dqpid.bus import PASSWORD_ENV, USER_ENV, Seal
+from dqpid.bus.roles import credential_rules
 from dqpid.bus.run_credentials import OBSERVER, load_credentials
 from dqpid.errors import BusError
 from dqpid.schemas.scenario import load_scenario
@@ -16,7 +17,6 @@ from dqpid.services.runtime import common_parser, join_with_credentials
 from dqpid.services.supervisor.credentials import (
     child_secrets,
     fresh_credentials,
-    hub_rules,
     write_run_credentials,
 )
 from dqpid.services.supervisor.plan import build_plan, ports_needed
@@ -36,7 +36,7 @@ def test_every_process_gets_its_own_fresh_role(tmp_path: Path) -> None:
     assert not set(passwords) & {r.password for r in again.roles.values()}  # fresh each run
     assert child_secrets(creds, "plant0") == {USER_ENV: "plant0",
                                               PASSWORD_ENV: creds.roles["plant0"].password}
-    rules = hub_rules(creds, PROCESSES, "r1")
+    rules = credential_rules(creds, "r1")
     named = {u for s in rules["subjects"] for u in s["usernames"]}
     assert named == {r.user for r in creds.roles.values()}
 

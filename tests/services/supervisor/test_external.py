@@ -25,7 +25,7 @@ from pathlib import Path
 import pytest
 
 from dqpid import topics
-from dqpid.bus import Delivery, Subscription, free_tcp_port, loopback, open_session, zenoh_config
+from dqpid.bus import Delivery, Subscription, free_tcp_port, loopback, open_session
 from dqpid.inprocess import run_inprocess
 from dqpid.schemas.messages import AgentStatus, Lifecycle
 from dqpid.schemas.scenario import Scenario, load_scenario, scenario_to_toml, with_overrides
@@ -36,6 +36,7 @@ from dqpid.services.supervisor.external import (
     reported_exit,
     write_scenario,
 )
+from tests.integration.run_harness import probe_config
 
 REPO = Path(__file__).resolve().parents[3]
 
@@ -142,11 +143,19 @@ def _launch(tmp_path: Path, processes: list[subprocess.Popen[bytes]],
     cmds = {name: retarget(body["command"], loopback(free_tcp_port()), router)
             for name, body in services.items()}
     cmds["husky-router"][cmds["husky-router"].index("--listen") + 1] = router
-    probe_cfg = zenoh_config(connect=[router])
+    # The prepared run is secured: every session is a client of the router, which must be up
+    # first (it says so in its log); the probe logs in as the run's observer.
+    processes.append(_start(cmds["husky-router"], logs / "husky-router.log"))
+    deadline = time.monotonic() + 30
+    while "routing on" not in (logs / "husky-router.log").read_text():
+        assert processes[-1].poll() is None and time.monotonic() < deadline, \
+            (logs / "husky-router.log").read_text()
+        time.sleep(0.05)
+    probe_cfg = probe_config(tmp_path / "runs" / "husky", router)
     with open_session(probe_cfg) as probe, \
             Subscription(probe, topics.lifecycle_all("husky"), Lifecycle) as lifecycle:
         for name, cmd in cmds.items():
-            if name != "husky-supervisor":
+            if name not in ("husky-supervisor", "husky-router"):
                 processes.append(_start(cmd, logs / f"{name}.log"))
         _wait_ready(lifecycle.inbox, {"logger/logger0", "replay/replay0", "plant/plant0",
                                       "agent/agent0"}, logs)
@@ -184,7 +193,7 @@ def test_a_hung_external_service_fails_the_run_saying_so(
     services, logs, router = _launch(tmp_path, processes, scenario)
     replay = processes[services.index("husky-replay0")]
     supervisor = processes[services.index("husky-supervisor")]
-    with open_session(zenoh_config(connect=[router])) as probe, \
+    with open_session(probe_config(tmp_path / "runs" / "husky", router)) as probe, \
             Subscription(probe, topics.agent_status_all("husky"), AgentStatus) as status:
         deadline = time.monotonic() + 60
         while True:  # the run has started ...
