@@ -144,6 +144,8 @@ def cmd_run_external(args: argparse.Namespace, scenario: Scenario, out: Path) ->
                     "were started with")
     print(f"dqpid run {args.scenario} ({scenario.mode}, services started elsewhere, run "
           f"{run_id}) -> {out}", flush=True)
+    if args.insecure:
+        print(INSECURE_WARNING, file=sys.stderr, flush=True)
     code, summary = run_external(scenario, out, run_id, connect=args.connect,
                                  listen=args.listen, progress=not args.quiet,
                                  insecure=args.insecure)

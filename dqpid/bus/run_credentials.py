@@ -13,7 +13,9 @@ also names its service `kind`, which a hub started apart reads to build its rule
 "observer" (may subscribe to everything, publish nothing: for viewers and tests). `tls` holds
 Zenoh's `transport/link/tls` settings of the hub's certificate authority (paths next to the
 file) or null; `token` is the run's seal secret (`dqpid.bus.seal`). Whoever holds the file can
-act as any role of the run: copy it only to machines that run the run's services.
+act as any role of the run: copy it only to machines that run the run's services. For each
+process started elsewhere (a remote learner) `dqpid run` also writes `credentials-<id>.json`,
+the same with that role only: the file to copy to its machine.
 """
 
 from __future__ import annotations
@@ -57,6 +59,11 @@ class RunCredentials(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     def dictionary(self) -> str:
         """Zenoh's usrpwd dictionary: one "user:password" line per role."""
         return "".join(f"{r.user}:{r.password}\n" for r in self.roles.values())
+
+
+def role_file(role: str) -> str:
+    """The name of a run's credentials file that holds only `role` (credentials-agent0.json)."""
+    return f"credentials-{role}.json"
 
 
 def write_private(path: Path, data: bytes) -> None:

@@ -21,7 +21,7 @@ log = logging.getLogger("dqpid.supervisor")
 RUN_FILES = frozenset({RECORDING_FILE, "summary.json", "scenario.toml", "pids.json", "replay",
                        "checkpoints", "logs", "report", "credentials.json", "zenoh-users.txt",
                        "tls"})
-_PART = re.compile(r"run\.part\d+\.mcap")
+_PART = re.compile(r"run\.part\d+\.mcap|credentials-[A-Za-z0-9_.-]+\.json")
 
 
 def set_aside_earlier(out_dir: Path) -> Path | None:

@@ -100,10 +100,10 @@ class Supervisor(BusSide, ProcessSide):
         # "agent/<id>" of learners started elsewhere (services.remote_agents): waited for,
         # never started, restarted or stopped here.
         self.remote_agents = set(remote_agent_keys(scenario))
-        self.processes = [(s.name, s.id) for s in self.plan.services]
-        self.processes += [(k.split("/")[0], k.split("/")[1]) for k in sorted(self.remote_agents)]
+        remote = [(k.split("/")[0], k.split("/")[1]) for k in sorted(self.remote_agents)]
+        self.processes = [(s.name, s.id) for s in self.plan.services] + remote
         if not insecure:
-            self.security.secure(out_dir, self.processes)
+            self.security.secure(out_dir, self.processes, remote)
         # Proves the run's control and lifecycles are its own (dqpid.bus.seal). An open run
         # cannot hand its token to learners started elsewhere: nothing is sealed then.
         if insecure and self.remote_agents:

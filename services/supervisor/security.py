@@ -14,6 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+import msgspec
 import zenoh
 
 from dqpid.bus import (
@@ -28,7 +29,7 @@ from dqpid.bus import (
     zenoh_config,
 )
 from dqpid.bus.roles import credential_rules
-from dqpid.bus.run_credentials import RunCredentials
+from dqpid.bus.run_credentials import RunCredentials, role_file, save_credentials
 from dqpid.schemas.scenario import Scenario
 from dqpid.services.supervisor.certificates import (
     HubTls,
@@ -64,14 +65,19 @@ class RunSecurity:
             hub = f"tls/{host}:{port}"
         return cls(hub, Seal.new(), hub_tls)
 
-    def secure(self, out_dir: Path, processes: list[tuple[str, str]]) -> None:
-        """Fresh credentials for `processes` ((kind, id), remote ones too), written to
-        `out_dir` (credentials.json, the hub's users file)."""
+    def secure(self, out_dir: Path, processes: list[tuple[str, str]],
+               remote: list[tuple[str, str]]) -> None:
+        """Fresh credentials for `processes` ((kind, id), the `remote` ones among them),
+        written to `out_dir`: credentials.json, the hub's users file, and for each remote
+        process credentials-<id>.json, which holds its role only (the one to copy)."""
         tls = (None if self.hub_tls is None
                else {"root_ca_certificate": str(self.hub_tls.ca.relative_to(out_dir))})
         assert self.seal is not None  # a secured run always seals
         self.creds = fresh_credentials(self.hub, processes, tls, self.seal.hex())
         _, self.users_file = write_run_credentials(out_dir, self.creds)
+        for _, sid in remote:  # least privilege for another machine: its role only
+            own = msgspec.structs.replace(self.creds, roles={sid: self.creds.role(sid)})
+            save_credentials(out_dir / role_file(sid), own)
 
     def seal_off(self) -> None:
         """No seal (--insecure with remote agents: the run has no way to give them its token,

@@ -190,6 +190,12 @@ def rejects_text(services: dict[str, Any]) -> str:
     return f"rejected {total}" + (f" ({', '.join(parts)})" if parts else "")
 
 
+def own_rejects(summary: dict[str, Any]) -> dict[str, Any]:
+    """The supervisor's own rejects as one more entry for `rejects_text` (none: nothing)."""
+    own = summary.get("supervisor", {})
+    return {"supervisor": own} if own.get("rejected") else {}
+
+
 def report_lines(summary: dict[str, Any], out: Path) -> list[str]:
     """What `dqpid run` prints after the metrics: services, fleet members, recording, files."""
     lines = ["  services: " + "; ".join(
@@ -210,7 +216,7 @@ def report_lines(summary: dict[str, Any], out: Path) -> list[str]:
         parts = f" in {len(rec['parts'])} parts" if len(rec["parts"]) > 1 else ""
         lines.append(f"  recorded {sum(rec['messages_per_topic'].values())} messages{parts}, "
                      f"dropped {sum(rec['dropped'].values())}, "
-                     f"{rejects_text(summary['services'])}")
+                     f"{rejects_text({**summary['services'], **own_rejects(summary)})}")
     lines.append(f"wrote {out / 'summary.json'}"
                  + (f" and {out / 'run.mcap'}" if "recording" in summary else ""))
     return lines

@@ -137,8 +137,10 @@ def test_a_default_run_secures_its_remote_learner_with_one_copied_file(
                                                    str(site.out / "tls" / "ca.pem")])]
     for intruder in intruders:
         assert intruder.wait(30) != 0, intruder.log()  # no session: nothing reached the run
+    own = site.out / "credentials-agent0.json"  # agent0's role only: the file to copy
+    assert set(load_credentials(own).roles) == {"agent0"}
     agent = site.agent("b", 0, "--announce-s", "1", "--replay-wait-s", "5", "--credentials",
-                       str(creds), connect=False)
+                       str(own), connect=False)
     site.wait_supervisor(120)
     assert agent.wait(20) == 0, agent.log()
     scenario = load_scenario(site.scenario)
