@@ -41,11 +41,8 @@ from dqpid.bus import (
     Publisher,
     Seal,
     Subscription,
-    env_credentials_file,
-    env_tls,
     free_tcp_port,
     open_session,
-    zenoh_config,
 )
 from dqpid.bus.run_credentials import RunCredentials
 from dqpid.plants.autotune import autotune_wall_s
@@ -58,7 +55,6 @@ from dqpid.schemas.scenario import (
     scenario_to_toml,
 )
 from dqpid.services.supervisor.bus_side import POLL_S, BusSide
-from dqpid.services.supervisor.credentials import supervisor_credentials
 from dqpid.services.supervisor.failures import RunFailed, RunInterrupted, first_line
 from dqpid.services.supervisor.outdir import set_aside_earlier
 from dqpid.services.supervisor.plan import RunPlan, build_plan, ports_needed, remote_agent_keys
@@ -102,13 +98,8 @@ class Supervisor(BusSide, ProcessSide):
         self.remote_agents = set(remote_agent_keys(scenario))
         remote = [(k.split("/")[0], k.split("/")[1]) for k in sorted(self.remote_agents)]
         self.processes = [(s.name, s.id) for s in self.plan.services] + remote
-        if not insecure:
-            self.security.secure(out_dir, self.processes, remote)
-        # Proves the run's control and lifecycles are its own (dqpid.bus.seal). An open run
-        # cannot hand its token to learners started elsewhere: nothing is sealed then.
-        if insecure and self.remote_agents:
-            self.security.seal_off()
-        self.seal: Seal | None = self.security.seal
+        self.security.settle(out_dir, self.processes, remote)
+        self.seal: Seal | None = self.security.seal  # dqpid.bus.seal
         self.creds: RunCredentials | None = self.security.creds
         self.children = [Child(s, out_dir / "logs", env=self.security.child_env(s.id))
                          for s in self.plan.services]
@@ -282,16 +273,7 @@ class Supervisor(BusSide, ProcessSide):
 
     # --- hooks of execute (ExternalSupervisor overrides them) -------------------------------
     def _session_config(self) -> zenoh.Config:
-        secured = self.security.hub_config(self.run_id)
-        if secured is not None:
-            return secured
-        router = self.scenario.services.router
-        user, password = supervisor_credentials()
-        if router:  # a client of the router, like every service of the run (see plan.py)
-            return zenoh_config("client", [], [router], user=user, password=password,
-                                tls=env_tls())
-        return zenoh_config("peer", [self.plan.hub], [], user=user, password=password,
-                            credentials_file=env_credentials_file(), tls=env_tls())
+        return self.security.session_config(self.run_id, self.scenario.services.router)
 
     def _enter_extra(self, session: zenoh.Session, stack: contextlib.ExitStack) -> None:
         """Entities of the session besides the supervisor's subscriptions and publishers."""

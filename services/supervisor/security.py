@@ -25,6 +25,7 @@ from dqpid.bus import (
     TLS_MUTUAL_ENV,
     Seal,
     TlsFiles,
+    env_credentials_file,
     env_tls,
     zenoh_config,
 )
@@ -41,6 +42,7 @@ from dqpid.services.supervisor.credentials import (
     INHERITED_ZENOH_ENV,
     child_secrets,
     fresh_credentials,
+    supervisor_credentials,
     write_run_credentials,
 )
 from dqpid.services.supervisor.plan import hub_endpoint
@@ -53,6 +55,7 @@ class RunSecurity:
     hub_tls: HubTls | None = None
     creds: RunCredentials | None = None  # None: --insecure
     users_file: Path | None = None
+    insecure: bool = False
 
     @classmethod
     def make(cls, scenario: Scenario, out_dir: Path, run_id: str, ports: list[int],
@@ -63,7 +66,16 @@ class RunSecurity:
         if not insecure and protocol in ("tcp", "tls") and not is_loopback(host):
             hub_tls = write_hub_tls(out_dir, host, run_id)
             hub = f"tls/{host}:{port}"
-        return cls(hub, Seal.new(), hub_tls)
+        return cls(hub, Seal.new(), hub_tls, insecure=insecure)
+
+    def settle(self, out_dir: Path, processes: list[tuple[str, str]],
+               remote: list[tuple[str, str]]) -> None:
+        """Once the plan is known: secured, the credentials of `processes` (`secure`); open,
+        no seal if some of them are started elsewhere (`seal_off`)."""
+        if not self.insecure:
+            self.secure(out_dir, processes, remote)
+        elif remote:
+            self.seal_off()
 
     def secure(self, out_dir: Path, processes: list[tuple[str, str]],
                remote: list[tuple[str, str]]) -> None:
@@ -95,10 +107,21 @@ class RunSecurity:
                        **{TLS_CA_ENV: str(self.hub_tls.ca)})
         return env
 
-    def hub_config(self, run_id: str) -> zenoh.Config | None:
-        """The secured hub's session (a router with the run's rules); None with --insecure."""
-        if self.creds is None or self.users_file is None:
-            return None
+    def session_config(self, run_id: str, router: str) -> zenoh.Config:
+        """The supervisor's session: secured, the hub (a router with the run's rules); open, a
+        peer on the hub, or a client of `router` (services.router, a router of the user's)
+        with the credentials of the environment, if any."""
+        if self.creds is not None and self.users_file is not None:
+            return self._hub_config(run_id)
+        user, password = supervisor_credentials()
+        if router:  # a client of the router, like every service of the run (see plan.py)
+            return zenoh_config("client", [], [router], user=user, password=password,
+                                tls=env_tls())
+        return zenoh_config("peer", [self.hub], [], user=user, password=password,
+                            credentials_file=env_credentials_file(), tls=env_tls())
+
+    def _hub_config(self, run_id: str) -> zenoh.Config:
+        assert self.creds is not None and self.users_file is not None
         tls = (env_tls() if self.hub_tls is None
                else TlsFiles(cert=str(self.hub_tls.cert), key=str(self.hub_tls.key)))
         return zenoh_config("router", [self.hub], [], credentials_file=str(self.users_file),
