@@ -12,6 +12,10 @@
 # scenario.toml, replay/, checkpoints/); a new `up` moves the previous run's files to
 # /runs/<profile>/previous-<ns>/. DQPID_SCENARIOS mounts another folder of scenario files,
 # DQPID_IMAGE names another image, DQPID_BASE another base image for the build.
+#
+# Secured like `dqpid run`: <profile>-prepare makes the run's credentials, a CA and the
+# router's certificate (/runs/<profile>/credentials.json, 0600, and tls/); the router checks
+# every session's user and role, and every link to it is TLS.
 
 x-dqpid: &dqpid
   image: ${DQPID_IMAGE:-dqpid}

@@ -8,7 +8,10 @@ next StepResult; each start and end is reported exactly once, with the silence's
 
 from __future__ import annotations
 
+import argparse
 from dataclasses import dataclass
+
+from dqpid.schemas.scenario import Scenario
 
 
 @dataclass
@@ -43,3 +46,12 @@ class LinkWatch:
     @property
     def lost(self) -> bool:
         return self.lost_at is not None
+
+
+def stale_s(args: argparse.Namespace, scenario: Scenario) -> float:
+    """How long the plant may be silent before the agent reports it lost."""
+    if args.stale_s is not None:
+        return float(args.stale_s)
+    if scenario.mode == "realtime":
+        return 3 * scenario.step_s / scenario.timing.time_scale
+    return 2 * float(args.resend_s)

@@ -7,7 +7,6 @@ restarted learner re-synchronises with its plant: resume.py.
 
 from __future__ import annotations
 
-import argparse
 import json
 import logging
 import queue
@@ -25,7 +24,7 @@ from dqpid.plants.autotune import autotune_wall_s
 from dqpid.schemas.messages import RunControl, StepResult
 from dqpid.schemas.scenario import Scenario
 from dqpid.services.agent.commands import Commands
-from dqpid.services.agent.link import LinkWatch
+from dqpid.services.agent.link import LinkWatch, stale_s
 from dqpid.services.agent.replay_link import BusReplay
 from dqpid.services.agent.resume import (
     rejoin,
@@ -39,15 +38,6 @@ from dqpid.services.context import ServiceContext
 
 log = logging.getLogger("dqpid.agent")
 POLL_S = 0.05
-
-
-def stale_s(args: argparse.Namespace, scenario: Scenario) -> float:
-    """How long the plant may be silent before the agent reports it lost."""
-    if args.stale_s is not None:
-        return float(args.stale_s)
-    if scenario.mode == "realtime":
-        return 3 * scenario.step_s / scenario.timing.time_scale
-    return 2 * float(args.resend_s)
 
 
 class AgentService:
