@@ -333,8 +333,9 @@ def test_a_killed_agent_resumes_from_its_checkpoint_and_finishes_the_run(
         while last is None or last.inserted < scenario.steps - 1:  # one step may be lost
             last = stats.inbox.get(timeout=10.0).message
     assert report["counters"]["resynced"] == 1
-    # A command of the killed agent may still be answered after the restart: one result late.
-    assert set(report["rejected"]) <= {"old_step"}
+    # A command of the killed agent may still be answered after the restart: one result late,
+    # refused as old, or skipped for the newer one that came with it (counted, superseded).
+    assert set(report["rejected"]) <= {"old_step", "superseded"}
     assert last.rejected_by_reason == {}  # seqs kept increasing: no duplicate after the resume
 
 
