@@ -278,6 +278,7 @@ class QueryServer(Generic[M]):
     def __init__(
         self, session: zenoh.Session, key: str, expected: type[M], *,
         inbox: Inbox | None = None, rejects: RejectCounter | None = None,
+        seal: Seal | None = None,
     ) -> None:
         spec = topics.spec_of(key)
         if spec.kind != "query":
@@ -286,13 +287,22 @@ class QueryServer(Generic[M]):
         self.expected = expected
         self.inbox = inbox if inbox is not None else Inbox()
         self.rejects = rejects if rejects is not None else RejectCounter()
+        self._seal = seal
         inbox_, convert = self.inbox, self._convert
         self._queryable = session.declare_queryable(key, lambda q: inbox_.push(convert, q))
 
     def _convert(self, query: zenoh.Query) -> PendingQuery[M]:
         payload = query.payload
+        data = payload.to_bytes() if payload is not None else b""
+        if self._seal is not None:
+            attachment = query.attachment
+            if not self._seal.check(str(query.key_expr), data,
+                                    None if attachment is None else attachment.to_bytes()):
+                self.rejects.add("unsealed")
+                _drop(query)
+                return _SKIP
         try:
-            msg = decode_message(payload.to_bytes() if payload is not None else b"", self.expected)
+            msg = decode_message(data, self.expected)
         except MessageError as exc:
             self.rejects.add(exc.reason)
             _drop(query)
@@ -310,14 +320,18 @@ class QueryServer(Generic[M]):
 
 
 def request(
-    session: zenoh.Session, key: str, msg: Message, expected: type[M], *, timeout_s: float
+    session: zenoh.Session, key: str, msg: Message, expected: type[M], *, timeout_s: float,
+    seal: Seal | None = None,
 ) -> M:
     """Send one query and return the first valid reply; BusError if none arrives in time.
 
+    With `seal` the query carries its seal (a sealed QueryServer refuses it otherwise).
     Blocking: call it from a service loop, never from a callback.
     """
     started = time.monotonic()
-    replies = session.get(key, payload=encode_message(msg), timeout=timeout_s,
+    sent = encode_message(msg)
+    attachment = None if seal is None else seal.of(key, sent)
+    replies = session.get(key, payload=sent, timeout=timeout_s, attachment=attachment,
                           congestion_control=zenoh.CongestionControl.BLOCK)
     problems: list[str] = []
     timed_out = False

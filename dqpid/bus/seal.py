@@ -6,7 +6,8 @@ local user), and to remote learners in the run folder's credentials.json. A seal
 truncated HMAC-SHA256 of a sample's key and payload under that secret, sent as the sample's
 Zenoh attachment. The keys whose forgery would end or drive a run are sealed: the run's
 control (start/stop, from the supervisor), the services' lifecycles ("done", "failed"), the
-lockstep exchange (StepResults, GainCommands) and the agents' statuses (the run's progress).
+lockstep exchange (StepResults, GainCommands), the agents' statuses (the run's progress) and
+their replay queries (which store transitions).
 A receiver that holds the secret drops, and counts as "unsealed", a sample without a valid
 seal. Zenoh gives a subscriber no proof of who sent a sample (its source info is whatever
 the sender wrote), so this holds even on an open bus (`dqpid run --insecure`), where anyone

@@ -68,7 +68,7 @@ class AgentService:
         self.replay = BusReplay(ctx.session, ctx.run, self.agent_id,
                                 scope=args.replay_scope, timeout_s=args.replay_timeout_s,
                                 resumed=bool(args.resume), counts=self.counts,
-                                rejects=ctx.rejects)
+                                rejects=ctx.rejects, seal=ctx.seal)
         self.out = Commands(ctx.session, ctx.run, self.agent_id, self.plant_id, ctx.seal)
         self.learner = LearningStep(agent, self.replay, self.out, agent_id=self.agent_id,
                                     plant_id=self.plant_id)

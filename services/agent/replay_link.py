@@ -24,7 +24,7 @@ from typing import Literal
 import zenoh
 
 from dqpid import topics
-from dqpid.bus import RejectCounter, request
+from dqpid.bus import RejectCounter, Seal, request
 from dqpid.core.observation import Transition as CoreTransition
 from dqpid.errors import BusError
 from dqpid.schemas.messages import SampleReply, SampleRequest, Transition
@@ -40,8 +40,9 @@ class BusReplay:
     def __init__(self, session: zenoh.Session, run: str, learner_id: str, *,
                  scope: Literal["own", "all"],
                  timeout_s: float, resumed: bool, counts: dict[str, int],
-                 rejects: RejectCounter) -> None:
+                 rejects: RejectCounter, seal: Seal | None = None) -> None:
         self.session, self.run, self.learner_id = session, run, learner_id
+        self.seal = seal  # the replay takes only the run's own queries (dqpid.bus.seal)
         self.scope, self.timeout_s, self.resumed = scope, timeout_s, resumed
         self.counts, self.rejects = counts, rejects
         self.counts.update(dict.fromkeys(COUNTERS, 0))
@@ -69,7 +70,8 @@ class BusReplay:
         return False
 
     def request(self, req: SampleRequest) -> SampleReply:
-        return request(self.session, self.key, req, SampleReply, timeout_s=self.timeout_s)
+        return request(self.session, self.key, req, SampleReply, timeout_s=self.timeout_s,
+                       seal=self.seal)
 
     def exchange(self, store: CoreTransition | None, n: int, seed: int, cer: bool
                  ) -> list[CoreTransition]:

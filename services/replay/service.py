@@ -236,7 +236,7 @@ def body(ctx: ServiceContext) -> int:
         recovered = recover(store, segments)
     inbox = Inbox()
     with QueryServer(ctx.session, topics.replay_sample_all(ctx.run), SampleRequest, inbox=inbox,
-                     rejects=ctx.rejects), \
+                     rejects=ctx.rejects, seal=ctx.seal), \
             Publisher(ctx.session, topics.replay_stats(ctx.run)) as stats_pub:
         server = ReplayServer(ctx, store, segments, stats_pub, recovered=recovered)
         log.info("ready: capacity %d per source, %d in all; %s", per_source, total,

@@ -11,9 +11,10 @@ seq 10**12, zero-gain GainCommands for the next steps, and a control "stop".
   anything to reject.
 - `dqpid run --insecure`: the same forgeries from an unauthenticated peer reach the services,
   and none ends the run early, lets it exit 0 with steps undone or changes what it learns: the
-  StepResult, the "done", the gains and the stop carry no seal of the run and are refused as
-  "unsealed", the replay's seq as beyond the run's steps; each is counted where it was
-  refused, and the metrics are still `dqpid sim`'s.
+  StepResult, the "done", the replay query, the gains and the stop carry no seal of the run
+  and are refused as "unsealed"; each is counted where it was refused, and the metrics are
+  still `dqpid sim`'s. (What the content checks behind the seals refuse, such as the seq
+  beyond the run's steps, is tested against the services' logic directly.)
 
 Each test prints a FIGURES line (docs/reliability.md quotes them).
 """
@@ -121,7 +122,7 @@ def test_forgeries_on_an_open_bus_neither_end_the_run_nor_pass_unnoticed(
     # Refused at the edges, each where it arrived: without the run's seal (dqpid.bus.seal).
     assert services["agent0"]["rejected"] == {"unsealed": 2}  # the StepResult, the stop
     assert services["plant0"]["rejected"] == {"unsealed": ZERO_GAIN_STEPS + 1}  # gains, stop
-    assert services["replay0"]["rejected"] == {"beyond_steps": 1}  # the seq
+    assert services["replay0"]["rejected"] == {"unsealed": 1}  # the seq 10**12
     assert summary["supervisor"]["rejected"] == {"unsealed": 1}  # the "done"
     sim = run_inprocess(run.scenario()).summary
     for key in ("metrics", "metrics_raw", "sim_time_s"):

@@ -8,10 +8,10 @@ the size limit and a message with an out-of-range field; plus well-formed messag
 the wrong plant or run. The run must still complete every step exactly as planned, and
 summary.json must count each rejection by reason for each service that received it (the
 logger records what is valid but not wanted on a key as dropped "wrong_type"). The run is
-`--insecure` (an open bus the peer can join); the gains, control and step keys carry the
-run's seal, which the plant and the agent check before anything else: whatever the peer sends
-there is "unsealed" (the reasons of each payload are counted where no seal is checked: the
-replay's queries, the logger, and the services' own tests).
+`--insecure` (an open bus the peer can join); the gains, control and step keys and the
+replay's queries carry the run's seal, which the services check before anything else: whatever the peer sends
+there, and in the replay's queries, is "unsealed" (the reasons of each payload are counted
+where no seal is checked: the logger, and the services' own tests).
 """
 
 from __future__ import annotations
@@ -120,7 +120,7 @@ def test_hostile_messages_are_counted_and_the_run_completes(launch: Launch, tmp_
         for reason, payload in hostile_payloads(sample_key, rng).items():
             replies = list(s.get(sample_key, payload=payload, timeout=5.0))
             assert all(r.ok is None for r in replies), reason  # declined, never answered
-            add(expected["replay0"], reason)
+            add(expected["replay0"], "unsealed")
         probe.poll()
         assert probe.steps["agent0"] < STEPS, "the run ended before the hostile messages"
 
