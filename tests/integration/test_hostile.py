@@ -1,17 +1,17 @@
 """Hostile messages on every key a supervised run listens to, while it runs.
 
 A test peer joins the bus of a running `dqpid run` (husky, lockstep) and sends, on each of the
-plant's gains key, the control key, the replay's insert key, the agent's plant step key and
-the meta key, and as queries to the replay's sample queryable: random bytes, a valid message of
-the wrong type, a message with NaN values, a message with too many values, a payload above
-the size limit and a message with an out-of-range field; plus well-formed messages addressed to
-the wrong plant or run. The run must still complete every step exactly as planned, and
-summary.json must count each rejection by reason for each service that received it (the
-logger records what is valid but not wanted on a key as dropped "wrong_type"). The run is
-`--insecure` (an open bus the peer can join); the gains, control and step keys and the
-replay's queries carry the run's seal, which the services check before anything else: whatever the peer sends
-there, and in the replay's queries, is "unsealed" (the reasons of each payload are counted
-where no seal is checked: the logger, and the services' own tests).
+plant's gains key, the control key, the replay's insert key, the agent's plant step key and the
+meta key, and as queries to the replay's sample queryable: random bytes, a valid message of the
+wrong type, a message with NaN values, a message with too many values, a payload above the size
+limit and a message with an out-of-range field; plus well-formed messages addressed to the wrong
+plant or run. The run must still complete every step exactly as planned, and summary.json must
+count each rejection by reason for each service that received it (the logger records what is
+valid but not wanted on a key as dropped "wrong_type"). The run is `--insecure` (an open bus the
+peer can join); the gains, control and step keys and the replay's queries carry the run's seal,
+which the services check before anything else: whatever the peer sends there, and in the
+replay's queries, is "unsealed" (the reasons of each payload are counted where no seal is
+checked: the logger, and the services' own tests).
 """
 
 from __future__ import annotations
