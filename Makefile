@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed
 # Exact versions of everything installed into .venv (see `make lock`).
 LOCK   := constraints.txt
 
-.PHONY: demo test lint bench results clean compose lock lock-check
+.PHONY: demo test lint bench results clean compose protocol lock lock-check
 
 # .venv is rebuilt from scratch whenever pyproject.toml or the lock changes, so it holds the
 # lock's packages and nothing else. pip, setuptools and wheel come first, at their pins, and
@@ -29,15 +29,17 @@ lock:
 lock-check: $(STAMP)
 	$(BIN)/python .ci/lock.py check
 
+# Learning that shows (scenarios/husky-demo.toml), with the same run's IAE at its initial gains
+# held fixed beside it; scenarios/husky.toml is the paper's run.
 demo: $(STAMP)
-	$(BIN)/dqpid run scenarios/husky.toml --out runs/husky
-	$(BIN)/dqpid report runs/husky
+	$(BIN)/dqpid run scenarios/husky-demo.toml --out runs/husky-demo --against fixed-initial
+	$(BIN)/dqpid report runs/husky-demo
 
 test: $(STAMP)
 	$(BIN)/pytest
 
 lint: $(STAMP)
-	$(BIN)/ruff check dqpid schemas services tests
+	$(BIN)/ruff check dqpid schemas services tests examples
 	cd "$$(.ci/typecheck-tree.sh)" && $(CURDIR)/$(BIN)/mypy --config-file $(CURDIR)/pyproject.toml -p dqpid
 
 # Side-by-side performance figures and the targets beside them (about two minutes; run it on an
@@ -50,8 +52,16 @@ bench: $(STAMP)
 compose: $(STAMP)
 	$(BIN)/python -m dqpid.services.supervisor.compose scenarios > docker-compose.yml
 
+# docs/plant-protocol.md and docs/schemas/*.json are generated from the topic table and the
+# wire Structs (tests check they are current).
+protocol: $(STAMP)
+	$(BIN)/python -m dqpid.plant_protocol docs
+
+# `make results DASK=tcp://HOST:8786` runs its runs on that Dask scheduler (DASK=local: a
+# LocalCluster here); the figures are the same.
 results: $(STAMP)
-	$(BIN)/python -m dqpid.analysis.results_doc --seeds 10 --out docs/results.md
+	$(BIN)/python -m dqpid.analysis.results_doc --seeds 10 --out docs/results.md \
+		$(if $(DASK),--dask $(DASK))
 
 clean:
 	rm -rf runs .pytest_cache .mypy_cache .ruff_cache

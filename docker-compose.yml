@@ -31,6 +31,57 @@ x-dqpid: &dqpid
     - ${DQPID_SCENARIOS:-./scenarios}:/opt/dqpid/scenarios:ro
 
 services:
+# --- profile first-order: An external plant (examples/first_order_plant.py) joins the run; 200 ...
+  first-order-prepare:
+    <<: *dqpid
+    profiles: ["first-order"]
+    command: ["run", "/opt/dqpid/scenarios/first-order.toml", "--out", "/runs/first-order",
+              "--prepare"]
+  first-order-router:
+    <<: *dqpid
+    profiles: ["first-order"]
+    command: ["service", "router", "--run", "first-order", "--id", "router0", "--listen",
+              "tcp/0.0.0.0:7447", "--standalone"]
+  first-order-logger0:
+    <<: *dqpid
+    profiles: ["first-order"]
+    command: ["service", "logger", "--run", "first-order", "--id", "logger0", "--scenario",
+              "/runs/first-order/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
+              "tcp/first-order-router:7447", "--out", "/runs/first-order", "--standalone",
+              "--meta-wait-s", "60.0"]
+    depends_on:
+      first-order-prepare: {condition: service_completed_successfully}
+      first-order-router: {condition: service_started}
+  first-order-replay0:
+    <<: *dqpid
+    profiles: ["first-order"]
+    command: ["service", "replay", "--run", "first-order", "--id", "replay0", "--scenario",
+              "/runs/first-order/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
+              "tcp/first-order-router:7447", "--data-dir", "/runs/first-order/replay",
+              "--standalone"]
+    depends_on:
+      first-order-prepare: {condition: service_completed_successfully}
+      first-order-router: {condition: service_started}
+  first-order-agent0:
+    <<: *dqpid
+    profiles: ["first-order"]
+    command: ["service", "agent", "--run", "first-order", "--id", "agent0", "--scenario",
+              "/runs/first-order/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
+              "tcp/first-order-router:7447", "--index", "0", "--plant-id", "plant0",
+              "--checkpoint-dir", "/runs/first-order/checkpoints/agent0", "--standalone"]
+    depends_on:
+      first-order-prepare: {condition: service_completed_successfully}
+      first-order-router: {condition: service_started}
+  first-order-supervisor:
+    <<: *dqpid
+    profiles: ["first-order"]
+    command: ["run", "/runs/first-order/scenario.toml", "--out", "/runs/first-order", "--external",
+              "--run-id", "first-order", "--connect", "tcp/first-order-router:7447", "--listen",
+              "tcp/0.0.0.0:7447"]
+    depends_on:
+      first-order-prepare: {condition: service_completed_successfully}
+      first-order-router: {condition: service_started}
+
 # --- profile husky: Clearpath Husky, fixed set point (0.33 m/s, -0.19 rad/s), 400 learning steps
   husky-prepare:
     <<: *dqpid
@@ -157,6 +208,65 @@ services:
     depends_on:
       husky-adapt-prepare: {condition: service_completed_successfully}
       husky-adapt-router: {condition: service_started}
+
+# --- profile husky-demo: Husky from sluggish PI gains, a ±0.3 m/s, ±0.5 rad/s square wave, 300 ...
+  husky-demo-prepare:
+    <<: *dqpid
+    profiles: ["husky-demo"]
+    command: ["run", "/opt/dqpid/scenarios/husky-demo.toml", "--out", "/runs/husky-demo",
+              "--prepare"]
+  husky-demo-router:
+    <<: *dqpid
+    profiles: ["husky-demo"]
+    command: ["service", "router", "--run", "husky-demo", "--id", "router0", "--listen",
+              "tcp/0.0.0.0:7447", "--standalone"]
+  husky-demo-logger0:
+    <<: *dqpid
+    profiles: ["husky-demo"]
+    command: ["service", "logger", "--run", "husky-demo", "--id", "logger0", "--scenario",
+              "/runs/husky-demo/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
+              "tcp/husky-demo-router:7447", "--out", "/runs/husky-demo", "--standalone",
+              "--meta-wait-s", "60.0"]
+    depends_on:
+      husky-demo-prepare: {condition: service_completed_successfully}
+      husky-demo-router: {condition: service_started}
+  husky-demo-replay0:
+    <<: *dqpid
+    profiles: ["husky-demo"]
+    command: ["service", "replay", "--run", "husky-demo", "--id", "replay0", "--scenario",
+              "/runs/husky-demo/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
+              "tcp/husky-demo-router:7447", "--data-dir", "/runs/husky-demo/replay", "--standalone"]
+    depends_on:
+      husky-demo-prepare: {condition: service_completed_successfully}
+      husky-demo-router: {condition: service_started}
+  husky-demo-plant0:
+    <<: *dqpid
+    profiles: ["husky-demo"]
+    command: ["service", "plant", "--run", "husky-demo", "--id", "plant0", "--scenario",
+              "/runs/husky-demo/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
+              "tcp/husky-demo-router:7447", "--index", "0", "--agent-id", "agent0", "--standalone"]
+    depends_on:
+      husky-demo-prepare: {condition: service_completed_successfully}
+      husky-demo-router: {condition: service_started}
+  husky-demo-agent0:
+    <<: *dqpid
+    profiles: ["husky-demo"]
+    command: ["service", "agent", "--run", "husky-demo", "--id", "agent0", "--scenario",
+              "/runs/husky-demo/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
+              "tcp/husky-demo-router:7447", "--index", "0", "--plant-id", "plant0",
+              "--checkpoint-dir", "/runs/husky-demo/checkpoints/agent0", "--standalone"]
+    depends_on:
+      husky-demo-prepare: {condition: service_completed_successfully}
+      husky-demo-router: {condition: service_started}
+  husky-demo-supervisor:
+    <<: *dqpid
+    profiles: ["husky-demo"]
+    command: ["run", "/runs/husky-demo/scenario.toml", "--out", "/runs/husky-demo", "--external",
+              "--run-id", "husky-demo", "--connect", "tcp/husky-demo-router:7447", "--listen",
+              "tcp/0.0.0.0:7447"]
+    depends_on:
+      husky-demo-prepare: {condition: service_completed_successfully}
+      husky-demo-router: {condition: service_started}
 
 # --- profile husky-fast-turn: Husky with w_ref = -1.9 rad/s: unreachable, shows actuator saturation
   husky-fast-turn-prepare:

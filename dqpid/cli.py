@@ -1,7 +1,8 @@
 """The `dqpid` command: one entry point, one sub-command per task.
 
 Every sub-command is `main`-style: it returns an exit code, prints results to stdout and one
-clear line to stderr for a user error (exit 2), never a traceback for bad input.
+clear line to stderr for a user error (exit 2) or a fault of the machine (a full disk, a
+read-only file system, permissions: exit 1), never a traceback.
 """
 
 from __future__ import annotations
@@ -13,21 +14,30 @@ from pathlib import Path
 from typing import Any, get_args
 
 from dqpid import __version__, service_kinds
-from dqpid.argtypes import endpoint, non_negative_int, positive_int
+from dqpid.argtypes import (
+    endpoint,
+    live_view_address,
+    non_negative_int,
+    positive_float,
+    positive_int,
+)
 from dqpid.cli_common import (
     check_out_dir,
     fail,
     format_summary,
     scenario_with_args,
     variant_list,
+    with_service_overrides,
     write_json,
 )
 from dqpid.core.params import PresetName
-from dqpid.errors import ConfigError, DQPIDError
+from dqpid.errors import ConfigError, DQPIDError, OutputError
 from dqpid.schemas.scenario import Scenario
 
 INSECURE_WARNING = ("warning: --insecure: the run's bus is open (no credentials, access rules or "
                     "TLS): anyone who reaches it can read it and publish on it")
+# dqpid.inprocess.Baseline (not imported here: it loads MuJoCo; a test checks they agree)
+BASELINES = ("fixed-initial", "fixed-tuned", "fixed-autotune", "adaptive")
 
 
 def _add_run_args(p: argparse.ArgumentParser, default_out: str) -> None:
@@ -83,13 +93,15 @@ def cmd_sim(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    from dqpid.schemas.live import live_address
     from dqpid.schemas.scenario import check_launchable, with_overrides
     from dqpid.services.supervisor.summary import run_and_summarise
 
     scenario = scenario_with_args(args.scenario, args.seed, args.steps, args.preset)
-    if args.mode:
-        scenario = with_overrides(scenario, mode=args.mode)
     try:  # before anything is printed: a scenario error is one line naming the file
+        if args.mode:
+            scenario = with_overrides(scenario, mode=args.mode)
+        scenario = with_service_overrides(scenario, live=args.live, pace=args.pace)
         check_launchable(scenario)
     except ConfigError as exc:
         return fail(f"{args.scenario}: {exc}")
@@ -104,8 +116,16 @@ def cmd_run(args: argparse.Namespace) -> int:
     print(f"dqpid run {args.scenario} ({scenario.mode}) -> {out}", flush=True)
     if args.insecure:
         print(INSECURE_WARNING, file=sys.stderr, flush=True)
+    if scenario.services.live:
+        host, port = live_address(scenario.services.live)
+        print(f"live view: in Foxglove, Open connection -> Foxglove WebSocket -> "
+              f"ws://{host}:{port}", flush=True)
     code, summary = run_and_summarise(scenario, out, progress=not args.quiet,
                                       insecure=args.insecure)
+    if args.against and code == 0 and "metrics" in summary:
+        from dqpid.baseline_comparison import compare_to_baseline
+
+        summary["against"] = compare_to_baseline(summary, scenario, args.against)
     return _report_run(summary, out, code)
 
 
@@ -155,9 +175,17 @@ def cmd_run_external(args: argparse.Namespace, scenario: Scenario, out: Path) ->
 def _report_run(summary: dict[str, Any], out: Path, code: int) -> int:
     from dqpid.services.supervisor.summary import final_line, report_lines
 
-    write_json(out / "summary.json", summary)
+    try:
+        write_json(out / "summary.json", summary)
+    except OutputError as exc:  # e.g. the disk that filled up during the run
+        summary["failed"] = "; ".join(filter(None, (summary.get("failed"), str(exc))))
+        code = code or 1
     if "metrics" in summary:
         print(format_summary(summary))
+    if "against" in summary:
+        from dqpid.baseline_comparison import comparison_lines
+
+        print("\n".join(comparison_lines(summary["against"])))
     print("\n".join(report_lines(summary, out)), flush=True)
     if code != 0:  # the last line says what went wrong, whatever was printed before
         print(final_line(summary, out, code), file=sys.stderr, flush=True)
@@ -171,12 +199,42 @@ def cmd_report(args: argparse.Namespace) -> int:
         pair = {} if args.plant is None else {"plant_id": args.plant}
         report = build_report(args.recording, args.out, **pair)
     except OSError as exc:  # an unreadable recording, an output folder that cannot be written
-        return fail(f"{exc.filename or args.recording}: {exc.strerror or exc}")
+        return fail(f"{exc.filename or args.recording}: {exc.strerror or exc}", 1)
     print(f"dqpid report {args.recording} -> {report.out}")
     for warning in report.warnings:
         print(f"  warning: {warning}")
     print(format_summary(report.metrics))
     print(f"wrote {report.html}, {report.metrics_json.name} and {len(report.figures)} figures")
+    return 0
+
+
+def cmd_recover(args: argparse.Namespace) -> int:
+    from dqpid.recording import RECORDING_FILE
+    from dqpid.recovery import Recovery, recover, recover_parts
+
+    src: Path = args.file
+    if src.is_dir():
+        if args.out is not None:
+            return fail(f"--out: {src} is a folder; give one file to write elsewhere")
+        if not (src / RECORDING_FILE).is_file():
+            return fail(f"{src}: a folder without {RECORDING_FILE}")
+        done: list[Recovery] = recover_parts(src / RECORDING_FILE)
+        if not done:
+            print(f"dqpid recover: every part of {src / RECORDING_FILE} is complete already")
+    elif not src.is_file():
+        return fail(f"{src}: no such file")
+    else:
+        one = recover(src, args.out)
+        if not one.rewritten:
+            print(f"dqpid recover: {src} is complete already (footer and summary read); "
+                  "nothing written")
+        done = [one] if one.rewritten else []
+    for r in done:
+        skipped = (f"; {r.attachments_skipped} attachments not carried over"
+                   if r.attachments_skipped else "")
+        print(f"dqpid recover: wrote {r.path}: a complete MCAP with {r.messages} messages on "
+              f"{r.channels} channels and {r.metadata} metadata records; {r.lost_bytes} of "
+              f"{r.source_bytes} bytes after the last intact record were lost{skipped}")
     return 0
 
 
@@ -203,7 +261,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
     seeds = range(args.seed_start, args.seed_start + args.seeds)
     out: Path = args.out or Path("runs") / f"{scenario.name}-compare"
     print(f"dqpid compare {scenario.name}: {len(variants)} variants x {args.seeds} seeds")
-    results = run_compare(scenario, variants, seeds, steps=args.steps, workers=args.workers)
+    results = run_compare(scenario, variants, seeds, steps=args.steps, workers=args.workers,
+                          dask=args.dask)
     agg = aggregate(results)
     for signal, label in (("metrics", "filtered signal"), ("metrics_raw", "raw signal")):
         print(f"\n{scenario.name}, {label} (mean ± std over seeds {seeds.start}..{seeds.stop - 1})")
@@ -250,7 +309,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_run_args(p, "runs/<name>-sim")
     p.add_argument(
         "--baseline",
-        choices=["fixed-initial", "fixed-tuned", "fixed-autotune", "adaptive"],
+        choices=BASELINES,
         default=None,
         help="no learning: hold gains fixed (the learner's random initial gains, or tuned "
         "gains), or adapt them with an online model-based tuner (adaptive: RLS + SIMC PI)",
@@ -269,6 +328,15 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="lockstep: the plant waits for the learner; realtime: its own clock",
     )
+    p.add_argument("--live", type=live_view_address, default=None, metavar="[HOST:]PORT",
+                   help="serve the run to Foxglove while it runs (services.live), on loopback "
+                        "unless HOST is given: open ws://HOST:PORT in Foxglove")
+    p.add_argument("--pace", type=positive_float, default=None, metavar="X",
+                   help="lockstep: run at most X times real time, e.g. 10 (services.pace); "
+                        "results are the same at any pace")
+    p.add_argument("--against", choices=BASELINES, default=None,
+                   help="then run this baseline of the same scenario in process (as dqpid sim "
+                        "--baseline) and print its IAE beside the run's")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.add_argument("--insecure", action="store_true",
                    help="an open bus: no credentials, access rules or TLS (for third-party "
@@ -290,7 +358,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--steps", type=positive_int, default=None,
                    help="override the learning steps")
     p.add_argument("--workers", type=positive_int, default=None,
-                   help="parallel processes (default: cores)")
+                   help="parallel processes (default: cores; with --dask local: its workers)")
+    p.add_argument("--dask", default=None, metavar="ADDRESS",
+                   help="run the runs as tasks on the Dask scheduler at ADDRESS (e.g. "
+                        "tcp://10.0.0.1:8786; every worker needs DQPID installed), or 'local' "
+                        "for a LocalCluster on this machine")
     p.add_argument("--out", type=Path, default=None, help="output folder for compare.json")
     p.set_defaults(func=cmd_compare)
     _add_service_parser(sub)
@@ -302,9 +374,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=None,
                    help="output folder (default RUN_DIR/report, RUN_DIR/report-ID for --plant)")
     p.add_argument("--plant", default=None, metavar="ID",
-                   help="the plant (and its agent) the figures and metrics show; a fleet's "
-                        "report lists every pair (default plant0)")
+                   help="draw only this plant and its agent (a fleet's report without it "
+                        "draws every pair, figures named with their plant id)")
     p.set_defaults(func=cmd_report)
+
+    p = sub.add_parser(
+        "recover", help="rewrite a torn recording (e.g. its logger was killed) as a complete "
+                        "indexed MCAP",
+        description="Read FILE up to its last intact record and write it again with MCAP's "
+                    "summary and footer, so every MCAP tool opens it (as `mcap recover` does). "
+                    "In place unless --out is given; a run folder recovers every torn part.")
+    p.add_argument("file", type=Path, metavar="FILE", help="an MCAP file or a run folder")
+    p.add_argument("--out", type=Path, default=None, help="write here instead of in place")
+    p.set_defaults(func=cmd_recover)
 
     from dqpid.bench.command import add_bench_parser
 
@@ -316,8 +398,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         code: int = args.func(args)
+    except OutputError as exc:  # the machine (disk, permissions), not the input
+        return fail(str(exc), 1)
     except DQPIDError as exc:
         return fail(str(exc))
+    except OSError as exc:  # one not foreseen: still one line, and the machine's fault
+        return fail(f"{exc.filename or 'I/O'}: {exc.strerror or exc}", 1)
     except KeyboardInterrupt:
         return fail("interrupted", 130)
     return code

@@ -9,12 +9,15 @@ Each kind runs as `python -m dqpid.services.<kind>` (`dqpid service <kind>`).
 | kind | publishes (under dqpid/<run>/) | answers | instances | restarted | consumer |
 |---|---|---|---|---|---|
 | logger | - | - | one if services.logger | yes | yes |
+| live | - | - | one if services.live | yes | yes |
 | replay | replay/stats | replay/sample | one if services.replay | yes | yes |
 | plant | plant/<plant>/state and /step | - | per plant | no | no |
 | agent | agent/<agent>/gains and /status | - | per plant | --resume | no |
 | router | - | - | started apart | no | no |
 
-An agent also queries replay/sample/<agent> (its replay exchange). Every kind also publishes
+With `plant.kind = "external"` no plant process is planned: a plant of one's own joins and
+speaks the plant row's topics (docs/plant-protocol.md). An agent also queries
+replay/sample/<agent> (its replay exchange). Every kind also publishes
 its own lifecycle and heartbeat keys and declares its liveliness token (`topics.LIFECYCLE`,
 `HEARTBEAT`, `ALIVE`, keyed by kind and id). Invariants (tests check
 them): a kind's `publishes` are exactly the pub/sub rows of `topics.TOPICS` whose publisher is
@@ -33,8 +36,8 @@ import msgspec
 from dqpid import topics
 from dqpid.topics import TopicSpec
 
-# How many processes of a kind the supervisor plans: one (if its `services.<kind>` switch is
-# on), one per plant (`services.plants`), or none (started apart, like the router).
+# How many processes of a kind the supervisor plans: one (if its `services.<kind>` setting is
+# on or non-empty), one per plant (`services.plants`), or none (started apart, like the router).
 Instances = Literal["optional", "per_plant", "apart"]
 
 
@@ -49,6 +52,9 @@ class ServiceKind(msgspec.Struct, frozen=True, kw_only=True):
     restartable: bool = False  # the supervisor restarts it after a crash or hang
     restart_args: tuple[str, ...] = ()  # added to its command line when it is restarted
     consumer: bool = False  # others' BLOCK puts wait on its loop
+    # SIGTERM to SIGKILL when the supervisor kills it as hung: above its worst measured time
+    # from SIGTERM to exit (docs/reliability.md), so a stuck loop that wakes up stops cleanly.
+    sigterm_grace_s: float = 2.0
 
     @property
     def module(self) -> str:
@@ -56,7 +62,16 @@ class ServiceKind(msgspec.Struct, frozen=True, kw_only=True):
         return f"dqpid.services.{self.name}"
 
 
-LOGGER = ServiceKind(name="logger", subscribes=(topics.ALL,), restartable=True, consumer=True)
+# The logger's longest drain on stop (its --drain-max-s): a hung logger killed while the run
+# goes on never sees its bus go quiet. Its finish and exit add at most LOGGER_EXIT_S (0.17-0.38 s
+# measured here, docs/reliability.md; the rest is margin for a busy machine).
+LOGGER_DRAIN_MAX_S = 2.0
+LOGGER_EXIT_S = 2.0
+LOGGER = ServiceKind(name="logger", subscribes=(topics.ALL,), restartable=True, consumer=True,
+                     sigterm_grace_s=LOGGER_DRAIN_MAX_S + LOGGER_EXIT_S)
+# The live view (Foxglove WebSocket): a read-only observer like the logger; a viewer must not
+# fail the run, so it is restarted, and killed first if its loop hangs.
+LIVE = ServiceKind(name="live", subscribes=(topics.ALL,), restartable=True, consumer=True)
 REPLAY = ServiceKind(name="replay", publishes=(topics.REPLAY_STATS,),
                      answers=(topics.REPLAY_SAMPLE,),
                      restartable=True, consumer=True)
@@ -69,7 +84,7 @@ AGENT = ServiceKind(name="agent",
 ROUTER = ServiceKind(name="router", subscribes=(topics.CONTROL,), instances="apart")
 
 # In the supervisor's start order (it stops them in reverse).
-KINDS: tuple[ServiceKind, ...] = (LOGGER, REPLAY, PLANT, AGENT, ROUTER)
+KINDS: tuple[ServiceKind, ...] = (LOGGER, LIVE, REPLAY, PLANT, AGENT, ROUTER)
 BY_NAME = {kind.name: kind for kind in KINDS}
 # The <service> chunk of lifecycle/alive/heartbeat keys: every service process a run has.
 SERVICE_KINDS = tuple(kind.name for kind in KINDS)

@@ -20,8 +20,9 @@ import msgspec.inspect
 
 from dqpid.core.params import PRESETS, AgentParams, PresetName, validate
 from dqpid.errors import ConfigError
+from dqpid.schemas.live import live_address
 from dqpid.schemas.messages import ID_PATTERN, MAX_BATCH, MAX_TICKS_PER_STEP
-from dqpid.schemas.plant import PlantConfig, Positive
+from dqpid.schemas.plant import EXTERNAL, PlantConfig, Positive
 
 Mode = Literal["lockstep", "realtime"]
 
@@ -65,6 +66,11 @@ def check_launchable(scenario: Scenario) -> None:
     if 0 < hang < MIN_HANG_TIMEOUT_S:
         raise ConfigError(f"$.services.hang_timeout_s: must be 0 (not watched) or >= "
                           f"{MIN_HANG_TIMEOUT_S:g} s, got {hang:g}")
+    pace = scenario.services.pace
+    if pace and scenario.step_s / pace >= scenario.services.step_timeout_s:
+        raise ConfigError(f"$.services.pace: a learning step would take {scenario.step_s / pace:g}"
+                          f" s of wall time, not under $.services.step_timeout_s = "
+                          f"{scenario.services.step_timeout_s:g} s")
 
 
 class ServicesConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
@@ -95,9 +101,20 @@ class ServicesConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_f
     # The run's key prefix dqpid/<run_id>/; empty: a fresh id per run. Remote agents are
     # started with `--run <run_id>`, so they need it known in advance.
     run_id: str = ""
+    # Serve the run live to Foxglove on [HOST:]PORT (loopback unless a host is named); empty:
+    # no live view. `dqpid run --live` sets it.
+    live: str = ""
+    # Lockstep: run at most this many times real time (a plant publishes each tick no earlier
+    # than its simulated time / pace after the start), so a live view can be watched; 0: as
+    # fast as it runs. Results are the same at any pace. `dqpid run --pace` sets it.
+    pace: float = 0.0
 
 
 DEFAULT_PRESET: PresetName = "recommended"  # a scenario without `preset`
+# The most learning steps a run may plan: 10^7 steps of 1 s are 116 days of simulated time and
+# about 15 hours of a lockstep Husky run here. A bound, so that a typo such as 2**64 is an
+# error at once instead of a run that never ends.
+MAX_STEPS = 10_000_000
 
 
 class Scenario(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
@@ -105,7 +122,7 @@ class Scenario(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=
     description: str = ""
     preset: PresetName = DEFAULT_PRESET
     seed: int = 1234
-    steps: int = 400  # learning steps
+    steps: int = 400  # learning steps, 1 to MAX_STEPS
     mode: Mode = "lockstep"
     plant: PlantConfig = PlantConfig()
     setpoint: SetPoint = SetPoint()
@@ -165,8 +182,13 @@ def _range_problems(scenario: Scenario) -> list[str]:
     for i in range(1, len(segs)):
         if segs[i].t_s <= segs[i - 1].t_s:
             problems.append(f"$.setpoint.schedule[{i}].t_s: must increase")
-    if scenario.steps < 1:
-        problems.append(f"$.steps: must be >= 1, got {scenario.steps}")
+    if not 1 <= scenario.steps <= MAX_STEPS:
+        problems.append(f"$.steps: must be in [1, {MAX_STEPS}] (MAX_STEPS), got "
+                        f"{scenario.steps}")
+    if not re.fullmatch(ID_PATTERN, scenario.name):
+        problems.append(f"$.name: must be 1-64 letters, digits, '.', '_' or '-', starting with "
+                        f"a letter or digit (it names the output folder runs/<name>), got "
+                        f"{scenario.name!r}")
     if scenario.seed < 0:  # numpy's SeedSequence takes only non-negative seeds
         problems.append(f"$.seed: must be >= 0, got {scenario.seed}")
     ticks = scenario.timing.ticks_per_step
@@ -189,8 +211,27 @@ def _range_problems(scenario: Scenario) -> list[str]:
     if not scenario.services.hang_timeout_s >= 0:
         problems.append(f"$.services.hang_timeout_s: must be >= 0 (0: not watched), got "
                         f"{scenario.services.hang_timeout_s}")
+    if scenario.services.pace and scenario.mode != "lockstep":
+        problems.append("$.services.pace: paces lockstep only; realtime runs on the clock at "
+                        "$.timing.time_scale")
     problems.extend(_network_problems(scenario.services))
     problems.extend(_gain_problems(scenario))
+    problems.extend(_external_plant_problems(scenario))
+    return problems
+
+
+def _external_plant_problems(scenario: Scenario) -> list[str]:
+    """What only a simulated plant can do: plant changes, and the relay autotune prefix
+    (neither is part of the plant protocol an external plant speaks)."""
+    if scenario.plant.kind != EXTERNAL:
+        return []
+    problems = []
+    if scenario.plant.changes:
+        problems.append("$.plant.changes: an external plant's changes are its own (the "
+                        "supervisor cannot apply them); remove them")
+    if scenario.agent.initial_gains == "autotune":
+        problems.append("$.agent.initial_gains: 'autotune' runs the relay experiment on a "
+                        "simulated plant; an external plant starts from the learner's gains")
     return problems
 
 
@@ -225,6 +266,13 @@ def _network_problems(cfg: ServicesConfig) -> list[str]:
                         f"got {cfg.router!r}")
     if cfg.remote_agents and not cfg.router:
         problems.append("$.services.remote_agents: needs $.services.router (where they connect)")
+    if cfg.live:
+        try:
+            live_address(cfg.live)
+        except ValueError as exc:
+            problems.append(f"$.services.live: {exc}")
+    if not cfg.pace >= 0:
+        problems.append(f"$.services.pace: must be >= 0 (0: as fast as it runs), got {cfg.pace}")
     return problems
 
 
@@ -318,6 +366,9 @@ def load_scenario(path: str | Path) -> Scenario:
         raise ConfigError(f"{p}: scenario file not found") from None
     except OSError as exc:
         raise ConfigError(f"{p}: cannot read: {exc.strerror}") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{p}: not UTF-8 text (byte {exc.object[exc.start]:#04x} at offset "
+                          f"{exc.start}): a scenario is a TOML file") from None
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

@@ -21,7 +21,8 @@ def dqpid(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
                           text=True, timeout=timeout, cwd=ROOT, check=False)
 
 
-@pytest.mark.parametrize("command", ["sim", "run", "compare", "report", "service", "bench"])
+@pytest.mark.parametrize("command", ["sim", "run", "compare", "report", "recover", "service",
+                                     "bench"])
 def test_every_sub_command_has_help(command: str) -> None:
     out = dqpid(command, "--help")
     assert out.returncode == 0
@@ -36,6 +37,11 @@ def test_every_sub_command_has_help(command: str) -> None:
         ('name = "x"\n[agent]\ngamma = 1.5\n', "$.agent.gamma"),  # out of range
         ('name = "x"\n[plant]\nkind = "tractor"\n', "$.plant.kind"),  # unknown plant
         ('name = "x"\nsteps = [\n', "not valid TOML"),  # not TOML
+        ('name = "x"\nsteps = 18446744073709551616\n', "$.steps: must be in [1, 10000000]"),
+        ('name = "x"\nsteps = 0\n', "$.steps"),
+        ('name = "../../x"\n', "$.name"),  # would put runs/<name> outside runs/
+        ('name = ".."\n', "$.name"),
+        ('name = "a/b"\n', "$.name"),
     ],
 )
 @pytest.mark.parametrize("command", ["sim", "run"])
@@ -50,6 +56,26 @@ def test_scenario_mistakes_give_one_line_and_exit_code_2(
     assert len(lines) == 1, out.stderr
     assert str(path) in lines[0] and fragment in lines[0]
     assert "Traceback" not in out.stderr
+
+
+@pytest.mark.parametrize("command", ["sim", "run"])
+def test_a_scenario_that_is_not_utf8_is_one_line(tmp_path: Path, command: str) -> None:
+    path = tmp_path / "latin1.toml"
+    path.write_bytes('name = "caf\u00e9"\n'.encode("latin-1"))
+    out = dqpid(command, str(path), "--out", str(tmp_path / "out"))
+    assert out.returncode == 2 and "Traceback" not in out.stderr
+    assert out.stderr.strip() == f"dqpid: {path}: not UTF-8 text (byte 0xe9 at offset 11): " \
+                                 "a scenario is a TOML file"
+
+
+@pytest.mark.parametrize("command", ["sim", "run"])
+def test_an_out_folder_under_a_file_is_a_usage_error(tmp_path: Path, command: str) -> None:
+    blocker = tmp_path / "a-file"
+    blocker.write_text("x")
+    out = dqpid(command, "scenarios/husky.toml", "--steps", "2", "--out", str(blocker / "out"))
+    assert out.returncode == 2 and "Traceback" not in out.stderr
+    assert out.stderr.strip() == f"dqpid: --out {blocker / 'out'}: {blocker} is a file, not a " \
+                                 "folder"
 
 
 def test_missing_scenario_file(tmp_path: Path) -> None:
@@ -70,6 +96,20 @@ def test_compare_runs_every_standard_variant(tmp_path: Path) -> None:
     for runs in data["runs"].values():
         assert [r["seed"] for r in runs] == [1, 2]
         assert all(r["steps"] == 3 for r in runs)
+
+
+@pytest.mark.parametrize(("command", "fragment"), [
+    ("sim", "plant kind 'external' has no simulator here: only `dqpid run` takes it"),
+    ("compare", "$.plant.kind: compare runs simulated plants; an 'external' plant joins"),
+])
+def test_an_external_plant_is_refused_where_there_is_no_run_to_join(
+        command: str, fragment: str, tmp_path: Path) -> None:
+    out = dqpid(command, "scenarios/first-order.toml", "--steps", "2", "--out", str(tmp_path),
+                *(["--seeds", "1"] if command == "compare" else []))
+    assert out.returncode == 2
+    errors = [line for line in out.stderr.splitlines() if line.startswith("dqpid: ")]
+    assert len(errors) == 1 and fragment in errors[0], out.stderr
+    assert "Traceback" not in out.stderr
 
 
 def test_unknown_compare_variant_is_a_usage_error() -> None:
@@ -202,3 +242,12 @@ def test_run_refuses_a_scenario_a_run_must_not_start_with_before_printing_anythi
     assert out == ""
     assert err == f"dqpid: {path}: $.services.hang_timeout_s: must be 0 (not watched) or >= 5 s, " \
                   "got 2\n"
+
+
+def test_the_cli_offers_the_in_process_runners_baselines() -> None:
+    from typing import get_args
+
+    from dqpid.cli import BASELINES
+    from dqpid.inprocess import Baseline
+
+    assert get_args(Baseline) == BASELINES

@@ -33,7 +33,7 @@ import json
 import logging
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -66,7 +66,7 @@ from dqpid.services.supervisor.credentials import (
 )
 from dqpid.services.supervisor.failures import RunFailed, first_line
 from dqpid.services.supervisor.outdir import set_aside_earlier
-from dqpid.services.supervisor.plan import RunPlan, build_plan, ports_needed
+from dqpid.services.supervisor.plan import RunPlan, build_plan, external_plant_keys, ports_needed
 from dqpid.services.supervisor.process import Child
 from dqpid.services.supervisor.progress import ProgressLine
 from dqpid.services.supervisor.run import Supervisor
@@ -172,6 +172,7 @@ class ExternalSupervisor(Supervisor):
                                         [0] * ports_needed(planned))
         self.children = [Child(s, out_dir / "logs") for s in self.plan.services]
         self.remote_agents: set[str] = set()
+        self.external_plants = set(external_plant_keys(scenario))
         self.progress = ProgressLine(scenario.steps, scenario.step_s, progress)
         self.error: str | None = None
         self.hung: dict[str, int] = {}  # key -> 1 once it hung (it then fails the run)
@@ -200,9 +201,10 @@ class ExternalSupervisor(Supervisor):
         stack.enter_context(declare_alive(session, self.run_id, topics.SUPERVISOR_KIND,
                                           SUPERVISOR_ID))
 
-    def _launch(self) -> None:
+    def _launch(self, wait_ready: Callable[[set[str]], None]) -> None:
         log.info("waiting for %s of run %s", ", ".join(c.spec.key for c in self.children),
                  self.run_id)
+        self._say_waiting_for_plants()
 
     def _before_start(self, meta: Publisher, control: Publisher) -> None:
         if self.scenario.services.logger:
@@ -260,7 +262,7 @@ class ExternalSupervisor(Supervisor):
         self, lifecycle: Subscription[Lifecycle], status: Subscription[AgentStatus]
     ) -> None:
         """After "stop": every service's final report, bounded by services.stop_timeout_s."""
-        keys = {c.spec.key for c in self.children}
+        keys = {c.spec.key for c in self.children} | self.external_plants
         deadline = time.monotonic() + self.scenario.services.stop_timeout_s + FINAL_REPORT_WAIT_S
         while time.monotonic() < deadline:
             self._drain(lifecycle, status)

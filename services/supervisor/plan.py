@@ -3,10 +3,12 @@
 Pure: no processes are started here. Which kinds, how many of each and in which order come
 from `dqpid.service_kinds`; every service is `python -m dqpid.services.<name>` with the common
 service arguments (the same commands docker compose runs). The supervisor's own
-session listens on `hub`; each service listens on its own port and connects to the hub, and
-Zenoh's gossip lets the peers connect to each other directly. With `services.router` every
+session listens on `hub`; each service listens on its own port and connects to the hub (and,
+after the logger, to the logger), and Zenoh's gossip lets the peers connect to each other
+directly. With `services.router` every
 service also connects to that router; with `services.remote_agents` no agent is started here
-(they run on other machines and reach the run through the router).
+(they run on other machines and reach the run through the router), and with `plant.kind =
+"external"` no plant (a plant of its own joins the run, docs/plant-protocol.md).
 """
 
 from __future__ import annotations
@@ -16,8 +18,9 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from dqpid.schemas.plant import EXTERNAL
 from dqpid.schemas.scenario import Scenario
-from dqpid.service_kinds import AGENT, KINDS, ServiceKind
+from dqpid.service_kinds import AGENT, KINDS, LOGGER, PLANT, ServiceKind
 
 
 @dataclass(frozen=True)
@@ -53,9 +56,12 @@ def instance_count(kind: ServiceKind, scenario: Scenario) -> int:
     """How many processes of `kind` the supervisor starts for `scenario`."""
     cfg = scenario.services
     if kind.instances == "per_plant":
-        return 0 if kind is AGENT and cfg.remote_agents else cfg.plants
+        elsewhere = ((kind is AGENT and cfg.remote_agents)
+                     or (kind is PLANT and scenario.plant.kind == EXTERNAL))
+        return 0 if elsewhere else cfg.plants
     if kind.instances == "optional":
-        return int(getattr(cfg, kind.name))  # services.logger, services.replay
+        # services.logger, services.replay (switches), services.live (an address or "")
+        return int(bool(getattr(cfg, kind.name)))
     return 0  # started apart (the router)
 
 
@@ -64,6 +70,7 @@ def instance_count(kind: ServiceKind, scenario: Scenario) -> int:
 KindArgs = Callable[[int, Path], list[str]]
 KIND_ARGS: dict[str, KindArgs] = {
     "logger": lambda i, out: ["--out", str(out)],
+    "live": lambda i, out: [],  # it serves on the scenario's services.live
     "replay": lambda i, out: ["--data-dir", str(out / "replay")],
     "plant": lambda i, out: ["--index", str(i), "--agent-id", f"agent{i}"],
     "agent": lambda i, out: ["--index", str(i), "--plant-id", f"plant{i}",
@@ -81,8 +88,8 @@ def build_plan(
     via_hub: bool = False,
     hub: str | None = None,
 ) -> RunPlan:
-    """Services in the start order of `dqpid.service_kinds.KINDS`: logger, replay, plants,
-    agents (stopped in reverse).
+    """Services in the start order of `dqpid.service_kinds.KINDS`: logger, live view, replay,
+    plants, agents (stopped in reverse).
 
     `via_hub` (a secured run): every service is a client of the hub, where the supervisor's
     session routes the run and checks each role; the hub is `services.router` if set (remote
@@ -95,9 +102,15 @@ def build_plan(
     upstream = hub if via_hub else cfg.router
     free = iter(ports[1:])
     specs: list[ServiceSpec] = []
+    recorder: list[str] = []  # the logger's endpoint, once planned
     for kind in KINDS:
         for i in range(instance_count(kind, scenario)):
             sid, listen = f"{kind.name}{i}", endpoint(host, next(free))
+            # Every later service links to the logger as it opens its session (Zenoh returns
+            # from open with the declarations of the peers it connected to), so its first
+            # message ("starting") already reaches the logger's subscription; a link found
+            # by gossip came too late for it in one run of three.
+            direct = [a for e in recorder for a in ("--connect", e)]
             base = [
                 python, "-m", kind.module, "--run", run_id, "--id", sid,
                 "--scenario", str(scenario_path),
@@ -106,9 +119,11 @@ def build_plan(
                 # peer link would bypass them, and peers that route partly through a router
                 # and partly directly can miss each other's subscriptions).
                 *(["--mode", "client", "--connect", upstream] if upstream
-                  else ["--listen", listen, "--connect", hub]),
+                  else ["--listen", listen, "--connect", hub, *direct]),
                 *KIND_ARGS[kind.name](i, out_dir),
             ]
+            if kind is LOGGER:
+                recorder.append(listen)
             specs.append(ServiceSpec(kind.name, sid, tuple(base), listen,
                                      tuple(base) + kind.restart_args))
     return RunPlan(run_id, hub, tuple(specs))
@@ -129,3 +144,11 @@ def remote_agent_keys(scenario: Scenario) -> tuple[str, ...]:
     """The "agent/<id>" keys of agents that run elsewhere (none unless services.remote_agents)."""
     cfg = scenario.services
     return tuple(f"agent/agent{i}" for i in range(cfg.plants)) if cfg.remote_agents else ()
+
+
+def external_plant_keys(scenario: Scenario) -> tuple[str, ...]:
+    """The "plant/<id>" keys of plants that join the run from elsewhere (plant.kind =
+    "external"); none otherwise."""
+    if scenario.plant.kind != EXTERNAL:
+        return ()
+    return tuple(f"plant/plant{i}" for i in range(scenario.services.plants))

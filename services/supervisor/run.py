@@ -3,13 +3,14 @@
 Sequence: move an earlier run's files in DIR aside (outdir.py), write the effective scenario to
 DIR/scenario.toml (what every child reads), make the run's credentials, seal and TLS files
 (security.py), open the supervisor's Zenoh session (listening on the hub endpoint: secured, a
-router every service is a client of), start the services in plan order (DIR/pids.json lists
-them), wait until each is alive (liveliness) and ready (lifecycle), publish the run metadata
-and the start command, then watch: progress from AgentStatus, crashes from the processes,
-completion from the agents' "done" lifecycle. Stop in reverse order (the stop command, then
-SIGTERM, then SIGKILL after a timeout) and collect every service's final report. What it reads
-from the bus is `BusSide` (bus_side.py), how it keeps its processes `ProcessSide`
-(process_side.py).
+router every service is a client of), start the logger and wait until it is ready
+(subscribed: the recording then holds every other service's start-up), start the others in
+plan order (DIR/pids.json lists them), wait until each is alive (liveliness) and ready
+(lifecycle), publish the run metadata and the start command, then watch: progress from
+AgentStatus, crashes from the processes, completion from the agents' "done" lifecycle. Stop in
+reverse order (the stop command, then SIGTERM, then SIGKILL after a timeout) and collect every
+service's final report. What it reads from the bus is `BusSide` (bus_side.py), how it keeps
+its processes `ProcessSide` (process_side.py).
 
 Invariants:
 - Every child is stopped on every way out of `execute` (success, failure, SIGTERM/SIGINT).
@@ -21,6 +22,8 @@ Invariants:
   its line names the step the agents had reached when they stopped (known after the stop, not
   when the signal came: they go on until the stop command reaches them).
 - DIR/pids.json's final state is "finished" (completed), "failed" or "stopped" (a signal).
+- Once every process has stopped, a recording part a killed logger left torn is rewritten
+  complete (dqpid.recovery), so every MCAP tool opens the run's files.
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ import logging
 import signal
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from types import FrameType
 
@@ -46,7 +50,8 @@ from dqpid.bus import (
 )
 from dqpid.bus.run_credentials import RunCredentials
 from dqpid.plants.autotune import autotune_wall_s
-from dqpid.recording import git_revision
+from dqpid.recording import RECORDING_FILE, git_revision
+from dqpid.recovery import recover_parts
 from dqpid.schemas.messages import AgentStatus, Heartbeat, Lifecycle, RunControl, RunMetadata
 from dqpid.schemas.scenario import (
     Scenario,
@@ -54,10 +59,17 @@ from dqpid.schemas.scenario import (
     scenario_digest,
     scenario_to_toml,
 )
+from dqpid.service_kinds import LOGGER
 from dqpid.services.supervisor.bus_side import POLL_S, BusSide
 from dqpid.services.supervisor.failures import RunFailed, RunInterrupted, first_line
 from dqpid.services.supervisor.outdir import set_aside_earlier
-from dqpid.services.supervisor.plan import RunPlan, build_plan, ports_needed, remote_agent_keys
+from dqpid.services.supervisor.plan import (
+    RunPlan,
+    build_plan,
+    external_plant_keys,
+    ports_needed,
+    remote_agent_keys,
+)
 from dqpid.services.supervisor.process import Child, describe_exit
 from dqpid.services.supervisor.process_side import ProcessSide
 from dqpid.services.supervisor.progress import ProgressLine
@@ -96,9 +108,14 @@ class Supervisor(BusSide, ProcessSide):
         # "agent/<id>" of learners started elsewhere (services.remote_agents): waited for,
         # never started, restarted or stopped here.
         self.remote_agents = set(remote_agent_keys(scenario))
-        remote = [(k.split("/")[0], k.split("/")[1]) for k in sorted(self.remote_agents)]
+        self.external_plants = set(external_plant_keys(scenario))  # waited for, like those
+        # Started elsewhere: they get their roles from credentials.json (or its per-role copy).
+        elsewhere = sorted(self.remote_agents | self.external_plants)
+        remote = [(k.split("/")[0], k.split("/")[1]) for k in elsewhere]
         self.processes = [(s.name, s.id) for s in self.plan.services] + remote
-        self.security.settle(out_dir, self.processes, remote)
+        # A plant of one's own speaks the plain protocol (docs/plant-protocol.md): no seals.
+        self.security.settle(out_dir, self.processes, remote,
+                             unsealed=bool(self.external_plants))
         self.seal: Seal | None = self.security.seal  # dqpid.bus.seal
         self.creds: RunCredentials | None = self.security.creds
         self.children = [Child(s, out_dir / "logs", env=self.security.child_env(s.id))
@@ -146,8 +163,12 @@ class Supervisor(BusSide, ProcessSide):
         lifecycle: Subscription[Lifecycle],
         status: Subscription[AgentStatus],
         alive: LivelinessWatch,
+        only: set[str] | None = None,
     ) -> None:
-        keys = {c.spec.key for c in self.children} | self.remote_agents
+        """Until every service (or those of `only`) is alive and ready; RunFailed if one
+        exits or the start-up times out."""
+        keys = only if only is not None else (
+            {c.spec.key for c in self.children} | self.remote_agents | self.external_plants)
         wanted_alive = {topics.alive(self.run_id, *k.split("/")) for k in keys}
         timeout = self.scenario.services.startup_timeout_s
         deadline = time.monotonic() + timeout
@@ -165,8 +186,7 @@ class Supervisor(BusSide, ProcessSide):
             time.sleep(POLL_S)
         if self.stop.is_set():
             raise self._interrupted("during start-up")
-        missing = sorted(keys - self.watch.ready)
-        raise RunFailed(f"services not ready after {timeout} s: {', '.join(missing)}")
+        raise self._not_ready(sorted(keys - self.watch.ready), timeout)
 
     def _monitor(
         self, lifecycle: Subscription[Lifecycle], status: Subscription[AgentStatus]
@@ -180,6 +200,7 @@ class Supervisor(BusSide, ProcessSide):
                 return
             self._check_scenarios()  # a service restarted elsewhere may read another copy
             self._watch_remote_agents()
+            self._check_external_plants()
             self._check_children()
             self._check_hangs()
             # Those checks may have waited seconds for a process to stop: take what came
@@ -244,7 +265,7 @@ class Supervisor(BusSide, ProcessSide):
             t1: float | None = None  # when the run phase started
             failure: BaseException | None = None
             try:
-                self._launch()
+                self._launch(lambda keys: self._wait_ready(lifecycle, status, alive, keys))
                 self._wait_ready(lifecycle, status, alive)
                 self._before_start(meta, control)
                 meta.put(self.metadata())
@@ -278,10 +299,20 @@ class Supervisor(BusSide, ProcessSide):
     def _enter_extra(self, session: zenoh.Session, stack: contextlib.ExitStack) -> None:
         """Entities of the session besides the supervisor's subscriptions and publishers."""
 
-    def _launch(self) -> None:
-        for c in self.children:
+    def _launch(self, wait_ready: Callable[[set[str]], None]) -> None:
+        """Start the services; the logger first, and the others once it is ready (subscribed),
+        so the recording holds their start-up too (their "starting" and "ready")."""
+        first = [c for c in self.children if c.spec.name == LOGGER.name]
+        for c in first:
             c.start()
         self.write_pids("starting")
+        if first:
+            wait_ready({c.spec.key for c in first})
+        for c in self.children:
+            if c not in first:
+                c.start()
+        self.write_pids("starting")
+        self._say_waiting_for_plants()
 
     def _before_start(self, meta: Publisher, control: Publisher) -> None:
         """The services are ready; the metadata and the start command go out next."""
@@ -291,10 +322,21 @@ class Supervisor(BusSide, ProcessSide):
 
     def _wind_down(self, lifecycle: Subscription[Lifecycle], status: Subscription[AgentStatus],
                    failure: BaseException | None) -> None:
-        self._stop_all()
-        self._collect_final(lifecycle, status)
-        self.watch.unconfirmed()
-        self.write_pids(self.finish_failure(failure))
+        try:
+            self._stop_all()
+            self._collect_final(lifecycle, status)
+            self.watch.unconfirmed()
+            self._complete_recording()
+        finally:  # pids.json ends in a final state whatever happened on the way
+            self.write_pids(self.finish_failure(failure))
+
+    def _complete_recording(self) -> None:
+        """Every process stopped: a part a killed logger left torn is rewritten complete."""
+        if self.scenario.services.logger:
+            for r in recover_parts(self.out / RECORDING_FILE):
+                log.warning("%s was left unfinished by its logger: rewritten as a complete "
+                            "MCAP (%d messages; %d bytes after its last intact record lost)",
+                            r.path, r.messages, r.lost_bytes)
 
 
 def install_stop(sup: Supervisor) -> None:

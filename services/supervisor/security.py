@@ -69,12 +69,13 @@ class RunSecurity:
         return cls(hub, Seal.new(), hub_tls, insecure=insecure)
 
     def settle(self, out_dir: Path, processes: list[tuple[str, str]],
-               remote: list[tuple[str, str]]) -> None:
-        """Once the plan is known: secured, the credentials of `processes` (`secure`); open,
-        no seal if some of them are started elsewhere (`seal_off`)."""
+               remote: list[tuple[str, str]], unsealed: bool = False) -> None:
+        """Once the plan is known: secured, the credentials of `processes` (`secure`); no seal
+        (`seal_off`) if some are started elsewhere on an open run (they cannot get the token)
+        or `unsealed` (a process that does not seal: a plant of the user's own)."""
         if not self.insecure:
             self.secure(out_dir, processes, remote)
-        elif remote:
+        if unsealed or (self.insecure and remote):
             self.seal_off()
 
     def secure(self, out_dir: Path, processes: list[tuple[str, str]],
@@ -84,7 +85,7 @@ class RunSecurity:
         process credentials-<id>.json, which holds its role only (the one to copy)."""
         tls = (None if self.hub_tls is None
                else {"root_ca_certificate": str(self.hub_tls.ca.relative_to(out_dir))})
-        assert self.seal is not None  # a secured run always seals
+        assert self.seal is not None  # made with the run; a later seal_off drops it
         self.creds = fresh_credentials(self.hub, processes, tls, self.seal.hex())
         _, self.users_file = write_run_credentials(out_dir, self.creds)
         for _, sid in remote:  # least privilege for another machine: its role only

@@ -109,11 +109,11 @@ def test_metrics_json_equals_numpy_on_the_recorded_messages(run: tuple[Path, Any
                 np.sqrt(np.mean(e[-75:, d] ** 2)), rel=1e-12)
             assert m["iae"][name] == pytest.approx(np.sum(np.abs(e[:, d])) * 0.1, rel=1e-12)
         assert m["mean_euclidean"] == pytest.approx(np.mean(np.hypot(e[:, 0], e[:, 1])))
-    # Husky's set point is constant: one segment; v_x settles after the last tick outside
-    # max(0.05 |ref|, 0.02).
+    # Husky's set point is constant: one segment; v_x settles at the first tick after the last
+    # one outside max(0.05 |ref|, 0.02) (tick k ends at (k + 1) * 0.1 s).
     e_v = ref[:, 0] - np.array([s["y_filt"][0] for s in states])
-    last_out = np.flatnonzero(np.abs(e_v) > max(0.05 * abs(ref[0, 0]), 0.02))[-1]
-    assert metrics["metrics"]["settling_time_s"]["v_x"] == pytest.approx((last_out + 1) * 0.1)
+    last_out = np.flatnonzero(np.abs(e_v) >= max(0.05 * abs(ref[0, 0]), 0.02))[-1]
+    assert metrics["metrics"]["settling_time_s"]["v_x"] == pytest.approx((last_out + 2) * 0.1)
     gains = np.array([s["gains"] for s in states])
     assert metrics["agent"]["final_gains"] == gains[-1].tolist()
     assert metrics["agent"]["gain_travel"] == pytest.approx((gains[-1] - gains[0]).tolist())
@@ -221,7 +221,7 @@ def test_truncated_recording_reports_with_the_loss_stated(
     assert main(["report", str(tmp_path / "run.mcap"), "--out", str(tmp_path / "rep")]) == 0
     out = capsys.readouterr().out
     assert f"{cut - start} bytes after the last intact record were lost" in out
-    assert "of the scenario's 30 learning steps are in the recording" in out
+    assert "of the scenario's 30 (as far as the recording attests" in out
     metrics = json.loads((tmp_path / "rep" / "metrics.json").read_text())
     assert metrics["recording"]["complete"] is False
     assert metrics["recording"]["lost_bytes"] == cut - start

@@ -39,8 +39,10 @@ from pathlib import Path
 from typing import TypeVar
 
 import pytest
+from mcap.reader import make_reader
 
 from dqpid import topics
+from dqpid.analysis.coverage import missing_ranges
 from dqpid.analysis.recording import read_run
 from dqpid.bus import Subscription
 from dqpid.cli import main
@@ -53,6 +55,7 @@ from dqpid.schemas.messages import (
     ReplayStats,
 )
 from dqpid.schemas.scenario import load_scenario, scenario_to_toml, with_overrides
+from dqpid.service_kinds import LOGGER, LOGGER_DRAIN_MAX_S
 from tests.integration.conftest import Launch
 from tests.integration.run_harness import (
     SCENARIOS,
@@ -201,19 +204,30 @@ def test_killed_logger_leaves_a_readable_part_and_continues_in_a_new_one(
 
     rec = run.recording()
     assert rec.parts == (mcap, run.out / "run.part1.mcap")
-    assert not rec.complete and rec.dropped == {}  # part 0 was never finished
+    # Part 0 was never finished: the end of the run rewrote it complete (indexed readers open
+    # it), keeping what its logger had flushed.
+    assert rec.complete and [r["path"] for r in rec.recovered] == [str(mcap)]
+    with open(mcap, "rb") as f:
+        assert make_reader(f).get_summary() is not None
     ticks = [m.tick for m in rec.of_type(PlantState)]
     assert ticks[: len(kept)] == kept and ticks == sorted(set(ticks))
     assert ticks[-1] == steps * TPS - 1  # the restarted logger recorded to the end
     summary = run.summary()
     assert summary["services"]["logger0"]["restarts"] == 1
     assert summary["recording"]["parts"] == [str(p) for p in rec.parts]
-    assert summary["plants"]["plant0"]["ticks_recorded"] == len(ticks)
+    cov = summary["plants"]["plant0"]["recording"]
+    assert cov["ticks_recorded"] == len(ticks) and cov["ticks_expected"] == steps * TPS
+    assert cov["missing_ticks"] == [list(r) for r in missing_ranges(set(ticks), steps * TPS)]
+    lost = steps * TPS - len(ticks)
+    if lost:  # what was published while no logger ran: said, and the metrics say so
+        assert f"recording: {lost} of {steps * TPS} ticks missing (ticks" in run.stdout()
+        assert f"of {steps * TPS} the plant ran" in summary["metrics_note"]
     assert summary["failed"] is None and "metrics" in summary
     print(f"FIGURES logger: {sum(before.counts.values())} messages ({len(kept)} PlantStates) "
           f"readable in the killed part, {before.lost_bytes} bytes after its last flush lost; "
           f"{sum(rec.counts.values()) - sum(before.counts.values())} messages in part 1; "
-          f"{len(ticks)}/{steps * TPS} ticks recorded in all")
+          f"{len(ticks)}/{steps * TPS} ticks recorded in all, missing {cov['missing_ticks']}; "
+          f"part 0 recovered: {rec.recovered[0]}")
 
 
 def test_killed_plant_fails_the_run_with_one_clear_line(launch: Launch, tmp_path: Path) -> None:
@@ -352,7 +366,10 @@ def test_a_hung_replay_is_killed_and_restarted(launch: Launch, tmp_path: Path) -
     assert_nothing_left(run)
     services = run.summary()["services"]
     replay, agent = services["replay0"], services["agent0"]
-    assert (replay["hung"], replay["restarts"], replay["exit_codes"]) == (1, 1, [-9, 0])
+    # SIGTERM and SIGCONT: the stopped replay wakes and stops cleanly, unless it needs longer
+    # than its 2 s grace (a busy machine) and is SIGKILLed.
+    assert (replay["hung"], replay["restarts"]) == (1, 1)
+    assert replay["exit_codes"][0] in (0, -9) and replay["exit_codes"][1] == 0
     # The agent waited up to 2 s per step for the stopped replay: slow passes, never silent.
     assert (agent["hung"], agent["restarts"]) == (0, 0)
     assert agent["counters"]["replay_skipped"] > 0
@@ -367,6 +384,44 @@ def test_a_hung_replay_is_killed_and_restarted(launch: Launch, tmp_path: Path) -
           f"ticks {steps * TPS}/{steps * TPS}")
 
 
+def test_a_hung_logger_is_continued_stops_within_its_grace_and_finishes_its_file(
+    launch: Launch, tmp_path: Path
+) -> None:
+    steps = 1500
+    run = launch(husky(tmp_path, steps, hang_timeout_s=5.0), "--quiet")
+    with bus_probe(run) as probe:
+        probe.wait_step("agent0", 100, run)
+        victim = run.service_pid("logger0")
+        os.kill(victim, signal.SIGSTOP)  # its loop and Zenoh's threads stop; BLOCK puts wait
+        wait_for("a new logger process", lambda: run.service_pid("logger0") != victim or None,
+                 30, run, probe)
+    assert run.wait(120) == 0, run.stderr()
+    assert_nothing_left(run)
+    summary = run.summary()
+    logger = summary["services"]["logger0"]
+    # SIGTERM, then SIGCONT: it drained (at most LOGGER_DRAIN_MAX_S, the run went on), finished
+    # its part and exited by itself within its grace, instead of being SIGKILLed.
+    assert (logger["hung"], logger["restarts"], logger["exit_codes"]) == (1, 1, [0, 0])
+    assert LOGGER.sigterm_grace_s > LOGGER_DRAIN_MAX_S
+    rec = run.recording()
+    assert rec.parts == (run.out / "run.mcap", run.out / "run.part1.mcap")
+    assert rec.complete and rec.recovered == ()  # both parts finished by their own logger
+    ticks = sorted({m.tick for m in rec.of_type(PlantState)})
+    cov = summary["plants"]["plant0"]["recording"]
+    assert cov["ticks_expected"] == steps * TPS and cov["ticks_recorded"] == len(ticks)
+    assert cov["missing_ticks"] == [list(r) for r in missing_ranges(ticks, steps * TPS)]
+    lost = steps * TPS - len(ticks)
+    if lost:  # published between its drain's end and its successor's start
+        assert f"recording: {lost} of {steps * TPS} ticks missing" in run.stdout()
+    log = (run.out / "logs" / "logger-logger0.log").read_text()
+    drained = re.search(rf"pid {victim}\].*drained (\d+) messages in (\d+) ms", log)
+    assert drained is not None, log[-2000:]
+    print(f"FIGURES hung logger: exits {logger['exit_codes']}; continued, it drained "
+          f"{drained[1]} messages in {drained[2]} ms (bound {LOGGER_DRAIN_MAX_S} s, grace "
+          f"{LOGGER.sigterm_grace_s} s); {len(ticks)}/{steps * TPS} ticks recorded, missing "
+          f"{cov['missing_ticks']}")
+
+
 def test_a_hung_plant_fails_the_run_saying_so(launch: Launch, tmp_path: Path) -> None:
     run = launch(husky(tmp_path, 400, hang_timeout_s=5.0), "--quiet")
     with bus_probe(run) as probe:
@@ -378,7 +433,9 @@ def test_a_hung_plant_fails_the_run_saying_so(launch: Launch, tmp_path: Path) ->
     failed_s = time.monotonic() - stopped_at
     assert_nothing_left(run)
     last = run.stderr().strip().splitlines()[-1]
-    assert last.startswith(f"dqpid run: FAILED: plant/plant0 (pid {victim}) was killed by ")
+    # Continued after its SIGTERM, it stops by itself, or is SIGKILLed 2 s later.
+    assert re.match(rf"dqpid run: FAILED: plant/plant0 \(pid {victim}\) was (stopped by "
+                    rf"SIGTERM|killed by SIGKILL): ", last), last
     assert "hung: no heartbeat for" in last and "never restarted" in last
     assert failed_s < 30.0  # the learning-step timeout (60 s) would come much later
     summary = run.summary()

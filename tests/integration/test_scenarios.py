@@ -19,7 +19,7 @@ from mcap.reader import make_reader
 
 from dqpid.analysis.recording import RunRecording
 from dqpid.inprocess import run_inprocess
-from dqpid.schemas.messages import AgentStatus, GainCommand, PlantState, StepResult
+from dqpid.schemas.messages import AgentStatus, GainCommand, Lifecycle, PlantState, StepResult
 from dqpid.schemas.scenario import Scenario
 from tests.integration.conftest import Launch
 from tests.integration.run_harness import SCENARIOS, relative_topic
@@ -28,11 +28,13 @@ pytestmark = [pytest.mark.integration, pytest.mark.timeout(120)]
 
 STEPS = 12
 SHIPPED = ("husky", "husky-fast-turn", "husky-schedule", "quadrotor", "quadrotor-schedule",
-           "husky-fleet", "husky-adapt", "quadrotor-adapt")
+           "husky-fleet", "husky-adapt", "quadrotor-adapt", "husky-demo")
+# Scenarios whose plant joins from elsewhere: tests/integration/test_external_plant.py.
+EXTERNAL_PLANT = ("first-order",)
 
 
 def test_every_shipped_scenario_is_covered() -> None:
-    assert sorted(p.stem for p in SCENARIOS.glob("*.toml")) == sorted(SHIPPED)
+    assert sorted(p.stem for p in SCENARIOS.glob("*.toml")) == sorted(SHIPPED + EXTERNAL_PLANT)
 
 
 def assert_every_channel_has_a_schema(path: Path) -> int:
@@ -108,4 +110,27 @@ def test_scenario_runs_end_to_end(name: str, launch: Launch) -> None:
     for topic, n in rec.counts.items():
         assert logger.get(f"written:{relative_topic(topic)}") == n, topic
     assert set(summary["plants"]) == {f"plant{i}" for i in range(sc.services.plants)}
+    for p in summary["plants"].values():
+        assert p["recording"]["missing_ticks"] == [] and p["recording"]["duplicate_ticks"] == 0
+    # The whole run is recorded, its start-up too: the logger was subscribed before any other
+    # service started, and every service linked to it as its session opened.
+    states = {(m.service, m.id, m.state) for m in rec.of_type(Lifecycle)}
+    for sid, svc in summary["services"].items():
+        # (The logger's own "stopped" follows the end of its recording.)
+        for state in ("starting", "ready") + (("stopped",) if sid != "logger0" else ()):
+            assert (svc["kind"], sid, state) in states, (sid, state)
     assert run.stdout().strip().splitlines()[-1].startswith("wrote ")
+
+
+def test_the_demo_prints_its_iae_against_its_initial_gains_held_fixed(launch: Launch) -> None:
+    run = launch(SCENARIOS / "husky-demo.toml", "--steps", "40", "--against", "fixed-initial")
+    assert run.wait(90) == 0, run.stderr()
+    against = run.summary()["against"]
+    fixed = run_inprocess(run.scenario(), baseline="fixed-initial").summary["metrics"]["iae"]
+    assert against["baseline"] == "fixed-initial"
+    assert against["baseline_iae"] == {d: fixed[d] for d in ("v_x", "w_z")}
+    assert against["iae"] == {d: run.summary()["metrics"]["iae"][d] for d in ("v_x", "w_z")}
+    out = run.stdout()
+    assert "against fixed-initial" in out
+    ratio = next(line for line in out.splitlines() if line.strip().startswith("ratio"))
+    assert ratio.split()[1:] == [f"{against['ratio'][d]:.2f}x" for d in ("v_x", "w_z")]

@@ -8,17 +8,20 @@ back with `read_run` alone.
 from __future__ import annotations
 
 import json
+import shutil
 import signal
 import time
 from collections.abc import Callable
 from pathlib import Path
 
 import pytest
+from mcap.exceptions import McapError
 from mcap.reader import make_reader
 
 from dqpid import topics
 from dqpid.analysis.recording import RunRecording, read_run
 from dqpid.bus import Publisher
+from dqpid.cli import main
 from dqpid.errors import RecordingError
 from dqpid.schemas.examples import example_messages, example_plant_state
 from dqpid.schemas.foxglove import PoseInFrame
@@ -118,7 +121,8 @@ def test_sigterm_finishes_a_recording_with_exact_counts(
     assert proc.wait(15.0) == 0
     run = read_run(out / "run.mcap")
     assert run.complete and run.lost_bytes == 0 and run.metadata == run_metadata(hub.run)
-    assert [m.state for m in run.messages(own)] == ["ready"]  # type: ignore[attr-defined]
+    # Its own "starting" went out before it subscribed: recorded all the same.
+    assert [m.state for m in run.messages(own)] == ["starting", "ready"]  # type: ignore[attr-defined]
     # The logger records its own heartbeats too: as many as its loop's seconds, in order.
     beats = [m.seq for m in run.messages(own_beat)]  # type: ignore[attr-defined]
     assert beats == list(range(1, len(beats) + 1))
@@ -164,6 +168,19 @@ def test_kill_9_after_a_flush_leaves_a_readable_prefix(
     assert run.metadata == run_metadata(hub.run)
     assert run.messages(key) == states
     assert run.counts[topics.plant_pose(hub.run, "p1")] == 20
+    # The killed file has no footer: an indexed reader refuses it until `dqpid recover`.
+    torn = tmp_path / "torn.mcap"
+    shutil.copy(out / "run.mcap", torn)
+    with open(torn, "rb") as f, pytest.raises(McapError):
+        make_reader(f).get_summary()
+    assert main(["recover", str(torn)]) == 0
+    with open(torn, "rb") as f:
+        reader = make_reader(f)
+        assert reader.get_summary() is not None
+        got = [json.loads(m.data)["tick"] for _, c, m in reader.iter_messages()
+               if c.topic == key]
+    assert got == list(range(20))
+    assert read_run(torn).recovered[0]["messages"] == sum(run.counts.values())
     # Restarted on the same directory: the run goes on in a new part, nothing is overwritten.
     lifecycles.clear()
     again = spawn("logger", "--out", str(out), *FAST)
