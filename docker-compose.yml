@@ -36,19 +36,22 @@ services:
     <<: *dqpid
     profiles: ["first-order"]
     command: ["run", "/opt/dqpid/scenarios/first-order.toml", "--out", "/runs/first-order",
-              "--prepare"]
+              "--prepare", "--run-id", "first-order", "--connect", "tls/first-order-router:7447"]
   first-order-router:
     <<: *dqpid
     profiles: ["first-order"]
     command: ["service", "router", "--run", "first-order", "--id", "router0", "--listen",
-              "tcp/0.0.0.0:7447", "--standalone"]
+              "tls/0.0.0.0:7447", "--credentials", "/runs/first-order/credentials.json",
+              "--standalone"]
+    depends_on:
+      first-order-prepare: {condition: service_completed_successfully}
   first-order-logger0:
     <<: *dqpid
     profiles: ["first-order"]
     command: ["service", "logger", "--run", "first-order", "--id", "logger0", "--scenario",
-              "/runs/first-order/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/first-order-router:7447", "--out", "/runs/first-order", "--standalone",
-              "--meta-wait-s", "60.0"]
+              "/runs/first-order/scenario.toml", "--out", "/runs/first-order", "--mode", "client",
+              "--connect", "tls/first-order-router:7447", "--credentials",
+              "/runs/first-order/credentials.json", "--standalone", "--meta-wait-s", "60.0"]
     depends_on:
       first-order-prepare: {condition: service_completed_successfully}
       first-order-router: {condition: service_started}
@@ -56,9 +59,9 @@ services:
     <<: *dqpid
     profiles: ["first-order"]
     command: ["service", "replay", "--run", "first-order", "--id", "replay0", "--scenario",
-              "/runs/first-order/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/first-order-router:7447", "--data-dir", "/runs/first-order/replay",
-              "--standalone"]
+              "/runs/first-order/scenario.toml", "--data-dir", "/runs/first-order/replay", "--mode",
+              "client", "--connect", "tls/first-order-router:7447", "--credentials",
+              "/runs/first-order/credentials.json", "--standalone"]
     depends_on:
       first-order-prepare: {condition: service_completed_successfully}
       first-order-router: {condition: service_started}
@@ -66,9 +69,10 @@ services:
     <<: *dqpid
     profiles: ["first-order"]
     command: ["service", "agent", "--run", "first-order", "--id", "agent0", "--scenario",
-              "/runs/first-order/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/first-order-router:7447", "--index", "0", "--plant-id", "plant0",
-              "--checkpoint-dir", "/runs/first-order/checkpoints/agent0", "--standalone"]
+              "/runs/first-order/scenario.toml", "--index", "0", "--plant-id", "plant0",
+              "--checkpoint-dir", "/runs/first-order/checkpoints/agent0", "--mode", "client",
+              "--connect", "tls/first-order-router:7447", "--credentials",
+              "/runs/first-order/credentials.json", "--standalone"]
     depends_on:
       first-order-prepare: {condition: service_completed_successfully}
       first-order-router: {condition: service_started}
@@ -76,8 +80,7 @@ services:
     <<: *dqpid
     profiles: ["first-order"]
     command: ["run", "/runs/first-order/scenario.toml", "--out", "/runs/first-order", "--external",
-              "--run-id", "first-order", "--connect", "tcp/first-order-router:7447", "--listen",
-              "tcp/0.0.0.0:7447"]
+              "--run-id", "first-order", "--connect", "tls/first-order-router:7447"]
     depends_on:
       first-order-prepare: {condition: service_completed_successfully}
       first-order-router: {condition: service_started}
@@ -214,19 +217,22 @@ services:
     <<: *dqpid
     profiles: ["husky-demo"]
     command: ["run", "/opt/dqpid/scenarios/husky-demo.toml", "--out", "/runs/husky-demo",
-              "--prepare"]
+              "--prepare", "--run-id", "husky-demo", "--connect", "tls/husky-demo-router:7447"]
   husky-demo-router:
     <<: *dqpid
     profiles: ["husky-demo"]
     command: ["service", "router", "--run", "husky-demo", "--id", "router0", "--listen",
-              "tcp/0.0.0.0:7447", "--standalone"]
+              "tls/0.0.0.0:7447", "--credentials", "/runs/husky-demo/credentials.json",
+              "--standalone"]
+    depends_on:
+      husky-demo-prepare: {condition: service_completed_successfully}
   husky-demo-logger0:
     <<: *dqpid
     profiles: ["husky-demo"]
     command: ["service", "logger", "--run", "husky-demo", "--id", "logger0", "--scenario",
-              "/runs/husky-demo/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/husky-demo-router:7447", "--out", "/runs/husky-demo", "--standalone",
-              "--meta-wait-s", "60.0"]
+              "/runs/husky-demo/scenario.toml", "--out", "/runs/husky-demo", "--mode", "client",
+              "--connect", "tls/husky-demo-router:7447", "--credentials",
+              "/runs/husky-demo/credentials.json", "--standalone", "--meta-wait-s", "60.0"]
     depends_on:
       husky-demo-prepare: {condition: service_completed_successfully}
       husky-demo-router: {condition: service_started}
@@ -234,8 +240,9 @@ services:
     <<: *dqpid
     profiles: ["husky-demo"]
     command: ["service", "replay", "--run", "husky-demo", "--id", "replay0", "--scenario",
-              "/runs/husky-demo/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/husky-demo-router:7447", "--data-dir", "/runs/husky-demo/replay", "--standalone"]
+              "/runs/husky-demo/scenario.toml", "--data-dir", "/runs/husky-demo/replay", "--mode",
+              "client", "--connect", "tls/husky-demo-router:7447", "--credentials",
+              "/runs/husky-demo/credentials.json", "--standalone"]
     depends_on:
       husky-demo-prepare: {condition: service_completed_successfully}
       husky-demo-router: {condition: service_started}
@@ -243,8 +250,9 @@ services:
     <<: *dqpid
     profiles: ["husky-demo"]
     command: ["service", "plant", "--run", "husky-demo", "--id", "plant0", "--scenario",
-              "/runs/husky-demo/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/husky-demo-router:7447", "--index", "0", "--agent-id", "agent0", "--standalone"]
+              "/runs/husky-demo/scenario.toml", "--index", "0", "--agent-id", "agent0", "--mode",
+              "client", "--connect", "tls/husky-demo-router:7447", "--credentials",
+              "/runs/husky-demo/credentials.json", "--standalone"]
     depends_on:
       husky-demo-prepare: {condition: service_completed_successfully}
       husky-demo-router: {condition: service_started}
@@ -252,9 +260,10 @@ services:
     <<: *dqpid
     profiles: ["husky-demo"]
     command: ["service", "agent", "--run", "husky-demo", "--id", "agent0", "--scenario",
-              "/runs/husky-demo/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/husky-demo-router:7447", "--index", "0", "--plant-id", "plant0",
-              "--checkpoint-dir", "/runs/husky-demo/checkpoints/agent0", "--standalone"]
+              "/runs/husky-demo/scenario.toml", "--index", "0", "--plant-id", "plant0",
+              "--checkpoint-dir", "/runs/husky-demo/checkpoints/agent0", "--mode", "client",
+              "--connect", "tls/husky-demo-router:7447", "--credentials",
+              "/runs/husky-demo/credentials.json", "--standalone"]
     depends_on:
       husky-demo-prepare: {condition: service_completed_successfully}
       husky-demo-router: {condition: service_started}
@@ -262,8 +271,7 @@ services:
     <<: *dqpid
     profiles: ["husky-demo"]
     command: ["run", "/runs/husky-demo/scenario.toml", "--out", "/runs/husky-demo", "--external",
-              "--run-id", "husky-demo", "--connect", "tcp/husky-demo-router:7447", "--listen",
-              "tcp/0.0.0.0:7447"]
+              "--run-id", "husky-demo", "--connect", "tls/husky-demo-router:7447"]
     depends_on:
       husky-demo-prepare: {condition: service_completed_successfully}
       husky-demo-router: {condition: service_started}

@@ -120,12 +120,16 @@ def write_prepared_credentials(scenario: Scenario, out_dir: Path, run_id: str,
     plan = build_plan(planned, out_dir / "scenario.toml", out_dir, run_id,
                       [0] * ports_needed(planned))
     processes = [(s.name, s.id) for s in plan.services] + [(ROUTER.name, f"{ROUTER.name}0")]
+    processes += [(k.split("/")[0], k.split("/")[1]) for k in external_plant_keys(scenario)]
     protocol, host, port = endpoint_host(hub)
     tls = None
     if protocol in ("tcp", "tls") and not is_loopback(host):
         files = write_hub_tls(out_dir, host, run_id)
         hub, tls = f"tls/{host}:{port}", {"root_ca_certificate": str(files.ca.relative_to(out_dir))}
-    creds = fresh_credentials(hub, processes, tls, Seal.new().hex())
+    # A plant of one's own speaks the plain protocol (docs/plant-protocol.md): no token, so
+    # nothing of the run is sealed.
+    token = "" if external_plant_keys(scenario) else Seal.new().hex()
+    creds = fresh_credentials(hub, processes, tls, token)
     write_run_credentials(out_dir, creds)
     return creds
 
