@@ -12,6 +12,10 @@
 # scenario.toml, replay/, checkpoints/); a new `up` moves the previous run's files to
 # /runs/<profile>/previous-<ns>/. DQPID_SCENARIOS mounts another folder of scenario files,
 # DQPID_IMAGE names another image, DQPID_BASE another base image for the build.
+#
+# Secured like `dqpid run`: <profile>-prepare makes the run's credentials, a CA and the
+# router's certificate (/runs/<profile>/credentials.json, 0600, and tls/); the router checks
+# every session's user and role, and every link to it is TLS.
 
 x-dqpid: &dqpid
   image: ${DQPID_IMAGE:-dqpid}
@@ -32,19 +36,22 @@ services:
     <<: *dqpid
     profiles: ["first-order"]
     command: ["run", "/opt/dqpid/scenarios/first-order.toml", "--out", "/runs/first-order",
-              "--prepare"]
+              "--prepare", "--run-id", "first-order", "--connect", "tls/first-order-router:7447"]
   first-order-router:
     <<: *dqpid
     profiles: ["first-order"]
     command: ["service", "router", "--run", "first-order", "--id", "router0", "--listen",
-              "tcp/0.0.0.0:7447", "--standalone"]
+              "tls/0.0.0.0:7447", "--credentials", "/runs/first-order/credentials.json",
+              "--standalone"]
+    depends_on:
+      first-order-prepare: {condition: service_completed_successfully}
   first-order-logger0:
     <<: *dqpid
     profiles: ["first-order"]
     command: ["service", "logger", "--run", "first-order", "--id", "logger0", "--scenario",
-              "/runs/first-order/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/first-order-router:7447", "--out", "/runs/first-order", "--standalone",
-              "--meta-wait-s", "60.0"]
+              "/runs/first-order/scenario.toml", "--out", "/runs/first-order", "--mode", "client",
+              "--connect", "tls/first-order-router:7447", "--credentials",
+              "/runs/first-order/credentials.json", "--standalone", "--meta-wait-s", "60.0"]
     depends_on:
       first-order-prepare: {condition: service_completed_successfully}
       first-order-router: {condition: service_started}
@@ -52,9 +59,9 @@ services:
     <<: *dqpid
     profiles: ["first-order"]
     command: ["service", "replay", "--run", "first-order", "--id", "replay0", "--scenario",
-              "/runs/first-order/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/first-order-router:7447", "--data-dir", "/runs/first-order/replay",
-              "--standalone"]
+              "/runs/first-order/scenario.toml", "--data-dir", "/runs/first-order/replay", "--mode",
+              "client", "--connect", "tls/first-order-router:7447", "--credentials",
+              "/runs/first-order/credentials.json", "--standalone"]
     depends_on:
       first-order-prepare: {condition: service_completed_successfully}
       first-order-router: {condition: service_started}
@@ -62,9 +69,10 @@ services:
     <<: *dqpid
     profiles: ["first-order"]
     command: ["service", "agent", "--run", "first-order", "--id", "agent0", "--scenario",
-              "/runs/first-order/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/first-order-router:7447", "--index", "0", "--plant-id", "plant0",
-              "--checkpoint-dir", "/runs/first-order/checkpoints/agent0", "--standalone"]
+              "/runs/first-order/scenario.toml", "--index", "0", "--plant-id", "plant0",
+              "--checkpoint-dir", "/runs/first-order/checkpoints/agent0", "--mode", "client",
+              "--connect", "tls/first-order-router:7447", "--credentials",
+              "/runs/first-order/credentials.json", "--standalone"]
     depends_on:
       first-order-prepare: {condition: service_completed_successfully}
       first-order-router: {condition: service_started}
@@ -72,8 +80,7 @@ services:
     <<: *dqpid
     profiles: ["first-order"]
     command: ["run", "/runs/first-order/scenario.toml", "--out", "/runs/first-order", "--external",
-              "--run-id", "first-order", "--connect", "tcp/first-order-router:7447", "--listen",
-              "tcp/0.0.0.0:7447"]
+              "--run-id", "first-order", "--connect", "tls/first-order-router:7447"]
     depends_on:
       first-order-prepare: {condition: service_completed_successfully}
       first-order-router: {condition: service_started}
@@ -82,19 +89,22 @@ services:
   husky-prepare:
     <<: *dqpid
     profiles: ["husky"]
-    command: ["run", "/opt/dqpid/scenarios/husky.toml", "--out", "/runs/husky", "--prepare"]
+    command: ["run", "/opt/dqpid/scenarios/husky.toml", "--out", "/runs/husky", "--prepare",
+              "--run-id", "husky", "--connect", "tls/husky-router:7447"]
   husky-router:
     <<: *dqpid
     profiles: ["husky"]
     command: ["service", "router", "--run", "husky", "--id", "router0", "--listen",
-              "tcp/0.0.0.0:7447", "--standalone"]
+              "tls/0.0.0.0:7447", "--credentials", "/runs/husky/credentials.json", "--standalone"]
+    depends_on:
+      husky-prepare: {condition: service_completed_successfully}
   husky-logger0:
     <<: *dqpid
     profiles: ["husky"]
     command: ["service", "logger", "--run", "husky", "--id", "logger0", "--scenario",
-              "/runs/husky/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/husky-router:7447", "--out", "/runs/husky", "--standalone", "--meta-wait-s",
-              "60.0"]
+              "/runs/husky/scenario.toml", "--out", "/runs/husky", "--mode", "client", "--connect",
+              "tls/husky-router:7447", "--credentials", "/runs/husky/credentials.json",
+              "--standalone", "--meta-wait-s", "60.0"]
     depends_on:
       husky-prepare: {condition: service_completed_successfully}
       husky-router: {condition: service_started}
@@ -102,8 +112,9 @@ services:
     <<: *dqpid
     profiles: ["husky"]
     command: ["service", "replay", "--run", "husky", "--id", "replay0", "--scenario",
-              "/runs/husky/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/husky-router:7447", "--data-dir", "/runs/husky/replay", "--standalone"]
+              "/runs/husky/scenario.toml", "--data-dir", "/runs/husky/replay", "--mode", "client",
+              "--connect", "tls/husky-router:7447", "--credentials", "/runs/husky/credentials.json",
+              "--standalone"]
     depends_on:
       husky-prepare: {condition: service_completed_successfully}
       husky-router: {condition: service_started}
@@ -111,8 +122,9 @@ services:
     <<: *dqpid
     profiles: ["husky"]
     command: ["service", "plant", "--run", "husky", "--id", "plant0", "--scenario",
-              "/runs/husky/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/husky-router:7447", "--index", "0", "--agent-id", "agent0", "--standalone"]
+              "/runs/husky/scenario.toml", "--index", "0", "--agent-id", "agent0", "--mode",
+              "client", "--connect", "tls/husky-router:7447", "--credentials",
+              "/runs/husky/credentials.json", "--standalone"]
     depends_on:
       husky-prepare: {condition: service_completed_successfully}
       husky-router: {condition: service_started}
@@ -120,9 +132,10 @@ services:
     <<: *dqpid
     profiles: ["husky"]
     command: ["service", "agent", "--run", "husky", "--id", "agent0", "--scenario",
-              "/runs/husky/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/husky-router:7447", "--index", "0", "--plant-id", "plant0", "--checkpoint-dir",
-              "/runs/husky/checkpoints/agent0", "--standalone"]
+              "/runs/husky/scenario.toml", "--index", "0", "--plant-id", "plant0",
+              "--checkpoint-dir", "/runs/husky/checkpoints/agent0", "--mode", "client", "--connect",
+              "tls/husky-router:7447", "--credentials", "/runs/husky/credentials.json",
+              "--standalone"]
     depends_on:
       husky-prepare: {condition: service_completed_successfully}
       husky-router: {condition: service_started}
@@ -130,7 +143,7 @@ services:
     <<: *dqpid
     profiles: ["husky"]
     command: ["run", "/runs/husky/scenario.toml", "--out", "/runs/husky", "--external", "--run-id",
-              "husky", "--connect", "tcp/husky-router:7447", "--listen", "tcp/0.0.0.0:7447"]
+              "husky", "--connect", "tls/husky-router:7447"]
     depends_on:
       husky-prepare: {condition: service_completed_successfully}
       husky-router: {condition: service_started}
@@ -140,19 +153,22 @@ services:
     <<: *dqpid
     profiles: ["husky-adapt"]
     command: ["run", "/opt/dqpid/scenarios/husky-adapt.toml", "--out", "/runs/husky-adapt",
-              "--prepare"]
+              "--prepare", "--run-id", "husky-adapt", "--connect", "tls/husky-adapt-router:7447"]
   husky-adapt-router:
     <<: *dqpid
     profiles: ["husky-adapt"]
     command: ["service", "router", "--run", "husky-adapt", "--id", "router0", "--listen",
-              "tcp/0.0.0.0:7447", "--standalone"]
+              "tls/0.0.0.0:7447", "--credentials", "/runs/husky-adapt/credentials.json",
+              "--standalone"]
+    depends_on:
+      husky-adapt-prepare: {condition: service_completed_successfully}
   husky-adapt-logger0:
     <<: *dqpid
     profiles: ["husky-adapt"]
     command: ["service", "logger", "--run", "husky-adapt", "--id", "logger0", "--scenario",
-              "/runs/husky-adapt/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/husky-adapt-router:7447", "--out", "/runs/husky-adapt", "--standalone",
-              "--meta-wait-s", "60.0"]
+              "/runs/husky-adapt/scenario.toml", "--out", "/runs/husky-adapt", "--mode", "client",
+              "--connect", "tls/husky-adapt-router:7447", "--credentials",
+              "/runs/husky-adapt/credentials.json", "--standalone", "--meta-wait-s", "60.0"]
     depends_on:
       husky-adapt-prepare: {condition: service_completed_successfully}
       husky-adapt-router: {condition: service_started}
@@ -160,9 +176,9 @@ services:
     <<: *dqpid
     profiles: ["husky-adapt"]
     command: ["service", "replay", "--run", "husky-adapt", "--id", "replay0", "--scenario",
-              "/runs/husky-adapt/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/husky-adapt-router:7447", "--data-dir", "/runs/husky-adapt/replay",
-              "--standalone"]
+              "/runs/husky-adapt/scenario.toml", "--data-dir", "/runs/husky-adapt/replay", "--mode",
+              "client", "--connect", "tls/husky-adapt-router:7447", "--credentials",
+              "/runs/husky-adapt/credentials.json", "--standalone"]
     depends_on:
       husky-adapt-prepare: {condition: service_completed_successfully}
       husky-adapt-router: {condition: service_started}
@@ -170,8 +186,9 @@ services:
     <<: *dqpid
     profiles: ["husky-adapt"]
     command: ["service", "plant", "--run", "husky-adapt", "--id", "plant0", "--scenario",
-              "/runs/husky-adapt/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/husky-adapt-router:7447", "--index", "0", "--agent-id", "agent0", "--standalone"]
+              "/runs/husky-adapt/scenario.toml", "--index", "0", "--agent-id", "agent0", "--mode",
+              "client", "--connect", "tls/husky-adapt-router:7447", "--credentials",
+              "/runs/husky-adapt/credentials.json", "--standalone"]
     depends_on:
       husky-adapt-prepare: {condition: service_completed_successfully}
       husky-adapt-router: {condition: service_started}
@@ -179,9 +196,10 @@ services:
     <<: *dqpid
     profiles: ["husky-adapt"]
     command: ["service", "agent", "--run", "husky-adapt", "--id", "agent0", "--scenario",
-              "/runs/husky-adapt/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/husky-adapt-router:7447", "--index", "0", "--plant-id", "plant0",
-              "--checkpoint-dir", "/runs/husky-adapt/checkpoints/agent0", "--standalone"]
+              "/runs/husky-adapt/scenario.toml", "--index", "0", "--plant-id", "plant0",
+              "--checkpoint-dir", "/runs/husky-adapt/checkpoints/agent0", "--mode", "client",
+              "--connect", "tls/husky-adapt-router:7447", "--credentials",
+              "/runs/husky-adapt/credentials.json", "--standalone"]
     depends_on:
       husky-adapt-prepare: {condition: service_completed_successfully}
       husky-adapt-router: {condition: service_started}
@@ -189,8 +207,7 @@ services:
     <<: *dqpid
     profiles: ["husky-adapt"]
     command: ["run", "/runs/husky-adapt/scenario.toml", "--out", "/runs/husky-adapt", "--external",
-              "--run-id", "husky-adapt", "--connect", "tcp/husky-adapt-router:7447", "--listen",
-              "tcp/0.0.0.0:7447"]
+              "--run-id", "husky-adapt", "--connect", "tls/husky-adapt-router:7447"]
     depends_on:
       husky-adapt-prepare: {condition: service_completed_successfully}
       husky-adapt-router: {condition: service_started}
@@ -200,19 +217,22 @@ services:
     <<: *dqpid
     profiles: ["husky-demo"]
     command: ["run", "/opt/dqpid/scenarios/husky-demo.toml", "--out", "/runs/husky-demo",
-              "--prepare"]
+              "--prepare", "--run-id", "husky-demo", "--connect", "tls/husky-demo-router:7447"]
   husky-demo-router:
     <<: *dqpid
     profiles: ["husky-demo"]
     command: ["service", "router", "--run", "husky-demo", "--id", "router0", "--listen",
-              "tcp/0.0.0.0:7447", "--standalone"]
+              "tls/0.0.0.0:7447", "--credentials", "/runs/husky-demo/credentials.json",
+              "--standalone"]
+    depends_on:
+      husky-demo-prepare: {condition: service_completed_successfully}
   husky-demo-logger0:
     <<: *dqpid
     profiles: ["husky-demo"]
     command: ["service", "logger", "--run", "husky-demo", "--id", "logger0", "--scenario",
-              "/runs/husky-demo/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/husky-demo-router:7447", "--out", "/runs/husky-demo", "--standalone",
-              "--meta-wait-s", "60.0"]
+              "/runs/husky-demo/scenario.toml", "--out", "/runs/husky-demo", "--mode", "client",
+              "--connect", "tls/husky-demo-router:7447", "--credentials",
+              "/runs/husky-demo/credentials.json", "--standalone", "--meta-wait-s", "60.0"]
     depends_on:
       husky-demo-prepare: {condition: service_completed_successfully}
       husky-demo-router: {condition: service_started}
@@ -220,8 +240,9 @@ services:
     <<: *dqpid
     profiles: ["husky-demo"]
     command: ["service", "replay", "--run", "husky-demo", "--id", "replay0", "--scenario",
-              "/runs/husky-demo/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/husky-demo-router:7447", "--data-dir", "/runs/husky-demo/replay", "--standalone"]
+              "/runs/husky-demo/scenario.toml", "--data-dir", "/runs/husky-demo/replay", "--mode",
+              "client", "--connect", "tls/husky-demo-router:7447", "--credentials",
+              "/runs/husky-demo/credentials.json", "--standalone"]
     depends_on:
       husky-demo-prepare: {condition: service_completed_successfully}
       husky-demo-router: {condition: service_started}
@@ -229,8 +250,9 @@ services:
     <<: *dqpid
     profiles: ["husky-demo"]
     command: ["service", "plant", "--run", "husky-demo", "--id", "plant0", "--scenario",
-              "/runs/husky-demo/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/husky-demo-router:7447", "--index", "0", "--agent-id", "agent0", "--standalone"]
+              "/runs/husky-demo/scenario.toml", "--index", "0", "--agent-id", "agent0", "--mode",
+              "client", "--connect", "tls/husky-demo-router:7447", "--credentials",
+              "/runs/husky-demo/credentials.json", "--standalone"]
     depends_on:
       husky-demo-prepare: {condition: service_completed_successfully}
       husky-demo-router: {condition: service_started}
@@ -238,9 +260,10 @@ services:
     <<: *dqpid
     profiles: ["husky-demo"]
     command: ["service", "agent", "--run", "husky-demo", "--id", "agent0", "--scenario",
-              "/runs/husky-demo/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/husky-demo-router:7447", "--index", "0", "--plant-id", "plant0",
-              "--checkpoint-dir", "/runs/husky-demo/checkpoints/agent0", "--standalone"]
+              "/runs/husky-demo/scenario.toml", "--index", "0", "--plant-id", "plant0",
+              "--checkpoint-dir", "/runs/husky-demo/checkpoints/agent0", "--mode", "client",
+              "--connect", "tls/husky-demo-router:7447", "--credentials",
+              "/runs/husky-demo/credentials.json", "--standalone"]
     depends_on:
       husky-demo-prepare: {condition: service_completed_successfully}
       husky-demo-router: {condition: service_started}
@@ -248,8 +271,7 @@ services:
     <<: *dqpid
     profiles: ["husky-demo"]
     command: ["run", "/runs/husky-demo/scenario.toml", "--out", "/runs/husky-demo", "--external",
-              "--run-id", "husky-demo", "--connect", "tcp/husky-demo-router:7447", "--listen",
-              "tcp/0.0.0.0:7447"]
+              "--run-id", "husky-demo", "--connect", "tls/husky-demo-router:7447"]
     depends_on:
       husky-demo-prepare: {condition: service_completed_successfully}
       husky-demo-router: {condition: service_started}
@@ -259,19 +281,23 @@ services:
     <<: *dqpid
     profiles: ["husky-fast-turn"]
     command: ["run", "/opt/dqpid/scenarios/husky-fast-turn.toml", "--out", "/runs/husky-fast-turn",
-              "--prepare"]
+              "--prepare", "--run-id", "husky-fast-turn", "--connect",
+              "tls/husky-fast-turn-router:7447"]
   husky-fast-turn-router:
     <<: *dqpid
     profiles: ["husky-fast-turn"]
     command: ["service", "router", "--run", "husky-fast-turn", "--id", "router0", "--listen",
-              "tcp/0.0.0.0:7447", "--standalone"]
+              "tls/0.0.0.0:7447", "--credentials", "/runs/husky-fast-turn/credentials.json",
+              "--standalone"]
+    depends_on:
+      husky-fast-turn-prepare: {condition: service_completed_successfully}
   husky-fast-turn-logger0:
     <<: *dqpid
     profiles: ["husky-fast-turn"]
     command: ["service", "logger", "--run", "husky-fast-turn", "--id", "logger0", "--scenario",
-              "/runs/husky-fast-turn/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/husky-fast-turn-router:7447", "--out", "/runs/husky-fast-turn", "--standalone",
-              "--meta-wait-s", "60.0"]
+              "/runs/husky-fast-turn/scenario.toml", "--out", "/runs/husky-fast-turn", "--mode",
+              "client", "--connect", "tls/husky-fast-turn-router:7447", "--credentials",
+              "/runs/husky-fast-turn/credentials.json", "--standalone", "--meta-wait-s", "60.0"]
     depends_on:
       husky-fast-turn-prepare: {condition: service_completed_successfully}
       husky-fast-turn-router: {condition: service_started}
@@ -279,9 +305,9 @@ services:
     <<: *dqpid
     profiles: ["husky-fast-turn"]
     command: ["service", "replay", "--run", "husky-fast-turn", "--id", "replay0", "--scenario",
-              "/runs/husky-fast-turn/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/husky-fast-turn-router:7447", "--data-dir", "/runs/husky-fast-turn/replay",
-              "--standalone"]
+              "/runs/husky-fast-turn/scenario.toml", "--data-dir", "/runs/husky-fast-turn/replay",
+              "--mode", "client", "--connect", "tls/husky-fast-turn-router:7447", "--credentials",
+              "/runs/husky-fast-turn/credentials.json", "--standalone"]
     depends_on:
       husky-fast-turn-prepare: {condition: service_completed_successfully}
       husky-fast-turn-router: {condition: service_started}
@@ -289,9 +315,9 @@ services:
     <<: *dqpid
     profiles: ["husky-fast-turn"]
     command: ["service", "plant", "--run", "husky-fast-turn", "--id", "plant0", "--scenario",
-              "/runs/husky-fast-turn/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/husky-fast-turn-router:7447", "--index", "0", "--agent-id", "agent0",
-              "--standalone"]
+              "/runs/husky-fast-turn/scenario.toml", "--index", "0", "--agent-id", "agent0",
+              "--mode", "client", "--connect", "tls/husky-fast-turn-router:7447", "--credentials",
+              "/runs/husky-fast-turn/credentials.json", "--standalone"]
     depends_on:
       husky-fast-turn-prepare: {condition: service_completed_successfully}
       husky-fast-turn-router: {condition: service_started}
@@ -299,9 +325,10 @@ services:
     <<: *dqpid
     profiles: ["husky-fast-turn"]
     command: ["service", "agent", "--run", "husky-fast-turn", "--id", "agent0", "--scenario",
-              "/runs/husky-fast-turn/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/husky-fast-turn-router:7447", "--index", "0", "--plant-id", "plant0",
-              "--checkpoint-dir", "/runs/husky-fast-turn/checkpoints/agent0", "--standalone"]
+              "/runs/husky-fast-turn/scenario.toml", "--index", "0", "--plant-id", "plant0",
+              "--checkpoint-dir", "/runs/husky-fast-turn/checkpoints/agent0", "--mode", "client",
+              "--connect", "tls/husky-fast-turn-router:7447", "--credentials",
+              "/runs/husky-fast-turn/credentials.json", "--standalone"]
     depends_on:
       husky-fast-turn-prepare: {condition: service_completed_successfully}
       husky-fast-turn-router: {condition: service_started}
@@ -310,7 +337,7 @@ services:
     profiles: ["husky-fast-turn"]
     command: ["run", "/runs/husky-fast-turn/scenario.toml", "--out", "/runs/husky-fast-turn",
               "--external", "--run-id", "husky-fast-turn", "--connect",
-              "tcp/husky-fast-turn-router:7447", "--listen", "tcp/0.0.0.0:7447"]
+              "tls/husky-fast-turn-router:7447"]
     depends_on:
       husky-fast-turn-prepare: {condition: service_completed_successfully}
       husky-fast-turn-router: {condition: service_started}
@@ -320,19 +347,22 @@ services:
     <<: *dqpid
     profiles: ["husky-fleet"]
     command: ["run", "/opt/dqpid/scenarios/husky-fleet.toml", "--out", "/runs/husky-fleet",
-              "--prepare"]
+              "--prepare", "--run-id", "husky-fleet", "--connect", "tls/husky-fleet-router:7447"]
   husky-fleet-router:
     <<: *dqpid
     profiles: ["husky-fleet"]
     command: ["service", "router", "--run", "husky-fleet", "--id", "router0", "--listen",
-              "tcp/0.0.0.0:7447", "--standalone"]
+              "tls/0.0.0.0:7447", "--credentials", "/runs/husky-fleet/credentials.json",
+              "--standalone"]
+    depends_on:
+      husky-fleet-prepare: {condition: service_completed_successfully}
   husky-fleet-logger0:
     <<: *dqpid
     profiles: ["husky-fleet"]
     command: ["service", "logger", "--run", "husky-fleet", "--id", "logger0", "--scenario",
-              "/runs/husky-fleet/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/husky-fleet-router:7447", "--out", "/runs/husky-fleet", "--standalone",
-              "--meta-wait-s", "60.0"]
+              "/runs/husky-fleet/scenario.toml", "--out", "/runs/husky-fleet", "--mode", "client",
+              "--connect", "tls/husky-fleet-router:7447", "--credentials",
+              "/runs/husky-fleet/credentials.json", "--standalone", "--meta-wait-s", "60.0"]
     depends_on:
       husky-fleet-prepare: {condition: service_completed_successfully}
       husky-fleet-router: {condition: service_started}
@@ -340,9 +370,9 @@ services:
     <<: *dqpid
     profiles: ["husky-fleet"]
     command: ["service", "replay", "--run", "husky-fleet", "--id", "replay0", "--scenario",
-              "/runs/husky-fleet/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/husky-fleet-router:7447", "--data-dir", "/runs/husky-fleet/replay",
-              "--standalone"]
+              "/runs/husky-fleet/scenario.toml", "--data-dir", "/runs/husky-fleet/replay", "--mode",
+              "client", "--connect", "tls/husky-fleet-router:7447", "--credentials",
+              "/runs/husky-fleet/credentials.json", "--standalone"]
     depends_on:
       husky-fleet-prepare: {condition: service_completed_successfully}
       husky-fleet-router: {condition: service_started}
@@ -350,8 +380,9 @@ services:
     <<: *dqpid
     profiles: ["husky-fleet"]
     command: ["service", "plant", "--run", "husky-fleet", "--id", "plant0", "--scenario",
-              "/runs/husky-fleet/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/husky-fleet-router:7447", "--index", "0", "--agent-id", "agent0", "--standalone"]
+              "/runs/husky-fleet/scenario.toml", "--index", "0", "--agent-id", "agent0", "--mode",
+              "client", "--connect", "tls/husky-fleet-router:7447", "--credentials",
+              "/runs/husky-fleet/credentials.json", "--standalone"]
     depends_on:
       husky-fleet-prepare: {condition: service_completed_successfully}
       husky-fleet-router: {condition: service_started}
@@ -359,8 +390,9 @@ services:
     <<: *dqpid
     profiles: ["husky-fleet"]
     command: ["service", "plant", "--run", "husky-fleet", "--id", "plant1", "--scenario",
-              "/runs/husky-fleet/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/husky-fleet-router:7447", "--index", "1", "--agent-id", "agent1", "--standalone"]
+              "/runs/husky-fleet/scenario.toml", "--index", "1", "--agent-id", "agent1", "--mode",
+              "client", "--connect", "tls/husky-fleet-router:7447", "--credentials",
+              "/runs/husky-fleet/credentials.json", "--standalone"]
     depends_on:
       husky-fleet-prepare: {condition: service_completed_successfully}
       husky-fleet-router: {condition: service_started}
@@ -368,9 +400,10 @@ services:
     <<: *dqpid
     profiles: ["husky-fleet"]
     command: ["service", "agent", "--run", "husky-fleet", "--id", "agent0", "--scenario",
-              "/runs/husky-fleet/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/husky-fleet-router:7447", "--index", "0", "--plant-id", "plant0",
-              "--checkpoint-dir", "/runs/husky-fleet/checkpoints/agent0", "--standalone"]
+              "/runs/husky-fleet/scenario.toml", "--index", "0", "--plant-id", "plant0",
+              "--checkpoint-dir", "/runs/husky-fleet/checkpoints/agent0", "--mode", "client",
+              "--connect", "tls/husky-fleet-router:7447", "--credentials",
+              "/runs/husky-fleet/credentials.json", "--standalone"]
     depends_on:
       husky-fleet-prepare: {condition: service_completed_successfully}
       husky-fleet-router: {condition: service_started}
@@ -378,9 +411,10 @@ services:
     <<: *dqpid
     profiles: ["husky-fleet"]
     command: ["service", "agent", "--run", "husky-fleet", "--id", "agent1", "--scenario",
-              "/runs/husky-fleet/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/husky-fleet-router:7447", "--index", "1", "--plant-id", "plant1",
-              "--checkpoint-dir", "/runs/husky-fleet/checkpoints/agent1", "--standalone"]
+              "/runs/husky-fleet/scenario.toml", "--index", "1", "--plant-id", "plant1",
+              "--checkpoint-dir", "/runs/husky-fleet/checkpoints/agent1", "--mode", "client",
+              "--connect", "tls/husky-fleet-router:7447", "--credentials",
+              "/runs/husky-fleet/credentials.json", "--standalone"]
     depends_on:
       husky-fleet-prepare: {condition: service_completed_successfully}
       husky-fleet-router: {condition: service_started}
@@ -388,8 +422,7 @@ services:
     <<: *dqpid
     profiles: ["husky-fleet"]
     command: ["run", "/runs/husky-fleet/scenario.toml", "--out", "/runs/husky-fleet", "--external",
-              "--run-id", "husky-fleet", "--connect", "tcp/husky-fleet-router:7447", "--listen",
-              "tcp/0.0.0.0:7447"]
+              "--run-id", "husky-fleet", "--connect", "tls/husky-fleet-router:7447"]
     depends_on:
       husky-fleet-prepare: {condition: service_completed_successfully}
       husky-fleet-router: {condition: service_started}
@@ -399,19 +432,23 @@ services:
     <<: *dqpid
     profiles: ["husky-schedule"]
     command: ["run", "/opt/dqpid/scenarios/husky-schedule.toml", "--out", "/runs/husky-schedule",
-              "--prepare"]
+              "--prepare", "--run-id", "husky-schedule", "--connect",
+              "tls/husky-schedule-router:7447"]
   husky-schedule-router:
     <<: *dqpid
     profiles: ["husky-schedule"]
     command: ["service", "router", "--run", "husky-schedule", "--id", "router0", "--listen",
-              "tcp/0.0.0.0:7447", "--standalone"]
+              "tls/0.0.0.0:7447", "--credentials", "/runs/husky-schedule/credentials.json",
+              "--standalone"]
+    depends_on:
+      husky-schedule-prepare: {condition: service_completed_successfully}
   husky-schedule-logger0:
     <<: *dqpid
     profiles: ["husky-schedule"]
     command: ["service", "logger", "--run", "husky-schedule", "--id", "logger0", "--scenario",
-              "/runs/husky-schedule/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/husky-schedule-router:7447", "--out", "/runs/husky-schedule", "--standalone",
-              "--meta-wait-s", "60.0"]
+              "/runs/husky-schedule/scenario.toml", "--out", "/runs/husky-schedule", "--mode",
+              "client", "--connect", "tls/husky-schedule-router:7447", "--credentials",
+              "/runs/husky-schedule/credentials.json", "--standalone", "--meta-wait-s", "60.0"]
     depends_on:
       husky-schedule-prepare: {condition: service_completed_successfully}
       husky-schedule-router: {condition: service_started}
@@ -419,9 +456,9 @@ services:
     <<: *dqpid
     profiles: ["husky-schedule"]
     command: ["service", "replay", "--run", "husky-schedule", "--id", "replay0", "--scenario",
-              "/runs/husky-schedule/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/husky-schedule-router:7447", "--data-dir", "/runs/husky-schedule/replay",
-              "--standalone"]
+              "/runs/husky-schedule/scenario.toml", "--data-dir", "/runs/husky-schedule/replay",
+              "--mode", "client", "--connect", "tls/husky-schedule-router:7447", "--credentials",
+              "/runs/husky-schedule/credentials.json", "--standalone"]
     depends_on:
       husky-schedule-prepare: {condition: service_completed_successfully}
       husky-schedule-router: {condition: service_started}
@@ -429,9 +466,9 @@ services:
     <<: *dqpid
     profiles: ["husky-schedule"]
     command: ["service", "plant", "--run", "husky-schedule", "--id", "plant0", "--scenario",
-              "/runs/husky-schedule/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/husky-schedule-router:7447", "--index", "0", "--agent-id", "agent0",
-              "--standalone"]
+              "/runs/husky-schedule/scenario.toml", "--index", "0", "--agent-id", "agent0",
+              "--mode", "client", "--connect", "tls/husky-schedule-router:7447", "--credentials",
+              "/runs/husky-schedule/credentials.json", "--standalone"]
     depends_on:
       husky-schedule-prepare: {condition: service_completed_successfully}
       husky-schedule-router: {condition: service_started}
@@ -439,9 +476,10 @@ services:
     <<: *dqpid
     profiles: ["husky-schedule"]
     command: ["service", "agent", "--run", "husky-schedule", "--id", "agent0", "--scenario",
-              "/runs/husky-schedule/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/husky-schedule-router:7447", "--index", "0", "--plant-id", "plant0",
-              "--checkpoint-dir", "/runs/husky-schedule/checkpoints/agent0", "--standalone"]
+              "/runs/husky-schedule/scenario.toml", "--index", "0", "--plant-id", "plant0",
+              "--checkpoint-dir", "/runs/husky-schedule/checkpoints/agent0", "--mode", "client",
+              "--connect", "tls/husky-schedule-router:7447", "--credentials",
+              "/runs/husky-schedule/credentials.json", "--standalone"]
     depends_on:
       husky-schedule-prepare: {condition: service_completed_successfully}
       husky-schedule-router: {condition: service_started}
@@ -450,7 +488,7 @@ services:
     profiles: ["husky-schedule"]
     command: ["run", "/runs/husky-schedule/scenario.toml", "--out", "/runs/husky-schedule",
               "--external", "--run-id", "husky-schedule", "--connect",
-              "tcp/husky-schedule-router:7447", "--listen", "tcp/0.0.0.0:7447"]
+              "tls/husky-schedule-router:7447"]
     depends_on:
       husky-schedule-prepare: {condition: service_completed_successfully}
       husky-schedule-router: {condition: service_started}
@@ -459,19 +497,23 @@ services:
   quadrotor-prepare:
     <<: *dqpid
     profiles: ["quadrotor"]
-    command: ["run", "/opt/dqpid/scenarios/quadrotor.toml", "--out", "/runs/quadrotor", "--prepare"]
+    command: ["run", "/opt/dqpid/scenarios/quadrotor.toml", "--out", "/runs/quadrotor", "--prepare",
+              "--run-id", "quadrotor", "--connect", "tls/quadrotor-router:7447"]
   quadrotor-router:
     <<: *dqpid
     profiles: ["quadrotor"]
     command: ["service", "router", "--run", "quadrotor", "--id", "router0", "--listen",
-              "tcp/0.0.0.0:7447", "--standalone"]
+              "tls/0.0.0.0:7447", "--credentials", "/runs/quadrotor/credentials.json",
+              "--standalone"]
+    depends_on:
+      quadrotor-prepare: {condition: service_completed_successfully}
   quadrotor-logger0:
     <<: *dqpid
     profiles: ["quadrotor"]
     command: ["service", "logger", "--run", "quadrotor", "--id", "logger0", "--scenario",
-              "/runs/quadrotor/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/quadrotor-router:7447", "--out", "/runs/quadrotor", "--standalone",
-              "--meta-wait-s", "60.0"]
+              "/runs/quadrotor/scenario.toml", "--out", "/runs/quadrotor", "--mode", "client",
+              "--connect", "tls/quadrotor-router:7447", "--credentials",
+              "/runs/quadrotor/credentials.json", "--standalone", "--meta-wait-s", "60.0"]
     depends_on:
       quadrotor-prepare: {condition: service_completed_successfully}
       quadrotor-router: {condition: service_started}
@@ -479,8 +521,9 @@ services:
     <<: *dqpid
     profiles: ["quadrotor"]
     command: ["service", "replay", "--run", "quadrotor", "--id", "replay0", "--scenario",
-              "/runs/quadrotor/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/quadrotor-router:7447", "--data-dir", "/runs/quadrotor/replay", "--standalone"]
+              "/runs/quadrotor/scenario.toml", "--data-dir", "/runs/quadrotor/replay", "--mode",
+              "client", "--connect", "tls/quadrotor-router:7447", "--credentials",
+              "/runs/quadrotor/credentials.json", "--standalone"]
     depends_on:
       quadrotor-prepare: {condition: service_completed_successfully}
       quadrotor-router: {condition: service_started}
@@ -488,8 +531,9 @@ services:
     <<: *dqpid
     profiles: ["quadrotor"]
     command: ["service", "plant", "--run", "quadrotor", "--id", "plant0", "--scenario",
-              "/runs/quadrotor/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/quadrotor-router:7447", "--index", "0", "--agent-id", "agent0", "--standalone"]
+              "/runs/quadrotor/scenario.toml", "--index", "0", "--agent-id", "agent0", "--mode",
+              "client", "--connect", "tls/quadrotor-router:7447", "--credentials",
+              "/runs/quadrotor/credentials.json", "--standalone"]
     depends_on:
       quadrotor-prepare: {condition: service_completed_successfully}
       quadrotor-router: {condition: service_started}
@@ -497,9 +541,10 @@ services:
     <<: *dqpid
     profiles: ["quadrotor"]
     command: ["service", "agent", "--run", "quadrotor", "--id", "agent0", "--scenario",
-              "/runs/quadrotor/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/quadrotor-router:7447", "--index", "0", "--plant-id", "plant0",
-              "--checkpoint-dir", "/runs/quadrotor/checkpoints/agent0", "--standalone"]
+              "/runs/quadrotor/scenario.toml", "--index", "0", "--plant-id", "plant0",
+              "--checkpoint-dir", "/runs/quadrotor/checkpoints/agent0", "--mode", "client",
+              "--connect", "tls/quadrotor-router:7447", "--credentials",
+              "/runs/quadrotor/credentials.json", "--standalone"]
     depends_on:
       quadrotor-prepare: {condition: service_completed_successfully}
       quadrotor-router: {condition: service_started}
@@ -507,8 +552,7 @@ services:
     <<: *dqpid
     profiles: ["quadrotor"]
     command: ["run", "/runs/quadrotor/scenario.toml", "--out", "/runs/quadrotor", "--external",
-              "--run-id", "quadrotor", "--connect", "tcp/quadrotor-router:7447", "--listen",
-              "tcp/0.0.0.0:7447"]
+              "--run-id", "quadrotor", "--connect", "tls/quadrotor-router:7447"]
     depends_on:
       quadrotor-prepare: {condition: service_completed_successfully}
       quadrotor-router: {condition: service_started}
@@ -518,19 +562,23 @@ services:
     <<: *dqpid
     profiles: ["quadrotor-adapt"]
     command: ["run", "/opt/dqpid/scenarios/quadrotor-adapt.toml", "--out", "/runs/quadrotor-adapt",
-              "--prepare"]
+              "--prepare", "--run-id", "quadrotor-adapt", "--connect",
+              "tls/quadrotor-adapt-router:7447"]
   quadrotor-adapt-router:
     <<: *dqpid
     profiles: ["quadrotor-adapt"]
     command: ["service", "router", "--run", "quadrotor-adapt", "--id", "router0", "--listen",
-              "tcp/0.0.0.0:7447", "--standalone"]
+              "tls/0.0.0.0:7447", "--credentials", "/runs/quadrotor-adapt/credentials.json",
+              "--standalone"]
+    depends_on:
+      quadrotor-adapt-prepare: {condition: service_completed_successfully}
   quadrotor-adapt-logger0:
     <<: *dqpid
     profiles: ["quadrotor-adapt"]
     command: ["service", "logger", "--run", "quadrotor-adapt", "--id", "logger0", "--scenario",
-              "/runs/quadrotor-adapt/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/quadrotor-adapt-router:7447", "--out", "/runs/quadrotor-adapt", "--standalone",
-              "--meta-wait-s", "60.0"]
+              "/runs/quadrotor-adapt/scenario.toml", "--out", "/runs/quadrotor-adapt", "--mode",
+              "client", "--connect", "tls/quadrotor-adapt-router:7447", "--credentials",
+              "/runs/quadrotor-adapt/credentials.json", "--standalone", "--meta-wait-s", "60.0"]
     depends_on:
       quadrotor-adapt-prepare: {condition: service_completed_successfully}
       quadrotor-adapt-router: {condition: service_started}
@@ -538,9 +586,9 @@ services:
     <<: *dqpid
     profiles: ["quadrotor-adapt"]
     command: ["service", "replay", "--run", "quadrotor-adapt", "--id", "replay0", "--scenario",
-              "/runs/quadrotor-adapt/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/quadrotor-adapt-router:7447", "--data-dir", "/runs/quadrotor-adapt/replay",
-              "--standalone"]
+              "/runs/quadrotor-adapt/scenario.toml", "--data-dir", "/runs/quadrotor-adapt/replay",
+              "--mode", "client", "--connect", "tls/quadrotor-adapt-router:7447", "--credentials",
+              "/runs/quadrotor-adapt/credentials.json", "--standalone"]
     depends_on:
       quadrotor-adapt-prepare: {condition: service_completed_successfully}
       quadrotor-adapt-router: {condition: service_started}
@@ -548,9 +596,9 @@ services:
     <<: *dqpid
     profiles: ["quadrotor-adapt"]
     command: ["service", "plant", "--run", "quadrotor-adapt", "--id", "plant0", "--scenario",
-              "/runs/quadrotor-adapt/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/quadrotor-adapt-router:7447", "--index", "0", "--agent-id", "agent0",
-              "--standalone"]
+              "/runs/quadrotor-adapt/scenario.toml", "--index", "0", "--agent-id", "agent0",
+              "--mode", "client", "--connect", "tls/quadrotor-adapt-router:7447", "--credentials",
+              "/runs/quadrotor-adapt/credentials.json", "--standalone"]
     depends_on:
       quadrotor-adapt-prepare: {condition: service_completed_successfully}
       quadrotor-adapt-router: {condition: service_started}
@@ -558,9 +606,10 @@ services:
     <<: *dqpid
     profiles: ["quadrotor-adapt"]
     command: ["service", "agent", "--run", "quadrotor-adapt", "--id", "agent0", "--scenario",
-              "/runs/quadrotor-adapt/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/quadrotor-adapt-router:7447", "--index", "0", "--plant-id", "plant0",
-              "--checkpoint-dir", "/runs/quadrotor-adapt/checkpoints/agent0", "--standalone"]
+              "/runs/quadrotor-adapt/scenario.toml", "--index", "0", "--plant-id", "plant0",
+              "--checkpoint-dir", "/runs/quadrotor-adapt/checkpoints/agent0", "--mode", "client",
+              "--connect", "tls/quadrotor-adapt-router:7447", "--credentials",
+              "/runs/quadrotor-adapt/credentials.json", "--standalone"]
     depends_on:
       quadrotor-adapt-prepare: {condition: service_completed_successfully}
       quadrotor-adapt-router: {condition: service_started}
@@ -569,7 +618,7 @@ services:
     profiles: ["quadrotor-adapt"]
     command: ["run", "/runs/quadrotor-adapt/scenario.toml", "--out", "/runs/quadrotor-adapt",
               "--external", "--run-id", "quadrotor-adapt", "--connect",
-              "tcp/quadrotor-adapt-router:7447", "--listen", "tcp/0.0.0.0:7447"]
+              "tls/quadrotor-adapt-router:7447"]
     depends_on:
       quadrotor-adapt-prepare: {condition: service_completed_successfully}
       quadrotor-adapt-router: {condition: service_started}
@@ -579,19 +628,24 @@ services:
     <<: *dqpid
     profiles: ["quadrotor-schedule"]
     command: ["run", "/opt/dqpid/scenarios/quadrotor-schedule.toml", "--out",
-              "/runs/quadrotor-schedule", "--prepare"]
+              "/runs/quadrotor-schedule", "--prepare", "--run-id", "quadrotor-schedule",
+              "--connect", "tls/quadrotor-schedule-router:7447"]
   quadrotor-schedule-router:
     <<: *dqpid
     profiles: ["quadrotor-schedule"]
     command: ["service", "router", "--run", "quadrotor-schedule", "--id", "router0", "--listen",
-              "tcp/0.0.0.0:7447", "--standalone"]
+              "tls/0.0.0.0:7447", "--credentials", "/runs/quadrotor-schedule/credentials.json",
+              "--standalone"]
+    depends_on:
+      quadrotor-schedule-prepare: {condition: service_completed_successfully}
   quadrotor-schedule-logger0:
     <<: *dqpid
     profiles: ["quadrotor-schedule"]
     command: ["service", "logger", "--run", "quadrotor-schedule", "--id", "logger0", "--scenario",
-              "/runs/quadrotor-schedule/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/quadrotor-schedule-router:7447", "--out", "/runs/quadrotor-schedule",
-              "--standalone", "--meta-wait-s", "60.0"]
+              "/runs/quadrotor-schedule/scenario.toml", "--out", "/runs/quadrotor-schedule",
+              "--mode", "client", "--connect", "tls/quadrotor-schedule-router:7447",
+              "--credentials", "/runs/quadrotor-schedule/credentials.json", "--standalone",
+              "--meta-wait-s", "60.0"]
     depends_on:
       quadrotor-schedule-prepare: {condition: service_completed_successfully}
       quadrotor-schedule-router: {condition: service_started}
@@ -599,9 +653,10 @@ services:
     <<: *dqpid
     profiles: ["quadrotor-schedule"]
     command: ["service", "replay", "--run", "quadrotor-schedule", "--id", "replay0", "--scenario",
-              "/runs/quadrotor-schedule/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/quadrotor-schedule-router:7447", "--data-dir", "/runs/quadrotor-schedule/replay",
-              "--standalone"]
+              "/runs/quadrotor-schedule/scenario.toml", "--data-dir",
+              "/runs/quadrotor-schedule/replay", "--mode", "client", "--connect",
+              "tls/quadrotor-schedule-router:7447", "--credentials",
+              "/runs/quadrotor-schedule/credentials.json", "--standalone"]
     depends_on:
       quadrotor-schedule-prepare: {condition: service_completed_successfully}
       quadrotor-schedule-router: {condition: service_started}
@@ -609,9 +664,9 @@ services:
     <<: *dqpid
     profiles: ["quadrotor-schedule"]
     command: ["service", "plant", "--run", "quadrotor-schedule", "--id", "plant0", "--scenario",
-              "/runs/quadrotor-schedule/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/quadrotor-schedule-router:7447", "--index", "0", "--agent-id", "agent0",
-              "--standalone"]
+              "/runs/quadrotor-schedule/scenario.toml", "--index", "0", "--agent-id", "agent0",
+              "--mode", "client", "--connect", "tls/quadrotor-schedule-router:7447",
+              "--credentials", "/runs/quadrotor-schedule/credentials.json", "--standalone"]
     depends_on:
       quadrotor-schedule-prepare: {condition: service_completed_successfully}
       quadrotor-schedule-router: {condition: service_started}
@@ -619,9 +674,10 @@ services:
     <<: *dqpid
     profiles: ["quadrotor-schedule"]
     command: ["service", "agent", "--run", "quadrotor-schedule", "--id", "agent0", "--scenario",
-              "/runs/quadrotor-schedule/scenario.toml", "--listen", "tcp/0.0.0.0:7447", "--connect",
-              "tcp/quadrotor-schedule-router:7447", "--index", "0", "--plant-id", "plant0",
-              "--checkpoint-dir", "/runs/quadrotor-schedule/checkpoints/agent0", "--standalone"]
+              "/runs/quadrotor-schedule/scenario.toml", "--index", "0", "--plant-id", "plant0",
+              "--checkpoint-dir", "/runs/quadrotor-schedule/checkpoints/agent0", "--mode", "client",
+              "--connect", "tls/quadrotor-schedule-router:7447", "--credentials",
+              "/runs/quadrotor-schedule/credentials.json", "--standalone"]
     depends_on:
       quadrotor-schedule-prepare: {condition: service_completed_successfully}
       quadrotor-schedule-router: {condition: service_started}
@@ -630,7 +686,7 @@ services:
     profiles: ["quadrotor-schedule"]
     command: ["run", "/runs/quadrotor-schedule/scenario.toml", "--out", "/runs/quadrotor-schedule",
               "--external", "--run-id", "quadrotor-schedule", "--connect",
-              "tcp/quadrotor-schedule-router:7447", "--listen", "tcp/0.0.0.0:7447"]
+              "tls/quadrotor-schedule-router:7447"]
     depends_on:
       quadrotor-schedule-prepare: {condition: service_completed_successfully}
       quadrotor-schedule-router: {condition: service_started}

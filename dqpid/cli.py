@@ -34,6 +34,8 @@ from dqpid.core.params import PresetName
 from dqpid.errors import ConfigError, DQPIDError, OutputError
 from dqpid.schemas.scenario import Scenario
 
+INSECURE_WARNING = ("warning: --insecure: the run's bus is open (no credentials, access rules or "
+                    "TLS): anyone who reaches it can read it and publish on it")
 # dqpid.inprocess.Baseline (not imported here: it loads MuJoCo; a test checks they agree)
 BASELINES = ("fixed-initial", "fixed-tuned", "fixed-autotune", "adaptive")
 
@@ -112,11 +114,14 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.prepare or args.external:
         return cmd_run_external(args, scenario, out)
     print(f"dqpid run {args.scenario} ({scenario.mode}) -> {out}", flush=True)
+    if args.insecure:
+        print(INSECURE_WARNING, file=sys.stderr, flush=True)
     if scenario.services.live:
         host, port = live_address(scenario.services.live)
         print(f"live view: in Foxglove, Open connection -> Foxglove WebSocket -> "
               f"ws://{host}:{port}", flush=True)
-    code, summary = run_and_summarise(scenario, out, progress=not args.quiet)
+    code, summary = run_and_summarise(scenario, out, progress=not args.quiet,
+                                      insecure=args.insecure)
     if args.against and code == 0 and "metrics" in summary:
         from dqpid.baseline_comparison import compare_to_baseline
 
@@ -128,7 +133,9 @@ def _add_external_args(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("services started elsewhere (docker compose, other machines)")
     g.add_argument("--prepare", action="store_true",
                    help="only write OUT/scenario.toml for them (an earlier run's files in OUT "
-                        "move to OUT/previous-<ns>/) and exit")
+                        "move to OUT/previous-<ns>/) and exit; with --run-id and --connect "
+                        "(the router's endpoint; default services.router) also the run's "
+                        "credentials (OUT/credentials.json; not with --insecure)")
     g.add_argument("--external", action="store_true",
                    help="start no services: wait for the ones the scenario names (run with "
                         "--run RUN_ID --scenario OUT/scenario.toml), start, watch, stop and "
@@ -144,17 +151,24 @@ def _add_external_args(p: argparse.ArgumentParser) -> None:
 def cmd_run_external(args: argparse.Namespace, scenario: Scenario, out: Path) -> int:
     from dqpid.services.supervisor.external import prepare, run_external
 
-    if args.prepare:
-        print(f"dqpid run --prepare: wrote {prepare(scenario, out)}", flush=True)
-        return 0
     run_id = args.run_id or scenario.services.run_id
+    if args.prepare:
+        # With the router's endpoint and the run id known, the run's credentials too.
+        hub = None if args.insecure else (args.connect or [scenario.services.router or None])[0]
+        path = prepare(scenario, out, run_id, hub)
+        secured = " and credentials.json" if hub is not None and run_id else ""
+        print(f"dqpid run --prepare: wrote {path}{secured}", flush=True)
+        return 0
     if not run_id:
         return fail("--external needs --run-id ID (or services.run_id): the id the services "
                     "were started with")
     print(f"dqpid run {args.scenario} ({scenario.mode}, services started elsewhere, run "
           f"{run_id}) -> {out}", flush=True)
+    if args.insecure:
+        print(INSECURE_WARNING, file=sys.stderr, flush=True)
     code, summary = run_external(scenario, out, run_id, connect=args.connect,
-                                 listen=args.listen, progress=not args.quiet)
+                                 listen=args.listen, progress=not args.quiet,
+                                 insecure=args.insecure)
     return _report_run(summary, out, code)
 
 
@@ -324,6 +338,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="then run this baseline of the same scenario in process (as dqpid sim "
                         "--baseline) and print its IAE beside the run's")
     p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.add_argument("--insecure", action="store_true",
+                   help="an open bus: no credentials, access rules or TLS (for third-party "
+                        "tools on the bus); seals and step checks still guard the run")
     _add_external_args(p)
     p.set_defaults(func=cmd_run)
 

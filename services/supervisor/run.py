@@ -1,14 +1,16 @@
 """`dqpid run`'s supervisor: launch a scenario's services, watch them, restart, stop them.
 
 Sequence: move an earlier run's files in DIR aside (outdir.py), write the effective scenario to
-DIR/scenario.toml (what every child reads), open the supervisor's Zenoh session (listening on
-the hub endpoint), start the logger and wait until it is ready (subscribed: the recording then
-holds every other service's start-up), start the others in plan order (DIR/pids.json lists
-them), wait until each is alive (liveliness) and ready (lifecycle), publish the run metadata and
-the start command, then watch: progress from AgentStatus, crashes from the processes, completion
-from the agents' "done" lifecycle. Stop in reverse order (the stop command, then SIGTERM, then
-SIGKILL after a timeout) and collect every service's final report. What it reads from the bus is
-`BusSide` (bus_side.py), how it keeps its processes `ProcessSide` (process_side.py).
+DIR/scenario.toml (what every child reads), make the run's credentials, seal and TLS files
+(security.py), open the supervisor's Zenoh session (listening on the hub endpoint: secured, a
+router every service is a client of), start the logger and wait until it is ready
+(subscribed: the recording then holds every other service's start-up), start the others in
+plan order (DIR/pids.json lists them), wait until each is alive (liveliness) and ready
+(lifecycle), publish the run metadata and the start command, then watch: progress from
+AgentStatus, crashes from the processes, completion from the agents' "done" lifecycle. Stop in
+reverse order (the stop command, then SIGTERM, then SIGKILL after a timeout) and collect every
+service's final report. What it reads from the bus is `BusSide` (bus_side.py), how it keeps
+its processes `ProcessSide` (process_side.py).
 
 Invariants:
 - Every child is stopped on every way out of `execute` (success, failure, SIGTERM/SIGINT).
@@ -41,13 +43,12 @@ from dqpid import __version__, topics
 from dqpid.bus import (
     LivelinessWatch,
     Publisher,
+    Seal,
     Subscription,
-    env_credentials_file,
-    env_tls,
     free_tcp_port,
     open_session,
-    zenoh_config,
 )
+from dqpid.bus.run_credentials import RunCredentials
 from dqpid.plants.autotune import autotune_wall_s
 from dqpid.recording import RECORDING_FILE, git_revision
 from dqpid.recovery import recover_parts
@@ -60,7 +61,6 @@ from dqpid.schemas.scenario import (
 )
 from dqpid.service_kinds import LOGGER
 from dqpid.services.supervisor.bus_side import POLL_S, BusSide
-from dqpid.services.supervisor.credentials import supervisor_credentials
 from dqpid.services.supervisor.failures import RunFailed, RunInterrupted, first_line
 from dqpid.services.supervisor.outdir import set_aside_earlier
 from dqpid.services.supervisor.plan import (
@@ -73,6 +73,7 @@ from dqpid.services.supervisor.plan import (
 from dqpid.services.supervisor.process import Child, describe_exit
 from dqpid.services.supervisor.process_side import ProcessSide
 from dqpid.services.supervisor.progress import ProgressLine
+from dqpid.services.supervisor.security import RunSecurity
 from dqpid.services.supervisor.watch import Watch
 
 log = logging.getLogger("dqpid.supervisor")
@@ -84,13 +85,14 @@ def run_id_for(scenario: Scenario) -> str:
 
 
 class Supervisor(BusSide, ProcessSide):
-    def __init__(self, scenario: Scenario, out_dir: Path, progress: bool = True) -> None:
+    def __init__(self, scenario: Scenario, out_dir: Path, progress: bool = True,
+                 insecure: bool = False) -> None:
         check_launchable(scenario)
         self.scenario = scenario
         self.out = out_dir
         self.stop = threading.Event()
         self.signum: int | None = None  # the signal that set `stop`
-        self.watch = Watch()
+        self.watch = Watch(steps=scenario.steps)
         self.run_id = scenario.services.run_id or run_id_for(scenario)
         set_aside_earlier(out_dir)  # a new run never mixes with an earlier one
         self.out.mkdir(parents=True, exist_ok=True)
@@ -98,12 +100,26 @@ class Supervisor(BusSide, ProcessSide):
         self.scenario_path.write_text(scenario_to_toml(scenario))
         self.scenario_sha256 = scenario_digest(scenario)
         ports = [free_tcp_port() for _ in range(ports_needed(scenario))]
-        self.plan: RunPlan = build_plan(scenario, self.scenario_path, out_dir, self.run_id, ports)
-        self.children = [Child(s, out_dir / "logs") for s in self.plan.services]
+        self.insecure = insecure
+        # Secured (the default) every service is a client of the hub (security.py).
+        self.security = RunSecurity.make(scenario, out_dir, self.run_id, ports, insecure)
+        self.plan: RunPlan = build_plan(scenario, self.scenario_path, out_dir, self.run_id, ports,
+                                        via_hub=not insecure, hub=self.security.hub)
         # "agent/<id>" of learners started elsewhere (services.remote_agents): waited for,
         # never started, restarted or stopped here.
         self.remote_agents = set(remote_agent_keys(scenario))
         self.external_plants = set(external_plant_keys(scenario))  # waited for, like those
+        # Started elsewhere: they get their roles from credentials.json (or its per-role copy).
+        elsewhere = sorted(self.remote_agents | self.external_plants)
+        remote = [(k.split("/")[0], k.split("/")[1]) for k in elsewhere]
+        self.processes = [(s.name, s.id) for s in self.plan.services] + remote
+        # A plant of one's own speaks the plain protocol (docs/plant-protocol.md): no seals.
+        self.security.settle(out_dir, self.processes, remote,
+                             unsealed=bool(self.external_plants))
+        self.seal: Seal | None = self.security.seal  # dqpid.bus.seal
+        self.creds: RunCredentials | None = self.security.creds
+        self.children = [Child(s, out_dir / "logs", env=self.security.child_env(s.id))
+                         for s in self.plan.services]
         self._alive: LivelinessWatch | None = None  # while execute() runs
         self._remote_gone: dict[str, float] = {}  # remote agent -> when its token went
         self.remote_rejoins: dict[str, int] = {}  # remote agent -> times it came back
@@ -234,12 +250,15 @@ class Supervisor(BusSide, ProcessSide):
         with (
             open_session(self._session_config()) as session,
             contextlib.ExitStack() as extra,
-            Subscription(session, topics.lifecycle_all(self.run_id), Lifecycle) as lifecycle,
-            Subscription(session, topics.agent_status_all(self.run_id), AgentStatus) as status,
+            Subscription(session, topics.lifecycle_all(self.run_id), Lifecycle,
+                         rejects=self.watch.rejects, seal=self.seal) as lifecycle,
+            Subscription(session, topics.agent_status_all(self.run_id), AgentStatus,
+                         rejects=self.watch.rejects, seal=self.seal) as status,
             LivelinessWatch(session, topics.alive_all(self.run_id)) as alive,
             Publisher(session, topics.meta(self.run_id)) as meta,
-            Publisher(session, topics.control(self.run_id)) as control,
-            Subscription(session, topics.heartbeat_all(self.run_id), Heartbeat) as heartbeats,
+            Publisher(session, topics.control(self.run_id), seal=self.seal) as control,
+            Subscription(session, topics.heartbeat_all(self.run_id), Heartbeat,
+                         rejects=self.watch.rejects) as heartbeats,
         ):
             self._enter_extra(session, extra)
             self._heartbeats, self._alive = heartbeats, alive
@@ -275,13 +294,7 @@ class Supervisor(BusSide, ProcessSide):
 
     # --- hooks of execute (ExternalSupervisor overrides them) -------------------------------
     def _session_config(self) -> zenoh.Config:
-        router = self.scenario.services.router
-        user, password = supervisor_credentials()
-        if router:  # a client of the router, like every service of the run (see plan.py)
-            return zenoh_config("client", [], [router], user=user, password=password,
-                                tls=env_tls())
-        return zenoh_config("peer", [self.plan.hub], [], user=user, password=password,
-                            credentials_file=env_credentials_file(), tls=env_tls())
+        return self.security.session_config(self.run_id, self.scenario.services.router)
 
     def _enter_extra(self, session: zenoh.Session, stack: contextlib.ExitStack) -> None:
         """Entities of the session besides the supervisor's subscriptions and publishers."""
@@ -312,6 +325,7 @@ class Supervisor(BusSide, ProcessSide):
         try:
             self._stop_all()
             self._collect_final(lifecycle, status)
+            self.watch.unconfirmed()
             self._complete_recording()
         finally:  # pids.json ends in a final state whatever happened on the way
             self.write_pids(self.finish_failure(failure))

@@ -125,7 +125,7 @@ def recording_summary(
 
 def run_and_summarise(
     scenario: Scenario, out_dir: Path, progress: bool = True,
-    supervisor: Supervisor | None = None,
+    supervisor: Supervisor | None = None, insecure: bool = False,
 ) -> tuple[int, dict[str, Any]]:
     """Execute a run and build its summary; (exit code, summary).
 
@@ -136,7 +136,8 @@ def run_and_summarise(
     printed (`outcome_line`: FAILED/STOPPED, how far it got, why; a failed service's log tail);
     the caller prints the final line.
     """
-    sup = supervisor if supervisor is not None else Supervisor(scenario, out_dir, progress)
+    sup = (supervisor if supervisor is not None
+           else Supervisor(scenario, out_dir, progress, insecure=insecure))
     install_stop(sup)
     code, tail = 0, ""
     try:
@@ -165,9 +166,12 @@ def run_and_summarise(
                 code, sup.error = 1, f"cannot summarise {mcap}: {exc}"
     services = services_report(sup)
     summary.setdefault("steps", scenario.steps)  # planned; without a recording too
+    # What the supervisor's own subscriptions refused (forged or misaddressed reports).
+    own = {"supervisor": {"rejected": dict(sorted(sup.watch.rejects.snapshot().items()))}}
     summary.update(mode=scenario.mode, run_id=sup.run_id, startup_s=sup.startup_s,
                    steps_done=sup.steps_done(), services=services, failed=sup.error,
-                   rejected=merged_rejects(services))
+                   supervisor=own["supervisor"], rejected=merged_rejects({**services, **own}),
+                   secured=sup.creds is not None)
     return code, summary
 
 
@@ -197,6 +201,12 @@ def rejects_text(services: dict[str, Any]) -> str:
     return f"rejected {total}" + (f" ({', '.join(parts)})" if parts else "")
 
 
+def own_rejects(summary: dict[str, Any]) -> dict[str, Any]:
+    """The supervisor's own rejects as one more entry for `rejects_text` (none: nothing)."""
+    own = summary.get("supervisor", {})
+    return {"supervisor": own} if own.get("rejected") else {}
+
+
 def report_lines(summary: dict[str, Any], out: Path) -> list[str]:
     """What `dqpid run` prints after the metrics: services, fleet members, recording, files."""
     lines = ["  services: " + "; ".join(
@@ -217,7 +227,7 @@ def report_lines(summary: dict[str, Any], out: Path) -> list[str]:
         parts = f" in {len(rec['parts'])} parts" if len(rec["parts"]) > 1 else ""
         lines.append(f"  recorded {sum(rec['messages_per_topic'].values())} messages{parts}, "
                      f"dropped {sum(rec['dropped'].values())}, "
-                     f"{rejects_text(summary['services'])}")
+                     f"{rejects_text({**summary['services'], **own_rejects(summary)})}")
         lines += coverage_lines(summary)
     files = [out / "summary.json"] if (out / "summary.json").is_file() else []
     files += [out / RECORDING_FILE] if "recording" in summary else []

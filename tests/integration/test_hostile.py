@@ -1,13 +1,17 @@
 """Hostile messages on every key a supervised run listens to, while it runs.
 
 A test peer joins the bus of a running `dqpid run` (husky, lockstep) and sends, on each of the
-plant's gains key, the control key, the replay's insert key, the agent's plant step key and
-the meta key, and as queries to the replay's sample queryable: random bytes, a valid message of
-the wrong type, a message with NaN values, a message with too many values, a payload above
-the size limit and a message with an out-of-range field; plus well-formed messages addressed to
-the wrong plant or run. The run must still complete every step exactly as planned, and
-summary.json must count each rejection by reason for each service that received it (the
-logger records what is valid but not wanted on a key as dropped "wrong_type").
+plant's gains key, the control key, the replay's insert key, the agent's plant step key and the
+meta key, and as queries to the replay's sample queryable: random bytes, a valid message of the
+wrong type, a message with NaN values, a message with too many values, a payload above the size
+limit and a message with an out-of-range field; plus well-formed messages addressed to the wrong
+plant or run. The run must still complete every step exactly as planned, and summary.json must
+count each rejection by reason for each service that received it (the logger records what is
+valid but not wanted on a key as dropped "wrong_type"). The run is `--insecure` (an open bus the
+peer can join); the gains, control and step keys and the replay's queries carry the run's seal,
+which the services check before anything else: whatever the peer sends there, and in the
+replay's queries, is "unsealed" (the reasons of each payload are counted where no seal is
+checked: the logger, and the services' own tests).
 """
 
 from __future__ import annotations
@@ -75,7 +79,9 @@ def add(counts: dict[str, int], reason: str, n: int = 1) -> None:
 
 def test_hostile_messages_are_counted_and_the_run_completes(launch: Launch, tmp_path: Path,
                                                              ) -> None:
-    run = launch(scenario_variant("husky", tmp_path / "husky.toml", steps=STEPS), "--quiet")
+    # --insecure: an open bus, where the hostile samples reach the services' edges.
+    run = launch(scenario_variant("husky", tmp_path / "husky.toml", steps=STEPS), "--quiet",
+                 "--insecure")
     rng = random.Random(20261213)
     expected: dict[str, dict[str, int]] = {s: {} for s in ("plant0", "agent0", "replay0",
                                                             "logger0")}
@@ -94,8 +100,8 @@ def test_hostile_messages_are_counted_and_the_run_completes(launch: Launch, tmp_
                                       reliability=zenoh.Reliability.RELIABLE)
             for reason, payload in hostile_payloads(key, rng).items():
                 pub.put(payload)
-                for sid in services:
-                    add(expected[sid], reason)
+                for sid in services:  # these keys must carry the run's seal, checked first
+                    add(expected[sid], "unsealed")
                 if reason == "wrong_type":  # the logger decodes anything; its recorder refuses
                     add(dropped, reason)
                 else:
@@ -108,15 +114,13 @@ def test_hostile_messages_are_counted_and_the_run_completes(launch: Launch, tmp_
         s.put(topics.plant_step(run_id, "plant0"), encode_message(StepResult(
             plant_id="plant9", step=25, t_ns=0, y=(0.0, 0.0), ref=(0.0, 0.0),
             ref_step=(0.0, 0.0), e_start=(0.0, 0.0), e_ticks=((0.0, 0.0),))))
-        add(expected["plant0"], "wrong_plant")
-        add(expected["plant0"], "wrong_run")
-        add(expected["agent0"], "wrong_plant")
-        add(expected["agent0"], "wrong_run")
+        add(expected["plant0"], "unsealed", 2)  # not the run's, whatever it says
+        add(expected["agent0"], "unsealed", 2)
         sample_key = topics.replay_sample(run_id, "agent0")
         for reason, payload in hostile_payloads(sample_key, rng).items():
             replies = list(s.get(sample_key, payload=payload, timeout=5.0))
             assert all(r.ok is None for r in replies), reason  # declined, never answered
-            add(expected["replay0"], reason)
+            add(expected["replay0"], "unsealed")
         probe.poll()
         assert probe.steps["agent0"] < STEPS, "the run ended before the hostile messages"
 
@@ -128,6 +132,7 @@ def test_hostile_messages_are_counted_and_the_run_completes(launch: Launch, tmp_
     for want in expected.values():
         for reason, n in want.items():
             add(total, reason, n)
+    assert summary["supervisor"]["rejected"] == {}
     assert summary["rejected"] == dict(sorted(total.items()))
     assert summary["recording"]["dropped"] == dropped == rec.dropped
     ticks = [m.tick for m in rec.of_type(PlantState)]
