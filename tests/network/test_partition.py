@@ -104,7 +104,10 @@ def check_plant_held(rec: RunRecording, safe: list[float], cut_ns: int,
     results = sorted(m.step for m in rec.of_type(StepResult))
     assert results == list(range(results[-1] + 1))  # never a step without its StepResult
     ticks = sorted(m.tick for m in rec.of_type(PlantState))
-    assert ticks == list(range(10 * results[-1]))
+    # contiguous from 0; in realtime a tick is published as it happens, so the ticks of the step
+    # running when the run stopped may be there without their StepResult
+    assert ticks == list(range(len(ticks)))
+    assert 10 * results[-1] <= len(ticks) <= 10 * (results[-1] + 1)
     for (_, a), (_, b) in gaps:
         held = [s for s in rec.of_type(PlantState) if 10 * a <= s.tick < 10 * b]
         assert held and all(list(s.gains) == safe for s in held), (a, b, details)

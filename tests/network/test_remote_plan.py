@@ -29,5 +29,7 @@ def test_without_the_keys_the_plan_is_unchanged() -> None:
     sc = scenario_from_dict({"name": "x"})
     plan = build_plan(sc, Path("s.toml"), Path("out"), "r1", list(range(9000, 9005)))
     assert [s.key for s in plan.services][-1] == "agent/agent0"
-    assert all(spec.argv.count("--connect") == 1 for spec in plan.services)
+    # each connects to the hub, and every service after the logger to the logger as well
+    connects = {spec.key: spec.argv.count("--connect") for spec in plan.services}
+    assert connects == {spec.key: 1 if spec.name == "logger" else 2 for spec in plan.services}
     assert remote_agent_keys(sc) == ()
