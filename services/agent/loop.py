@@ -34,6 +34,7 @@ from dqpid.services.agent.resume import (
     write_checkpoint,
 )
 from dqpid.services.agent.step_check import step_problem, step_reject, steps_possible
+from dqpid.services.agent.warm_start import start_from_autotune
 from dqpid.services.context import ServiceContext
 
 log = logging.getLogger("dqpid.agent")
@@ -232,7 +233,7 @@ class AgentService:
         self.last_progress = time.monotonic()
         obs = msg.observation()
         if k == 0:
-            self.start_from_autotune(msg)
+            start_from_autotune(self.agent, msg, self.ctx.rejects, self.plant_id)
         learned = self.learner.learn(obs) if self.agent.pending is not None else None
         if k >= self.steps:
             self.finish(msg)
@@ -241,19 +242,6 @@ class AgentService:
             self.checkpoint()
         self.learner.act(k, obs, msg.t_ns)  # publishes GainCommand(k), then AgentStatus(k)
         self.expect = k + 1
-
-    def start_from_autotune(self, msg: StepResult) -> None:
-        """With `initial_gains = "autotune"`, centre a fresh learner on the gains the plant's
-        relay found (StepResult 0 carries them), as `dqpid sim` does."""
-        if self.agent.params.initial_gains != "autotune" or self.agent.step or self.agent.pending:
-            return
-        if not msg.autotune_gains:
-            self.ctx.rejects.add("no_autotune")
-            log.warning("initial_gains is 'autotune' but %s ran no autotune: the learner starts "
-                        "from its random gains", self.plant_id)
-            return
-        self.agent.start_from(msg.autotune_gains)
-        log.info("starting from the autotune's gains %s", list(msg.autotune_gains))
 
     def resync(self, m: int) -> bool:
         """Align a resumed learner with the plant's step m; False: not the StepResult we need."""

@@ -10,7 +10,8 @@ plan order (DIR/pids.json lists them), wait until each is alive (liveliness) and
 AgentStatus, crashes from the processes, completion from the agents' "done" lifecycle. Stop in
 reverse order (the stop command, then SIGTERM, then SIGKILL after a timeout) and collect every
 service's final report. What it reads from the bus is `BusSide` (bus_side.py), how it keeps
-its processes `ProcessSide` (process_side.py).
+its processes `ProcessSide` (process_side.py), how it waits through start-up and the run
+`RunPhases` (phases.py).
 
 Invariants:
 - Every child is stopped on every way out of `execute` (success, failure, SIGTERM/SIGINT).
@@ -60,9 +61,9 @@ from dqpid.schemas.scenario import (
     scenario_to_toml,
 )
 from dqpid.service_kinds import LOGGER
-from dqpid.services.supervisor.bus_side import POLL_S, BusSide
-from dqpid.services.supervisor.failures import RunFailed, RunInterrupted, first_line
+from dqpid.services.supervisor.failures import RunFailed, RunInterrupted
 from dqpid.services.supervisor.outdir import set_aside_earlier
+from dqpid.services.supervisor.phases import RunPhases
 from dqpid.services.supervisor.plan import (
     RunPlan,
     build_plan,
@@ -70,8 +71,7 @@ from dqpid.services.supervisor.plan import (
     ports_needed,
     remote_agent_keys,
 )
-from dqpid.services.supervisor.process import Child, describe_exit
-from dqpid.services.supervisor.process_side import ProcessSide
+from dqpid.services.supervisor.process import Child
 from dqpid.services.supervisor.progress import ProgressLine
 from dqpid.services.supervisor.security import RunSecurity
 from dqpid.services.supervisor.watch import Watch
@@ -84,7 +84,7 @@ def run_id_for(scenario: Scenario) -> str:
     return f"{safe}-{scenario.seed}-{int(time.time() * 1000) % 10**9}"
 
 
-class Supervisor(BusSide, ProcessSide):
+class Supervisor(RunPhases):
     def __init__(self, scenario: Scenario, out_dir: Path, progress: bool = True,
                  insecure: bool = False) -> None:
         check_launchable(scenario)
@@ -134,18 +134,6 @@ class Supervisor(BusSide, ProcessSide):
         self.signum = signum
         self.stop.set()
 
-    # --- lifecycle of the run ---------------------------------------------------------------
-    def _interrupted(self, when: str | None = None) -> RunInterrupted:
-        """The stop by signal; `when` None: while the run ran (at the step reached)."""
-        signum = self.signum or signal.SIGTERM
-        at = f"at step {self.steps_done()}/{self.scenario.steps}" if when is None else when
-        return RunInterrupted(f"stopped by {signal.Signals(signum).name} {at}", signum,
-                              at_step=when is None)
-
-    def steps_done(self) -> int:
-        """The slowest agent's newest reported step: how far the run got."""
-        return min((st.step for st in self.watch.last_status.values()), default=0)
-
     def finish_failure(self, failure: BaseException | None) -> str:
         """After the stop and the final reports: the run's final state for pids.json
         ("finished", "failed", "stopped"); sets `error`. A stop while running now names the
@@ -157,78 +145,6 @@ class Supervisor(BusSide, ProcessSide):
         if failure is None:
             return "finished"
         return "stopped" if isinstance(failure, RunInterrupted) else "failed"
-
-    def _wait_ready(
-        self,
-        lifecycle: Subscription[Lifecycle],
-        status: Subscription[AgentStatus],
-        alive: LivelinessWatch,
-        only: set[str] | None = None,
-    ) -> None:
-        """Until every service (or those of `only`) is alive and ready; RunFailed if one
-        exits or the start-up times out."""
-        keys = only if only is not None else (
-            {c.spec.key for c in self.children} | self.remote_agents | self.external_plants)
-        wanted_alive = {topics.alive(self.run_id, *k.split("/")) for k in keys}
-        timeout = self.scenario.services.startup_timeout_s
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline and not self.stop.is_set():
-            self._drain(lifecycle, status)
-            for c in self.children:
-                code = c.reap()
-                if code is not None:
-                    why = first_line(self.watch.failed.get(c.spec.key, ""))
-                    raise RunFailed(f"{c.spec.key} (pid {c.pid}) {describe_exit(code)} during "
-                                    f"start-up{': ' + why if why else ''}", c.tail())
-            self._check_scenarios()
-            if wanted_alive <= alive.alive() and keys <= self.watch.ready:
-                return
-            time.sleep(POLL_S)
-        if self.stop.is_set():
-            raise self._interrupted("during start-up")
-        raise self._not_ready(sorted(keys - self.watch.ready), timeout)
-
-    def _monitor(
-        self, lifecycle: Subscription[Lifecycle], status: Subscription[AgentStatus]
-    ) -> None:
-        agents = {c.spec.key for c in self.children if c.spec.name == "agent"}
-        agents |= self.remote_agents
-        timeout = self.scenario.services.step_timeout_s
-        while not self.stop.is_set():
-            self._drain(lifecycle, status)
-            if agents <= self.watch.done:
-                return
-            self._check_scenarios()  # a service restarted elsewhere may read another copy
-            self._watch_remote_agents()
-            self._check_external_plants()
-            self._check_children()
-            self._check_hangs()
-            # Those checks may have waited seconds for a process to stop: take what came
-            # meanwhile before judging or showing progress.
-            self._drain(lifecycle, status)
-            if time.monotonic() - self.watch.last_progress > timeout:
-                steps = {k: v.step for k, v in sorted(self.watch.last_status.items())}
-                gone = "".join(f"; {k} (started elsewhere) left {time.monotonic() - t:.0f} s "
-                               f"ago and did not come back"
-                               for k, t in sorted(self._remote_gone.items()))
-                raise RunFailed(f"no learning step for {timeout} s (last steps: {steps}){gone}")
-            self.progress.update(self.watch.last_status, self._restarts())
-            time.sleep(POLL_S)
-        raise self._interrupted()
-
-    def _settle(
-        self, lifecycle: Subscription[Lifecycle], status: Subscription[AgentStatus]
-    ) -> None:
-        """After completion: let restarted services come back up before everything stops."""
-        keys = {c.spec.key for c in self.children}
-        deadline = time.monotonic() + self.scenario.services.startup_timeout_s
-        while not keys <= self.watch.ready and time.monotonic() < deadline:
-            if self.stop.is_set():
-                return
-            self._drain(lifecycle, status)
-            self._check_children()
-            self._check_hangs()
-            time.sleep(POLL_S)
 
     def metadata(self) -> RunMetadata:
         from dqpid.recording import software_versions
