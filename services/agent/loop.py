@@ -19,6 +19,7 @@ import numpy as np
 from dqpid import topics
 from dqpid.bus import Delivery, Inbox, Subscription
 from dqpid.core.agent import Agent
+from dqpid.errors import output_error
 from dqpid.learning.step import LearningStep
 from dqpid.plants.autotune import autotune_wall_s
 from dqpid.schemas.messages import RunControl, StepResult
@@ -73,8 +74,8 @@ class AgentService:
         self.out = Commands(ctx.session, ctx.run, self.agent_id, self.plant_id, ctx.seal)
         self.learner = LearningStep(agent, self.replay, self.out, agent_id=self.agent_id,
                                     plant_id=self.plant_id)
-        self.counts.update(resent=0, gap_steps=0, resynced=0, checkpoints=0, links_lost=0,
-                           gap_dropped=0)
+        self.counts.update(resent=0, gap_steps=0, resynced=0, checkpoints=0,
+                           checkpoints_failed=0, links_lost=0, gap_dropped=0)
         self.inbox = Inbox()
         self._open: list[Any] = []
 
@@ -271,7 +272,13 @@ class AgentService:
         directory: Path | None = self.ctx.args.checkpoint_dir
         if directory is None:
             return
-        write_checkpoint(self.agent, directory)
+        try:
+            write_checkpoint(self.agent, directory)
+        except OSError as exc:  # a full disk or lost permissions: learning goes on without
+            self.counts["checkpoints_failed"] += 1
+            log.warning("%s", output_error(directory, exc, f"cannot write the checkpoint of "
+                                           f"step {self.agent.step}"))
+            return
         self.counts["checkpoints"] += 1
 
     def at_exit(self) -> None:

@@ -19,7 +19,9 @@ Invariants:
   learning from it ("gap_dropped"): during the gap the plant held other gains.
 - Checkpoints (`<dir>/<agent id>-<step>.npz`, atomic, newest three kept) are taken after the
   learning update of every `services.checkpoint_every`-th step, before the next decision, at the end
-  and on stop. The file's step is `agent.step`, the plant step the learner has seen.
+  and on stop. The file's step is `agent.step`, the plant step the learner has seen. One that
+  cannot be written (a full disk) is one warning line and counted ("checkpoints_failed"):
+  the learner goes on, only a restart would lose more.
 
 The loop itself (checks, learning, re-synchronisation, checkpoints) is `loop.AgentService`.
 """

@@ -300,6 +300,28 @@ def test_checkpoint_and_resume_continue_with_identical_tables(
     assert same_tables(final_checkpoint(ckpt, 40), reference.agent)
 
 
+def test_checkpoints_that_cannot_be_written_are_counted_and_learning_goes_on(
+    tmp_path: Path, hub: Hub, spawn: Spawn, lifecycles: Lifecycles
+) -> None:
+    path = write_scenario(tmp_path, steps=20, every=5)
+    scenario = load_scenario(path)
+    reference = run_inprocess(scenario)
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a folder")  # so no checkpoint folder can be made under it
+    start_replay(spawn, lifecycles, path)
+    with fake_plant(hub, lifecycles, scenario) as plant:
+        agent = start_agent(spawn, plant, path, "--checkpoint-dir", str(blocker / "ckpt"))
+        assert plant.agent_event("ready", "fresh") is not None
+        plant.start()
+        report = finish_agent(plant, agent)
+        ref_gains = reference.trace.arrays()["gains"][::scenario.timing.ticks_per_step]
+        assert np.array_equal(step_gains(plant), ref_gains)  # the run is what it would have been
+    counters = report["counters"]
+    assert counters["checkpoints"] == 0 and counters["checkpoints_failed"] == 4  # 5, 10, 15, end
+    warnings = [ln for ln in agent.stderr().splitlines() if "cannot write the checkpoint" in ln]
+    assert len(warnings) == 4 and "Traceback" not in agent.stderr()
+
+
 def test_a_killed_agent_resumes_from_its_checkpoint_and_finishes_the_run(
     tmp_path: Path, hub: Hub, spawn: Spawn, lifecycles: Lifecycles
 ) -> None:
