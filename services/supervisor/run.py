@@ -163,18 +163,20 @@ class Supervisor(RunPhases):
         """Run to completion or raise RunFailed; on every way out "stop" is published and the
         run wound down (`_wind_down`). `ExternalSupervisor` overrides the hooks, not this."""
         t0 = time.perf_counter()
+        # Streamed subscriptions: the hub's Zenoh threads route the run's traffic, and a
+        # Python callback there would make them wait for this interpreter's lock.
         with (
             open_session(self._session_config()) as session,
             contextlib.ExitStack() as extra,
             Subscription(session, topics.lifecycle_all(self.run_id), Lifecycle,
-                         rejects=self.watch.rejects, seal=self.seal) as lifecycle,
+                         rejects=self.watch.rejects, stream=True, seal=self.seal) as lifecycle,
             Subscription(session, topics.agent_status_all(self.run_id), AgentStatus,
-                         rejects=self.watch.rejects, seal=self.seal) as status,
+                         rejects=self.watch.rejects, stream=True, seal=self.seal) as status,
             LivelinessWatch(session, topics.alive_all(self.run_id)) as alive,
             Publisher(session, topics.meta(self.run_id)) as meta,
             Publisher(session, topics.control(self.run_id), seal=self.seal) as control,
             Subscription(session, topics.heartbeat_all(self.run_id), Heartbeat,
-                         rejects=self.watch.rejects) as heartbeats,
+                         rejects=self.watch.rejects, stream=True) as heartbeats,
         ):
             self._enter_extra(session, extra)
             self._heartbeats, self._alive = heartbeats, alive
