@@ -81,10 +81,11 @@ def _jsonable(obj: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
 
 
-def gains_text(gains: list[float]) -> str:
-    """A gain vector (kp, ki[, kd] per DOF, v_x first) with its names."""
+def gains_text(gains: list[float], gain_param: str = "ki") -> str:
+    """A gain vector (kp, ki[, kd] per DOF, v_x first; kp, Ti under gain_param "ti") with
+    its names."""
     per = len(gains) // 2
-    names = ("kp", "ki", "kd")[:per]
+    names = ("kp", "Ti" if gain_param == "ti" else "ki", "kd")[:per]
     if per not in (2, 3) or len(gains) % 2:
         return "[" + ", ".join(f"{g:.3f}" for g in gains) + "]"
     return "   ".join(
@@ -172,7 +173,8 @@ def format_summary(summary: dict[str, Any]) -> str:
                  f"{_cell(m['overshoot']['w_z'], '.3f')}")
     lines += _phase_lines(m)
     if agent.get("final_gains") is not None:
-        lines.append(f"  final gains       {gains_text(agent['final_gains'])}")
+        param = "ti" if any("T_i" in n for n in agent.get("gain_names", [])) else "ki"
+        lines.append(f"  final gains       {gains_text(agent['final_gains'], param)}")
     if "max_depth" in agent and summary.get("baseline") is None:
         lines.append(
             f"  max depth {agent['max_depth']}  tables {agent.get('tables')}  "

@@ -18,6 +18,7 @@ from dqpid import __version__
 from dqpid.analysis.trace import RunTrace, no_harm_info, summarize_run
 from dqpid.core.agent import Agent
 from dqpid.core.observation import StepObservation
+from dqpid.core.pid import to_gain_param
 from dqpid.learning.ports import LocalReplay, NoOutbox, Outbox
 from dqpid.learning.step import LearningStep
 from dqpid.plants.autotune import starts_with_autotune
@@ -86,7 +87,10 @@ def baseline_gains(scenario: Scenario, baseline: Baseline) -> np.ndarray:
 
     if scenario.tuned_gains:
         return np.asarray(scenario.tuned_gains, dtype=np.float64)
-    return cached_gains(scenario, "grid")
+    gains = cached_gains(scenario, "grid")  # (kp, ki): the search tunes the parallel PI
+    if scenario.agent.gain_param == "ti":
+        return to_gain_param(gains, "ti", scenario.agent.gain_max)
+    return gains
 
 
 def record_ticks(trace: RunTrace, res: StepResult, depth: int) -> None:

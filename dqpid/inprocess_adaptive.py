@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from dqpid.analysis.trace import RunTrace
+from dqpid.core.pid import from_gain_param, to_gain_param
 from dqpid.inprocess import (
     InprocessResult,
     RunObserver,
@@ -50,13 +51,15 @@ def run_adaptive(scenario: Scenario, observer: RunObserver, *,
     start = time.perf_counter()
     first = loop.reset()
     tuned, prefix = run_autotune(loop, trace, observer)
-    tuner = make_tuner(scenario, tuned.gains, settings)
+    param, gain_max = scenario.agent.gain_param, scenario.agent.gain_max
+    # The tuner designs parallel (kp, ki); the loop takes them in agent.gain_param's form.
+    tuner = make_tuner(scenario, from_gain_param(tuned.gains, param).tolist(), settings)
     tuner.start(first.y)
     for res in prefix:
         tuner.observe(res.y_filt, res.u)
     gains = tuner.gains.copy()
     for step in range(scenario.steps):
-        res = loop.step(gains)
+        res = loop.step(gains if param == "ki" else to_gain_param(gains, param, gain_max))
         record_step(trace, res, 0, _step_extra())
         observer.stepped(step, res)
         tuner.observe(res.y_filt, res.u)

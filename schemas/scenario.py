@@ -133,6 +133,7 @@ class Scenario(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=
     agent: AgentParams = PRESETS[DEFAULT_PRESET]
     services: ServicesConfig = ServicesConfig()
     # Gains held fixed for a `fixed-tuned` baseline; empty means "search and cache them".
+    # Like safe_gains, in the agent's gain form and parametrization (agent.gain_param).
     tuned_gains: tuple[float, ...] = ()
     # Gains the plant holds when no learner is reachable (empty: keep the last good gains),
     # each in [0, agent.gain_max] like every gain a learner sends.
@@ -236,8 +237,9 @@ def _external_plant_problems(scenario: Scenario) -> list[str]:
 
 
 def _gain_problems(scenario: Scenario) -> list[str]:
-    """tuned_gains and safe_gains: one gain vector (2 DOF) of the agent's gain form, every gain
-    >= 0; a safe gain also <= agent.gain_max, the ceiling of every gain a learner sends."""
+    """tuned_gains and safe_gains: one gain vector (2 DOF) of the agent's gain form and
+    parametrization, every gain >= 0 (a Ti > 0); a safe gain also <= agent.gain_max, the
+    ceiling of every gain a learner sends."""
     problems = []
     form, gain_max = scenario.agent.gain_form, scenario.agent.gain_max
     n = 2 * (2 if form == "pi" else 3)
@@ -252,6 +254,9 @@ def _gain_problems(scenario: Scenario) -> list[str]:
             if key == "safe_gains" and not 0 <= v <= gain_max:
                 problems.append(f"$.safe_gains[{i}]: must be in [0, agent.gain_max = "
                                 f"{gain_max:g}], got {v}")
+            if scenario.agent.gain_param == "ti" and i % 2 == 1 and not v > 0:
+                problems.append(f"$.{key}[{i}]: a Ti (agent.gain_param 'ti') must be > 0, "
+                                f"got {v}")
     return problems
 
 

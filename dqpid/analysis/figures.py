@@ -25,12 +25,14 @@ if TYPE_CHECKING:
 DOF_LABELS = {"v_x": ("Forward velocity $v_x$", "$v_x$ [m/s]"),
               "w_z": ("Yaw rate $\\omega_z$", "$\\omega_z$ [rad/s]")}
 GAIN_NAMES = ("$k_p$", "$k_i$", "$k_d$")
+TI_GAIN_NAMES = ("$k_p$", "$T_i$")  # agent.gain_param "ti": the integral time, in s
 CAPTIONS = {
     "tracking.png": "Controlled variables against their set points: filtered measurement (what "
                     "the PID and the learner see) and raw measurement.",
     "gains.png": "Gains of each DOF over time, with the depth of the table they came from "
                  "(right axis) and the refinement events. Gains are in the controller's units: "
-                 "k_p is PID output per unit of error, k_i per unit of error·s.",
+                 "k_p is PID output per unit of error, k_i per unit of error·s (a T_i, with "
+                 "agent.gain_param = \"ti\", is the integral time in s).",
     "pose.png": "The robot's path in the plane and its heading over time (for the quadrotor "
                 "also its altitude and attitude).",
     "learning.png": "Reward and exploration probability ε per learning step (simulated time "
@@ -130,6 +132,7 @@ def plot_gains(data: ReportData, path: Path) -> Path:
 
     a = data.arrays
     g = a["gains"].shape[1] // len(DOF_NAMES) if a["gains"].ndim == 2 else 0
+    names = TI_GAIN_NAMES if data.scenario.agent.gain_param == "ti" else GAIN_NAMES
     fig, axes = _new_figure(f"Gains and discretization depth - {data.title}", 2, height=7.0)
     top = np.nanmax(data.dof_depth) if np.any(np.isfinite(data.dof_depth)) else 1.0
     for d, name in enumerate(DOF_NAMES):
@@ -142,7 +145,7 @@ def plot_gains(data: ReportData, path: Path) -> Path:
         twin.yaxis.set_major_locator(MaxNLocator(integer=True))
         for j in range(g):
             ax.plot(a["t_s"], a["gains"][:, d * g + j], lw=1.3, drawstyle="steps-pre",
-                    label=GAIN_NAMES[j])
+                    label=names[j])
         learners = _learners_of(d, data.steps.depth.shape[1])
         # A zoom makes a finer table (one level deeper); a move recentres one at its depth.
         labelled: set[str] = set()

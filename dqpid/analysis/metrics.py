@@ -43,10 +43,12 @@ Array = NDArray[np.float64]
 DOF_NAMES = ("v_x", "w_z")
 
 
-def gain_names(count: int) -> list[str]:
-    """Names of a gain vector's entries, in its order: (k_p, k_i[, k_d]) per DOF, v_x first."""
+def gain_names(count: int, gain_param: str = "ki") -> list[str]:
+    """Names of a gain vector's entries, in its order: (k_p, k_i[, k_d]) per DOF, v_x first;
+    (k_p, T_i) under gain_param "ti" (the integral time)."""
     per = count // len(DOF_NAMES)
-    return [f"{k}[{d}]" for d in DOF_NAMES for k in ("k_p", "k_i", "k_d")[:per]]
+    kinds = ("k_p", "T_i" if gain_param == "ti" else "k_i", "k_d")[:per]
+    return [f"{k}[{d}]" for d in DOF_NAMES for k in kinds]
 
 
 def segment_bounds(ref: Array) -> list[tuple[int, int]]:

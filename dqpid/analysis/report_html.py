@@ -90,7 +90,8 @@ def tracking_table(summary: dict[str, Any]) -> str:
 def agent_table(summary: dict[str, Any], scenario: Scenario) -> str:
     """Gains at the start and the end, how far they moved, depth and tree size."""
     agent = summary.get("agent", {})
-    names = gain_names(2 * (2 if scenario.agent.gain_form == "pi" else 3))
+    names = gain_names(2 * (2 if scenario.agent.gain_form == "pi" else 3),
+                       scenario.agent.gain_param)
     rows = [[escape(n), _num(a), _num(b), _num(c)] for n, a, b, c in zip(
         names, agent.get("initial_gains", []), agent.get("final_gains", []),
         agent.get("gain_travel", []), strict=False)]

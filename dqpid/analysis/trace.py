@@ -61,9 +61,11 @@ def summarize(
     agent: dict[str, Any] | None = None,
     autotune: dict[str, Any] | None = None,
     change_t_s: Sequence[float] = (),
+    gain_param: str = "ki",
 ) -> dict[str, Any]:
     """The summary dictionary: run header, metrics on filtered and raw signal (split into
-    phases at the plant changes `change_t_s`, in simulated time), agent facts.
+    phases at the plant changes `change_t_s`, in simulated time), agent facts (the gains
+    named for `gain_param`).
 
     `autotune` (`{t1_s, ticks, gains}`: the run began with that many ticks of relay
     autotune): said in the summary; the metrics count those ticks, and the initial gains are
@@ -84,7 +86,8 @@ def summarize(
         info.setdefault("initial_gains", gains[first].tolist())
         info.setdefault("final_gains", gains[-1].tolist())
         info["gain_travel"] = (gains[-1] - gains[first]).tolist()
-        info["gain_names"] = gain_names(gains.shape[1])  # the order of the three lists above
+        # the order of the three lists above
+        info["gain_names"] = gain_names(gains.shape[1], gain_param)
     if len(depth):
         info.setdefault("max_depth", int(np.max(depth)))
         info["depth_reached_s"] = depth_reached_times(t_s, depth)
@@ -130,6 +133,7 @@ def summarize_run(
         # Learning time, which the changes' t_s count in, starts after an autotune prefix.
         change_t_s=[c.t_s + (autotune["t1_s"] if autotune else 0.0)
                     for c in scenario.plant.changes],
+        gain_param=scenario.agent.gain_param,
     )
 
 

@@ -128,9 +128,7 @@ class Agent:
         if isinstance(params.initial_gains, tuple):
             self.root_gains = np.asarray(params.initial_gains, dtype=np.float64)
         else:  # "autotune" starts here too, until start_from() gives the relay's gains
-            self.root_gains = np.random.default_rng(root_ss).uniform(
-                params.k_min, params.k_max, size=n_gains
-            )
+            self.root_gains = _draw_root(params, root_ss, n_gains)
         self.replay_rng = np.random.default_rng(replay_ss)
         self.subs = self._make_sub_learners(_fresh(self._learners_ss))
         self.buffer: ReplayBuffer[Transition] = ReplayBuffer(params.replay_capacity)
@@ -176,6 +174,8 @@ class Agent:
             raise LearnerError(f"start_from() needs {self.root_gains.size} finite gains, "
                                f"got {arr.tolist()}")
         self.root_gains = np.clip(arr, 0.0, self.params.gain_max)
+        if self.params.gain_param == "ti" and np.any(self.root_gains[1::2] <= 0):
+            raise LearnerError(f"start_from(): every Ti must be > 0, got {arr.tolist()}")
         self.gains = self.root_gains.copy()
         self.subs = self._make_sub_learners(_fresh(self._learners_ss))
 
@@ -438,6 +438,18 @@ class Agent:
         if self.pending is None:
             raise LearnerError(f"no pending decision at step {self.step}: call act() first")
         return self.pending
+
+
+def _draw_root(params: AgentParams, ss: np.random.SeedSequence, n_gains: int) -> Array:
+    """Random root centre: U[k_min, k_max] per gain, raised to `initial_floor` (the authors'
+    max(2U, 0.31)); under gain_param "ti" a Ti of 0 (which the PI cannot take) becomes k_step."""
+    gains = np.random.default_rng(ss).uniform(params.k_min, params.k_max, size=n_gains)
+    if params.initial_floor > 0:
+        gains = np.maximum(gains, params.initial_floor)
+    if params.gain_param == "ti":
+        ti = gains[1::2]
+        ti[ti <= 0] = min(params.k_step, params.gain_max)
+    return gains
 
 
 def _fresh(ss: np.random.SeedSequence) -> np.random.SeedSequence:

@@ -12,6 +12,13 @@ gain varying fastest (action = i_0 + 3·i_1 + 9·i_2 + …, i = 0 low, 1 centre,
   tiny ki grows by s per move instead of doubling from almost nothing; a large one halves
   quickly when the loop oscillates). At c = 0 it is {0, s, 2s} as additive.
 
+Options of `original`'s family (as the authors' code does it):
+- `grid_floor = "shrink"`: in a child table (not the root), a gain whose low value c − s would
+  be < 0 (c > 0) gets its own step s·0.9ⁿ, the smallest n with a low value ≥ 0, so the grid
+  stays three distinct values around c instead of clipping to 0;
+- `gain_param = "ti"`: an integral time Ti ≤ 0 (which the PI cannot take) becomes that gain's
+  step, as the authors set it.
+
 Every value is clipped to [0, gain_max]; clipping can make two actions equal, so duplicate gain
 vectors are removed after clipping, keeping the first occurrence (a table may have < 3^G
 actions). Invariants: every action is finite and within [0, gain_max]; no two rows are equal;
@@ -25,6 +32,7 @@ non-increasing in d when rho_min ≤ rho_root.
 from __future__ import annotations
 
 import itertools
+from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -63,8 +71,28 @@ def effective_centre(centre: ArrayLike, kind: GridKind, gain_floor: float) -> Ar
     return c
 
 
-def gain_values(c: float, step: float, kind: GridKind, gain_max: float) -> Array:
-    """The three candidate values of one gain around its (effective) centre, clipped."""
+SHRINK_FACTOR = 0.9  # the authors' per-gain step factor when a child's low value is < 0
+
+
+def gain_values(c: float, step: float, kind: GridKind, gain_max: float, *,
+                shrink: bool = False, integral_time: bool = False) -> Array:
+    """The three candidate values of one gain around its (effective) centre, clipped.
+
+    shrink: the step is first multiplied by SHRINK_FACTOR until no value is < 0 (c > 0);
+    integral_time: the gain is a Ti, and a value <= 0 after clipping becomes the step.
+    """
+    vals = _raw_values(c, step, kind)
+    if shrink and c > 0.0:
+        while vals[0] < 0.0:
+            step *= SHRINK_FACTOR
+            vals = _raw_values(c, step, kind)
+    clipped: Array = np.clip(vals, 0.0, gain_max)
+    if integral_time:
+        clipped[clipped <= 0.0] = min(step, gain_max)
+    return clipped
+
+
+def _raw_values(c: float, step: float, kind: GridKind) -> Array:
     if kind == "additive" or (kind == "hybrid" and c == 0.0):
         vals = np.array([0.0, step, 2.0 * step]) if c == 0.0 else np.array([c - step, c, c + step])
     elif kind == "hybrid":
@@ -73,18 +101,23 @@ def gain_values(c: float, step: float, kind: GridKind, gain_max: float) -> Array
     else:
         f = 1.0 + step
         vals = np.array([c / f, c, c * f])
-    clipped: Array = np.clip(vals, 0.0, gain_max)
-    return clipped
+    return vals
 
 
 def build_grid(
-    centre: ArrayLike, step: float, kind: GridKind, gain_floor: float, gain_max: float
+    centre: ArrayLike, step: float, kind: GridKind, gain_floor: float, gain_max: float, *,
+    shrink: bool = False, integral_time: Sequence[bool] = (),
 ) -> tuple[Array, Array]:
-    """(actions, effective centre): the deduplicated action grid, shape (A, G), A ≤ 3^G."""
+    """(actions, effective centre): the deduplicated action grid, shape (A, G), A ≤ 3^G.
+
+    shrink and integral_time (per gain; empty: none is a Ti): see `gain_values`.
+    """
     c = effective_centre(centre, kind, gain_floor)
     if c.ndim != 1 or c.size == 0 or not np.all(np.isfinite(c)):
         raise ValueError(f"centre must be a non-empty finite vector, got {c.tolist()}")
-    per_gain = [gain_values(float(ci), step, kind, gain_max) for ci in c]
+    is_ti = list(integral_time) or [False] * c.size
+    per_gain = [gain_values(float(ci), step, kind, gain_max, shrink=shrink, integral_time=ti)
+                for ci, ti in zip(c, is_ti, strict=True)]
     # itertools.product varies the LAST factor fastest; reverse twice so the first gain is fastest.
     rows = [combo[::-1] for combo in itertools.product(*per_gain[::-1])]
     grid = np.array(rows, dtype=np.float64)

@@ -14,6 +14,12 @@ import msgspec
 
 # The options' Literal types are defined here, once; the modules that act on them import them.
 GainForm = Literal["pi", "pid"]
+# ki: the second gain of a DOF is the integral gain ki (ours); ti: it is the integral time Ti,
+# and the PI is the authors' Δu = Kp·(e_k − e_{k−1}) + (Kp·dt/Ti)·e_{k−1} (dqpid.core.pid).
+GainParam = Literal["ki", "ti"]
+# clip: grid values below 0 are clipped to 0 (ours); shrink: a child grid's step is multiplied
+# by 0.9 per gain until its lowest value is >= 0 (the authors'; dqpid.core.grid).
+GridFloor = Literal["clip", "shrink"]
 StateKind = Literal["velocity", "error"]
 RewardKind = Literal["joint", "per_dof", "iae", "rel"]
 RewardWindow = Literal["end", "mean"]
@@ -48,14 +54,17 @@ class AgentParams(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fiel
     epsilon_reset: EpsilonReset = "global"
     # --- gains and their grids
     gain_form: GainForm = "pi"  # pi: (kp, ki) per DOF; pid: (kp, ki, kd) per DOF
+    gain_param: GainParam = "ki"  # ki: (kp, ki) per DOF; ti: (Kp, Ti), Ti in s (authors' PI)
     initial_gains: InitialGains = "random"  # where the root grid is centred (see InitialGains)
     k_min: float = 0.0  # initial_gains "random": root centre drawn uniformly in [k_min, k_max]
     k_max: float = 2.0
+    initial_floor: float = 0.0  # random root centre: each gain max(drawn, this) (authors: 0.31)
     k_step: float = 0.3  # root grid step s(1) (additive) or factor 1 + s(1) (multiplicative)
     # additive {c-s, c, c+s} | multiplicative {c/f, c, c*f}, f = 1 + s | hybrid: the larger step
     grid: GridKind = "additive"
     gain_floor: float = 0.01  # multiplicative grid: a zero centre is lifted to this value
     gain_max: float = 50.0  # ceiling for every gain (grids are clipped to [0, gain_max])
+    grid_floor: GridFloor = "clip"  # values below 0: clip (ours) | shrink a child's step (authors')
     recentre: bool = False  # an edge action moves the grid (same step) instead of zooming
     l_max: int = 8  # maximum table depth
     # --- state
@@ -169,6 +178,9 @@ def validate(params: AgentParams, n_dof: int) -> list[str]:
     need(0 <= params.k_min <= params.k_max, "k_min", "need 0 <= k_min <= k_max")
     need(params.k_max <= params.gain_max, "k_max", "must be <= gain_max")
     need(params.k_step > 0, "k_step", f"must be > 0, got {params.k_step}")
+    need(0 <= params.initial_floor <= params.gain_max, "initial_floor",
+         f"must be in [0, gain_max = {params.gain_max:g}], got {params.initial_floor}")
+    problems.extend(_gain_param_problems(params))
     if isinstance(params.initial_gains, tuple):
         n_gains = n_dof * (3 if params.gain_form == "pid" else 2)
         need(len(params.initial_gains) == n_gains, "initial_gains",
@@ -176,6 +188,8 @@ def validate(params: AgentParams, n_dof: int) -> list[str]:
              f"of the gain vector), got {len(params.initial_gains)}")
         need(all(0 <= g <= params.gain_max for g in params.initial_gains), "initial_gains",
              f"values must be in [0, gain_max = {params.gain_max:g}]")
+        need(params.gain_param == "ki" or all(g > 0 for g in params.initial_gains[1::2]),
+             "initial_gains", "gain_param 'ti': every Ti (the second gain of a DOF) must be > 0")
     need(params.gain_floor > 0, "gain_floor", f"must be > 0, got {params.gain_floor}")
     need(1 <= params.l_max <= 64, "l_max", f"must be in [1, 64], got {params.l_max}")
     need(0 < params.rho_min <= params.rho_root, "rho_min", "need 0 < rho_min <= rho_root")
@@ -201,4 +215,18 @@ def validate(params: AgentParams, n_dof: int) -> list[str]:
     need(0 < params.nh_detune < 1, "nh_detune", f"must be in (0, 1), got {params.nh_detune}")
     need(params.nh_detunes >= 0, "nh_detunes", f"must be >= 0, got {params.nh_detunes}")
     need(0 <= params.nh_margin < 1, "nh_margin", f"must be in [0, 1), got {params.nh_margin}")
+    return problems
+
+
+def _gain_param_problems(params: AgentParams) -> list[str]:
+    """What the integral-time parametrization does not combine with."""
+    if params.gain_param == "ki":
+        return []
+    problems = []
+    if params.gain_form != "pi":
+        problems.append(f"gain_param: 'ti' is the authors' PI (Kp, Ti) and needs gain_form "
+                        f"'pi', got {params.gain_form!r}")
+    if params.no_harm:
+        problems.append("gain_param: 'ti' does not combine with no_harm (its detuning scales "
+                        "every gain down, which raises the integral action of a Ti)")
     return problems

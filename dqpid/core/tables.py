@@ -106,9 +106,18 @@ class TableTree:
         self._index: dict[int, SortedAxisIndex] = {}  # table id -> index of its large table
 
     # --- construction -------------------------------------------------------------------------
+    def _grid(self, centre: Array, step: float, child: bool) -> tuple[Array, Array]:
+        """build_grid with this tree's options: gains are laid out per DOF (kp, ki|Ti), so
+        every second one is a Ti under gain_param "ti"; the root is never shrunk (as the
+        authors' code)."""
+        p = self.params
+        ti = [p.gain_param == "ti" and j % 2 == 1 for j in range(len(centre))]
+        return build_grid(centre, step, p.grid, p.gain_floor, p.gain_max,
+                          shrink=child and p.grid_floor == "shrink", integral_time=ti)
+
     def new_table(self, depth: int, parent: int, centre: Array, step: float) -> Table:
         p = self.params
-        actions, c_eff = build_grid(centre, step, p.grid, p.gain_floor, p.gain_max)
+        actions, c_eff = self._grid(centre, step, child=parent >= 0)
         rho = radius_at(depth, p.rho_root, p.rho_min, p.l_max)
         cap, a = 4, actions.shape[0]
         lo, hi = grid_bounds(actions)
@@ -261,15 +270,16 @@ class TableTree:
         """The action of `table` that damps the gains flagged in `damp` (−1: nothing to damp).
 
         `damp` flags, per gain, the gains of an oscillating DOF (gains are laid out per DOF as
-        kp, ki[, kd] with `per_dof` gains each). Damped: ki at the table's lowest ki value, kp at
+        kp, ki[, kd] with `per_dof` gains each). Damped: ki at the table's lowest ki value (a Ti
+        at its highest, gain_param "ti"), kp at
         its highest value when `kp_up` (else the centre), every other gain at the centre.
         """
         t = self.tables[table]
         target = t.centre.copy()
         for j in np.flatnonzero(damp):
             role = int(j) % per_dof
-            if role == 1:
-                target[j] = t.lo[j]
+            if role == 1:  # the least integral action: lowest ki, or highest Ti
+                target[j] = t.hi[j] if self.params.gain_param == "ti" else t.lo[j]
             elif role == 0 and kp_up:
                 target[j] = t.hi[j]
         a = nearest_action(t.actions, target)
@@ -308,8 +318,7 @@ class TableTree:
         """An edge action (≠ centre) moves the grid, unless the moved grid would be the same."""
         if not self.params.recentre or np.array_equal(gains, t.centre):
             return False
-        p = self.params
-        moved, _ = build_grid(gains, t.step, p.grid, p.gain_floor, p.gain_max)
+        moved, _ = self._grid(gains, t.step, child=True)
         return not (moved.shape == t.actions.shape and np.array_equal(moved, t.actions))
 
     # --- mapping foreign gains ----------------------------------------------------------------

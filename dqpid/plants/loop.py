@@ -39,9 +39,10 @@ from dqpid.core.observation import StepObservation
 from dqpid.core.pid import (
     IncrementalPid,
     MeasurementFilter,
+    coefficients,
+    gain_problem,
     gains_per_dof,
-    pid_coefficients,
-    split_gains,
+    to_gain_param,
 )
 from dqpid.errors import PlantError
 from dqpid.plants.autotune import (
@@ -98,7 +99,8 @@ class ControlLoop:
         self.ticks_per_step = t.ticks_per_step
         self.n_gains = N_DOF * gains_per_dof(scenario.agent.gain_form)
         self.plant = DisturbedPlant(make_simulator(scenario.plant, t.control_dt_s), scenario.plant)
-        self.pid = IncrementalPid(N_DOF, t.control_dt_s, t.u_max, scenario.agent.gain_form)
+        self.pid = IncrementalPid(N_DOF, t.control_dt_s, t.u_max, scenario.agent.gain_form,
+                                  scenario.agent.gain_param)
         self.filter = MeasurementFilter(N_DOF, t.filter_alpha)
         segments = scenario.setpoint.segments()
         self._seg_t = [s.t_s for s in segments]
@@ -143,12 +145,20 @@ class ControlLoop:
             self._rng = np.random.default_rng(self._seed)
         self.plant.reset(self._rng)
         self.pid.reset()
-        self.pid.set_gains(np.zeros(self.n_gains))
+        self.pid.set_gains(self._off_gains())
         self.filter.reset()
         self._tick = self._step = 0
         self.prefix_s, self._prefix_ticks, self._relay, self.autotune_result = 0.0, 0, None, None
         self._ready = True
         return StepObservation.initial(self.filter.y.copy(), self.ref_at(0.0))
+
+    def _off_gains(self) -> Array:
+        """Gains that do nothing: all zero (a Ti cannot be 0: gain_max, with Kp = 0 all the
+        same)."""
+        gains = np.zeros(self.n_gains)
+        if self.scenario.agent.gain_param == "ti":
+            gains[1::2] = self.scenario.agent.gain_max
+        return gains
 
     def start_autotune(self) -> None:
         """Begin the run with the autotune prefix (see the module docstring); after reset()."""
@@ -158,8 +168,10 @@ class ControlLoop:
         self._prefix_ticks = steps * self.ticks_per_step
         self._approach_ticks = round(AUTOTUNE_APPROACH_S / self.dt_s)
         self.prefix_s = self._prefix_ticks * self.dt_s
-        per_dof = list(AUTOTUNE_APPROACH_GAINS) + [0.0] * (gains_per_dof(
-            self.scenario.agent.gain_form) - 2)
+        agent = self.scenario.agent
+        per_dof = list(AUTOTUNE_APPROACH_GAINS) + [0.0] * (gains_per_dof(agent.gain_form) - 2)
+        if agent.gain_param == "ti":  # the approach PI is given as (kp, ki)
+            per_dof = to_gain_param(per_dof, "ti", agent.gain_max).tolist()
         self.pid.set_gains(per_dof * N_DOF)
 
     def observation(self) -> StepObservation:
@@ -233,8 +245,10 @@ class ControlLoop:
 
     def _finish_autotune(self, ref: Array) -> None:
         assert self._relay is not None
-        result = self._relay.result(self.dt_s, self.scenario.agent.gain_form)
-        gains = np.clip(np.asarray(result.gains), 0.0, self.scenario.agent.gain_max)
+        agent = self.scenario.agent
+        result = self._relay.result(self.dt_s, agent.gain_form)
+        # Ziegler–Nichols gives (kp, ki): the PID and the learner take them in gain_param's form
+        gains = to_gain_param(result.gains, agent.gain_param, agent.gain_max)
         self.autotune_result = dataclasses.replace(result, gains=tuple(gains.tolist()))
         self.pid.set_gains(self.check_gains(gains))
         error = ref - self.filter.y
@@ -277,7 +291,7 @@ class ControlLoop:
             arr = np.asarray(gains, dtype=np.float64)
         except (TypeError, ValueError):
             return None, "gains_invalid", f"gains must be {self.n_gains} numbers, got {gains!r}"
-        form = self.scenario.agent.gain_form
+        form, param = self.scenario.agent.gain_form, self.scenario.agent.gain_param
         if arr.shape != (self.n_gains,):
             return None, "gains_wrong_length", (f"expected {self.n_gains} gains ({N_DOF} DOF, "
                                                 f"{form}), got shape {arr.shape}")
@@ -287,9 +301,12 @@ class ControlLoop:
             return None, "gains_negative", f"gains must be >= 0, got {arr.tolist()}"
         if np.any(arr > gain_max):
             return None, "gains_above_max", f"gains must be <= {gain_max}, got {arr.tolist()}"
+        problem = gain_problem(arr, param)
+        if problem:
+            return None, "gains_invalid", problem
         with np.errstate(over="ignore"):
-            coefficients = pid_coefficients(*split_gains(arr, N_DOF, form), self.dt_s)
-        if not all(np.all(np.isfinite(c)) for c in coefficients):
+            coefs = coefficients(arr, N_DOF, form, param, self.dt_s)
+        if not all(np.all(np.isfinite(c)) for c in coefs):
             return None, "gains_invalid", (f"gains {arr.tolist()} overflow the PID coefficients "
                                            "(kd/T etc.)")
         return arr, "", ""

@@ -57,12 +57,15 @@ REFINE_FACTORS = (0.7, 1.0, 1.4)
 
 def nominal_scenario(scenario: Scenario, changes: Sequence[PlantChange] = ()) -> Scenario:
     """The scenario without noise, at its first set point held constant, and without plant
-    changes but `changes`, which apply from t = 0 (in their order: a later one of a kind wins)."""
+    changes but `changes`, which apply from t = 0 (in their order: a later one of a kind wins).
+    Its loop takes parallel (kp, ki[, kd]) gains whatever agent.gain_param says: the tuners
+    here give those."""
     first = scenario.setpoint.segments()[0]
     from_start = tuple(msgspec.structs.replace(c, t_s=0.0) for c in changes)
     plant = msgspec.structs.replace(scenario.plant, noise_v_mps=0.0, noise_w_radps=0.0,
                                     changes=from_start)
-    return msgspec.structs.replace(scenario, plant=plant,
+    agent = msgspec.structs.replace(scenario.agent, gain_param="ki")
+    return msgspec.structs.replace(scenario, plant=plant, agent=agent,
                                    setpoint=SetPoint(v_x=first.v_x, w_z=first.w_z))
 
 

@@ -163,3 +163,11 @@ def test_a_phase_begins_at_the_tick_the_plant_applies_the_change(change_s: float
     applied = next((k for k in range(n) if change_s <= k * dt + CHANGE_DUE_EPS_S), n)
     expected = [(0, applied), (applied, n)] if 0 < applied < n else [(0, n)]
     assert phase_bounds(t, dt, [change_s]) == expected
+
+
+def test_gain_names_follow_the_parametrization() -> None:
+    from dqpid.analysis.metrics import gain_names
+
+    assert gain_names(4) == ["k_p[v_x]", "k_i[v_x]", "k_p[w_z]", "k_i[w_z]"]
+    assert gain_names(4, "ti") == ["k_p[v_x]", "T_i[v_x]", "k_p[w_z]", "T_i[w_z]"]
+    assert gain_names(6)[2] == "k_d[v_x]"

@@ -206,3 +206,16 @@ def test_atomic_write_leaves_the_old_file_on_failure(
         save_checkpoint(Agent(ORIGINAL, seed=3), saved)
     assert saved.read_bytes() == before
     assert [p.name for p in saved.parent.iterdir()] == [saved.name]  # no temp file left
+
+
+def test_round_trip_with_integral_time_gains(tmp_path: Path) -> None:
+    p = msgspec.structs.replace(ORIGINAL, gain_param="ti", grid_floor="shrink",
+                                initial_floor=0.31)
+    a, loop = Agent(p, seed=5, learner_id="ti"), ToyLoop(seed=2, gain_param="ti")
+    assert np.all(a.root_gains >= 0.31)
+    obs = advance(a, loop, loop.initial(), 100)
+    save_checkpoint(a, tmp_path / "ti.npz")
+    b = load_checkpoint(tmp_path / "ti.npz")
+    assert b.params == p and b.params.gain_param == "ti"
+    assert_same(a, b)
+    continue_both(a, b, loop, obs, 40)

@@ -110,3 +110,28 @@ def test_hybrid_grid_takes_the_larger_of_additive_and_multiplicative_steps() -> 
     assert gain_values(0.0, 0.5, "hybrid", 50.0).tolist() == pytest.approx([0.0, 0.5, 1.0])
     # the ceiling still clips
     assert gain_values(40.0, 0.5, "hybrid", 50.0).tolist() == pytest.approx([80 / 3, 40.0, 50.0])
+
+
+def test_shrink_makes_the_step_small_enough_for_a_non_negative_low_value() -> None:
+    from dqpid.core.grid import gain_values
+
+    # c 0.1, s 0.3: 0.3*0.9^n <= 0.1 first at n = 11 (0.9^10 = 0.349 > 1/3 >= 0.9^11 = 0.314)
+    s = 0.3 * 0.9**11
+    assert gain_values(0.1, 0.3, "additive", 50.0, shrink=True).tolist() == pytest.approx(
+        [0.1 - s, 0.1, 0.1 + s])
+    assert gain_values(0.5, 0.3, "additive", 50.0, shrink=True).tolist() == pytest.approx(
+        [0.2, 0.5, 0.8])  # nothing below 0: the step stays
+    assert gain_values(0.0, 0.3, "additive", 50.0, shrink=True).tolist() == [0.0, 0.3, 0.6]
+    grid, _ = build_grid([0.1, 0.5], 0.3, "additive", 0.01, 50.0, shrink=True)
+    assert grid.shape == (9, 2)  # three distinct values per gain, where clipping would keep 0
+    np.testing.assert_allclose(grid_bounds(grid)[0], [0.1 - s, 0.2])
+
+
+def test_a_non_positive_integral_time_becomes_the_step() -> None:
+    grid, _ = build_grid([0.5, 0.1], 0.3, "additive", 0.01, 50.0,
+                         integral_time=[False, True])
+    assert sorted(set(grid[:, 0].tolist())) == pytest.approx([0.2, 0.5, 0.8])
+    assert sorted(set(grid[:, 1].tolist())) == pytest.approx([0.1, 0.3, 0.4])  # 0 -> 0.3
+    # a zero centre {0, s, 2s} has Ti {s, s, 2s}: the duplicate is dropped
+    grid, _ = build_grid([0.0], 0.3, "additive", 0.01, 50.0, integral_time=[True])
+    assert grid[:, 0].tolist() == pytest.approx([0.3, 0.6])

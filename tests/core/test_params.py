@@ -30,14 +30,22 @@ def test_presets_are_valid() -> None:
         ({"gain_max": float("inf")}, "gain_max: must be finite, got inf"),
         ({"alpha": float("nan")}, "alpha: must be finite, got nan"),
         ({"state_scale": (1.0, float("-inf"))}, "state_scale: must be finite, got -inf"),
+        ({"gain_param": "ti", "gain_form": "pid"},
+         "gain_param: 'ti' is the authors' PI (Kp, Ti) and needs gain_form 'pi', got 'pid'"),
+        ({"gain_param": "ti", "no_harm": True}, "gain_param: 'ti' does not combine with "
+         "no_harm (its detuning scales every gain down, which raises the integral action of a "
+         "Ti)"),
+        ({"gain_param": "ti", "initial_gains": (1.0, 0.5, 1.0, 0.0)},
+         "initial_gains: gain_param 'ti': every Ti (the second gain of a DOF) must be > 0"),
+        ({"initial_floor": -0.1}, "initial_floor: must be in [0, gain_max = 50], got -0.1"),
     ],
 )
 def test_one_check_and_one_key_per_field(fields: dict[str, object], problem: str) -> None:
     assert validate(AgentParams(**fields), 2) == [problem]  # type: ignore[arg-type]
 
 
-OPTION_TYPES = ["GainForm", "RewardKind", "RewardWindow", "UpdateRule", "EpsilonReset",
-                "Factoring", "GridKind", "MemoryKey", "PresetName"]
+OPTION_TYPES = ["GainForm", "GainParam", "GridFloor", "RewardKind", "RewardWindow", "UpdateRule",
+                "EpsilonReset", "Factoring", "GridKind", "MemoryKey", "PresetName"]
 
 
 def test_option_types_are_defined_once_in_params() -> None:

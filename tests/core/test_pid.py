@@ -7,7 +7,15 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dqpid.core.pid import IncrementalPid, MeasurementFilter, pid_coefficients, split_gains
+from dqpid.core.pid import (
+    IncrementalPid,
+    MeasurementFilter,
+    from_gain_param,
+    pid_coefficients,
+    split_gains,
+    ti_coefficients,
+    to_gain_param,
+)
 
 
 def test_coefficients_by_hand() -> None:
@@ -16,6 +24,42 @@ def test_coefficients_by_hand() -> None:
     assert k1[0] == pytest.approx(7.1)
     assert k2[0] == pytest.approx(-12.0)
     assert k3[0] == pytest.approx(5.0)
+
+
+def test_integral_time_coefficients_by_hand() -> None:
+    # the authors' PI, Kp 2, Ti 0.5 s, T 0.1: k1 = Kp = 2, k2 = -Kp + Kp*T/Ti = -1.6, k3 = 0
+    k1, k2, k3 = ti_coefficients(np.array([2.0]), np.array([0.5]), 0.1)
+    assert (k1[0], k2[0], k3[0]) == pytest.approx((2.0, -1.6, 0.0))
+
+
+def test_integral_time_pi_puts_the_integral_on_the_previous_error() -> None:
+    pid = IncrementalPid(1, 0.1, 0.8, "pi", "ti")
+    pid.set_gains([2.0, 0.5])
+    # du = Kp*(e_k - e_{k-1}) + Kp*T/Ti*e_{k-1}: no integral on the first tick (e_{-1} = 0)
+    assert pid.update([0.1])[0] == pytest.approx(0.2)
+    assert pid.update([0.1])[0] == pytest.approx(0.2 + 0.4 * 0.1)
+    assert pid.update([0.3])[0] == pytest.approx(0.24 + 2.0 * 0.2 + 0.4 * 0.1)
+    # the same PI by parallel gains (ki = Kp/Ti = 4) integrates e_k instead
+    ki_pid = IncrementalPid(1, 0.1, 0.8, "pi")
+    ki_pid.set_gains([2.0, 4.0])
+    assert ki_pid.update([0.1])[0] == pytest.approx(0.2 + 0.4 * 0.1)
+
+
+def test_integral_time_must_be_positive() -> None:
+    pid = IncrementalPid(2, 0.1, 0.8, "pi", "ti")
+    with pytest.raises(ValueError, match="every Ti"):
+        pid.set_gains([1.0, 0.5, 1.0, 0.0])
+    with pytest.raises(ValueError, match="needs gain_form 'pi'"):
+        IncrementalPid(2, 0.1, 0.8, "pid", "ti")
+
+
+def test_parallel_gains_convert_to_integral_time_and_back() -> None:
+    ti = to_gain_param([2.0, 4.0, 1.0, 0.0, 3.0, 0.01, 60.0, 80.0], "ti", 50.0)
+    # Ti = kp/ki; ki = 0 -> gain_max; Ti above gain_max -> gain_max; kp clipped, ki is not
+    assert ti.tolist() == pytest.approx([2.0, 0.5, 1.0, 50.0, 3.0, 50.0, 50.0, 50.0 / 80.0])
+    assert from_gain_param([2.0, 0.5, 1.0, 4.0], "ti").tolist() == pytest.approx(
+        [2.0, 4.0, 1.0, 0.25])
+    assert to_gain_param([2.0, 60.0], "ki", 50.0).tolist() == [2.0, 50.0]
 
 
 def test_split_gains_layout_per_dof() -> None:

@@ -239,3 +239,24 @@ def test_refinement_only_shrinks_and_respects_l_max(
         assert len(np.unique(t.actions, axis=0)) == t.n_actions
     # every table but the root is exactly one child entry: no duplicated refinement
     assert sum(len(t.children) for t in tr.tables) == len(tr.tables) - 1
+
+
+def test_shrink_applies_to_child_grids_not_the_root() -> None:
+    tr = tree(root=(0.05, 0.5), grid_floor="shrink")
+    root = tr.tables[0]
+    np.testing.assert_allclose(root.lo, [0.0, 0.2])  # the root clips, as the authors' code
+    tr.add_centroid(root, z(0.0, 0.0))
+    r = tr.refine(0, 0, 1, z(0.01, 0.0))  # action 1 = (0.05, 0.2)
+    child = tr.tables[r.child]
+    np.testing.assert_allclose(child.centre, [0.05, 0.2])
+    # step s(2) = 0.1 > 0.05: 0.1 * 0.9^7 is the first step with 0.05 - s >= 0 (0.9^6 = 0.53)
+    np.testing.assert_allclose(child.lo, [0.05 - 0.1 * 0.9**7, 0.1])
+    assert child.step == pytest.approx(0.1) and child.n_actions == 9
+
+
+def test_integral_time_grids_never_hold_a_zero_ti_and_damp_to_the_highest() -> None:
+    tr = tree(root=(0.5, 0.05), gain_param="ti")
+    root = tr.tables[0]
+    assert sorted(set(root.actions[:, 1].tolist())) == pytest.approx([0.05, 0.3, 0.35])
+    damp = tr.damping_action(0, np.array([True, True]), kp_up=False, per_dof=2)
+    np.testing.assert_allclose(root.actions[damp], [0.5, 0.35])  # least integral action

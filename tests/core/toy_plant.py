@@ -16,6 +16,7 @@ from numpy.typing import NDArray
 
 from dqpid.core.agent import Agent
 from dqpid.core.observation import StepObservation
+from dqpid.core.params import GainParam
 from dqpid.core.pid import IncrementalPid, MeasurementFilter
 
 Array = NDArray[np.float64]
@@ -28,14 +29,15 @@ SCHEDULE = np.array([[0.3, -0.19], [0.5, 0.3], [0.1, -0.4], [-0.2, 0.2], [0.0, 0
 class ToyLoop:
     """Plant + PI + filter, stepped one learning step (10 ticks) at a time."""
 
-    def __init__(self, seed: int = 0, segment_steps: int = 20, noise: float = 0.003):
+    def __init__(self, seed: int = 0, segment_steps: int = 20, noise: float = 0.003,
+                 gain_param: GainParam = "ki"):
         self.tau = np.array([0.5, 0.3])
         self.dt_s, self.ticks = 0.1, 10
         self.decay = np.exp(-self.dt_s / self.tau)
         self.noise = noise
         self.segment_steps = segment_steps
         self.rng = np.random.default_rng(seed)
-        self.pid = IncrementalPid(2, self.dt_s, 0.8, "pi")
+        self.pid = IncrementalPid(2, self.dt_s, 0.8, "pi", gain_param)
         self.filter = MeasurementFilter(2, 0.1)
         self.v = np.zeros(2)
         self.step_index = 0

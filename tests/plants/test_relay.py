@@ -104,3 +104,23 @@ def test_without_autotune_the_loop_is_what_it_was(make_scenario: MakeScenario) -
     again = ControlLoop(msgspec.structs.replace(sc), 0)
     again.reset()
     assert np.array_equal(again.step([1.0, 0.5, 1.0, 0.5]).y_filt, first.y_filt)
+
+
+def test_an_integral_time_loop_starts_from_the_relay_gains_as_kp_and_ti(
+    make_scenario: MakeScenario,
+) -> None:
+    sc = autotune_scenario(make_scenario, gain_param="ti")
+    loop = ControlLoop(sc, 0)  # type: ignore[arg-type]
+    loop.reset()
+    loop.start_autotune()
+    while loop.autotuning:
+        loop.step()
+    tuned = loop.autotune_result
+    assert tuned is not None
+    # Ziegler-Nichols PI: kp = 0.45 Ku, ki = 0.54 Ku / Pu, so Ti = kp / ki = Pu / 1.2
+    kp, ti = np.asarray(tuned.gains[0::2]), np.asarray(tuned.gains[1::2])
+    np.testing.assert_allclose(kp, np.minimum(0.45 * np.asarray(tuned.ku), 50.0))
+    np.testing.assert_allclose(ti, np.asarray(tuned.pu_s) / 1.2)
+    assert np.all(loop.step().gains == tuned.gains)  # the PID holds them as (Kp, Ti)
+    with pytest.raises(PlantError, match="every Ti"):
+        loop.step([1.0, 0.5, 1.0, 0.0])

@@ -46,6 +46,11 @@ def test_preset_supplies_defaults_and_agent_table_overrides() -> None:
         ({"name": "x", "timing": {"u_max": [0.8, -1]}}, "u_max"),
         ({"name": "x", "services": {"hang_timeout_s": -1.0}}, "$.services.hang_timeout_s"),
         ({"name": "x", "services": {"hang_timeout_s": float("nan")}}, "hang_timeout_s"),
+        ({"name": "x", "agent": {"gain_param": "kd"}}, "$.agent.gain_param"),
+        ({"name": "x", "agent": {"grid_floor": "lift"}}, "$.agent.grid_floor"),
+        ({"name": "x", "preset": "original", "agent": {"gain_param": "ti"},
+          "safe_gains": [1.0, 0.5, 1.0, 0.0]},
+         "$.safe_gains[3]: a Ti (agent.gain_param 'ti') must be > 0, got 0.0"),
     ],
 )
 def test_config_errors_name_the_key(raw: dict[str, object], fragment: str) -> None:
@@ -76,11 +81,16 @@ def test_an_unknown_key_gets_the_closest_known_one_suggested(raw: dict[str, Any]
     ({"name": "x", "plant": {"kind": "huskyy"}},
      "$.plant.kind: Invalid enum value 'huskyy' (expected one of 'external', 'husky', "
      "'quadrotor')"),
+    ({"name": "x", "agent": {"gain_param": "kd"}},
+     "$.agent.gain_param: Invalid enum value 'kd' (expected one of 'ki', 'ti')"),
+    ({"name": "x", "agent": {"gain_param": "ti", "gain_form": "pid"}},
+     "$.agent.gain_param: 'ti' is the authors' PI (Kp, Ti) and needs gain_form 'pi'"),
 ])
 def test_a_key_in_the_wrong_table_or_a_bad_choice_says_where_and_what(raw: dict[str, Any],
                                                                       said: str) -> None:
-    with pytest.raises(ConfigError, match=re.escape(said)):
+    with pytest.raises(ConfigError, match=re.escape(said)) as info:
         scenario_from_dict(raw, "file.toml")
+    assert "\n" not in str(info.value)  # one line
 
 
 def test_a_key_like_none_gets_no_suggestion_and_every_problem_is_listed() -> None:
