@@ -116,3 +116,26 @@ def test_fixed_autotune_holds_the_gains_of_its_own_prefix() -> None:
     assert np.all(gains[800:] == tuned) and result.summary["agent"]["initial_gains"] == tuned
     assert result.summary["sim_time_s"] == pytest.approx(80.0 + 15 * sc.step_s)
     assert "autotune" not in run_inprocess(sc, baseline="fixed-tuned").summary
+
+
+def test_the_authors_variant_learns_and_records_kp_and_ti() -> None:
+    from dqpid.analysis.compare import STANDARD_VARIANTS, scenario_for
+    from dqpid.core.pid import to_gain_param
+    from dqpid.plants.tuning import cached_gains
+
+    sc = scenario_for(scenario("husky"), STANDARD_VARIANTS["original-authors"], 3, 80)
+    assert (sc.agent.gain_param, sc.agent.grid_floor, sc.agent.rule) == ("ti", "shrink",
+                                                                         "cross_max")
+    result = run_inprocess(sc)
+    agent = result.summary["agent"]
+    assert agent["gain_names"] == ["k_p[v_x]", "T_i[v_x]", "k_p[w_z]", "T_i[w_z]"]
+    assert result.agent is not None
+    assert result.agent.root_gains.min() >= 0.31  # the authors' max(2U, 0.31) draw
+    gains = result.trace.arrays()["gains"]
+    assert np.all(gains[:, 1::2] > 0) and agent["max_depth"] >= 2
+    # Baselines of a Ti scenario hold their (kp, ki) gains as (Kp, Ti) in the same loop.
+    tuned = run_inprocess(sc, baseline="fixed-tuned").trace.arrays()["gains"]
+    expected = to_gain_param(cached_gains(sc, "grid"), "ti", sc.agent.gain_max)
+    assert np.all(tuned == expected)
+    adaptive = run_inprocess(with_overrides(sc, steps=5), baseline="adaptive")
+    assert np.all(adaptive.trace.arrays()["gains"][800:, 1::2] > 0)
