@@ -88,6 +88,8 @@ output clamped to `timing.u_max`), apply, measure, filter (`y ← (1 − α)·y 
 point of the next step's first tick), `ref_step` (set point of this step's first tick),
 `e_start` (error at its first tick) and `e_ticks` (ref − filtered, per tick). Gains are flat
 per DOF: `[kp_0, ki_0, kp_1, ki_1]` (`agent.gain_form = "pi"`; "pid" adds kd after each ki).
+With `agent.gain_param = "ti"` a DOF's second gain is the integral time Ti (> 0; refuse 0) and
+the PI is the authors' Δu = Kp·(e_k − e_{{k−1}}) + (Kp·T/Ti)·e_{{k−1}}.
 Times are integer nanoseconds: `t_ns` simulated since `start`, `wall_t_ns` since the epoch.
 Every float must be finite: a message with NaN or infinity is rejected whole and counted.
 Payloads are msgpack (the schemas below describe the same structure); the field `type` is the

@@ -92,3 +92,15 @@ def test_finite_makes_strict_json_and_keeps_finite_values(value: Any) -> None:
 def test_finite_on_a_summary_like_dictionary() -> None:
     assert finite({"a": [1.0, float("nan")], "b": {"c": float("inf"), "d": 2}}) == {
         "a": [1.0, None], "b": {"c": None, "d": 2}}
+
+
+def test_the_agent_table_names_an_integral_time_gain_t_i() -> None:
+    from dqpid.analysis.report_html import agent_table
+    from dqpid.schemas.scenario import scenario_from_dict
+
+    summary = {"agent": {"initial_gains": [1.0, 0.5, 1.0, 0.4],
+                         "final_gains": [1.1, 0.6, 1.2, 0.3], "gain_travel": [0.1] * 4}}
+    ti = scenario_from_dict({"name": "x", "preset": "original", "agent": {"gain_param": "ti"}})
+    html = agent_table(summary, ti)
+    assert "T_i[v_x]" in html and "T_i[w_z]" in html and "k_i" not in html
+    assert "k_i[v_x]" in agent_table(summary, scenario_from_dict({"name": "x"}))
