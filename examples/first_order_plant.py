@@ -202,6 +202,8 @@ class PiLoop:
         self.dt_s, self.alpha = float(t["control_dt_s"]), float(t["filter_alpha"])
         self.u_max = np.asarray(t["u_max"], float)
         self.per_dof = 2 if sc["agent"]["gain_form"] == "pi" else 3
+        # gain_param "ti": a DOF's second gain is the integral time Ti, the authors' PI
+        self.ti = sc["agent"].get("gain_param", "ki") == "ti"
         segs = sc["setpoint"]["schedule"] or [dict(sc["setpoint"], t_s=0.0)]
         self.seg_t = [float(s["t_s"]) for s in segs]
         self.seg_ref = [np.array([s["v_x"], s["w_z"]], float) for s in segs]
@@ -220,8 +222,12 @@ class PiLoop:
         e = ref - self.y
         g = self.gains.reshape(2, self.per_dof)
         kd = g[:, 2] if self.per_dof == 3 else np.zeros(2)
-        k1, k2, k3 = g[:, 0] + g[:, 1] * self.dt_s + kd / self.dt_s, -g[:, 0] - 2 * kd / \
-            self.dt_s, kd / self.dt_s
+        if self.ti:  # du = Kp*(e_k - e_{k-1}) + (Kp*T/Ti)*e_{k-1}; before any gains, nothing
+            ki = np.divide(g[:, 0], g[:, 1], out=np.zeros(2), where=g[:, 1] > 0)
+            k1, k2, k3 = g[:, 0], -g[:, 0] + ki * self.dt_s, np.zeros(2)
+        else:
+            k1, k2, k3 = g[:, 0] + g[:, 1] * self.dt_s + kd / self.dt_s, -g[:, 0] - 2 * kd / \
+                self.dt_s, kd / self.dt_s
         u = np.clip(self.u + k1 * e + k2 * self.e1 + k3 * self.e2, -self.u_max, self.u_max)
         self.e2, self.e1, self.u = self.e1, e, u
         y_raw = self.plant.tick(u)
@@ -236,6 +242,8 @@ class PiLoop:
             return "gains_wrong_length"
         if not all(0.0 <= g <= gain_max for g in gains):
             return "gains_out_of_range"
+        if self.ti and not all(g > 0.0 for g in gains[1::2]):
+            return "gains_out_of_range"  # a Ti of 0 is no PI
         return ""
 
 

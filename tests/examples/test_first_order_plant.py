@@ -78,6 +78,19 @@ def test_a_pi_tick_tracks_the_set_point(example: ModuleType) -> None:
     assert abs(row["y_filt"][0] - 0.3) < 0.03 and abs(row["y_filt"][1] + 0.2) < 0.03
 
 
+def test_an_integral_time_pi_tick_is_the_authors_law(example: ModuleType) -> None:
+    sc = msgspec.to_builtins(load_scenario(REPO / "scenarios" / "first-order.toml"))
+    sc["agent"]["gain_param"] = "ti"
+    loop = example.PiLoop(sc, seed=1, index=0)
+    assert loop.tick()["u"].tolist() == [0.0, 0.0]  # no gains yet: Kp = 0, Ti = 0 does nothing
+    assert loop.vet((1.0, 0.0, 1.0, 0.5), 50.0) == "gains_out_of_range"
+    loop.gains = example.np.array([2.0, 0.5, 1.0, 0.25])
+    e0 = loop.ref_at(loop.tick_no * loop.dt_s) - loop.y
+    u0 = loop.u + 2.0 * (e0 - loop.e1) + 2.0 * 0.1 / 0.5 * loop.e1
+    u_max = loop.u_max[0]
+    assert loop.tick()["u"][0] == pytest.approx(min(max(u0[0], -u_max), u_max))
+
+
 def write_run_dir(tmp_path: Path, credentials: dict[str, object] | None) -> Path:
     scenario = load_scenario(REPO / "scenarios" / "first-order.toml")
     (tmp_path / "scenario.toml").write_text(scenario_to_toml(scenario))
