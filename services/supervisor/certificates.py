@@ -63,10 +63,9 @@ def _san(host: str) -> x509.GeneralName:
         return x509.DNSName(host)
 
 
-def write_hub_tls(out_dir: Path, host: str, run_id: str) -> HubTls:
-    """A fresh CA and a certificate it signs for `host`, in `out_dir/tls/`."""
-    folder = out_dir / TLS_DIR
-    folder.mkdir(mode=0o700, parents=True, exist_ok=True)
+def hub_tls_pem(host: str, run_id: str) -> tuple[bytes, bytes, bytes]:
+    """A fresh CA and a certificate it signs for `host`: (CA cert, hub cert, hub key), PEM.
+    The CA's key is dropped here: nothing else is ever signed with it."""
     now = dt.datetime.now(dt.UTC)
     start, end = now - dt.timedelta(minutes=5), now + dt.timedelta(days=VALID_DAYS)
     ca_key = ec.generate_private_key(ec.SECP256R1())
@@ -89,10 +88,19 @@ def write_hub_tls(out_dir: Path, host: str, run_id: str) -> HubTls:
             .add_extension(x509.ExtendedKeyUsage([ExtendedKeyUsageOID.SERVER_AUTH]),
                            critical=False)
             .sign(ca_key, hashes.SHA256()))
+    return (ca.public_bytes(serialization.Encoding.PEM),
+            cert.public_bytes(serialization.Encoding.PEM),
+            key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8,
+                              serialization.NoEncryption()))
+
+
+def write_hub_tls(out_dir: Path, host: str, run_id: str) -> HubTls:
+    """A fresh CA and a certificate it signs for `host`, in `out_dir/tls/`."""
+    folder = out_dir / TLS_DIR
+    folder.mkdir(mode=0o700, parents=True, exist_ok=True)
+    ca, cert, key = hub_tls_pem(host, run_id)
     files = HubTls(folder / "ca.pem", folder / "hub.pem", folder / "hub.key")
-    files.ca.write_bytes(ca.public_bytes(serialization.Encoding.PEM))
-    files.cert.write_bytes(cert.public_bytes(serialization.Encoding.PEM))
-    write_private(files.key, key.private_bytes(serialization.Encoding.PEM,
-                                               serialization.PrivateFormat.PKCS8,
-                                               serialization.NoEncryption()))
+    files.ca.write_bytes(ca)
+    files.cert.write_bytes(cert)
+    write_private(files.key, key)
     return files
