@@ -111,6 +111,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     if scenario.services.remote_agents and given and not (args.prepare or args.external):
         return fail(f"{', '.join(given)} would change only this machine's copy of the scenario; "
                     f"its remote agents read their own: change the file on every machine")
+    if args.credentials is not None and (args.insecure or not args.external):
+        return fail("--credentials FILE is for --external, without --insecure")
     if args.prepare or args.external:
         return cmd_run_external(args, scenario, out)
     print(f"dqpid run {args.scenario} ({scenario.mode}) -> {out}", flush=True)
@@ -146,6 +148,10 @@ def _add_external_args(p: argparse.ArgumentParser) -> None:
                    help="--external: Zenoh endpoint to connect to, e.g. tcp/router:7447")
     g.add_argument("--listen", action="append", default=[], metavar="ENDPOINT", type=endpoint,
                    help="--external: Zenoh endpoint to listen on, e.g. tcp/0.0.0.0:7447")
+    g.add_argument("--credentials", type=Path, default=None, metavar="FILE",
+                   help="--external: the supervisor's credentials (a run's credentials.json "
+                        "or its credentials-supervisor.json; default OUT/credentials.json if "
+                        "there is one)")
 
 
 def cmd_run_external(args: argparse.Namespace, scenario: Scenario, out: Path) -> int:
@@ -168,8 +174,19 @@ def cmd_run_external(args: argparse.Namespace, scenario: Scenario, out: Path) ->
         print(INSECURE_WARNING, file=sys.stderr, flush=True)
     code, summary = run_external(scenario, out, run_id, connect=args.connect,
                                  listen=args.listen, progress=not args.quiet,
-                                 insecure=args.insecure)
+                                 insecure=args.insecure, credentials=args.credentials)
     return _report_run(summary, out, code)
+
+
+def cmd_compose_secrets(args: argparse.Namespace) -> int:
+    from dqpid.services.supervisor.compose_secrets import chosen_profiles, make_secrets
+
+    check_out_dir(args.out)
+    made = make_secrets(args.out, chosen_profiles(args.scenarios, args.profiles))
+    for profile, creds in made.items():
+        print(f"{profile}: fresh credentials for {', '.join(creds.roles)} in "
+              f"{args.out / profile}", flush=True)
+    return 0
 
 
 def _report_run(summary: dict[str, Any], out: Path, code: int) -> int:
@@ -366,6 +383,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=None, help="output folder for compare.json")
     p.set_defaults(func=cmd_compare)
     _add_service_parser(sub)
+
+    p = sub.add_parser(
+        "compose-secrets", help="fresh credentials for docker compose profiles (Compose secrets)",
+        description="Write OUT/<profile>/: every role's user and password, a CA and the "
+                    "router's certificate, one file per role (0600), which docker-compose.yml "
+                    "grants each container only its own of. Run it before `docker compose "
+                    "--profile P up` (in the image: `docker compose run --rm secrets`).")
+    p.add_argument("profiles", nargs="*", metavar="PROFILE",
+                   help="profiles (scenario file names without .toml); default every one")
+    p.add_argument("--scenarios", type=Path, default=Path("scenarios"),
+                   help="the folder of scenario files (default scenarios)")
+    p.add_argument("--out", type=Path, default=Path("secrets"),
+                   help="the secrets folder docker-compose.yml reads (default secrets, "
+                        "compose's ${DQPID_SECRETS:-./secrets})")
+    p.set_defaults(func=cmd_compose_secrets)
 
     p = sub.add_parser(
         "report", help="figures, metrics.json and report.html of a recorded run (MCAP only)"

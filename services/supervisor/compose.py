@@ -13,13 +13,16 @@ returns when the run is over) and is a client of `<p>-router` instead of the sup
 hub; the logger waits for the run metadata as long as the supervisor waits for the services
 (containers start in no fixed order).
 
-Secured as `dqpid run` is: the prepare service writes the run's credentials
-(/runs/<p>/credentials.json, 0600, with a CA and the router's certificate for `<p>-router` in
-/runs/<p>/tls/) into the `runs` volume, which every container of the profile mounts; the
-router (`--credentials`) is the run's hub with the per-role rules, listening on
-tls/0.0.0.0:7447, and every other service and the supervisor log in with their own role from
-that file (`--credentials`). Compose's own `secrets:` are files on the docker host, made before
-`up`; a run's credentials are made fresh by the run, inside the volume.
+Secured as `dqpid run` is, with Compose secrets: `dqpid compose-secrets` (compose_secrets.py;
+in the image: `docker compose run --rm secrets`) writes fresh credentials for every role of a
+profile, a CA and the router's certificate for `<p>-router` into the host folder
+${DQPID_SECRETS:-./secrets}/<p>/, and each service is granted only its own files
+(`secret_files`), which Compose mounts read-only under /run/secrets/: the router the hub's
+(every role's user, for its users file and per-role rules, and the certificate and key it
+listens on tls/0.0.0.0:7447 with), every other service and the supervisor its own role's file
+and the CA (`--credentials /run/secrets/credentials-<id>.json`). Without the files `up`
+fails before the router or any service starts: no profile runs on an open bus. The `runs`
+volume holds no secret.
 
 Pure and deterministic: the same scenarios give the same text (tests compare it with the
 shipped file). Strings are written as JSON strings, which YAML reads as the same strings.
@@ -35,22 +38,31 @@ from pathlib import Path
 from typing import Any
 
 from dqpid import topics
-from dqpid.bus.run_credentials import CREDENTIALS_FILE
+from dqpid.bus.run_credentials import CREDENTIALS_FILE, USERS_FILE, role_file
 from dqpid.schemas.scenario import Scenario, load_scenario
 from dqpid.service_kinds import LOGGER, ROUTER
 from dqpid.services.supervisor.external import every_service
 from dqpid.services.supervisor.plan import ServiceSpec, build_plan, ports_needed
+from dqpid.topics import SUPERVISOR_KIND
 
 PORT = 7447
 LISTEN = f"tls/0.0.0.0:{PORT}"  # the router's; every other session is a client of it
 RUNS = Path("/runs")
 SCENARIOS = Path("/opt/dqpid/scenarios")  # in the image; compose mounts ./scenarios there
+SECRETS = Path("/run/secrets")  # where Compose mounts the secrets a service is granted
+SECRETS_HOST = "${DQPID_SECRETS:-./secrets}"  # the host folder `dqpid compose-secrets` fills
+CA_FILE, HUB_CERT, HUB_KEY = "ca.pem", "hub.pem", "hub.key"
+# The router's: every role (its users file and rules), the certificate it listens with, and
+# the CA that credentials.json names (a certificate, no secret).
+HUB_FILES = (CREDENTIALS_FILE, USERS_FILE, HUB_CERT, HUB_KEY, CA_FILE)
+ROUTER_ID = f"{ROUTER.name}0"
 
 HEADER = """\
 # DQPID under docker compose: one profile per scenario (generated: `make compose`; edit
 # services/supervisor/compose.py or the scenarios, not this file).
 #
 #   docker compose build                      # the image (see Dockerfile; offline: ./wheels)
+#   docker compose run --rm secrets husky     # fresh credentials for the run: ./secrets/husky/
 #   docker compose --profile husky up         # runs scenarios/husky.toml, exits when done
 #   docker compose --profile husky ps -a      # husky-supervisor's exit code: the run's
 #
@@ -62,9 +74,33 @@ HEADER = """\
 # /runs/<profile>/previous-<ns>/. DQPID_SCENARIOS mounts another folder of scenario files,
 # DQPID_IMAGE names another image, DQPID_BASE another base image for the build.
 #
-# Secured like `dqpid run`: <profile>-prepare makes the run's credentials, a CA and the
-# router's certificate (/runs/<profile>/credentials.json, 0600, and tls/); the router checks
-# every session's user and role, and every link to it is TLS.
+# Secured like `dqpid run`, with Compose secrets: the `secrets` service (`dqpid compose-secrets
+# [PROFILE ...]`, every profile if none is named) writes a new user and password for every
+# role, a CA and the router's certificate to DQPID_SECRETS (default ./secrets)/<profile>/
+# (0600). Each container is granted only its own files, under /run/secrets/: the router
+# every role's user (it checks each session's user and role) and its TLS key, every other
+# container its own role and the CA; every link to the router is TLS. Without the files `up`
+# fails before the router or any service starts: no profile runs on an open bus. Make them
+# afresh before each `up`.
+"""
+
+SECRETS_SERVICE = """\
+  # --- fresh credentials for the profiles named (default: every one), in DQPID_SECRETS
+  secrets:
+    image: ${DQPID_IMAGE:-dqpid}
+    build:
+      context: .
+      args:
+        BASE: ${DQPID_BASE:-python:3.11-slim}
+    init: true
+    restart: "no"
+    profiles: ["secrets"]
+    network_mode: none
+    volumes:
+      - ${DQPID_SECRETS:-./secrets}:/secrets
+      - ${DQPID_SCENARIOS:-./scenarios}:/opt/dqpid/scenarios:ro
+    entrypoint: ["dqpid", "compose-secrets", "--scenarios", "/opt/dqpid/scenarios", "--out",
+                 "/secrets"]
 """
 
 COMMON = """\
@@ -97,8 +133,15 @@ def router_endpoint(profile: str) -> str:
     return f"tls/{profile}-router:{PORT}"
 
 
-def credentials_path(profile: str, runs: Path = RUNS) -> Path:
-    return runs / profile / CREDENTIALS_FILE
+def secret_files(sid: str) -> tuple[str, ...]:
+    """The files of a profile's secrets folder that service `sid` (or "supervisor") is granted:
+    the router the hub's, every other its own role's file and the CA."""
+    return HUB_FILES if sid == ROUTER_ID else (role_file(sid), CA_FILE)
+
+
+def secret_name(profile: str, file: str) -> str:
+    """Compose's name of a profile's secret file (husky-credentials-agent0-json)."""
+    return f"{profile}-{file.replace('.', '-')}"
 
 
 def as_client(argv: Sequence[str], connect: str) -> list[str]:
@@ -130,46 +173,58 @@ def retarget(argv: Sequence[str], listen: str, connect: str) -> list[str]:
 
 
 def service_command(spec: ServiceSpec, scenario: Scenario, router: str,
-                    credentials: Path) -> list[str]:
+                    secrets: Path = SECRETS) -> list[str]:
     """`dqpid service <name> ...` for one planned service (its argv after `python -m ...`):
-    a client of the router, logged in as its role from the run's credentials."""
+    a client of the router, logged in as its role from its own secret."""
     args = as_client(spec.argv[3:], router)
-    args += ["--credentials", str(credentials), "--standalone"]
+    args += ["--credentials", str(secrets / role_file(spec.id)), "--standalone"]
     if spec.name == LOGGER.name:
         args += ["--meta-wait-s", str(scenario.services.startup_timeout_s)]
     return ["service", spec.name, *args]
 
 
 def profile_services(profile: str, scenario: Scenario, runs: Path = RUNS,
-                     scenarios: Path = SCENARIOS) -> dict[str, dict[str, Any]]:
-    """The services of one profile, in start order (remote agents too: all run here); `runs`
-    and `scenarios` are the folders inside the containers."""
+                     scenarios: Path = SCENARIOS,
+                     secrets: Path = SECRETS) -> dict[str, dict[str, Any]]:
+    """The services of one profile, in start order (remote agents too: all run here); `runs`,
+    `scenarios` and `secrets` are the folders inside the containers. A body's "secrets" are
+    the files of the profile's secrets folder the service is granted."""
     topics.check_id(profile, "profile (scenario file name)")
     scenario = every_service(scenario)
     out = runs / profile
     router = router_endpoint(profile)
     plan = build_plan(scenario, out / "scenario.toml", out, profile,
                       [PORT] * ports_needed(scenario), python="python")
-    creds = credentials_path(profile, runs)
     prepared = {f"{profile}-prepare": "service_completed_successfully"}
     after = {**prepared, f"{profile}-router": "service_started"}
     services: dict[str, dict[str, Any]] = {
         f"{profile}-prepare": {"command": [
             "run", str(scenarios / f"{profile}.toml"), "--out", str(out), "--prepare",
-            "--run-id", profile, "--connect", router]},
+            "--run-id", profile]},
         f"{profile}-router": {"command": [
-            "service", ROUTER.name, "--run", profile, "--id", f"{ROUTER.name}0", "--listen",
-            LISTEN, "--credentials", str(creds), "--standalone"], "depends_on": prepared},
+            "service", ROUTER.name, "--run", profile, "--id", ROUTER_ID, "--listen", LISTEN,
+            "--credentials", str(secrets / CREDENTIALS_FILE), "--tls-cert",
+            str(secrets / HUB_CERT), "--tls-key", str(secrets / HUB_KEY), "--standalone"],
+            "depends_on": prepared, "secrets": secret_files(ROUTER_ID)},
     }
     for spec in plan.services:
         services[f"{profile}-{spec.id}"] = {
-            "command": service_command(spec, scenario, router, creds), "depends_on": after}
+            "command": service_command(spec, scenario, router, secrets), "depends_on": after,
+            "secrets": secret_files(spec.id)}
     services[f"{profile}-supervisor"] = {
         "command": ["run", str(out / "scenario.toml"), "--out", str(out), "--external",
-                    "--run-id", profile, "--connect", router],
-        "depends_on": after,
+                    "--run-id", profile, "--connect", router, "--credentials",
+                    str(secrets / role_file(SUPERVISOR_KIND))],
+        "depends_on": after, "secrets": secret_files(SUPERVISOR_KIND),
     }
     return services
+
+
+def profile_secrets(profile: str, scenario: Scenario) -> list[str]:
+    """The files of a profile's secrets folder its services are granted, each once."""
+    files = (f for body in profile_services(profile, scenario).values()
+             for f in body.get("secrets", ()))
+    return list(dict.fromkeys(files))
 
 
 def _flow_list(key: str, items: Sequence[str], indent: int, width: int = 100) -> list[str]:
@@ -193,19 +248,33 @@ def _service_yaml(name: str, profile: str, body: dict[str, Any]) -> list[str]:
         lines.append("    depends_on:")
         lines += [f"      {dep}: {{condition: {condition}}}"
                   for dep, condition in body["depends_on"].items()]
+    if body.get("secrets"):
+        lines.append("    secrets:")
+        lines += [f"      - {{source: {secret_name(profile, f)}, target: {f}}}"
+                  for f in body["secrets"]]
     return lines
+
+
+def _secrets_yaml(profile: str, scenario: Scenario) -> list[str]:
+    """The top-level `secrets:` entries of one profile: files of its secrets folder."""
+    return [f"  {secret_name(profile, f)}: "
+            f"{{file: {json.dumps(f'{SECRETS_HOST}/{profile}/{f}')}}}"
+            for f in profile_secrets(profile, scenario)]
 
 
 def compose_text(scenarios: dict[str, Scenario]) -> str:
     """The whole docker-compose.yml for profile name -> scenario (sorted by name)."""
-    lines = [HEADER, COMMON, "services:"]
+    lines = [HEADER, COMMON, "services:", SECRETS_SERVICE]
     for profile in sorted(scenarios):
         about = f"  # --- profile {profile}: {scenarios[profile].description}".rstrip()
         lines.append(textwrap.shorten(about, 100, placeholder=" ..."))
         for name, body in profile_services(profile, scenarios[profile]).items():
             lines += _service_yaml(name, profile, body)
         lines.append("")
-    lines.append(FOOTER)
+    lines.append("secrets:")
+    for profile in sorted(scenarios):
+        lines += [f"  # --- profile {profile}", *_secrets_yaml(profile, scenarios[profile])]
+    lines += ["", FOOTER]
     return "\n".join(lines)
 
 

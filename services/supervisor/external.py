@@ -149,7 +149,8 @@ class ExternalSupervisor(Supervisor):
 
     def __init__(self, scenario: Scenario, out_dir: Path, run_id: str, *,
                  connect: Sequence[str], listen: Sequence[str] = (),
-                 progress: bool = True, insecure: bool = False) -> None:
+                 progress: bool = True, insecure: bool = False,
+                 credentials: Path | None = None) -> None:
         # Supervisor.__init__ is not called: it picks ports, rewrites the scenario file and
         # plans processes; here the plan only names the services to wait for.
         if not connect and not listen:
@@ -162,11 +163,13 @@ class ExternalSupervisor(Supervisor):
         self.signum: int | None = None
         self.watch = Watch(steps=scenario.steps)
         self.run_id = topics.check_id(run_id, "run id")
-        # Prepared with credentials (`dqpid run --prepare`, docker compose): the services
-        # seal with the file's token and the supervisor logs in as its role; else they seal
-        # with the token they were given, if any.
-        path = out_dir / CREDENTIALS_FILE
-        self.creds = load_credentials(path) if path.is_file() and not insecure else None
+        # With credentials (`--credentials`, a Compose secret; or prepared, `dqpid run
+        # --prepare`): the services seal with the file's token and the supervisor logs in as
+        # its role; else they seal with the token they were given, if any.
+        path = credentials or out_dir / CREDENTIALS_FILE
+        self.creds = (load_credentials(path) if (credentials or path.is_file()) and not insecure
+                      else None)
+        self.creds_dir = path.parent  # what the file's relative paths (its CA) start from
         self.seal = self.creds.seal() if self.creds is not None else env_seal()
         self.insecure = self.creds is None
         self.scenario_path = write_scenario(out_dir, scenario)
@@ -194,7 +197,7 @@ class ExternalSupervisor(Supervisor):
         if self.creds is not None:  # prepared: a client of the run's hub, as "supervisor"
             role = self.creds.role("supervisor")
             ca = (self.creds.tls or {}).get("root_ca_certificate")
-            tls = None if ca is None else TlsFiles(ca=str(self.out / ca))
+            tls = None if ca is None else TlsFiles(ca=str(self.creds_dir / ca))
             return zenoh_config("client", [], self.connect or [self.creds.hub], user=role.user,
                                 password=role.password, tls=tls)
         user, password = supervisor_credentials()
@@ -292,10 +295,11 @@ def _distinct(details: list[str]) -> list[str]:
 def run_external(
     scenario: Scenario, out_dir: Path, run_id: str, *, connect: Sequence[str],
     listen: Sequence[str] = (), progress: bool = True, insecure: bool = False,
+    credentials: Path | None = None,
 ) -> tuple[int, dict[str, Any]]:
     """Supervise the externally started run and summarise it; (exit code, summary)."""
     from dqpid.services.supervisor.summary import run_and_summarise
 
     sup = ExternalSupervisor(scenario, out_dir, run_id, connect=connect, listen=listen,
-                             progress=progress, insecure=insecure)
+                             progress=progress, insecure=insecure, credentials=credentials)
     return run_and_summarise(scenario, out_dir, progress, supervisor=sup)

@@ -2,12 +2,14 @@
 
 One module fixture does the slow part once: a private dockerd, a base image from Debian
 packages (debootstrap, cached as a tarball between runs), the project image built from a host
-wheelhouse with `--network none`, then `docker compose --profile P up` on the shipped compose
-file with short scenario files mounted as the scenarios folder (DQPID_SCENARIOS) and the compose
-network put inside 198.19.0.0/16: `husky` (20 steps) twice, the second `up` must start afresh;
-`husky-fleet` (10 steps, two plant/agent pairs sharing one replay) once. Each run folder is
-copied out of the `runs` volume, everything is taken down and dockerd is stopped before the
-tests look at the copies.
+wheelhouse with `--network none`, then, as the README says, `docker compose run --rm secrets P`
+(fresh credentials into DQPID_SECRETS) and `docker compose --profile P up` on the shipped
+compose file with short scenario files mounted as the scenarios folder (DQPID_SCENARIOS) and
+the compose network put inside 198.19.0.0/16: `husky` (20 steps) twice, the second `up` must
+start afresh; `husky-fleet` (10 steps, two plant/agent pairs sharing one replay) once, after an
+`up` without its secrets, which must fail before the router or any service starts. Each run
+folder is copied out of the `runs` volume and each container's secret mounts are read, then
+everything is taken down and dockerd is stopped before the tests look at the copies.
 
 Needs root and dockerd, docker, docker-compose, debootstrap (.ci/run installs docker.io,
 docker-compose and debootstrap). About 1.5 min from nothing (debootstrap), 0.5 min with the
@@ -31,6 +33,7 @@ from dqpid.analysis.recording import RunRecording, read_run
 from dqpid.inprocess import run_inprocess
 from dqpid.schemas.messages import AgentStatus, GainCommand, PlantState, StepResult
 from dqpid.schemas.scenario import Scenario, load_scenario, scenario_to_toml, with_overrides
+from dqpid.services.supervisor.compose import secret_files
 from tests.deploy.docker_harness import (
     REPO,
     SUBNET,
@@ -59,6 +62,8 @@ class ComposeRun:
     exit_codes: dict[str, int]  # service name without the profile prefix -> exit code
     out: Path  # a copy of /runs/<profile> from the volume, taken after this `up`
     scenario: Scenario
+    secrets: dict[str, dict[str, str]]  # service -> its mounts under /run/secrets -> source
+    credentials: bytes  # the profile's credentials.json this `up` ran with
 
     def log(self) -> str:
         return self.up.stdout[-6000:] + self.up.stderr[-3000:]
@@ -79,17 +84,37 @@ def _override(path: Path) -> Path:
     return path
 
 
-def _exit_codes(docker: Callable[..., str], profile: str) -> dict[str, int]:
+def _containers(docker: Callable[..., str], profile: str) -> dict[str, str]:
+    """Service name without the profile prefix -> container id, of the profile's services."""
     out = docker("ps", "-a", "--filter", f"label=com.docker.compose.project={PROJECT}",
                  "--format", '{{.Label "com.docker.compose.service"}} {{.ID}}')
-    codes = {}
+    found = {}
     for line in out.split("\n"):
         service, _, cid = line.strip().partition(" ")
-        if service.startswith(f"{profile}-") and service.removeprefix(f"{profile}-") in \
-                SERVICES[profile]:
-            codes[service.removeprefix(f"{profile}-")] = int(
-                docker("inspect", "-f", "{{.State.ExitCode}}", cid).strip())
-    return codes
+        if service.removeprefix(f"{profile}-") in SERVICES[profile]:
+            found[service.removeprefix(f"{profile}-")] = cid
+    return found
+
+
+def _exit_codes(docker: Callable[..., str], profile: str) -> dict[str, int]:
+    return {name: int(docker("inspect", "-f", "{{.State.ExitCode}}", cid).strip())
+            for name, cid in _containers(docker, profile).items()}
+
+
+def _secret_mounts(docker: Callable[..., str], profile: str) -> dict[str, dict[str, str]]:
+    mounts = {}
+    for name, cid in _containers(docker, profile).items():
+        every = json.loads(docker("inspect", "-f", "{{json .Mounts}}", cid))
+        mounts[name] = {m["Destination"]: m["Source"] for m in every
+                        if m["Destination"].startswith("/run/secrets/")}
+    return mounts
+
+
+def _make_secrets(compose: list[str], env: dict[str, str], profile: str) -> None:
+    made = subprocess.run([*compose, "run", "--rm", "secrets", profile], capture_output=True,
+                          text=True, env=env, timeout=300, check=False,
+                          stdin=subprocess.DEVNULL)
+    assert made.returncode == 0, made.stdout[-3000:] + made.stderr[-3000:]
 
 
 def _scenario(profile: str, folder: Path) -> Scenario:
@@ -99,20 +124,45 @@ def _scenario(profile: str, folder: Path) -> Scenario:
     return sc
 
 
+def _compose_up(compose: list[str], env: dict[str, str],
+                profile: str) -> subprocess.CompletedProcess[str]:
+    pull = ["--pull", "never"] if compose[:2] == ["docker", "compose"] else []
+    return subprocess.run([*compose, "--profile", profile, "up", "--no-build", *pull],
+                          capture_output=True, text=True, env=env, timeout=900, check=False,
+                          stdin=subprocess.DEVNULL)
+
+
 def _up(d: Dockerd, compose: list[str], env: dict[str, str], profile: str, scenario: Scenario,
         copy_to: Path) -> ComposeRun:
-    pull = ["--pull", "never"] if compose[:2] == ["docker", "compose"] else []
-    up = subprocess.run([*compose, "--profile", profile, "up", "--no-build", *pull],
-                        capture_output=True, text=True, env=env, timeout=900, check=False,
-                        stdin=subprocess.DEVNULL)
+    _make_secrets(compose, env, profile)
+    credentials = (Path(env["DQPID_SECRETS"]) / profile / "credentials.json").read_bytes()
+    up = _compose_up(compose, env, profile)
     volume = d.docker("volume", "inspect", "-f", "{{.Mountpoint}}", f"{PROJECT}_runs").strip()
     shutil.copytree(Path(volume) / profile, copy_to)
-    return ComposeRun(up, _exit_codes(d.docker, profile), copy_to, scenario)
+    return ComposeRun(up, _exit_codes(d.docker, profile), copy_to, scenario,
+                      _secret_mounts(d.docker, profile), credentials)
+
+
+def _started(d: Dockerd, profile: str) -> set[str]:
+    """The profile's services whose container ever started."""
+    return {name for name, cid in _containers(d.docker, profile).items()
+            if not d.docker("inspect", "-f", "{{.State.StartedAt}}", cid).startswith("0001-")}
+
+
+@dataclass(frozen=True)
+class Refused:
+    up: subprocess.CompletedProcess[str]  # `up` of a profile whose secrets were not made
+    started: set[str]  # its services whose container started anyway
+
+
+@dataclass(frozen=True)
+class ComposeWorld:
+    runs: dict[str, ComposeRun]  # "husky", "husky-again" (its second `up`), "husky-fleet"
+    refused: Refused  # husky-fleet's `up` before its secrets were made
 
 
 @pytest.fixture(scope="module")
-def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, ComposeRun]:
-    """"husky", "husky-again" (the second `up` of husky) and "husky-fleet"."""
+def world(tmp_path_factory: pytest.TempPathFactory) -> ComposeWorld:
     why = _needs()
     if why:
         pytest.skip(why)
@@ -128,17 +178,28 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, ComposeRun]:
         d.build(build_context(context), TAG, base)
         compose = [*compose_command(d.env), "-f", str(REPO / "docker-compose.yml"),
                    "-f", str(_override(work / "override.yml")), "-p", PROJECT]
-        env = {**d.env, "DQPID_IMAGE": TAG, "DQPID_SCENARIOS": str(folder)}
+        env = {**d.env, "DQPID_IMAGE": TAG, "DQPID_SCENARIOS": str(folder),
+               "DQPID_SECRETS": str(work / "secrets")}
         try:
-            for name, profile in (("husky", "husky"), ("husky-again", "husky"),
-                                  ("husky-fleet", "husky-fleet")):
-                done[name] = _up(d, compose, env, profile, scenarios[profile], work / name)
+            for name in ("husky", "husky-again"):
+                done[name] = _up(d, compose, env, "husky", scenarios["husky"], work / name)
+            refused = Refused(_compose_up(compose, env, "husky-fleet"),
+                              _started(d, "husky-fleet"))
+            subprocess.run([*compose, "--profile", "husky-fleet", "down"], capture_output=True,
+                           env=env, timeout=300, check=False, stdin=subprocess.DEVNULL)
+            done["husky-fleet"] = _up(d, compose, env, "husky-fleet", scenarios["husky-fleet"],
+                                      work / "husky-fleet")
         finally:
             for profile in STEPS:
                 subprocess.run([*compose, "--profile", profile, "down", "-v", "--remove-orphans"],
                                capture_output=True, env=env, timeout=300, check=False,
                                stdin=subprocess.DEVNULL)
-    return done
+    return ComposeWorld(done, refused)
+
+
+@pytest.fixture(scope="module")
+def runs(world: ComposeWorld) -> dict[str, ComposeRun]:
+    return world.runs
 
 
 @pytest.fixture(scope="module")
@@ -222,3 +283,35 @@ def test_the_fleet_runs_two_pairs_across_containers(runs: dict[str, ComposeRun])
         assert cov["ticks_recorded"] == cov["ticks_expected"] == steps * 10
         assert cov["missing_ticks"] == []
         assert entry["command_steps_recorded"] == steps
+
+
+@pytest.mark.parametrize("name", ["husky", "husky-fleet"])
+def test_each_container_gets_only_its_own_secrets(runs: dict[str, ComposeRun],
+                                                  name: str) -> None:
+    run = runs[name]
+    folder = run.out.parent / "secrets" / name
+    for service in SERVICES[name]:
+        role = {"prepare": None, "router": "router0"}.get(service, service)
+        files = () if role is None else secret_files(role)
+        assert run.secrets[service] == {f"/run/secrets/{f}": str(folder / f) for f in files}, \
+            service
+
+
+def test_the_runs_volume_holds_no_secret(runs: dict[str, ComposeRun]) -> None:
+    for run in runs.values():
+        leaked = [p for p in run.out.rglob("*")
+                  if p.name.startswith("credentials") or p.suffix in (".key", ".pem")
+                  or p.name == "zenoh-users.txt"]
+        assert leaked == []
+
+
+def test_every_up_runs_with_fresh_credentials(runs: dict[str, ComposeRun]) -> None:
+    first = json.loads(runs["husky"].credentials)["roles"]
+    again = json.loads(runs["husky-again"].credentials)["roles"]
+    assert set(first) == set(again)
+    assert all(first[r]["password"] != again[r]["password"] for r in first)
+
+
+def test_without_its_secrets_a_profile_does_not_start(world: ComposeWorld) -> None:
+    assert world.refused.up.returncode != 0
+    assert world.refused.started <= {"prepare"}  # it writes scenario.toml only; no bus

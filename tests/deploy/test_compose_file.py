@@ -8,15 +8,18 @@ from pathlib import Path
 
 import msgspec
 import pytest
+import yaml
 
 from dqpid.cli import build_parser as cli_parser
 from dqpid.schemas.scenario import ServicesConfig, load_scenario
 from dqpid.services.supervisor.compose import (
     LISTEN,
+    SECRETS_HOST,
     compose_text,
     profile_services,
     retarget,
     scenarios_in,
+    secret_files,
 )
 
 REPO = Path(__file__).resolve().parents[2]
@@ -54,18 +57,58 @@ def test_every_command_parses_as_its_service_does(profile: str) -> None:
             args = parser.parse_args(cmd[2:])
             assert args.standalone, name
             assert args.run == profile, name
-            # The router is the run's hub; every other session is a client of it, logged in
-            # with its own role from the run's credentials.
-            assert args.credentials == Path(f"/runs/{profile}/credentials.json"), name
+            # The router is the run's hub (every role, its certificate); every other session
+            # is a client of it, logged in with its own role from its own secret.
             if cmd[1] == "router":
                 assert args.listen == [LISTEN], name
+                assert args.credentials == Path("/run/secrets/credentials.json"), name
+                assert (args.tls_cert, args.tls_key) == ("/run/secrets/hub.pem",
+                                                         "/run/secrets/hub.key"), name
             else:
                 assert args.listen == [] and args.mode == "client", name
                 assert args.connect == [f"tls/{profile}-router:7447"], name
+                assert args.credentials == Path(f"/run/secrets/credentials-{args.id}.json")
         else:
             args = cli_parser().parse_args(cmd)
-            assert args.command == "run" and (args.prepare or args.external), name
-            assert args.connect == [f"tls/{profile}-router:7447"] and not args.insecure, name
+            assert args.command == "run" and not args.insecure, name
+            if args.prepare:  # writes the scenario only: no secret lands in the volume
+                assert args.connect == [] and args.credentials is None, name
+            else:
+                assert args.external, name
+                assert args.connect == [f"tls/{profile}-router:7447"], name
+                assert args.credentials == Path("/run/secrets/credentials-supervisor.json")
+
+
+def test_each_container_is_granted_only_its_own_secrets() -> None:
+    shipped = yaml.safe_load((REPO / "docker-compose.yml").read_text())
+    defined = shipped["secrets"]
+    for profile in PROFILES:
+        services = {name.removeprefix(f"{profile}-"): body
+                    for name, body in shipped["services"].items()
+                    if body.get("profiles") == [profile]}
+        assert "prepare" in services and "supervisor" in services
+        grants: dict[str, list[str]] = {}
+        for sid, body in services.items():
+            targets = [g["target"] for g in body.get("secrets", [])]
+            role = {"prepare": None, "router": "router0"}.get(sid, sid)
+            assert targets == list(() if role is None else secret_files(role)), sid
+            for grant in body.get("secrets", []):
+                source = defined[grant["source"]]["file"]
+                assert source == f"{SECRETS_HOST}/{profile}/{grant['target']}"
+                grants.setdefault(grant["target"], []).append(sid)
+        # Only the CA (a certificate, no secret) is shared; each password file has one reader.
+        assert {t: len(s) for t, s in grants.items() if len(s) > 1} == {
+            "ca.pem": len(services) - 1}  # every container but prepare
+
+
+def test_the_secrets_service_writes_into_the_secrets_folder_offline() -> None:
+    shipped = yaml.safe_load((REPO / "docker-compose.yml").read_text())
+    maker = shipped["services"]["secrets"]
+    assert maker["profiles"] == ["secrets"] and maker["network_mode"] == "none"
+    assert f"{SECRETS_HOST}:/secrets" in maker["volumes"]
+    args = cli_parser().parse_args([*maker["entrypoint"][1:], "husky"])
+    assert args.command == "compose-secrets" and args.out == Path("/secrets")
+    assert args.profiles == ["husky"]
 
 
 def test_a_fleet_profile_has_a_plant_and_an_agent_per_pair() -> None:
@@ -80,6 +123,7 @@ def test_a_fleet_profile_has_a_plant_and_an_agent_per_pair() -> None:
     assert agent1[agent1.index("--plant-id") + 1] == "plant1"
     assert "--replay-scope" not in agent1  # the agent reads it from the scenario file
     assert agent1[agent1.index("--connect") + 1] == "tls/fleet-router:7447"
+    assert services["fleet-agent1"]["secrets"] == ("credentials-agent1.json", "ca.pem")
     for name, body in services.items():
         if name not in ("fleet-prepare", "fleet-router"):
             assert body["depends_on"] == {"fleet-prepare": "service_completed_successfully",

@@ -30,6 +30,7 @@ from dqpid.inprocess import run_inprocess
 from dqpid.schemas.messages import AgentStatus, Lifecycle
 from dqpid.schemas.scenario import Scenario, load_scenario, scenario_to_toml, with_overrides
 from dqpid.services.supervisor.compose import profile_services, retarget
+from dqpid.services.supervisor.compose_secrets import write_profile_secrets
 from dqpid.services.supervisor.external import (
     _distinct,
     prepare,
@@ -127,12 +128,15 @@ def _launch(tmp_path: Path, processes: list[subprocess.Popen[bytes]],
             scenario: Scenario) -> tuple[list[str], Path, str]:
     """Start the profile's services, wait until each is ready, then start its supervisor.
 
-    The service names in `processes` order, the folder of their logs, the router's endpoint.
+    The profile's secrets are made as `dqpid compose-secrets` makes them, in one folder that
+    stands for every container's /run/secrets. The service names in `processes` order, the
+    folder of their logs, the router's endpoint.
     """
     (tmp_path / "scenarios").mkdir()
     (tmp_path / "scenarios" / "husky.toml").write_text(scenario_to_toml(scenario))
+    write_profile_secrets(tmp_path / "secrets", "husky", scenario)
     services = profile_services("husky", scenario, runs=tmp_path / "runs",
-                                scenarios=tmp_path / "scenarios")
+                                scenarios=tmp_path / "scenarios", secrets=tmp_path / "secrets")
     router = loopback(free_tcp_port())
     logs = tmp_path / "logs"
     logs.mkdir()
@@ -143,15 +147,15 @@ def _launch(tmp_path: Path, processes: list[subprocess.Popen[bytes]],
     cmds = {name: retarget(body["command"], loopback(free_tcp_port()), router)
             for name, body in services.items()}
     cmds["husky-router"][cmds["husky-router"].index("--listen") + 1] = router
-    # The prepared run is secured: every session is a client of the router, which must be up
-    # first (it says so in its log); the probe logs in as the run's observer.
+    # The run is secured: every session is a client of the router, which must be up first
+    # (it says so in its log); the probe logs in as the run's observer.
     processes.append(_start(cmds["husky-router"], logs / "husky-router.log"))
     deadline = time.monotonic() + 30
     while "routing on" not in (logs / "husky-router.log").read_text():
         assert processes[-1].poll() is None and time.monotonic() < deadline, \
             (logs / "husky-router.log").read_text()
         time.sleep(0.05)
-    probe_cfg = probe_config(tmp_path / "runs" / "husky", router)
+    probe_cfg = probe_config(tmp_path / "secrets", router)
     with open_session(probe_cfg) as probe, \
             Subscription(probe, topics.lifecycle_all("husky"), Lifecycle) as lifecycle:
         for name, cmd in cmds.items():
@@ -178,6 +182,7 @@ def test_an_external_run_of_standalone_services_ends_by_itself_and_equals_sim(
     everything = "\n".join(f"--- {n}\n{(logs / f'{n}.log').read_text()}" for n in services)
     assert codes == dict.fromkeys(services, 0), everything
     out = tmp_path / "runs" / "husky"
+    assert not list(out.glob("credentials*")) and not (out / "tls").exists()  # secrets only
     summary = json.loads((out / "summary.json").read_text())
     assert summary["failed"] is None and summary["recording"]["complete"] is True
     assert summary["services"]["replay0"]["starts"] == ["recovered 0 transitions"]
@@ -193,7 +198,7 @@ def test_a_hung_external_service_fails_the_run_saying_so(
     services, logs, router = _launch(tmp_path, processes, scenario)
     replay = processes[services.index("husky-replay0")]
     supervisor = processes[services.index("husky-supervisor")]
-    with open_session(probe_config(tmp_path / "runs" / "husky", router)) as probe, \
+    with open_session(probe_config(tmp_path / "secrets", router)) as probe, \
             Subscription(probe, topics.agent_status_all("husky"), AgentStatus) as status:
         deadline = time.monotonic() + 60
         while True:  # the run has started ...
