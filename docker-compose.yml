@@ -1,7 +1,7 @@
 # DQPID under docker compose: one profile per scenario (generated: `make compose`; edit
 # services/supervisor/compose.py or the scenarios, not this file).
 #
-#   docker compose build                      # the image (see Dockerfile; offline: ./wheels)
+#   docker compose build secrets              # the image (see Dockerfile; offline: ./wheels)
 #   docker compose run --rm secrets husky     # fresh credentials for the run: ./secrets/husky/
 #   docker compose --profile husky up         # runs scenarios/husky.toml, exits when done
 #   docker compose --profile husky ps -a      # husky-supervisor's exit code: the run's
