@@ -283,8 +283,9 @@ def read_run_dir(run_dir: Path, plant_id: str, wait_s: float, run: str | None = 
         role = creds["roles"].get(plant_id)
         if role is None:
             raise SystemExit(f"first_order_plant: {creds_path} has no role {plant_id!r}")
+        ca = (creds.get("tls") or {}).get("root_ca_certificate")  # relative to the file
         bus.update(hub=connect or creds["hub"], user=role["user"], password=role["password"],
-                   ca=(creds.get("tls") or {}).get("root_ca_certificate"))
+                   ca=None if ca is None else str(creds_path.parent / ca))
     if not bus["hub"]:
         raise SystemExit("first_order_plant: --run needs --connect ENDPOINT (where the run is)")
     return bus

@@ -127,6 +127,16 @@ def test_with_credentials_it_logs_in_as_its_role(example: ModuleType, tmp_path: 
         example.read_run_dir(tmp_path, "plant1", 1.0)
 
 
+def test_the_ca_of_a_copied_run_folder_is_found_next_to_its_credentials(
+    example: ModuleType, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    creds = {"hub": "tls/10.0.0.1:7002", "tls": {"root_ca_certificate": "tls/ca.pem"},
+             "roles": {"plant0": {"user": "p0", "password": "s3cret"}}}
+    run_dir = write_run_dir(tmp_path, creds)
+    monkeypatch.chdir("/")  # started from anywhere but the run folder
+    assert example.read_run_dir(run_dir, "plant0", 1.0)["ca"] == str(run_dir / "tls" / "ca.pem")
+
+
 def test_a_run_started_elsewhere_is_joined_by_its_id_and_endpoint(example: ModuleType,
                                                                   tmp_path: Path) -> None:
     write_run_dir(tmp_path, None)
