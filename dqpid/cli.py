@@ -155,7 +155,8 @@ def _add_external_args(p: argparse.ArgumentParser) -> None:
 
 
 def cmd_run_external(args: argparse.Namespace, scenario: Scenario, out: Path) -> int:
-    from dqpid.services.supervisor.external import prepare, run_external
+    from dqpid.services.supervisor.external import run_external
+    from dqpid.services.supervisor.prepare import prepare
 
     run_id = args.run_id or scenario.services.run_id
     if args.prepare:

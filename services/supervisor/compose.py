@@ -41,8 +41,8 @@ from dqpid import topics
 from dqpid.bus.run_credentials import CREDENTIALS_FILE, USERS_FILE, role_file
 from dqpid.schemas.scenario import Scenario, load_scenario
 from dqpid.service_kinds import LOGGER, ROUTER
-from dqpid.services.supervisor.external import every_service
 from dqpid.services.supervisor.plan import ServiceSpec, build_plan, ports_needed
+from dqpid.services.supervisor.prepare import every_service
 from dqpid.topics import SUPERVISOR_KIND
 
 PORT = 7447

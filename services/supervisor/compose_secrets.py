@@ -49,8 +49,8 @@ from dqpid.services.supervisor.compose import (
     scenarios_in,
 )
 from dqpid.services.supervisor.credentials import fresh_credentials, write_run_credentials
-from dqpid.services.supervisor.external import every_service
 from dqpid.services.supervisor.plan import build_plan, external_plant_keys, ports_needed
+from dqpid.services.supervisor.prepare import every_service
 
 
 def profile_processes(profile: str, scenario: Scenario) -> list[tuple[str, str]]:

@@ -3,7 +3,7 @@
 docker compose (or an operator, on one machine or several) starts the services with the
 commands `plan.build_plan` gives for a fixed run id, every one reading DIR/scenario.toml:
 
-1. `prepare` writes DIR/scenario.toml (the effective scenario, overrides applied), first moving
+1. `prepare` (prepare.py) writes DIR/scenario.toml (the effective scenario, overrides applied), first moving
    an earlier run's files in DIR (recording, summary, replay segments, checkpoints, logs) to
    DIR/previous-<wall ns>/, so the services of the new run start from nothing.
 2. `ExternalSupervisor` does what `Supervisor` does without processes of its own: it waits
@@ -37,14 +37,12 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-import msgspec
 import zenoh
 
 from dqpid import topics
 from dqpid.bus import (
     LivelinessWatch,
     Publisher,
-    Seal,
     Subscription,
     TlsFiles,
     declare_alive,
@@ -52,21 +50,17 @@ from dqpid.bus import (
     env_tls,
     zenoh_config,
 )
-from dqpid.bus.run_credentials import CREDENTIALS_FILE, RunCredentials, load_credentials
+from dqpid.bus.run_credentials import CREDENTIALS_FILE, load_credentials
 from dqpid.errors import ConfigError
 from dqpid.schemas.messages import AgentStatus, Heartbeat, Lifecycle
-from dqpid.schemas.scenario import Scenario, check_launchable, scenario_digest, scenario_to_toml
-from dqpid.service_kinds import ROUTER
+from dqpid.schemas.scenario import Scenario, check_launchable, scenario_digest
 from dqpid.services.supervisor.bus_side import FINAL_REPORT_WAIT_S, POLL_S
-from dqpid.services.supervisor.certificates import endpoint_host, is_loopback, write_hub_tls
 from dqpid.services.supervisor.credentials import (
-    fresh_credentials,
     supervisor_credentials,
-    write_run_credentials,
 )
 from dqpid.services.supervisor.failures import RunFailed, first_line
-from dqpid.services.supervisor.outdir import set_aside_earlier
 from dqpid.services.supervisor.plan import RunPlan, build_plan, external_plant_keys, ports_needed
+from dqpid.services.supervisor.prepare import every_service, write_scenario
 from dqpid.services.supervisor.process import Child
 from dqpid.services.supervisor.progress import ProgressLine
 from dqpid.services.supervisor.run import Supervisor
@@ -76,62 +70,6 @@ log = logging.getLogger("dqpid.supervisor")
 SUPERVISOR_ID = "supervisor0"
 GONE_GRACE_S = 2.0  # a liveliness token missing this long means the service has left
 MATCH_WAIT_S = 5.0
-
-
-def every_service(scenario: Scenario) -> Scenario:
-    """The scenario with remote agents planned like the rest: here every service is external."""
-    services = msgspec.structs.replace(scenario.services, remote_agents=False)
-    return msgspec.structs.replace(scenario, services=services)
-
-
-def write_scenario(out_dir: Path, scenario: Scenario) -> Path:
-    """DIR/scenario.toml with `scenario` (atomically, and only if it differs: services read it)."""
-    path = out_dir / "scenario.toml"
-    text = scenario_to_toml(scenario)
-    if path.is_file() and path.read_text(encoding="utf-8") == text:
-        return path
-    out_dir.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text, encoding="utf-8")
-    tmp.replace(path)
-    return path
-
-
-def prepare(scenario: Scenario, out_dir: Path, run_id: str | None = None,
-            hub: str | None = None) -> Path:
-    """Make DIR ready for a run started elsewhere; the path of DIR/scenario.toml.
-
-    With `hub` (the endpoint of the router every session of the run will be a client of, and
-    `run_id`) it also writes the run's credentials (`write_prepared_credentials`)."""
-    out_dir.mkdir(parents=True, exist_ok=True)
-    set_aside_earlier(out_dir)
-    path = write_scenario(out_dir, scenario)
-    if hub is not None and run_id is not None:
-        write_prepared_credentials(scenario, out_dir, run_id, hub)
-    return path
-
-
-def write_prepared_credentials(scenario: Scenario, out_dir: Path, run_id: str,
-                               hub: str) -> RunCredentials:
-    """DIR/credentials.json (and the users file) for every planned service, the router and
-    the supervisor; beyond loopback the hub becomes `tls/` with a CA and certificate made for
-    it in DIR/tls/ (the router started with `--credentials` uses them)."""
-    planned = every_service(scenario)
-    plan = build_plan(planned, out_dir / "scenario.toml", out_dir, run_id,
-                      [0] * ports_needed(planned))
-    processes = [(s.name, s.id) for s in plan.services] + [(ROUTER.name, f"{ROUTER.name}0")]
-    processes += [(k.split("/")[0], k.split("/")[1]) for k in external_plant_keys(scenario)]
-    protocol, host, port = endpoint_host(hub)
-    tls = None
-    if protocol in ("tcp", "tls") and not is_loopback(host):
-        files = write_hub_tls(out_dir, host, run_id)
-        hub, tls = f"tls/{host}:{port}", {"root_ca_certificate": str(files.ca.relative_to(out_dir))}
-    # A plant of one's own speaks the plain protocol (docs/plant-protocol.md): no token, so
-    # nothing of the run is sealed.
-    token = "" if external_plant_keys(scenario) else Seal.new().hex()
-    creds = fresh_credentials(hub, processes, tls, token)
-    write_run_credentials(out_dir, creds)
-    return creds
 
 
 def reported_exit(detail: str) -> int | None:

@@ -31,12 +31,8 @@ from dqpid.schemas.messages import AgentStatus, Lifecycle
 from dqpid.schemas.scenario import Scenario, load_scenario, scenario_to_toml, with_overrides
 from dqpid.services.supervisor.compose import profile_services, retarget
 from dqpid.services.supervisor.compose_secrets import write_profile_secrets
-from dqpid.services.supervisor.external import (
-    _distinct,
-    prepare,
-    reported_exit,
-    write_scenario,
-)
+from dqpid.services.supervisor.external import _distinct, reported_exit
+from dqpid.services.supervisor.prepare import prepare, write_scenario
 from tests.integration.run_harness import probe_config
 
 REPO = Path(__file__).resolve().parents[3]
