@@ -92,8 +92,25 @@ def cmd_sim(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_run(args: argparse.Namespace) -> int:
+def live_view_line(address: str, out: Path, insecure: bool) -> str:
+    """What the console says of the live view: the URL to open, with `<live_token>` where the
+    token goes. The token itself stays in credentials.json (0600): a console is often not
+    private (tee'd to a log, a CI job, a shared terminal or screen, an issue pasted)."""
     from dqpid.schemas.live import live_address
+    from dqpid.services.supervisor.certificates import is_loopback
+
+    host, port = live_address(address)
+    shown = f"[{host}]" if ":" in host else host
+    head = "live view: in Foxglove, Open connection -> Foxglove WebSocket -> "
+    if is_loopback(host):
+        return f"{head}ws://{shown}:{port}"
+    if insecure:
+        return f"{head}ws://{shown}:{port} (open to anyone who reaches it: --insecure)"
+    return (f"{head}wss://{shown}:{port}/?token=<live_token> (live_token: in "
+            f"{out / 'credentials.json'}; the certificate's CA: {out / 'tls' / 'ca.pem'})")
+
+
+def cmd_run(args: argparse.Namespace) -> int:
     from dqpid.schemas.scenario import check_launchable, with_overrides
     from dqpid.services.supervisor.summary import run_and_summarise
 
@@ -117,9 +134,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.insecure:
         print(INSECURE_WARNING, file=sys.stderr, flush=True)
     if scenario.services.live:
-        host, port = live_address(scenario.services.live)
-        print(f"live view: in Foxglove, Open connection -> Foxglove WebSocket -> "
-              f"ws://{host}:{port}", flush=True)
+        print(live_view_line(scenario.services.live, out, args.insecure), flush=True)
     code, summary = run_and_summarise(scenario, out, progress=not args.quiet,
                                       insecure=args.insecure)
     if args.against and code == 0 and "metrics" in summary:
@@ -330,7 +345,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--live", type=live_view_address, default=None, metavar="[HOST:]PORT",
                    help="serve the run to Foxglove while it runs (services.live), on loopback "
-                        "unless HOST is given: open ws://HOST:PORT in Foxglove")
+                        "unless HOST is given: open ws://HOST:PORT in Foxglove; beyond "
+                        "loopback wss://HOST:PORT/?token=<live_token of OUT/credentials.json> "
+                        "(open ws:// with --insecure)")
     p.add_argument("--pace", type=positive_float, default=None, metavar="X",
                    help="lockstep: run at most X times real time, e.g. 10 (services.pace); "
                         "results are the same at any pace")

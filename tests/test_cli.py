@@ -11,6 +11,7 @@ from typing import Any
 import pytest
 
 from dqpid.analysis.compare import STANDARD_VARIANTS
+from dqpid.cli import live_view_line
 from dqpid.cli_common import format_summary
 
 ROOT = Path(__file__).parents[1]
@@ -251,3 +252,14 @@ def test_the_cli_offers_the_in_process_runners_baselines() -> None:
     from dqpid.inprocess import Baseline
 
     assert get_args(Baseline) == BASELINES
+
+
+def test_the_live_view_line_names_the_url_to_open_and_never_the_token() -> None:
+    out = Path("runs/x")
+    assert live_view_line("8765", out, insecure=False) == (
+        "live view: in Foxglove, Open connection -> Foxglove WebSocket -> ws://127.0.0.1:8765")
+    beyond = live_view_line("0.0.0.0:8765", out, insecure=False)
+    assert "wss://0.0.0.0:8765/?token=<live_token>" in beyond
+    assert str(out / "credentials.json") in beyond and str(out / "tls" / "ca.pem") in beyond
+    assert live_view_line("[fd00::2]:8765", out, insecure=True).endswith(
+        "ws://[fd00::2]:8765 (open to anyone who reaches it: --insecure)")

@@ -6,14 +6,18 @@ machine gets a copy and joins with `dqpid service ... --credentials credentials.
     {"hub": "<zenoh endpoint>",
      "roles": {"<service id, e.g. plant0>": {"user": "...", "password": "..."}, ...},
      "tls": null or {"root_ca_certificate": "<path>", ...},
-     "token": "<hex>"}
+     "token": "<hex>",
+     "live_token": "<url-safe text>"}
 
 `roles` holds one entry per process of the run (the supervisor, each service by its id; each
 also names its service `kind`, which a hub started apart reads to build its rules) and
 "observer" (may subscribe to everything, publish nothing: for viewers and tests). `tls` holds
 Zenoh's `transport/link/tls` settings of the hub's certificate authority (paths next to the
-file) or null; `token` is the run's seal secret (`dqpid.bus.seal`). Whoever holds the file can
-act as any role of the run: copy it only to machines that run the run's services. For each
+file) or null; `token` is the run's seal secret (`dqpid.bus.seal`); `live_token` is what a
+viewer of the live view beyond loopback puts in its URL (`wss://HOST:PORT/?token=...`), a
+secret of its own, so that a URL kept in a browser's history gives away nothing else. Whoever
+holds the file can act as any role of the run: copy it only to machines that run the run's
+services. For each
 process started elsewhere (a remote learner) `dqpid run` also writes `credentials-<id>.json`,
 the same with that role only: the file to copy to its machine.
 """
@@ -32,6 +36,8 @@ CREDENTIALS_FILE = "credentials.json"
 USERS_FILE = "zenoh-users.txt"  # the hub's usrpwd dictionary, next to credentials.json
 TLS_DIR = "tls"  # the run's CA and the hub's certificate, next to credentials.json
 OBSERVER = "observer"  # the role that may watch the run and publish nothing
+# The live view's token, given by `dqpid run` to its live service (never on a command line).
+LIVE_TOKEN_ENV = "DQPID_LIVE_TOKEN"
 
 
 class Role(msgspec.Struct, frozen=True, forbid_unknown_fields=True, omit_defaults=True):
@@ -45,6 +51,7 @@ class RunCredentials(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     roles: dict[str, Role]
     tls: dict[str, str] | None = None  # Zenoh transport/link/tls settings (paths), or null
     token: str = ""  # the run's seal secret (hex)
+    live_token: str = ""  # the live view's URL token beyond loopback ("" : none)
 
     def role(self, name: str) -> Role:
         try:

@@ -1,19 +1,23 @@
-"""A secured run's TLS files when its hub listens beyond loopback: a CA and the hub's
-certificate, written next to credentials.json, so encryption is one copied folder.
+"""A secured run's TLS files when its hub (or live view) listens beyond loopback: a CA and the
+hub's certificate, written next to credentials.json, so encryption is one copied folder.
 
 `dqpid run` makes a fresh certificate authority for every such run and signs with it one
 certificate for the hub's address (the name or IP address remote sessions connect to, which
 Zenoh checks against the certificate). The CA's private key is never written: it only signs
 the hub's certificate, in memory, and is gone when the run's supervisor exits. Files, in
 `<out>/tls/`: `ca.pem` (what a remote session needs, named in credentials.json), `hub.pem`
-and `hub.key` (the hub's, 0600). Remote sessions authenticate with their role's user and
-password over the encrypted link; they show no certificate of their own.
+and `hub.key` (the hub's, 0600), and for a live view served beyond loopback `live.pem` and
+`live.key`, signed by the same CA (the one a viewer's browser or OS must trust for wss).
+Remote sessions authenticate with their role's user and password over the encrypted link;
+they show no certificate of their own.
 """
 
 from __future__ import annotations
 
 import datetime as dt
 import ipaddress
+import socket
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -26,6 +30,7 @@ from dqpid.bus.run_credentials import TLS_DIR, write_private
 
 VALID_DAYS = 30  # a run's certificates outlive any run; they are made again for the next one
 LOOPBACK_NAMES = frozenset({"localhost", "localhost.localdomain"})
+WILDCARDS = frozenset({"0.0.0.0", "::", ""})  # binds to every address of the machine
 
 
 @dataclass(frozen=True)
@@ -65,6 +70,14 @@ def _san(host: str) -> x509.GeneralName:
 
 def write_hub_tls(out_dir: Path, host: str, run_id: str) -> HubTls:
     """A fresh CA and a certificate it signs for `host`, in `out_dir/tls/`."""
+    ca, certs = write_run_tls(out_dir, run_id, {"hub": [host]})
+    return HubTls(ca, *certs["hub"])
+
+
+def write_run_tls(out_dir: Path, run_id: str, names: Mapping[str, Sequence[str]]
+                  ) -> tuple[Path, dict[str, tuple[Path, Path]]]:
+    """A fresh CA (`ca.pem`) and, for each `names` entry (e.g. "hub", "live"), a certificate
+    (`<entry>.pem`, `<entry>.key`) it signs for those hosts, in `out_dir/tls/`."""
     folder = out_dir / TLS_DIR
     folder.mkdir(mode=0o700, parents=True, exist_ok=True)
     now = dt.datetime.now(dt.UTC)
@@ -80,19 +93,39 @@ def write_hub_tls(out_dir: Path, host: str, run_id: str) -> HubTls:
               data_encipherment=False, key_agreement=False, key_cert_sign=True, crl_sign=True,
               encipher_only=False, decipher_only=False), critical=True)
           .sign(ca_key, hashes.SHA256()))
-    key = ec.generate_private_key(ec.SECP256R1())
-    cert = (x509.CertificateBuilder().subject_name(_name(host)).issuer_name(ca_name)
-            .public_key(key.public_key()).serial_number(x509.random_serial_number())
-            .not_valid_before(start).not_valid_after(end)
-            .add_extension(x509.SubjectAlternativeName([_san(host)]), critical=False)
-            .add_extension(x509.BasicConstraints(ca=False, path_length=None), critical=True)
-            .add_extension(x509.ExtendedKeyUsage([ExtendedKeyUsageOID.SERVER_AUTH]),
-                           critical=False)
-            .sign(ca_key, hashes.SHA256()))
-    files = HubTls(folder / "ca.pem", folder / "hub.pem", folder / "hub.key")
-    files.ca.write_bytes(ca.public_bytes(serialization.Encoding.PEM))
-    files.cert.write_bytes(cert.public_bytes(serialization.Encoding.PEM))
-    write_private(files.key, key.private_bytes(serialization.Encoding.PEM,
-                                               serialization.PrivateFormat.PKCS8,
-                                               serialization.NoEncryption()))
-    return files
+    ca_path = folder / "ca.pem"
+    ca_path.write_bytes(ca.public_bytes(serialization.Encoding.PEM))
+    written: dict[str, tuple[Path, Path]] = {}
+    for entry, hosts in names.items():
+        key = ec.generate_private_key(ec.SECP256R1())
+        cert = (x509.CertificateBuilder().subject_name(_name(hosts[0])).issuer_name(ca_name)
+                .public_key(key.public_key()).serial_number(x509.random_serial_number())
+                .not_valid_before(start).not_valid_after(end)
+                .add_extension(x509.SubjectAlternativeName([_san(h) for h in dict.fromkeys(hosts)]),
+                               critical=False)
+                .add_extension(x509.BasicConstraints(ca=False, path_length=None), critical=True)
+                .add_extension(x509.ExtendedKeyUsage([ExtendedKeyUsageOID.SERVER_AUTH]),
+                               critical=False)
+                .sign(ca_key, hashes.SHA256()))
+        cert_path, key_path = folder / f"{entry}.pem", folder / f"{entry}.key"
+        cert_path.write_bytes(cert.public_bytes(serialization.Encoding.PEM))
+        write_private(key_path, key.private_bytes(serialization.Encoding.PEM,
+                                                  serialization.PrivateFormat.PKCS8,
+                                                  serialization.NoEncryption()))
+        written[entry] = (cert_path, key_path)
+    return ca_path, written
+
+
+def served_names(host: str) -> list[str]:
+    """The names a certificate for a server bound to `host` must hold: the host itself, or
+    for a wildcard bind (0.0.0.0, ::) this machine's host names and addresses, and loopback
+    (a client may come through an SSH tunnel)."""
+    if host not in WILDCARDS:
+        return [host]
+    names = [socket.gethostname(), socket.getfqdn()]
+    try:
+        infos = socket.getaddrinfo(names[0], None)
+    except OSError:
+        infos = []
+    names += [str(info[4][0]) for info in infos]
+    return list(dict.fromkeys([*names, "localhost", "127.0.0.1", "::1"]))

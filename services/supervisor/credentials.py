@@ -61,12 +61,14 @@ INHERITED_ZENOH_ENV = frozenset({USER_ENV, PASSWORD_ENV, CREDENTIALS_FILE_ENV})
 
 def fresh_credentials(hub: str, processes: Iterable[tuple[str, str]],
                       tls: dict[str, str] | None, token: str) -> RunCredentials:
-    """A new user and password for each (kind, id) of the run, the supervisor and an observer."""
+    """A new user and password for each (kind, id) of the run, the supervisor and an observer,
+    and the live view's token."""
     kinds = {"supervisor": SUPERVISOR_KIND, **{sid: kind for kind, sid in processes},
              OBSERVER: ""}
     roles = {sid: Role(user=sid, password=secrets.token_urlsafe(24), kind=kind)
              for sid, kind in kinds.items()}
-    return RunCredentials(hub=hub, roles=roles, tls=tls, token=token)
+    return RunCredentials(hub=hub, roles=roles, tls=tls, token=token,
+                          live_token=secrets.token_urlsafe(24))
 
 
 def write_run_credentials(out_dir: Path, creds: RunCredentials) -> tuple[Path, Path]:

@@ -14,13 +14,13 @@ service also connects to that router; with `services.remote_agents` no agent is 
 from __future__ import annotations
 
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from dqpid.schemas.plant import EXTERNAL
 from dqpid.schemas.scenario import Scenario
-from dqpid.service_kinds import AGENT, KINDS, LOGGER, PLANT, ServiceKind
+from dqpid.service_kinds import AGENT, KINDS, LIVE, LOGGER, PLANT, ServiceKind
 
 
 @dataclass(frozen=True)
@@ -87,6 +87,7 @@ def build_plan(
     python: str = sys.executable,
     via_hub: bool = False,
     hub: str | None = None,
+    live_args: Sequence[str] = (),
 ) -> RunPlan:
     """Services in the start order of `dqpid.service_kinds.KINDS`: logger, live view, replay,
     plants, agents (stopped in reverse).
@@ -94,7 +95,8 @@ def build_plan(
     `via_hub` (a secured run): every service is a client of the hub, where the supervisor's
     session routes the run and checks each role; the hub is `services.router` if set (remote
     sessions reach the run there), else `services.host` on the first port (`hub_endpoint`);
-    `hub` replaces it (the same address over TLS).
+    `hub` replaces it (the same address over TLS). `live_args` go to the live view (how it
+    admits viewers: `RunSecurity.live_args`).
     """
     cfg = scenario.services
     host = cfg.host
@@ -121,6 +123,7 @@ def build_plan(
                 *(["--mode", "client", "--connect", upstream] if upstream
                   else ["--listen", listen, "--connect", hub, *direct]),
                 *KIND_ARGS[kind.name](i, out_dir),
+                *(live_args if kind is LIVE else ()),
             ]
             if kind is LOGGER:
                 recorder.append(listen)

@@ -104,7 +104,8 @@ class Supervisor(BusSide, ProcessSide):
         # Secured (the default) every service is a client of the hub (security.py).
         self.security = RunSecurity.make(scenario, out_dir, self.run_id, ports, insecure)
         self.plan: RunPlan = build_plan(scenario, self.scenario_path, out_dir, self.run_id, ports,
-                                        via_hub=not insecure, hub=self.security.hub)
+                                        via_hub=not insecure, hub=self.security.hub,
+                                        live_args=self.security.live_args())
         # "agent/<id>" of learners started elsewhere (services.remote_agents): waited for,
         # never started, restarted or stopped here.
         self.remote_agents = set(remote_agent_keys(scenario))

@@ -4,8 +4,10 @@
 secured (the default) the supervisor's session is a Zenoh router on the hub that every service
 reaches as a client, checking each one's user (a fresh one per process, credentials.py) and
 what its role may send (`dqpid.bus.roles`); beyond loopback the hub is a `tls/` endpoint with
-a fresh CA (certificates.py). With --insecure there is no credential, rule or TLS, and the
-services are peers as before. Either way the run has a seal (`dqpid.bus.seal`) whose token
+a fresh CA (certificates.py), which also signs the live view's certificate when it serves
+beyond loopback (wss; its viewers then need credentials.json's `live_token`, which of the
+children only the live service gets). With --insecure there is no credential, rule or TLS,
+and the services are peers as before. Either way the run has a seal (`dqpid.bus.seal`) whose token
 only its processes get, in their environment (`child_env`), never on a command line.
 """
 
@@ -30,13 +32,20 @@ from dqpid.bus import (
     zenoh_config,
 )
 from dqpid.bus.roles import credential_rules
-from dqpid.bus.run_credentials import RunCredentials, role_file, save_credentials
+from dqpid.bus.run_credentials import (
+    LIVE_TOKEN_ENV,
+    RunCredentials,
+    role_file,
+    save_credentials,
+)
+from dqpid.schemas.live import live_address
 from dqpid.schemas.scenario import Scenario
 from dqpid.services.supervisor.certificates import (
     HubTls,
     endpoint_host,
     is_loopback,
-    write_hub_tls,
+    served_names,
+    write_run_tls,
 )
 from dqpid.services.supervisor.credentials import (
     INHERITED_ZENOH_ENV,
@@ -56,23 +65,34 @@ class RunSecurity:
     creds: RunCredentials | None = None  # None: --insecure
     users_file: Path | None = None
     insecure: bool = False
+    live_tls: tuple[Path, Path] | None = None  # the live view's certificate and key (wss)
+    live_ids: frozenset[str] = frozenset()  # the run's live services: they get live_token
 
     @classmethod
     def make(cls, scenario: Scenario, out_dir: Path, run_id: str, ports: list[int],
              insecure: bool) -> RunSecurity:
         hub = hub_endpoint(scenario, ports, via_hub=not insecure)
         protocol, host, port = endpoint_host(hub)
-        hub_tls = None
+        names: dict[str, list[str]] = {}
         if not insecure and protocol in ("tcp", "tls") and not is_loopback(host):
-            hub_tls = write_hub_tls(out_dir, host, run_id)
+            names["hub"] = [host]
             hub = f"tls/{host}:{port}"
-        return cls(hub, Seal.new(), hub_tls, insecure=insecure)
+        if not insecure and scenario.services.live:
+            live_host, _ = live_address(scenario.services.live)
+            if not is_loopback(live_host):
+                names["live"] = served_names(live_host)
+        if not names:
+            return cls(hub, Seal.new(), insecure=insecure)
+        ca, certs = write_run_tls(out_dir, run_id, names)
+        hub_tls = HubTls(ca, *certs["hub"]) if "hub" in certs else None
+        return cls(hub, Seal.new(), hub_tls, insecure=insecure, live_tls=certs.get("live"))
 
     def settle(self, out_dir: Path, processes: list[tuple[str, str]],
                remote: list[tuple[str, str]], unsealed: bool = False) -> None:
         """Once the plan is known: secured, the credentials of `processes` (`secure`); no seal
         (`seal_off`) if some are started elsewhere on an open run (they cannot get the token)
         or `unsealed` (a process that does not seal: a plant of the user's own)."""
+        self.live_ids = frozenset(sid for kind, sid in processes if kind == "live")
         if not self.insecure:
             self.secure(out_dir, processes, remote)
         if unsealed or (self.insecure and remote):
@@ -89,8 +109,18 @@ class RunSecurity:
         self.creds = fresh_credentials(self.hub, processes, tls, self.seal.hex())
         _, self.users_file = write_run_credentials(out_dir, self.creds)
         for _, sid in remote:  # least privilege for another machine: its role only
-            own = msgspec.structs.replace(self.creds, roles={sid: self.creds.role(sid)})
+            own = msgspec.structs.replace(self.creds, roles={sid: self.creds.role(sid)},
+                                          live_token="")
             save_credentials(out_dir / role_file(sid), own)
+
+    def live_args(self) -> list[str]:
+        """How the live view admits viewers beyond loopback: with --insecure anyone (`--open`),
+        else with live_token (its environment), over wss if the run made it a certificate."""
+        if self.insecure:
+            return ["--open"]
+        if self.live_tls is None:
+            return []
+        return ["--view-cert", str(self.live_tls[0]), "--view-key", str(self.live_tls[1])]
 
     def seal_off(self) -> None:
         """No seal (--insecure with remote agents: the run has no way to give them its token,
@@ -103,6 +133,8 @@ class RunSecurity:
         env = {RUN_TOKEN_ENV: self.seal.hex() if self.seal is not None else ""}
         if self.creds is not None:
             env.update({k: "" for k in INHERITED_ZENOH_ENV}, **child_secrets(self.creds, sid))
+            if sid in self.live_ids:
+                env[LIVE_TOKEN_ENV] = self.creds.live_token
         if self.hub_tls is not None:  # a client of the hub checks it with the run's CA
             env.update({k: "" for k in (TLS_CERT_ENV, TLS_KEY_ENV, TLS_MUTUAL_ENV)},
                        **{TLS_CA_ENV: str(self.hub_tls.ca)})

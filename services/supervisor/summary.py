@@ -214,6 +214,7 @@ def report_lines(summary: dict[str, Any], out: Path) -> list[str]:
         f"{exits_text(v.get('exit_codes', []), v['exit_code'])} "
         f"restarts {v['restarts']}" + (f" (hung {v['hung']})" if v.get("hung") else "")
         for k, v in summary["services"].items())]
+    lines += viewer_lines(summary)
     plants = summary.get("plants", {})
     if len(plants) > 1:
         for pid, p in plants.items():
@@ -233,6 +234,22 @@ def report_lines(summary: dict[str, Any], out: Path) -> list[str]:
     files += [out / RECORDING_FILE] if "recording" in summary else []
     if files:
         lines.append("wrote " + " and ".join(str(f) for f in files))
+    return lines
+
+
+def viewer_lines(summary: dict[str, Any]) -> list[str]:
+    """"  live view live0: N viewers admitted, M refused (no_token 2, …)" for each live view
+    that admitted viewers by token (one beyond loopback)."""
+    lines = []
+    for sid, v in summary["services"].items():
+        counters = v.get("counters", {})
+        if "viewers_admitted" not in counters:
+            continue
+        refused = {k.split(":", 1)[1]: n for k, n in counters.items()
+                   if k.startswith("viewers_refused:")}
+        why = ", ".join(f"{k} {n}" for k, n in sorted(refused.items()))
+        lines.append(f"  live view {sid}: {counters['viewers_admitted']} viewers admitted, "
+                     f"{sum(refused.values())} refused" + (f" ({why})" if why else ""))
     return lines
 
 

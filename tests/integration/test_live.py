@@ -5,12 +5,15 @@ subprotocol foxglove.sdk.v1, reads serverInfo and the advertised channels, subsc
 channel as it appears and decodes the binary message frames until the run ends and the server
 goes away. What it saw is compared with the run's own MCAP recording: the same topics with the
 same schema names and JSON Schemas, every plant of a fleet, and PlantStates stamped a tick
-apart (paced lockstep and realtime alike), not a step's ten at once.
+apart (paced lockstep and realtime alike), not a step's ten at once. On loopback a viewer needs
+nothing; beyond it (a wildcard bind here, reached at 127.0.0.1) only over wss, trusting the
+run's CA, with the run's live token, and every other attempt is refused and counted.
 """
 
 from __future__ import annotations
 
 import json
+import ssl
 from collections import defaultdict
 from pathlib import Path
 
@@ -18,9 +21,11 @@ import msgspec
 import numpy as np
 import pytest
 from mcap.reader import make_reader
+from websockets.exceptions import InvalidStatus
 
 from dqpid import topics
 from dqpid.bus import free_tcp_port
+from dqpid.bus.run_credentials import load_credentials
 from dqpid.schemas.messages import PlantState
 from dqpid.schemas.scenario import load_scenario, scenario_to_toml
 from tests.integration.conftest import Launch
@@ -30,9 +35,9 @@ from tests.services.live.foxglove_client import FoxgloveClient
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(120)]
 
 
-def watch(url: str) -> FoxgloveClient:
+def watch(url: str, tls: ssl.SSLContext | None = None) -> FoxgloveClient:
     """Everything a viewer that stays connected for the whole run receives."""
-    with FoxgloveClient.open(url, timeout_s=60.0) as client:
+    with FoxgloveClient.open(url, timeout_s=60.0, ssl=tls) as client:
         client.next_op("advertise")
         client.subscribe_new()
         while client.receive(timeout_s=0.5):
@@ -97,6 +102,7 @@ def test_a_run_is_watched_live_on_the_recordings_channels(launch: Launch, tmp_pa
         assert [s.wall_t_ns for _, s in seen] == list(stamps)  # stamped when the tick happened
     live = run.summary()["services"]["live0"]
     assert (live["exit_code"], live["restarts"]) == (0, 0)
+    assert not [k for k in live["counters"] if k.startswith("viewers_")]  # no gate on loopback
     counts = run.recording().counts
     for pid, seen in states.items():  # it served every tick the logger recorded
         served = live["counters"][f"served:plant/{pid}/state"]
@@ -105,3 +111,36 @@ def test_a_run_is_watched_live_on_the_recordings_channels(launch: Launch, tmp_pa
     tracking = [f.message for f in client.frames if f.topic.endswith("/tracking")]
     some = tracking[-1]["dofs"]["v_x"]
     assert some["error"] == pytest.approx(some["set_point"] - some["measurement"])
+
+
+def refused(url: str, tls: ssl.SSLContext) -> int:
+    """The HTTP status of a refused attempt (tried until the live view listens)."""
+    with pytest.raises(InvalidStatus) as refusal, \
+            FoxgloveClient.open(url, timeout_s=60.0, ssl=tls):
+        pass
+    return refusal.value.response.status_code
+
+
+def test_beyond_loopback_only_a_viewer_with_the_runs_token_watches(launch: Launch,
+                                                                   tmp_path: Path) -> None:
+    port = free_tcp_port()
+    path = scenario_variant("husky", tmp_path / "live.toml", steps=15)
+    run = launch(path, "--live", f"0.0.0.0:{port}", "--pace", "5", "--quiet")
+    base = f"wss://127.0.0.1:{port}"
+    run.wait_state("starting")  # its files (credentials, tls/) are written before that
+    ca = ssl.create_default_context(cafile=str(run.out / "tls" / "ca.pem"))
+    assert refused(base, ca) == 401
+    creds = load_credentials(run.out / "credentials.json")
+    assert refused(f"{base}/?token={creds.live_token[::-1]}", ca) == 401
+    client = watch(f"{base}/?token={creds.live_token}", ca)
+    assert run.wait(90) == 0, run.stderr()
+    assert f"wss://0.0.0.0:{port}/?token=<live_token>" in run.stdout()
+    assert ("live view live0: 1 viewers admitted, 2 refused (no_token 1, wrong_token 1)"
+            in run.stdout())
+    assert creds.live_token not in run.stdout() + run.stderr()
+    assert creds.live_token not in (run.out / "logs" / "live-live0.log").read_text()
+    assert any(f.topic.endswith("/plant0/state") for f in client.frames)
+    live = run.summary()["services"]["live0"]
+    assert live["exit_code"] == 0
+    assert {k: v for k, v in live["counters"].items() if k.startswith("viewers_")} == {
+        "viewers_admitted": 1, "viewers_refused:no_token": 1, "viewers_refused:wrong_token": 1}

@@ -13,6 +13,7 @@ import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
+from ssl import SSLContext
 from typing import Any
 
 from websockets.sync.client import ClientConnection, connect
@@ -39,15 +40,18 @@ class FoxgloveClient:
 
     @classmethod
     @contextmanager
-    def open(cls, url: str, timeout_s: float = 30.0) -> Iterator[FoxgloveClient]:
-        """Connected once the server accepts (it may not be up yet: tried until it is)."""
+    def open(cls, url: str, timeout_s: float = 30.0,
+             ssl: SSLContext | None = None) -> Iterator[FoxgloveClient]:
+        """Connected once the server accepts (it may not be up yet: tried until it is); a
+        refusal (InvalidStatus) or a certificate it does not trust is raised at once."""
         deadline = time.monotonic() + timeout_s
+        tls = {} if ssl is None else {"ssl": ssl}
         while True:
             try:
                 conn = connect(url, subprotocols=[SUBPROTOCOL],  # type: ignore[list-item]
-                               open_timeout=5.0)
+                               open_timeout=5.0, **tls)
                 break
-            except OSError:
+            except (ConnectionRefusedError, ConnectionResetError):
                 if time.monotonic() > deadline:
                     raise
                 time.sleep(0.1)

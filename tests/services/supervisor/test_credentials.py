@@ -3,14 +3,17 @@
 from __future__ import annotations
 
 import argparse
+import ipaddress
 import stat
 from pathlib import Path
 
 import pytest
+from cryptography import x509
 
 from dqpid.bus import PASSWORD_ENV, USER_ENV, Seal
 from dqpid.bus.roles import credential_rules
-from dqpid.bus.run_credentials import OBSERVER, load_credentials
+from dqpid.bus.run_credentials import LIVE_TOKEN_ENV, OBSERVER, load_credentials
+from dqpid.cli_common import with_service_overrides
 from dqpid.errors import BusError
 from dqpid.schemas.scenario import load_scenario
 from dqpid.services.runtime import common_parser, join_with_credentials
@@ -20,6 +23,7 @@ from dqpid.services.supervisor.credentials import (
     write_run_credentials,
 )
 from dqpid.services.supervisor.plan import build_plan, ports_needed
+from dqpid.services.supervisor.security import RunSecurity
 from tests.integration.run_harness import SCENARIOS
 
 PROCESSES = [("logger", "logger0"), ("replay", "replay0"), ("plant", "plant0"),
@@ -79,3 +83,42 @@ def test_a_secured_plan_makes_every_service_a_client_of_the_hub(tmp_path: Path) 
         assert argv[argv.index("--mode") + 1] == "client"
         assert argv[argv.index("--connect") + 1] == plan.hub
         assert "--listen" not in argv and "--password" not in argv
+
+
+@pytest.mark.parametrize(("live", "insecure", "args", "tls"), [
+    ("0.0.0.0:8765", False, ["--view-cert", "<live.pem>", "--view-key", "<live.key>"], True),
+    ("127.0.0.1:8765", False, [], False),  # loopback: as today, no token, no certificate
+    ("0.0.0.0:8765", True, ["--open"], False),  # --insecure: open, as today
+])
+def test_a_live_view_beyond_loopback_gets_the_runs_token_and_a_certificate(
+        tmp_path: Path, live: str, insecure: bool, args: list[str], tls: bool) -> None:
+    scenario = with_service_overrides(load_scenario(SCENARIOS / "husky.toml"), live=live)
+    ports = list(range(20000, 20000 + ports_needed(scenario)))
+    security = RunSecurity.make(scenario, tmp_path, "r1", ports, insecure)
+    processes = [*PROCESSES, ("live", "live0"), ("agent", "agent1")]
+    security.settle(tmp_path, processes, [("agent", "agent1")])
+    files = {"live.pem": tmp_path / "tls" / "live.pem", "live.key": tmp_path / "tls" / "live.key"}
+    assert security.live_args() == [str(files[a[1:-1]]) if a.startswith("<") else a
+                                    for a in args]
+    plan = build_plan(scenario, tmp_path / "s.toml", tmp_path, "r1", ports,
+                      via_hub=not insecure, live_args=security.live_args())
+    for spec in plan.services:
+        assert (spec.argv[-len(args):] == tuple(security.live_args())) == (
+            spec.name == "live" and bool(args))
+    assert security.hub_tls is None  # the hub stays on loopback over tcp
+    assert (tmp_path / "tls").exists() == tls
+    if tls:
+        ca = x509.load_pem_x509_certificate((tmp_path / "tls" / "ca.pem").read_bytes())
+        cert = x509.load_pem_x509_certificate(files["live.pem"].read_bytes())
+        cert.verify_directly_issued_by(ca)
+        names = cert.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
+        assert ipaddress.ip_address("127.0.0.1") in names.get_values_for_type(x509.IPAddress)
+        assert stat.S_IMODE(files["live.key"].stat().st_mode) == 0o600
+    if insecure:
+        assert security.creds is None and LIVE_TOKEN_ENV not in security.child_env("live0")
+        return
+    creds = load_credentials(tmp_path / "credentials.json")
+    assert len(creds.live_token) >= 32 and creds.live_token not in (creds.token,)
+    assert security.child_env("live0")[LIVE_TOKEN_ENV] == creds.live_token
+    assert LIVE_TOKEN_ENV not in security.child_env("plant0")  # only the live view has it
+    assert load_credentials(tmp_path / "credentials-agent1.json").live_token == ""

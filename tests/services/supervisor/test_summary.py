@@ -124,3 +124,16 @@ def test_starts_are_readable_and_say_what_a_restarted_agent_came_to() -> None:
         "back at step 89 from its step-50 checkpoint: 39 steps of learning lost",
         "resumed at step 100"]
     assert (agent["resumed_at"], agent["learning_lost"]) == ([50, 100], [18, 39])
+
+
+def test_a_gated_live_view_says_how_many_viewers_it_admitted_and_refused(tmp_path: Path) -> None:
+    service = {"exit_code": 0, "exit_codes": [0], "restarts": 0}
+    summary: dict[str, Any] = {"services": {
+        "live0": {**service, "counters": {"served": 9, "viewers_admitted": 1,
+                                          "viewers_refused:wrong_token": 1,
+                                          "viewers_refused:no_token": 2}},
+        "plant0": {**service, "counters": {}}}}
+    assert report_lines(summary, tmp_path)[1:] == [
+        "  live view live0: 1 viewers admitted, 3 refused (no_token 2, wrong_token 1)"]
+    del summary["services"]["live0"]["counters"]["viewers_admitted"]  # loopback: no gate
+    assert report_lines(summary, tmp_path)[1:] == []
