@@ -13,10 +13,11 @@ import ssl
 from pathlib import Path
 
 import pytest
-from websockets.exceptions import InvalidStatus
+from websockets.exceptions import InvalidMessage, InvalidStatus
 
 from dqpid.bus.run_credentials import LIVE_TOKEN_ENV
 from dqpid.errors import LiveViewError
+from dqpid.services.live import token_gate
 from dqpid.services.live.foxglove_sink import FoxgloveChannel, FoxgloveSink
 from dqpid.services.live.service import admission
 from dqpid.services.live.token_gate import check_request
@@ -92,6 +93,28 @@ def test_only_a_viewer_with_the_token_is_served_and_refusals_are_counted() -> No
                                                   "bad_request": 1})
 
 
+def closed_unanswered(sock: socket.socket) -> bool:
+    """Whether the gate closed `sock` without an answer (a reset if our bytes were unread)."""
+    try:
+        return sock.recv(64) == b""
+    except ConnectionResetError:
+        return True
+
+
+def test_a_silent_or_endless_request_is_refused(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(token_gate, "HEAD_TIMEOUT_S", 0.5)  # not 10 s of waiting in a test
+    with FoxgloveSink("127.0.0.1", 0, "dqpid r1", token=TOKEN) as sink:
+        gate = sink.gate
+        assert gate is not None
+        with socket.create_connection(("127.0.0.1", sink.port)) as silent:
+            assert closed_unanswered(silent)
+            with socket.create_connection(("127.0.0.1", sink.port)) as endless:
+                endless.sendall(b"GET /?token=" + b"x" * (token_gate.HEAD_LIMIT + 1))
+                assert closed_unanswered(endless)
+        assert gate.wait_refused(2, timeout_s=30.0)
+    assert (gate.admitted, gate.refused) == (0, {"incomplete_request": 2})
+
+
 def test_without_a_token_the_sdk_serves_the_address_itself() -> None:
     with FoxgloveSink("127.0.0.1", 0, "dqpid r1") as sink:
         assert sink.gate is None and sink.url == f"ws://127.0.0.1:{sink.port}"
@@ -114,10 +137,13 @@ def test_over_tls_a_viewer_that_trusts_the_runs_ca_is_served(tmp_path: Path) -> 
         with pytest.raises(ssl.SSLCertVerificationError), \
                 FoxgloveClient.open(f"{base}/?token={TOKEN}", ssl=untrusting):
             pass
+        with pytest.raises(InvalidMessage), \
+                FoxgloveClient.open(f"ws://127.0.0.1:{sink.port}/?token={TOKEN}"):  # plain ws
+            pass
         gate = sink.gate
-        assert gate is not None and gate.wait_refused(2, timeout_s=30.0)
+        assert gate is not None and gate.wait_refused(3, timeout_s=30.0)
     assert gate.admitted == 1
-    assert gate.refused == {"no_token": 1, "tls_handshake": 1}
+    assert gate.refused == {"no_token": 1, "tls_handshake": 2}
 
 
 def test_stopping_ends_a_connected_viewer() -> None:
