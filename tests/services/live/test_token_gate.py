@@ -14,6 +14,7 @@ from pathlib import Path
 
 import pytest
 from websockets.exceptions import InvalidMessage, InvalidStatus
+from websockets.sync.client import connect
 
 from dqpid.bus.run_credentials import LIVE_TOKEN_ENV
 from dqpid.errors import LiveViewError
@@ -137,9 +138,10 @@ def test_over_tls_a_viewer_that_trusts_the_runs_ca_is_served(tmp_path: Path) -> 
         with pytest.raises(ssl.SSLCertVerificationError), \
                 FoxgloveClient.open(f"{base}/?token={TOKEN}", ssl=untrusting):
             pass
-        with pytest.raises(InvalidMessage), \
-                FoxgloveClient.open(f"ws://127.0.0.1:{sink.port}/?token={TOKEN}"):  # plain ws
-            pass
+        # Plain ws at the wss port, tried once (closed unanswered, or reset if the gate had
+        # not read all of the request when it closed).
+        with pytest.raises((InvalidMessage, ConnectionResetError)):
+            connect(f"ws://127.0.0.1:{sink.port}/?token={TOKEN}", open_timeout=10.0).close()
         gate = sink.gate
         assert gate is not None and gate.wait_refused(3, timeout_s=30.0)
     assert gate.admitted == 1
