@@ -8,9 +8,10 @@ with the recording's JSON Schemas, plus pose, tracking and learning channels
 ws://HOST:PORT.
 
 Who may watch: on loopback anyone on this machine, as any loopback port. Beyond loopback only
-a viewer whose URL carries the run's live token (`ws://HOST:PORT/?token=<live_token>`, from
-$DQPID_LIVE_TOKEN, which `dqpid run` sets, or --credentials' `live_token`), checked by a
-`TokenGate` in front of the SDK, over wss with --view-cert/--view-key; `--open` (what
+a viewer whose URL carries the run's live token (`wss://HOST:PORT/?token=<live_token>`,
+from $DQPID_LIVE_TOKEN, which `dqpid run` sets, or --credentials' `live_token`), checked by a
+`TokenGate` in front of the SDK, over wss with --view-cert/--view-key (`dqpid run` passes the
+run's `tls/live.pem`); `--open` (what
 `dqpid run --insecure` passes) serves beyond loopback to anyone, and says so.
 
 Invariants:

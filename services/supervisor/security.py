@@ -7,8 +7,8 @@ what its role may send (`dqpid.bus.roles`); beyond loopback the hub is a `tls/` 
 a fresh CA (certificates.py), which also signs the live view's certificate when it serves
 beyond loopback (wss; its viewers then need credentials.json's `live_token`, which of the
 children only the live service gets). With --insecure there is no credential, rule or TLS,
-and the services are peers as before. Either way the run has a seal (`dqpid.bus.seal`) whose token
-only its processes get, in their environment (`child_env`), never on a command line.
+and the services are peers as before. Either way the run has a seal (`dqpid.bus.seal`) whose
+token only its processes get, in their environment (`child_env`), never on a command line.
 """
 
 from __future__ import annotations

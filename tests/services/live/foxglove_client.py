@@ -51,7 +51,9 @@ class FoxgloveClient:
                 conn = connect(url, subprotocols=[SUBPROTOCOL],  # type: ignore[list-item]
                                open_timeout=5.0, **tls)
                 break
-            except (ConnectionRefusedError, ConnectionResetError):
+            # Not up yet, or too busy to answer within open_timeout; a certificate error
+            # (also an OSError) is an answer.
+            except (ConnectionRefusedError, ConnectionResetError, TimeoutError):
                 if time.monotonic() > deadline:
                     raise
                 time.sleep(0.1)
