@@ -7,7 +7,8 @@ loopback port; this gate listens on the address asked for, reads each connection
 upgrade request, compares its `token` (constant time) and then either answers 401 and closes,
 or forwards the request (without the token, so the SDK never sees or logs it) and splices the
 bytes both ways until either side closes. With TLS it terminates wss here, with the run's
-certificate, and the SDK behind it speaks plain ws on loopback.
+certificate, and the SDK behind it speaks plain ws on loopback (the SDK could serve wss itself,
+`tls_cert`/`tls_key`, but then the gate would see only ciphertext).
 
 Invariants:
 - Nothing reaches the SDK before the token matched; a request head is read within
