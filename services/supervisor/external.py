@@ -3,9 +3,9 @@
 docker compose (or an operator, on one machine or several) starts the services with the
 commands `plan.build_plan` gives for a fixed run id, every one reading DIR/scenario.toml:
 
-1. `prepare` (prepare.py) writes DIR/scenario.toml (the effective scenario, overrides applied), first moving
-   an earlier run's files in DIR (recording, summary, replay segments, checkpoints, logs) to
-   DIR/previous-<wall ns>/, so the services of the new run start from nothing.
+1. `prepare` (prepare.py) writes DIR/scenario.toml (the effective scenario, overrides
+   applied), first moving an earlier run's files in DIR (recording, summary, replay segments,
+   checkpoints, logs) to DIR/previous-<wall ns>/, so the new run's services start from nothing.
 2. `ExternalSupervisor` does what `Supervisor` does without processes of its own: it waits
    until every service the scenario names (logger0, replay0, plant<i>, agent<i>) is alive and
    ready, publishes RunMetadata and "start", watches progress, publishes "stop" when every
