@@ -2,6 +2,8 @@
 
     python -m dqpid.analysis.results_doc --seeds 10 --out docs/results.md     (make results)
     ... --dask tcp://SCHEDULER:8786           (make results DASK=tcp://SCHEDULER:8786)
+    ... --render-only    (no runs: the page again from docs/results.json, e.g. after
+                          docs/warm-start.md was measured again)
 
 It runs `dqpid compare` for the standard variants on every benchmark scenario and the option
 sweep around the recommended preset, then writes the tables, the check of the targets and the
@@ -95,18 +97,25 @@ def generate(
         sweeps[name] = aggregate(run_compare(base, resolve_variants(names), range(1, seeds + 1),
                                              workers=workers, dask=dask))
         print(f"  {name}: sweep done", flush=True)
-    text = render(aggs, sweeps, seeds, time.perf_counter() - started)
-    return text, {"standard": aggs, "sweep": sweeps}
+    measured = {"seeds": seeds, "wall_s": time.perf_counter() - started,
+                "date": dt.date.today().isoformat(), "revision": git_revision()[:7] or "unknown",
+                "machine": platform.processor() or platform.machine(),
+                "python": platform.python_version()}
+    data = {"standard": aggs, "sweep": sweeps, "measured": measured}
+    return render(data), data
 
 
-def render(aggs: dict[str, Any], sweeps: dict[str, Any], seeds: int, wall_s: float) -> str:
+def render(data: dict[str, Any]) -> str:
+    """The page of `generate`'s data; the sections other commands measured are read now."""
+    aggs, sweeps, m = data["standard"], data["sweep"], data["measured"]
+    seeds = m["seeds"]
     out = [
         "# Results",
         "",
         "Measured by `make results` (`python -m dqpid.analysis.results_doc --seeds "
-        f"{seeds}`) on {dt.date.today().isoformat()}, revision {git_revision()[:7] or 'unknown'}, "
-        f"{platform.processor() or platform.machine()}, Python {platform.python_version()}; "
-        f"{wall_s / 60:.0f} min on this machine. Every number is a mean ± std over seeds "
+        f"{seeds}`) on {m['date']}, revision {m['revision']}, {m['machine']}, Python "
+        f"{m['python']}; {m['wall_s'] / 60:.0f} min on this machine. Every number is a mean ± "
+        f"std over seeds "
         f"1..{seeds} of in-process runs (`dqpid sim`, identical to `dqpid run` in lockstep).",
         "",
         "Columns: whole-run IAE (∫|e|dt) and RMSE per DOF, mean settling time over each DOF's "
@@ -222,11 +231,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--dask", default=None, metavar="ADDRESS",
                    help="run on the Dask scheduler at ADDRESS ('local': a LocalCluster)")
     p.add_argument("--out", type=Path, default=Path("docs/results.md"))
+    p.add_argument("--render-only", action="store_true",
+                   help="no runs: render OUT again from the results.json beside it, with "
+                        "the sections other commands measured as they are now "
+                        "(docs/warm-start.md, ...)")
     args = p.parse_args(argv)
-    text, aggregates = generate(args.seeds, args.scenarios, args.workers, args.dask)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    (args.out.parent / "results.json").write_text(json.dumps(aggregates, indent=1) + "\n")
-    args.out.parent.mkdir(parents=True, exist_ok=True)
+    data_file = args.out.parent / "results.json"
+    if args.render_only:
+        text = render(json.loads(data_file.read_text()))
+    else:
+        text, data = generate(args.seeds, args.scenarios, args.workers, args.dask)
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        data_file.write_text(json.dumps(data, indent=1) + "\n")
     args.out.write_text(text + "\n")
     print(f"wrote {args.out}")
     return 0
