@@ -557,6 +557,72 @@ services:
       quadrotor-prepare: {condition: service_completed_successfully}
       quadrotor-router: {condition: service_started}
 
+# --- profile quadrotor-3dof: Quadrotor tuning v_x, v_z and w_z: hover, then climb and descend ...
+  quadrotor-3dof-prepare:
+    <<: *dqpid
+    profiles: ["quadrotor-3dof"]
+    command: ["run", "/opt/dqpid/scenarios/quadrotor-3dof.toml", "--out", "/runs/quadrotor-3dof",
+              "--prepare", "--run-id", "quadrotor-3dof", "--connect",
+              "tls/quadrotor-3dof-router:7447"]
+  quadrotor-3dof-router:
+    <<: *dqpid
+    profiles: ["quadrotor-3dof"]
+    command: ["service", "router", "--run", "quadrotor-3dof", "--id", "router0", "--listen",
+              "tls/0.0.0.0:7447", "--credentials", "/runs/quadrotor-3dof/credentials.json",
+              "--standalone"]
+    depends_on:
+      quadrotor-3dof-prepare: {condition: service_completed_successfully}
+  quadrotor-3dof-logger0:
+    <<: *dqpid
+    profiles: ["quadrotor-3dof"]
+    command: ["service", "logger", "--run", "quadrotor-3dof", "--id", "logger0", "--scenario",
+              "/runs/quadrotor-3dof/scenario.toml", "--out", "/runs/quadrotor-3dof", "--mode",
+              "client", "--connect", "tls/quadrotor-3dof-router:7447", "--credentials",
+              "/runs/quadrotor-3dof/credentials.json", "--standalone", "--meta-wait-s", "60.0"]
+    depends_on:
+      quadrotor-3dof-prepare: {condition: service_completed_successfully}
+      quadrotor-3dof-router: {condition: service_started}
+  quadrotor-3dof-replay0:
+    <<: *dqpid
+    profiles: ["quadrotor-3dof"]
+    command: ["service", "replay", "--run", "quadrotor-3dof", "--id", "replay0", "--scenario",
+              "/runs/quadrotor-3dof/scenario.toml", "--data-dir", "/runs/quadrotor-3dof/replay",
+              "--mode", "client", "--connect", "tls/quadrotor-3dof-router:7447", "--credentials",
+              "/runs/quadrotor-3dof/credentials.json", "--standalone"]
+    depends_on:
+      quadrotor-3dof-prepare: {condition: service_completed_successfully}
+      quadrotor-3dof-router: {condition: service_started}
+  quadrotor-3dof-plant0:
+    <<: *dqpid
+    profiles: ["quadrotor-3dof"]
+    command: ["service", "plant", "--run", "quadrotor-3dof", "--id", "plant0", "--scenario",
+              "/runs/quadrotor-3dof/scenario.toml", "--index", "0", "--agent-id", "agent0",
+              "--mode", "client", "--connect", "tls/quadrotor-3dof-router:7447", "--credentials",
+              "/runs/quadrotor-3dof/credentials.json", "--standalone"]
+    depends_on:
+      quadrotor-3dof-prepare: {condition: service_completed_successfully}
+      quadrotor-3dof-router: {condition: service_started}
+  quadrotor-3dof-agent0:
+    <<: *dqpid
+    profiles: ["quadrotor-3dof"]
+    command: ["service", "agent", "--run", "quadrotor-3dof", "--id", "agent0", "--scenario",
+              "/runs/quadrotor-3dof/scenario.toml", "--index", "0", "--plant-id", "plant0",
+              "--checkpoint-dir", "/runs/quadrotor-3dof/checkpoints/agent0", "--mode", "client",
+              "--connect", "tls/quadrotor-3dof-router:7447", "--credentials",
+              "/runs/quadrotor-3dof/credentials.json", "--standalone"]
+    depends_on:
+      quadrotor-3dof-prepare: {condition: service_completed_successfully}
+      quadrotor-3dof-router: {condition: service_started}
+  quadrotor-3dof-supervisor:
+    <<: *dqpid
+    profiles: ["quadrotor-3dof"]
+    command: ["run", "/runs/quadrotor-3dof/scenario.toml", "--out", "/runs/quadrotor-3dof",
+              "--external", "--run-id", "quadrotor-3dof", "--connect",
+              "tls/quadrotor-3dof-router:7447"]
+    depends_on:
+      quadrotor-3dof-prepare: {condition: service_completed_successfully}
+      quadrotor-3dof-router: {condition: service_started}
+
 # --- profile quadrotor-adapt: Quadrotor, 20 set points in 800 s, battery sag at 190 s, 300 ms ...
   quadrotor-adapt-prepare:
     <<: *dqpid

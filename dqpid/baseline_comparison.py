@@ -11,34 +11,33 @@ from __future__ import annotations
 
 from typing import Any
 
+from dqpid.cli_common import dof_header
 from dqpid.inprocess import Baseline, run_inprocess
 from dqpid.schemas.scenario import Scenario
-
-DOFS = ("v_x", "w_z")
 
 
 def compare_to_baseline(summary: dict[str, Any], scenario: Scenario,
                         baseline: Baseline) -> dict[str, Any]:
     """{"baseline", "iae", "baseline_iae", "ratio"} for a run's summary (filtered IAE)."""
     other = run_inprocess(scenario, baseline=baseline).summary["metrics"]["iae"]
-    ours = summary["metrics"]["iae"]
-    return {"baseline": baseline, "iae": {d: ours[d] for d in DOFS},
-            "baseline_iae": {d: other[d] for d in DOFS},
-            "ratio": {d: ours[d] / other[d] if other[d] > 0 else None for d in DOFS}}
+    ours, dofs = summary["metrics"]["iae"], scenario.dofs
+    return {"baseline": baseline, "iae": {d: ours[d] for d in dofs},
+            "baseline_iae": {d: other[d] for d in dofs},
+            "ratio": {d: ours[d] / other[d] if other[d] > 0 else None for d in dofs}}
 
 
 def comparison_lines(cmp: dict[str, Any]) -> list[str]:
     """The comparison as a block under the run's summary."""
-    name = cmp["baseline"]
+    name, dofs = cmp["baseline"], list(cmp["iae"])
 
     def row(label: str, vals: dict[str, float | None], spec: str, suffix: str = "") -> str:
         cells = [f"{'—':>10}" if vals[d] is None else f"{vals[d]:>{10 - len(suffix)}{spec}}{suffix}"
-                 for d in DOFS]
-        return f"  {label:<17} {cells[0]}   {cells[1]}"
+                 for d in dofs]
+        return f"  {label:<17} " + "   ".join(cells)
 
     return [
         f"against {name} (the same scenario and seed in process, gains not learned):",
-        "                    v_x [m/s]   w_z [rad/s]",
+        dof_header(dofs),
         row("IAE this run", cmp["iae"], ".4f"),
         row(f"IAE {name}", cmp["baseline_iae"], ".4f"),
         row("ratio", cmp["ratio"], ".2f", "x"),

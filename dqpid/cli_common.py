@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import sys
 import tempfile
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -81,16 +82,22 @@ def _jsonable(obj: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
 
 
-def gains_text(gains: list[float]) -> str:
-    """A gain vector (kp, ki[, kd] per DOF, v_x first) with its names."""
-    per = len(gains) // 2
+def gains_text(gains: list[float], dofs: Sequence[str] = ("v_x", "w_z")) -> str:
+    """A gain vector (kp, ki[, kd] per DOF, in the order of `dofs`) with its names."""
+    per = len(gains) // len(dofs)
     names = ("kp", "ki", "kd")[:per]
-    if per not in (2, 3) or len(gains) % 2:
+    if per not in (2, 3) or len(gains) % len(dofs):
         return "[" + ", ".join(f"{g:.3f}" for g in gains) + "]"
     return "   ".join(
         f"{dof} " + " ".join(f"{n} {g:.3f}" for n, g in zip(names, gains[i * per:(i + 1) * per],
                                                               strict=True))
-        for i, dof in enumerate(("v_x", "w_z")))
+        for i, dof in enumerate(dofs))
+
+
+def dof_header(dofs: Sequence[str]) -> str:
+    """The column heads of a per-DOF table: each DOF with its unit."""
+    return " " * 20 + "   ".join(f"{d} [{'m/s' if d.startswith('v') else 'rad/s'}]"
+                                 for d in dofs)
 
 
 def _cell(x: float | str | None, spec: str = ".4f") -> str:
@@ -133,13 +140,14 @@ def _phase_lines(m: dict[str, Any]) -> list[str]:
     for label, key in (("RMSE", "rmse"), ("IAE", "iae")):
         for p in phases:
             span = f"  {label} {_seconds(p['t0_s'])}–{_seconds(p['t1_s'])} s"
-            lines.append(f"  {span:<17} {_cell(p[key]['v_x'])}   {_cell(p[key]['w_z'])}")
+            lines.append(f"  {span:<17} " + "   ".join(_cell(v) for v in p[key].values()))
     return lines
 
 
 def format_summary(summary: dict[str, Any]) -> str:
     """A short human-readable block: the numbers a user looks at first."""
     m, raw, agent = summary["metrics"], summary["metrics_raw"], summary.get("agent", {})
+    dofs = list(m["iae"])  # the tuned DOFs, in order
     done = summary.get("steps_done")  # a run that failed or was stopped early says so
     steps = (f"{summary['steps']}" if done is None or done >= summary["steps"]
              else f"{done} of {summary['steps']}")
@@ -148,7 +156,7 @@ def format_summary(summary: dict[str, Any]) -> str:
         f"preset {summary.get('preset')}  baseline {summary.get('baseline') or '-'}",
         f"sim time {summary['sim_time_s']:.0f} s in {summary['wall_time_s']:.2f} s wall "
         f"({summary['sim_time_s'] / max(summary['wall_time_s'], 1e-9):.0f}x real time)",
-        "                    v_x [m/s]   w_z [rad/s]",
+        dof_header(dofs),
     ]
     if summary.get("metrics_note"):  # a recording with holes: the metrics do not cover it all
         lines.insert(2, f"metrics {summary['metrics_note']}")
@@ -163,16 +171,16 @@ def format_summary(summary: dict[str, Any]) -> str:
         ("IAE (filtered)", "iae", m),
         ("IAE (raw)", "iae", raw),
     ):
-        lines.append(f"  {label:<17} {_cell(src[key]['v_x'])}   {_cell(src[key]['w_z'])}")
+        lines.append(f"  {label:<17} " + "   ".join(_cell(src[key][d]) for d in dofs))
     # Settling and overshoot are over the set-point steps (segments), not the whole run.
-    lines.append(f"  {'steps settled':<17} {_settled_cell(m, 'v_x')}   {_settled_cell(m, 'w_z')}")
-    lines.append(f"  {'settling [s] mean':<17} {_settling_cell(m, 'v_x')}   "
-                 f"{_settling_cell(m, 'w_z')}")
-    lines.append(f"  {'overshoot [frac]':<17} {_cell(m['overshoot']['v_x'], '.3f')}   "
-                 f"{_cell(m['overshoot']['w_z'], '.3f')}")
+    lines.append(f"  {'steps settled':<17} " + "   ".join(_settled_cell(m, d) for d in dofs))
+    lines.append(f"  {'settling [s] mean':<17} "
+                 + "   ".join(_settling_cell(m, d) for d in dofs))
+    lines.append(f"  {'overshoot [frac]':<17} "
+                 + "   ".join(_cell(m["overshoot"][d], ".3f") for d in dofs))
     lines += _phase_lines(m)
     if agent.get("final_gains") is not None:
-        lines.append(f"  final gains       {gains_text(agent['final_gains'])}")
+        lines.append(f"  final gains       {gains_text(agent['final_gains'], dofs)}")
     if "max_depth" in agent and summary.get("baseline") is None:
         lines.append(
             f"  max depth {agent['max_depth']}  tables {agent.get('tables')}  "

@@ -68,7 +68,7 @@ def make_agent(scenario: Scenario, index: int = 0, *, local_replay: bool = True)
     """The learner of a scenario, seeded from the run's seed (the same in every process)."""
     return Agent(
         scenario.agent,
-        n_dof=2,
+        n_dof=scenario.n_dof,
         seed=stream(scenario.seed, "agent", index),
         learner_id=f"agent{index}",
         local_replay=local_replay,

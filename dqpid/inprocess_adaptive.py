@@ -27,7 +27,7 @@ from dqpid.inprocess import (
     summarize_inprocess,
 )
 from dqpid.plants.adaptive import AdaptivePiTuner, AdaptiveSettings
-from dqpid.plants.loop import N_DOF, ControlLoop
+from dqpid.plants.loop import ControlLoop
 from dqpid.schemas.scenario import Scenario
 from dqpid.seeding import stream
 
@@ -37,7 +37,7 @@ BASELINE = "adaptive"
 def make_tuner(scenario: Scenario, gains: Sequence[float],
                settings: AdaptiveSettings | None = None) -> AdaptivePiTuner:
     """The scenario's tuner, starting from `gains` (the relay autotune's)."""
-    return AdaptivePiTuner(np.asarray(gains, dtype=np.float64), n_dof=N_DOF,
+    return AdaptivePiTuner(np.asarray(gains, dtype=np.float64), n_dof=scenario.n_dof,
                            dt_s=scenario.timing.control_dt_s, u_max=scenario.timing.u_max,
                            gain_max=scenario.agent.gain_max, settings=settings)
 

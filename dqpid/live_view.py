@@ -40,6 +40,7 @@ from dqpid.schemas.messages import (
     tag_of,
     to_json_bytes,
 )
+from dqpid.schemas.plant import DEFAULT_DOFS
 
 LIVE_PREFIX = "dqpid.live."
 
@@ -57,9 +58,11 @@ class ChannelSink(Protocol):
 class LiveView:
     """Maps a run's messages to channels of a sink (see the module docstring)."""
 
-    def __init__(self, sink: ChannelSink, run: str) -> None:
+    def __init__(self, sink: ChannelSink, run: str,
+                 dofs: tuple[str, ...] = DEFAULT_DOFS) -> None:
         self.sink = sink
         self.run = run
+        self.dofs = dofs  # the scenario's tuned DOFs, which name the per-DOF lines
         self.counts: dict[str, int] = {}  # messages served per topic
         self.dropped: dict[str, int] = {}  # by reason: unknown_topic, wrong_type
         self._channels: dict[tuple[str, str], Channel] = {}
@@ -82,11 +85,11 @@ class LiveView:
                        to_json_bytes(pose_from_state(msg, log_ns)), log_ns)
             self._send(self._key("tracking", pid), LIVE_PREFIX + "PlantTracking",
                        lambda: json_schema_for(PlantTracking),
-                       msgspec.json.encode(tracking_from_state(msg)), log_ns)
+                       msgspec.json.encode(tracking_from_state(msg, self.dofs)), log_ns)
         elif isinstance(msg, AgentStatus):
             self._send(self._key("learning", msg.agent_id), LIVE_PREFIX + "AgentLearning",
                        lambda: json_schema_for(AgentLearning),
-                       msgspec.json.encode(learning_from_status(msg)), log_ns)
+                       msgspec.json.encode(learning_from_status(msg, self.dofs)), log_ns)
         return True
 
     def _key(self, what: str, ident: str) -> str:

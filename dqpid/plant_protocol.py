@@ -86,8 +86,10 @@ Per tick, as DQPID's own plants do: error = ref − filtered measurement, PID (v
 output clamped to `timing.u_max`), apply, measure, filter (`y ← (1 − α)·y + α·measurement`,
 α = `timing.filter_alpha`). A StepResult carries `y` (filtered, at the step's end), `ref` (set
 point of the next step's first tick), `ref_step` (set point of this step's first tick),
-`e_start` (error at its first tick) and `e_ticks` (ref − filtered, per tick). Gains are flat
-per DOF: `[kp_0, ki_0, kp_1, ki_1]` (`agent.gain_form = "pi"`; "pid" adds kd after each ki).
+`e_start` (error at its first tick) and `e_ticks` (ref − filtered, per tick). Every per-DOF
+vector has one value per tuned DOF, in the order of the scenario's `plant.dofs` (default
+`["v_x", "w_z"]`). Gains are flat per DOF: `[kp_0, ki_0, kp_1, ki_1]` for two DOFs
+(`agent.gain_form = "pi"`; "pid" adds kd after each ki).
 Times are integer nanoseconds: `t_ns` simulated since `start`, `wall_t_ns` since the epoch.
 Every float must be finite: a message with NaN or infinity is rejected whole and counted.
 Payloads are msgpack (the schemas below describe the same structure); the field `type` is the

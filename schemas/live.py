@@ -4,19 +4,21 @@ The live view (`dqpid run --live`) serves the run's own channels with the MCAP's
 these two messages are derived from them so that a Foxglove Plot panel needs one short path
 per line (`…/tracking.v_x.set_point` against `….v_x.measurement`) instead of array indices.
 They are never on the bus and never recorded: the recording's PlantState and AgentStatus hold
-the same numbers. DOFs are named as every plant orders them (v_x, w_z); a plant with more DOFs
-gets `dof2`, ...
+the same numbers. DOFs are named by the scenario's `plant.dofs` (default v_x, w_z); a value
+beyond them gets `dof2`, ...
 """
 
 from __future__ import annotations
 
 import re
+from collections.abc import Sequence
 
 import msgspec
 
 from dqpid.schemas.messages import AgentStatus, PlantState
+from dqpid.schemas.plant import DEFAULT_DOFS
 
-DOF_NAMES = ("v_x", "w_z")
+DOF_NAMES: tuple[str, ...] = DEFAULT_DOFS
 LIVE_HOST = "127.0.0.1"  # loopback unless the address names another host
 _ADDRESS = re.compile(r"(?:(?P<host>[^\s:]+|\[[0-9A-Fa-f:.]+\]):)?(?P<port>\d{1,5})")
 
@@ -58,31 +60,31 @@ class AgentLearning(msgspec.Struct, frozen=True, kw_only=True):
     learners: dict[str, LearnerProgress]
 
 
-def dof_name(index: int) -> str:
-    return DOF_NAMES[index] if index < len(DOF_NAMES) else f"dof{index}"
+def dof_name(index: int, dofs: Sequence[str] = DOF_NAMES) -> str:
+    return dofs[index] if index < len(dofs) else f"dof{index}"
 
 
-def tracking_from_state(state: PlantState) -> PlantTracking:
+def tracking_from_state(state: PlantState, dofs: Sequence[str] = DOF_NAMES) -> PlantTracking:
     n = len(state.ref)
     per = len(state.gains) // n if n else 0
-    dofs = {}
+    per_dof = {}
     for d in range(n):
         g = state.gains[d * per:(d + 1) * per]
-        dofs[dof_name(d)] = DofTracking(
+        per_dof[dof_name(d, dofs)] = DofTracking(
             set_point=state.ref[d], measurement=state.y_filt[d], raw=state.y_raw[d],
             error=state.ref[d] - state.y_filt[d], u=state.u[d],
             kp=g[0] if per > 0 else 0.0, ki=g[1] if per > 1 else 0.0,
             kd=g[2] if per > 2 else 0.0)
     return PlantTracking(plant_id=state.plant_id, tick=state.tick, t_s=state.t_ns * 1e-9,
-                         dofs=dofs)
+                         dofs=per_dof)
 
 
-def learning_from_status(status: AgentStatus) -> AgentLearning:
+def learning_from_status(status: AgentStatus, dofs: Sequence[str] = DOF_NAMES) -> AgentLearning:
     def at(values: tuple[float, ...] | tuple[int, ...], i: int) -> float:
         return values[i] if i < len(values) else 0
 
     learners = {
-        dof_name(i): LearnerProgress(
+        dof_name(i, dofs): LearnerProgress(
             reward=float(status.reward[i]), epsilon=float(at(status.epsilon, i)),
             depth=int(at(status.depth, i)), max_depth=int(at(status.max_depth, i)),
             tables=int(at(status.tables, i)))

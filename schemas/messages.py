@@ -78,8 +78,10 @@ class PlantState(_Wire, frozen=True, tag="PlantState"):
     tick: Count  # control tick since the start of the run
     t_ns: TimeNs  # simulated time
     wall_t_ns: TimeNs  # wall clock when published
-    ref: PerDof  # set point (v_x m/s, w_z rad/s)
-    y_raw: PerDof  # measurement (velocimeter x, gyro z)
+    # Per-DOF fields: one value per tuned DOF, in the scenario's plant.dofs order (default
+    # v_x m/s, w_z rad/s).
+    ref: PerDof  # set point
+    y_raw: PerDof  # measurement (e.g. velocimeter x, gyro z)
     y_filt: PerDof  # filtered measurement the PID and the learner see
     u: PerDof  # PID output after clamping
     x_m: Finite  # pose in the world frame

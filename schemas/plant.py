@@ -7,6 +7,8 @@ when the scenario is decoded, with the key path, not in the middle of a run.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
+from types import MappingProxyType
 from typing import Annotated, Literal
 
 import msgspec
@@ -16,6 +18,20 @@ import msgspec
 PlantKind = Literal["husky", "quadrotor", "external"]
 EXTERNAL: PlantKind = "external"
 ChangeKind = Literal["friction", "torque_derate", "delay", "payload"]
+
+# A tuned DOF is a velocity of the robot's body: linear v_* in m/s, angular w_* in rad/s
+# (x forward, z up). The PID of DOF i reads its measurement and drives command u[i].
+DofName = Literal["v_x", "v_y", "v_z", "w_x", "w_y", "w_z"]
+# The DOFs each plant can tune, in the order of its commands; a scenario tunes a subset of them
+# in this order ($.plant.dofs). A new tuned DOF is a new name here and in the simulator (its
+# command and measurement), nothing else. An external plant speaks the plant protocol, which
+# leaves the choice to it.
+PLANT_DOFS: Mapping[str, tuple[DofName, ...]] = MappingProxyType({
+    "husky": ("v_x", "w_z"),
+    "quadrotor": ("v_x", "v_z", "w_z"),
+    "external": ("v_x", "v_y", "v_z", "w_x", "w_y", "w_z"),
+})
+DEFAULT_DOFS: tuple[DofName, ...] = ("v_x", "w_z")  # what every plant tuned before $.plant.dofs
 
 MAX_DELAY_TICKS = 50  # longest command delay a change may ask for (5 s at 10 Hz)
 # A change applies at the first control tick whose start time t satisfies t_s <= t + this: tick
@@ -71,3 +87,10 @@ class PlantConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fiel
     hover_s: NonNegative = 3.0  # quadrotor: take-off and hover before learning starts
     hover_z_m: Positive = 1.0  # quadrotor: hover altitude
     changes: tuple[PlantChange, ...] = ()
+    # The DOFs the PIDs tune, a subset of the plant's (PLANT_DOFS) in its order. The quadrotor's
+    # v_z replaces its internal altitude hold by a tuned climb-rate loop.
+    dofs: tuple[DofName, ...] = DEFAULT_DOFS
+
+    def noise_std(self) -> tuple[float, ...]:
+        """Measurement noise std per tuned DOF: noise_v_mps on a v_*, noise_w_radps on a w_*."""
+        return tuple(self.noise_v_mps if d[0] == "v" else self.noise_w_radps for d in self.dofs)

@@ -22,7 +22,14 @@ from dqpid.core.params import PRESETS, AgentParams, PresetName, validate
 from dqpid.errors import ConfigError
 from dqpid.schemas.live import live_address
 from dqpid.schemas.messages import ID_PATTERN, MAX_BATCH, MAX_TICKS_PER_STEP
-from dqpid.schemas.plant import EXTERNAL, PlantConfig, Positive
+from dqpid.schemas.plant import (
+    DEFAULT_DOFS,
+    EXTERNAL,
+    PLANT_DOFS,
+    DofName,
+    PlantConfig,
+    Positive,
+)
 
 Mode = Literal["lockstep", "realtime"]
 
@@ -31,25 +38,45 @@ class SetPointSegment(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_
     t_s: float  # start of this segment, simulated seconds from the start of learning
     v_x: float  # forward velocity set point, m/s
     w_z: float  # yaw-rate set point, rad/s
+    # The other DOFs' set points (m/s, rad/s), for plants that tune them ($.plant.dofs).
+    v_y: float = 0.0
+    v_z: float = 0.0  # climb rate
+    w_x: float = 0.0
+    w_y: float = 0.0
+
+    def values(self, dofs: tuple[DofName, ...]) -> tuple[float, ...]:
+        """The set point of each DOF, in the order given."""
+        return tuple(getattr(self, d) for d in dofs)
 
 
 class SetPoint(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
-    """A constant set point (v_x, w_z), or a schedule of segments that replaces it."""
+    """A constant set point (one value per tuned DOF), or a schedule of segments that replaces
+    it."""
 
     v_x: float = 0.0
     w_z: float = 0.0
+    v_y: float = 0.0
+    v_z: float = 0.0
+    w_x: float = 0.0
+    w_y: float = 0.0
     schedule: tuple[SetPointSegment, ...] = ()
 
     def segments(self) -> tuple[SetPointSegment, ...]:
-        return self.schedule or (SetPointSegment(t_s=0.0, v_x=self.v_x, w_z=self.w_z),)
+        return self.schedule or (SetPointSegment(
+            t_s=0.0, v_x=self.v_x, w_z=self.w_z, v_y=self.v_y, v_z=self.v_z, w_x=self.w_x,
+            w_y=self.w_y),)
 
+
+# Keys added after recordings and results existed: left out of a scenario's TOML (and digest)
+# while they hold their default, so an older scenario keeps its text and SHA-256.
+_LATE_SETPOINT_KEYS = ("v_y", "v_z", "w_x", "w_y")
 
 class Timing(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
     control_dt_s: Positive = 0.1  # low-level PID period T
     # Control ticks per learning step (Teval = 1 s), 1 .. MAX_TICKS_PER_STEP (a StepResult
     # carries the step's per-tick errors).
     ticks_per_step: int = 10
-    u_max: tuple[Positive, Positive] = (0.8, 0.8)  # PID output clamp per DOF
+    u_max: tuple[Positive, ...] = (0.8, 0.8)  # PID output clamp, one per tuned DOF
     filter_alpha: float = 0.1  # measurement filter y <- (1 - a) y + a meas
     time_scale: Positive = 1.0  # realtime mode: simulated seconds per wall second
 
@@ -142,6 +169,15 @@ class Scenario(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=
     def step_s(self) -> float:
         return self.timing.control_dt_s * self.timing.ticks_per_step
 
+    @property
+    def dofs(self) -> tuple[DofName, ...]:
+        """The tuned DOFs, in the order of every per-DOF vector (set point, u, gains)."""
+        return self.plant.dofs
+
+    @property
+    def n_dof(self) -> int:
+        return len(self.plant.dofs)
+
 
 # <protocol>/<address>[#config], e.g. tcp/10.0.0.1:7447; IP protocols need the port.
 ENDPOINT_PATTERN = (r"(?:(?:tcp|udp|tls|quic)/[^\s#?]+:\d+"
@@ -149,7 +185,8 @@ ENDPOINT_PATTERN = (r"(?:(?:tcp|udp|tls|quic)/[^\s#?]+:\d+"
 
 
 def _check(scenario: Scenario, where: str) -> None:
-    problems = [f"$.agent.{p}" for p in validate(scenario.agent, 2)]
+    dof_problems = _dof_problems(scenario)
+    problems = dof_problems + [f"$.agent.{p}" for p in validate(scenario.agent, scenario.n_dof)]
     # Every float setting must be finite (`validate` checks the agent table's); the range
     # checks then see only finite values.
     non_finite = [p for f in scenario.__struct_fields__ if f != "agent"
@@ -159,6 +196,25 @@ def _check(scenario: Scenario, where: str) -> None:
     if problems:
         # Every problem at once: fixing a file one error per run is slow.
         raise ConfigError(f"{where}: " + "; ".join(problems))
+
+
+def _dof_problems(scenario: Scenario) -> list[str]:
+    """$.plant.dofs: a non-empty subset of the plant's DOFs in its order; every per-DOF vector
+    of the scenario has one value per tuned DOF, and no untuned DOF has a set point."""
+    dofs, offered = scenario.dofs, PLANT_DOFS[scenario.plant.kind]
+    if not dofs or len(set(dofs)) != len(dofs) or list(dofs) != [d for d in offered if d in dofs]:
+        return [f"$.plant.dofs: {scenario.plant.kind} tunes a non-empty subset of "
+                f"{list(offered)}, in that order, each once; got {list(dofs)}"]
+    problems = []
+    if len(scenario.timing.u_max) != len(dofs):
+        problems.append(f"$.timing.u_max: needs one clamp per tuned DOF ({len(dofs)}: "
+                        f"{', '.join(dofs)}), got {len(scenario.timing.u_max)}")
+    untuned = [d for d in PLANT_DOFS[EXTERNAL] if d not in dofs]
+    for i, seg in enumerate(scenario.setpoint.segments()):
+        where = f"$.setpoint.schedule[{i}]" if scenario.setpoint.schedule else "$.setpoint"
+        problems += [f"{where}.{d}: {d} is not tuned ($.plant.dofs = {list(dofs)}), so its set "
+                     f"point must be 0, got {getattr(seg, d)}" for d in untuned if getattr(seg, d)]
+    return problems
 
 
 def _non_finite(value: Any, path: str) -> list[str]:
@@ -236,16 +292,17 @@ def _external_plant_problems(scenario: Scenario) -> list[str]:
 
 
 def _gain_problems(scenario: Scenario) -> list[str]:
-    """tuned_gains and safe_gains: one gain vector (2 DOF) of the agent's gain form, every gain
-    >= 0; a safe gain also <= agent.gain_max, the ceiling of every gain a learner sends."""
+    """tuned_gains and safe_gains: one gain vector (every tuned DOF) of the agent's gain form,
+    every gain >= 0; a safe gain also <= agent.gain_max, the ceiling of every gain a learner
+    sends."""
     problems = []
     form, gain_max = scenario.agent.gain_form, scenario.agent.gain_max
-    n = 2 * (2 if form == "pi" else 3)
+    n = scenario.n_dof * (2 if form == "pi" else 3)
     for key in ("tuned_gains", "safe_gains"):
         vals = getattr(scenario, key)
         if vals and len(vals) != n:
-            problems.append(f"$.{key}: needs {n} finite gains >= 0 ({form}, 2 DOF), "
-                            f"got {len(vals)}")
+            problems.append(f"$.{key}: needs {n} finite gains >= 0 ({form}, {scenario.n_dof} "
+                            f"DOF), got {len(vals)}")
         for i, v in enumerate(vals):
             if key == "tuned_gains" and not v >= 0:
                 problems.append(f"$.tuned_gains[{i}]: must be >= 0, got {v}")
@@ -380,8 +437,20 @@ def scenario_to_toml(scenario: Scenario) -> str:
     """The complete scenario as TOML (every key explicit); loads back to an equal Scenario."""
     import tomli_w
 
-    raw = msgspec.to_builtins(scenario)
-    return str(tomli_w.dumps(raw))
+    return str(tomli_w.dumps(scenario_builtins(scenario)))
+
+
+def scenario_builtins(scenario: Scenario) -> dict[str, Any]:
+    """The complete scenario as plain values, without the later keys that hold their default
+    (`_LATE_SETPOINT_KEYS`, `plant.dofs`): what its TOML, its digest and cache keys are made of."""
+    raw: dict[str, Any] = msgspec.to_builtins(scenario)
+    if scenario.plant.dofs == DEFAULT_DOFS:
+        del raw["plant"]["dofs"]
+    for table in (raw["setpoint"], *raw["setpoint"]["schedule"]):
+        for key in _LATE_SETPOINT_KEYS:
+            if table[key] == 0.0:
+                del table[key]
+    return raw
 
 
 def scenario_digest(scenario: Scenario) -> str:

@@ -38,14 +38,13 @@ import msgspec
 import numpy as np
 from numpy.typing import NDArray
 
-from dqpid.plants.loop import N_DOF, ControlLoop
+from dqpid.plants.loop import ControlLoop
 from dqpid.plants.tuning import cached_gains, grid_search_gains
 from dqpid.schemas.plant import PlantChange
 from dqpid.schemas.scenario import Scenario, load_scenario
 from dqpid.seeding import stream
 
 Array = NDArray[np.float64]
-DOFS = ("v_x", "w_z")
 GAIN_RATIO_MIN = 1.5  # oracle gain after / before (or its inverse), at least, in one gain per DOF
 IAE_RATIO_MIN = 1.6  # fixed autotune IAE / oracle IAE after the change, at least, per DOF
 LAST_PHASE_MIN_S = 300.0  # the phase after the last change lasts at least this long
@@ -118,7 +117,7 @@ def phase_iae(scenario: Scenario, seed: int, schedule: Sequence[Phase],
     loop.reset()
     first_step = [math.ceil(p.start_s / run.step_s - 1e-9) for p in schedule]
     ends = np.array([p.end_s for p in schedule])
-    total = np.zeros((len(schedule), N_DOF))
+    total = np.zeros((len(schedule), loop.n_dof))
     for step in range(run.steps):
         if gains is not None:
             wanted: Sequence[float] = gains
@@ -140,12 +139,12 @@ def measure(scenario: Scenario, seeds: Sequence[int], *, tune: Tuner = grid_orac
                                      else autotune))
     iae_fixed = np.mean([phase_iae(scenario, s, schedule, fixed) for s in seeds], axis=0)
     iae_oracle = np.mean([phase_iae(scenario, s, schedule) for s in seeds], axis=0)
-    per = len(fixed) // N_DOF
+    per = len(fixed) // scenario.n_dof
     rows: list[ChangeRow] = []
     for i in range(1, len(schedule)):
         before, after = schedule[i - 1], schedule[i]
         label = ", ".join(describe(c) for c in after.changes if c.t_s == after.start_s)
-        for d, dof in enumerate(DOFS):
+        for d, dof in enumerate(scenario.dofs):
             b, a = before.oracle[d * per:(d + 1) * per], after.oracle[d * per:(d + 1) * per]
             rows.append(ChangeRow(
                 scenario=scenario.name, change=label, dof=dof, before=b, after=a,

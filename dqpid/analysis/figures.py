@@ -14,8 +14,6 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from dqpid.analysis.metrics import DOF_NAMES
-
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
@@ -23,6 +21,10 @@ if TYPE_CHECKING:
     from dqpid.analysis.report import ReportData
 
 DOF_LABELS = {"v_x": ("Forward velocity $v_x$", "$v_x$ [m/s]"),
+              "v_y": ("Lateral velocity $v_y$", "$v_y$ [m/s]"),
+              "v_z": ("Climb rate $v_z$", "$v_z$ [m/s]"),
+              "w_x": ("Roll rate $\\omega_x$", "$\\omega_x$ [rad/s]"),
+              "w_y": ("Pitch rate $\\omega_y$", "$\\omega_y$ [rad/s]"),
               "w_z": ("Yaw rate $\\omega_z$", "$\\omega_z$ [rad/s]")}
 GAIN_NAMES = ("$k_p$", "$k_i$", "$k_d$")
 CAPTIONS = {
@@ -62,8 +64,9 @@ def _save(fig: Figure, path: Path) -> Path:
 
 def plot_tracking(data: ReportData, path: Path) -> Path:
     a = data.arrays
-    fig, axes = _new_figure(f"Tracking - {data.title}", 2)
-    for d, name in enumerate(DOF_NAMES):
+    dofs = data.scenario.dofs  # one panel per tuned DOF
+    fig, axes = _new_figure(f"Tracking - {data.title}", len(dofs), height=3.25 * len(dofs))
+    for d, name in enumerate(dofs):
         ax: Axes = axes[d, 0]
         title, unit = DOF_LABELS[name]
         ax.plot(a["t_s"], a["y_raw"][:, d], color="tab:orange", lw=0.7, alpha=0.6,
@@ -73,7 +76,7 @@ def plot_tracking(data: ReportData, path: Path) -> Path:
         _mark_plant_changes(ax, data)
         ax.set(title=title, ylabel=unit)
     _figure_legend(fig)  # below the panels: a legend inside one covers some set point
-    axes[1, 0].set_xlabel("simulated time [s]")
+    axes[-1, 0].set_xlabel("simulated time [s]")
     return _save(fig, path)
 
 
@@ -120,19 +123,21 @@ def _figure_legend(fig: Figure) -> None:
                ncol=min(len(handles), 5), fontsize=9)
 
 
-def _learners_of(dof: int, n_learners: int) -> list[int]:
+def _learners_of(dof: int, n_learners: int, n_dof: int) -> list[int]:
     """Sub-learners whose gains include DOF `dof` (per-DOF trees, or one joint tree)."""
-    return [dof] if n_learners == len(DOF_NAMES) else list(range(n_learners))
+    return [dof] if n_learners == n_dof else list(range(n_learners))
 
 
 def plot_gains(data: ReportData, path: Path) -> Path:
     from matplotlib.ticker import MaxNLocator
 
     a = data.arrays
-    g = a["gains"].shape[1] // len(DOF_NAMES) if a["gains"].ndim == 2 else 0
-    fig, axes = _new_figure(f"Gains and discretization depth - {data.title}", 2, height=7.0)
+    dofs = data.scenario.dofs
+    g = a["gains"].shape[1] // len(dofs) if a["gains"].ndim == 2 else 0
+    fig, axes = _new_figure(f"Gains and discretization depth - {data.title}", len(dofs),
+                            height=3.5 * len(dofs))
     top = np.nanmax(data.dof_depth) if np.any(np.isfinite(data.dof_depth)) else 1.0
-    for d, name in enumerate(DOF_NAMES):
+    for d, name in enumerate(dofs):
         ax: Axes = axes[d, 0]
         twin = ax.twinx()
         # The depth is drawn first and shaded, so the gains stay readable on top of it.
@@ -143,7 +148,7 @@ def plot_gains(data: ReportData, path: Path) -> Path:
         for j in range(g):
             ax.plot(a["t_s"], a["gains"][:, d * g + j], lw=1.3, drawstyle="steps-pre",
                     label=GAIN_NAMES[j])
-        learners = _learners_of(d, data.steps.depth.shape[1])
+        learners = _learners_of(d, data.steps.depth.shape[1], len(dofs))
         # A zoom makes a finer table (one level deeper); a move recentres one at its depth.
         labelled: set[str] = set()
         for e in data.refinements:
@@ -163,7 +168,7 @@ def plot_gains(data: ReportData, path: Path) -> Path:
         ax.set(title=f"{DOF_LABELS[name][0]}: {form} gains", ylabel="gain value")
         ax.set_ylim(bottom=0)  # gains are >= 0: a zoomed axis made a small drop look like a fall
     _figure_legend(fig)
-    axes[1, 0].set_xlabel("simulated time [s]")
+    axes[-1, 0].set_xlabel("simulated time [s]")
     return _save(fig, path)
 
 
@@ -219,8 +224,8 @@ def _plot_attitude(ax: Axes, t: Any, pose: Any, data: ReportData) -> None:
     ax.legend(fontsize=8, loc="upper left", ncol=3)
 
 
-def _learner_names(n: int) -> list[str]:
-    return [f"learner {DOF_NAMES[i]}" for i in range(n)] if n == len(DOF_NAMES) else (
+def _learner_names(n: int, dofs: tuple[str, ...]) -> list[str]:
+    return [f"learner {dofs[i]}" for i in range(n)] if n == len(dofs) else (
         ["joint learner"] if n == 1 else [f"learner {i}" for i in range(n)])
 
 
@@ -238,7 +243,7 @@ def _per_learner(ax: Axes, x: Any, values: Any, names: list[str], marker: str = 
 def plot_learning(data: ReportData, path: Path) -> Path:
     s = data.steps
     x = np.arange(len(s.t_s))
-    names = _learner_names(s.reward.shape[1])
+    names = _learner_names(s.reward.shape[1], data.scenario.dofs)
     fig, axes = _new_figure(f"Learning - {data.title}", 2)
     for ax in axes.flat:
         _mark_plant_changes(ax, data, per_step=True)
@@ -255,7 +260,7 @@ def plot_tables(data: ReportData, path: Path) -> Path:
 
     s = data.steps
     x = np.arange(len(s.t_s))
-    names = _learner_names(s.tables.shape[1])
+    names = _learner_names(s.tables.shape[1], data.scenario.dofs)
     fig, axes = _new_figure(f"Incremental discretization - {data.title}", 2)
     for ax, values, what in ((axes[0, 0], s.tables, "tables"),
                              (axes[1, 0], s.centroids, "state centroids")):

@@ -244,7 +244,8 @@ def pair_summary(rec: RunRecording, scenario: Scenario, index: int,
         return entry
     arrays = trace.arrays()
     s = summarize(arrays, dt_s=scenario.timing.control_dt_s,
-                  band_rel=scenario.agent.band_rel, band_abs=scenario.agent.band_abs, header={})
+                  band_rel=scenario.agent.band_rel, band_abs=scenario.agent.band_abs, header={},
+                  dofs=scenario.dofs)
     entry["metrics"] = {k: s["metrics"][k] for k in ("iae", "rmse", "iae_final", "rmse_final")}
     note = holes_note(cov, len(arrays["t_s"]))
     if note is not None:

@@ -1,7 +1,8 @@
 """Tracking metrics of a run, computed from per-tick arrays (the same code for every source).
 
 Inputs are the control-tick samples of one run: the set point in force and a measurement per
-DOF. `dqpid sim` feeds them from memory, `dqpid report` from the MCAP file alone, so both give
+DOF, with the DOFs' names (the scenario's `plant.dofs`, which a recording's scenario holds).
+`dqpid sim` feeds them from memory, `dqpid report` from the MCAP file alone, so both give
 the same numbers. Definitions (per DOF, units of the DOF):
 - RMSE and mean Euclidean distance over every tick (the original prints RMSE as "mse");
 - IAE = Σ|e|·T over every tick;
@@ -37,16 +38,16 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from dqpid.schemas.plant import CHANGE_DUE_EPS_S
+from dqpid.schemas.plant import CHANGE_DUE_EPS_S, DEFAULT_DOFS
 
 Array = NDArray[np.float64]
-DOF_NAMES = ("v_x", "w_z")
+DOF_NAMES: tuple[str, ...] = DEFAULT_DOFS  # a scenario that names no DOFs tunes these
 
 
-def gain_names(count: int) -> list[str]:
-    """Names of a gain vector's entries, in its order: (k_p, k_i[, k_d]) per DOF, v_x first."""
-    per = count // len(DOF_NAMES)
-    return [f"{k}[{d}]" for d in DOF_NAMES for k in ("k_p", "k_i", "k_d")[:per]]
+def gain_names(count: int, dofs: Sequence[str] = DOF_NAMES) -> list[str]:
+    """Names of a gain vector's entries, in its order: (k_p, k_i[, k_d]) per DOF."""
+    per = count // len(dofs)
+    return [f"{k}[{d}]" for d in dofs for k in ("k_p", "k_i", "k_d")[:per]]
 
 
 def segment_bounds(ref: Array) -> list[tuple[int, int]]:
@@ -75,7 +76,7 @@ def phase_bounds(t_s: Array, dt_s: float, change_t_s: Sequence[float]) -> list[t
 
 
 def _phase_metrics(
-    t_s: Array, e: Array, dt_s: float, change_t_s: Sequence[float]
+    t_s: Array, e: Array, dt_s: float, change_t_s: Sequence[float], dofs: Sequence[str]
 ) -> list[dict[str, Any]]:
     bounds = phase_bounds(t_s, dt_s, change_t_s)
     # Boundary times from tick starts, the last from the run's last tick end, rounded as the
@@ -84,8 +85,8 @@ def _phase_metrics(
     t1 = [*t0[1:], round(float(t_s[-1]), 9)]
     return [{"t0_s": start, "t1_s": end,
              # the whole-run expressions on a slice: one phase gives the whole-run numbers
-             "iae": _per_dof(np.sum(np.abs(e[a:b]), axis=0) * dt_s),
-             "rmse": _per_dof(np.sqrt(np.mean(e[a:b] ** 2, axis=0)))}
+             "iae": _per_dof(np.sum(np.abs(e[a:b]), axis=0) * dt_s, dofs),
+             "rmse": _per_dof(np.sqrt(np.mean(e[a:b] ** 2, axis=0)), dofs)}
             for (a, b), start, end in zip(bounds, t0, t1, strict=True)]
 
 
@@ -114,14 +115,15 @@ def overshoot(y: Array, ref: float, ref_before: float) -> float | None:
 
 
 def _segment_metrics(
-    t_s: Array, ref: Array, y: Array, dt_s: float, band_rel: float, band_abs: float
+    t_s: Array, ref: Array, y: Array, dt_s: float, band_rel: float, band_abs: float,
+    dofs: Sequence[str],
 ) -> list[dict[str, Any]]:
     out: list[dict[str, Any]] = []
     for a, b in segment_bounds(ref):
         # t_s is each tick's end; the set point changed at the start of tick a.
         seg: dict[str, Any] = {"t_start_s": round(float(t_s[a]) - dt_s, 9),
                                "duration_s": (b - a) * dt_s}
-        for d, name in enumerate(DOF_NAMES):
+        for d, name in enumerate(dofs):
             e = ref[a:b, d] - y[a:b, d]
             band = max(band_rel * abs(float(ref[a, d])), band_abs)
             ref0 = float(ref[a - 1, d]) if a > 0 else 0.0  # a run starts at rest
@@ -160,29 +162,34 @@ def tracking_metrics(
     band_rel: float = 0.05,
     band_abs: float = 0.02,
     change_t_s: Sequence[float] = (),
+    dofs: Sequence[str] = DOF_NAMES,
 ) -> dict[str, Any]:
     """All tracking metrics of one signal against its set point (see module docstring);
-    `change_t_s` are the times of the scenario's plant changes, which split it into phases."""
+    `change_t_s` are the times of the scenario's plant changes, which split it into phases;
+    `dofs` names the columns of `ref` and `y`."""
     t_s, ref, y = np.asarray(t_s, float), np.asarray(ref, float), np.asarray(y, float)
     if len(t_s) == 0:
         raise ValueError("no control ticks to compute metrics on")
+    if ref.shape[1:] != (len(dofs),) or y.shape != ref.shape:
+        raise ValueError(f"expected one column per DOF ({', '.join(dofs)}), got set points "
+                         f"{ref.shape} and measurements {y.shape}")
     e = ref - y
     n_final = max(1, len(e) // 4)
-    segments = _segment_metrics(t_s, ref, y, dt_s, band_rel, band_abs)
+    segments = _segment_metrics(t_s, ref, y, dt_s, band_rel, band_abs, dofs)
     metrics: dict[str, Any] = {
-        "rmse": _per_dof(np.sqrt(np.mean(e**2, axis=0))),
-        "rmse_final": _per_dof(np.sqrt(np.mean(e[-n_final:] ** 2, axis=0))),
-        "iae": _per_dof(np.sum(np.abs(e), axis=0) * dt_s),
-        "iae_final": _per_dof(np.sum(np.abs(e[-n_final:]), axis=0) * dt_s),
+        "rmse": _per_dof(np.sqrt(np.mean(e**2, axis=0)), dofs),
+        "rmse_final": _per_dof(np.sqrt(np.mean(e[-n_final:] ** 2, axis=0)), dofs),
+        "iae": _per_dof(np.sum(np.abs(e), axis=0) * dt_s, dofs),
+        "iae_final": _per_dof(np.sum(np.abs(e[-n_final:]), axis=0) * dt_s, dofs),
         "mean_euclidean": float(np.mean(np.linalg.norm(e, axis=1))),
         "settling_time_s": {},
         "settled_fraction": {},
         "overshoot": {},
         "segments": segments,
-        "phases": _phase_metrics(t_s, e, dt_s, change_t_s),
+        "phases": _phase_metrics(t_s, e, dt_s, change_t_s, dofs),
         "mahalanobis_original": mahalanobis_mean(e),
     }
-    for name in DOF_NAMES:
+    for name in dofs:
         steps = [s for s in segments if s[name]["stepped"]]
         times = [s[name]["settling_time_s"] for s in steps]
         filled = [t if t is not None else s["duration_s"] for t, s in zip(times, steps,
@@ -195,8 +202,8 @@ def tracking_metrics(
     return metrics
 
 
-def _per_dof(values: Array) -> dict[str, float]:
-    return {name: float(v) for name, v in zip(DOF_NAMES, values, strict=True)}
+def _per_dof(values: Array, dofs: Sequence[str]) -> dict[str, float]:
+    return {name: float(v) for name, v in zip(dofs, values, strict=True)}
 
 
 def depth_reached_times(t_s: Array, depth: Array) -> dict[str, float]:

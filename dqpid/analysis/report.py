@@ -90,7 +90,7 @@ class ReportData:
     plants: list[str]  # every plant id with PlantStates in the recording, in pair order
     arrays: dict[str, Array]  # the trace's columns (complete steps of the plant)
     steps: StepSeries
-    dof_depth: Array  # (ticks, 2) depth of the tree each DOF's gains came from
+    dof_depth: Array  # (ticks, n_dof) depth of the tree each DOF's gains came from
     refinements: list[dict[str, Any]]
     title: str
     autotune_s: float = 0.0  # the run began with this many simulated s of relay autotune
@@ -157,7 +157,8 @@ def dof_depth(depth: Array, ticks_per_step: int, n_dof: int = 2) -> Array:
     return np.repeat(per_step, ticks_per_step, axis=0)
 
 
-def refinement_events(statuses: list[AgentStatus], step_s: float) -> list[dict[str, Any]]:
+def refinement_events(statuses: list[AgentStatus], step_s: float,
+                      dofs: tuple[str, ...] = DOF_NAMES) -> list[dict[str, Any]]:
     """Tables the learner created, with the step whose learning update created them.
 
     kind: "zoom" (deeper than its parent) or "move" (same depth, recentred); "?" when the
@@ -171,8 +172,8 @@ def refinement_events(statuses: list[AgentStatus], step_s: float) -> list[dict[s
             depth_of[r.learner, r.child] = r.depth
             kind = "?" if parent is None else ("zoom" if r.depth > parent else "move")
             n = len(s.tables)  # sub-learners: one per DOF, or one joint learner
-            tunes = DOF_NAMES[r.learner] if n == len(DOF_NAMES) and r.learner < n else (
-                "both DOFs" if n == 1 else str(r.learner))
+            tunes = dofs[r.learner] if n == len(dofs) and r.learner < n else (
+                ("both DOFs" if len(dofs) == 2 else "every DOF") if n == 1 else str(r.learner))
             events.append({
                 "step": s.step - 1, "t_s": s.t_ns / 1e9 if s.t_ns else s.step * step_s,
                 "learner": r.learner, "tunes": tunes, "parent": r.parent, "child": r.child,
@@ -303,7 +304,7 @@ def report_metrics(rec: RunRecording, source: Path, data: ReportData) -> dict[st
         depth = np.nan_to_num(data.dof_depth, nan=0.0)
         summary["agent"]["depth_reached_s_per_dof"] = {
             name: depth_reached_times(data.arrays["t_s"], depth[:, d])
-            for d, name in enumerate(DOF_NAMES)}
+            for d, name in enumerate(data.scenario.dofs)}
     pairs = [pid for pid in plants if is_pair_plant(pid)]  # a stray id is listed, not paired
     if len(pairs) > 1:  # a fleet: every pair beside the one drawn
         summary["plants"] = {pid: pair_summary(rec, data.scenario, pair_index(pid))
@@ -369,8 +370,9 @@ def load_report_data(rec: RunRecording, plant_id: str = DEFAULT_PLANT) -> Report
              f"run {rec.metadata.run_id}{pair}")
     return ReportData(scenario=scenario, plant_id=plant_id, agent_id=agent_id, plants=plants,
                       arrays=arrays, steps=steps,
-                      dof_depth=dof_depth(steps.depth, tps),
-                      refinements=refinement_events(statuses, step_s), title=title,
+                      dof_depth=dof_depth(steps.depth, tps, scenario.n_dof),
+                      refinements=refinement_events(statuses, step_s, scenario.dofs),
+                      title=title,
                       autotune_s=float(autotune["t1_s"]) if autotune else 0.0)
 
 

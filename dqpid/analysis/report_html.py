@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from dqpid.analysis.figures import CAPTIONS
-from dqpid.analysis.metrics import DOF_NAMES, gain_names
+from dqpid.analysis.metrics import gain_names
 from dqpid.schemas.plant import CHANGE_DUE_EPS_S, PlantChange
 from dqpid.schemas.scenario import Scenario
 
@@ -31,7 +31,7 @@ figure { margin: 1em 0; } figure img { max-width: 100%; border: 1px solid #ddd; 
 pre { background: #f7f7f7; padding: 0.8em; overflow-x: auto; font-size: 0.8em; }
 """
 
-_ROWS = (  # (label, key in the metrics dictionary, decimals, unit of v_x, unit of w_z)
+_ROWS = (  # (label, key in the metrics dictionary, decimals, unit of a v_*, unit of a w_*)
     ("RMSE, whole run", "rmse", 4, "m/s", "rad/s"),
     ("RMSE, last 25 %", "rmse_final", 4, "m/s", "rad/s"),
     ("IAE = ∫|e| dt, whole run", "iae", 3, "m", "rad"),
@@ -52,6 +52,16 @@ def _num(x: Any, digits: int = 4) -> str:
     return escape(str(x))
 
 
+def _dofs(summary: dict[str, Any]) -> list[str]:
+    """The tuned DOFs, in order: the keys of the summary's per-DOF metrics."""
+    return list(summary["metrics"]["iae"])
+
+
+def _unit(units: list[str] | tuple[str, ...], dof: str) -> str:
+    """The unit of a DOF from a (linear, angular) pair."""
+    return units[0] if dof.startswith("v") else units[1]
+
+
 def _counts(counts: dict[str, int]) -> str:
     """Counts by reason or channel: "none", or "reason: n, ..."."""
     return (escape(", ".join(f"{k}: {v}" for k, v in sorted(counts.items())))
@@ -68,18 +78,20 @@ def _table(header: list[str], rows: list[list[str]]) -> str:
 
 def tracking_table(summary: dict[str, Any]) -> str:
     """Per-DOF metrics on the filtered and the raw signal."""
-    m, raw = summary["metrics"], summary["metrics_raw"]
-    header = ["metric"] + [f"{n} filtered" for n in DOF_NAMES] + [f"{n} raw" for n in DOF_NAMES]
+    m, raw, dofs = summary["metrics"], summary["metrics_raw"], _dofs(summary)
+    header = ["metric"] + [f"{n} filtered" for n in dofs] + [f"{n} raw" for n in dofs]
     rows = []
     for label, key, digits, *units in _ROWS:  # decimals no finer than the quantity means
-        rows.append([f"{escape(label)} [{escape(' | '.join(dict.fromkeys(units)))}]"]
-                    + [_num(m[key][n], digits) for n in DOF_NAMES]
-                    + [_num(raw[key][n], digits) for n in DOF_NAMES])
+        shown = dict.fromkeys(_unit(units, n) for n in dofs)
+        rows.append([f"{escape(label)} [{escape(' | '.join(shown))}]"]
+                    + [_num(m[key][n], digits) for n in dofs]
+                    + [_num(raw[key][n], digits) for n in dofs])
     both = [["mean Euclidean distance ‖x_ref − x‖ [mixed units]",
              _num(m["mean_euclidean"]), _num(raw["mean_euclidean"])],
             ["Mahalanobis, the original's figure (see note) [-]",
              _num(m["mahalanobis_original"]), _num(raw["mahalanobis_original"])]]
-    return (_table(header, rows) + _table(["metric of both DOFs together", "filtered", "raw"], both)
+    together = "metric of both DOFs together" if len(dofs) == 2 else "metric of all DOFs together"
+    return (_table(header, rows) + _table([together, "filtered", "raw"], both)
             + segment_table(summary)
             + f"<p class='note'>{escape(summary['mahalanobis_note'])}</p>"
             + "<p class='note'>Settling and overshoot of the raw signal count its sensor noise: "
@@ -90,7 +102,8 @@ def tracking_table(summary: dict[str, Any]) -> str:
 def agent_table(summary: dict[str, Any], scenario: Scenario) -> str:
     """Gains at the start and the end, how far they moved, depth and tree size."""
     agent = summary.get("agent", {})
-    names = gain_names(2 * (2 if scenario.agent.gain_form == "pi" else 3))
+    names = gain_names(scenario.n_dof * (2 if scenario.agent.gain_form == "pi" else 3),
+                       scenario.dofs)
     rows = [[escape(n), _num(a), _num(b), _num(c)] for n, a, b, c in zip(
         names, agent.get("initial_gains", []), agent.get("final_gains", []),
         agent.get("gain_travel", []), strict=False)]
@@ -118,20 +131,21 @@ def fleet_table(summary: dict[str, Any]) -> str:
     plants = summary.get("plants")
     if not plants:
         return ""
-    header = (["plant / agent"] + [f"IAE {n}" for n in DOF_NAMES]
+    dofs = _dofs(summary)
+    header = (["plant / agent"] + [f"IAE {n}" for n in dofs]
               + ["ticks recorded / expected", "skipped foreign", "final gains"])
     rows = []
     for pid, p in plants.items():
         iae = p.get("metrics", {}).get("iae", {})
         gains = ", ".join(f"{g:.3g}" for g in p.get("final_gains", []))
-        rows.append([escape(f"{pid} / {p['agent']}")] + [_num(iae.get(n)) for n in DOF_NAMES]
+        rows.append([escape(f"{pid} / {p['agent']}")] + [_num(iae.get(n)) for n in dofs]
                     + [f"{_num(p['recording']['ticks_recorded'])} / "
                        f"{_num(p['recording']['ticks_expected'])}",
                        _num(p.get("skipped_foreign")), escape(gains or "—")])
     shown = escape(f"{summary['plant_id']} / {summary['agent_id']}")
     if all("figures" in p for p in plants.values()):  # every pair drawn
         return (f"<h2>Fleet ({len(plants)} pairs)</h2>{_table(header, rows)}"
-                f"{side_by_side(plants)}<p class='note'>The tables above the fleet's are of "
+                f"{side_by_side(plants, dofs)}<p class='note'>The tables above the fleet's are of "
                 f"{shown}; the figures below are of every pair, each file named with its plant "
                 f"id; <code>dqpid report RUN --plant ID</code> draws one pair alone.</p>")
     return (f"<h2>Fleet ({len(plants)} pairs)</h2>{_table(header, rows)}<p class='note'>The "
@@ -139,13 +153,13 @@ def fleet_table(summary: dict[str, Any]) -> str:
             f"ID</code> draws another pair.</p>")
 
 
-def side_by_side(plants: dict[str, Any]) -> str:
+def side_by_side(plants: dict[str, Any], dofs: list[str]) -> str:
     """The filtered tracking metrics of every pair, one column each."""
     header = ["metric (filtered)"] + [escape(f"{pid} / {p['agent']}") for pid, p in plants.items()]
     rows = []
     for label, key, digits, *units in _ROWS:
-        for d, name in enumerate(DOF_NAMES):
-            rows.append([f"{escape(label)}, {name} [{escape(units[d])}]"]
+        for name in dofs:
+            rows.append([f"{escape(label)}, {name} [{escape(_unit(units, name))}]"]
                         + [_num(p["metrics"].get(key, {}).get(name), digits)
                            for p in plants.values()])
     return _table(header, rows)
@@ -166,19 +180,19 @@ def refinement_table(summary: dict[str, Any]) -> str:
 
 def segment_table(summary: dict[str, Any]) -> str:
     """Per set-point segment metrics of the filtered signal (folded: runs can have many)."""
-    rows = []
+    rows, dofs = [], _dofs(summary)
     for seg in summary["metrics"]["segments"]:
         row = [_num(seg["t_start_s"], 1), _num(seg["duration_s"], 1)]
-        for n in DOF_NAMES:
+        for n in dofs:
             m = seg[n]
             row += [_num(m["ref"], 3), _num(m["rmse"]), _num(m["iae"], 3)]
             if m.get("stepped", True):
                 row += [_num(m["settling_time_s"], 2), _num(m["overshoot"], 3)]
-            else:  # segments start when either DOF's set point changes
+            else:  # segments start when any DOF's set point changes
                 row += ["no step", "no step"]
         rows.append(row)
     header = ["start [s]", "length [s]"] + [
-        f"{n} {what}" for n in DOF_NAMES
+        f"{n} {what}" for n in dofs
         for what in ("set point", "RMSE", "IAE", "settling [s]", "overshoot")]
     return (f"<details><summary>Per set-point segment ({len(rows)}; filtered signal, "
             f"settling '—' = never settled; 'no step': that DOF's set point did not change "
@@ -196,15 +210,15 @@ def phase_table(summary: dict[str, Any], changes: tuple[PlantChange, ...]) -> st
         i = next((i for i, p in enumerate(phases) if p["t0_s"] >= c.t_s - CHANGE_DUE_EPS_S),
                  None)
         (unreached if i is None else starts[i]).append(text)
-    rows = []
+    rows, dofs = [], _dofs(summary)
     for p, r, begun in zip(phases, raw, starts, strict=True):
         row = [escape("; ".join(begun)) or "—", _num(p["t0_s"], 1), _num(p["t1_s"], 1)]
-        for n in DOF_NAMES:
+        for n in dofs:
             row += [_num(p["iae"][n], 3), _num(r["iae"][n], 3), _num(p["rmse"][n]),
                     _num(r["rmse"][n])]
         rows.append(row)
     header = ["plant changes at the start", "from [s]", "to [s]"] + [
-        f"{n} {what}" for n in DOF_NAMES
+        f"{n} {what}" for n in dofs
         for what in ("IAE filtered", "IAE raw", "RMSE filtered", "RMSE raw")]
     note = ("A phase starts with the run and at each plant change the run reached, with the "
             "first tick whose start reaches the change's time (when the plant applies it).")

@@ -15,7 +15,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from dqpid.analysis.metrics import depth_reached_times, gain_names, tracking_metrics
+from dqpid.analysis.metrics import (
+    DOF_NAMES,
+    depth_reached_times,
+    gain_names,
+    tracking_metrics,
+)
 from dqpid.schemas.scenario import Scenario
 
 Array = NDArray[np.float64]
@@ -61,9 +66,11 @@ def summarize(
     agent: dict[str, Any] | None = None,
     autotune: dict[str, Any] | None = None,
     change_t_s: Sequence[float] = (),
+    dofs: Sequence[str] = DOF_NAMES,
 ) -> dict[str, Any]:
-    """The summary dictionary: run header, metrics on filtered and raw signal (split into
-    phases at the plant changes `change_t_s`, in simulated time), agent facts.
+    """The summary dictionary: run header, metrics per DOF (`dofs`, the columns of the per-DOF
+    arrays) on filtered and raw signal (split into phases at the plant changes `change_t_s`, in
+    simulated time), agent facts.
 
     `autotune` (`{t1_s, ticks, gains}`: the run began with that many ticks of relay
     autotune): said in the summary; the metrics count those ticks, and the initial gains are
@@ -73,7 +80,7 @@ def summarize(
     summary: dict[str, Any] = dict(header)
     summary["sim_time_s"] = float(len(t_s) * dt_s)
     for key, y in (("metrics", arrays["y_filt"]), ("metrics_raw", arrays["y_raw"])):
-        summary[key] = tracking_metrics(t_s, ref, y, dt_s, band_rel, band_abs, change_t_s)
+        summary[key] = tracking_metrics(t_s, ref, y, dt_s, band_rel, band_abs, change_t_s, dofs)
     gains = arrays["gains"]
     depth = arrays["depth"]
     info: dict[str, Any] = dict(agent or {})
@@ -84,7 +91,7 @@ def summarize(
         info.setdefault("initial_gains", gains[first].tolist())
         info.setdefault("final_gains", gains[-1].tolist())
         info["gain_travel"] = (gains[-1] - gains[first]).tolist()
-        info["gain_names"] = gain_names(gains.shape[1])  # the order of the three lists above
+        info["gain_names"] = gain_names(gains.shape[1], dofs)  # the order of the three lists above
     if len(depth):
         info.setdefault("max_depth", int(np.max(depth)))
         info["depth_reached_s"] = depth_reached_times(t_s, depth)
@@ -130,6 +137,7 @@ def summarize_run(
         # Learning time, which the changes' t_s count in, starts after an autotune prefix.
         change_t_s=[c.t_s + (autotune["t1_s"] if autotune else 0.0)
                     for c in scenario.plant.changes],
+        dofs=scenario.dofs,
     )
 
 

@@ -22,13 +22,14 @@ import numpy as np
 
 from dqpid.analysis.compare import resolve_variants, run_compare
 from dqpid.recording import git_revision, software_versions
+from dqpid.schemas.plant import DEFAULT_DOFS
 from dqpid.schemas.scenario import load_scenario
 
 SCENARIOS = ("husky", "quadrotor", "husky-schedule", "quadrotor-schedule", "husky-adapt",
              "quadrotor-adapt")
 ROWS = ("recommended", "recommended-autotune", "recommended-no-harm", "original",
         "fixed-autotune", "adaptive", "fixed-tuned")
-DOFS = ("v_x", "w_z")
+DOFS = DEFAULT_DOFS  # every scenario of this study tunes the default two
 SIGNALS = (("metrics", "filtered"), ("metrics_raw", "raw"))
 # (scenario, variant, measure, signal, reference, bound): ratio of seed means ≤ bound per DOF
 TARGETS = tuple(

@@ -15,7 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dqpid.errors import PlantError
-from dqpid.plants.simulator import Reading, Simulator
+from dqpid.plants.simulator import Reading, Simulator, measure
 from dqpid.schemas.plant import CHANGE_DUE_EPS_S, MAX_DELAY_TICKS, PlantChange, PlantConfig
 
 Array = NDArray[np.float64]
@@ -27,11 +27,13 @@ class DisturbedPlant:
     def __init__(self, sim: Simulator, config: PlantConfig):
         self.sim = sim
         self._changes = sorted(config.changes, key=lambda c: c.t_s)  # stable: file order kept
-        self._noise_std = np.array([config.noise_v_mps, config.noise_w_radps], dtype=np.float64)
+        self.dofs = config.dofs
+        self._noise_std = np.array(config.noise_std(), dtype=np.float64)
+        self._idle = (0.0,) * len(config.dofs)  # the command before the first one
         self._rng: np.random.Generator | None = None
         self._next = 0
         self.delay_ticks = 0
-        self._sent: deque[tuple[float, float]] = deque(maxlen=MAX_DELAY_TICKS + 1)
+        self._sent: deque[tuple[float, ...]] = deque(maxlen=MAX_DELAY_TICKS + 1)
 
     def reset(self, rng: np.random.Generator) -> Reading:
         """Nominal plant at rest (settled or hovering); changes pending from t = 0 again."""
@@ -62,14 +64,15 @@ class DisturbedPlant:
         else:
             self.delay_ticks = int(change.value)
 
-    def tick(self, u: Array) -> tuple[Reading, Array, tuple[float, float]]:
-        """One control tick: (noise-free reading, noisy measurement, command actually applied)."""
+    def tick(self, u: Array) -> tuple[Reading, Array, tuple[float, ...]]:
+        """One control tick: (noise-free reading, noisy measurement of each tuned DOF, command
+        actually applied)."""
         if self._rng is None:
             raise PlantError("plant used before reset(): call reset(rng) first")
-        self._sent.append((float(u[0]), float(u[1])))
+        self._sent.append(tuple(float(v) for v in u))
         lag = self.delay_ticks
-        applied = self._sent[-1 - lag] if len(self._sent) > lag else (0.0, 0.0)
+        applied = self._sent[-1 - lag] if len(self._sent) > lag else self._idle
         reading = self.sim.apply(*applied)
-        noise = self._noise_std * self._rng.standard_normal(2)
-        measured = np.array([reading.v_x + noise[0], reading.w_z + noise[1]])
+        noise = self._noise_std * self._rng.standard_normal(len(self._idle))
+        measured = np.array(measure(reading, self.dofs)) + noise
         return reading, measured, applied

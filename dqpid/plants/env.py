@@ -43,7 +43,7 @@ from numpy.typing import ArrayLike, NDArray
 from dqpid.errors import PlantError
 from dqpid.plants.env_config import Noise, SetPointOption, env_scenario
 from dqpid.plants.husky import V_MAX_MPS, W_MAX_RADPS
-from dqpid.plants.loop import N_DOF, ControlLoop, StepResult
+from dqpid.plants.loop import ControlLoop, StepResult
 from dqpid.schemas.plant import PlantKind
 from dqpid.schemas.scenario import Scenario
 
@@ -148,9 +148,11 @@ class DqpidEnv(_EnvBase):  # type: ignore[misc,unused-ignore]
         n = self.loop.n_gains
         self.action_space = (_box(-1.0, 1.0, (n,)) if self.normalized_actions
                              else _box(0.0, self.gain_max, (n,)))
-        full_scale = np.array(MEASUREMENT_RANGE[self.scenario.plant.kind] * 2)
-        self.observation_space = _box(-full_scale, full_scale, (2 * N_DOF,))
-        _check_setpoints(self.scenario, full_scale[:N_DOF])
+        linear, angular = MEASUREMENT_RANGE[self.scenario.plant.kind]
+        per_dof = [linear if d.startswith("v") else angular for d in self.scenario.dofs]
+        full_scale = np.array(per_dof * 2)  # (y, ref)
+        self.observation_space = _box(-full_scale, full_scale, (2 * len(per_dof),))
+        _check_setpoints(self.scenario, full_scale[:len(per_dof)])
         self.last_result: StepResult | None = None  # the full record of the last step
 
     @property
@@ -202,7 +204,10 @@ class DqpidEnv(_EnvBase):  # type: ignore[misc,unused-ignore]
 def _check_setpoints(scenario: Scenario, full_scale: Array) -> None:
     """A set point beyond the measurement's full scale could not be observed: PlantError."""
     for seg in scenario.setpoint.segments():
-        if abs(seg.v_x) > full_scale[0] or abs(seg.w_z) > full_scale[1]:
-            raise PlantError(f"set point (v_x {seg.v_x:g}, w_z {seg.w_z:g}) at t_s {seg.t_s:g} "
-                             f"is beyond the {scenario.plant.kind} measurement range "
-                             f"±{full_scale[0]:g} m/s, ±{full_scale[1]:g} rad/s")
+        values = seg.values(scenario.dofs)
+        if any(abs(v) > s for v, s in zip(values, full_scale, strict=True)):
+            said = ", ".join(f"{d} {v:g}" for d, v in zip(scenario.dofs, values, strict=True))
+            bounds = ", ".join(f"{d} ±{s:g}" for d, s in zip(scenario.dofs, full_scale,
+                                                              strict=True))
+            raise PlantError(f"set point ({said}) at t_s {seg.t_s:g} is beyond the "
+                             f"{scenario.plant.kind} measurement range ({bounds})")

@@ -19,6 +19,7 @@ import mujoco
 from dqpid.plants.mjcf import load_model
 from dqpid.plants.simulator import (
     INNER_RATE_S,
+    Commands,
     Reading,
     StateGuard,
     check_reading,
@@ -27,7 +28,7 @@ from dqpid.plants.simulator import (
     substeps,
     yaw_of,
 )
-from dqpid.schemas.plant import PlantConfig
+from dqpid.schemas.plant import PLANT_DOFS, PlantConfig
 
 V_MAX_MPS = 1.0
 W_MAX_RADPS = 2.0
@@ -52,10 +53,12 @@ class HuskySim:
     """The H4 skid-steer model of plants.md §3.1."""
 
     kind = "husky"
+    dofs = PLANT_DOFS["husky"]  # u1 → v_x, u2 → w_z
 
     def __init__(self, config: PlantConfig, tick_s: float = 0.1,
                  separation_multiplier: float = SEPARATION_MULTIPLIER):
         self.tick_s = tick_s
+        self._commands = Commands(self.dofs, config.dofs, self.kind)
         self.model = load_model("husky", config.model_version)
         self.data = mujoco.MjData(self.model)
         self._n_inner, self._steps_inner = substeps(self.model, tick_s)
@@ -97,8 +100,9 @@ class HuskySim:
         mujoco.mj_step(m, d, nstep=round(SETTLE_S / m.opt.timestep))
         return self._reading()
 
-    def apply(self, u1: float, u2: float) -> Reading:
+    def apply(self, *u: float) -> Reading:
         m, d = self.model, self.data
+        u1, u2 = self._commands.split(u)
         v_cmd = _clip(u1, -V_MAX_MPS, V_MAX_MPS)
         w_cmd = _clip(u2, -W_MAX_RADPS, W_MAX_RADPS)
         dv, dw = A_MAX_MPS2 * INNER_RATE_S, ALPHA_MAX_RADPS2 * INNER_RATE_S

@@ -53,11 +53,11 @@ from dqpid.plants.autotune import (
 from dqpid.plants.disturbance import DisturbedPlant
 from dqpid.plants.registry import make_simulator
 from dqpid.plants.relay import Relay, RelayResult
+from dqpid.plants.simulator import measure
 from dqpid.schemas.plant import PlantChange
 from dqpid.schemas.scenario import Scenario
 
 Array = NDArray[np.float64]
-N_DOF = 2  # u1 → v_x, u2 → w_z
 _SEG_EPS_S = 1e-9
 @dataclass(frozen=True)
 class StepResult:
@@ -65,16 +65,17 @@ class StepResult:
 
     step: int  # learning step index, from 0
     t_s: Array  # (ticks,) simulated time at the end of each tick, from the start of learning
-    ref: Array  # (ticks, 2) set point in force during the tick
-    y_raw: Array  # (ticks, 2) noisy measurement at the tick's end (what the filter got)
-    y_true: Array  # (ticks, 2) noise-free value at the tick's end
-    y_filt: Array  # (ticks, 2) filtered measurement after the tick
-    u: Array  # (ticks, 2) PID output
-    u_applied: Array  # (ticks, 2) command the simulator got (delayed u under a delay change)
+    # Per-DOF columns hold one value per tuned DOF (scenario.dofs, in that order).
+    ref: Array  # (ticks, n_dof) set point in force during the tick
+    y_raw: Array  # (ticks, n_dof) noisy measurement at the tick's end (what the filter got)
+    y_true: Array  # (ticks, n_dof) noise-free value at the tick's end
+    y_filt: Array  # (ticks, n_dof) filtered measurement after the tick
+    u: Array  # (ticks, n_dof) PID output
+    u_applied: Array  # (ticks, n_dof) command the simulator got (delayed u under a delay change)
     pose: Array  # (ticks, 6) x, y, z, yaw, roll, pitch at the tick's end (m, rad)
     gains: Array  # (ticks, n_gains) gains held during the tick
-    e_start: Array  # (2,) error at the first tick (ref − filtered before the PID ran)
-    ref_next: Array  # (2,) set point for the next step's first tick
+    e_start: Array  # (n_dof,) error at the first tick (ref − filtered before the PID ran)
+    ref_next: Array  # (n_dof,) set point for the next step's first tick
     changes: tuple[PlantChange, ...] = ()  # plant changes that took effect during the step
     autotune: bool = False  # a step of the autotune prefix (relay experiment), not learning
 
@@ -96,17 +97,20 @@ class ControlLoop:
         self.scenario = scenario
         self.dt_s = t.control_dt_s
         self.ticks_per_step = t.ticks_per_step
-        self.n_gains = N_DOF * gains_per_dof(scenario.agent.gain_form)
+        self.dofs = scenario.dofs
+        self.n_dof = n = len(self.dofs)
+        self.n_gains = n * gains_per_dof(scenario.agent.gain_form)
         self.plant = DisturbedPlant(make_simulator(scenario.plant, t.control_dt_s), scenario.plant)
-        self.pid = IncrementalPid(N_DOF, t.control_dt_s, t.u_max, scenario.agent.gain_form)
-        self.filter = MeasurementFilter(N_DOF, t.filter_alpha)
+        self.pid = IncrementalPid(n, t.control_dt_s, t.u_max, scenario.agent.gain_form)
+        self.filter = MeasurementFilter(n, t.filter_alpha)
+        self._widths = {k: n for k in _PER_DOF} | {"pose": 6}
         segments = scenario.setpoint.segments()
         self._seg_t = [s.t_s for s in segments]
-        self._seg_ref = [np.array([s.v_x, s.w_z], dtype=np.float64) for s in segments]
+        self._seg_ref = [np.array(s.values(self.dofs), dtype=np.float64) for s in segments]
         self._seed = _as_seed_sequence(seed)
         self._rng: np.random.Generator | None = None
         self._ready = False
-        self._y_before_step = np.zeros(N_DOF)
+        self._y_before_step = np.zeros(n)
         self._tick = 0
         self._step = 0
         self.prefix_s = 0.0  # simulated s before learning starts (an autotune prefix)
@@ -160,7 +164,7 @@ class ControlLoop:
         self.prefix_s = self._prefix_ticks * self.dt_s
         per_dof = list(AUTOTUNE_APPROACH_GAINS) + [0.0] * (gains_per_dof(
             self.scenario.agent.gain_form) - 2)
-        self.pid.set_gains(per_dof * N_DOF)
+        self.pid.set_gains(per_dof * self.n_dof)
 
     def observation(self) -> StepObservation:
         """What the learner sees now, before its first decision (e.g. after the prefix)."""
@@ -179,7 +183,7 @@ class ControlLoop:
         if gains is not None and not autotune:
             self.pid.set_gains(self.check_gains(gains))
         n = self.ticks_per_step
-        rec = {k: np.empty((n, w)) for k, w in _COLUMNS.items()}
+        rec = {k: np.empty((n, w)) for k, w in self._widths.items()}
         changes: list[PlantChange] = []
         first_tick = self._tick
         self._ready = False  # until the step completes
@@ -212,7 +216,7 @@ class ControlLoop:
             self._run_tick(k, rec)
             return
         if self._relay is None:  # the approach is over: the relay starts from its command
-            u_max = np.broadcast_to(np.asarray(self.scenario.timing.u_max, float), (N_DOF,))
+            u_max = np.broadcast_to(np.asarray(self.scenario.timing.u_max, float), (self.n_dof,))
             self._relay = Relay(self.ref_at(self.t_s), AUTOTUNE_RELAY_H * u_max, u_max=u_max,
                                 ticks=self._prefix_ticks - self._tick, y=self.filter.y,
                                 bias=self.pid.u)
@@ -225,9 +229,9 @@ class ControlLoop:
         rec["ref"][k], rec["y_raw"][k], rec["u"][k] = ref, measured, u
         rec["y_filt"][k] = self.filter.update(measured)
         self._relay.measured(self.filter.y)
-        rec["y_true"][k] = (reading.v_x, reading.w_z)
+        rec["y_true"][k] = measure(reading, self.dofs)
         rec["u_applied"][k] = applied
-        rec["pose"][k] = reading[2:]
+        rec["pose"][k] = reading.pose
         if self._relay.done:
             self._finish_autotune(ref)
 
@@ -257,9 +261,9 @@ class ControlLoop:
         self._tick += 1
         rec["ref"][k], rec["y_raw"][k], rec["u"][k] = ref, measured, u
         rec["y_filt"][k] = self.filter.update(measured)
-        rec["y_true"][k] = (reading.v_x, reading.w_z)
+        rec["y_true"][k] = measure(reading, self.dofs)
         rec["u_applied"][k] = applied
-        rec["pose"][k] = reading[2:]
+        rec["pose"][k] = reading.pose
         return tuple(changes)
 
     def check_gains(self, gains: ArrayLike) -> Array:
@@ -279,7 +283,7 @@ class ControlLoop:
             return None, "gains_invalid", f"gains must be {self.n_gains} numbers, got {gains!r}"
         form = self.scenario.agent.gain_form
         if arr.shape != (self.n_gains,):
-            return None, "gains_wrong_length", (f"expected {self.n_gains} gains ({N_DOF} DOF, "
+            return None, "gains_wrong_length", (f"expected {self.n_gains} gains ({self.n_dof} DOF, "
                                                 f"{form}), got shape {arr.shape}")
         if not np.all(np.isfinite(arr)):
             return None, "gains_non_finite", f"gains must be finite, got {arr.tolist()}"
@@ -288,7 +292,7 @@ class ControlLoop:
         if np.any(arr > gain_max):
             return None, "gains_above_max", f"gains must be <= {gain_max}, got {arr.tolist()}"
         with np.errstate(over="ignore"):
-            coefficients = pid_coefficients(*split_gains(arr, N_DOF, form), self.dt_s)
+            coefficients = pid_coefficients(*split_gains(arr, self.n_dof, form), self.dt_s)
         if not all(np.all(np.isfinite(c)) for c in coefficients):
             return None, "gains_invalid", (f"gains {arr.tolist()} overflow the PID coefficients "
                                            "(kd/T etc.)")
@@ -304,7 +308,7 @@ def merge_ticks(parts: Sequence[StepResult], step: int) -> StepResult:
                       autotune=all(p.autotune for p in parts), **merged)
 
 
-_COLUMNS = {"ref": 2, "y_raw": 2, "y_true": 2, "y_filt": 2, "u": 2, "u_applied": 2, "pose": 6}
+_PER_DOF = ("ref", "y_raw", "y_true", "y_filt", "u", "u_applied")  # one column per tuned DOF
 
 
 def _as_seed_sequence(seed: int | np.random.SeedSequence) -> np.random.SeedSequence:

@@ -1,4 +1,4 @@
-"""Hector-like quadrotor as a `Simulator`: forward acceleration and yaw torque in.
+"""Hector-like quadrotor as a `Simulator`: forward acceleration, (climb,) yaw torque in.
 
 Control split (plants.md §3.2): the learned PID replaces Hector's velocity and yaw-rate loops,
 so u1 is a forward acceleration command [m/s²] in the heading frame, turned into a pitch set
@@ -12,7 +12,13 @@ The mixer gives thrust and roll/pitch torque priority and grants yaw only the ro
 left (0.01 N·m per N of differential thrust): at hover that caps the yaw torque at about
 0.145 N·m, far below the ±1 N·m clip, so large u2 saturates in the mixer.
 Measurements are taken from the state at the tick's end: heading-frame forward speed
-[cos ψ, sin ψ]·v_xy and the body yaw rate.
+[cos ψ, sin ψ]·v_xy, the world-frame climb rate v_z and the body yaw rate.
+
+A scenario that tunes v_z (`plant.dofs = ["v_x", "v_z", "w_z"]`) hands the climb rate to the
+learned PID: after take-off and hover (still under the altitude hold), its command is a
+vertical acceleration [m/s²] about hover, clipped to ±CLIMB_ACCEL_MAX_MPS2, so the collective
+thrust is m·(g + u)·tilt and the altitude loop and v_z PI above are off. Otherwise they hold
+`hover_z_m` as before and v_z is only measured.
 """
 
 from __future__ import annotations
@@ -24,6 +30,7 @@ import mujoco
 from dqpid.plants.mjcf import load_model
 from dqpid.plants.simulator import (
     INNER_RATE_S,
+    Commands,
     Reading,
     StateGuard,
     check_reading,
@@ -32,7 +39,7 @@ from dqpid.plants.simulator import (
     substeps,
     yaw_of,
 )
-from dqpid.schemas.plant import PlantConfig
+from dqpid.schemas.plant import PLANT_DOFS, PlantConfig
 
 ATT_KP, ATT_KD = 100.0, 20.0  # attitude PD, in units of the inertia (ω_n 10 rad/s, ζ 1)
 VZ_KP, VZ_KI = 5.0, 1.0  # Hector z velocity loop
@@ -43,6 +50,7 @@ VZ_I_CLAMP = 10.0  # vertical integrator clamp: room to hold altitude with up to
 TILT_ARG_MAX = 0.707  # asin argument limit: at most 45° of roll or pitch
 LOAD_FACTOR_MAX = 1.5
 YAW_TORQUE_MAX_NM = 1.0
+CLIMB_ACCEL_MAX_MPS2 = 5.0  # a tuned v_z: vertical acceleration command limit, about g / 2
 # Hector quadratic drag: force −C·‖v‖·v (body frame), torque −C·‖ω‖·ω
 C_WXY, C_WZ, C_MXY, C_MZ = 0.12, 0.1, 0.07416, 0.05064
 
@@ -55,9 +63,12 @@ class QuadrotorSim:
     """Free-flying body with 4 thrust sites and the fixed inner loops described above."""
 
     kind = "quadrotor"
+    dofs = PLANT_DOFS["quadrotor"]  # forward acceleration, climb acceleration, yaw torque
 
     def __init__(self, config: PlantConfig, tick_s: float = 0.1):
         self.tick_s = tick_s
+        self._commands = Commands(self.dofs, config.dofs, self.kind)
+        self._climb = "v_z" in config.dofs  # the learned PID commands climb, not the hold
         self.model = load_model("quadrotor", config.model_version)
         self.data = mujoco.MjData(self.model)
         self._n_inner, self._steps_inner = substeps(self.model, tick_s)
@@ -93,15 +104,20 @@ class QuadrotorSim:
             self._inner_period(0.0, 0.0)
         return self._reading()
 
-    def apply(self, u1: float, u2: float) -> Reading:
+    def apply(self, *u: float) -> Reading:
+        u1, u_climb, u2 = self._commands.split(u)
         pitch_des = math.asin(_clip(u1 / self._g, -TILT_ARG_MAX, TILT_ARG_MAX))
         tau_z = _clip(u2, -YAW_TORQUE_MAX_NM, YAW_TORQUE_MAX_NM)
+        a_climb = (_clip(u_climb, -CLIMB_ACCEL_MAX_MPS2, CLIMB_ACCEL_MAX_MPS2) if self._climb
+                   else None)
         for _ in range(self._n_inner):
-            self._inner_period(pitch_des, tau_z)
+            self._inner_period(pitch_des, tau_z, a_climb)
         return self._reading()
 
-    def _inner_period(self, pitch_des: float, tau_z: float) -> None:
-        """One 100 Hz period: attitude, altitude and lateral loops, mixer, drag, physics."""
+    def _inner_period(self, pitch_des: float, tau_z: float, a_climb: float | None = None
+                      ) -> None:
+        """One 100 Hz period: attitude, altitude (or the commanded climb `a_climb`, m/s²) and
+        lateral loops, mixer, drag, physics."""
         d = self.data
         _, _, z, qw, qx, qy, qz = d.qpos.tolist()
         vx, vy, vz, p, q, r = d.qvel.tolist()
@@ -114,9 +130,12 @@ class QuadrotorSim:
         self._i_lat = _clip(self._i_lat + e_lat * dt, -I_CLAMP, I_CLAMP)
         a_lat = LAT_KP * e_lat + LAT_KI * self._i_lat
         roll_des = -math.asin(_clip(a_lat / self._g, -TILT_ARG_MAX, TILT_ARG_MAX))
-        e_z = _clip(Z_KP * (self._z_ref - z), -VZ_MAX_MPS, VZ_MAX_MPS) - vz
-        self._i_z = _clip(self._i_z + e_z * dt, -VZ_I_CLAMP, VZ_I_CLAMP)
-        a_z = VZ_KP * e_z + VZ_KI * self._i_z
+        if a_climb is None:
+            e_z = _clip(Z_KP * (self._z_ref - z), -VZ_MAX_MPS, VZ_MAX_MPS) - vz
+            self._i_z = _clip(self._i_z + e_z * dt, -VZ_I_CLAMP, VZ_I_CLAMP)
+            a_z = VZ_KP * e_z + VZ_KI * self._i_z
+        else:
+            a_z = a_climb
         tilt = 1.0 / rot[8] if rot[8] > 1.0 / LOAD_FACTOR_MAX else LOAD_FACTOR_MAX
         thrust = _clip(self._mass * (self._g + a_z) * tilt, 0.0, 4.0 * self._f_max)
         tau_x = self._ixx * (ATT_KP * (roll_des - roll) - ATT_KD * p)
@@ -151,11 +170,11 @@ class QuadrotorSim:
     def _reading(self) -> Reading:
         self._guard.check(self.kind)
         x, y, z, qw, qx, qy, qz = self.data.qpos.tolist()
-        vx, vy, _, _, _, r = self.data.qvel.tolist()
+        vx, vy, vz, _, _, r = self.data.qvel.tolist()
         yaw = yaw_of(qw, qx, qy, qz)
         forward = math.cos(yaw) * vx + math.sin(yaw) * vy
-        return check_reading(Reading(forward, r, x, y, z, yaw, *roll_pitch_of(qw, qx, qy, qz)),
-                             self.kind)
+        return check_reading(Reading(forward, r, x, y, z, yaw, *roll_pitch_of(qw, qx, qy, qz),
+                                     v_z=vz), self.kind)
 
     def set_friction(self, factor: float) -> None:
         self._drag = factor  # no ground contact in flight: "friction" is the air's drag

@@ -1,8 +1,10 @@
 """The small interface every MuJoCo plant offers, and helpers the plants share.
 
 A simulator knows nothing of PID gains, set points, noise or time of learning: it takes one
-command u = (u1, u2) per control tick, holds it for the tick (running its own fixed inner loops
-at 100 Hz), and returns the noise-free measurement (v_x, w_z) with the pose at the tick's end.
+command per tuned DOF per control tick (u = (u1, u2) for the default (v_x, w_z); the order of
+`config.dofs`), holds it for the tick (running its own fixed inner loops at 100 Hz), and
+returns the noise-free reading (every velocity it measures, and the pose) at the tick's end;
+`measure(reading, dofs)` picks the tuned DOFs' values from it.
 Plant changes reach it as absolute factors relative to the nominal model, so applying the same
 change twice is harmless and `reset()` restores the nominal plant.
 
@@ -18,6 +20,7 @@ from typing import NamedTuple, Protocol
 import mujoco
 
 from dqpid.errors import PlantError
+from dqpid.schemas.plant import DofName
 
 INNER_RATE_S = 0.01  # fixed inner loops and command shaping run at 100 Hz
 
@@ -42,12 +45,43 @@ class Reading(NamedTuple):
     yaw: float
     roll: float = 0.0
     pitch: float = 0.0
+    v_z: float = 0.0  # climb rate, m/s (world frame), where the plant measures it
+
+    @property
+    def pose(self) -> tuple[float, float, float, float, float, float]:
+        """x, y, z, yaw, roll, pitch."""
+        return self.x, self.y, self.z, self.yaw, self.roll, self.pitch
+
+
+def measure(reading: Reading, dofs: tuple[DofName, ...]) -> tuple[float, ...]:
+    """The reading's value of each tuned DOF, in order (a DOF is a field of `Reading`)."""
+    return tuple(getattr(reading, d) for d in dofs)
+
+
+class Commands:
+    """Which command slot drives each DOF a plant offers: the scenario tunes a subset of them
+    (`config.dofs`, in the plant's order); an untuned DOF's command is 0."""
+
+    def __init__(self, offered: tuple[DofName, ...], tuned: tuple[DofName, ...], kind: str):
+        if not set(tuned) <= set(offered):
+            raise PlantError(f"{kind} cannot tune {sorted(set(tuned) - set(offered))}; it "
+                             f"offers {list(offered)}")
+        self.tuned = tuned
+        self._slots = tuple(tuned.index(d) if d in tuned else None for d in offered)
+
+    def split(self, u: tuple[float, ...]) -> tuple[float, ...]:
+        """The command of every offered DOF, in the plant's order."""
+        if len(u) != len(self.tuned):
+            raise PlantError(f"expected {len(self.tuned)} commands ({', '.join(self.tuned)}), "
+                             f"got {len(u)}")
+        return tuple(0.0 if i is None else u[i] for i in self._slots)
 
 
 class Simulator(Protocol):
     """One plant: command in for a tick, reading out."""
 
     kind: str
+    dofs: tuple[DofName, ...]  # the DOFs this plant can tune, in command order (PLANT_DOFS)
     tick_s: float
     model: mujoco.MjModel
     data: mujoco.MjData
@@ -56,8 +90,9 @@ class Simulator(Protocol):
         """Nominal plant at rest, ready for learning (settled on the ground, or hovering)."""
         ...
 
-    def apply(self, u1: float, u2: float) -> Reading:
-        """Hold the command for one tick and return the reading at its end."""
+    def apply(self, *u: float) -> Reading:
+        """Hold the command (one value per tuned DOF, `config.dofs` order) for one tick and
+        return the reading at its end."""
         ...
 
     def set_friction(self, factor: float) -> None:

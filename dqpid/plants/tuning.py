@@ -42,11 +42,11 @@ from numpy.typing import NDArray
 
 from dqpid.core.pid import MeasurementFilter
 from dqpid.errors import PlantError
-from dqpid.plants.loop import N_DOF, ControlLoop
+from dqpid.plants.loop import ControlLoop
 from dqpid.plants.mjcf import model_path
 from dqpid.plants.relay import Relay, RelayResult, ziegler_nichols
 from dqpid.schemas.plant import PlantChange
-from dqpid.schemas.scenario import Scenario, SetPoint
+from dqpid.schemas.scenario import Scenario, SetPoint, scenario_builtins
 
 Array = NDArray[np.float64]
 
@@ -62,8 +62,8 @@ def nominal_scenario(scenario: Scenario, changes: Sequence[PlantChange] = ()) ->
     from_start = tuple(msgspec.structs.replace(c, t_s=0.0) for c in changes)
     plant = msgspec.structs.replace(scenario.plant, noise_v_mps=0.0, noise_w_radps=0.0,
                                     changes=from_start)
-    return msgspec.structs.replace(scenario, plant=plant,
-                                   setpoint=SetPoint(v_x=first.v_x, w_z=first.w_z))
+    held = {k: v for k, v in msgspec.structs.asdict(first).items() if k != "t_s"}
+    return msgspec.structs.replace(scenario, plant=plant, setpoint=SetPoint(**held))
 
 
 def fixed_gain_iae(loop: ControlLoop, gains: Sequence[float], duration_s: float) -> Array:
@@ -74,13 +74,13 @@ def fixed_gain_iae(loop: ControlLoop, gains: Sequence[float], duration_s: float)
     """
     loop.reset(seed=0)
     steps = max(1, math.ceil(duration_s / loop.scenario.step_s - 1e-9))
-    total = np.zeros(N_DOF)
+    total = np.zeros(loop.n_dof)
     try:
         for i in range(steps):
             result = loop.step(gains if i == 0 else None)
             total += np.abs(result.ref - result.y_filt).sum(axis=0) * loop.dt_s
     except PlantError:
-        return np.full(N_DOF, np.inf)
+        return np.full(loop.n_dof, np.inf)
     return total
 
 
@@ -101,10 +101,10 @@ def grid_search_gains(scenario: Scenario, *, kp_grid: Sequence[float] = DEFAULT_
     pid = scenario.agent.gain_form == "pid"
     kd_values = kd_grid if pid else (0.0,)
     grid = [c if pid else c[:2] for c in itertools.product(kp_grid, ki_grid, kd_values)]
-    best = _best_per_dof(loop, [[c, c] for c in grid], duration_s)
+    best = _best_per_dof(loop, [[c] * loop.n_dof for c in grid], duration_s)
     runs = len(grid)
     if refine:
-        pairs = [[_scaled(best[d], f, g) for d in range(N_DOF)]
+        pairs = [[_scaled(best[d], f, g) for d in range(loop.n_dof)]
                  for f, g in itertools.product(REFINE_FACTORS, REFINE_FACTORS)]
         best = _best_per_dof(loop, pairs, duration_s, start=best)
         runs += len(pairs)
@@ -120,11 +120,11 @@ def _scaled(gains: tuple[float, ...], f_kp: float, f_ki: float) -> tuple[float, 
 def _best_per_dof(loop: ControlLoop, candidates: list[list[tuple[float, ...]]], duration_s: float,
                   start: list[tuple[float, ...]] | None = None) -> list[tuple[float, ...]]:
     """For each DOF the candidate with the lowest IAE; candidates[j][d] is DOF d's gains."""
-    best = list(start) if start else [candidates[0][d] for d in range(N_DOF)]
-    best_iae = np.full(N_DOF, np.inf)
+    best = list(start) if start else [candidates[0][d] for d in range(loop.n_dof)]
+    best_iae = np.full(loop.n_dof, np.inf)
     for pair in candidates:
         iae = fixed_gain_iae(loop, [v for per in pair for v in per], duration_s)
-        for d in range(N_DOF):
+        for d in range(loop.n_dof):
             if iae[d] < best_iae[d]:
                 best_iae[d], best[d] = iae[d], pair[d]
     return best
@@ -160,7 +160,7 @@ def relay_autotune(scenario: Scenario, *, amplitude: Sequence[float] | None = No
     loop = ControlLoop(nominal, 0)
     loop.reset(seed=0)
     per_dof = list(approach_gains) + ([0.0] if scenario.agent.gain_form == "pid" else [])
-    result = loop.step(per_dof * N_DOF)
+    result = loop.step(per_dof * loop.n_dof)
     for _ in range(max(0, round(approach_s / nominal.step_s) - 1)):
         result = loop.step()
     u_max = np.asarray(nominal.timing.u_max, dtype=np.float64)
@@ -170,7 +170,7 @@ def relay_autotune(scenario: Scenario, *, amplitude: Sequence[float] | None = No
                                 ticks=round(duration_s / loop.dt_s), bias=result.u[-1],
                                 y0=loop.filter.y)
     ku = 4.0 * h / (math.pi * amp)
-    gains = tuple(g for d in range(N_DOF)
+    gains = tuple(g for d in range(loop.n_dof)
                   for g in ziegler_nichols(float(ku[d]), float(pu[d]), scenario.agent.gain_form))
     return RelayResult(ku=tuple(ku.tolist()), pu_s=tuple(pu.tolist()),
                        amplitude=tuple(amp.tolist()), gains=gains)
@@ -195,10 +195,10 @@ def tuning_cache_key(scenario: Scenario, method: TuningMethod) -> str:
         "mujoco": importlib.metadata.version("mujoco"),
         "method": method,
         "grid": [DEFAULT_KP, DEFAULT_KI, REFINE_FACTORS],
-        "plant": msgspec.to_builtins(nominal.plant),
+        "plant": scenario_builtins(nominal)["plant"],
         "model_sha256": hashlib.sha256(
             model_path(nominal.plant.kind, nominal.plant.model_version).read_bytes()).hexdigest(),
-        "setpoint": msgspec.to_builtins(nominal.setpoint),
+        "setpoint": scenario_builtins(nominal)["setpoint"],
         "timing": msgspec.to_builtins(msgspec.structs.replace(nominal.timing, time_scale=1.0)),
         "gain_form": nominal.agent.gain_form,
     }
@@ -228,7 +228,7 @@ def cached_gains(scenario: Scenario, method: TuningMethod, cache_dir: Path | Non
     """
     key = tuning_cache_key(scenario, method)
     path = (cache_dir or default_cache_dir()) / f"{method}-{key}.json"
-    n_gains = N_DOF * (3 if scenario.agent.gain_form == "pid" else 2)
+    n_gains = scenario.n_dof * (3 if scenario.agent.gain_form == "pid" else 2)
     try:
         entry = json.loads(path.read_text(encoding="utf-8"))
         gains = np.asarray(entry["gains"], dtype=np.float64)

@@ -137,7 +137,8 @@ class AgentService:
 
     def problem(self, msg: StepResult) -> str:
         """Why `msg` is not a StepResult to act on ("" if it is; see step_check.py)."""
-        problem = "wrong_plant" if msg.plant_id != self.plant_id else step_problem(msg)
+        problem = ("wrong_plant" if msg.plant_id != self.plant_id
+                   else step_problem(msg, self.scenario.n_dof))
         if problem or self.resyncing:  # a resumed learner takes the plant's step (resume.py)
             return problem or ("beyond_steps" if msg.step > self.steps else "")
         ahead = None

@@ -39,7 +39,6 @@ from dqpid.schemas.scenario import Scenario
 from dqpid.seeding import stream
 
 log = logging.getLogger("dqpid.agent")
-N_DOF = 2
 KEEP_CHECKPOINTS = 3
 
 
@@ -76,8 +75,9 @@ def initial_agent(scenario: Scenario, agent_id: str, index: int, resume: bool,
     checkpoint in `directory`; with the step of the checkpoint it resumed from (None: a fresh
     learner)."""
     def fresh() -> tuple[Agent, None]:
-        return Agent(scenario.agent, n_dof=N_DOF, seed=stream(scenario.seed, "agent", index),
-                     learner_id=agent_id, local_replay=False), None
+        return Agent(scenario.agent, n_dof=scenario.n_dof,
+                     seed=stream(scenario.seed, "agent", index), learner_id=agent_id,
+                     local_replay=False), None
 
     if not resume or directory is None:
         return fresh()

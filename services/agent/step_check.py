@@ -19,7 +19,6 @@ from __future__ import annotations
 import math
 
 from dqpid.schemas.messages import StepResult
-from dqpid.services.agent.resume import N_DOF
 
 REALTIME_SLACK = 2  # steps a realtime plant may be ahead beyond what the clock allows
 
@@ -42,10 +41,11 @@ def step_reject(k: int, expect: int, steps: int, ahead: int | None) -> str:
     return ""
 
 
-def step_problem(msg: StepResult) -> str:
-    """Why a StepResult cannot be an observation of a 2-DOF plant ("" if it can)."""
-    if (not len(msg.y) == len(msg.ref) == len(msg.ref_step) == len(msg.e_start) == N_DOF
-            or any(len(row) != N_DOF for row in msg.e_ticks)):
+def step_problem(msg: StepResult, n_dof: int) -> str:
+    """Why a StepResult cannot be an observation of a plant tuning `n_dof` DOFs ("" if it
+    can)."""
+    if (not len(msg.y) == len(msg.ref) == len(msg.ref_step) == len(msg.e_start) == n_dof
+            or any(len(row) != n_dof for row in msg.e_ticks)):
         return "wrong_shape"
     if msg.step > 0 and not msg.e_ticks:
         return "no_ticks"

@@ -52,7 +52,7 @@ def body(ctx: ServiceContext) -> int:
                           "\"[HOST:]PORT\" (dqpid run --live PORT sets it)")
     host, port = live_address(ctx.scenario.services.live)
     with FoxgloveSink(host, port, name=f"dqpid {ctx.run}") as sink:
-        view = LiveView(sink, ctx.run)
+        view = LiveView(sink, ctx.run, ctx.scenario.dofs)
         inbox = Inbox()
         with Subscription(ctx.session, topics.everything(ctx.run), None, inbox=inbox,
                           rejects=ctx.rejects, wait=True):

@@ -127,3 +127,27 @@ def test_an_autotune_start_runs_distributed_as_in_process(launch: Launch, tmp_pa
         nh = summary["agent"]["no_harm"]
         assert nh == sim["agent"]["no_harm"]
         assert sum(nh["reverts"]) + sum(nh["promotions"]) > 0  # the guard judged something
+
+
+def test_a_three_dof_quadrotor_runs_distributed_as_in_process(launch: Launch,
+                                                              tmp_path: Path) -> None:
+    """quadrotor-3dof tunes v_x, v_z and w_z: every message carries three DOFs, and lockstep
+    `dqpid run` equals `dqpid sim` to 1e-9 (per-tick gains and measurements exactly)."""
+    path = scenario_variant("quadrotor-3dof", tmp_path / "q3.toml", steps=25)
+    run = launch(path, "--quiet")
+    assert run.wait(90) == 0, run.stderr()
+    summary, sim = run.summary(), run_inprocess(run.scenario())
+    assert run.scenario().dofs == ("v_x", "v_z", "w_z")
+    for key in ("metrics", "metrics_raw", "sim_time_s"):
+        assert_close(summary[key], sim.summary[key], key)
+    assert list(summary["metrics"]["iae"]) == ["v_x", "v_z", "w_z"]
+    for key in ("initial_gains", "final_gains", "gain_names", "tables",
+                "reward_first_quarter", "reward_last_quarter"):
+        assert_close(summary["agent"][key], sim.summary["agent"][key], f"agent.{key}")
+    rec = run.recording()
+    states = sorted(rec.of_type(PlantState), key=lambda s: s.tick)
+    assert {len(s.ref) for s in states} == {3} and {len(s.gains) for s in states} == {6}
+    arrays = sim.trace.arrays()
+    for column in ("gains", "y_filt", "y_raw", "ref", "u"):
+        assert np.array_equal(np.array([getattr(s, column) for s in states]), arrays[column])
+    assert {len(c.gains) for c in rec.of_type(GainCommand)} == {6}

@@ -28,7 +28,8 @@ pytestmark = [pytest.mark.integration, pytest.mark.timeout(120)]
 
 STEPS = 12
 SHIPPED = ("husky", "husky-fast-turn", "husky-schedule", "quadrotor", "quadrotor-schedule",
-           "husky-fleet", "husky-adapt", "quadrotor-adapt", "husky-demo")
+           "husky-fleet", "husky-adapt", "quadrotor-adapt", "husky-demo",
+           "quadrotor-3dof")
 # Scenarios whose plant joins from elsewhere: tests/integration/test_external_plant.py.
 EXTERNAL_PLANT = ("first-order",)
 
