@@ -557,7 +557,7 @@ services:
       quadrotor-prepare: {condition: service_completed_successfully}
       quadrotor-router: {condition: service_started}
 
-# --- profile quadrotor-3dof: Quadrotor tuning v_x, v_z and w_z: hover, then climb and descend ...
+# --- profile quadrotor-3dof: Quadrotor tuning v_x, v_z and w_z: hover at 10 m, then climb and ...
   quadrotor-3dof-prepare:
     <<: *dqpid
     profiles: ["quadrotor-3dof"]

@@ -63,8 +63,8 @@ Array = NDArray[np.float64]
 MAHALANOBIS_NOTE = (
     "The original's figure: the mean of sqrt(e' C^-1 e) with C the covariance of these same "
     "errors. Because C is estimated from the errors themselves, mean(d^2) = D(n-1)/n < D, so the "
-    "mean is always <= sqrt(2) for D = 2 DOF whatever the tracking quality: it describes the "
-    "errors' shape, not their size. Reported only for comparison with the paper."
+    "mean is always <= sqrt(D) for D DOF (sqrt(2) for two) whatever the tracking quality: it "
+    "describes the errors' shape, not their size. Reported only for comparison with the paper."
 )
 
 

@@ -9,11 +9,12 @@ Action: the flat gain vector (kp, ki[, kd] per DOF), in [0, agent.gain_max]; wit
 `normalized_actions` it is in [-1, 1] instead, mapped affinely onto [0, agent.gain_max]
 (−1 → 0, 1 → gain_max). Out-of-range, non-finite or wrongly sized actions raise `PlantError`
 (they are not clipped silently).
-Observation: (y_v, y_w, ref_v, ref_w): the filtered measurement at the step's end and the set
-point for the next step, in a Box whose bounds are the measurement's full scale per plant
-(`MEASUREMENT_RANGE`): a measurement beyond it is reported saturated at the bound, as a real
-sensor's would be; `info["ticks"]` keeps the unsaturated values. Set points must lie inside it.
-Reward: −mean over the step's ticks and both DOFs of |ref − filtered| (units mixed on purpose:
+Observation: (y_v, y_w, ref_v, ref_w) (one y and one ref per tuned DOF of `plant.dofs`): the
+filtered measurement at the step's end and the set point for the next step, in a Box whose
+bounds are the measurement's full scale per plant (`MEASUREMENT_RANGE`): a measurement beyond
+it is reported saturated at the bound, as a real sensor's would be; `info["ticks"]` keeps the
+unsaturated values. Set points must lie inside it.
+Reward: −mean over the step's ticks and the DOFs of |ref − filtered| (units mixed on purpose:
 m/s and rad/s weigh alike, as in the metrics).
 The task is continuing (one online run), so `terminated` is always False; `truncated` is True
 at the step that completes `max_steps` (default `scenario.steps`). `info["ticks"]` holds the
@@ -49,7 +50,8 @@ from dqpid.schemas.scenario import Scenario
 
 Array = NDArray[np.float64]
 
-# Full scale of the (v_x m/s, w_z rad/s) measurement per plant: the observation's bounds.
+# Full scale of a linear (v_*, m/s) and an angular (w_*, rad/s) measurement per plant: the
+# observation's bounds.
 # Husky: twice its cmd_vel saturation. Quadrotor: above the ~11 m/s its drag allows at the
 # 45° tilt limit, and the yaw rate its 1 N·m torque clip allows against drag.
 MEASUREMENT_RANGE: dict[str, tuple[float, float]] = {

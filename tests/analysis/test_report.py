@@ -86,7 +86,7 @@ def test_report_writes_every_figure_metrics_and_page(report: Path) -> None:
     page = (report / "report.html").read_text()
     for name in FIGURES:
         assert f"src='{name}'" in page
-    for text in ("Mahalanobis", "always &lt;= sqrt(2)", "[setpoint]", "git revision",
+    for text in ("Mahalanobis", "always &lt;= sqrt(D) for D DOF", "[setpoint]", "git revision",
                  "schema version", "RMSE, last 25 %", "IAE", "settling time", "overshoot",
                  "dqpid/sim/plant/plant0/state"):
         assert text in page, text

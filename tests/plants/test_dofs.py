@@ -155,3 +155,14 @@ def test_an_agent_checks_a_step_result_against_its_scenario_dofs() -> None:
                      e_start=row, e_ticks=(row,) * 10)
     assert step_problem(msg, 3) == ""
     assert step_problem(msg, 2) == "wrong_shape"
+
+
+def test_the_env_observes_and_acts_on_every_tuned_dof() -> None:
+    from dqpid.plants.env import DqpidEnv
+
+    env = DqpidEnv(SCENARIOS / "quadrotor-3dof.toml", seed=3)
+    assert env.observation_space.shape == (6,) and env.action_space.shape == (6,)
+    obs, _ = env.reset()
+    assert obs[3:].tolist() == [0.07, 0.2, 0.22]  # the first set point of each DOF
+    obs, *_ = env.step(np.full(6, 0.5))
+    assert obs.shape == (6,)
