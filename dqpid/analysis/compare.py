@@ -195,17 +195,18 @@ def aggregate(results: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
     ref_tuned = results.get("fixed-tuned")
     for name, runs in results.items():
         entry: dict[str, Any] = {"seeds": [r["seed"] for r in runs]}
+        dofs = list(runs[0]["metrics"]["iae"]) if runs else []  # the scenario's tuned DOFs
         for signal in ("metrics", "metrics_raw"):
             block: dict[str, Any] = {}
             for key in METRIC_KEYS:
-                for dof in ("v_x", "w_z"):
+                for dof in dofs:
                     vals = _values(runs, signal, key, dof)
                     block[f"{key}.{dof}"] = ({"mean": float(vals.mean()), "std": float(vals.std())}
                                              if len(vals) else {"mean": None, "std": None})
             for label, ref in (("vs_initial", ref_init), ("vs_tuned", ref_tuned)):
                 if ref is None:
                     continue
-                for dof in ("v_x", "w_z"):
+                for dof in dofs:
                     num = _values(runs, signal, "iae", dof).mean()
                     den = _values(ref, signal, "iae", dof).mean()
                     block[f"iae_ratio_{label}.{dof}"] = float(num / den) if den > 0 else None
@@ -216,11 +217,16 @@ def aggregate(results: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
 
 def markdown_table(agg: dict[str, Any], signal: str = "metrics") -> str:
     """One row per variant: IAE and RMSE mean ± std per DOF, and IAE ratios."""
+    first: dict[str, Any] = next(iter(agg.values()))[signal] if agg else {}
+    dofs = [k.removeprefix("iae.") for k in first if k.startswith("iae.")] or ["v_x", "w_z"]
+    # Short names where the first letters tell the DOFs apart (v / w), else the full ones.
+    short = " / ".join(d[0] if len({x[0] for x in dofs}) == len(dofs) else d for d in dofs)
     head = (
-        "| variant | IAE v_x | IAE w_z | RMSE v_x | RMSE w_z | settling v / w [s] "
-        "| IAE / fixed-initial (v / w) | IAE / fixed-tuned (v / w) |"
+        "| variant | " + " | ".join(f"IAE {d}" for d in dofs) + " | "
+        + " | ".join(f"RMSE {d}" for d in dofs) + f" | settling {short} [s] "
+        f"| IAE / fixed-initial ({short}) | IAE / fixed-tuned ({short}) |"
     )
-    lines = [head, "|" + "---|" * 8]
+    lines = [head, "|" + "---|" * (4 + 2 * len(dofs))]
     for name, entry in agg.items():
         b = entry[signal]
 
@@ -228,13 +234,14 @@ def markdown_table(agg: dict[str, Any], signal: str = "metrics") -> str:
             return f"{b[key]['mean']:.3f} ± {b[key]['std']:.3f}"
 
         def ratio(label: str, b: dict[str, Any] = b) -> str:
-            v, w = b.get(f"iae_ratio_{label}.v_x"), b.get(f"iae_ratio_{label}.w_z")
-            return "–" if v is None or w is None else f"{v:.2f} / {w:.2f}"
+            vals = [b.get(f"iae_ratio_{label}.{d}") for d in dofs]
+            return "–" if any(v is None for v in vals) else " / ".join(f"{v:.2f}" for v in vals)
 
         settle = " / ".join("–" if (s := b[f"settling_time_s.{d}"]["mean"]) is None else f"{s:.1f}"
-                            for d in ("v_x", "w_z"))
+                            for d in dofs)
         lines.append(
-            f"| {name} | {ms('iae.v_x')} | {ms('iae.w_z')} | {ms('rmse.v_x')} | {ms('rmse.w_z')} "
-            f"| {settle} | {ratio('vs_initial')} | {ratio('vs_tuned')} |"
+            f"| {name} | " + " | ".join(ms(f"iae.{d}") for d in dofs) + " | "
+            + " | ".join(ms(f"rmse.{d}") for d in dofs)
+            + f" | {settle} | {ratio('vs_initial')} | {ratio('vs_tuned')} |"
         )
     return "\n".join(lines)

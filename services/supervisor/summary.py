@@ -218,8 +218,8 @@ def report_lines(summary: dict[str, Any], out: Path) -> list[str]:
     if len(plants) > 1:
         for pid, p in plants.items():
             iae = p.get("metrics", {}).get("iae", {})
-            lines.append(f"  {pid}/{p['agent']}: IAE v_x {iae.get('v_x', float('nan')):.4f} "
-                         f"w_z {iae.get('w_z', float('nan')):.4f}, "
+            per_dof = " ".join(f"{d} {v:.4f}" for d, v in iae.items()) or "—"
+            lines.append(f"  {pid}/{p['agent']}: IAE {per_dof}, "
                          f"{p.get('skipped_foreign', 0)} replayed transitions of other "
                          "learners it could not map")
     if "recording" in summary:

@@ -36,3 +36,16 @@ def test_a_three_dof_recording_reports_every_dof(tmp_path: Path) -> None:
     for figure in ("tracking.png", "gains.png"):
         height = imread(rep.out / figure).shape[0]
         assert height == pytest.approx(1.5 * imread(two.out / figure).shape[0], abs=2), figure
+
+
+def test_a_comparison_of_three_dof_runs_has_a_column_per_dof() -> None:
+    from dqpid.analysis.compare import aggregate, markdown_table
+    from dqpid.inprocess import run_inprocess
+
+    runs = [run_inprocess(scenario("quadrotor-3dof", steps=3)).summary for _ in range(2)]
+    table = markdown_table(aggregate({"recommended": runs, "fixed-initial": runs}))
+    head, rule, *rows = table.splitlines()
+    assert head.startswith("| variant | IAE v_x | IAE v_z | IAE w_z | RMSE v_x | RMSE v_z |")
+    assert "settling v_x / v_z / w_z [s]" in head
+    assert rule.count("---") == head.count("|") - 1 == 10
+    assert rows[1].endswith("| 1.00 / 1.00 / 1.00 | – |")  # fixed-initial against itself
