@@ -10,6 +10,8 @@ from typing import Any
 import msgspec
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from dqpid.analysis.metrics import gain_names, tracking_metrics
 from dqpid.errors import ConfigError, PlantError
@@ -166,3 +168,23 @@ def test_the_env_observes_and_acts_on_every_tuned_dof() -> None:
     assert obs[3:].tolist() == [0.07, 0.2, 0.22]  # the first set point of each DOF
     obs, *_ = env.step(np.full(6, 0.5))
     assert obs.shape == (6,)
+
+
+@settings(max_examples=12, deadline=None)
+@given(chosen=st.lists(st.sampled_from(PLANT_DOFS["quadrotor"]), min_size=1, max_size=3,
+                       unique=True),
+       values=st.lists(st.floats(-0.5, 0.5, allow_nan=False), min_size=3, max_size=3))
+def test_any_subset_of_the_plant_dofs_is_a_scenario_and_a_loop(chosen: list[str],
+                                                               values: list[float]) -> None:
+    dofs = [d for d in PLANT_DOFS["quadrotor"] if d in chosen]  # the plant's order
+    n = len(dofs)
+    raw = {"name": "q", "plant": {"kind": "quadrotor", "dofs": dofs, "hover_s": 0.5},
+           "timing": {"u_max": [0.5] * n, "ticks_per_step": 2},
+           "agent": {"state_scale": [1.0] * n, "sigma_dof": [0.035] * n},
+           "setpoint": dict(zip(dofs, values, strict=False))}
+    sc = scenario_from_dict(raw)
+    assert scenario_from_dict(tomllib.loads(scenario_to_toml(sc))) == sc
+    loop = ControlLoop(sc, 0)
+    assert loop.reset().ref.tolist() == values[:n]
+    res = loop.step([0.3] * (2 * n))
+    assert res.y_true.shape == res.u_applied.shape == (2, n)
