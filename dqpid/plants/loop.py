@@ -5,7 +5,8 @@ apply the command for the tick → update the filter with the raw (noisy) measur
 the end of the tick. A learning step is `ticks_per_step` ticks with one gain vector held; the
 PID history is never reset between steps (bumpless gain changes). Set points follow
 `scenario.setpoint.segments()` in simulated seconds from the start of learning; plant changes
-apply at the first tick whose start time reaches their t_s.
+apply at the first tick whose start time reaches their t_s. There is one PID, set point and
+measurement per tuned DOF (`scenario.dofs`, the plant's `plant.dofs`), in that order.
 
 Per-tick arrays in `StepResult` are sampled at the end of each tick: t_s is that time, ref the
 set point that was in force during the tick, y_* the measurement at its end, u the PID output
