@@ -82,10 +82,12 @@ def _jsonable(obj: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
 
 
-def gains_text(gains: list[float], dofs: Sequence[str] = ("v_x", "w_z")) -> str:
-    """A gain vector (kp, ki[, kd] per DOF, in the order of `dofs`) with its names."""
+def gains_text(gains: list[float], gain_param: str = "ki",
+               dofs: Sequence[str] = ("v_x", "w_z")) -> str:
+    """A gain vector (kp, ki[, kd] per DOF, in the order of `dofs`; kp, Ti under gain_param
+    "ti") with its names."""
     per = len(gains) // len(dofs)
-    names = ("kp", "ki", "kd")[:per]
+    names = ("kp", "Ti" if gain_param == "ti" else "ki", "kd")[:per]
     if per not in (2, 3) or len(gains) % len(dofs):
         return "[" + ", ".join(f"{g:.3f}" for g in gains) + "]"
     return "   ".join(
@@ -180,7 +182,8 @@ def format_summary(summary: dict[str, Any]) -> str:
                  + "   ".join(_cell(m["overshoot"][d], ".3f") for d in dofs))
     lines += _phase_lines(m)
     if agent.get("final_gains") is not None:
-        lines.append(f"  final gains       {gains_text(agent['final_gains'], dofs)}")
+        param = "ti" if any("T_i" in n for n in agent.get("gain_names", [])) else "ki"
+        lines.append(f"  final gains       {gains_text(agent['final_gains'], param, dofs)}")
     if "max_depth" in agent and summary.get("baseline") is None:
         lines.append(
             f"  max depth {agent['max_depth']}  tables {agent.get('tables')}  "

@@ -90,6 +90,8 @@ point of the next step's first tick), `ref_step` (set point of this step's first
 vector has one value per tuned DOF, in the order of the scenario's `plant.dofs` (default
 `["v_x", "w_z"]`). Gains are flat per DOF: `[kp_0, ki_0, kp_1, ki_1]` for two DOFs
 (`agent.gain_form = "pi"`; "pid" adds kd after each ki).
+With `agent.gain_param = "ti"` a DOF's second gain is the integral time Ti (> 0; refuse 0) and
+the PI is the authors' Δu = Kp·(e_k − e_{{k−1}}) + (Kp·T/Ti)·e_{{k−1}}.
 Times are integer nanoseconds: `t_ns` simulated since `start`, `wall_t_ns` since the epoch.
 Every float must be finite: a message with NaN or infinity is rejected whole and counted.
 Payloads are msgpack (the schemas below describe the same structure); the field `type` is the

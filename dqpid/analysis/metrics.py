@@ -44,10 +44,12 @@ Array = NDArray[np.float64]
 DOF_NAMES: tuple[str, ...] = DEFAULT_DOFS  # a scenario that names no DOFs tunes these
 
 
-def gain_names(count: int, dofs: Sequence[str] = DOF_NAMES) -> list[str]:
-    """Names of a gain vector's entries, in its order: (k_p, k_i[, k_d]) per DOF."""
+def gain_names(count: int, gain_param: str = "ki", dofs: Sequence[str] = DOF_NAMES) -> list[str]:
+    """Names of a gain vector's entries, in its order: (k_p, k_i[, k_d]) per DOF of `dofs`;
+    (k_p, T_i) under gain_param "ti" (the integral time)."""
     per = count // len(dofs)
-    return [f"{k}[{d}]" for d in dofs for k in ("k_p", "k_i", "k_d")[:per]]
+    kinds = ("k_p", "T_i" if gain_param == "ti" else "k_i", "k_d")[:per]
+    return [f"{k}[{d}]" for d in dofs for k in kinds]
 
 
 def segment_bounds(ref: Array) -> list[tuple[int, int]]:

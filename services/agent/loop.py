@@ -19,6 +19,7 @@ import numpy as np
 from dqpid import topics
 from dqpid.bus import Delivery, Inbox, Subscription
 from dqpid.core.agent import Agent
+from dqpid.errors import output_error
 from dqpid.learning.step import LearningStep
 from dqpid.plants.autotune import autotune_wall_s
 from dqpid.schemas.messages import RunControl, StepResult
@@ -34,6 +35,7 @@ from dqpid.services.agent.resume import (
     write_checkpoint,
 )
 from dqpid.services.agent.step_check import step_problem, step_reject, steps_possible
+from dqpid.services.agent.warm_start import start_from_autotune
 from dqpid.services.context import ServiceContext
 
 log = logging.getLogger("dqpid.agent")
@@ -72,8 +74,8 @@ class AgentService:
         self.out = Commands(ctx.session, ctx.run, self.agent_id, self.plant_id, ctx.seal)
         self.learner = LearningStep(agent, self.replay, self.out, agent_id=self.agent_id,
                                     plant_id=self.plant_id)
-        self.counts.update(resent=0, gap_steps=0, resynced=0, checkpoints=0, links_lost=0,
-                           gap_dropped=0)
+        self.counts.update(resent=0, gap_steps=0, resynced=0, checkpoints=0,
+                           checkpoints_failed=0, links_lost=0, gap_dropped=0)
         self.inbox = Inbox()
         self._open: list[Any] = []
 
@@ -233,7 +235,7 @@ class AgentService:
         self.last_progress = time.monotonic()
         obs = msg.observation()
         if k == 0:
-            self.start_from_autotune(msg)
+            start_from_autotune(self.agent, msg, self.ctx.rejects, self.plant_id)
         learned = self.learner.learn(obs) if self.agent.pending is not None else None
         if k >= self.steps:
             self.finish(msg)
@@ -242,19 +244,6 @@ class AgentService:
             self.checkpoint()
         self.learner.act(k, obs, msg.t_ns)  # publishes GainCommand(k), then AgentStatus(k)
         self.expect = k + 1
-
-    def start_from_autotune(self, msg: StepResult) -> None:
-        """With `initial_gains = "autotune"`, centre a fresh learner on the gains the plant's
-        relay found (StepResult 0 carries them), as `dqpid sim` does."""
-        if self.agent.params.initial_gains != "autotune" or self.agent.step or self.agent.pending:
-            return
-        if not msg.autotune_gains:
-            self.ctx.rejects.add("no_autotune")
-            log.warning("initial_gains is 'autotune' but %s ran no autotune: the learner starts "
-                        "from its random gains", self.plant_id)
-            return
-        self.agent.start_from(msg.autotune_gains)
-        log.info("starting from the autotune's gains %s", list(msg.autotune_gains))
 
     def resync(self, m: int) -> bool:
         """Align a resumed learner with the plant's step m; False: not the StepResult we need."""
@@ -284,7 +273,13 @@ class AgentService:
         directory: Path | None = self.ctx.args.checkpoint_dir
         if directory is None:
             return
-        write_checkpoint(self.agent, directory)
+        try:
+            write_checkpoint(self.agent, directory)
+        except OSError as exc:  # a full disk or lost permissions: learning goes on without
+            self.counts["checkpoints_failed"] += 1
+            log.warning("%s", output_error(directory, exc, f"cannot write the checkpoint of "
+                                           f"step {self.agent.step}"))
+            return
         self.counts["checkpoints"] += 1
 
     def at_exit(self) -> None:

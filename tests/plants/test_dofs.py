@@ -148,7 +148,7 @@ def test_metrics_name_their_columns_and_refuse_a_mismatch() -> None:
     assert list(m["segments"][0]) == ["t_start_s", "duration_s", *THREE]
     with pytest.raises(ValueError, match=r"one column per DOF \(v_x, w_z\)"):
         tracking_metrics(t, ref, ref, 0.1)
-    assert gain_names(9, THREE)[-3:] == ["k_p[w_z]", "k_i[w_z]", "k_d[w_z]"]
+    assert gain_names(9, dofs=THREE)[-3:] == ["k_p[w_z]", "k_i[w_z]", "k_d[w_z]"]
 
 
 def test_an_agent_checks_a_step_result_against_its_scenario_dofs() -> None:
