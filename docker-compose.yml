@@ -758,6 +758,93 @@ services:
       - {source: quadrotor-credentials-supervisor-json, target: credentials-supervisor.json}
       - {source: quadrotor-ca-pem, target: ca.pem}
 
+# --- profile quadrotor-3dof: Quadrotor tuning v_x, v_z and w_z: hover at 10 m, then climb and ...
+  quadrotor-3dof-prepare:
+    <<: *dqpid
+    profiles: ["quadrotor-3dof"]
+    command: ["run", "/opt/dqpid/scenarios/quadrotor-3dof.toml", "--out", "/runs/quadrotor-3dof",
+              "--prepare", "--run-id", "quadrotor-3dof"]
+  quadrotor-3dof-router:
+    <<: *dqpid
+    profiles: ["quadrotor-3dof"]
+    command: ["service", "router", "--run", "quadrotor-3dof", "--id", "router0", "--listen",
+              "tls/0.0.0.0:7447", "--credentials", "/run/secrets/credentials.json", "--tls-cert",
+              "/run/secrets/hub.pem", "--tls-key", "/run/secrets/hub.key", "--standalone"]
+    depends_on:
+      quadrotor-3dof-prepare: {condition: service_completed_successfully}
+    secrets:
+      - {source: quadrotor-3dof-credentials-json, target: credentials.json}
+      - {source: quadrotor-3dof-zenoh-users-txt, target: zenoh-users.txt}
+      - {source: quadrotor-3dof-hub-pem, target: hub.pem}
+      - {source: quadrotor-3dof-hub-key, target: hub.key}
+      - {source: quadrotor-3dof-ca-pem, target: ca.pem}
+  quadrotor-3dof-logger0:
+    <<: *dqpid
+    profiles: ["quadrotor-3dof"]
+    command: ["service", "logger", "--run", "quadrotor-3dof", "--id", "logger0", "--scenario",
+              "/runs/quadrotor-3dof/scenario.toml", "--out", "/runs/quadrotor-3dof", "--mode",
+              "client", "--connect", "tls/quadrotor-3dof-router:7447", "--credentials",
+              "/run/secrets/credentials-logger0.json", "--standalone", "--meta-wait-s", "60.0"]
+    depends_on:
+      quadrotor-3dof-prepare: {condition: service_completed_successfully}
+      quadrotor-3dof-router: {condition: service_started}
+    secrets:
+      - {source: quadrotor-3dof-credentials-logger0-json, target: credentials-logger0.json}
+      - {source: quadrotor-3dof-ca-pem, target: ca.pem}
+  quadrotor-3dof-replay0:
+    <<: *dqpid
+    profiles: ["quadrotor-3dof"]
+    command: ["service", "replay", "--run", "quadrotor-3dof", "--id", "replay0", "--scenario",
+              "/runs/quadrotor-3dof/scenario.toml", "--data-dir", "/runs/quadrotor-3dof/replay",
+              "--mode", "client", "--connect", "tls/quadrotor-3dof-router:7447", "--credentials",
+              "/run/secrets/credentials-replay0.json", "--standalone"]
+    depends_on:
+      quadrotor-3dof-prepare: {condition: service_completed_successfully}
+      quadrotor-3dof-router: {condition: service_started}
+    secrets:
+      - {source: quadrotor-3dof-credentials-replay0-json, target: credentials-replay0.json}
+      - {source: quadrotor-3dof-ca-pem, target: ca.pem}
+  quadrotor-3dof-plant0:
+    <<: *dqpid
+    profiles: ["quadrotor-3dof"]
+    command: ["service", "plant", "--run", "quadrotor-3dof", "--id", "plant0", "--scenario",
+              "/runs/quadrotor-3dof/scenario.toml", "--index", "0", "--agent-id", "agent0",
+              "--mode", "client", "--connect", "tls/quadrotor-3dof-router:7447", "--credentials",
+              "/run/secrets/credentials-plant0.json", "--standalone"]
+    depends_on:
+      quadrotor-3dof-prepare: {condition: service_completed_successfully}
+      quadrotor-3dof-router: {condition: service_started}
+    secrets:
+      - {source: quadrotor-3dof-credentials-plant0-json, target: credentials-plant0.json}
+      - {source: quadrotor-3dof-ca-pem, target: ca.pem}
+  quadrotor-3dof-agent0:
+    <<: *dqpid
+    profiles: ["quadrotor-3dof"]
+    command: ["service", "agent", "--run", "quadrotor-3dof", "--id", "agent0", "--scenario",
+              "/runs/quadrotor-3dof/scenario.toml", "--index", "0", "--plant-id", "plant0",
+              "--checkpoint-dir", "/runs/quadrotor-3dof/checkpoints/agent0", "--mode", "client",
+              "--connect", "tls/quadrotor-3dof-router:7447", "--credentials",
+              "/run/secrets/credentials-agent0.json", "--standalone"]
+    depends_on:
+      quadrotor-3dof-prepare: {condition: service_completed_successfully}
+      quadrotor-3dof-router: {condition: service_started}
+    secrets:
+      - {source: quadrotor-3dof-credentials-agent0-json, target: credentials-agent0.json}
+      - {source: quadrotor-3dof-ca-pem, target: ca.pem}
+  quadrotor-3dof-supervisor:
+    <<: *dqpid
+    profiles: ["quadrotor-3dof"]
+    command: ["run", "/runs/quadrotor-3dof/scenario.toml", "--out", "/runs/quadrotor-3dof",
+              "--external", "--run-id", "quadrotor-3dof", "--connect",
+              "tls/quadrotor-3dof-router:7447", "--credentials",
+              "/run/secrets/credentials-supervisor.json"]
+    depends_on:
+      quadrotor-3dof-prepare: {condition: service_completed_successfully}
+      quadrotor-3dof-router: {condition: service_started}
+    secrets:
+      - {source: quadrotor-3dof-credentials-supervisor-json, target: credentials-supervisor.json}
+      - {source: quadrotor-3dof-ca-pem, target: ca.pem}
+
 # --- profile quadrotor-adapt: Quadrotor, 20 set points in 800 s, battery sag at 190 s, 300 ms ...
   quadrotor-adapt-prepare:
     <<: *dqpid
@@ -1024,6 +1111,17 @@ secrets:
   quadrotor-credentials-plant0-json: {file: "${DQPID_SECRETS:-./secrets}/quadrotor/credentials-plant0.json"}
   quadrotor-credentials-agent0-json: {file: "${DQPID_SECRETS:-./secrets}/quadrotor/credentials-agent0.json"}
   quadrotor-credentials-supervisor-json: {file: "${DQPID_SECRETS:-./secrets}/quadrotor/credentials-supervisor.json"}
+  # --- profile quadrotor-3dof
+  quadrotor-3dof-credentials-json: {file: "${DQPID_SECRETS:-./secrets}/quadrotor-3dof/credentials.json"}
+  quadrotor-3dof-zenoh-users-txt: {file: "${DQPID_SECRETS:-./secrets}/quadrotor-3dof/zenoh-users.txt"}
+  quadrotor-3dof-hub-pem: {file: "${DQPID_SECRETS:-./secrets}/quadrotor-3dof/hub.pem"}
+  quadrotor-3dof-hub-key: {file: "${DQPID_SECRETS:-./secrets}/quadrotor-3dof/hub.key"}
+  quadrotor-3dof-ca-pem: {file: "${DQPID_SECRETS:-./secrets}/quadrotor-3dof/ca.pem"}
+  quadrotor-3dof-credentials-logger0-json: {file: "${DQPID_SECRETS:-./secrets}/quadrotor-3dof/credentials-logger0.json"}
+  quadrotor-3dof-credentials-replay0-json: {file: "${DQPID_SECRETS:-./secrets}/quadrotor-3dof/credentials-replay0.json"}
+  quadrotor-3dof-credentials-plant0-json: {file: "${DQPID_SECRETS:-./secrets}/quadrotor-3dof/credentials-plant0.json"}
+  quadrotor-3dof-credentials-agent0-json: {file: "${DQPID_SECRETS:-./secrets}/quadrotor-3dof/credentials-agent0.json"}
+  quadrotor-3dof-credentials-supervisor-json: {file: "${DQPID_SECRETS:-./secrets}/quadrotor-3dof/credentials-supervisor.json"}
   # --- profile quadrotor-adapt
   quadrotor-adapt-credentials-json: {file: "${DQPID_SECRETS:-./secrets}/quadrotor-adapt/credentials.json"}
   quadrotor-adapt-zenoh-users-txt: {file: "${DQPID_SECRETS:-./secrets}/quadrotor-adapt/zenoh-users.txt"}

@@ -9,11 +9,12 @@ Action: the flat gain vector (kp, ki[, kd] per DOF), in [0, agent.gain_max]; wit
 `normalized_actions` it is in [-1, 1] instead, mapped affinely onto [0, agent.gain_max]
 (−1 → 0, 1 → gain_max). Out-of-range, non-finite or wrongly sized actions raise `PlantError`
 (they are not clipped silently).
-Observation: (y_v, y_w, ref_v, ref_w): the filtered measurement at the step's end and the set
-point for the next step, in a Box whose bounds are the measurement's full scale per plant
-(`MEASUREMENT_RANGE`): a measurement beyond it is reported saturated at the bound, as a real
-sensor's would be; `info["ticks"]` keeps the unsaturated values. Set points must lie inside it.
-Reward: −mean over the step's ticks and both DOFs of |ref − filtered| (units mixed on purpose:
+Observation: (y_v, y_w, ref_v, ref_w) (one y and one ref per tuned DOF of `plant.dofs`): the
+filtered measurement at the step's end and the set point for the next step, in a Box whose
+bounds are the measurement's full scale per plant (`MEASUREMENT_RANGE`): a measurement beyond
+it is reported saturated at the bound, as a real sensor's would be; `info["ticks"]` keeps the
+unsaturated values. Set points must lie inside it.
+Reward: −mean over the step's ticks and the DOFs of |ref − filtered| (units mixed on purpose:
 m/s and rad/s weigh alike, as in the metrics).
 The task is continuing (one online run), so `terminated` is always False; `truncated` is True
 at the step that completes `max_steps` (default `scenario.steps`). `info["ticks"]` holds the
@@ -43,13 +44,14 @@ from numpy.typing import ArrayLike, NDArray
 from dqpid.errors import PlantError
 from dqpid.plants.env_config import Noise, SetPointOption, env_scenario
 from dqpid.plants.husky import V_MAX_MPS, W_MAX_RADPS
-from dqpid.plants.loop import N_DOF, ControlLoop, StepResult
+from dqpid.plants.loop import ControlLoop, StepResult
 from dqpid.schemas.plant import PlantKind
 from dqpid.schemas.scenario import Scenario
 
 Array = NDArray[np.float64]
 
-# Full scale of the (v_x m/s, w_z rad/s) measurement per plant: the observation's bounds.
+# Full scale of a linear (v_*, m/s) and an angular (w_*, rad/s) measurement per plant: the
+# observation's bounds.
 # Husky: twice its cmd_vel saturation. Quadrotor: above the ~11 m/s its drag allows at the
 # 45° tilt limit, and the yaw rate its 1 N·m torque clip allows against drag.
 MEASUREMENT_RANGE: dict[str, tuple[float, float]] = {
@@ -148,9 +150,11 @@ class DqpidEnv(_EnvBase):  # type: ignore[misc,unused-ignore]
         n = self.loop.n_gains
         self.action_space = (_box(-1.0, 1.0, (n,)) if self.normalized_actions
                              else _box(0.0, self.gain_max, (n,)))
-        full_scale = np.array(MEASUREMENT_RANGE[self.scenario.plant.kind] * 2)
-        self.observation_space = _box(-full_scale, full_scale, (2 * N_DOF,))
-        _check_setpoints(self.scenario, full_scale[:N_DOF])
+        linear, angular = MEASUREMENT_RANGE[self.scenario.plant.kind]
+        per_dof = [linear if d.startswith("v") else angular for d in self.scenario.dofs]
+        full_scale = np.array(per_dof * 2)  # (y, ref)
+        self.observation_space = _box(-full_scale, full_scale, (2 * len(per_dof),))
+        _check_setpoints(self.scenario, full_scale[:len(per_dof)])
         self.last_result: StepResult | None = None  # the full record of the last step
 
     @property
@@ -202,7 +206,10 @@ class DqpidEnv(_EnvBase):  # type: ignore[misc,unused-ignore]
 def _check_setpoints(scenario: Scenario, full_scale: Array) -> None:
     """A set point beyond the measurement's full scale could not be observed: PlantError."""
     for seg in scenario.setpoint.segments():
-        if abs(seg.v_x) > full_scale[0] or abs(seg.w_z) > full_scale[1]:
-            raise PlantError(f"set point (v_x {seg.v_x:g}, w_z {seg.w_z:g}) at t_s {seg.t_s:g} "
-                             f"is beyond the {scenario.plant.kind} measurement range "
-                             f"±{full_scale[0]:g} m/s, ±{full_scale[1]:g} rad/s")
+        values = seg.values(scenario.dofs)
+        if any(abs(v) > s for v, s in zip(values, full_scale, strict=True)):
+            said = ", ".join(f"{d} {v:g}" for d, v in zip(scenario.dofs, values, strict=True))
+            bounds = ", ".join(f"{d} ±{s:g}" for d, s in zip(scenario.dofs, full_scale,
+                                                              strict=True))
+            raise PlantError(f"set point ({said}) at t_s {seg.t_s:g} is beyond the "
+                             f"{scenario.plant.kind} measurement range ({bounds})")

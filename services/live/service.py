@@ -100,7 +100,7 @@ def body(ctx: ServiceContext) -> int:
     host, port = live_address(ctx.scenario.services.live)
     token, tls = admission(ctx.args, host)
     with FoxgloveSink(host, port, name=f"dqpid {ctx.run}", token=token, tls=tls) as sink:
-        view = LiveView(sink, ctx.run)
+        view = LiveView(sink, ctx.run, ctx.scenario.dofs)
         inbox = Inbox()
         with Subscription(ctx.session, topics.everything(ctx.run), None, inbox=inbox,
                           rejects=ctx.rejects, wait=True):
