@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import os
+import socket
 import sys
 import tempfile
 from collections.abc import Sequence
@@ -32,6 +34,32 @@ def with_service_overrides(scenario: Scenario, **fields: object) -> Scenario:
     return with_overrides(scenario, services=services)
 
 
+def run_still_going(out: Path) -> str:
+    """What says a run in `out` is still going ("" if none): its pids.json is "starting" or
+    "running", written on this host, by a supervisor process that is alive and is DQPID's.
+
+    A new run there would move the live run's files aside under it, and both would write a
+    summary of the other's recording. The host and the process's command line are checked too,
+    so a stale file (a crash, or a container's pid seen from another namespace) never blocks.
+    """
+    try:
+        record = json.loads((out / "pids.json").read_text(encoding="utf-8"))
+        pid, state = int(record["supervisor_pid"]), str(record["state"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return ""
+    if state not in ("starting", "running") or pid == os.getpid():
+        return ""
+    if record.get("host", socket.gethostname()) != socket.gethostname():
+        return ""
+    try:
+        cmdline = Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:  # no such process (or no /proc to tell)
+        return ""
+    if b"dqpid" not in cmdline:
+        return ""
+    return f"the run {record.get('run_id', '?')} is still going there (supervisor pid {pid})"
+
+
 def check_out_dir(out: Path) -> None:
     """An output folder must be a folder (or not exist yet) we can write in: say so before any
     work is done, creating nothing. A file in the way is a usage mistake (ConfigError); a
@@ -42,6 +70,9 @@ def check_out_dir(out: Path) -> None:
     blocking = next((p for p in out.parents if p.exists() and not p.is_dir()), None)
     if blocking is not None:
         raise ConfigError(f"--out {out}: {blocking} is a file, not a folder")
+    going = run_still_going(out)
+    if going:
+        raise ConfigError(f"--out {out}: {going}: stop it first or choose another --out")
     nearest = next(p for p in (out, *out.parents) if p.exists())  # where it would be created
     try:
         with tempfile.TemporaryFile(dir=nearest):

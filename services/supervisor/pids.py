@@ -18,6 +18,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import socket
 from pathlib import Path
 from typing import Any
 
@@ -33,6 +34,7 @@ def pids_record(run_id: str, hub: str, children: list[Child], state: str) -> dic
         "run_id": run_id,
         "hub": hub,
         "supervisor_pid": os.getpid(),
+        "host": socket.gethostname(),  # with the pid: whether the run is still going
         "state": state,
         "services": {
             c.spec.id: {
