@@ -8,6 +8,7 @@ read-only file system, permissions: exit 1), never a traceback.
 from __future__ import annotations
 
 import argparse
+import socket
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -97,9 +98,11 @@ def live_view_line(address: str, out: Path, insecure: bool) -> str:
     token goes. The token itself stays in credentials.json (0600): a console is often not
     private (tee'd to a log, a CI job, a shared terminal or screen, an issue pasted)."""
     from dqpid.schemas.live import live_address
-    from dqpid.services.supervisor.certificates import is_loopback
+    from dqpid.services.supervisor.certificates import WILDCARDS, is_loopback
 
     host, port = live_address(address)
+    if host in WILDCARDS:  # bound to every address: a viewer opens one of them, e.g. the name
+        host = socket.gethostname()
     shown = f"[{host}]" if ":" in host else host
     head = "live view: in Foxglove, Open connection -> Foxglove WebSocket -> "
     if is_loopback(host):
@@ -128,6 +131,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     if scenario.services.remote_agents and given and not (args.prepare or args.external):
         return fail(f"{', '.join(given)} would change only this machine's copy of the scenario; "
                     f"its remote agents read their own: change the file on every machine")
+    if args.against and scenario.plant.kind == "external":  # known before the run, not after
+        return fail(f"--against {args.against} runs the baseline on a simulator of the plant; "
+                    f"plant kind 'external' has none here: compare with `dqpid report` instead")
     if args.credentials is not None and (args.insecure or not args.external):
         return fail("--credentials FILE is for --external, without --insecure")
     if args.prepare or args.external:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -11,7 +12,7 @@ from typing import Any
 import pytest
 
 from dqpid.analysis.compare import STANDARD_VARIANTS
-from dqpid.cli import live_view_line
+from dqpid.cli import live_view_line, main
 from dqpid.cli_common import format_summary
 
 ROOT = Path(__file__).parents[1]
@@ -259,7 +260,19 @@ def test_the_live_view_line_names_the_url_to_open_and_never_the_token() -> None:
     assert live_view_line("8765", out, insecure=False) == (
         "live view: in Foxglove, Open connection -> Foxglove WebSocket -> ws://127.0.0.1:8765")
     beyond = live_view_line("0.0.0.0:8765", out, insecure=False)
-    assert "wss://0.0.0.0:8765/?token=<live_token>" in beyond
+    # Bound to every address: the line names one a viewer can open, the machine's name.
+    assert f"wss://{socket.gethostname()}:8765/?token=<live_token>" in beyond
     assert str(out / "credentials.json") in beyond and str(out / "tls" / "ca.pem") in beyond
     assert live_view_line("[fd00::2]:8765", out, insecure=True).endswith(
         "ws://[fd00::2]:8765 (open to anyone who reaches it: --insecure)")
+
+
+def test_against_with_a_plant_of_ones_own_is_refused_before_the_run(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "run"
+    assert main(["run", "scenarios/first-order.toml", "--steps", "2", "--against",
+                 "fixed-initial", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "plant kind 'external' has none here" in err[0]
+    assert not out.exists()  # nothing was started
