@@ -156,8 +156,10 @@ class AgentService:
             self.ctx.rejects.add("wrong_run")
             return True
         if msg.action == "stop":
-            log.info("the run is stopping (supervisor's stop%s)",
-                     f": {msg.detail}" if msg.detail else "")
+            # A stop with a reason is a failed or interrupted run: say it as loudly as it is.
+            log.log(logging.WARNING if msg.detail else logging.INFO,
+                    "the run is stopping (supervisor's stop%s)",
+                    f": {msg.detail}" if msg.detail else "")
             return False
         self.run_started = True
         # A realtime autotune prefix runs on the clock before StepResult(0): nothing is late.

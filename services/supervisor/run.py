@@ -61,7 +61,7 @@ from dqpid.schemas.scenario import (
     scenario_to_toml,
 )
 from dqpid.service_kinds import LOGGER
-from dqpid.services.supervisor.failures import RunFailed, RunInterrupted
+from dqpid.services.supervisor.failures import RunFailed, RunInterrupted, first_line
 from dqpid.services.supervisor.outdir import set_aside_earlier
 from dqpid.services.supervisor.phases import RunPhases
 from dqpid.services.supervisor.plan import (
@@ -207,7 +207,10 @@ class Supervisor(RunPhases):
                 if t1 is not None and self.run_wall_s == 0.0:  # failed or stopped
                     self.run_wall_s = time.perf_counter() - t1
                 self.progress.close()
-                control.put(RunControl(action="stop", run_id=self.run_id, wall_t_ns=time.time_ns()))
+                # Why, for services started elsewhere: their console is not this one.
+                why = "" if failure is None else first_line(str(failure))
+                control.put(RunControl(action="stop", run_id=self.run_id, detail=why,
+                                       wall_t_ns=time.time_ns()))
                 self._wind_down(lifecycle, status, failure)
                 self._heartbeats = None
 

@@ -208,7 +208,8 @@ def test_a_remote_agent_with_another_scenario_fails_the_start_naming_it(
     assert code == 1, out
     assert ("agent/agent0 runs another scenario than this run's "
             f"({site.out / 'scenario.toml'})") in out
-    assert agent.wait(20) is not None  # the run's stop reached it
+    assert agent.wait(20) is not None  # the run's stop reached it, and says why there too
+    assert "supervisor's stop: agent/agent0 runs another scenario" in agent.log()
 
 
 def test_a_remote_agent_that_leaves_is_reported_and_rejoins_with_resume(
