@@ -100,10 +100,20 @@ class BusSide:
                 self.remote_rejoins[key] = self.remote_rejoins.get(key, 0) + 1
 
     def _say_waiting_for_plants(self) -> None:
-        """Tell the user which plants the run waits for and how to start one."""
+        """Tell the user which plants and learners the run waits for and how to start them."""
+        wait_s = self.scenario.services.startup_timeout_s
+        for key in sorted(self.remote_agents):
+            agent_id = key.split("/", 1)[1]
+            creds = self.out / f"credentials-{agent_id}.json"
+            copy = f"copy {creds} (and {self.out / 'tls'}/, if any) there, then " \
+                if creds.exists() else ""
+            print(f"waiting up to {wait_s:g} s for {agent_id} to join from its machine: "
+                  f"{copy}dqpid service agent --run {self.run_id} --id {agent_id} --scenario "
+                  f"SCENARIO.toml{' --credentials ' + creds.name if creds.exists() else ''}",
+                  flush=True)
         if self.external_plants:
             ids = ", ".join(k.split("/", 1)[1] for k in sorted(self.external_plants))
-            print(f"waiting up to {self.scenario.services.startup_timeout_s:g} s for {ids} to "
+            print(f"waiting up to {wait_s:g} s for {ids} to "
                   f"join: python examples/first_order_plant.py --run-dir {self.out} (or a plant "
                   "of your own, docs/plant-protocol.md)", flush=True)
 
@@ -114,6 +124,13 @@ class BusSide:
             return RunFailed(f"no plant joined within {timeout:g} s (services.startup_timeout_s):"
                              f" {', '.join(absent)} never reported ready; start one with "
                              f"`python examples/first_order_plant.py --run-dir {self.out}`")
+        remote = [k.split("/", 1)[1] for k in missing if k in self.remote_agents]
+        if remote:
+            return RunFailed(f"no learner joined within {timeout:g} s "
+                             f"(services.startup_timeout_s): {', '.join(remote)} never reported "
+                             f"ready; start each on its machine with `dqpid service agent --run "
+                             f"{self.run_id} --id ID --credentials credentials-ID.json ...` "
+                             f"(README: Learners on other machines)")
         return RunFailed(f"services not ready after {timeout} s: {', '.join(missing)}")
 
     def _check_external_plants(self) -> None:
