@@ -394,3 +394,8 @@ def test_zenoh_errors_lose_the_rust_source_location_even_inside_brackets() -> No
            "already in use (os error 98) at /root/.cargo/git/x/io/zenoh-link/src/tcp.rs:61.]")
     assert zenoh_message(Exception(raw)).endswith("Address already in use (os error 98)]")
     assert zenoh_message(Exception("boom at /a/b/c.rs:3.")) == "boom"
+    # Anywhere in the text, not only at its end.
+    inner = "Unable to connect to any of [tls/10.0.0.1:7447]! at /r/.cargo/z/src/net.rs:12:5 (x)"
+    said = zenoh_message(Exception(inner))
+    assert ".rs" not in said and said.startswith("Unable to connect to any of [tls/10.0.0.1:7447]!")
+    assert "stale credentials" in said and "tls/ca.pem" in said

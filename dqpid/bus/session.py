@@ -172,10 +172,13 @@ def open_session(cfg: zenoh.Config) -> Iterator[zenoh.Session]:
 
 def zenoh_message(exc: Exception) -> str:
     """Zenoh's error text without the Rust source location, with a hint where one helps."""
-    text = re.sub(r"\s+at \S+\.rs:\d+\.?(?=\]?\s*$)", "", str(exc).strip())
+    text = re.sub(r"\s*\bat /\S+\.rs:\d+(:\d+)?\.?", "", str(exc).strip())
     if "Unable to connect" in text:
+        # Zenoh says the same when the router refuses the login: name both causes.
         text += (" (is a Zenoh router or peer listening there, and reachable from here? A "
-                 "router must be up before the sessions that connect to it)")
+                 "router must be up before the sessions that connect to it. It also refuses "
+                 "stale credentials: every run makes fresh ones, copy this run's file; over "
+                 "tls/ the CA must be this run's tls/ca.pem)")
     return text
 
 
