@@ -141,6 +141,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     print(f"dqpid run {args.scenario} ({scenario.mode}) -> {out}", flush=True)
     if args.insecure:
         print(INSECURE_WARNING, file=sys.stderr, flush=True)
+    if scenario.services.pace and scenario.plant.kind == "external":
+        print(f"warning: services.pace {scenario.services.pace:g} is ignored: a plant of one's "
+              f"own runs at its own speed (pace it there)", file=sys.stderr, flush=True)
     if scenario.services.live:
         print(live_view_line(scenario.services.live, out, args.insecure), flush=True)
     code, summary = run_and_summarise(scenario, out, progress=not args.quiet,

@@ -190,6 +190,8 @@ def exits_text(codes: list[int], last: int | None) -> str:
 
     if len(codes) > 1:
         return "exits " + ", ".join(one(c) for c in codes)
+    if last is None and not codes:  # never started here, or never reported its exit
+        return "no exit code"
     return f"exit {one(last)}"
 
 

@@ -9,6 +9,7 @@ from typing import Any
 
 from dqpid.schemas.messages import Lifecycle
 from dqpid.services.supervisor.summary import (
+    exits_text,
     final_line,
     merged_rejects,
     outcome_line,
@@ -137,3 +138,9 @@ def test_a_gated_live_view_says_how_many_viewers_it_admitted_and_refused(tmp_pat
         "  live view live0: 1 viewers admitted, 3 refused (no_token 2, wrong_token 1)"]
     del summary["services"]["live0"]["counters"]["viewers_admitted"]  # loopback: no gate
     assert report_lines(summary, tmp_path)[1:] == []
+
+
+def test_exits_say_each_process_and_never_none() -> None:
+    assert exits_text([0], 0) == "exit 0"
+    assert exits_text([-9, 0], 0) == "exits -9 (SIGKILL), 0"
+    assert exits_text([], None) == "no exit code"  # never started here (or started elsewhere)
