@@ -12,8 +12,9 @@ from typing import Any
 import pytest
 
 from dqpid.analysis.compare import STANDARD_VARIANTS
-from dqpid.cli import live_view_line, main
+from dqpid.cli import main
 from dqpid.cli_common import format_summary
+from dqpid.cli_run import live_view_line
 
 ROOT = Path(__file__).parents[1]
 

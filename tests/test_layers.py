@@ -12,7 +12,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-ABOVE_SERVICES = ("dqpid/cli.py", "dqpid/__main__.py", "dqpid/bench/")
+ABOVE_SERVICES = ("dqpid/cli.py", "dqpid/cli_run.py", "dqpid/__main__.py", "dqpid/bench/")
 
 
 def imported_modules(path: Path) -> Iterator[str]:

@@ -1,0 +1,169 @@
+"""`dqpid run` (and `dqpid compose-secrets`): the distributed run from the command line.
+
+A plain run starts every service here and supervises it (services/supervisor/run.py); with
+`--prepare` or `--external` someone else starts them (docker compose, other machines). Errors
+in the command or the scenario are one line and exit 2, before anything starts.
+"""
+
+from __future__ import annotations
+
+import argparse
+import socket
+import sys
+from pathlib import Path
+from typing import Any
+
+from dqpid.argtypes import endpoint
+from dqpid.cli_common import (
+    check_out_dir,
+    fail,
+    format_summary,
+    scenario_with_args,
+    with_service_overrides,
+    write_json,
+)
+from dqpid.errors import ConfigError, OutputError
+from dqpid.schemas.scenario import Scenario
+
+INSECURE_WARNING = ("warning: --insecure: the run's bus is open (no credentials, access rules or "
+                    "TLS): anyone who reaches it can read it and publish on it")
+
+def live_view_line(address: str, out: Path, insecure: bool) -> str:
+    """What the console says of the live view: the URL to open, with `<live_token>` where the
+    token goes. The token itself stays in credentials.json (0600): a console is often not
+    private (tee'd to a log, a CI job, a shared terminal or screen, an issue pasted)."""
+    from dqpid.schemas.live import live_address
+    from dqpid.services.supervisor.certificates import WILDCARDS, is_loopback
+
+    host, port = live_address(address)
+    if host in WILDCARDS:  # bound to every address: a viewer opens one of them, e.g. the name
+        host = socket.gethostname()
+    shown = f"[{host}]" if ":" in host else host
+    head = "live view: in Foxglove, Open connection -> Foxglove WebSocket -> "
+    if is_loopback(host):
+        return f"{head}ws://{shown}:{port}"
+    if insecure:
+        return f"{head}ws://{shown}:{port} (open to anyone who reaches it: --insecure)"
+    return (f"{head}wss://{shown}:{port}/?token=<live_token> (live_token: in "
+            f"{out / 'credentials.json'}; the certificate's CA: {out / 'tls' / 'ca.pem'})")
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from dqpid.schemas.scenario import check_launchable, with_overrides
+    from dqpid.services.supervisor.summary import run_and_summarise
+
+    scenario = scenario_with_args(args.scenario, args.seed, args.steps, args.preset)
+    try:  # before anything is printed: a scenario error is one line naming the file
+        if args.mode:
+            scenario = with_overrides(scenario, mode=args.mode)
+        scenario = with_service_overrides(scenario, live=args.live, pace=args.pace)
+        check_launchable(scenario)
+    except ConfigError as exc:
+        return fail(f"{args.scenario}: {exc}")
+    out: Path = args.out or Path("runs") / scenario.name
+    check_out_dir(out)
+    given = [f"--{k}" for k in ("seed", "steps", "preset", "mode") if getattr(args, k) is not None]
+    if scenario.services.remote_agents and given and not (args.prepare or args.external):
+        return fail(f"{', '.join(given)} would change only this machine's copy of the scenario; "
+                    f"its remote agents read their own: change the file on every machine")
+    if args.against and scenario.plant.kind == "external":  # known before the run, not after
+        return fail(f"--against {args.against} runs the baseline on a simulator of the plant; "
+                    f"plant kind 'external' has none here: compare with `dqpid report` instead")
+    if args.credentials is not None and (args.insecure or not args.external):
+        return fail("--credentials FILE is for --external, without --insecure")
+    if args.prepare or args.external:
+        return cmd_run_external(args, scenario, out)
+    print(f"dqpid run {args.scenario} ({scenario.mode}) -> {out}", flush=True)
+    if args.insecure:
+        print(INSECURE_WARNING, file=sys.stderr, flush=True)
+    if scenario.services.pace and scenario.plant.kind == "external":
+        print(f"warning: services.pace {scenario.services.pace:g} is ignored: a plant of one's "
+              f"own runs at its own speed (pace it there)", file=sys.stderr, flush=True)
+    if scenario.services.live:
+        print(live_view_line(scenario.services.live, out, args.insecure), flush=True)
+    code, summary = run_and_summarise(scenario, out, progress=not args.quiet,
+                                      insecure=args.insecure)
+    if args.against and code == 0 and "metrics" in summary:
+        from dqpid.baseline_comparison import compare_to_baseline
+
+        summary["against"] = compare_to_baseline(summary, scenario, args.against)
+    return _report_run(summary, out, code)
+
+
+def _add_external_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("services started elsewhere (docker compose, other machines)")
+    g.add_argument("--prepare", action="store_true",
+                   help="only write OUT/scenario.toml for them (an earlier run's files in OUT "
+                        "move to OUT/previous-<ns>/) and exit; with --run-id and --connect "
+                        "(the router's endpoint; default services.router) also the run's "
+                        "credentials (OUT/credentials.json; not with --insecure)")
+    g.add_argument("--external", action="store_true",
+                   help="start no services: wait for the ones the scenario names (run with "
+                        "--run RUN_ID --scenario OUT/scenario.toml), start, watch, stop and "
+                        "summarise the run")
+    g.add_argument("--run-id", default=None,
+                   help="the run id the services were given (default services.run_id)")
+    g.add_argument("--connect", action="append", default=[], metavar="ENDPOINT", type=endpoint,
+                   help="--external: Zenoh endpoint to connect to, e.g. tcp/router:7447")
+    g.add_argument("--listen", action="append", default=[], metavar="ENDPOINT", type=endpoint,
+                   help="--external: Zenoh endpoint to listen on, e.g. tcp/0.0.0.0:7447")
+    g.add_argument("--credentials", type=Path, default=None, metavar="FILE",
+                   help="--external: the supervisor's credentials (a run's credentials.json "
+                        "or its credentials-supervisor.json; default OUT/credentials.json if "
+                        "there is one)")
+
+
+def cmd_run_external(args: argparse.Namespace, scenario: Scenario, out: Path) -> int:
+    from dqpid.services.supervisor.external import run_external
+    from dqpid.services.supervisor.prepare import prepare
+
+    run_id = args.run_id or scenario.services.run_id
+    if args.prepare:
+        # With the router's endpoint and the run id known, the run's credentials too.
+        hub = None if args.insecure else (args.connect or [scenario.services.router or None])[0]
+        path = prepare(scenario, out, run_id, hub)
+        secured = " and credentials.json" if hub is not None and run_id else ""
+        print(f"dqpid run --prepare: wrote {path}{secured}", flush=True)
+        return 0
+    if not run_id:
+        return fail("--external needs --run-id ID (or services.run_id): the id the services "
+                    "were started with")
+    print(f"dqpid run {args.scenario} ({scenario.mode}, services started elsewhere, run "
+          f"{run_id}) -> {out}", flush=True)
+    if args.insecure:
+        print(INSECURE_WARNING, file=sys.stderr, flush=True)
+    code, summary = run_external(scenario, out, run_id, connect=args.connect,
+                                 listen=args.listen, progress=not args.quiet,
+                                 insecure=args.insecure, credentials=args.credentials)
+    return _report_run(summary, out, code)
+
+
+def cmd_compose_secrets(args: argparse.Namespace) -> int:
+    from dqpid.services.supervisor.compose_secrets import chosen_profiles, make_secrets
+
+    check_out_dir(args.out)
+    made = make_secrets(args.out, chosen_profiles(args.scenarios, args.profiles))
+    for profile, creds in made.items():
+        print(f"{profile}: fresh credentials for {', '.join(creds.roles)} in "
+              f"{args.out / profile}", flush=True)
+    return 0
+
+
+def _report_run(summary: dict[str, Any], out: Path, code: int) -> int:
+    from dqpid.services.supervisor.summary import final_line, report_lines
+
+    try:
+        write_json(out / "summary.json", summary)
+    except OutputError as exc:  # e.g. the disk that filled up during the run
+        summary["failed"] = "; ".join(filter(None, (summary.get("failed"), str(exc))))
+        code = code or 1
+    if "metrics" in summary:
+        print(format_summary(summary))
+    if "against" in summary:
+        from dqpid.baseline_comparison import comparison_lines
+
+        print("\n".join(comparison_lines(summary["against"])))
+    print("\n".join(report_lines(summary, out)), flush=True)
+    if code != 0:  # the last line says what went wrong, whatever was printed before
+        print(final_line(summary, out, code), file=sys.stderr, flush=True)
+    return code
