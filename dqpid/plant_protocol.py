@@ -59,9 +59,11 @@ MODE_RATES: dict[str, tuple[str, str]] = {
 SEQUENCE = f"""\
 ## Sequence
 
-1. Open a Zenoh session to the run's hub endpoint (in the run folder: `credentials.json`'s
-   `hub` with the plant's user and password where the run has credentials, else
-   `pids.json`'s `hub`; the run id is `pids.json`'s `run_id`). Multicast scouting off.
+1. Open a Zenoh session to the run's hub endpoint (in the run folder: the `hub` of
+   `credentials-<plant>.json`, the plant's role only, or of `credentials.json`, with the
+   plant's user and password and the TLS CA, a path relative to the file, where the run has
+   credentials; else `pids.json`'s `hub`; the run id is `pids.json`'s `run_id`). Multicast
+   scouting off.
 2. Declare the liveliness token `alive/plant/<plant>`, subscribe to `control` and to
    `agent/<agent>/gains` (agent *i* drives plant *i*), publish Lifecycle `starting`, then
    `ready` with `scenario_sha256` = the SHA-256 of the run folder's `scenario.toml` (the
@@ -97,6 +99,19 @@ Every float must be finite: a message with NaN or infinity is rejected whole and
 Payloads are msgpack (the schemas below describe the same structure); the field `type` is the
 message's tag. Schema version {SCHEMA_VERSION}.
 """
+
+
+def escape_html(text: str) -> str:
+    """`text` with `<` and `>` escaped outside its code spans (inside one a backslash would
+    show), so that Markdown takes `<run>` for text, not for an HTML tag."""
+    parts = text.split("`")
+    return "`".join(p if i % 2 else p.replace("<", "\\<").replace(">", "\\>")
+                    for i, p in enumerate(parts))
+
+
+def table_row(cells: Sequence[str]) -> str:
+    """One Markdown table row of `cells`, each escaped outside its code spans."""
+    return "| " + " | ".join(escape_html(c) for c in cells) + " |"
 
 
 def plant_rows() -> tuple[tuple[TopicSpec, str], ...]:
@@ -153,8 +168,8 @@ def fields_table(tag: str) -> list[str]:
              "| field | type | required |", "|---|---|---|"]
     for name, prop in schema["properties"].items():
         default = "" if name in required else f"no (default {json.dumps(prop.get('default'))})"
-        lines.append(f"| `{name}` | {_type_text(prop)} | {'yes' if name in required else default}"
-                     " |")
+        lines.append(table_row((f"`{name}`", _type_text(prop),
+                                "yes" if name in required else default)))
     return [*lines, "", f"JSON Schema: [{SCHEMA_DIR}/{tag}.json]({SCHEMA_DIR}/{tag}.json)", ""]
 
 
@@ -177,13 +192,14 @@ def page() -> str:
         "## Topics", "",
         "Keys are under `dqpid/<run>/`; `<plant>` is the plant's id (`plant0`), `<agent>` its "
         "agent's (`agent0`), `<service>` is `plant` and `<id>` the plant's id.", "",
-        "| the plant | key under dqpid/\\<run\\>/ | payload | QoS | lockstep | realtime |",
+        table_row(("the plant", "key under dqpid/<run>/", "payload", "QoS", "lockstep",
+                   "realtime")),
         "|---|---|---|---|---|---|",
     ]
     for spec, role in rows:
         lock, real = MODE_RATES[spec.key]
-        key = spec.key.removeprefix(topics.PREFIX).replace("<", "\\<").replace(">", "\\>")
-        lines.append(f"| {role} | `{key}` | {spec.payload} | {spec.qos()} | {lock} | {real} |")
+        key = spec.key.removeprefix(topics.PREFIX)
+        lines.append(table_row((role, f"`{key}`", spec.payload, spec.qos(), lock, real)))
     lines += ["", "QoS: reliable with CongestionControl.BLOCK for everything that must arrive "
               "(Zenoh's default DROP lost 35-46 % of a fast stream here); heartbeats are "
               "best-effort DROP; the liveliness token, not the heartbeat, says the plant is "

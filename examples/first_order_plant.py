@@ -11,9 +11,15 @@ computer. To drive real hardware, replace `FirstOrderPlant` (apply a command, re
 measurement and a pose); everything else is the protocol of docs/plant-protocol.md.
 
 The run folder tells it where to connect: `pids.json` (the run id and the supervisor's hub
-endpoint), `credentials.json` where the run has credentials (the hub, this plant's user and
-password, the TLS root certificate), and `scenario.toml` (the timing, the set points, the gain
-layout; its SHA-256 goes into "ready" so the supervisor can tell a plant that read another).
+endpoint), the credentials where the run has them (the hub, this plant's user and password, the
+TLS root certificate, relative to the file): `credentials-plant<I>.json` (this plant's role
+only, the file to copy to another machine) or else `credentials.json` (every role), or the file
+`--credentials` names; and `scenario.toml` (the timing, the set points, the gain layout; its
+SHA-256 goes into "ready" so the supervisor can tell a plant that read another). On another
+machine copy the run folder's `scenario.toml`, `credentials-plant0.json` and `tls/ca.pem` into
+a folder of the same layout and add `--run ID` (no pids.json there), and `--schemas` where
+docs/schemas is not next to this file. A hub it cannot reach within 10 s is one line and
+exit 1.
 
 The messages are msgspec Structs that mirror the published JSON Schemas (docs/schemas/): at
 start each Struct's schema is compared with the published file (a mismatch is one line and
@@ -30,6 +36,7 @@ import json
 import math
 import os
 import queue
+import re
 import signal
 import sys
 import threading
@@ -147,7 +154,9 @@ def check_schemas(folder: Path) -> None:
         try:
             published = json.loads(path.read_text(encoding="utf-8"))
         except (OSError, json.JSONDecodeError) as exc:
-            raise SystemExit(f"first_order_plant: cannot read the schema {path}: {exc}") from None
+            raise SystemExit(f"first_order_plant: cannot read the schema {path}: {exc} "
+                             "(give --schemas DIR: docs/schemas of the DQPID checkout)"
+                             ) from None
         schema = msgspec.json.schema(cls)
         # Through JSON, as the published file went: a tuple default becomes a list.
         mine = json.loads(msgspec.json.encode(schema["$defs"][schema["$ref"].rsplit("/", 1)[-1]]))
@@ -249,12 +258,15 @@ class PiLoop:
 
 # --- the run folder and the session ---------------------------------------------------------
 def read_run_dir(run_dir: Path, plant_id: str, wait_s: float, run: str | None = None,
-                 connect: str | None = None) -> dict[str, Any]:
+                 connect: str | None = None, credentials: Path | None = None) -> dict[str, Any]:
     """Where and who to connect as: run id, hub, user/password, TLS CA, mode, scenario.
 
     The run id and the hub come from pids.json, which `dqpid run` writes once it listens; a
-    run whose services someone else started (`dqpid run --external`, docker compose) has
-    none: give `run` and `connect` then. A scenario with a router is joined through it.
+    run whose services someone else started (`dqpid run --external`, docker compose), or a
+    run on another machine, has none here: give `run` (and `connect` where no credentials
+    name the hub) then. A scenario with a router is joined through it. The credentials are
+    `credentials` if given, else the run folder's file of this plant's role only
+    (credentials-<plant>.json, the one to copy to another machine) or its credentials.json.
     """
     deadline = time.monotonic() + wait_s
     pids: dict[str, Any] = {}
@@ -269,7 +281,8 @@ def read_run_dir(run_dir: Path, plant_id: str, wait_s: float, run: str | None = 
             pass
         if not pids and time.monotonic() > deadline:
             raise SystemExit(f"first_order_plant: no run is starting in {run_dir} after "
-                             f"{wait_s:g} s (start `dqpid run ... --out {run_dir}` first)")
+                             f"{wait_s:g} s (start `dqpid run ... --out {run_dir}` first; "
+                             "for a run on another machine give --run ID)")
         time.sleep(0 if pids else 0.1)
     text = (run_dir / "scenario.toml").read_bytes()
     scenario = tomllib.loads(text.decode("utf-8"))
@@ -277,18 +290,51 @@ def read_run_dir(run_dir: Path, plant_id: str, wait_s: float, run: str | None = 
     bus = {"run": pids["run_id"], "hub": connect or router or pids["hub"],
            "mode": "client" if router else "peer", "user": None, "password": None, "ca": None,
            "scenario": scenario, "sha256": hashlib.sha256(text).hexdigest()}
-    creds_path = run_dir / "credentials.json"
-    if creds_path.exists():
-        creds = json.loads(creds_path.read_text(encoding="utf-8"))
-        role = creds["roles"].get(plant_id)
-        if role is None:
-            raise SystemExit(f"first_order_plant: {creds_path} has no role {plant_id!r}")
-        ca = (creds.get("tls") or {}).get("root_ca_certificate")  # relative to the file
-        bus.update(hub=connect or creds["hub"], user=role["user"], password=role["password"],
-                   ca=None if ca is None else str(creds_path.parent / ca))
+    creds_path = credentials if credentials is not None else credentials_in(run_dir, plant_id)
+    if creds_path is not None:
+        bus.update(read_credentials(creds_path, plant_id, connect))
     if not bus["hub"]:
         raise SystemExit("first_order_plant: --run needs --connect ENDPOINT (where the run is)")
     return bus
+
+
+def credentials_in(run_dir: Path, plant_id: str) -> Path | None:
+    """The run folder's credentials for `plant_id`: its own role's file if there is one."""
+    for name in (f"credentials-{plant_id}.json", "credentials.json"):
+        if (run_dir / name).exists():
+            return run_dir / name
+    return None
+
+
+def read_credentials(path: Path, plant_id: str, connect: str | None) -> dict[str, Any]:
+    """The hub, `plant_id`'s user and password and the TLS CA of a run's credentials file
+    (credentials.json, or credentials-<plant>.json with that role only)."""
+    try:
+        creds = json.loads(path.read_text(encoding="utf-8"))
+        roles, hub = creds["roles"], creds["hub"]
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise SystemExit(f"first_order_plant: cannot read the credentials {path}: "
+                         f"{type(exc).__name__}: {exc}") from None
+    role = roles.get(plant_id)
+    if role is None:
+        raise SystemExit(f"first_order_plant: {path} has no role {plant_id!r} (it has "
+                         f"{', '.join(sorted(roles))})")
+    ca = (creds.get("tls") or {}).get("root_ca_certificate")  # relative to the file
+    return {"hub": connect or hub, "user": role["user"], "password": role["password"],
+            "ca": None if ca is None else str(path.parent / ca)}
+
+
+def open_session(bus: dict[str, Any]) -> zenoh.Session:
+    """The session to the run's hub; SystemExit with one line if it cannot be opened."""
+    try:
+        return zenoh.open(zenoh_config(bus))
+    except zenoh.ZError as exc:
+        why = re.sub(r"\s+at \S+\.rs:\d+\.?$", "", " ".join(str(exc).split()))
+        tls = (", or a CA that did not sign the hub's certificate (take the run's tls/ca.pem)"
+               if bus["hub"].startswith("tls/") else "")
+        raise SystemExit(f"first_order_plant: cannot connect to {bus['hub']} ({why}); likely: "
+                         "no router listening there, credentials of an earlier run (every run "
+                         f"makes new ones){tls}") from None
 
 
 def zenoh_config(bus: dict[str, Any]) -> zenoh.Config:
@@ -297,6 +343,9 @@ def zenoh_config(bus: dict[str, Any]) -> zenoh.Config:
     cfg.insert_json5("connect/endpoints", json.dumps([bus["hub"]]))
     cfg.insert_json5("listen/endpoints", "[]")  # it connects out: no port to open on a robot
     cfg.insert_json5("scouting/multicast/enabled", "false")
+    # Fail to open, rather than retry unheard, when the hub is not there within 10 s.
+    cfg.insert_json5("connect/timeout_ms", "10000")
+    cfg.insert_json5("connect/exit_on_failure", "true")
     if bus["user"]:
         cfg.insert_json5("transport/auth/usrpwd/user", json.dumps(bus["user"]))
         cfg.insert_json5("transport/auth/usrpwd/password", json.dumps(bus["password"]))
@@ -541,16 +590,20 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--connect", default=None, metavar="ENDPOINT",
                    help="where to connect instead of the run folder's hub, e.g. "
                         "tcp/10.0.0.1:7447")
+    p.add_argument("--credentials", type=Path, default=None, metavar="FILE",
+                   help="the run's credentials for this plant (default: the run folder's "
+                        "credentials-plant<I>.json, else its credentials.json)")
     args = p.parse_args(argv)
     check_schemas(args.schemas)
     plant_id, agent_id = f"plant{args.index}", f"agent{args.index}"
-    bus = read_run_dir(args.run_dir, plant_id, args.wait_s, args.run, args.connect)
+    bus = read_run_dir(args.run_dir, plant_id, args.wait_s, args.run, args.connect,
+                       args.credentials)
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
     print(f"first_order_plant: {plant_id} joins run {bus['run']} at {bus['hub']} "
           f"({bus['scenario']['mode']})", flush=True)
-    with zenoh.open(zenoh_config(bus)) as session:
+    with open_session(bus) as session:
         node = PlantNode(session, bus, plant_id, agent_id, args.index, stop)
         try:
             code = node.serve()

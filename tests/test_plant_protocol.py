@@ -33,9 +33,12 @@ def test_the_page_names_every_topic_a_plant_speaks_with_both_rates() -> None:
     assert {spec for spec, _ in rows} >= {topics.PLANT_STATE, topics.PLANT_STEP,
                                           topics.AGENT_GAINS, topics.CONTROL}
     for spec, role in rows:
-        lock, real = MODE_RATES[spec.key]
-        key = spec.key.removeprefix(topics.PREFIX).replace("<", "\\<").replace(">", "\\>")
+        lock, real = (r.replace("<", "\\<") for r in MODE_RATES[spec.key])  # no code spans
+        key = spec.key.removeprefix(topics.PREFIX)  # in a code span: as it is, no escapes
         assert f"| {role} | `{key}` | {spec.payload} | {spec.qos()} | {lock} | {real} |" in text
+    assert "| key under dqpid/\\<run\\>/ |" in text  # outside a code span: escaped
+    spans = text.replace("```", "").split("`")[1::2]
+    assert spans and not [s for s in spans if "\\<" in s or "\\>" in s]  # a \ would show
     for tag in ("PlantState", "StepResult", "GainCommand", "RunControl", "Lifecycle"):
         assert f"### {tag}" in text
 

@@ -150,3 +150,88 @@ def test_a_run_started_elsewhere_is_joined_by_its_id_and_endpoint(example: Modul
 def test_it_waits_for_a_run_and_then_says_so(example: ModuleType, tmp_path: Path) -> None:
     with pytest.raises(SystemExit, match=r"no run is starting in .* after 0.2 s"):
         example.read_run_dir(tmp_path, "plant0", 0.2)
+
+
+def role_file(folder: Path, name: str, user: str, ca: str | None) -> Path:
+    """A credentials file of one role, as `dqpid run` writes credentials-plant0.json."""
+    path = folder / name
+    path.write_text(json.dumps({"hub": "tls/10.0.0.1:7447",
+                                "roles": {"plant0": {"user": user, "password": "pw",
+                                                     "kind": "plant"}},
+                                "tls": None if ca is None else {"root_ca_certificate": ca},
+                                "token": "00", "live_token": ""}))
+    return path
+
+
+def test_in_a_run_folder_the_plants_own_role_file_comes_first(example: ModuleType,
+                                                              tmp_path: Path) -> None:
+    every = {"hub": "tls/10.0.0.1:7447", "tls": {"root_ca_certificate": "tls/ca.pem"},
+             "roles": {"plant0": {"user": "from-every", "password": "x"}}}
+    run_dir = write_run_dir(tmp_path, every)
+    assert example.read_run_dir(run_dir, "plant0", 1.0)["user"] == "from-every"
+    role_file(run_dir, "credentials-plant0.json", "from-own", "tls/ca.pem")
+    bus = example.read_run_dir(run_dir, "plant0", 1.0)
+    assert (bus["user"], bus["ca"]) == ("from-own", str(run_dir / "tls" / "ca.pem"))
+
+
+def test_credentials_copied_elsewhere_are_read_with_their_ca_beside_them(
+    example: ModuleType, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Another machine: the run folder's scenario.toml, one role's file and tls/ca.pem, no
+    pids.json; --run names the run, the hub comes from the file."""
+    (tmp_path / "copy").mkdir()
+    run_dir = write_run_dir(tmp_path / "copy", None)
+    (run_dir / "pids.json").unlink()
+    creds = role_file(tmp_path, "mine.json", "p0", "tls/ca.pem")
+    monkeypatch.chdir("/")
+    bus = example.read_run_dir(run_dir, "plant0", 1.0, "lab-1", None, creds)
+    assert (bus["run"], bus["hub"], bus["user"], bus["ca"]) == (
+        "lab-1", "tls/10.0.0.1:7447", "p0", str(tmp_path / "tls" / "ca.pem"))
+    with pytest.raises(SystemExit, match=r"mine.json has no role 'plant1' \(it has plant0\)"):
+        example.read_run_dir(run_dir, "plant1", 1.0, "lab-1", None, creds)
+    with pytest.raises(SystemExit, match=r"cannot read the credentials .*missing\.json"):
+        example.read_run_dir(run_dir, "plant0", 1.0, "lab-1", None, tmp_path / "missing.json")
+
+
+def test_main_takes_a_credentials_file(example: ModuleType, tmp_path: Path,
+                                       monkeypatch: pytest.MonkeyPatch) -> None:
+    (tmp_path / "run").mkdir()
+    run_dir = write_run_dir(tmp_path / "run", None)
+    creds = role_file(tmp_path, "c.json", "p0", None)
+    seen: list[dict[str, object]] = []
+
+    def refuse(bus: dict[str, object]) -> None:
+        seen.append(bus)
+        raise SystemExit(1)
+    monkeypatch.setattr(example, "open_session", refuse)
+    with pytest.raises(SystemExit):
+        example.main(["--run-dir", str(run_dir), "--credentials", str(creds)])
+    assert (seen[0]["user"], seen[0]["hub"]) == ("p0", "tls/10.0.0.1:7447")
+
+
+def test_a_hub_it_cannot_reach_is_one_line_naming_the_endpoint_and_the_causes(
+    example: ModuleType, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    bus = example.read_run_dir(write_run_dir(tmp_path, None), "plant0", 1.0)
+    cfg = json.loads(str(example.zenoh_config(bus)))
+    assert cfg["connect"]["exit_on_failure"] is True  # else a peer retries unheard forever
+
+    def unreachable(cfg: object) -> None:
+        raise example.zenoh.ZError("Unable to connect to any of [Single(tls/10.0.0.1:7447)]!"
+                                   "  at /src/zenoh/orchestrator.rs:447.")
+    monkeypatch.setattr(example.zenoh, "open", unreachable)
+    for hub, tls in (("tcp/127.0.0.1:7001", False), ("tls/10.0.0.1:7447", True)):
+        with pytest.raises(SystemExit) as exc:
+            example.open_session({**bus, "hub": hub})
+        line = str(exc.value.code)
+        assert "\n" not in line and ".rs:" not in line
+        assert line.startswith(f"first_order_plant: cannot connect to {hub} (Unable to connect")
+        assert "no router listening there" in line and "an earlier run" in line
+        assert ("tls/ca.pem" in line) is tls
+
+
+def test_without_the_schemas_next_to_it_the_error_names_the_option(example: ModuleType,
+                                                                   tmp_path: Path) -> None:
+    with pytest.raises(SystemExit, match=r"cannot read the schema .*PlantState.json: .*"
+                                         r"\(give --schemas DIR"):
+        example.check_schemas(tmp_path)
