@@ -105,7 +105,7 @@ def generate(
     return render(data), data
 
 
-def render(data: dict[str, Any]) -> str:
+def render(data: dict[str, Any], docs: Path = Path("docs")) -> str:
     """The page of `generate`'s data; the sections other commands measured are read now."""
     aggs, sweeps, m = data["standard"], data["sweep"], data["measured"]
     seeds = m["seeds"]
@@ -126,7 +126,9 @@ def render(data: dict[str, Any]) -> str:
         "signal the PID and the learner see; raw = the measurement before the filter, which shows "
         "overshoot that filtering hides.",
         "",
-        "Variants: " + "; ".join(f"`{v.name}`: {v.about}" for v in STANDARD_VARIANTS.values()),
+        # The variants measured (a page rendered again may predate a newer standard variant).
+        "Variants: " + "; ".join(f"`{v.name}`: {v.about}" for v in STANDARD_VARIANTS.values()
+                                 if any(v.name in agg for agg in aggs.values())),
         "",
         "## Targets",
         "",
@@ -137,7 +139,7 @@ def render(data: dict[str, Any]) -> str:
         *losses_section(aggs),
         "",
         DISCUSSION,
-        *extras(Path("docs")),
+        *extras(docs),
     ]
     for name, agg in aggs.items():
         for signal, label in (("metrics", "filtered signal"), ("metrics_raw", "raw signal")):
