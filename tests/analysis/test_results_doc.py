@@ -19,7 +19,8 @@ def test_results_md_is_its_json_rendered_with_the_current_pages() -> None:
 
 def test_it_names_only_the_variants_it_measured() -> None:
     data = json.loads((DOCS / "results.json").read_text())
-    variants = next(line for line in render(data, DOCS).splitlines() if line.startswith("Variants: "))
+    lines = render(data, DOCS).splitlines()
+    variants = next(line for line in lines if line.startswith("Variants: "))
     measured = {v for agg in data["standard"].values() for v in agg}
     named = {part.split("`")[1] for part in variants[len("Variants: "):].split("; ")}
     assert named == measured
