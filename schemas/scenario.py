@@ -358,8 +358,14 @@ def validation_message(exc: msgspec.ValidationError) -> str:
             what += f" (did you mean `{close[0]}`?)"
     elif what.startswith("Invalid enum value"):
         info = _type_at(root, path)
-        if isinstance(info, msgspec.inspect.LiteralType):
-            what += f" (expected one of {', '.join(repr(v) for v in info.values)})"
+        members = info.types if isinstance(info, msgspec.inspect.UnionType) else (info,)
+        choices = [repr(v) for t in members if isinstance(t, msgspec.inspect.LiteralType)
+                   for v in t.values]
+        if any(isinstance(t, (msgspec.inspect.VarTupleType, msgspec.inspect.TupleType))
+               for t in members):  # e.g. initial_gains: a name or the gains themselves
+            choices.append("a list of numbers")
+        if choices:
+            what += f" (expected one of {', '.join(choices)})"
     return f"{path}: {what}"
 
 

@@ -83,6 +83,9 @@ def test_an_unknown_key_gets_the_closest_known_one_suggested(raw: dict[str, Any]
      "'quadrotor')"),
     ({"name": "x", "agent": {"gain_param": "kd"}},
      "$.agent.gain_param: Invalid enum value 'kd' (expected one of 'ki', 'ti')"),
+    ({"name": "x", "agent": {"initial_gains": "auto"}},
+     "$.agent.initial_gains: Invalid enum value 'auto' (expected one of 'autotune', 'random', "
+     "a list of numbers)"),
     ({"name": "x", "agent": {"gain_param": "ti", "gain_form": "pid"}},
      "$.agent.gain_param: 'ti' is the authors' PI (Kp, Ti) and needs gain_form 'pi'"),
 ])
