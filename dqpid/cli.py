@@ -85,6 +85,8 @@ def cmd_sim(args: argparse.Namespace) -> int:
     print(format_summary(result.summary))
     print(f"wrote {out / 'summary.json'} and {out / 'trace.npz'}"
           + (f" and {out / 'run.mcap'}" if args.record else ""))
+    if "stopped" in result.summary:  # Ctrl-C: what ran is kept and summarised
+        return fail(f"stopped {result.summary['stopped']} (the files cover those steps)", 130)
     return 0
 
 

@@ -128,13 +128,18 @@ def run_inprocess(
     if baseline is not None:
         fixed = (np.asarray(tuned.gains) if tuned is not None
                  else baseline_gains(scenario, baseline))
-        for step in range(scenario.steps):
-            res = loop.step(fixed)
-            record_step(trace, res, 0, _fixed_step_extra(fixed))
-            seen.stepped(step, res)
+        done = 0
+        try:
+            for step in range(scenario.steps):
+                res = loop.step(fixed)
+                record_step(trace, res, 0, _fixed_step_extra(fixed))
+                seen.stepped(step, res)
+                done = step + 1
+        except KeyboardInterrupt:  # Ctrl-C: summarise the steps run, as `dqpid run` does
+            pass
         wall = time.perf_counter() - start
-        return InprocessResult(summarize_inprocess(scenario, trace, None, baseline, wall, loop),
-                               trace, None)
+        summary = summarize_inprocess(scenario, trace, None, baseline, wall, loop)
+        return InprocessResult(_said_stopped(summary, done, scenario.steps), trace, None)
     agent = make_agent(scenario, local_replay=False)
     if tuned is not None:
         agent.start_from(tuned.gains)
@@ -142,28 +147,51 @@ def run_inprocess(
                            agent_id=AGENT_ID, plant_id=PLANT_ID)
     seen.started(obs, tuned.gains if tuned is not None else ())
     t_ns = sim_time_ns(loop.t_s)
-    for step in range(scenario.steps):
-        gains = learner.act(step, obs, t_ns)
-        depth = max(agent.status().depth)  # depth of the tables this step's action came from
-        res = loop.step(gains)
-        seen.stepped(step, res)
-        obs, t_ns = res.observation(), sim_time_ns(res.t_s[-1])
-        transition = learner.learn(obs).transition
-        status = agent.status()
-        extra = {
-            "reward": list(transition.reward),
-            "epsilon": float(np.mean(status.epsilon)),
-            "max_depth": status.max_depth,
-            "tables": status.tables,
-            "centroids": status.centroids,
-        }
-        record_step(trace, res, depth, extra)
-        if progress is not None:
-            progress(step, extra)
-    learner.finish(scenario.steps, t_ns)
+    done, t_ns = _learn(scenario, agent, learner, loop, trace, seen, obs, t_ns, progress)
+    learner.finish(done, t_ns)
     wall = time.perf_counter() - start
     summary = summarize_inprocess(scenario, trace, agent, baseline, wall, loop)
-    return InprocessResult(summary=summary, trace=trace, agent=agent)
+    return InprocessResult(summary=_said_stopped(summary, done, scenario.steps), trace=trace,
+                           agent=agent)
+
+
+def _said_stopped(summary: dict[str, Any], done: int, steps: int) -> dict[str, Any]:
+    """A run cut short by Ctrl-C says so, and how far it got (metrics cover those steps)."""
+    if done < steps:
+        summary.update(steps_done=done, stopped=f"by SIGINT after {done} of {steps} steps")
+    return summary
+
+
+def _learn(scenario: Scenario, agent: Agent, learner: LearningStep, loop: ControlLoop,
+           trace: RunTrace, seen: RunObserver, obs: StepObservation, t_ns: int,
+           progress: Progress | None) -> tuple[int, int]:
+    """The learning steps (act, step the plant, learn, record): how many were complete and
+    the sim time at the end of the last. Ctrl-C ends them early (`dqpid run` summarises the
+    steps run too); a step it cut is not counted."""
+    done, t_done = 0, t_ns
+    try:
+        for step in range(scenario.steps):
+            gains = learner.act(step, obs, t_ns)
+            depth = max(agent.status().depth)  # depth of the tables this step's action came from
+            res = loop.step(gains)
+            seen.stepped(step, res)
+            obs, t_ns = res.observation(), sim_time_ns(res.t_s[-1])
+            transition = learner.learn(obs).transition
+            status = agent.status()
+            extra = {
+                "reward": list(transition.reward),
+                "epsilon": float(np.mean(status.epsilon)),
+                "max_depth": status.max_depth,
+                "tables": status.tables,
+                "centroids": status.centroids,
+            }
+            record_step(trace, res, depth, extra)
+            done, t_done = step + 1, t_ns
+            if progress is not None:
+                progress(step, extra)
+    except KeyboardInterrupt:
+        pass
+    return done, t_done
 
 
 def run_autotune(loop: ControlLoop, trace: RunTrace,

@@ -277,3 +277,26 @@ def test_against_with_a_plant_of_ones_own_is_refused_before_the_run(
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "plant kind 'external' has none here" in err[0]
     assert not out.exists()  # nothing was started
+
+
+def test_ctrl_c_in_dqpid_sim_writes_what_ran_and_exits_130(tmp_path: Path) -> None:
+    import json
+    import signal
+
+    out = tmp_path / "sim"
+    proc = subprocess.Popen([sys.executable, "-m", "dqpid", "sim", "scenarios/husky.toml",
+                             "--steps", "2000", "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert proc.stdout is not None
+    for line in proc.stdout:  # the first progress line: learning steps are running
+        if line.strip().startswith("step"):
+            break
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    summary = json.loads((out / "summary.json").read_text())
+    done = summary["steps_done"]
+    assert 200 <= done < 2000  # the progress line came at step 200, the signal after it
+    assert err.strip().splitlines()[-1] == (f"dqpid: stopped by SIGINT after {done} of 2000 "
+                                            "steps (the files cover those steps)")
+    assert (out / "trace.npz").is_file() and "Traceback" not in err

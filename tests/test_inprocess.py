@@ -139,3 +139,18 @@ def test_the_authors_variant_learns_and_records_kp_and_ti() -> None:
     assert np.all(tuned == expected)
     adaptive = run_inprocess(with_overrides(sc, steps=5), baseline="adaptive")
     assert np.all(adaptive.trace.arrays()["gains"][800:, 1::2] > 0)
+
+
+def test_a_ctrl_c_keeps_the_steps_run_and_says_how_far_it_got() -> None:
+    def interrupt_after_ten(step: int, info: dict[str, object]) -> None:
+        if step == 9:
+            raise KeyboardInterrupt
+
+    sc = scenario("husky", steps=40)
+    cut = run_inprocess(sc, progress=interrupt_after_ten)
+    assert cut.summary["steps_done"] == 10
+    assert cut.summary["stopped"] == "by SIGINT after 10 of 40 steps"
+    whole = run_inprocess(with_overrides(sc, steps=10))  # the same ten steps, not cut
+    assert np.array_equal(cut.trace.arrays()["y_filt"], whole.trace.arrays()["y_filt"])
+    assert cut.summary["metrics"] == whole.summary["metrics"]
+    assert "stopped" not in whole.summary
