@@ -23,7 +23,7 @@
 # fails before the router or any service starts: no profile runs on an open bus. Make them
 # afresh before each `up`.
 
-x-dqpid: &dqpid
+x-dqpid-image: &image
   image: ${DQPID_IMAGE:-dqpid}
   build:
     context: .
@@ -31,6 +31,8 @@ x-dqpid: &dqpid
       BASE: ${DQPID_BASE:-python:3.11-slim}
   init: true
   restart: "no"
+x-dqpid: &dqpid
+  <<: *image
   networks: [dqpid]
   volumes:
     - runs:/runs
@@ -39,13 +41,7 @@ x-dqpid: &dqpid
 services:
   # --- fresh credentials for the profiles named (default: every one), in DQPID_SECRETS
   secrets:
-    image: ${DQPID_IMAGE:-dqpid}
-    build:
-      context: .
-      args:
-        BASE: ${DQPID_BASE:-python:3.11-slim}
-    init: true
-    restart: "no"
+    <<: *image
     profiles: ["secrets"]
     network_mode: none
     volumes:

@@ -87,13 +87,7 @@ HEADER = """\
 SECRETS_SERVICE = """\
   # --- fresh credentials for the profiles named (default: every one), in DQPID_SECRETS
   secrets:
-    image: ${DQPID_IMAGE:-dqpid}
-    build:
-      context: .
-      args:
-        BASE: ${DQPID_BASE:-python:3.11-slim}
-    init: true
-    restart: "no"
+    <<: *image
     profiles: ["secrets"]
     network_mode: none
     volumes:
@@ -104,7 +98,7 @@ SECRETS_SERVICE = """\
 """
 
 COMMON = """\
-x-dqpid: &dqpid
+x-dqpid-image: &image
   image: ${DQPID_IMAGE:-dqpid}
   build:
     context: .
@@ -112,6 +106,8 @@ x-dqpid: &dqpid
       BASE: ${DQPID_BASE:-python:3.11-slim}
   init: true
   restart: "no"
+x-dqpid: &dqpid
+  <<: *image
   networks: [dqpid]
   volumes:
     - runs:/runs
