@@ -13,6 +13,7 @@ run's CA, with the run's live token, and every other attempt is refused and coun
 from __future__ import annotations
 
 import json
+import socket
 import ssl
 from collections import defaultdict
 from pathlib import Path
@@ -134,7 +135,7 @@ def test_beyond_loopback_only_a_viewer_with_the_runs_token_watches(launch: Launc
     assert refused(f"{base}/?token={creds.live_token[::-1]}", ca) == 401
     client = watch(f"{base}/?token={creds.live_token}", ca)
     assert run.wait(90) == 0, run.stderr()
-    assert f"wss://0.0.0.0:{port}/?token=<live_token>" in run.stdout()
+    assert f"wss://{socket.gethostname()}:{port}/?token=<live_token>" in run.stdout()
     assert ("live view live0: 1 viewers admitted, 2 refused (no_token 1, wrong_token 1)"
             in run.stdout())
     assert creds.live_token not in run.stdout() + run.stderr()
