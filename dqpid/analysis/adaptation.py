@@ -109,25 +109,35 @@ def phases(scenario: Scenario, tune: Tuner = grid_oracle) -> list[Phase]:
     return out
 
 
-def phase_iae(scenario: Scenario, seed: int, schedule: Sequence[Phase],
-              gains: Sequence[float] | None = None) -> Array:
-    """(phases, DOFs) IAE of the filtered signal of one seed's run: `gains` held throughout,
-    or (None) each phase's oracle held during its phase."""
+def held_run(scenario: Scenario, seed: int, schedule: Sequence[Phase],
+             gains: Sequence[float] | None = None) -> dict[str, Array]:
+    """Per-tick arrays (t_s, ref, y_filt, y_raw) of one seed's run: `gains` held throughout,
+    or (None) each phase's oracle held during its phase (the per-phase oracle run)."""
     run = msgspec.structs.replace(scenario, seed=seed)
     loop = ControlLoop(run, seed=stream(seed, "plant"))
     loop.reset()
     first_step = [math.ceil(p.start_s / run.step_s - 1e-9) for p in schedule]
-    ends = np.array([p.end_s for p in schedule])
-    total = np.zeros((len(schedule), N_DOF))
+    parts: dict[str, list[Array]] = {"t_s": [], "ref": [], "y_filt": [], "y_raw": []}
     for step in range(run.steps):
         if gains is not None:
             wanted: Sequence[float] = gains
         else:
             wanted = schedule[max(i for i, s in enumerate(first_step) if s <= step)].oracle
         res = loop.step(wanted)  # given every step, as `dqpid sim --baseline` does
-        which = np.searchsorted(ends, res.t_s - 1e-9)  # tick ending at t belongs to (start, end]
-        np.add.at(total, np.minimum(which, len(schedule) - 1),
-                  np.abs(res.ref - res.y_filt) * loop.dt_s)
+        for key, chunk in parts.items():
+            chunk.append(getattr(res, key))
+    return {key: np.concatenate(chunk) for key, chunk in parts.items()}
+
+
+def phase_iae(scenario: Scenario, seed: int, schedule: Sequence[Phase],
+              gains: Sequence[float] | None = None) -> Array:
+    """(phases, DOFs) IAE of the filtered signal of one seed's `held_run`."""
+    ticks = held_run(scenario, seed, schedule, gains)
+    ends = np.array([p.end_s for p in schedule])
+    which = np.searchsorted(ends, ticks["t_s"] - 1e-9)  # tick ending at t belongs to (start, end]
+    total = np.zeros((len(schedule), N_DOF))
+    np.add.at(total, np.minimum(which, len(schedule) - 1),
+              np.abs(ticks["ref"] - ticks["y_filt"]) * scenario.timing.control_dt_s)
     return total
 
 

@@ -16,11 +16,11 @@ from __future__ import annotations
 
 import os
 import tomllib
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from multiprocessing import get_context
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import msgspec
 import numpy as np
@@ -28,6 +28,9 @@ import numpy as np
 from dqpid.errors import ConfigError
 from dqpid.schemas.plant import EXTERNAL
 from dqpid.schemas.scenario import Scenario, scenario_from_dict, scenario_to_toml
+
+if TYPE_CHECKING:
+    from dqpid.inprocess import InprocessResult
 
 
 @dataclass(frozen=True)
@@ -131,13 +134,24 @@ def scenario_for(base: Scenario, variant: Variant, seed: int, steps: int | None)
     return scenario_from_dict(raw, f"<{base.name}:{variant.name}>")
 
 
+Job = Callable[[str, str | None], bytes]  # (scenario TOML, baseline) -> summary JSON bytes
+
+
 def run_job(scenario_toml: str, baseline: str | None) -> bytes:
     """One run of a sweep, where a worker runs it: the summary of the scenario given as TOML
     (with that baseline, or learning), as msgspec JSON bytes."""
+    return encode_summary(run_toml(scenario_toml, baseline)[1].summary)
+
+
+def run_toml(scenario_toml: str, baseline: str | None) -> tuple[Scenario, InprocessResult]:
+    """The scenario given as TOML and its in-process run (with that baseline, or learning)."""
     from dqpid.inprocess import run_inprocess
 
     scenario = scenario_from_dict(tomllib.loads(scenario_toml), "<sweep job>")
-    summary = run_inprocess(scenario, baseline=baseline).summary  # type: ignore[arg-type]
+    return scenario, run_inprocess(scenario, baseline=baseline)  # type: ignore[arg-type]
+
+
+def encode_summary(summary: dict[str, Any]) -> bytes:
     return msgspec.json.encode(summary, enc_hook=_plain)
 
 
@@ -155,10 +169,12 @@ def run_compare(
     steps: int | None = None,
     workers: int | None = None,
     dask: str | None = None,
+    job: Job = run_job,
 ) -> dict[str, list[dict[str, Any]]]:
     """Summaries per variant name, one per seed, in seed order. `dask`: the address of a Dask
     scheduler to run them on ("local": a LocalCluster of `workers` processes); else a pool of
-    `workers` local processes (default: one per core)."""
+    `workers` local processes (default: one per core). `job`: what runs one (a module-level
+    function, so that a worker can import it), by default `run_job`."""
     if base.plant.kind == EXTERNAL:
         raise ConfigError(f"{base.name}: $.plant.kind: compare runs simulated plants; an "
                           "'external' plant joins a `dqpid run` (docs/plant-protocol.md)")
@@ -168,13 +184,13 @@ def run_compare(
     if dask is not None:
         from dqpid.analysis.cluster import run_on_dask
 
-        encoded = run_on_dask(dask, run_job, tomls, baselines, workers=workers)
+        encoded = run_on_dask(dask, job, tomls, baselines, workers=workers)
     elif (workers or os.cpu_count() or 1) == 1:
-        encoded = [run_job(t, b) for t, b in zip(tomls, baselines, strict=True)]
+        encoded = [job(t, b) for t, b in zip(tomls, baselines, strict=True)]
     else:
         with ProcessPoolExecutor(workers or os.cpu_count(),
                                  mp_context=get_context("spawn")) as pool:
-            encoded = list(pool.map(run_job, tomls, baselines))
+            encoded = list(pool.map(job, tomls, baselines))
     results = [msgspec.json.decode(e) for e in encoded]
     out: dict[str, list[dict[str, Any]]] = {}
     for i, v in enumerate(variants):
