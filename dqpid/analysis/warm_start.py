@@ -7,7 +7,7 @@ same runs as `dqpid compare`): whole-run IAE and IAE of the phase after the run'
 change, seed means of the filtered and the raw signal, their ratios against `fixed-autotune` and
 `adaptive`, and the check of the targets on them; beside them the per-phase oracle
 (`oracle_runs`) and, after each plant change, each row's recovery time against it
-(dqpid.analysis.recovery). `make results` includes the page.
+(dqpid.analysis.recovery_time). `make results` includes the page.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ import numpy as np
 from dqpid.analysis.adaptation import Phase, Tuner, describe, grid_oracle, held_run, phases
 from dqpid.analysis.compare import encode_summary, resolve_variants, run_compare, run_toml
 from dqpid.analysis.metrics import tracking_metrics
-from dqpid.analysis.recovery import RATIO, WINDOW_S, recovery_times, step_iae, summarise
+from dqpid.analysis.recovery_time import RATIO, WINDOW_S, recovery_times, step_iae, summarise
 from dqpid.recording import git_revision, software_versions
 from dqpid.schemas.scenario import Scenario, load_scenario
 
@@ -160,10 +160,11 @@ def _ratio(data: dict[str, Any], scenario: str, variant: str, m: str, signal: st
 def render(data: dict[str, Any], seeds: int) -> str:
     versions = ", ".join(f"{k} {v}" for k, v in software_versions().items()
                          if k in ("numpy", "mujoco", "msgspec"))
+    only = "".join(f" --only {n}" for n in data) if set(data) != set(SCENARIOS) else ""
     out = [
         "# Warm start and adaptation",
         "",
-        f"Measured by `python -m dqpid.analysis.warm_start --seeds {seeds} --out "
+        f"Measured by `python -m dqpid.analysis.warm_start --seeds {seeds}{only} --out "
         f"docs/warm-start.md` (part of `make results`), revision {git_revision()[:7] or '?'}, "
         f"Python {platform.python_version()}, {versions} (the pins of constraints.txt). Seed "
         f"means over "

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dqpid.analysis.recovery import (
+from dqpid.analysis.recovery_time import (
     recovery_time,
     recovery_times,
     rolling_sum,
