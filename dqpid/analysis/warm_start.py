@@ -216,7 +216,10 @@ ABOUT_ORACLE = (
     f"within it; the time from the change to that step (1 s resolution; 0: it never left). "
     "Seed mean, a seed that does not recover before the next change or the run's end counted "
     "as the phase length: shown `≥ mean (k/N never)` when k seeds never recovered, `> phase` "
-    "when none did.")
+    "when none did. The first return counts: a run back within the bound may leave it again "
+    "(the set-point steps move both rolling IAEs), so read a short recovery time beside the "
+    "IAE after the last change. The oracle is the best fixed PI of a grid search on a 20 s "
+    "step from rest at the first set point, not a lower bound: a row may cost less than it.")
 
 
 def _oracle_lines(scenario: str, entry: dict[str, Any]) -> list[str]:
