@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 import platform
+import re
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -158,7 +159,9 @@ def _ratio(data: dict[str, Any], scenario: str, variant: str, m: str, signal: st
     return float(rows[variant][signal][m][dof] / den) if den > 0 else float("nan")
 
 
-def render(data: dict[str, Any], seeds: int) -> str:
+def render(data: dict[str, Any], seeds: int, revision: str | None = None) -> str:
+    """The page; `revision`: the one measured at (default: the checkout's)."""
+    revision = revision or git_revision()[:7] or "?"
     versions = ", ".join(f"{k} {v}" for k, v in software_versions().items()
                          if k in ("numpy", "mujoco", "msgspec"))
     only = "".join(f" --only {n}" for n in data) if set(data) != set(SCENARIOS) else ""
@@ -166,7 +169,7 @@ def render(data: dict[str, Any], seeds: int) -> str:
         "# Warm start and adaptation",
         "",
         f"Measured by `python -m dqpid.analysis.warm_start --seeds {seeds}{only} --out "
-        f"docs/warm-start.md` (part of `make results`), revision {git_revision()[:7] or '?'}, "
+        f"docs/warm-start.md` (part of `make results`), revision {revision}, "
         f"Python {platform.python_version()}, {versions} (the pins of constraints.txt). Seed "
         f"means over "
         f"seeds 1..{seeds} of `dqpid sim` runs. Whole run: the autotune prefix included "
@@ -271,13 +274,17 @@ def main(argv: Sequence[str] | None = None) -> int:
                    help="write the page again from the JSON beside --out, without running")
     args = p.parse_args(argv)
     data_path = args.out.with_suffix(".json")
+    revision = None
     if args.render_only:
         data = json.loads(data_path.read_text())
+        # The page rendered again still names the revision its numbers were measured at.
+        earlier = re.search(r"revision (\w+),", args.out.read_text()) if args.out.exists() else None
+        revision = earlier[1] if earlier else None
     else:
         data = collect(args.seeds, args.scenarios, args.workers, args.only or SCENARIOS)
         args.out.parent.mkdir(parents=True, exist_ok=True)
         data_path.write_text(json.dumps(data, indent=1) + "\n")
-    args.out.write_text(render(data, args.seeds))
+    args.out.write_text(render(data, args.seeds, revision))
     print(f"wrote {args.out}")
     return 0
 
