@@ -279,7 +279,7 @@ def test_sigterm_stops_every_child_and_finishes_the_files(launch: Launch, tmp_pa
     assert summary["steps_done"] == last_step
     agent_log = (run.out / "logs" / "agent-agent0.log").read_text()
     assert f"stopped at step {last_step} of {steps}" in agent_log
-    assert "the run is stopping (supervisor's stop)" in agent_log
+    assert "the run is stopping (supervisor's stop: stopped by SIGTERM at step " in agent_log
     err = run.stderr().strip().splitlines()
     assert f"dqpid run: STOPPED by SIGTERM after {last_step} of {steps} steps" in err
     assert err[-1].startswith("dqpid run: STOPPED by ")
