@@ -42,6 +42,8 @@ import sys
 import threading
 import time
 import tomllib
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -324,11 +326,18 @@ def read_credentials(path: Path, plant_id: str, connect: str | None) -> dict[str
             "ca": None if ca is None else str(path.parent / ca)}
 
 
-def open_session(bus: dict[str, Any]) -> zenoh.Session:
-    """The session to the run's hub; SystemExit with one line if it cannot be opened."""
+@contextmanager
+def open_session(bus: dict[str, Any]) -> Iterator[zenoh.Session]:
+    """The session to the run's hub, closed on every way out (an unclosed session hangs the
+    interpreter at exit); SystemExit with one line if it cannot be opened."""
+    opened = False
     try:
-        return zenoh.open(zenoh_config(bus))
+        with zenoh.open(zenoh_config(bus)) as session:
+            opened = True
+            yield session
     except zenoh.ZError as exc:
+        if opened:  # a failure while it ran is not one of connecting
+            raise
         why = re.sub(r"\s+at \S+\.rs:\d+\.?$", "", " ".join(str(exc).split()))
         tls = (", or a CA that did not sign the hub's certificate (take the run's tls/ca.pem)"
                if bus["hub"].startswith("tls/") else "")

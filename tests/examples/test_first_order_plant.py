@@ -9,6 +9,7 @@ import ast
 import importlib.util
 import json
 import sys
+from collections.abc import Mapping
 from pathlib import Path
 from types import ModuleType
 
@@ -91,7 +92,7 @@ def test_an_integral_time_pi_tick_is_the_authors_law(example: ModuleType) -> Non
     assert loop.tick()["u"][0] == pytest.approx(min(max(u0[0], -u_max), u_max))
 
 
-def write_run_dir(tmp_path: Path, credentials: dict[str, object] | None) -> Path:
+def write_run_dir(tmp_path: Path, credentials: Mapping[str, object] | None) -> Path:
     scenario = load_scenario(REPO / "scenarios" / "first-order.toml")
     (tmp_path / "scenario.toml").write_text(scenario_to_toml(scenario))
     (tmp_path / "pids.json").write_text(json.dumps(
@@ -221,8 +222,8 @@ def test_a_hub_it_cannot_reach_is_one_line_naming_the_endpoint_and_the_causes(
                                    "  at /src/zenoh/orchestrator.rs:447.")
     monkeypatch.setattr(example.zenoh, "open", unreachable)
     for hub, tls in (("tcp/127.0.0.1:7001", False), ("tls/10.0.0.1:7447", True)):
-        with pytest.raises(SystemExit) as exc:
-            example.open_session({**bus, "hub": hub})
+        with pytest.raises(SystemExit) as exc, example.open_session({**bus, "hub": hub}):
+            pass
         line = str(exc.value.code)
         assert "\n" not in line and ".rs:" not in line
         assert line.startswith(f"first_order_plant: cannot connect to {hub} (Unable to connect")
