@@ -105,12 +105,13 @@ class BusSide:
         for key in sorted(self.remote_agents):
             agent_id = key.split("/", 1)[1]
             creds = self.out / f"credentials-{agent_id}.json"
-            copy = f"copy {creds} (and {self.out / 'tls'}/, if any) there, then " \
-                if creds.exists() else ""
+            copy, flag = "", ""
+            if creds.exists():  # secured: the role's file goes with the command
+                copy = f"copy {creds} (and {self.out / 'tls'}/, if any) there, then "
+                flag = f" --credentials {creds.name}"
             print(f"waiting up to {wait_s:g} s for {agent_id} to join from its machine: "
                   f"{copy}dqpid service agent --run {self.run_id} --id {agent_id} --scenario "
-                  f"SCENARIO.toml{' --credentials ' + creds.name if creds.exists() else ''}",
-                  flush=True)
+                  f"SCENARIO.toml{flag}", flush=True)
         if self.external_plants:
             ids = ", ".join(k.split("/", 1)[1] for k in sorted(self.external_plants))
             print(f"waiting up to {wait_s:g} s for {ids} to "
