@@ -10,6 +10,15 @@ see `dqpid.schemas.live`.
 Log times: a message's own wall stamp (`wall_t_ns`: a PlantState's is its tick's) when it has
 one, else when it was received, so live plots move at the control rate.
 
+Latched: the newest message of each channel of a latched row of the topic table (`meta`,
+`control`, lifecycle, heartbeats, replay stats: not the per-tick and per-step streams) is kept,
+and `resend(topics)` logs it again when a viewer subscribes to one of those topics (the sink
+reports subscriptions). So a viewer that opens a panel on `meta` mid-run sees the run's
+RunMetadata, which goes out once, and such a channel's first message is not lost to the moment
+between its advertisement and the viewer's subscription. A viewer already subscribed may
+receive that message once more when another subscribes. A stream's first message can still be
+missed that way; its next one is a tick or a step later.
+
 The transport is a `ChannelSink` (the Foxglove SDK's server in the live service, a list in
 tests). Only the types the topic table allows on a key are served; anything else is counted
 by reason, never raised. Not thread-safe: one owner (the live service's loop) calls it.
@@ -18,7 +27,7 @@ by reason, never raised. Not thread-safe: one owner (the live service's loop) ca
 from __future__ import annotations
 
 import json
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from typing import Any, Protocol
 
 import msgspec
@@ -66,7 +75,11 @@ class LiveView:
         self.counts: dict[str, int] = {}  # messages served per topic
         self.dropped: dict[str, int] = {}  # by reason: unknown_topic, wrong_type
         self._channels: dict[tuple[str, str], Channel] = {}
+        # The newest (data, log time) of each latched channel, by topic then schema name.
+        self._latest: dict[str, dict[str, tuple[bytes, int]]] = {}
+        self.resent = 0  # newest messages logged again for a new subscriber
         self._payloads: dict[str, frozenset[str]] = {}
+        self._latched: dict[str, bool] = {}  # per topic, from its row of the table
         self._derived: dict[tuple[str, str], str] = {}  # (what, id) -> key
 
     def publish(self, topic: str, msg: Message, received_wall_ns: int) -> bool:
@@ -78,7 +91,7 @@ class LiveView:
         log_ns = getattr(msg, "wall_t_ns", 0) or received_wall_ns
         cls = type(msg)
         self._send(topic, SCHEMA_PREFIX + tag_of(cls), lambda: json_schema_for(cls),
-                   to_json_bytes(msg), log_ns)
+                   to_json_bytes(msg), log_ns, latch=self._latched[topic])
         if isinstance(msg, PlantState):
             pid = msg.plant_id
             self._send(self._key("pose", pid), POSE_IN_FRAME, lambda: POSE_IN_FRAME_SCHEMA,
@@ -103,16 +116,30 @@ class LiveView:
     def _refusal(self, topic: str, msg: Message) -> str | None:
         if topic not in self._payloads:
             self._payloads[topic] = payload_tags(topic)
+            self._latched[topic] = bool(self._payloads[topic]) and topics.match(topic)[0].latched
         allowed = self._payloads[topic]
         if not allowed:
             return "unknown_topic"
         return None if tag_of(type(msg)) in allowed else "wrong_type"
 
     def _send(self, topic: str, schema_name: str, schema: Callable[[], dict[str, Any]],
-              data: bytes, log_ns: int) -> None:
+              data: bytes, log_ns: int, latch: bool = False) -> None:
         key = (topic, schema_name)
         if key not in self._channels:
             self._channels[key] = self.sink.channel(topic, schema_name,
                                                     json.dumps(schema()).encode())
         self._channels[key].log(data, log_ns)
+        if latch:
+            self._latest.setdefault(topic, {})[schema_name] = (data, log_ns)
         self.counts[topic] = self.counts.get(topic, 0) + 1
+
+    def resend(self, subscribed: Iterable[str]) -> int:
+        """Log the newest message of each latched channel on these topics again (a viewer
+        subscribed to them just now); how many went out. Other topics are skipped."""
+        sent = 0
+        for topic in subscribed:
+            for schema_name, (data, log_ns) in self._latest.get(topic, {}).items():
+                self._channels[topic, schema_name].log(data, log_ns)
+                sent += 1
+        self.resent += sent
+        return sent

@@ -41,6 +41,9 @@ Notes on the table:
   Foxglove Plot panel draws set point against measurement, gains, reward and depth by name.
 - The logger and the live view subscribe to `**` (every key of the run); liveliness tokens are
   not samples and do not reach them.
+- The live view resends the newest message of a row that is not per tick or per step (`meta`,
+  `control`, lifecycle, heartbeats, replay stats: `TopicSpec.latched`) to a viewer that
+  subscribes to it late.
 
 `TOPICS` holds this table as data; a test checks that the two agree. Which service kinds there
 are, and which rows each publishes, is `dqpid.service_kinds`.
@@ -75,6 +78,13 @@ class TopicSpec(msgspec.Struct, frozen=True, kw_only=True):
     kind: Kind = "pubsub"
     congestion: Literal["block", "drop"] = "block"
     reliability: Literal["reliable", "best_effort"] = "reliable"
+
+    @property
+    def latched(self) -> bool:
+        """Whether a viewer that subscribes late should get the newest message at once (the
+        live view resends it): rows that publish once, on change or about once a second, not
+        the per-tick and per-step streams, whose next message is a moment away."""
+        return self.kind == "pubsub" and self.rate not in ("each tick", "each step")
 
     def qos(self) -> str:
         if self.kind == "pubsub":

@@ -84,3 +84,27 @@ def test_the_live_address_is_loopback_unless_a_host_is_named(text: str,
 def test_a_bad_live_address_names_the_expected_form(text: str) -> None:
     with pytest.raises(ValueError, match=r"\[HOST:\]PORT"):
         live_address(text)
+
+
+def test_a_late_subscriber_gets_the_newest_message_of_a_latched_channel_again() -> None:
+    sink = MemorySink()
+    view = LiveView(sink, RUN)
+    meta = next(m for m in example_messages(RUN) if tag_of(type(m)) == "RunMetadata")
+    assert view.publish(topics.meta(RUN), meta, received_wall_ns=7)
+    for tick in range(3):
+        assert view.publish(topics.plant_state(RUN, "p1"), example_plant_state(tick), 5)
+    assert view.resend([]) == 0
+    assert view.resend(["dqpid/r1/never/sent"]) == 0
+    state = topics.plant_state(RUN, "p1")
+    assert view.resend([topics.meta(RUN), state, topics.meta(RUN)]) == 2
+    logged = sink.made[topics.meta(RUN)].logged
+    assert len(logged) == 3 and logged[1] == logged[2] == logged[0]  # once-only, again
+    assert len(sink.made[state].logged) == 3  # a per-tick stream: its next tick comes soon
+    assert view.resent == 2
+    assert view.counts[topics.meta(RUN)] == 1  # served counts each message once
+
+
+def test_the_topic_table_latches_what_is_not_a_per_tick_or_per_step_stream() -> None:
+    latched = {spec.key.removeprefix(topics.PREFIX) for spec in topics.TOPICS if spec.latched}
+    assert latched == {"replay/stats", "lifecycle/<service>/<id>", "heartbeat/<service>/<id>",
+                       "control", "meta"}

@@ -13,8 +13,10 @@ host:port itself, to anyone who reaches it.
 from __future__ import annotations
 
 import ssl
+from collections import deque
 
 import foxglove
+from foxglove.websocket import ChannelView, Client, ServerListener
 
 from dqpid.errors import LiveViewError
 from dqpid.services.live.token_gate import TOKEN_PARAM, TokenGate
@@ -28,6 +30,21 @@ class FoxgloveChannel:
         self._channel.log(data, log_time=log_time_ns)
 
 
+class _Subscriptions(ServerListener):
+    """The SDK's server listener: notes each channel a viewer subscribes to.
+
+    It runs on the SDK's threads, so it only appends (deque appends are atomic); the live
+    service's loop takes the topics with `FoxgloveSink.subscribed` and resends their newest
+    messages (`LiveView.resend`).
+    """
+
+    def __init__(self) -> None:
+        self.topics: deque[str] = deque()
+
+    def on_subscribe(self, client: Client, channel: ChannelView) -> None:
+        self.topics.append(channel.topic)
+
+
 class FoxgloveSink:
     """Serves on host:port from `__enter__` to `__exit__`."""
 
@@ -38,13 +55,15 @@ class FoxgloveSink:
         self._server: foxglove.WebSocketServer | None = None
         self.gate: TokenGate | None = None
         self._token, self._tls = token, tls
+        self._subscriptions = _Subscriptions()
 
     def __enter__(self) -> FoxgloveSink:
         gated = self._token is not None
         host, port = ("127.0.0.1", 0) if gated else (self.host, self.port)
         try:
             self._server = foxglove.start_server(name=self.name, host=host, port=port,
-                                                 context=self.context)
+                                                 context=self.context,
+                                                 server_listener=self._subscriptions)
         except RuntimeError as exc:
             raise LiveViewError(f"cannot serve the live view on {host}:{port}: {exc}") from None
         if self._token is None:
@@ -67,6 +86,11 @@ class FoxgloveSink:
             self._server = None
         if self.gate is not None:
             self.gate.stop()
+
+    def subscribed(self) -> list[str]:
+        """The topics viewers subscribed to since the last call (in order, repeats kept)."""
+        got = self._subscriptions.topics
+        return [got.popleft() for _ in range(len(got))]
 
     @property
     def url(self) -> str:

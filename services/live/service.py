@@ -16,10 +16,12 @@ run's `tls/live.pem`); `--open` (what
 
 Invariants:
 - Read-only: it publishes nothing on the bus but its own lifecycle and heartbeats.
+- Latched: a viewer that subscribes to a channel gets its newest message at once (a run's
+  RunMetadata goes out once), within one loop pass (`resent` counts them).
 - Its loop only decodes and hands on: the SDK's `log` never blocks on a client, so a slow or
   absent viewer never holds back a publisher's BLOCK put for long (the subscription's channel
   of 65536 samples is drained as fast as the messages come).
-- The counts of what it served and refused go into its final Lifecycle (`served`,
+- The counts of what it served and refused go into its final Lifecycle (`served`, `resent`,
   `served:<key under the run>` for the first 60 channels, `channels_not_listed` past them,
   `dropped:<reason>`; behind the gate `viewers_admitted` and `viewers_refused:<reason>`).
 - The token is never logged or published: the URLs it reports hold `<live_token>`.
@@ -113,8 +115,10 @@ def body(ctx: ServiceContext) -> int:
                     try:
                         d = inbox.get(timeout=POLL_S)
                     except queue.Empty:
-                        continue
-                    view.publish(d.key, d.message, d.received_wall_ns)
+                        d = None
+                    if d is not None:
+                        view.publish(d.key, d.message, d.received_wall_ns)
+                    view.resend(sink.subscribed())
             finally:
                 report(ctx, view)
     if sink.gate is not None:  # stopped with the sink: its counts are final
@@ -136,6 +140,7 @@ def report(ctx: ServiceContext, view: LiveView) -> None:
     log.info("served %d messages on %d channels; refused %s", served, len(view.counts),
              view.dropped or "none")
     ctx.counters["served"] = served
+    ctx.counters["resent"] = view.resent
     ctx.counters.update({f"dropped:{k}": v for k, v in view.dropped.items()})
     listed = sorted(view.counts.items())
     for topic, n in listed[:_LISTED]:

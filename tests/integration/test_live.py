@@ -4,8 +4,9 @@ A client that speaks the protocol (tests/services/live/foxglove_client.py) conne
 subprotocol foxglove.sdk.v1, reads serverInfo and the advertised channels, subscribes to every
 channel as it appears and decodes the binary message frames until the run ends and the server
 goes away. What it saw is compared with the run's own MCAP recording: the same topics with the
-same schema names and JSON Schemas, every plant of a fleet, and PlantStates stamped a tick
-apart (paced lockstep and realtime alike), not a step's ten at once. On loopback a viewer needs
+same schema names and JSON Schemas, every plant of a fleet, PlantStates stamped a tick
+apart (paced lockstep and realtime alike), not a step's ten at once, and the once-only
+RunMetadata, which the live view resends when the viewer subscribes. On loopback a viewer needs
 nothing; beyond it (a wildcard bind here, reached at 127.0.0.1) only over wss, trusting the
 run's CA, with the run's live token, and every other attempt is refused and counted.
 """
@@ -112,6 +113,11 @@ def test_a_run_is_watched_live_on_the_recordings_channels(launch: Launch, tmp_pa
     tracking = [f.message for f in client.frames if f.topic.endswith("/tracking")]
     some = tracking[-1]["dofs"]["v_x"]
     assert some["error"] == pytest.approx(some["set_point"] - some["measurement"])
+    # Latched: the RunMetadata goes out once, before the viewer can have subscribed to its
+    # channel; the live view resends it on the subscription.
+    meta = [f.message for f in client.frames if f.topic == topics.meta(run.run_id)]
+    assert [m["run_id"] for m in meta] == [run.run_id]
+    assert live["counters"]["resent"] >= 1
 
 
 def refused(url: str, tls: ssl.SSLContext) -> int:
