@@ -30,8 +30,6 @@ from __future__ import annotations
 import bisect
 import dataclasses
 import math
-from collections.abc import Sequence
-from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -40,8 +38,6 @@ from dqpid.core.observation import StepObservation
 from dqpid.core.pid import (
     IncrementalPid,
     MeasurementFilter,
-    coefficients,
-    gain_problem,
     gains_per_dof,
     to_gain_param,
 )
@@ -53,6 +49,8 @@ from dqpid.plants.autotune import (
     autotune_steps,
 )
 from dqpid.plants.disturbance import DisturbedPlant
+from dqpid.plants.gain_check import vet_gains
+from dqpid.plants.loop_step import PER_DOF, StepResult
 from dqpid.plants.registry import make_simulator
 from dqpid.plants.relay import Relay, RelayResult
 from dqpid.plants.simulator import measure
@@ -61,36 +59,6 @@ from dqpid.schemas.scenario import Scenario
 
 Array = NDArray[np.float64]
 _SEG_EPS_S = 1e-9
-@dataclass(frozen=True)
-class StepResult:
-    """One learning step, tick by tick (row k = end of tick k)."""
-
-    step: int  # learning step index, from 0
-    t_s: Array  # (ticks,) simulated time at the end of each tick, from the start of learning
-    # Per-DOF columns hold one value per tuned DOF (scenario.dofs, in that order).
-    ref: Array  # (ticks, n_dof) set point in force during the tick
-    y_raw: Array  # (ticks, n_dof) noisy measurement at the tick's end (what the filter got)
-    y_true: Array  # (ticks, n_dof) noise-free value at the tick's end
-    y_filt: Array  # (ticks, n_dof) filtered measurement after the tick
-    u: Array  # (ticks, n_dof) PID output
-    u_applied: Array  # (ticks, n_dof) command the simulator got (delayed u under a delay change)
-    pose: Array  # (ticks, 6) x, y, z, yaw, roll, pitch at the tick's end (m, rad)
-    gains: Array  # (ticks, n_gains) gains held during the tick
-    e_start: Array  # (n_dof,) error at the first tick (ref − filtered before the PID ran)
-    ref_next: Array  # (n_dof,) set point for the next step's first tick
-    changes: tuple[PlantChange, ...] = ()  # plant changes that took effect during the step
-    autotune: bool = False  # a step of the autotune prefix (relay experiment), not learning
-
-    def observation(self) -> StepObservation:
-        return StepObservation(
-            y=self.y_filt[-1].copy(),
-            ref=self.ref_next.copy(),
-            ref_step=self.ref[0].copy(),
-            e_start=self.e_start.copy(),
-            e_ticks=self.ref - self.y_filt,
-        )
-
-
 class ControlLoop:
     """PID + filter + disturbed plant of one scenario, stepped one learning step at a time."""
 
@@ -106,7 +74,7 @@ class ControlLoop:
         self.pid = IncrementalPid(n, t.control_dt_s, t.u_max, scenario.agent.gain_form,
                                   scenario.agent.gain_param)
         self.filter = MeasurementFilter(n, t.filter_alpha)
-        self._widths = {k: n for k in _PER_DOF} | {"pose": 6}
+        self._widths = {k: n for k in PER_DOF} | {"pose": 6}
         segments = scenario.setpoint.segments()
         self._seg_t = [s.t_s for s in segments]
         self._seg_ref = [np.array(s.values(self.dofs), dtype=np.float64) for s in segments]
@@ -291,42 +259,11 @@ class ControlLoop:
     def vet_gains(self, gains: ArrayLike, gain_max: float = math.inf
                   ) -> tuple[Array | None, str, str]:
         """(gains, "", "") if they may reach the actuators, else (None, reason, message): the
-        reason is the counter a service adds the refusal to."""
-        try:
-            arr = np.asarray(gains, dtype=np.float64)
-        except (TypeError, ValueError):
-            return None, "gains_invalid", f"gains must be {self.n_gains} numbers, got {gains!r}"
-        form, param = self.scenario.agent.gain_form, self.scenario.agent.gain_param
-        if arr.shape != (self.n_gains,):
-            return None, "gains_wrong_length", (f"expected {self.n_gains} gains ({self.n_dof} DOF, "
-                                                f"{form}), got shape {arr.shape}")
-        if not np.all(np.isfinite(arr)):
-            return None, "gains_non_finite", f"gains must be finite, got {arr.tolist()}"
-        if np.any(arr < 0):
-            return None, "gains_negative", f"gains must be >= 0, got {arr.tolist()}"
-        if np.any(arr > gain_max):
-            return None, "gains_above_max", f"gains must be <= {gain_max}, got {arr.tolist()}"
-        problem = gain_problem(arr, param)
-        if problem:
-            return None, "gains_invalid", problem
-        with np.errstate(over="ignore"):
-            coefs = coefficients(arr, self.n_dof, form, param, self.dt_s)
-        if not all(np.all(np.isfinite(c)) for c in coefs):
-            return None, "gains_invalid", (f"gains {arr.tolist()} overflow the PID coefficients "
-                                           "(kd/T etc.)")
-        return arr, "", ""
+        reason is the counter a service adds the refusal to (`dqpid.plants.gain_check`)."""
+        agent = self.scenario.agent
+        return vet_gains(gains, self.n_dof, agent.gain_form, agent.gain_param, self.dt_s,
+                         gain_max)
 
-
-def merge_ticks(parts: Sequence[StepResult], step: int) -> StepResult:
-    """Single-tick loop steps joined into one learning step (what a multi-tick step returns)."""
-    columns = ("t_s", "ref", "y_raw", "y_true", "y_filt", "u", "u_applied", "pose", "gains")
-    merged = {c: np.concatenate([getattr(p, c) for p in parts]) for c in columns}
-    return StepResult(step=step, e_start=parts[0].e_start, ref_next=parts[-1].ref_next,
-                      changes=tuple(c for p in parts for c in p.changes),
-                      autotune=all(p.autotune for p in parts), **merged)
-
-
-_PER_DOF = ("ref", "y_raw", "y_true", "y_filt", "u", "u_applied")  # one column per tuned DOF
 
 
 def _as_seed_sequence(seed: int | np.random.SeedSequence) -> np.random.SeedSequence:

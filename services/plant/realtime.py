@@ -16,7 +16,7 @@ import numpy as np
 
 from dqpid.bus import Delivery
 from dqpid.plants.loop import StepResult as LoopStep
-from dqpid.plants.loop import merge_ticks
+from dqpid.plants.loop_step import merge_ticks
 from dqpid.schemas.messages import GainCommand, RunControl
 
 if TYPE_CHECKING:
