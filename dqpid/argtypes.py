@@ -6,7 +6,7 @@ import argparse
 import re
 
 from dqpid.schemas.live import live_address
-from dqpid.schemas.scenario import ENDPOINT_PATTERN
+from dqpid.schemas.scenario_checks import ENDPOINT_PATTERN
 
 
 def positive_int(text: str) -> int:

@@ -7,29 +7,23 @@ learner constant is a scenario key with the preset's value as its default.
 
 from __future__ import annotations
 
-import difflib
 import hashlib
-import math
-import re
 import tomllib
 from pathlib import Path
 from typing import Any, Literal
 
 import msgspec
-import msgspec.inspect
 
-from dqpid.core.params import PRESETS, AgentParams, PresetName, validate
+from dqpid.core.params import PRESETS, AgentParams, PresetName
 from dqpid.errors import ConfigError
-from dqpid.schemas.live import live_address
-from dqpid.schemas.messages import ID_PATTERN, MAX_BATCH, MAX_TICKS_PER_STEP
 from dqpid.schemas.plant import (
     DEFAULT_DOFS,
-    EXTERNAL,
-    PLANT_DOFS,
     DofName,
     PlantConfig,
     Positive,
 )
+from dqpid.schemas.scenario_checks import check
+from dqpid.schemas.validation_message import validation_message
 
 Mode = Literal["lockstep", "realtime"]
 
@@ -141,7 +135,6 @@ DEFAULT_PRESET: PresetName = "recommended"  # a scenario without `preset`
 # The most learning steps a run may plan: 10^7 steps of 1 s are 116 days of simulated time and
 # about 15 hours of a lockstep Husky run here. A bound, so that a typo such as 2**64 is an
 # error at once instead of a run that never ends.
-MAX_STEPS = 10_000_000
 
 
 class Scenario(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
@@ -181,231 +174,6 @@ class Scenario(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=
 
 
 # <protocol>/<address>[#config], e.g. tcp/10.0.0.1:7447; IP protocols need the port.
-ENDPOINT_PATTERN = (r"(?:(?:tcp|udp|tls|quic)/[^\s#?]+:\d+"
-                    r"|(?!(?:tcp|udp|tls|quic)/)[a-z0-9-]+/[^\s#?]+)(?:[#?]\S*)?")
-
-
-def _check(scenario: Scenario, where: str) -> None:
-    dof_problems = _dof_problems(scenario)
-    problems = dof_problems + [f"$.agent.{p}" for p in validate(scenario.agent, scenario.n_dof)]
-    # Every float setting must be finite (`validate` checks the agent table's); the range
-    # checks then see only finite values.
-    non_finite = [p for f in scenario.__struct_fields__ if f != "agent"
-                  for p in _non_finite(getattr(scenario, f), f"$.{f}")]
-    # The range checks need finite values, and agent values (gain_max, minibatch) that passed.
-    problems.extend(non_finite if non_finite or problems else _range_problems(scenario))
-    if problems:
-        # Every problem at once: fixing a file one error per run is slow.
-        raise ConfigError(f"{where}: " + "; ".join(problems))
-
-
-def _dof_problems(scenario: Scenario) -> list[str]:
-    """$.plant.dofs: a non-empty subset of the plant's DOFs in its order; every per-DOF vector
-    of the scenario has one value per tuned DOF, and no untuned DOF has a set point."""
-    dofs, offered = scenario.dofs, PLANT_DOFS[scenario.plant.kind]
-    if not dofs or len(set(dofs)) != len(dofs) or list(dofs) != [d for d in offered if d in dofs]:
-        return [f"$.plant.dofs: {scenario.plant.kind} tunes a non-empty subset of "
-                f"{list(offered)}, in that order, each once; got {list(dofs)}"]
-    problems = []
-    if len(scenario.timing.u_max) != len(dofs):
-        problems.append(f"$.timing.u_max: needs one clamp per tuned DOF ({len(dofs)}: "
-                        f"{', '.join(dofs)}), got {len(scenario.timing.u_max)}")
-    untuned = [d for d in PLANT_DOFS[EXTERNAL] if d not in dofs]
-    for i, seg in enumerate(scenario.setpoint.segments()):
-        where = f"$.setpoint.schedule[{i}]" if scenario.setpoint.schedule else "$.setpoint"
-        problems += [f"{where}.{d}: {d} is not tuned ($.plant.dofs = {list(dofs)}), so its set "
-                     f"point must be 0, got {getattr(seg, d)}" for d in untuned if getattr(seg, d)]
-    return problems
-
-
-def _non_finite(value: Any, path: str) -> list[str]:
-    """'path: must be finite' for every NaN or +-inf float in a Struct tree of tuples."""
-    if isinstance(value, float):
-        return [] if math.isfinite(value) else [f"{path}: must be finite, got {value}"]
-    if isinstance(value, tuple):
-        return [p for i, v in enumerate(value) for p in _non_finite(v, f"{path}[{i}]")]
-    if isinstance(value, msgspec.Struct):
-        return [p for f in value.__struct_fields__
-                for p in _non_finite(getattr(value, f), f"{path}.{f}")]
-    return []
-
-
-def _range_problems(scenario: Scenario) -> list[str]:
-    """The limits the types do not hold (values are finite here)."""
-    problems = []
-    segs = scenario.setpoint.segments()
-    if segs[0].t_s != 0.0:
-        problems.append("$.setpoint.schedule[0].t_s: the first segment must start at 0")
-    for i in range(1, len(segs)):
-        if segs[i].t_s <= segs[i - 1].t_s:
-            problems.append(f"$.setpoint.schedule[{i}].t_s: must increase")
-    if not 1 <= scenario.steps <= MAX_STEPS:
-        problems.append(f"$.steps: must be in [1, {MAX_STEPS}] (MAX_STEPS), got "
-                        f"{scenario.steps}")
-    if not re.fullmatch(ID_PATTERN, scenario.name):
-        problems.append(f"$.name: must be 1-64 letters, digits, '.', '_' or '-', starting with "
-                        f"a letter or digit (it names the output folder runs/<name>), got "
-                        f"{scenario.name!r}")
-    if scenario.seed < 0:  # numpy's SeedSequence takes only non-negative seeds
-        problems.append(f"$.seed: must be >= 0, got {scenario.seed}")
-    ticks = scenario.timing.ticks_per_step
-    if not 1 <= ticks <= MAX_TICKS_PER_STEP:  # a longer StepResult would be refused
-        problems.append(f"$.timing.ticks_per_step: must be in [1, {MAX_TICKS_PER_STEP}] "
-                        f"(MAX_TICKS_PER_STEP of a StepResult), got {ticks}")
-    if not 0 < scenario.timing.filter_alpha <= 1:
-        problems.append("$.timing.filter_alpha: must be in (0, 1]")
-    if scenario.agent.minibatch > MAX_BATCH:  # the replay service would refuse every request
-        problems.append(f"$.agent.minibatch: must be <= {MAX_BATCH} (MAX_BATCH of a "
-                        f"SampleRequest), got {scenario.agent.minibatch}")
-    if not 1 <= scenario.services.plants <= 16:
-        problems.append("$.services.plants: must be in [1, 16]")
-    if scenario.services.max_restarts < 0:
-        problems.append(f"$.services.max_restarts: must be >= 0, got "
-                        f"{scenario.services.max_restarts}")
-    if scenario.services.checkpoint_every < 1:
-        problems.append(f"$.services.checkpoint_every: must be >= 1, got "
-                        f"{scenario.services.checkpoint_every}")
-    if not scenario.services.hang_timeout_s >= 0:
-        problems.append(f"$.services.hang_timeout_s: must be >= 0 (0: not watched), got "
-                        f"{scenario.services.hang_timeout_s}")
-    if scenario.services.pace and scenario.mode != "lockstep":
-        problems.append("$.services.pace: paces lockstep only; realtime runs on the clock at "
-                        "$.timing.time_scale")
-    problems.extend(_network_problems(scenario.services))
-    problems.extend(_gain_problems(scenario))
-    problems.extend(_external_plant_problems(scenario))
-    return problems
-
-
-def _external_plant_problems(scenario: Scenario) -> list[str]:
-    """What only a simulated plant can do: plant changes, and the relay autotune prefix
-    (neither is part of the plant protocol an external plant speaks)."""
-    if scenario.plant.kind != EXTERNAL:
-        return []
-    problems = []
-    if scenario.plant.changes:
-        problems.append("$.plant.changes: an external plant's changes are its own (the "
-                        "supervisor cannot apply them); remove them")
-    if scenario.agent.initial_gains == "autotune":
-        problems.append("$.agent.initial_gains: 'autotune' runs the relay experiment on a "
-                        "simulated plant; an external plant starts from the learner's gains")
-    return problems
-
-
-def _gain_problems(scenario: Scenario) -> list[str]:
-    """tuned_gains and safe_gains: one gain vector (every tuned DOF) of the agent's gain form
-    and parametrization, every gain >= 0 (a Ti > 0); a safe gain also <= agent.gain_max, the
-    ceiling of every gain a learner sends."""
-    problems = []
-    form, gain_max = scenario.agent.gain_form, scenario.agent.gain_max
-    n = scenario.n_dof * (2 if form == "pi" else 3)
-    for key in ("tuned_gains", "safe_gains"):
-        vals = getattr(scenario, key)
-        if vals and len(vals) != n:
-            problems.append(f"$.{key}: needs {n} finite gains >= 0 ({form}, {scenario.n_dof} "
-                            f"DOF), got {len(vals)}")
-        for i, v in enumerate(vals):
-            if key == "tuned_gains" and not v >= 0:
-                problems.append(f"$.tuned_gains[{i}]: must be >= 0, got {v}")
-            if key == "safe_gains" and not 0 <= v <= gain_max:
-                problems.append(f"$.safe_gains[{i}]: must be in [0, agent.gain_max = "
-                                f"{gain_max:g}], got {v}")
-            if scenario.agent.gain_param == "ti" and i % 2 == 1 and not v > 0:
-                problems.append(f"$.{key}[{i}]: a Ti (agent.gain_param 'ti') must be > 0, "
-                                f"got {v}")
-    return problems
-
-
-def _network_problems(cfg: ServicesConfig) -> list[str]:
-    """The remote-agent keys: a fixed run id must be a valid key chunk; remote agents need a
-    router to reach."""
-    problems = []
-    if cfg.run_id and not re.fullmatch(ID_PATTERN, cfg.run_id):
-        problems.append(f"$.services.run_id: must match {ID_PATTERN}, got {cfg.run_id!r}")
-    if cfg.router and not re.fullmatch(ENDPOINT_PATTERN, cfg.router):
-        problems.append(f"$.services.router: expected an endpoint like tcp/10.0.0.1:7447, "
-                        f"got {cfg.router!r}")
-    if cfg.remote_agents and not cfg.router:
-        problems.append("$.services.remote_agents: needs $.services.router (where they connect)")
-    if cfg.live:
-        try:
-            live_address(cfg.live)
-        except ValueError as exc:
-            problems.append(f"$.services.live: {exc}")
-    if not cfg.pace >= 0:
-        problems.append(f"$.services.pace: must be >= 0 (0: as fast as it runs), got {cfg.pace}")
-    return problems
-
-
-def validation_message(exc: msgspec.ValidationError) -> str:
-    """msgspec's "<what> - at `$.a.b`" as "$.a.b: <what>" ("$" for the top-level table), the
-    form every scenario error takes. An unknown key gets the closest known one suggested (a
-    typo is the usual cause), or the table it belongs to; a value outside a choice gets the
-    choices listed."""
-    m = re.fullmatch(r"(.*) - at `(\$[^`]*)`", str(exc), re.DOTALL)
-    what, path = (m[1], m[2]) if m else (str(exc), "$")
-    root = Scenario
-    unknown = re.fullmatch(r"Object contains unknown field `([^`]*)`", what)
-    if unknown:
-        key = unknown[1]
-        home = [t for t, keys in _tables(msgspec.inspect.type_info(root), "$") if key in keys]
-        close = difflib.get_close_matches(key, _keys(_type_at(root, path)), n=1, cutoff=0.6)
-        if home:  # a key of another table (e.g. written below the wrong [table] header)
-            where = ("at the top level, above every [table]" if home[0] == "$"
-                     else f"in [{home[0][2:]}]")
-            what += f" (`{key}` belongs {where})"
-        elif close:
-            what += f" (did you mean `{close[0]}`?)"
-    elif what.startswith("Invalid enum value"):
-        info = _type_at(root, path)
-        members = info.types if isinstance(info, msgspec.inspect.UnionType) else (info,)
-        choices = [repr(v) for t in members if isinstance(t, msgspec.inspect.LiteralType)
-                   for v in t.values]
-        if any(isinstance(t, (msgspec.inspect.VarTupleType, msgspec.inspect.TupleType))
-               for t in members):  # e.g. initial_gains: a name or the gains themselves
-            choices.append("a list of numbers")
-        if choices:
-            what += f" (expected one of {', '.join(choices)})"
-    return f"{path}: {what}"
-
-
-def _items(info: Any) -> Any:
-    """The type of a tuple's items (the first, for a fixed tuple), or `info` itself."""
-    while isinstance(info, (msgspec.inspect.VarTupleType, msgspec.inspect.TupleType)):
-        info = info.item_type if hasattr(info, "item_type") else info.item_types[0]
-    return info
-
-
-def _type_at(root: type[msgspec.Struct], path: str) -> Any:
-    """The msgspec type at `path` ($.a.b[0]...) in the Struct tree `root` (None if unknown)."""
-    info: Any = msgspec.inspect.type_info(root)
-    for part in re.findall(r"\.(\w+)", path):
-        info = _items(info)
-        if not isinstance(info, msgspec.inspect.StructType):
-            return None
-        field = next((f for f in info.fields if f.encode_name == part), None)
-        if field is None:
-            return None
-        info = field.type
-    return _items(info)
-
-
-def _keys(info: Any) -> list[str]:
-    return [f.encode_name for f in info.fields] if isinstance(info,
-                                                              msgspec.inspect.StructType) else []
-
-
-def _tables(info: Any, path: str) -> list[tuple[str, list[str]]]:
-    """(path, keys) of every table in a Struct tree, the root first."""
-    info = _items(info)
-    if not isinstance(info, msgspec.inspect.StructType):
-        return []
-    out = [(path, _keys(info))]
-    for f in info.fields:
-        out += _tables(f.type, f"{path}.{f.encode_name}")
-    return out
-
-
 def scenario_from_dict(raw: dict[str, Any], where: str = "<scenario>") -> Scenario:
     """Decode a parsed TOML table; the `[agent]` table overrides the preset's fields."""
     data = dict(raw)
@@ -419,8 +187,8 @@ def scenario_from_dict(raw: dict[str, Any], where: str = "<scenario>") -> Scenar
     try:
         scenario = msgspec.convert(data, Scenario)
     except msgspec.ValidationError as exc:
-        raise ConfigError(f"{where}: {validation_message(exc)}") from None
-    _check(scenario, where)
+        raise ConfigError(f"{where}: {validation_message(exc, Scenario)}") from None
+    check(scenario, where)
     return scenario
 
 

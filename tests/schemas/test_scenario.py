@@ -11,7 +11,8 @@ import pytest
 from dqpid.core.params import ORIGINAL, RECOMMENDED
 from dqpid.errors import ConfigError
 from dqpid.schemas.messages import MAX_BATCH, MAX_TICKS_PER_STEP
-from dqpid.schemas.scenario import MAX_STEPS, load_scenario, scenario_from_dict, with_overrides
+from dqpid.schemas.scenario import load_scenario, scenario_from_dict, with_overrides
+from dqpid.schemas.scenario_checks import MAX_STEPS
 
 SCENARIOS = sorted((Path(__file__).parents[2] / "scenarios").glob("*.toml"))
 
