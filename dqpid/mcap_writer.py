@@ -29,6 +29,12 @@ import zstandard
 
 MAGIC = b"\x89MCAP0\r\n"
 
+# zstd level 1, not the library default 3: on this project's recordings (the chunks of a
+# 400-step husky run.mcap and an 800-step husky-schedule one, zstandard 0.26 / libzstd 1.6)
+# level 1 compressed 2.0x as fast (2.6-2.9 against 5.2-5.7 ms per MB) and smaller (4.6-4.7x
+# against 4.0-4.2x), so the logger spends half as long per chunk.
+ZSTD_LEVEL = 1
+
 # Opcodes (MCAP spec, "Records").
 HEADER, FOOTER, SCHEMA, CHANNEL, MESSAGE, CHUNK, MESSAGE_INDEX, CHUNK_INDEX = range(1, 9)
 STATISTICS, METADATA, METADATA_INDEX, SUMMARY_OFFSET, DATA_END = 0x0B, 0x0C, 0x0D, 0x0E, 0x0F
@@ -74,7 +80,7 @@ class McapWriter:
     """
 
     def __init__(self, stream: IO[bytes], *, chunk_size: int = 1024 * 1024,
-                 zstd_level: int = 3) -> None:
+                 zstd_level: int = ZSTD_LEVEL) -> None:
         self._out = stream
         self._pos = 0  # bytes written to the stream
         self._chunk_size = chunk_size

@@ -202,7 +202,9 @@ METHOD = """## How each figure is measured
 - Logger: PlantStates over Zenoh into the logger service, whose work ends when its CPU time
   stops growing; its final counts must show every message written. The recorder writes with
   DQPID's own MCAP chunk writer (`dqpid/mcap_writer.py`); the reference is the mcap library's
-  `Writer` writing the same two JSON records per PlantState with the same chunking and zstd.
+  `Writer` writing the same two JSON records per PlantState with the same chunking and zstd
+  (the library's fixed level 3; DQPID's writer uses level 1, which on its recordings is twice
+  as fast and compresses smaller, see `ZSTD_LEVEL` in dqpid/mcap_writer.py).
   The writers table has DQPID's writer and foxglove-sdk's (Rust, one compression thread) each
   alone, with the message encoding, flushing and fsyncing once a second as the recorder does,
   by wall time and by this process's CPU time (which the run's other services share).
