@@ -177,13 +177,21 @@ def _phase_lines(m: dict[str, Any]) -> list[str]:
     return lines
 
 
+def _plant_ahead(summary: dict[str, Any], done: int) -> str:
+    """A stopped run's plant may have simulated the step its last command started, which the
+    learner never saw: the sim time (and the metrics) then cover one step more than `done`."""
+    plants = summary.get("plants", {})
+    ran = [p.get("step_results_recorded", 0) - 1 for p in plants.values()]
+    return f" (the plant ran {ran[0]})" if len(ran) == 1 and ran[0] > done else ""
+
+
 def format_summary(summary: dict[str, Any]) -> str:
     """A short human-readable block: the numbers a user looks at first."""
     m, raw, agent = summary["metrics"], summary["metrics_raw"], summary.get("agent", {})
     dofs = list(m["iae"])  # the tuned DOFs, in order
     done = summary.get("steps_done")  # a run that failed or was stopped early says so
     steps = (f"{summary['steps']}" if done is None or done >= summary["steps"]
-             else f"{done} of {summary['steps']}")
+             else f"{done} of {summary['steps']}{_plant_ahead(summary, done)}")
     lines = [
         f"scenario {summary['scenario']}  seed {summary['seed']}  steps {steps}  "
         f"preset {summary.get('preset')}  baseline {summary.get('baseline') or '-'}",

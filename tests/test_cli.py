@@ -229,6 +229,11 @@ def test_the_summary_says_how_many_steps_settled_and_never_shows_a_mean_of_none_
     assert rows["settling [s] mean"] == ["3.25", "0.50"]
     assert "steps 10  " in format_summary(summary)
     assert "steps 4 of 10  " in format_summary({**summary, "steps_done": 4})  # stopped early
+    # The plant simulated the step of the last command (StepResults 0..5), unseen by the learner.
+    ran = {"plant0": {"step_results_recorded": 6}}
+    assert "steps 4 of 10 (the plant ran 5)  " in format_summary(
+        {**summary, "steps_done": 4, "plants": ran})
+    assert "steps 5 of 10  " in format_summary({**summary, "steps_done": 5, "plants": ran})
     fleet = format_summary({**summary, "plants": {"plant0": {}, "plant1": {}}})
     assert "metrics of plant0/agent0, one of 2 plant/agent pairs" in fleet
 
