@@ -5,6 +5,12 @@ IAE (filtered, per DOF) of the run next to that of the same run with its initial
 fixed (`dqpid sim --baseline fixed-initial`: the same plant, noise stream and initial gains).
 The baseline runs in process after the run, so it costs that run's in-process time (seconds).
 For a fleet the run's numbers are plant0's (the in-process runner has one plant).
+
+Like with like where it can: fixed-initial holds the gains the learner started from (its
+random draw, the scenario's list, or, with `initial_gains = "autotune"`, the same relay
+experiment's gains). Where one side ran the 80 s relay prefix and the other did not (a random
+start against fixed-autotune or adaptive, or the other way round), each IAE covers its own
+prefix too, and the block says so under the ratio.
 """
 
 from __future__ import annotations
@@ -19,11 +25,19 @@ from dqpid.schemas.scenario import Scenario
 def compare_to_baseline(summary: dict[str, Any], scenario: Scenario,
                         baseline: Baseline) -> dict[str, Any]:
     """{"baseline", "iae", "baseline_iae", "ratio"} for a run's summary (filtered IAE)."""
-    other = run_inprocess(scenario, baseline=baseline).summary["metrics"]["iae"]
+    theirs = run_inprocess(scenario, baseline=baseline).summary
+    other = theirs["metrics"]["iae"]
     ours, dofs = summary["metrics"]["iae"], scenario.dofs
     return {"baseline": baseline, "iae": {d: ours[d] for d in dofs},
             "baseline_iae": {d: other[d] for d in dofs},
-            "ratio": {d: ours[d] / other[d] if other[d] > 0 else None for d in dofs}}
+            "ratio": {d: ours[d] / other[d] if other[d] > 0 else None for d in dofs},
+            "prefix_s": _prefix_s(summary), "baseline_prefix_s": _prefix_s(theirs)}
+
+
+def _prefix_s(summary: dict[str, Any]) -> float:
+    """Simulated seconds of the run's autotune prefix (0: it had none)."""
+    autotune = summary.get("autotune")
+    return float(autotune["t1_s"]) if autotune else 0.0
 
 
 def comparison_lines(cmp: dict[str, Any]) -> list[str]:
@@ -35,10 +49,17 @@ def comparison_lines(cmp: dict[str, Any]) -> list[str]:
                  for d in dofs]
         return f"  {label:<17} " + "   ".join(cells)
 
-    return [
+    label = f"IAE {name}" if len(name) <= 13 else "IAE baseline"  # labels are 17 wide
+    lines = [
         f"against {name} (the same scenario and seed in process, gains not learned):",
         dof_header(dofs),
         row("IAE this run", cmp["iae"], ".4f"),
-        row(f"IAE {name}", cmp["baseline_iae"], ".4f"),
+        row(label, cmp["baseline_iae"], ".4f"),
         row("ratio", cmp["ratio"], ".2f", "x"),
     ]
+    ours, theirs = cmp.get("prefix_s", 0.0), cmp.get("baseline_prefix_s", 0.0)
+    if ours != theirs:  # each IAE covers its own relay experiment: not the same span
+        who = "this run's" if ours else f"{name}'s"
+        lines.append(f"  note: {who} IAE includes its {max(ours, theirs):.0f} s relay autotune "
+                     f"prefix and the other's does not: they cover different spans")
+    return lines

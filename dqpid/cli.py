@@ -209,8 +209,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--baseline",
         choices=BASELINES,
         default=None,
-        help="no learning: hold gains fixed (the learner's random initial gains, or tuned "
-        "gains), or adapt them with an online model-based tuner (adaptive: RLS + SIMC PI)",
+        help="no learning: hold gains fixed (fixed-initial: the gains the learner starts from, "
+        "its random draw, the scenario's initial_gains or their autotune; fixed-tuned: grid "
+        "search; fixed-autotune: the relay's), or adapt them online (adaptive: RLS + SIMC PI)",
     )
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.add_argument(

@@ -305,3 +305,36 @@ def test_ctrl_c_in_dqpid_sim_writes_what_ran_and_exits_130(tmp_path: Path) -> No
     assert err.strip().splitlines()[-1] == (f"dqpid: stopped by SIGINT after {done} of 2000 "
                                             "steps (the files cover those steps)")
     assert (out / "trace.npz").is_file() and "Traceback" not in err
+
+
+def test_a_comparison_says_when_one_side_ran_the_relay_prefix_and_keeps_its_columns() -> None:
+    from dqpid.baseline_comparison import comparison_lines
+
+    per = {"v_x": 1.0, "w_z": 2.0}
+    cmp = {"baseline": "fixed-autotune", "iae": per, "baseline_iae": per,
+           "ratio": {"v_x": 1.0, "w_z": 1.0}, "prefix_s": 0.0, "baseline_prefix_s": 80.0}
+    lines = comparison_lines(cmp)
+    assert lines[3].startswith("  IAE baseline      ") and len(lines[3]) == len(lines[2])
+    assert lines[-1] == ("  note: fixed-autotune's IAE includes its 80 s relay autotune prefix "
+                         "and the other's does not: they cover different spans")
+    same = comparison_lines({**cmp, "baseline": "fixed-initial", "prefix_s": 80.0})
+    assert same[3].startswith("  IAE fixed-initial ") and "note" not in same[-1]
+    assert "this run's IAE includes" in comparison_lines({**cmp, "prefix_s": 80.0,
+                                                          "baseline_prefix_s": 0.0})[-1]
+
+
+def test_fixed_initial_after_an_autotune_start_holds_the_autotune_gains() -> None:
+    import msgspec
+
+    from dqpid.inprocess import run_inprocess
+    from dqpid.schemas.scenario import load_scenario, with_overrides
+
+    base = with_overrides(load_scenario("scenarios/husky.toml"), steps=5)
+    tuned = msgspec.structs.replace(base, agent=msgspec.structs.replace(
+        base.agent, initial_gains="autotune"))
+    held = run_inprocess(tuned, baseline="fixed-initial").summary
+    autotune = run_inprocess(tuned, baseline="fixed-autotune").summary
+    assert held["autotune"]["gains"] == autotune["autotune"]["gains"]
+    assert held["metrics"]["iae"] == autotune["metrics"]["iae"]
+    random_start = run_inprocess(base, baseline="fixed-initial").summary
+    assert "autotune" not in random_start or not random_start["autotune"]

@@ -20,10 +20,14 @@ AUTOTUNE_RELAY_H = 0.1  # relay half-height as a fraction of u_max
 
 def starts_with_autotune(scenario: Scenario, baseline: str | None = None) -> bool:
     """Whether a run begins with the autotune prefix: the learner starts from its gains, the
-    fixed-autotune baseline holds them, the adaptive baseline starts from them."""
+    fixed-autotune baseline holds them, the adaptive baseline starts from them. The
+    fixed-initial baseline holds the learner's initial gains, so where those are the
+    autotune's it runs the same prefix (and is then fixed-autotune)."""
+    from_autotune = scenario.agent.initial_gains == "autotune"
     if baseline is not None:
-        return baseline in ("fixed-autotune", "adaptive")
-    return scenario.agent.initial_gains == "autotune"
+        return baseline in ("fixed-autotune", "adaptive") or (baseline == "fixed-initial"
+                                                              and from_autotune)
+    return from_autotune
 
 
 def autotune_wall_s(scenario: Scenario) -> float:
