@@ -177,6 +177,34 @@ def _phase_lines(m: dict[str, Any]) -> list[str]:
     return lines
 
 
+def _autotune_lines(summary: dict[str, Any], dofs: list[str]) -> list[str]:
+    """The relay prefix a run began with: its span, and (a row for the table) the gains it
+    handed on."""
+    autotune = summary.get("autotune")
+    if not autotune:
+        return []
+    names = summary.get("agent", {}).get("gain_names", [])
+    param = "ti" if any("T_i" in n for n in names) else "ki"
+    end = f"{autotune['t1_s']:.0f} s"
+    return [f"autotune relay experiment 0–{end} (counted in the IAE); learning time starts at "
+            f"{end}",
+            f"  autotune gains    {gains_text(autotune['gains'], param, dofs)}"]
+
+
+def _no_harm_lines(guard: dict[str, Any] | None, param: str, dofs: list[str]) -> list[str]:
+    """What the no-harm guard did, per sub-learner, and the incumbent: the best gains it
+    measured, the ones to keep."""
+    if not guard:
+        return []
+    per = " / ".join
+    counts = "  ".join(f"{k} {per(str(n) for n in guard[k])}"
+                       for k in ("reverts", "promotions", "restores", "changes") if k in guard)
+    lines = [f"  no-harm guard     {counts} (per learner)"]
+    if guard.get("incumbent") is not None:  # the best gains it measured: the ones to keep
+        lines.append(f"  incumbent gains   {gains_text(guard['incumbent'], param, dofs)}")
+    return lines
+
+
 def _plant_ahead(summary: dict[str, Any], done: int) -> str:
     """A stopped run's plant may have simulated the step its last command started, which the
     learner never saw: the sim time (and the metrics) then cover one step more than `done`."""
@@ -197,6 +225,7 @@ def format_summary(summary: dict[str, Any]) -> str:
         f"preset {summary.get('preset')}  baseline {summary.get('baseline') or '-'}",
         f"sim time {summary['sim_time_s']:.0f} s in {summary['wall_time_s']:.2f} s wall "
         f"({summary['sim_time_s'] / max(summary['wall_time_s'], 1e-9):.0f}x real time)",
+        *_autotune_lines(summary, dofs)[:1],
         dof_header(dofs),
     ]
     if summary.get("metrics_note"):  # a recording with holes: the metrics do not cover it all
@@ -220,9 +249,11 @@ def format_summary(summary: dict[str, Any]) -> str:
     lines.append(f"  {'overshoot [frac]':<17} "
                  + "   ".join(_cell(m["overshoot"][d], ".3f") for d in dofs))
     lines += _phase_lines(m)
+    param = "ti" if any("T_i" in n for n in agent.get("gain_names", [])) else "ki"
+    lines += _autotune_lines(summary, dofs)[1:]
     if agent.get("final_gains") is not None:
-        param = "ti" if any("T_i" in n for n in agent.get("gain_names", [])) else "ki"
         lines.append(f"  final gains       {gains_text(agent['final_gains'], param, dofs)}")
+    lines += _no_harm_lines(agent.get("no_harm"), param, dofs)
     if "max_depth" in agent and summary.get("baseline") is None:
         lines.append(
             f"  max depth {agent['max_depth']}  tables {agent.get('tables')}  "

@@ -338,3 +338,25 @@ def test_fixed_initial_after_an_autotune_start_holds_the_autotune_gains() -> Non
     assert held["metrics"]["iae"] == autotune["metrics"]["iae"]
     random_start = run_inprocess(base, baseline="fixed-initial").summary
     assert "autotune" not in random_start or not random_start["autotune"]
+
+
+def test_the_summary_shows_the_autotune_start_and_what_the_no_harm_guard_did() -> None:
+    per = {"v_x": 0.1, "w_z": 0.2}
+    metrics = {"rmse": per, "rmse_final": per, "iae": per, "settling_time_s": per,
+               "overshoot": per, "segments": []}
+    gains = [1.0, 2.0, 3.0, 4.0]
+    summary = {"scenario": "s", "seed": 1, "steps": 10, "sim_time_s": 90.0, "wall_time_s": 1.0,
+               "metrics": metrics, "metrics_raw": metrics,
+               "autotune": {"t1_s": 80.0, "ticks": 800, "gains": [7.5, 38.9, 8.6, 44.4]},
+               "agent": {"final_gains": gains, "no_harm": {
+                   "reverts": [2, 4], "promotions": [2, 1], "restores": [0, 0],
+                   "changes": [1, 1], "incumbent": [2.3, 5.7, 1.1, 3.3]}}}
+    text = format_summary(summary)
+    assert "autotune relay experiment 0–80 s (counted in the IAE); learning time starts at 80 s" \
+        in text
+    assert "  autotune gains    v_x kp 7.500 ki 38.900   w_z kp 8.600 ki 44.400" in text
+    assert "  no-harm guard     reverts 2 / 4  promotions 2 / 1  restores 0 / 0  changes 1 / 1" \
+        in text
+    assert "  incumbent gains   v_x kp 2.300 ki 5.700   w_z kp 1.100 ki 3.300" in text
+    plain = format_summary({**summary, "autotune": None, "agent": {"final_gains": gains}})
+    assert "autotune" not in plain and "no-harm" not in plain and "incumbent" not in plain
