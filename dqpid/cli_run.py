@@ -36,16 +36,34 @@ def live_view_line(address: str, out: Path, insecure: bool) -> str:
     from dqpid.services.supervisor.certificates import WILDCARDS, is_loopback
 
     host, port = live_address(address)
+    hint = ""
     if host in WILDCARDS:  # bound to every address: a viewer opens one of them, e.g. the name
         host = socket.gethostname()
+        if _resolves_to_loopback_only(host):  # the name (and the certificate) is no use there
+            hint = (f"; {host} names only loopback on this machine: for a viewer elsewhere, "
+                    f"name one of its addresses (--live ADDRESS:{port})")
     shown = f"[{host}]" if ":" in host else host
     head = "live view: in Foxglove, Open connection -> Foxglove WebSocket -> "
     if is_loopback(host):
         return f"{head}ws://{shown}:{port}"
     if insecure:
-        return f"{head}ws://{shown}:{port} (open to anyone who reaches it: --insecure)"
+        return f"{head}ws://{shown}:{port} (open to anyone who reaches it: --insecure{hint})"
     return (f"{head}wss://{shown}:{port}/?token=<live_token> (live_token: in "
-            f"{out / 'credentials.json'}; the certificate's CA: {out / 'tls' / 'ca.pem'})")
+            f"{out / 'credentials.json'}; the certificate's CA: {out / 'tls' / 'ca.pem'}{hint})")
+
+
+def _resolves_to_loopback_only(host: str) -> bool:
+    from dqpid.services.supervisor.certificates import is_loopback
+
+    try:
+        found = {info[4][0] for info in socket.getaddrinfo(host, None)}
+    except OSError:  # unresolvable: nothing better to suggest than the name
+        return False
+    return bool(found) and all(is_loopback(str(a)) for a in found)
+
+
+PACE_HINT = ("note: a lockstep run without --pace is over in seconds; to watch it live, hold "
+             "it to a multiple of real time with --pace X (e.g. --pace 10)")
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -81,6 +99,8 @@ def cmd_run(args: argparse.Namespace) -> int:
               f"own runs at its own speed (pace it there)", file=sys.stderr, flush=True)
     if scenario.services.live:
         print(live_view_line(scenario.services.live, out, args.insecure), flush=True)
+        if scenario.mode == "lockstep" and not scenario.services.pace:
+            print(PACE_HINT, file=sys.stderr, flush=True)
     code, summary = run_and_summarise(scenario, out, progress=not args.quiet,
                                       insecure=args.insecure)
     if args.against and code == 0 and "metrics" in summary:

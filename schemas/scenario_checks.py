@@ -51,7 +51,8 @@ def _dof_problems(scenario: Scenario) -> list[str]:
     problems = []
     if len(scenario.timing.u_max) != len(dofs):
         problems.append(f"$.timing.u_max: needs one clamp per tuned DOF ({len(dofs)}: "
-                        f"{', '.join(dofs)}), got {len(scenario.timing.u_max)}")
+                        f"{', '.join(dofs)}), got {len(scenario.timing.u_max)} "
+                        f"{list(scenario.timing.u_max)} (the default, unless [timing] sets it)")
     untuned = [d for d in PLANT_DOFS[EXTERNAL] if d not in dofs]
     for i, seg in enumerate(scenario.setpoint.segments()):
         where = f"$.setpoint.schedule[{i}]" if scenario.setpoint.schedule else "$.setpoint"

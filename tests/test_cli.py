@@ -273,6 +273,24 @@ def test_the_live_view_line_names_the_url_to_open_and_never_the_token() -> None:
         "ws://[fd00::2]:8765 (open to anyone who reaches it: --insecure)")
 
 
+def test_a_host_name_that_names_only_loopback_gets_a_hint_to_name_an_address(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    out = Path("runs/x")
+    monkeypatch.setattr(socket, "gethostname", lambda: "lab-pc")
+
+    def resolve(addresses: list[str]) -> None:
+        monkeypatch.setattr(socket, "getaddrinfo", lambda host, port: [
+            (socket.AF_INET, socket.SOCK_STREAM, 6, "", (a, 0)) for a in addresses])
+
+    resolve(["127.0.0.1"])  # e.g. an /etc/hosts line "127.0.0.1 lab-pc"
+    line = live_view_line("0.0.0.0:8765", out, insecure=False)
+    assert "wss://lab-pc:8765/?token=<live_token>" in line
+    assert line.endswith("; lab-pc names only loopback on this machine: for a viewer elsewhere, "
+                         "name one of its addresses (--live ADDRESS:8765))")
+    resolve(["127.0.0.1", "192.0.2.7"])
+    assert "names only loopback" not in live_view_line("0.0.0.0:8765", out, insecure=False)
+
+
 def test_against_with_a_plant_of_ones_own_is_refused_before_the_run(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -193,9 +193,13 @@ def validate(params: AgentParams, n_dof: int) -> list[str]:
     need(params.gain_floor > 0, "gain_floor", f"must be > 0, got {params.gain_floor}")
     need(1 <= params.l_max <= 64, "l_max", f"must be in [1, 64], got {params.l_max}")
     need(0 < params.rho_min <= params.rho_root, "rho_min", "need 0 < rho_min <= rho_root")
-    need(len(params.state_scale) == n_dof, "state_scale", f"needs {n_dof} values")
+    need(len(params.state_scale) == n_dof, "state_scale",
+         f"needs one value per tuned DOF ({n_dof}), got {len(params.state_scale)} "
+         f"{list(params.state_scale)} (the preset's, unless [agent] sets it)")
     need(all(s > 0 for s in params.state_scale), "state_scale", "values must be > 0")
-    need(len(params.sigma_dof) == n_dof, "sigma_dof", f"needs {n_dof} values")
+    need(len(params.sigma_dof) == n_dof, "sigma_dof",
+         f"needs one value per tuned DOF ({n_dof}), got {len(params.sigma_dof)} "
+         f"{list(params.sigma_dof)} (the preset's, unless [agent] sets it)")
     need(params.sigma > 0, "sigma", f"must be > 0, got {params.sigma}")
     need(all(s > 0 for s in params.sigma_dof), "sigma_dof", "values must be > 0")
     need(params.band_rel >= 0, "band_rel", f"must be >= 0, got {params.band_rel}")
