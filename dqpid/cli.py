@@ -55,10 +55,11 @@ def cmd_sim(args: argparse.Namespace) -> int:
     scenario = scenario_with_args(args.scenario, args.seed, args.steps, args.preset)
     out: Path = args.out or Path("runs") / f"{scenario.name}-sim"
     check_out_dir(out)  # before the work, not after it
-    if (out / "pids.json").is_file():  # a `dqpid run` folder: keep its recording, not overwrite it
-        from dqpid.services.supervisor.outdir import set_aside_earlier
+    from dqpid.services.supervisor.outdir import set_aside_earlier
 
-        print(f"dqpid sim: moved the earlier run in {out} to {set_aside_earlier(out)}")
+    aside = set_aside_earlier(out)  # an earlier run's (or sim's) files are kept, not overwritten
+    if aside is not None:
+        print(f"dqpid sim: moved the earlier run's files in {out} to {aside}")
     every = max(1, scenario.steps // 10)
 
     def progress(step: int, info: dict[str, Any]) -> None:

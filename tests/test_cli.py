@@ -200,6 +200,18 @@ def test_sim_into_a_distributed_runs_folder_keeps_that_run(tmp_path: Path) -> No
     (aside,) = out.glob("previous-*")
     assert (aside / "run.mcap").read_text() == "earlier run.mcap"
     assert json.loads((out / "summary.json").read_text())["steps"] == 2
+    assert f"dqpid sim: moved the earlier run's files in {out} to {aside}" in done.stdout
+
+
+def test_a_second_sim_into_the_same_folder_keeps_the_first(tmp_path: Path) -> None:
+    out = tmp_path / "sim"
+    for steps in ("2", "3"):
+        done = dqpid("sim", "scenarios/husky.toml", "--steps", steps, "--quiet", "--out", str(out))
+        assert done.returncode == 0, done.stderr
+    (aside,) = out.glob("previous-*")
+    assert json.loads((aside / "summary.json").read_text())["steps"] == 2
+    assert (aside / "trace.npz").is_file()
+    assert json.loads((out / "summary.json").read_text())["steps"] == 3
 
 
 def _segment(v_x: float | None, w_z: float | None, w_z_stepped: bool) -> dict[str, Any]:

@@ -20,7 +20,7 @@ log = logging.getLogger("dqpid.supervisor")
 
 RUN_FILES = frozenset({RECORDING_FILE, "summary.json", "scenario.toml", "pids.json", "replay",
                        "checkpoints", "logs", "report", "credentials.json", "zenoh-users.txt",
-                       "tls"})
+                       "tls", "trace.npz"})  # trace.npz: what `dqpid sim` writes
 _PART = re.compile(r"run\.part\d+\.mcap|credentials-[A-Za-z0-9_.-]+\.json")
 
 

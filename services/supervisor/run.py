@@ -94,7 +94,9 @@ class Supervisor(RunPhases):
         self.signum: int | None = None  # the signal that set `stop`
         self.watch = Watch(steps=scenario.steps)
         self.run_id = scenario.services.run_id or run_id_for(scenario)
-        set_aside_earlier(out_dir)  # a new run never mixes with an earlier one
+        aside = set_aside_earlier(out_dir)  # a new run never mixes with an earlier one
+        if aside is not None and progress:
+            print(f"moved the earlier run's files in {out_dir} to {aside}", flush=True)
         self.out.mkdir(parents=True, exist_ok=True)
         self.scenario_path = self.out / "scenario.toml"
         self.scenario_path.write_text(scenario_to_toml(scenario))
