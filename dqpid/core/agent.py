@@ -267,10 +267,18 @@ class Agent:
         if verdict == "promote":
             guard.promoted(g, sub.promote(guard.most_tried(g), z_next))
         if verdict == "detune":
-            guard.detuned(g, sub.detune(g.inc_table, self.params.nh_detune, z_next))
+            guard.detuned(g, sub.detune(g.inc_table, self._detune_factor(sub), z_next))
         if verdict in ("revert", "restore", "promote", "detune"):
             sub.current, sub.hold = g.inc_table, 0
         self._open_segment(sub, obs)
+
+    def _detune_factor(self, sub: SubLearner) -> Array:
+        """Per gain of `sub`, the back-off factor: nh_detune, nh_detune_ki for the ki's."""
+        p = self.params
+        per_dof = np.full(self.gains_per_dof, p.nh_detune)
+        if p.nh_detune_ki > 0:
+            per_dof[1] = p.nh_detune_ki  # gains per DOF: kp, ki[, kd]
+        return np.tile(per_dof, len(sub.dofs))
 
     def _open_segment(self, sub: SubLearner, obs: StepObservation) -> None:
         assert sub.guard is not None

@@ -29,6 +29,9 @@ in a transient it falls:
   every gain of the incumbent × `nh_detune`, measured again, up to `nh_detunes` times while
   the cost stays above `nh_change` × the cost before the change. If backing off costs more,
   the gains before it are restored, and the learner is judged against their new cost.
+  Options: `nh_detune_ki` backs the integral gains off by their own factor (a longer integral
+  time, as model-based rules answer a delay), `nh_change_measure` judges a back-off after
+  fewer segments than `nh_measure`.
 
 Decisions forced onto the incumbent are ordinary (table, state, action) decisions, so the
 learner learns from them like from any other.
@@ -126,7 +129,7 @@ def close_segment(g: GuardState, params: AgentParams) -> Verdict:
     cost = float(np.mean(np.asarray(g.seg_sum) / np.asarray(g.seg_scale)))
     if g.phase == "measure":
         g.costs.append(cost)
-        if len(g.costs) < params.nh_measure:
+        if len(g.costs) < _measure_segments(g, params):
             return ""
         measured = float(np.mean(g.costs))
         g.costs, g.phase = [], "explore"
@@ -148,6 +151,14 @@ def close_segment(g: GuardState, params: AgentParams) -> Verdict:
         return "promote"
     g.tried = []
     return "explore_on"
+
+
+def _measure_segments(g: GuardState, params: AgentParams) -> int:
+    """How many segments measure the incumbent: fewer for a back-off when nh_change_measure
+    is set (a back-off follows a change that is costing a lot while it is measured)."""
+    if g.base_cost is not None and params.nh_change_measure > 0:
+        return params.nh_change_measure
+    return params.nh_measure
 
 
 def _measured(g: GuardState, params: AgentParams, measured: float) -> Verdict:

@@ -143,8 +143,8 @@ class SubLearner:
             return t.id
         return self.tree.move_onto(tried.table, tried.state, tried.action, z_next).child
 
-    def detune(self, table: int, factor: float, z: Array) -> int:
-        """A new table like `table`, centred on its centre gains × `factor`."""
+    def detune(self, table: int, factor: Array, z: Array) -> int:
+        """A new table like `table`, centred on its centre gains × `factor` (per gain)."""
         t = self.tree.tables[table]
         child = self.tree.new_table(t.depth, t.id, t.centre * factor, t.step)
         self.tree.add_centroid(child, z)

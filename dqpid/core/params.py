@@ -108,6 +108,10 @@ class AgentParams(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fiel
     nh_change: float = 3.0  # the incumbent re-measured at this factor of its cost: plant changed
     nh_detune: float = 0.5  # after a change, every gain of the incumbent × this, ...
     nh_detunes: int = 3  # ... at most this many times while the cost stays that high
+    # a back-off's factor for the integral gains ki (0: nh_detune, as every gain); lower
+    # than nh_detune lengthens the integral time, as model-based rules do behind more delay
+    nh_detune_ki: float = 0.0
+    nh_change_measure: int = 0  # segments that measure a back-off (0: nh_measure)
 
 
 # The paper as its code ran it: cross_max was the update the authors actually implemented.
@@ -213,6 +217,10 @@ def validate(params: AgentParams, n_dof: int) -> list[str]:
     need(params.nh_measure >= 1, "nh_measure", f"must be >= 1, got {params.nh_measure}")
     need(params.nh_change > 1, "nh_change", f"must be > 1, got {params.nh_change}")
     need(0 < params.nh_detune < 1, "nh_detune", f"must be in (0, 1), got {params.nh_detune}")
+    need(0 <= params.nh_detune_ki < 1, "nh_detune_ki",
+         f"must be in [0, 1) (0: nh_detune), got {params.nh_detune_ki}")
+    need(params.nh_change_measure >= 0, "nh_change_measure",
+         f"must be >= 0 (0: nh_measure), got {params.nh_change_measure}")
     need(params.nh_detunes >= 0, "nh_detunes", f"must be >= 0, got {params.nh_detunes}")
     need(0 <= params.nh_margin < 1, "nh_margin", f"must be in [0, 1), got {params.nh_margin}")
     return problems

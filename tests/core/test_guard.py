@@ -90,6 +90,22 @@ def test_a_plant_change_backs_the_gains_off_until_the_cost_is_back() -> None:
                                                                 "explore")
 
 
+def test_a_back_off_can_be_measured_in_fewer_segments() -> None:
+    """nh_change_measure = 1: each back-off is judged after one segment, an ordinary
+    incumbent still after nh_measure (2)."""
+    quick = msgspec.structs.replace(P, nh_change_measure=1)
+    g = GuardState(inc_table=2, inc_cost=1.0, phase="measure")
+    assert segment(g, 0.5, 0.5, [2.0, 2.0], params=quick) == ""  # 1 of 2 (no change yet)
+    assert segment(g, 0.0, 0.5, [2.0, 2.0], params=quick) == "detune"
+    guard.detuned(g, 5)
+    assert segment(g, 0.5, 0.5, [1.0, 1.0], params=quick) == "detune"  # one segment: 4 > 3
+    guard.detuned(g, 6)
+    assert segment(g, 0.0, 0.5, [0.3, 0.3], params=quick) == "measured"
+    assert (g.inc_table, g.inc_cost, g.base_cost) == (6, pytest.approx(1.2), None)
+    g.phase = "measure"  # the next measure of this incumbent takes nh_measure segments again
+    assert segment(g, 0.5, 0.5, [0.3, 0.3], params=quick) == ""
+
+
 def test_backing_off_that_costs_more_is_undone() -> None:
     g = GuardState(inc_table=2, inc_cost=1.0, phase="measure")
     segment(g, 0.5, 0.5, [2.0, 2.0])
@@ -179,3 +195,36 @@ def test_after_a_latency_change_it_backs_off_and_beats_the_gains_held() -> None:
         assert agent is not None
         assert all(s.guard is not None and s.guard.changes >= 1 for s in agent.subs)
         assert guarded_err[150:].sum() < 0.6 * fixed_err[150:].sum()
+
+
+def _latency_run(params: AgentParams, seed: int) -> tuple[Agent, np.ndarray]:
+    """The toy loop with 0.5 s of command latency from step 150; per step mean |e| per DOF."""
+    agent, loop, err = Agent(params, seed=seed), ToyLoop(seed=seed), []
+    obs = loop.initial()
+    for k in range(400):
+        loop.delay_ticks = 5 if k >= 150 else 0
+        obs = loop.run(agent.act(obs))
+        agent.learn(agent.observe(obs))
+        err.append(np.abs(obs.e_ticks).mean(axis=0))
+    return agent, np.array(err)
+
+
+def test_a_back_off_can_lower_the_integral_gains_more() -> None:
+    """nh_detune_ki backs each ki off by its own factor, so ki/kp falls (a longer integral
+    time, the way model-based rules answer more delay); without it the back-off keeps ki/kp."""
+    base = guarded(RECOMMENDED, GOOD, no_harm=True)
+    for params, factor in ((base, [0.5, 0.5]),
+                           (msgspec.structs.replace(base, nh_detune_ki=0.2), [0.5, 0.2])):
+        agent, _ = _latency_run(params, seed=1)
+        for sub in agent.subs:
+            assert sub.guard is not None and sub.guard.changes >= 1
+            tables = sub.tree.tables
+            assert any(t.parent >= 0 and np.allclose(t.centre, tables[t.parent].centre * factor)
+                       for t in tables), "no table is its parent's centre backed off"
+
+
+def test_the_back_off_factors_are_validated() -> None:
+    bad = msgspec.structs.replace(P, nh_detune_ki=1.0, nh_change_measure=-1)
+    assert {p.split(":")[0] for p in validate(bad, 2)} == {"nh_detune_ki", "nh_change_measure"}
+    good = msgspec.structs.replace(P, nh_detune_ki=0.2, nh_change_measure=1)
+    assert validate(good, 2) == []
