@@ -110,7 +110,8 @@ class AgentParams(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fiel
     nh_detunes: int = 3  # ... at most this many times while the cost stays that high
     # a back-off's factor for the integral gains ki (0: nh_detune, as every gain); lower
     # than nh_detune lengthens the integral time, as model-based rules do behind more delay
-    nh_detune_ki: float = 0.0
+    # (0.4: chosen on husky-adapt and quadrotor-adapt, seeds 11..22, docs/spec-notes.md)
+    nh_detune_ki: float = 0.4
     nh_change_measure: int = 0  # segments that measure a back-off (0: nh_measure)
 
 

@@ -211,9 +211,10 @@ def _latency_run(params: AgentParams, seed: int) -> tuple[Agent, np.ndarray]:
 
 def test_a_back_off_can_lower_the_integral_gains_more() -> None:
     """nh_detune_ki backs each ki off by its own factor, so ki/kp falls (a longer integral
-    time, the way model-based rules answer more delay); without it the back-off keeps ki/kp."""
+    time, the way model-based rules answer more delay); with 0 the back-off keeps ki/kp."""
     base = guarded(RECOMMENDED, GOOD, no_harm=True)
-    for params, factor in ((base, [0.5, 0.5]),
+    assert base.nh_detune_ki == 0.4  # the default, chosen by measurement
+    for params, factor in ((msgspec.structs.replace(base, nh_detune_ki=0.0), [0.5, 0.5]),
                            (msgspec.structs.replace(base, nh_detune_ki=0.2), [0.5, 0.2])):
         agent, _ = _latency_run(params, seed=1)
         for sub in agent.subs:
