@@ -70,14 +70,22 @@ class BusSide:
         which may differ (an edit on one machine, or options given to `dqpid run` only)."""
         for key, digest in sorted(self.watch.scenario_sha256.items()):
             if digest != self.scenario_sha256:
-                version = self.watch.versions.get(key, "")
-                # Two versions may write the same file's complete scenario differently.
-                other = (f"; it runs DQPID {version}, this run {__version__}: run one version "
-                         "on every machine" if version and version != __version__ else "")
-                raise RunFailed(
-                    f"{key} runs another scenario than this run's ({self.scenario_path}): start "
-                    f"it with a copy of that file (options given to `dqpid run`, such as --steps "
-                    f"or --seed, change only this machine's copy){other}")
+                raise RunFailed(self._scenario_differs(key, digest))
+
+    def _scenario_differs(self, key: str, digest: str) -> str:
+        """The line for a service whose scenario's digest is not this run's: the two digests,
+        what to copy, and the versions only where both are DQPID's and they differ (two
+        versions may write the same file's complete scenario differently)."""
+        version = self.watch.versions.get(key, "")
+        # A plant of one's own reports its own program's version, not DQPID's.
+        dqpid_version = key not in self.external_plants
+        other = (f"; it runs DQPID {version}, this run {__version__}: run one version on every "
+                 "machine" if dqpid_version and version and version != __version__ else "")
+        return (f"{key} runs another scenario than this run's ({self.scenario_path}): its "
+                f"scenario's SHA-256 is {digest[:12]}…, this run's {self.scenario_sha256[:12]}…; "
+                f"give it a copy of this run folder's scenario.toml (options given "
+                f"to `dqpid run`, such as --steps or --seed, change only this machine's copy)"
+                f"{other}")
 
     def _watch_remote_agents(self) -> None:
         """Say when an agent started elsewhere leaves the run (its liveliness token goes) and

@@ -113,6 +113,26 @@ def test_a_service_with_another_scenario_is_named_with_its_version_when_that_dif
         sup.watch.versions.clear()
 
 
+def test_a_plant_of_ones_own_with_another_scenario_is_told_the_digests_not_versions(
+    tmp_path: Path,
+) -> None:
+    sc = load_scenario(REPO / "scenarios" / "first-order.toml")
+    sup = Supervisor(sc, tmp_path / "out", progress=False)
+    assert sup.external_plants == {"plant/plant0"}
+    other = "ab" * 32
+    # The example plant reports its own program's version: no DQPID version to compare.
+    sup.watch.on_lifecycle(Lifecycle(service="plant", id="plant0", state="ready",
+                                     scenario_sha256=other, version="first_order_plant 1"))
+    with pytest.raises(RunFailed) as exc:
+        sup._check_scenarios()
+    line = str(exc.value)
+    assert line.startswith("plant/plant0 runs another scenario than this run's (")
+    assert f"its scenario's SHA-256 is {other[:12]}…, this run's {sup.scenario_sha256[:12]}…" \
+        in line
+    assert "give it a copy of this run folder's scenario.toml" in line
+    assert "version" not in line and "\n" not in line
+
+
 def test_of_the_silent_services_a_consumer_is_killed_before_its_producers(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
 ) -> None:
