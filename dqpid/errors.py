@@ -30,6 +30,11 @@ class PlantError(DQPIDError):
     """The plant was given bad input or reached a non-finite state."""
 
 
+class MismatchError(DQPIDError):
+    """Two parts of a run do not fit each other (a plant that speaks another layout than the
+    scenario): restarting either cannot mend it, so the run stops with this one line."""
+
+
 class BusError(DQPIDError):
     """A Zenoh session, key expression or peer could not be used."""
 

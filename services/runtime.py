@@ -40,13 +40,16 @@ from dqpid.bus import (
     zenoh_config,
 )
 from dqpid.bus.run_credentials import load_credentials
-from dqpid.errors import BusError, DQPIDError
+from dqpid.errors import BusError, DQPIDError, MismatchError
 from dqpid.schemas.scenario import load_scenario
 from dqpid.services.context import ServiceContext
 from dqpid.services.shutdown import install_stop_handlers, supervisor_pid, watch_supervisor
 from dqpid.services.standalone import standalone
 
 log = logging.getLogger("dqpid.service")
+# The exit code of a service that found the run's parts do not fit (MismatchError): the
+# supervisor fails the run with its reason instead of restarting it.
+MISMATCH_EXIT = 3
 
 
 def common_parser(name: str, description: str,
@@ -157,7 +160,7 @@ def run_service(
             except DQPIDError as exc:
                 log.error("%s", exc)
                 ctx.lifecycle("failed", str(exc))
-                return 1
+                return MISMATCH_EXIT if isinstance(exc, MismatchError) else 1
             except Exception as exc:  # a bug: report it, then exit non-zero with the traceback
                 log.exception("unexpected error")
                 ctx.lifecycle("failed", f"{type(exc).__name__}: {exc}")

@@ -19,7 +19,7 @@ import numpy as np
 from dqpid import topics
 from dqpid.bus import Delivery, Inbox, Subscription
 from dqpid.core.agent import Agent
-from dqpid.errors import output_error
+from dqpid.errors import MismatchError, output_error
 from dqpid.learning.step import LearningStep
 from dqpid.plants.autotune import autotune_wall_s
 from dqpid.schemas.messages import RunControl, StepResult
@@ -34,7 +34,12 @@ from dqpid.services.agent.resume import (
     start_detail,
     write_checkpoint,
 )
-from dqpid.services.agent.step_check import step_problem, step_reject, steps_possible
+from dqpid.services.agent.step_check import (
+    LayoutWatch,
+    step_problem,
+    step_reject,
+    steps_possible,
+)
 from dqpid.services.agent.warm_start import start_from_autotune
 from dqpid.services.context import ServiceContext
 
@@ -64,6 +69,7 @@ class AgentService:
         self.done_step = 0  # the StepResult that completed the run
         self.realtime = scenario.mode == "realtime"
         self.link = LinkWatch(stale_s(args, scenario))
+        self.layout = LayoutWatch(self.plant_id, scenario.dofs)  # another layout ends the run
         self.announced = time.monotonic()
         # Reported in the final lifecycle event (runtime.final_report).
         self.counts = ctx.counters
@@ -139,8 +145,16 @@ class AgentService:
 
     def problem(self, msg: StepResult) -> str:
         """Why `msg` is not a StepResult to act on ("" if it is; see step_check.py)."""
-        problem = ("wrong_plant" if msg.plant_id != self.plant_id
-                   else step_problem(msg, self.scenario.n_dof))
+        if msg.plant_id != self.plant_id:
+            return "wrong_plant"
+        problem = step_problem(msg, self.scenario.n_dof)
+        mismatch = self.layout.note(msg, problem)
+        if mismatch:  # a MismatchError: the supervisor fails the run with this line
+            self.ctx.rejects.add(problem)
+            raise MismatchError(mismatch)
+        if self.layout.doubting:  # ask for its newest at once (a step it never runs), so the
+            # watch has its evidence in milliseconds, not one --resend-s apart
+            self.out.resend(self.out.make(self.steps, self.agent.gains, 0))
         if problem or self.resyncing:  # a resumed learner takes the plant's step (resume.py)
             return problem or ("beyond_steps" if msg.step > self.steps else "")
         ahead = None

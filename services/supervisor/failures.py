@@ -34,3 +34,12 @@ class RunInterrupted(RunFailed):
 
 def first_line(text: str) -> str:
     return text.strip().splitlines()[0] if text.strip() else ""
+
+
+def logged_error(tail: str) -> str:
+    """The message of the last ERROR line of a service's log tail ("" if none)."""
+    for line in reversed(tail.splitlines()):
+        _, sep, message = line.partition("] ERROR ")
+        if sep:
+            return message.strip()
+    return ""

@@ -21,7 +21,8 @@ from pathlib import Path
 
 from dqpid.schemas.scenario import Scenario
 from dqpid.service_kinds import BY_NAME, CONSUMERS, RESTARTABLE
-from dqpid.services.supervisor.failures import RunFailed, first_line
+from dqpid.services.runtime import MISMATCH_EXIT
+from dqpid.services.supervisor.failures import RunFailed, first_line, logged_error
 from dqpid.services.supervisor.pids import pids_record, write_pids
 from dqpid.services.supervisor.plan import RunPlan
 from dqpid.services.supervisor.process import Child, describe_exit
@@ -112,6 +113,10 @@ class ProcessSide:
         SIGTERM."""
         policy, key = self.scenario.services, c.spec.key
         why = why or first_line(self.watch.failed.get(key, ""))
+        if code == MISMATCH_EXIT and not stopped_here:  # a restart would meet the same parts
+            # Its "failed" event may still be on the way: its log has the same line.
+            why = why or logged_error(c.tail())
+            raise RunFailed(f"{key} stopped the run: {why or 'its parts do not fit'}", c.tail())
         # Code 0 from a service that should still run: it stopped on a SIGTERM (from someone
         # else) or by itself; either way too early.
         if stopped_here and code >= 0:

@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import msgspec
 import numpy as np
 import pytest
 
@@ -44,6 +45,7 @@ from dqpid.schemas.messages import (
 )
 from dqpid.schemas.scenario import Scenario, load_scenario
 from dqpid.seeding import stream
+from dqpid.services.runtime import MISMATCH_EXIT
 from tests.services.conftest import Hub, Lifecycles, ServiceProcess, Spawn
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(90)]
@@ -405,6 +407,51 @@ def test_a_lost_first_step_result_is_asked_for_after_the_start(
         report = finish_agent(plant, proc)
         assert [c.step for c in plant.applied] == list(range(scenario.steps))
     assert report["counters"]["resent"] >= 1
+
+
+def widened(res: StepResult, n: int) -> StepResult:
+    """`res` with per-DOF vectors of n values: a plant written for another DOF set."""
+    return msgspec.structs.replace(
+        res, y=(0.0,) * n, ref=(0.0,) * n, ref_step=(0.0,) * n, e_start=(0.0,) * n,
+        e_ticks=tuple((0.0,) * n for _ in res.e_ticks))
+
+
+def test_a_plant_of_another_layout_ends_the_agent_with_the_reason(
+    tmp_path: Path, hub: Hub, spawn: Spawn, lifecycles: Lifecycles
+) -> None:
+    path = write_scenario(tmp_path, steps=5)  # two DOFs
+    scenario = load_scenario(path)
+    with fake_plant(hub, lifecycles, scenario) as plant:
+        # --resend-s far beyond the test: what asks the plant again is the wrong shape itself.
+        proc = start_agent(spawn, plant, path, "--replay-wait-s", "0.5", "--resend-s", "300")
+        assert plant.step_pub.wait_matched(15.0)
+        first = StepResult.from_observation(plant.loop.reset(), plant_id=PLANT, step=0, t_ns=0)
+        plant.publish(widened(first, 3))  # answered again on every command (FakePlant.handle)
+        plant.serve(lambda: plant.agent_event("failed") is not None)
+        failed = plant.agent_event("failed")
+        assert proc.wait(20.0) == MISMATCH_EXIT, proc.stderr()
+    assert failed is not None and failed.detail == (
+        "plant0 sends per-DOF vectors of 3 values (StepResult y, ref, ref_step, e_start); this "
+        'scenario tunes 2 DOFs (plant.dofs = ["v_x", "w_z"]): 3 of its StepResults, none of the '
+        "right shape, were rejected as wrong_shape")
+    assert plant.applied == []  # the plant never ran a step of the agent's
+    assert 'rejected {"wrong_shape": 3}' in proc.stderr()
+
+
+def test_wrong_shaped_results_after_a_valid_one_are_counted_and_the_run_completes(
+    tmp_path: Path, hub: Hub, spawn: Spawn, lifecycles: Lifecycles
+) -> None:
+    path = write_scenario(tmp_path, steps=5)
+    scenario = load_scenario(path)
+    with fake_plant(hub, lifecycles, scenario) as plant:
+        proc = start_agent(spawn, plant, path, "--replay-wait-s", "0.5")
+        plant.start()
+        assert plant.last is not None
+        for _ in range(5):  # corrupted or forged: more than LayoutWatch's evidence, too late
+            plant.step_pub.put(widened(plant.last, 1))
+        report = finish_agent(plant, proc)
+        assert [c.step for c in plant.applied] == list(range(scenario.steps))
+    assert report["rejected"] == {"wrong_shape": 5}
 
 
 def test_real_plant_agent_and_replay_processes_reproduce_dqpid_sim(

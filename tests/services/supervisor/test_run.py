@@ -133,6 +133,28 @@ def test_a_plant_of_ones_own_with_another_scenario_is_told_the_digests_not_versi
     assert "version" not in line and "\n" not in line
 
 
+def test_an_agent_that_finds_the_parts_do_not_fit_fails_the_run_unrestarted(
+    tmp_path: Path,
+) -> None:
+    from dqpid.services.runtime import MISMATCH_EXIT
+
+    sup = Supervisor(_husky(), tmp_path / "out", progress=False)  # restart = "on-failure"
+    (agent,) = [c for c in sup.children if c.spec.key == "agent/agent0"]
+    why = "plant0 sends per-DOF vectors of 2 values (StepResult y); this scenario tunes 1 DOF"
+    sup.watch.on_lifecycle(_life("failed", why))
+    with pytest.raises(RunFailed) as failed:
+        sup._on_exit(agent, MISMATCH_EXIT)
+    assert str(failed.value) == f"agent/agent0 stopped the run: {why}"
+    assert agent.restarts == 0
+    # Its "failed" event not heard yet: the same line from its log.
+    sup.watch.failed.clear()
+    agent.log_path.parent.mkdir(parents=True, exist_ok=True)
+    agent.log_path.write_text(f"2026-12-20 05:00:00,000 agent[agent0 pid 7] ERROR {why}\n")
+    with pytest.raises(RunFailed) as from_log:
+        sup._on_exit(agent, MISMATCH_EXIT)
+    assert str(from_log.value) == f"agent/agent0 stopped the run: {why}"
+
+
 def test_of_the_silent_services_a_consumer_is_killed_before_its_producers(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
 ) -> None:
