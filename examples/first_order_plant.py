@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""A plant of your own in a DQPID run: two first-order lags behind their own PI loop.
+"""A plant of your own in a DQPID run: first-order lags behind their own PI loop.
 
     dqpid run scenarios/first-order.toml --out runs/first-order
     python examples/first_order_plant.py --run-dir runs/first-order      (another terminal)
@@ -7,8 +7,10 @@
 The scenario says `[plant] kind = "external"`, so `dqpid run` starts the logger, the replay and
 the learner and waits for a plant to join; this program is that plant. It imports nothing of
 DQPID: only zenoh, msgspec, numpy and the standard library, so it can run on a robot's own
-computer. To drive real hardware, replace `FirstOrderPlant` (apply a command, return a
-measurement and a pose); everything else is the protocol of docs/plant-protocol.md.
+computer. It tunes the scenario's `plant.dofs` (default v_x and w_z; any of the six body
+velocities, in their order), one first-order lag each, and every per-DOF vector it sends has
+that many values. To drive real hardware, replace `FirstOrderPlant` (apply a command, return
+a measurement and a pose); everything else is the protocol of docs/plant-protocol.md.
 
 The run folder tells it where to connect: `pids.json` (the run id and the supervisor's hub
 endpoint), the credentials where the run has them (the hub, this plant's user and password, the
@@ -25,7 +27,9 @@ The messages are msgspec Structs that mirror the published JSON Schemas (docs/sc
 start each Struct's schema is compared with the published file (a mismatch is one line and
 exit 2), every message received is decoded through its Struct (msgspec checks the limits),
 and every message sent is decoded back through it before it goes out. Bad input is counted by
-reason, never raised; SIGTERM and Ctrl-C stop it cleanly.
+reason, never raised; SIGTERM and Ctrl-C stop it cleanly. Its last line says why it stopped
+(the run's own reason when the run failed); it exits 0 only for a run that completed, 1 for
+one that failed or was stopped, 130 or 143 when SIGINT or SIGTERM stopped it.
 """
 
 from __future__ import annotations
@@ -45,7 +49,7 @@ import tomllib
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, ClassVar, Literal
 
 import msgspec
 import numpy as np
@@ -60,6 +64,7 @@ Text = Annotated[str, msgspec.Meta(max_length=4096)]
 PerDof = Annotated[tuple[Finite, ...], msgspec.Meta(max_length=8)]
 Gains = Annotated[tuple[Finite, ...], msgspec.Meta(max_length=24)]
 State = Literal["starting", "ready", "running", "stopping", "stopped", "failed"]
+DEFAULT_DOFS = ("v_x", "w_z")  # the tuned DOFs of a scenario without plant.dofs
 
 
 class _Wire(msgspec.Struct, frozen=True, kw_only=True, tag_field="type"):
@@ -181,28 +186,50 @@ def encode(msg: msgspec.Struct) -> bytes:
 
 # --- the plant ------------------------------------------------------------------------------
 class FirstOrderPlant:
-    """Forward speed and yaw rate as first-order lags, y' = (gain·u − y) / tau, with noise.
+    """Each tuned DOF a first-order lag, y' = (gain·u − y) / tau, with noise.
 
     Replace this class to drive a robot: `tick(u)` applies the command for one control period
     and returns the measurement at its end; `pose` is where the robot is (for the recording).
     """
 
-    TAU_S = np.array([0.6, 0.4])  # time constants of v_x and w_z
-    GAIN = np.array([1.0, 1.5])  # steady-state m/s and rad/s per unit of command
+    # Per body velocity (schemas/plant.py's order): time constant s, steady-state m/s or rad/s
+    # per unit of command.
+    LAGS: ClassVar[dict[str, tuple[float, float]]] = {
+        "v_x": (0.6, 1.0), "v_y": (0.6, 1.0), "v_z": (0.5, 1.0),
+        "w_x": (0.4, 1.5), "w_y": (0.4, 1.5), "w_z": (0.4, 1.5)}
 
-    def __init__(self, dt_s: float, noise: tuple[float, float], rng: np.random.Generator):
-        self.dt_s, self.noise, self.rng = dt_s, np.asarray(noise), rng
-        self.decay = np.exp(-dt_s / self.TAU_S)  # exact discretisation of the lag
-        self.y = np.zeros(2)
+    def __init__(self, dofs: tuple[str, ...], dt_s: float, noise: np.ndarray,
+                 rng: np.random.Generator):
+        self.dofs, self.dt_s, self.noise, self.rng = dofs, dt_s, noise, rng
+        self.tau_s = np.array([self.LAGS[d][0] for d in dofs])
+        self.gain = np.array([self.LAGS[d][1] for d in dofs])
+        self.decay = np.exp(-dt_s / self.tau_s)  # exact discretisation of the lag
+        self.y = np.zeros(len(dofs))
         self.pose = np.zeros(4)  # x, y, z, yaw
 
     def tick(self, u: np.ndarray) -> np.ndarray:
-        self.y = self.decay * self.y + (1.0 - self.decay) * self.GAIN * u
+        self.y = self.decay * self.y + (1.0 - self.decay) * self.gain * u
+        v = {d: float(self.y[i]) for i, d in enumerate(self.dofs)}  # an untuned DOF stays 0
         x, y, z, yaw = self.pose
-        yaw += self.y[1] * self.dt_s
-        self.pose = np.array([x + self.y[0] * math.cos(yaw) * self.dt_s,
-                              y + self.y[0] * math.sin(yaw) * self.dt_s, z, yaw])
-        return np.asarray(self.y + self.noise * self.rng.standard_normal(2), dtype=float)
+        yaw += v.get("w_z", 0.0) * self.dt_s
+        fwd, side = v.get("v_x", 0.0), v.get("v_y", 0.0)
+        self.pose = np.array([x + (fwd * math.cos(yaw) - side * math.sin(yaw)) * self.dt_s,
+                              y + (fwd * math.sin(yaw) + side * math.cos(yaw)) * self.dt_s,
+                              z + v.get("v_z", 0.0) * self.dt_s, yaw])
+        return np.asarray(self.y + self.noise * self.rng.standard_normal(len(self.dofs)),
+                          dtype=float)
+
+
+def tuned_dofs(sc: dict[str, Any]) -> tuple[str, ...]:
+    """The scenario's `plant.dofs` (absent: v_x and w_z), checked: a subset of the body
+    velocities in their order, so that vector i of every message is DOF i."""
+    dofs = tuple(sc["plant"].get("dofs", DEFAULT_DOFS))
+    order = list(FirstOrderPlant.LAGS)
+    if not dofs or any(d not in order for d in dofs) or \
+            [order.index(d) for d in dofs] != sorted({order.index(d) for d in dofs}):
+        raise SystemExit(f"first_order_plant: plant.dofs = {list(dofs)} in the scenario: "
+                         f"expected a subset of {order} in that order")
+    return dofs
 
 
 class PiLoop:
@@ -210,18 +237,27 @@ class PiLoop:
 
     def __init__(self, sc: dict[str, Any], seed: int, index: int):
         t = sc["timing"]
+        self.dofs = tuned_dofs(sc)
+        n = len(self.dofs)
         self.dt_s, self.alpha = float(t["control_dt_s"]), float(t["filter_alpha"])
         self.u_max = np.asarray(t["u_max"], float)
+        if self.u_max.shape != (n,):
+            raise SystemExit(f"first_order_plant: timing.u_max has {self.u_max.size} values, "
+                             f"plant.dofs {n}")
         self.per_dof = 2 if sc["agent"]["gain_form"] == "pi" else 3
         # gain_param "ti": a DOF's second gain is the integral time Ti, the authors' PI
         self.ti = sc["agent"].get("gain_param", "ki") == "ti"
         segs = sc["setpoint"]["schedule"] or [dict(sc["setpoint"], t_s=0.0)]
         self.seg_t = [float(s["t_s"]) for s in segs]
-        self.seg_ref = [np.array([s["v_x"], s["w_z"]], float) for s in segs]
-        noise = (sc["plant"]["noise_v_mps"], sc["plant"]["noise_w_radps"])
-        self.plant = FirstOrderPlant(self.dt_s, noise, np.random.default_rng([seed, index]))
-        self.gains = np.zeros(2 * self.per_dof)
-        self.u, self.e1, self.e2, self.y = (np.zeros(2) for _ in range(4))
+        # A set point the scenario leaves out (a DOF added later than v_x/w_z) is 0.
+        self.seg_ref = [np.array([s.get(d, 0.0) for d in self.dofs], float) for s in segs]
+        p = sc["plant"]
+        noise = np.array([p["noise_v_mps"] if d[0] == "v" else p["noise_w_radps"]
+                          for d in self.dofs])
+        self.plant = FirstOrderPlant(self.dofs, self.dt_s, noise,
+                                     np.random.default_rng([seed, index]))
+        self.gains = np.zeros(n * self.per_dof)
+        self.u, self.e1, self.e2, self.y = (np.zeros(n) for _ in range(4))
         self.tick_no = 0
 
     def ref_at(self, t_s: float) -> np.ndarray:
@@ -231,11 +267,12 @@ class PiLoop:
         """One control tick; the row a PlantState reports."""
         ref = self.ref_at(self.tick_no * self.dt_s)
         e = ref - self.y
-        g = self.gains.reshape(2, self.per_dof)
-        kd = g[:, 2] if self.per_dof == 3 else np.zeros(2)
+        n = len(self.dofs)
+        g = self.gains.reshape(n, self.per_dof)
+        kd = g[:, 2] if self.per_dof == 3 else np.zeros(n)
         if self.ti:  # du = Kp*(e_k - e_{k-1}) + (Kp*T/Ti)*e_{k-1}; before any gains, nothing
-            ki = np.divide(g[:, 0], g[:, 1], out=np.zeros(2), where=g[:, 1] > 0)
-            k1, k2, k3 = g[:, 0], -g[:, 0] + ki * self.dt_s, np.zeros(2)
+            ki = np.divide(g[:, 0], g[:, 1], out=np.zeros(n), where=g[:, 1] > 0)
+            k1, k2, k3 = g[:, 0], -g[:, 0] + ki * self.dt_s, np.zeros(n)
         else:
             k1, k2, k3 = g[:, 0] + g[:, 1] * self.dt_s + kd / self.dt_s, -g[:, 0] - 2 * kd / \
                 self.dt_s, kd / self.dt_s
@@ -368,15 +405,17 @@ class PlantNode:
     """One plant on the bus: the lockstep and realtime sequences of docs/plant-protocol.md."""
 
     def __init__(self, session: zenoh.Session, bus: dict[str, Any], plant_id: str,
-                 agent_id: str, index: int, stop: threading.Event):
+                 agent_id: str, index: int, stop: threading.Event, caught: list[int]):
         self.session, self.run, self.id, self.agent_id = session, bus["run"], plant_id, agent_id
         self.sc, self.sha256, self.stop = bus["scenario"], bus["sha256"], stop
+        self.caught = caught  # the signals that stopped it (main's handler appends)
         self.loop = PiLoop(self.sc, int(self.sc["seed"]), index)
         self.ticks_per_step = int(self.sc["timing"]["ticks_per_step"])
         self.inbox: queue.Queue[tuple[str, bytes]] = queue.Queue()
         self.rejects: dict[str, int] = {}
         self.counters = {"steps": 0, "ticks": 0, "republished": 0, "gaps": 0}
         self.started = False
+        self.stop_detail: str | None = None  # the run's stop: "" completed, else why it failed
         self.last: bytes | None = None  # the newest StepResult, sent again to a lost agent
         self.beats, self.next_beat = 0, 0.0
         base = f"dqpid/{self.run}/"
@@ -442,6 +481,7 @@ class PlantNode:
                 self.reject("wrong_run")
                 return None, True
             if msg.action == "stop":
+                self.stop_detail = msg.detail
                 return None, False
             if self.started:
                 self.reject("already_started")
@@ -505,6 +545,22 @@ class PlantNode:
         self.loop.gains = np.asarray(cmd.gains, float)
         return True
 
+    def exit_code(self) -> int:
+        """0 only for a run that completed (its stop gives no reason); 128 + N stopped here by
+        signal N; 1 for a run that failed or was stopped."""
+        if self.stop_detail is None and self.caught:
+            return 128 + self.caught[0]
+        return 0 if self.stop_detail == "" else 1
+
+    def outcome(self) -> str:
+        """Why it stopped, in words (the run's own reason where it gave one)."""
+        if self.stop_detail is None and self.caught:
+            return f"stopped by {signal.Signals(self.caught[0]).name} before the run ended"
+        if self.stop_detail is None:
+            return "stopped before the run ended"
+        return f"the run stopped: {self.stop_detail}" if self.stop_detail else \
+            "the run completed"
+
     def wait_matched(self, pub: Any, timeout_s: float = 10.0) -> None:
         deadline = time.monotonic() + timeout_s
         while not pub.matching_status.matching and time.monotonic() < deadline:
@@ -530,7 +586,7 @@ class PlantNode:
             self.beat()
             cmd, going = self.take(0.05)
             if not going:
-                return 0
+                return self.exit_code()
             if cmd is None:
                 continue
             k = self.counters["steps"]
@@ -543,21 +599,21 @@ class PlantNode:
                 continue
             self.apply(cmd)
             self.step(self.ticks_per_step)
-        return 0
+        return self.exit_code()
 
     def serve_realtime(self, timeout_steps: int = 3) -> int:
         t = self.sc["timing"]
         period_s = float(t["control_dt_s"]) / float(t["time_scale"])
         safe = self.sc.get("safe_gains") or ()
         rows: list[dict[str, np.ndarray]] = []
-        next_tick, first, e_start = 0.0, 0, np.zeros(2)
+        next_tick, first, e_start = 0.0, 0, np.zeros(len(self.loop.dofs))
         newest, heard_at, in_gap = -1, 0, False
         while not self.stop.is_set():
             self.beat()
             wait = next_tick - time.monotonic() if self.started else 0.05
             cmd, going = self.take(min(wait, 0.05))
             if not going:
-                return 0
+                return self.exit_code()
             if self.started and next_tick == 0.0:
                 next_tick = time.monotonic() + period_s
             if cmd is not None and not newest < cmd.step <= self.counters["steps"]:
@@ -583,7 +639,7 @@ class PlantNode:
                     if safe:
                         self.loop.gains = np.asarray(safe, float)
                     self.lifecycle("running", f"command gap at step {self.counters['steps']}")
-        return 0
+        return self.exit_code()
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -607,19 +663,24 @@ def main(argv: list[str] | None = None) -> int:
     plant_id, agent_id = f"plant{args.index}", f"agent{args.index}"
     bus = read_run_dir(args.run_dir, plant_id, args.wait_s, args.run, args.connect,
                        args.credentials)
-    stop = threading.Event()
+    stop, caught = threading.Event(), list[int]()
+
+    def on_signal(signum: int, _frame: Any) -> None:
+        caught.append(signum)
+        stop.set()
+
     for sig in (signal.SIGTERM, signal.SIGINT):
-        signal.signal(sig, lambda *_: stop.set())
+        signal.signal(sig, on_signal)
     print(f"first_order_plant: {plant_id} joins run {bus['run']} at {bus['hub']} "
           f"({bus['scenario']['mode']})", flush=True)
     with open_session(bus) as session:
-        node = PlantNode(session, bus, plant_id, agent_id, args.index, stop)
+        node = PlantNode(session, bus, plant_id, agent_id, args.index, stop, caught)
         try:
             code = node.serve()
         finally:
             node.close()
     print(f"first_order_plant: {node.counters['steps']} steps, {node.counters['ticks']} ticks, "
-          f"rejected {sum(node.rejects.values())} {node.rejects}", flush=True)
+          f"rejected {sum(node.rejects.values())} {node.rejects}; {node.outcome()}", flush=True)
     return code
 
 

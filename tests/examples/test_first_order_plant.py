@@ -8,10 +8,12 @@ from __future__ import annotations
 import ast
 import importlib.util
 import json
+import signal
 import sys
 from collections.abc import Mapping
 from pathlib import Path
-from types import ModuleType
+from types import ModuleType, SimpleNamespace
+from typing import Any
 
 import msgspec
 import pytest
@@ -90,6 +92,69 @@ def test_an_integral_time_pi_tick_is_the_authors_law(example: ModuleType) -> Non
     u0 = loop.u + 2.0 * (e0 - loop.e1) + 2.0 * 0.1 / 0.5 * loop.e1
     u_max = loop.u_max[0]
     assert loop.tick()["u"][0] == pytest.approx(min(max(u0[0], -u_max), u_max))
+
+
+def first_order(**plant: object) -> dict[str, Any]:
+    """first-order.toml as the run folder's scenario.toml reads (plain TOML values)."""
+    sc: dict[str, Any] = msgspec.to_builtins(load_scenario(REPO / "scenarios" /
+                                                           "first-order.toml"))
+    sc["plant"].update(plant)
+    return sc
+
+
+def test_it_runs_one_lag_per_tuned_dof_with_each_dofs_set_point(example: ModuleType) -> None:
+    sc = first_order(dofs=["v_x", "v_z", "w_z"])
+    sc["timing"]["u_max"] = [0.8, 0.5, 0.8]
+    sc["agent"]["gain_form"] = "pid"
+    sc["setpoint"]["schedule"] = [{"t_s": 0.0, "v_x": 0.3, "w_z": -0.2, "v_z": 0.1},
+                                  {"t_s": 1.0, "v_x": 0.5, "w_z": 0.3}]  # v_z left out: 0
+    loop = example.PiLoop(sc, seed=1, index=0)
+    assert loop.dofs == ("v_x", "v_z", "w_z") and loop.gains.shape == (9,)
+    loop.gains = example.np.array([1.0, 2.0, 0.0] * 3)
+    rows = [loop.tick() for _ in range(11)]
+    assert rows[0]["ref"].tolist() == [0.3, 0.1, -0.2]
+    assert rows[10]["ref"].tolist() == [0.5, 0.0, 0.3]
+    for name in ("y_raw", "y_filt", "u"):
+        assert rows[-1][name].shape == (3,)
+    assert rows[-1]["pose"][2] > 0.0  # climbing: v_z moves z
+
+
+def test_a_scenario_tuning_one_dof_gets_vectors_of_one_value(example: ModuleType) -> None:
+    sc = first_order(dofs=["v_x"])
+    sc["timing"]["u_max"] = [0.8]
+    sc["setpoint"]["schedule"] = [{"t_s": 0.0, "v_x": 0.3, "w_z": 0.0}]
+    loop = example.PiLoop(sc, seed=1, index=0)
+    loop.gains = example.np.array([1.0, 2.0])
+    for _ in range(300):
+        row = loop.tick()
+    assert row["y_filt"].shape == (1,) and abs(row["y_filt"][0] - 0.3) < 0.03
+    assert loop.vet((1.0, 2.0, 1.0, 2.0), 50.0) == "gains_wrong_length"
+
+
+def test_without_plant_dofs_it_tunes_v_x_and_w_z_and_refuses_a_bad_list(
+    example: ModuleType,
+) -> None:
+    sc = first_order()
+    del sc["plant"]["dofs"]  # the run folder's file leaves the default out
+    assert example.tuned_dofs(sc) == ("v_x", "w_z")
+    for bad in (["w_z", "v_x"], ["v_q"], [], ["v_x", "v_x"]):
+        with pytest.raises(SystemExit, match="expected a subset of"):
+            example.tuned_dofs(first_order(dofs=bad))
+
+
+@pytest.mark.parametrize(("detail", "caught", "code", "said"), [
+    ("", [], 0, "the run completed"),
+    ("agent/agent0 stopped the run: x", [], 1, "the run stopped: agent/agent0 stopped the run: x"),
+    (None, [signal.SIGINT], 130, "stopped by SIGINT before the run ended"),
+    (None, [signal.SIGTERM], 143, "stopped by SIGTERM before the run ended"),
+    ("", [signal.SIGTERM], 0, "the run completed"),  # the run's stop came first
+])
+def test_its_exit_code_and_last_words_say_how_the_run_ended(
+    example: ModuleType, detail: str | None, caught: list[int], code: int, said: str,
+) -> None:
+    node = SimpleNamespace(stop_detail=detail, caught=caught)
+    assert example.PlantNode.exit_code(node) == code
+    assert example.PlantNode.outcome(node) == said
 
 
 def write_run_dir(tmp_path: Path, credentials: Mapping[str, object] | None) -> Path:
