@@ -6,12 +6,14 @@ Both are generated from the one topic table (`dqpid.topics`), the plant's row of
 kinds (`dqpid.service_kinds.PLANT`) and the wire Structs (`dqpid.schemas.messages`, through the
 same `json_schema_for` that gives the MCAP recording its schemas), so what a plant of one's own
 is told cannot drift from what the run does. Only the per-mode rates and the sequence are
-prose here; a plant topic without a per-mode rate fails the generation.
+prose here; a plant topic without a per-mode rate fails the generation. What to install on a
+robot comes from the checkout's constraints.txt (the versions the tests ran with).
 """
 
 from __future__ import annotations
 
 import json
+import re
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -30,6 +32,12 @@ from dqpid.service_kinds import PLANT
 from dqpid.topics import TopicSpec
 
 PAGE = "plant-protocol.md"
+CONSTRAINTS = Path(__file__).resolve().parents[1] / "constraints.txt"
+# What the example plant imports, as PyPI names (zenoh is eclipse-zenoh there).
+ROBOT_PACKAGES = ("eclipse-zenoh", "msgspec", "numpy")
+# How many wrong-shaped StepResults, none fitting, end a run (the agent's LayoutWatch,
+# services/agent/step_check.py; the library imports no service, a test checks they agree).
+LAYOUT_EVIDENCE = 3
 SCHEMA_DIR = "schemas"  # beside the page: docs/schemas/<Tag>.json
 _T = Timing()
 # Rows every service has besides its own (keyed by kind and id).
@@ -70,7 +78,15 @@ SEQUENCE = f"""\
    supervisor refuses a plant that runs another scenario; `""` skips the check). The
    supervisor waits `services.startup_timeout_s` for it.
 3. On RunControl `start`: reset and publish StepResult(step 0), the initial observation (no
-   ticks, `e_ticks = []`), and Lifecycle `running`.
+   ticks, `e_ticks = []`), and Lifecycle `running`. A StepResult whose per-DOF vectors (`y`,
+   `ref`, `ref_step`, `e_start`, each row of `e_ticks`) do not have one value per tuned DOF is
+   rejected as `wrong_shape`. One among valid ones is only counted (a corrupted or forged
+   message cannot end a run); but when the plant's first {LAYOUT_EVIDENCE} StepResults all
+   have one such layout and none fitted (in lockstep the agent asks again at once after
+   each), the plant speaks another layout than the scenario: the agent stops the run, and
+   `dqpid run` fails in one line such as `plant0 sends per-DOF vectors of 2 values
+   (StepResult y, ref, ref_step, e_start); this scenario tunes 1 DOF (plant.dofs =
+   ["v_x"])`.
 4. **Lockstep** (`mode = "lockstep"`): on GainCommand(step k) from its agent, addressed to this
    plant, with k the plant's current step and k < `steps`, run `ticks_per_step` control ticks
    with those gains, publish StepResult(step k + 1), then one PlantState per tick. Gains of
@@ -82,7 +98,9 @@ SEQUENCE = f"""\
    few steps without a command hold `safe_gains` (or the last good gains).
 6. On RunControl `stop`: publish Lifecycle `stopped` whose detail is the JSON
    `{{"exit_code": 0, "rejected": {{reason: n}}, "counters": {{name: n}}}}` (the summary shows
-   it) and close the session.
+   it) and close the session. The stop's `detail` is `""` for a run that completed, else the
+   one line why it failed or was stopped (the example prints it and exits 1; 130 or 143 when
+   SIGINT or SIGTERM stopped it first, 0 only for a completed run).
 
 Per tick, as DQPID's own plants do: error = ref − filtered measurement, PID (velocity form,
 output clamped to `timing.u_max`), apply, measure, filter (`y ← (1 − α)·y + α·measurement`,
@@ -99,6 +117,32 @@ Every float must be finite: a message with NaN or infinity is rejected whole and
 Payloads are msgpack (the schemas below describe the same structure); the field `type` is the
 message's tag. Schema version {SCHEMA_VERSION}.
 """
+
+
+def robot_pins(path: Path = CONSTRAINTS) -> dict[str, str]:
+    """The pinned version of each of ROBOT_PACKAGES in `path` (constraints.txt); KeyError
+    naming those it does not pin."""
+    pins = dict(re.findall(r"^([A-Za-z0-9_.-]+)==(\S+)", path.read_text(encoding="utf-8"),
+                           flags=re.MULTILINE))
+    missing = [name for name in ROBOT_PACKAGES if name not in pins]
+    if missing:
+        raise KeyError(f"{path} pins no version of {missing}")
+    return {name: pins[name] for name in ROBOT_PACKAGES}
+
+
+def robot_section() -> list[str]:
+    """What a plant's own machine needs: Python and the example's three packages, pinned."""
+    pins = robot_pins()
+    return [
+        "## On the robot", "",
+        "The example needs Python 3.11 or newer (for `tomllib`) and three packages, at the "
+        "versions DQPID is tested with (its `constraints.txt`; zenoh's PyPI name is "
+        "`eclipse-zenoh`):", "",
+        "```", "pip install " + " ".join(f"{n}=={v}" for n, v in pins.items()), "```", "",
+        "Copy `examples/first_order_plant.py` and `docs/schemas/` (give `--schemas DIR` when "
+        "they are not `../docs/schemas` beside it), and per run the run folder's "
+        "`scenario.toml`, `credentials-<plant>.json` and `tls/ca.pem`.", "",
+    ]
 
 
 def escape_html(text: str) -> str:
@@ -203,7 +247,7 @@ def page() -> str:
     lines += ["", "QoS: reliable with CongestionControl.BLOCK for everything that must arrive "
               "(Zenoh's default DROP lost 35-46 % of a fast stream here); heartbeats are "
               "best-effort DROP; the liveliness token, not the heartbeat, says the plant is "
-              "there.", "", SEQUENCE, "## Messages", ""]
+              "there.", "", SEQUENCE, *robot_section(), "## Messages", ""]
     for tag in message_tags(rows):
         lines += fields_table(tag)
     return "\n".join(lines).rstrip() + "\n"

@@ -10,7 +10,16 @@ import msgspec
 import pytest
 
 from dqpid import topics
-from dqpid.plant_protocol import MODE_RATES, PAGE, SCHEMA_DIR, page, plant_rows, schema_files
+from dqpid.plant_protocol import (
+    MODE_RATES,
+    PAGE,
+    ROBOT_PACKAGES,
+    SCHEMA_DIR,
+    page,
+    plant_rows,
+    robot_pins,
+    schema_files,
+)
 from dqpid.schemas.examples import example_messages
 from dqpid.schemas.messages import encode_message, tag_of
 
@@ -59,3 +68,16 @@ def test_every_example_message_is_valid_under_its_published_schema_keys() -> Non
         raw = msgspec.msgpack.decode(encode_message(msg))
         assert set(schema["required"]) <= set(raw) <= set(schema["properties"])
         assert raw["type"] in schema["properties"]["type"]["enum"]
+
+
+def test_the_robot_is_told_the_pinned_versions_of_the_examples_packages(tmp_path: Path) -> None:
+    pins = robot_pins()
+    assert list(pins) == list(ROBOT_PACKAGES) == ["eclipse-zenoh", "msgspec", "numpy"]
+    line = "pip install " + " ".join(f"{name}=={version}" for name, version in pins.items())
+    assert line in page()
+    readme = (DOCS.parent / "README.md").read_text(encoding="utf-8")
+    assert line in readme, "README.md's robot install line is not constraints.txt's"
+    lock = tmp_path / "constraints.txt"
+    lock.write_text("eclipse-zenoh==1.0.0\nnumpy==2.0.0\n")
+    with pytest.raises(KeyError, match="pins no version of \\['msgspec'\\]"):
+        robot_pins(lock)

@@ -7,6 +7,8 @@ import msgspec
 from hypothesis import given
 from hypothesis import strategies as st
 
+from dqpid.plant_protocol import LAYOUT_EVIDENCE as DOCUMENTED_EVIDENCE
+from dqpid.plant_protocol import page
 from dqpid.schemas.messages import StepResult
 from dqpid.services.agent.step_check import (
     LAYOUT_EVIDENCE,
@@ -120,3 +122,7 @@ def test_after_a_fitting_result_nothing_ends_the_run(lengths: list[int], fit_at:
         streak = msgs[stop_at - LAYOUT_EVIDENCE + 1:stop_at + 1]
         assert len({len(m.y) for m in streak}) == 1 and len(streak[0].y) != 1
 
+
+def test_the_protocol_page_states_the_agents_rule() -> None:
+    assert DOCUMENTED_EVIDENCE == LAYOUT_EVIDENCE
+    assert f"first {LAYOUT_EVIDENCE} StepResults" in " ".join(page().split())
