@@ -12,7 +12,9 @@ Invariants:
 - The robot never waits for replay: an unreachable or failing replay service means
   learning without a minibatch, counted as "replay_skipped" (replay_link.py).
 - Every StepResult is checked (plant id, step number, shapes) before it reaches the learner;
-  anything else is counted in ctx.rejects and ignored.
+  anything else is counted in ctx.rejects and ignored. The one exception: a plant whose first
+  StepResults are all of one wrong layout (step_check.LayoutWatch) ends the agent with a
+  MismatchError (exit 3, which the supervisor does not restart) naming the lengths.
 - A plant silent for longer than `--stale-s` after the start (a lost link) is reported once
   (Lifecycle "running", counted as "links_lost") and again when it is heard from. In realtime a
   StepResult `--gap-steps` or more past the awaited one drops the pending decision instead of
