@@ -113,6 +113,48 @@ def test_a_service_with_another_scenario_is_named_with_its_version_when_that_dif
         sup.watch.versions.clear()
 
 
+def test_a_plant_of_ones_own_with_another_scenario_is_told_the_digests_not_versions(
+    tmp_path: Path,
+) -> None:
+    sc = load_scenario(REPO / "scenarios" / "first-order.toml")
+    sup = Supervisor(sc, tmp_path / "out", progress=False)
+    assert sup.external_plants == {"plant/plant0"}
+    other = "ab" * 32
+    # The example plant reports its own program's version: no DQPID version to compare.
+    sup.watch.on_lifecycle(Lifecycle(service="plant", id="plant0", state="ready",
+                                     scenario_sha256=other, version="first_order_plant 1"))
+    with pytest.raises(RunFailed) as exc:
+        sup._check_scenarios()
+    line = str(exc.value)
+    assert line.startswith("plant/plant0 runs another scenario than this run's (")
+    assert f"its scenario's SHA-256 is {other[:12]}…, this run's {sup.scenario_sha256[:12]}…" \
+        in line
+    assert "give it a copy of this run folder's scenario.toml" in line
+    assert "version" not in line and "\n" not in line
+
+
+def test_an_agent_that_finds_the_parts_do_not_fit_fails_the_run_unrestarted(
+    tmp_path: Path,
+) -> None:
+    from dqpid.services.runtime import MISMATCH_EXIT
+
+    sup = Supervisor(_husky(), tmp_path / "out", progress=False)  # restart = "on-failure"
+    (agent,) = [c for c in sup.children if c.spec.key == "agent/agent0"]
+    why = "plant0 sends per-DOF vectors of 2 values (StepResult y); this scenario tunes 1 DOF"
+    sup.watch.on_lifecycle(_life("failed", why))
+    with pytest.raises(RunFailed) as failed:
+        sup._on_exit(agent, MISMATCH_EXIT)
+    assert str(failed.value) == f"agent/agent0 stopped the run: {why}"
+    assert agent.restarts == 0
+    # Its "failed" event not heard yet: the same line from its log.
+    sup.watch.failed.clear()
+    agent.log_path.parent.mkdir(parents=True, exist_ok=True)
+    agent.log_path.write_text(f"2026-12-20 05:00:00,000 agent[agent0 pid 7] ERROR {why}\n")
+    with pytest.raises(RunFailed) as from_log:
+        sup._on_exit(agent, MISMATCH_EXIT)
+    assert str(from_log.value) == f"agent/agent0 stopped the run: {why}"
+
+
 def test_of_the_silent_services_a_consumer_is_killed_before_its_producers(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
 ) -> None:
