@@ -19,7 +19,7 @@ import numpy as np
 from dqpid import topics
 from dqpid.bus import Delivery, Inbox, Subscription
 from dqpid.core.agent import Agent
-from dqpid.errors import MismatchError, output_error
+from dqpid.errors import output_error
 from dqpid.learning.step import LearningStep
 from dqpid.plants.autotune import autotune_wall_s
 from dqpid.schemas.messages import RunControl, StepResult
@@ -34,12 +34,7 @@ from dqpid.services.agent.resume import (
     start_detail,
     write_checkpoint,
 )
-from dqpid.services.agent.step_check import (
-    LayoutWatch,
-    step_problem,
-    step_reject,
-    steps_possible,
-)
+from dqpid.services.agent.step_check import LayoutWatch, step_problem, step_reject, steps_possible
 from dqpid.services.agent.warm_start import start_from_autotune
 from dqpid.services.context import ServiceContext
 
@@ -65,8 +60,7 @@ class AgentService:
         # Realtime: the earliest the plant's clock can have started (its step 0), which bounds
         # how far it can be now (step_check.py).
         self.clock_t0 = self.last_progress
-        self.done = False
-        self.done_step = 0  # the StepResult that completed the run
+        self.done, self.done_step = False, 0  # done_step: the StepResult that completed the run
         self.realtime = scenario.mode == "realtime"
         self.link = LinkWatch(stale_s(args, scenario))
         self.layout = LayoutWatch(self.plant_id, scenario.dofs)  # another layout ends the run
@@ -87,10 +81,8 @@ class AgentService:
 
     def __enter__(self) -> AgentService:
         s, run, rej = self.ctx.session, self.ctx.run, self.ctx.rejects
-        self._open = [
-            self.out,
-            Subscription(s, topics.control(run), RunControl, inbox=self.inbox, rejects=rej,
-                         seal=self.ctx.seal),
+        self._open = [self.out, Subscription(s, topics.control(run), RunControl,
+                                             inbox=self.inbox, rejects=rej, seal=self.ctx.seal),
             # The loop waits in this channel itself (one wake-up per StepResult).
             Subscription(s, topics.plant_step(run, self.plant_id), StepResult,
                          inbox=self.inbox, rejects=rej, wait=True, seal=self.ctx.seal),
@@ -148,20 +140,14 @@ class AgentService:
         if msg.plant_id != self.plant_id:
             return "wrong_plant"
         problem = step_problem(msg, self.scenario.n_dof)
-        mismatch = self.layout.note(msg, problem)
-        if mismatch:  # a MismatchError: the supervisor fails the run with this line
-            self.ctx.rejects.add(problem)
-            raise MismatchError(mismatch)
-        if self.layout.doubting:  # ask for its newest at once (a step it never runs), so the
-            # watch has its evidence in milliseconds, not one --resend-s apart
-            self.out.resend(self.out.make(self.steps, self.agent.gains, 0))
+        if self.layout.check(msg, problem, self.ctx.rejects):  # another layout ends the run
+            self.out.resend(self.out.make(self.steps, self.agent.gains, 0))  # its newest, now
         if problem or self.resyncing:  # a resumed learner takes the plant's step (resume.py)
             return problem or ("beyond_steps" if msg.step > self.steps else "")
-        ahead = None
-        if self.realtime:
-            reached = steps_possible(time.monotonic() - self.clock_t0,
-                                     self.scenario.timing.time_scale, self.scenario.step_s)
-            ahead = max(reached - self.expect, 0)
+        timing = self.scenario.timing
+        ahead = (max(steps_possible(time.monotonic() - self.clock_t0, timing.time_scale,
+                                    self.scenario.step_s) - self.expect, 0)
+                 if self.realtime else None)
         return step_reject(msg.step, self.expect, self.steps, ahead)
 
     def on_control(self, msg: RunControl) -> bool:

@@ -27,6 +27,8 @@ from __future__ import annotations
 import json
 import math
 
+from dqpid.bus import RejectCounter
+from dqpid.errors import MismatchError
 from dqpid.schemas.messages import StepResult
 
 REALTIME_SLACK = 2  # steps a realtime plant may be ahead beyond what the clock allows
@@ -104,6 +106,16 @@ class LayoutWatch:
     def doubting(self) -> bool:
         """Wrong-shaped StepResults came and none fitted yet: worth asking the plant again."""
         return not self.fitted and self.streak > 0
+
+    def check(self, msg: StepResult, problem: str, rejects: RejectCounter) -> bool:
+        """`note` for the agent's loop: MismatchError (counted as `problem` first) when the run
+        must stop; else whether to ask the plant again at once (`doubting`), so the watch has
+        its evidence in milliseconds, not one --resend-s apart."""
+        mismatch = self.note(msg, problem)
+        if mismatch:  # the supervisor fails the run with this line
+            rejects.add(problem)
+            raise MismatchError(mismatch)
+        return self.doubting
 
     def note(self, msg: StepResult, problem: str) -> str:
         """Take the shape check's verdict (`step_problem`) on a StepResult of this plant; the
