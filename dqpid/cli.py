@@ -24,6 +24,7 @@ from dqpid.cli_common import (
     check_out_dir,
     fail,
     format_summary,
+    scenario_notes,
     scenario_with_args,
     variant_list,
     write_json,
@@ -72,6 +73,8 @@ def cmd_sim(args: argparse.Namespace) -> int:
             )
 
     print(f"dqpid sim {args.scenario} -> {out}", flush=True)
+    for note in scenario_notes(scenario):
+        print(note, file=sys.stderr, flush=True)
     if args.record:
         from dqpid.inprocess_recording import record_inprocess
         from dqpid.recording import RECORDING_FILE

@@ -25,6 +25,22 @@ def scenario_with_args(
     return with_overrides(scenario, seed=seed, steps=steps, preset=preset)
 
 
+def scenario_notes(scenario: Scenario) -> list[str]:
+    """What a user may not mean in a valid scenario: plant changes the run never reaches, and
+    the no-harm guard on random gains (printed before the run, to stderr)."""
+    span = scenario.steps * scenario.step_s  # learning time, in which the changes count
+    late = [c for c in scenario.plant.changes if c.t_s >= span]
+    notes = []
+    if late:
+        what = ", ".join(f"{c.kind} {c.value:g} at {c.t_s:g} s" for c in late)
+        notes.append(f"note: {len(late)} plant change(s) come after the run's {scenario.steps} "
+                     f"steps ({span:g} s of learning time) and are not reached: {what}")
+    if scenario.agent.no_harm and scenario.agent.initial_gains == "random":
+        notes.append("note: [agent] no_harm guards the gains a run starts from (initial_gains "
+                     "\"autotune\" or a list); from random gains its incumbent is no reference")
+    return notes
+
+
 def with_service_overrides(scenario: Scenario, **fields: object) -> Scenario:
     """A copy with [services] keys replaced where given (not None), validated again."""
     given = {k: v for k, v in fields.items() if v is not None}

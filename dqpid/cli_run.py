@@ -18,6 +18,7 @@ from dqpid.cli_common import (
     check_out_dir,
     fail,
     format_summary,
+    scenario_notes,
     scenario_with_args,
     with_service_overrides,
     write_json,
@@ -86,12 +87,14 @@ def cmd_run(args: argparse.Namespace) -> int:
                     f"its remote agents read their own: change the file on every machine")
     if args.against and scenario.plant.kind == "external":  # known before the run, not after
         return fail(f"--against {args.against} runs the baseline on a simulator of the plant; "
-                    f"plant kind 'external' has none here: compare with `dqpid report` instead")
+                    f"plant kind 'external' has none here")
     if args.credentials is not None and (args.insecure or not args.external):
         return fail("--credentials FILE is for --external, without --insecure")
     if args.prepare or args.external:
         return cmd_run_external(args, scenario, out)
     print(f"dqpid run {args.scenario} ({scenario.mode}) -> {out}", flush=True)
+    for note in scenario_notes(scenario):
+        print(note, file=sys.stderr, flush=True)
     if args.insecure:
         print(INSECURE_WARNING, file=sys.stderr, flush=True)
     if scenario.services.pace and scenario.plant.kind == "external":

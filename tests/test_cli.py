@@ -390,3 +390,33 @@ def test_the_summary_shows_the_autotune_start_and_what_the_no_harm_guard_did() -
     assert "  incumbent gains   v_x kp 2.300 ki 5.700   w_z kp 1.100 ki 3.300" in text
     plain = format_summary({**summary, "autotune": None, "agent": {"final_gains": gains}})
     assert "autotune" not in plain and "no-harm" not in plain and "incumbent" not in plain
+
+
+def test_notes_name_plant_changes_a_run_never_reaches_and_no_harm_on_random_gains() -> None:
+    import msgspec
+
+    from dqpid.cli_common import scenario_notes
+    from dqpid.schemas.scenario import load_scenario, with_overrides
+
+    adapt = load_scenario("scenarios/husky-adapt.toml")  # a delay change at 380 s
+    assert scenario_notes(adapt) == []
+    (note,) = scenario_notes(with_overrides(adapt, steps=300))
+    assert note == ("note: 1 plant change(s) come after the run's 300 steps (300 s of learning "
+                    "time) and are not reached: delay 2 at 380 s")
+    guarded = msgspec.structs.replace(adapt, agent=msgspec.structs.replace(adapt.agent,
+                                                                           no_harm=True))
+    (note,) = scenario_notes(guarded)
+    assert "no_harm guards the gains a run starts from" in note
+    warm = msgspec.structs.replace(guarded, agent=msgspec.structs.replace(
+        guarded.agent, initial_gains="autotune"))
+    assert scenario_notes(warm) == []
+
+
+def test_initial_gains_out_of_range_are_named(tmp_path: Path) -> None:
+    from dqpid.errors import ConfigError
+    from dqpid.schemas.scenario import load_scenario
+
+    path = tmp_path / "s.toml"
+    path.write_text('name = "s"\n[agent]\ninitial_gains = [1.0, 60.0, 2.0, -1.0]\n')
+    with pytest.raises(ConfigError, match=r"got \[1\] = 60, \[3\] = -1"):
+        load_scenario(path)

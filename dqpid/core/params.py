@@ -191,8 +191,10 @@ def validate(params: AgentParams, n_dof: int) -> list[str]:
         need(len(params.initial_gains) == n_gains, "initial_gains",
              f"needs {n_gains} values ({params.gain_form} gains of {n_dof} DOF, in the order "
              f"of the gain vector), got {len(params.initial_gains)}")
-        need(all(0 <= g <= params.gain_max for g in params.initial_gains), "initial_gains",
-             f"values must be in [0, gain_max = {params.gain_max:g}]")
+        outside = [f"[{i}] = {g:g}" for i, g in enumerate(params.initial_gains)
+                   if not 0 <= g <= params.gain_max]
+        need(not outside, "initial_gains",
+             f"values must be in [0, gain_max = {params.gain_max:g}], got {', '.join(outside)}")
         need(params.gain_param == "ki" or all(g > 0 for g in params.initial_gains[1::2]),
              "initial_gains", "gain_param 'ti': every Ti (the second gain of a DOF) must be > 0")
     need(params.gain_floor > 0, "gain_floor", f"must be > 0, got {params.gain_floor}")
