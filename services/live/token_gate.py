@@ -39,12 +39,14 @@ HEAD_TIMEOUT_S = 10.0  # a client must send its upgrade request within this
 HEAD_LIMIT = 16384  # bytes of request line and headers (browsers send ~1 KiB)
 LOGGED_REFUSALS = 20  # refusals logged one line each; later ones are only counted
 TOKEN_PARAM = "token"
+SUBPROTOCOL = "foxglove.sdk.v1"  # the only one the SDK's server speaks
 _CHUNK = 65536
 
 
 def check_request(head: bytes, token: str) -> tuple[str | None, bytes]:
-    """(None, the head without its token) if the request line carries `token`, else (the
-    refusal's reason, b""): bad_request, no_token or wrong_token."""
+    """(None, the head without its token) if the request line carries `token` and the
+    request offers SUBPROTOCOL, else (the refusal's reason, b""): bad_request, no_token,
+    wrong_token or wrong_subprotocol (the SDK would refuse that handshake after admission)."""
     line, sep, rest = head.partition(b"\r\n")
     parts = line.split(b" ")
     if not sep or len(parts) != 3 or parts[0] != b"GET" or not parts[2].startswith(b"HTTP/"):
@@ -61,15 +63,31 @@ def check_request(head: bytes, token: str) -> tuple[str | None, bytes]:
     # compare_digest on bytes: constant time in the token's content, whatever its length.
     if len(given) != 1 or not hmac.compare_digest(given[0].encode(), token.encode()):
         return "wrong_token", b""
+    if SUBPROTOCOL not in _offered_subprotocols(rest):
+        return "wrong_subprotocol", b""
     kept = urlencode([(k, v) for k, v in query if k != TOKEN_PARAM])
     clean = urlunsplit(("", "", url.path or "/", kept, url.fragment)).encode("ascii")
     return None, b" ".join((parts[0], clean, parts[2])) + sep + rest
 
 
+def _offered_subprotocols(headers: bytes) -> set[str]:
+    """The WebSocket subprotocols a request's headers offer."""
+    offered: set[str] = set()
+    for line in headers.split(b"\r\n"):
+        name, sep, value = line.partition(b":")
+        if sep and name.strip().lower() == b"sec-websocket-protocol":
+            offered |= {p.strip() for p in value.decode("latin-1").split(",")}
+    return offered
+
+
 def refusal_response(reason: str) -> bytes:
-    body = (f"refused ({reason}): this live view needs the run's token, "
-            f"ws://HOST:PORT/?{TOKEN_PARAM}=TOKEN\n").encode()
-    status = "400 Bad Request" if reason == "bad_request" else "401 Unauthorized"
+    if reason == "wrong_subprotocol":
+        text = (f"this live view speaks the {SUBPROTOCOL} WebSocket subprotocol only (current "
+                "Foxglove); the client offered another")
+    else:
+        text = f"this live view needs the run's token, ws://HOST:PORT/?{TOKEN_PARAM}=TOKEN"
+    body = f"refused ({reason}): {text}\n".encode()
+    status = "401 Unauthorized" if reason in ("no_token", "wrong_token") else "400 Bad Request"
     return (f"HTTP/1.1 {status}\r\nContent-Type: text/plain\r\nContent-Length: {len(body)}\r\n"
             f"Connection: close\r\n\r\n").encode() + body
 

@@ -27,7 +27,7 @@ from tests.services.live.foxglove_client import FoxgloveClient
 
 pytestmark = pytest.mark.timeout(60)
 TOKEN = "s3cret-Token_1"
-HEAD = b"\r\nHost: h:1\r\nUpgrade: websocket\r\n\r\n"
+HEAD = b"\r\nHost: h:1\r\nUpgrade: websocket\r\nSec-WebSocket-Protocol: foxglove.sdk.v1\r\n\r\n"
 
 
 @pytest.mark.parametrize(("target", "verdict", "forwarded"), [
@@ -50,6 +50,19 @@ def test_the_request_line_carries_the_token_and_it_is_not_forwarded(
         assert TOKEN.encode() not in head
     else:
         assert head == b""
+
+
+@pytest.mark.parametrize(("protocols", "verdict"), [
+    (b"foxglove.sdk.v1", None), (b"foxglove.websocket.v1, foxglove.sdk.v1", None),
+    (b"foxglove.websocket.v1", "wrong_subprotocol"), (None, "wrong_subprotocol"),
+])
+def test_a_viewer_with_the_token_must_offer_the_sdks_subprotocol(
+        protocols: bytes | None, verdict: str | None) -> None:
+    offer = b"" if protocols is None else b"\r\nsec-websocket-protocol: " + protocols
+    head = f"GET /?token={TOKEN} HTTP/1.1".encode() + b"\r\nHost: h:1" + offer + b"\r\n\r\n"
+    assert check_request(head, TOKEN)[0] == verdict
+    assert check_request(b"GET / HTTP/1.1" + offer + b"\r\n\r\n", TOKEN)[0] == \
+        "no_token"  # the token is checked first
 
 
 @pytest.mark.parametrize("line", [b"POST /?token=x HTTP/1.1", b"GET /?token=x", b"\xff\xfe",
