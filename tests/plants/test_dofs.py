@@ -72,7 +72,8 @@ def test_a_three_dof_scenario_round_trips_through_its_toml() -> None:
     ({"plant": {"kind": "quadrotor", "dofs": []}}, r"non-empty"),
     ({"timing": {"u_max": [0.8, 0.15]}},
      r"\$\.timing\.u_max: needs one clamp per tuned DOF \(3: v_x, v_z, w_z\), got 2"),
-    ({"agent": {"sigma_dof": [0.035] * 3}}, r"\$\.agent\.state_scale: needs 3 values"),
+    ({"agent": {"sigma_dof": [0.035] * 3}},
+     r"\$\.agent\.state_scale: needs one value per tuned DOF \(3\), got 2"),
     ({"safe_gains": [0.5] * 4}, r"\$\.safe_gains: needs 6 finite gains >= 0 \(pi, 3 DOF\)"),
 ])
 def test_a_bad_dof_setting_names_its_key(change: dict[str, Any], message: str) -> None:
