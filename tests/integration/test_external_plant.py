@@ -24,7 +24,7 @@ import pytest
 from dqpid.schemas.messages import PlantState, StepResult
 from dqpid.schemas.scenario import load_scenario, scenario_to_toml
 from tests.integration.conftest import Launch
-from tests.integration.run_harness import REPO, scenario_variant
+from tests.integration.run_harness import REPO, DqpidRun, scenario_variant
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(120)]
 
@@ -60,6 +60,17 @@ def start_example(run_dir: Path, log: Path, program: Path = EXAMPLE) -> subproce
                                 stdout=out, stderr=subprocess.STDOUT, cwd=run_dir.parent)
 
 
+def run_with_example(run: DqpidRun, log: Path) -> tuple[int, int, str]:
+    """Start the example plant for `run`; (the run's exit code, the plant's, the plant's log)."""
+    plant = start_example(run.out, log)
+    try:
+        code = run.wait(90)
+        plant_code = plant.wait(30)
+    finally:
+        plant.kill()
+    return code, plant_code, log.read_text()
+
+
 def one_dof_scenario(dest: Path, steps: int) -> Path:
     """first-order.toml tuning v_x alone (one value each for the per-DOF keys)."""
     sc = load_scenario(REPO / "scenarios" / "first-order.toml")
@@ -79,13 +90,7 @@ def test_the_example_plant_completes_a_run(mode: str, launch: Launch, tmp_path: 
     steps = STEPS if mode == "lockstep" else 3  # realtime: one wall second a step
     scenario = scenario_variant("first-order", tmp_path / "first-order.toml", steps=steps)
     run = launch(scenario, "--mode", mode, name="run")
-    plant = start_example(run.out, tmp_path / "plant.log")
-    try:
-        code = run.wait(90)
-        plant_code = plant.wait(30)
-    finally:
-        plant.kill()
-    log = (tmp_path / "plant.log").read_text()
+    code, plant_code, log = run_with_example(run, tmp_path / "plant.log")
     assert code == 0, run.stderr() + log
     assert plant_code == 0, log
     assert "waiting up to 60 s for plant0 to join" in run.stdout()
@@ -109,13 +114,7 @@ def test_the_example_plant_completes_a_run(mode: str, launch: Launch, tmp_path: 
 
 def test_a_scenario_tuning_one_dof_runs_with_the_example(launch: Launch, tmp_path: Path) -> None:
     run = launch(one_dof_scenario(tmp_path / "one-dof.toml", STEPS), name="one-dof")
-    plant = start_example(run.out, tmp_path / "plant.log")
-    try:
-        code = run.wait(90)
-        plant_code = plant.wait(30)
-    finally:
-        plant.kill()
-    log = (tmp_path / "plant.log").read_text()
+    code, plant_code, log = run_with_example(run, tmp_path / "plant.log")
     assert code == 0, run.stderr() + log
     assert plant_code == 0 and f"{STEPS} steps, {10 * STEPS} ticks" in log, log
     assert "the run completed" in log
