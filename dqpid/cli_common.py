@@ -193,18 +193,10 @@ def _phase_lines(m: dict[str, Any]) -> list[str]:
     return lines
 
 
-def _autotune_lines(summary: dict[str, Any], dofs: list[str]) -> list[str]:
-    """The relay prefix a run began with: its span, and (a row for the table) the gains it
-    handed on."""
-    autotune = summary.get("autotune")
-    if not autotune:
-        return []
-    names = summary.get("agent", {}).get("gain_names", [])
-    param = "ti" if any("T_i" in n for n in names) else "ki"
+def _autotune_span(autotune: dict[str, Any]) -> str:
+    """The relay prefix a run began with, and when learning time starts."""
     end = f"{autotune['t1_s']:.0f} s"
-    return [f"autotune relay experiment 0–{end} (counted in the IAE); learning time starts at "
-            f"{end}",
-            f"  autotune gains    {gains_text(autotune['gains'], param, dofs)}"]
+    return f"autotune relay experiment 0–{end} (counted in the IAE); learning time starts at {end}"
 
 
 def _no_harm_lines(guard: dict[str, Any] | None, param: str, dofs: list[str]) -> list[str]:
@@ -233,6 +225,8 @@ def format_summary(summary: dict[str, Any]) -> str:
     """A short human-readable block: the numbers a user looks at first."""
     m, raw, agent = summary["metrics"], summary["metrics_raw"], summary.get("agent", {})
     dofs = list(m["iae"])  # the tuned DOFs, in order
+    param = "ti" if any("T_i" in n for n in agent.get("gain_names", [])) else "ki"
+    autotune = summary.get("autotune")
     done = summary.get("steps_done")  # a run that failed or was stopped early says so
     steps = (f"{summary['steps']}" if done is None or done >= summary["steps"]
              else f"{done} of {summary['steps']}{_plant_ahead(summary, done)}")
@@ -241,7 +235,7 @@ def format_summary(summary: dict[str, Any]) -> str:
         f"preset {summary.get('preset')}  baseline {summary.get('baseline') or '-'}",
         f"sim time {summary['sim_time_s']:.0f} s in {summary['wall_time_s']:.2f} s wall "
         f"({summary['sim_time_s'] / max(summary['wall_time_s'], 1e-9):.0f}x real time)",
-        *_autotune_lines(summary, dofs)[:1],
+        *([_autotune_span(autotune)] if autotune else []),
         dof_header(dofs),
     ]
     if summary.get("metrics_note"):  # a recording with holes: the metrics do not cover it all
@@ -265,8 +259,8 @@ def format_summary(summary: dict[str, Any]) -> str:
     lines.append(f"  {'overshoot [frac]':<17} "
                  + "   ".join(_cell(m["overshoot"][d], ".3f") for d in dofs))
     lines += _phase_lines(m)
-    param = "ti" if any("T_i" in n for n in agent.get("gain_names", [])) else "ki"
-    lines += _autotune_lines(summary, dofs)[1:]
+    if autotune:
+        lines.append(f"  autotune gains    {gains_text(autotune['gains'], param, dofs)}")
     if agent.get("final_gains") is not None:
         lines.append(f"  final gains       {gains_text(agent['final_gains'], param, dofs)}")
     lines += _no_harm_lines(agent.get("no_harm"), param, dofs)

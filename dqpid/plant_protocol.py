@@ -35,8 +35,9 @@ PAGE = "plant-protocol.md"
 CONSTRAINTS = Path(__file__).resolve().parents[1] / "constraints.txt"
 # What the example plant imports, as PyPI names (zenoh is eclipse-zenoh there).
 ROBOT_PACKAGES = ("eclipse-zenoh", "msgspec", "numpy")
-# How many wrong-shaped StepResults, none fitting, end a run (the agent's LayoutWatch,
-# services/agent/step_check.py; the library imports no service, a test checks they agree).
+# StepResults of one layout, all wrong_shape and none fitting, that say the plant speaks
+# another layout and end the run (the agent's LayoutWatch, services/agent/step_check.py, which
+# asks again at once after each one, so they come in milliseconds).
 LAYOUT_EVIDENCE = 3
 SCHEMA_DIR = "schemas"  # beside the page: docs/schemas/<Tag>.json
 _T = Timing()

@@ -29,12 +29,10 @@ import math
 
 from dqpid.bus import RejectCounter
 from dqpid.errors import MismatchError
+from dqpid.plant_protocol import LAYOUT_EVIDENCE  # the protocol page states the rule
 from dqpid.schemas.messages import StepResult
 
 REALTIME_SLACK = 2  # steps a realtime plant may be ahead beyond what the clock allows
-# StepResults of one layout, all wrong_shape and none fitting, that say the plant speaks
-# another layout (the agent asks again at once after each one, so they come in milliseconds).
-LAYOUT_EVIDENCE = 3
 
 
 def steps_possible(elapsed_s: float, time_scale: float, step_s: float) -> int:
