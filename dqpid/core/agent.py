@@ -209,9 +209,13 @@ class Agent:
                 self._open_segment(sub, obs)
             if guard.forced(g, gated):
                 decisions.append(sub.decide_incumbent(sub.scaled(x), gated))
-            else:
-                decisions.append(d := sub.decide(sub.scaled(x), gated))
+                continue
+            d = sub.decide(sub.scaled(x), gated)
+            if self._trusted(sub, d):
                 guard.explored(g, guard.Tried(d.table, d.state, d.action))
+            else:  # beyond the trust region: the incumbent instead
+                d = sub.decide_incumbent(sub.scaled(x), gated)
+            decisions.append(d)
         gains = np.concatenate([s.gains_of(d) for s, d in zip(self.subs, decisions, strict=True)])
         y, ref = np.asarray(obs.y, float).copy(), np.asarray(obs.ref, float).copy()
         self.pending = Pending(self.step, y, ref, gains, decisions)
@@ -271,6 +275,18 @@ class Agent:
         if verdict in ("revert", "restore", "promote", "detune"):
             sub.current, sub.hold = g.inc_table, 0
         self._open_segment(sub, obs)
+
+    def _trusted(self, sub: SubLearner, d: Decision) -> bool:
+        """Whether a learner's decision lies in the guard's trust region: every gain within a
+        factor nh_trust of the incumbent's (0: no bound; a zero incumbent gain bounds only
+        from below, since no factor moves it)."""
+        f = self.params.nh_trust
+        if f <= 0 or sub.guard is None:
+            return True
+        inc = sub.tree.tables[sub.guard.inc_table].centre
+        gains = sub.gains_of(d)
+        high = np.where(inc > 0, inc * f, np.inf)
+        return bool(np.all((gains <= high * (1 + 1e-12)) & (gains >= inc / f * (1 - 1e-12))))
 
     def _detune_factor(self, sub: SubLearner) -> Array:
         """Per gain of `sub`, the back-off factor: nh_detune, nh_detune_ki for the ki's."""

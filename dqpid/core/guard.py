@@ -31,7 +31,14 @@ in a transient it falls:
   the gains before it are restored, and the learner is judged against their new cost.
   Options: `nh_detune_ki` backs the integral gains off by their own factor (a longer integral
   time, as model-based rules answer a delay), `nh_change_measure` judges a back-off after
-  fewer segments than `nh_measure`.
+  fewer segments than `nh_measure`, `nh_descend` lets a chain go on while each back-off
+  measures cheaper than the last by `nh_margin` (a line search: the gains before a change
+  need not be a good reference after it).
+- Probe (option `nh_probe`): a first measure costing more than `nh_probe` (IAE per unit step,
+  in steps: a well-damped step costs about 0.5) starts a chain as a change does, without
+  counting one: gains from a one-step experiment can be too hot for a schedule.
+- Trust region (option `nh_trust`, in dqpid.core.agent): an explored decision whose gains lie
+  beyond a factor `nh_trust` of the incumbent's runs the incumbent's centre instead.
 
 Decisions forced onto the incumbent are ordinary (table, state, action) decisions, so the
 learner learns from them like from any other.
@@ -169,9 +176,12 @@ def _measured(g: GuardState, params: AgentParams, measured: float) -> Verdict:
             g.prev_table, g.prev_cost, g.base_cost = -1, None, None
             g.restores += 1
             return "restore"
+        cheaper = measured < g.prev_cost * (1.0 - params.nh_margin)
         g.prev_table, g.prev_cost = -1, None
-        if (g.base_cost is not None and measured > g.base_cost * params.nh_change
-                and g.detunes < params.nh_detunes):
+        if g.base_cost is not None and (
+                (measured > g.base_cost * params.nh_change and g.detunes < params.nh_detunes)
+                or (cheaper and params.nh_descend > 0
+                    and g.detunes < params.nh_detunes + params.nh_descend)):
             return _detune(g, measured)
         g.inc_cost, g.base_cost = measured, None
         return "measured"
@@ -179,6 +189,11 @@ def _measured(g: GuardState, params: AgentParams, measured: float) -> Verdict:
         # the same gains cost far more than when last measured: the plant changed, and the
         # loop has lost its margin; back off every gain (then measured against the old ones)
         g.base_cost, g.detunes, g.changes = g.inc_cost, 0, g.changes + 1
+        return _detune(g, measured)
+    if g.inc_cost is None and 0 < params.nh_probe < measured:
+        # the first measure: try backing off (gains tuned by a one-step experiment are often
+        # too hot for a schedule); kept only while cheaper, as a chain's back-offs are
+        g.base_cost, g.detunes = measured, 0
         return _detune(g, measured)
     g.inc_cost = measured
     return "measured"

@@ -113,6 +113,16 @@ class AgentParams(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fiel
     # (0.4: chosen on husky-adapt and quadrotor-adapt, seeds 11..22, docs/spec-notes.md)
     nh_detune_ki: float = 0.4
     nh_change_measure: int = 0  # segments that measure a back-off (0: nh_measure)
+    # further back-offs of a chain while each measures cheaper than the one before by
+    # nh_margin (a line search along the back-off, since gains tuned before the change need
+    # not be a good reference after it); 0: the chain stops below nh_change × its base cost
+    nh_descend: int = 0
+    # explored gains beyond a factor nh_trust of the incumbent's run the incumbent instead
+    # (the trust region of the issue; 0: unbounded, the moves of one transient)
+    nh_trust: float = 0.0
+    # the first measure costing more than this (IAE per unit step, in steps): back off as after
+    # a change, kept only while cheaper (0: never)
+    nh_probe: float = 0.0
 
 
 # The paper as its code ran it: cross_max was the update the authors actually implemented.
@@ -228,6 +238,10 @@ def validate(params: AgentParams, n_dof: int) -> list[str]:
          f"must be in [0, 1) (0: nh_detune), got {params.nh_detune_ki}")
     need(params.nh_change_measure >= 0, "nh_change_measure",
          f"must be >= 0 (0: nh_measure), got {params.nh_change_measure}")
+    need(params.nh_descend >= 0, "nh_descend", f"must be >= 0, got {params.nh_descend}")
+    need(params.nh_trust == 0 or params.nh_trust > 1, "nh_trust",
+         f"must be 0 (no bound) or > 1, got {params.nh_trust}")
+    need(params.nh_probe >= 0, "nh_probe", f"must be >= 0 (0: never), got {params.nh_probe}")
     need(params.nh_detunes >= 0, "nh_detunes", f"must be >= 0, got {params.nh_detunes}")
     need(0 <= params.nh_margin < 1, "nh_margin", f"must be in [0, 1), got {params.nh_margin}")
     return problems

@@ -229,3 +229,76 @@ def test_the_back_off_factors_are_validated() -> None:
     assert {p.split(":")[0] for p in validate(bad, 2)} == {"nh_detune_ki", "nh_change_measure"}
     good = msgspec.structs.replace(P, nh_detune_ki=0.2, nh_change_measure=1)
     assert validate(good, 2) == []
+
+
+def test_a_descending_chain_goes_on_while_each_back_off_is_cheaper() -> None:
+    """nh_descend: past the cost that ends a chain, back-offs go on while each measures cheaper
+    than the one before by nh_margin; the first that does not is kept, one that costs more is
+    undone. Without it the chain stops as soon as the cost is back within nh_change."""
+    for descend, verdicts in ((0, ["measured"]), (2, ["detune", "detune", "measured"])):
+        params = msgspec.structs.replace(P, nh_descend=descend)
+        g = GuardState(inc_table=2, inc_cost=1.0, phase="measure")
+        segment(g, 0.5, 0.5, [2.0, 2.0], params=params)
+        assert segment(g, 0.0, 0.5, [2.0, 2.0], params=params) == "detune"  # 8 > 3 × 1
+        got, table = [], 5
+        for cost in (0.5, 0.3, 0.29):  # 2, 1.2, 1.16: each below 3 × 1; cheaper, then not
+            guard.detuned(g, table)
+            segment(g, 0.5, 0.5, [cost, cost], params=params)
+            got.append(segment(g, 0.0, 0.5, [cost, cost], params=params))
+            if got[-1] != "detune":
+                break
+            table += 1
+        assert got == verdicts
+        assert g.base_cost is None and g.phase == "explore"
+    params = msgspec.structs.replace(P, nh_descend=2)
+    g = GuardState(inc_table=2, inc_cost=1.0, phase="measure")
+    for cost in (2.0, 0.5):  # the change (8), then a cheaper back-off (2): descend once more
+        segment(g, 0.5, 0.5, [cost, cost], params=params)
+        assert segment(g, 0.0, 0.5, [cost, cost], params=params) == "detune"
+        guard.detuned(g, g.inc_table + 3)
+    segment(g, 0.5, 0.5, [0.6, 0.6], params=params)
+    assert segment(g, 0.0, 0.5, [0.6, 0.6], params=params) == "restore"  # 2.4 > 2 × 1.1
+    assert (g.inc_table, g.inc_cost) == (5, 2.0)
+
+
+def test_a_costly_first_measure_probes_lower_gains_without_counting_a_change() -> None:
+    for probe, first in ((0.0, "measured"), (5.0, "measured"), (1.0, "detune")):
+        params = msgspec.structs.replace(P, nh_probe=probe, nh_descend=1)
+        g = GuardState()
+        segment(g, 0.5, 0.5, [1.0, 1.0], params=params)
+        assert segment(g, 0.0, 0.5, [1.0, 1.0], params=params) == first  # cost 4
+        assert g.changes == 0
+    guard.detuned(g, 7)
+    segment(g, 0.5, 0.5, [0.5, 0.5], params=params)
+    assert segment(g, 0.0, 0.5, [0.5, 0.5], params=params) == "detune"  # 2 < 4 × 0.9
+    guard.detuned(g, 8)
+    segment(g, 0.5, 0.5, [0.6, 0.6], params=params)
+    assert segment(g, 0.0, 0.5, [0.6, 0.6], params=params) == "restore"  # 2.4 > 2 × 1.1
+    assert (g.inc_table, g.inc_cost, g.changes) == (7, 2.0, 0)
+
+
+def test_explored_gains_stay_within_the_trust_region() -> None:
+    """ε = 1 on a wide grid (gains ×4 or /4 per move): with nh_trust 2 no commanded gain is
+    more than 2× or less than half the incumbent's of its moment; without it many are."""
+    wild = dict(epsilon0=1.0, epsilon1=0.0, k_step=3.0)
+    outside = {}
+    for trust in (0.0, 2.0):
+        agent = Agent(guarded(RECOMMENDED, GOOD, no_harm=True, nh_trust=trust, **wild), seed=3)
+        loop, n = ToyLoop(seed=3), 0
+        obs = loop.initial()
+        for _ in range(STEPS):
+            inc = np.concatenate([s.tree.tables[s.guard.inc_table].centre
+                                  for s in agent.subs if s.guard is not None])
+            gains = agent.act(obs)
+            n += int(np.any((gains > 2 * inc + 1e-9) | (gains < inc / 2 - 1e-9)))
+            obs = loop.run(gains)
+            agent.learn(agent.observe(obs))
+        outside[trust] = n
+    assert outside[2.0] == 0 and outside[0.0] > 20, outside
+
+
+def test_the_probe_descend_and_trust_options_are_validated() -> None:
+    bad = msgspec.structs.replace(P, nh_descend=-1, nh_trust=1.0, nh_probe=-0.5)
+    assert {p.split(":")[0] for p in validate(bad, 2)} == {"nh_descend", "nh_trust", "nh_probe"}
+    good = msgspec.structs.replace(P, nh_descend=4, nh_trust=3.0, nh_probe=1.0)
+    assert validate(good, 2) == []

@@ -106,7 +106,8 @@ def test_an_autotune_start_runs_distributed_as_in_process(launch: Launch, tmp_pa
     too; realtime (fast) gets the same prefix."""
     sc = load_scenario(SCENARIOS / "husky-schedule.toml")
     guard = (dict(no_harm=True, nh_eval=4, nh_measure=1, nh_window=1, nh_detune_ki=0.4,
-                  nh_change_measure=1) if no_harm else {})
+                  nh_change_measure=1, nh_descend=2, nh_trust=3.0, nh_probe=0.5)
+             if no_harm else {})
     sc = msgspec.structs.replace(
         sc, steps=60 if no_harm else 30, mode=mode,
         timing=msgspec.structs.replace(sc.timing, time_scale=40.0),
