@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, get_args
 
@@ -32,6 +32,7 @@ from dqpid.cli_common import (
 from dqpid.cli_run import _add_external_args, cmd_compose_secrets, cmd_run
 from dqpid.core.params import PresetName
 from dqpid.errors import DQPIDError, OutputError
+from dqpid.schemas.scenario import Scenario
 
 # dqpid.inprocess.Baseline (not imported here: it loads MuJoCo; a test checks they agree)
 BASELINES = ("fixed-initial", "fixed-tuned", "fixed-autotune", "adaptive")
@@ -50,6 +51,28 @@ def _add_run_args(p: argparse.ArgumentParser, default_out: str) -> None:
     )
 
 
+def sim_progress(scenario: Scenario, baseline: str | None,
+                 quiet: bool) -> Callable[[int, dict[str, Any]], None]:
+    """`dqpid sim`'s progress: a line every tenth of the run, its sim time (an autotune prefix
+    included, and then where learning time starts) and the learner's state."""
+    from dqpid.plants.autotune import autotune_prefix_s, sim_time_text
+
+    every = max(1, scenario.steps // 10)
+    prefix_s = autotune_prefix_s(scenario, baseline)  # the steps count learning time after it
+
+    def progress(step: int, info: dict[str, Any]) -> None:
+        if not quiet and ((step + 1) % every == 0 or step + 1 == scenario.steps):
+            reward = sum(info["reward"]) / len(info["reward"])
+            print(
+                f"  step {step + 1:>5}/{scenario.steps} "
+                f"({sim_time_text(step + 1, scenario.step_s, prefix_s)})  reward {reward:+.3f}"
+                f"  eps {info['epsilon']:.3f}  depth {info['max_depth']}  tables {info['tables']}",
+                flush=True,
+            )
+
+    return progress
+
+
 def cmd_sim(args: argparse.Namespace) -> int:
     from dqpid.inprocess import run_inprocess
 
@@ -61,17 +84,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
     aside = set_aside_earlier(out)  # an earlier run's (or sim's) files are kept, not overwritten
     if aside is not None:
         print(f"dqpid sim: moved the earlier run's files in {out} to {aside}")
-    every = max(1, scenario.steps // 10)
-
-    def progress(step: int, info: dict[str, Any]) -> None:
-        if not args.quiet and ((step + 1) % every == 0 or step + 1 == scenario.steps):
-            reward = sum(info["reward"]) / len(info["reward"])
-            print(
-                f"  step {step + 1:>5}/{scenario.steps}  reward {reward:+.3f}"
-                f"  eps {info['epsilon']:.3f}  depth {info['max_depth']}  tables {info['tables']}",
-                flush=True,
-            )
-
+    progress = sim_progress(scenario, args.baseline, args.quiet)
     print(f"dqpid sim {args.scenario} -> {out}", flush=True)
     for note in scenario_notes(scenario):
         print(note, file=sys.stderr, flush=True)

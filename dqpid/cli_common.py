@@ -14,6 +14,7 @@ from typing import Any
 import msgspec
 
 from dqpid.errors import ConfigError, output_error
+from dqpid.plants.autotune import autotune_span_text
 from dqpid.schemas.scenario import Scenario, load_scenario, with_overrides
 
 
@@ -193,12 +194,6 @@ def _phase_lines(m: dict[str, Any]) -> list[str]:
     return lines
 
 
-def _autotune_span(autotune: dict[str, Any]) -> str:
-    """The relay prefix a run began with, and when learning time starts."""
-    end = f"{autotune['t1_s']:.0f} s"
-    return f"autotune relay experiment 0–{end} (counted in the IAE); learning time starts at {end}"
-
-
 def _no_harm_lines(guard: dict[str, Any] | None, param: str, dofs: list[str]) -> list[str]:
     """What the no-harm guard did, per sub-learner, and the incumbent: the best gains it
     measured, the ones to keep."""
@@ -235,7 +230,7 @@ def format_summary(summary: dict[str, Any]) -> str:
         f"preset {summary.get('preset')}  baseline {summary.get('baseline') or '-'}",
         f"sim time {summary['sim_time_s']:.0f} s in {summary['wall_time_s']:.2f} s wall "
         f"({summary['sim_time_s'] / max(summary['wall_time_s'], 1e-9):.0f}x real time)",
-        *([_autotune_span(autotune)] if autotune else []),
+        *([autotune_span_text(autotune["t1_s"])] if autotune else []),
         dof_header(dofs),
     ]
     if summary.get("metrics_note"):  # a recording with holes: the metrics do not cover it all

@@ -420,3 +420,12 @@ def test_initial_gains_out_of_range_are_named(tmp_path: Path) -> None:
     path.write_text('name = "s"\n[agent]\ninitial_gains = [1.0, 60.0, 2.0, -1.0]\n')
     with pytest.raises(ConfigError, match=r"got \[1\] = 60, \[3\] = -1"):
         load_scenario(path)
+
+
+def test_sim_progress_says_the_sim_time_and_no_learning_start_without_a_prefix(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str],
+) -> None:
+    assert main(["sim", "scenarios/husky.toml", "--steps", "3", "--out", str(tmp_path)]) == 0
+    lines = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("  step ")]
+    assert [ln.split("  reward")[0] for ln in lines] == [
+        f"  step     {k}/3 (sim time {k} s)" for k in (1, 2, 3)]

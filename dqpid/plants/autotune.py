@@ -1,5 +1,5 @@
-"""When a run begins with the relay autotune, and how long that prefix is (no simulator here,
-so the supervisor and the agent can ask without loading MuJoCo).
+"""When a run begins with the relay autotune, how long that prefix is and how its span is said
+(no simulator here, so the supervisor and the agent can ask without loading MuJoCo).
 
 The prefix itself runs in `dqpid.plants.loop.ControlLoop` (see its docstring): a conservative
 PI for `AUTOTUNE_APPROACH_S`, then the relay (`dqpid.plants.relay`) for at least
@@ -41,3 +41,30 @@ def autotune_wall_s(scenario: Scenario) -> float:
 def autotune_steps(scenario: Scenario) -> int:
     """Learning-step-sized blocks the autotune prefix takes (whole steps, rounded up)."""
     return math.ceil((AUTOTUNE_APPROACH_S + AUTOTUNE_RELAY_S) / scenario.step_s - 1e-9)
+
+
+def autotune_prefix_s(scenario: Scenario, baseline: str | None = None) -> float:
+    """Simulated seconds of the autotune prefix a run begins with (0.0: none); learning time
+    starts there (the control loop's `prefix_s` once it ran)."""
+    if not starts_with_autotune(scenario, baseline):
+        return 0.0
+    return autotune_steps(scenario) * scenario.step_s
+
+
+def learning_starts_text(prefix_s: float) -> str:
+    """Where learning time starts after an autotune prefix, worded alike in the summary, the
+    report and the progress lines (a step counts learning time, the sim time the prefix too)."""
+    return f"learning time starts at {prefix_s:.0f} s"
+
+
+def autotune_span_text(prefix_s: float) -> str:
+    """The relay prefix a run began with, and when learning time starts (summary, report)."""
+    return (f"autotune relay experiment 0–{prefix_s:.0f} s (counted in the IAE); "
+            f"{learning_starts_text(prefix_s)}")
+
+
+def sim_time_text(steps_done: int, step_s: float, prefix_s: float = 0.0) -> str:
+    """The sim time after `steps_done` learning steps, and where learning time starts when
+    a prefix ran: "sim time 380 s; learning time starts at 80 s"."""
+    text = f"sim time {prefix_s + steps_done * step_s:.0f} s"
+    return f"{text}; {learning_starts_text(prefix_s)}" if prefix_s > 0 else text

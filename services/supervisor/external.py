@@ -52,6 +52,7 @@ from dqpid.bus import (
 )
 from dqpid.bus.run_credentials import CREDENTIALS_FILE, load_credentials
 from dqpid.errors import ConfigError
+from dqpid.plants.autotune import autotune_prefix_s
 from dqpid.schemas.messages import AgentStatus, Heartbeat, Lifecycle
 from dqpid.schemas.scenario import Scenario, check_launchable, scenario_digest
 from dqpid.services.supervisor.bus_side import FINAL_REPORT_WAIT_S, POLL_S
@@ -118,7 +119,8 @@ class ExternalSupervisor(Supervisor):
         self.children = [Child(s, out_dir / "logs") for s in self.plan.services]
         self.remote_agents: set[str] = set()
         self.external_plants = set(external_plant_keys(scenario))
-        self.progress = ProgressLine(scenario.steps, scenario.step_s, progress)
+        self.progress = ProgressLine(scenario.steps, scenario.step_s, progress,
+                                    prefix_s=autotune_prefix_s(scenario))
         self.error: str | None = None
         self.hung: dict[str, int] = {}  # key -> 1 once it hung (it then fails the run)
         self._heartbeats: Subscription[Heartbeat] | None = None

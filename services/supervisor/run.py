@@ -50,7 +50,7 @@ from dqpid.bus import (
     open_session,
 )
 from dqpid.bus.run_credentials import RunCredentials
-from dqpid.plants.autotune import autotune_wall_s
+from dqpid.plants.autotune import autotune_prefix_s, autotune_wall_s
 from dqpid.recording import RECORDING_FILE, git_revision
 from dqpid.recovery import recover_parts
 from dqpid.schemas.messages import AgentStatus, Heartbeat, Lifecycle, RunControl, RunMetadata
@@ -126,7 +126,8 @@ class Supervisor(RunPhases):
         self._alive: LivelinessWatch | None = None  # while execute() runs
         self._remote_gone: dict[str, float] = {}  # remote agent -> when its token went
         self.remote_rejoins: dict[str, int] = {}  # remote agent -> times it came back
-        self.progress = ProgressLine(scenario.steps, scenario.step_s, progress)
+        self.progress = ProgressLine(scenario.steps, scenario.step_s, progress,
+                                    prefix_s=autotune_prefix_s(scenario))
         self.error: str | None = None
         self.hung: dict[str, int] = {}  # key -> how often it was killed as hung
         self._heartbeats: Subscription[Heartbeat] | None = None  # while execute() runs

@@ -22,7 +22,7 @@ def status(agent: str, step: int, reward: tuple[float, ...] = (0.5, 0.25)) -> Ag
 def test_text_names_the_slowest_step_each_agent_and_restarts() -> None:
     text = progress_text(100, 1.0, {"agent1": status("agent1", 40), "agent0": status("agent0", 42)},
                          {"agent0": 1, "replay0": 0})
-    assert text == ("  step 40/100 (t 40 s)  agent0 reward +0.375 depth 3  "
+    assert text == ("  step 40/100 (sim time 40 s)  agent0 reward +0.375 depth 3  "
                     "agent1 reward +0.375 depth 3  restarts agent0 1")
 
 
@@ -31,7 +31,7 @@ def test_pipe_gets_whole_lines_and_close_adds_nothing() -> None:
     line = ProgressLine(10, 1.0, True, out)
     line.update({"agent0": status("agent0", 3, ())}, {}, force=True)
     line.close()
-    assert out.getvalue() == "  step 3/10 (t 3 s)  agent0 reward   -    depth 3\n"
+    assert out.getvalue() == "  step 3/10 (sim time 3 s)  agent0 reward   -    depth 3\n"
 
 
 class Tty(io.StringIO):
@@ -45,8 +45,8 @@ def test_tty_rewrites_in_place_and_close_ends_the_line() -> None:
     line.update({"agent0": status("agent0", 10)}, {"agent0": 2}, force=True)
     line.update({"agent0": status("agent0", 9)}, {}, force=True)
     line.close()
-    first = "  step 10/10 (t 10 s)  agent0 reward +0.375 depth 3  restarts agent0 2"
-    second = "  step 9/10 (t 9 s)  agent0 reward +0.375 depth 3"
+    first = "  step 10/10 (sim time 10 s)  agent0 reward +0.375 depth 3  restarts agent0 2"
+    second = "  step 9/10 (sim time 9 s)  agent0 reward +0.375 depth 3"
     assert out.getvalue() == f"\r{first}\r{second.ljust(len(first))}\n"
 
 
@@ -72,9 +72,20 @@ def test_a_step_that_does_not_move_is_said_to_stall(monkeypatch: pytest.MonkeyPa
         now[0] = t
         line.update({"agent0": status("agent0", step, ())}, {})
     assert out.getvalue().splitlines() == [
-        "  step 17/800 (t 17 s)  agent0 reward   -    depth 3",
-        "  step 17/800 (t 17 s), no progress for 6 s  agent0 reward   -    depth 3",
-        "  step 18/800 (t 18 s)  agent0 reward   -    depth 3",
+        "  step 17/800 (sim time 17 s)  agent0 reward   -    depth 3",
+        "  step 17/800 (sim time 17 s), no progress for 6 s  agent0 reward   -    depth 3",
+        "  step 18/800 (sim time 18 s)  agent0 reward   -    depth 3",
     ]
     assert progress_text(800, 1.0, {"agent0": status("agent0", 3, ())}, {}, stalled_s=1.9) == (
-        "  step 3/800 (t 3 s)  agent0 reward   -    depth 3")  # a short wait is no stall
+        "  step 3/800 (sim time 3 s)  agent0 reward   -    depth 3")  # a short wait is no stall
+
+
+def test_after_an_autotune_prefix_the_sim_time_counts_it_and_learning_time_is_said() -> None:
+    # Husky with initial_gains "autotune": 80 s of relay prefix, then 300 learning steps.
+    text = progress_text(300, 1.0, {"agent0": status("agent0", 300, ())}, {}, prefix_s=80.0)
+    assert text == ("  step 300/300 (sim time 380 s; learning time starts at 80 s)  agent0 "
+                    "reward   -    depth 3")
+    out = io.StringIO()
+    ProgressLine(300, 0.5, True, out, prefix_s=40.0).update(
+        {"agent0": status("agent0", 10, ())}, {}, force=True)
+    assert out.getvalue().startswith("  step 10/300 (sim time 45 s; learning time starts at 40 s)")

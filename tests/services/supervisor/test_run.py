@@ -173,3 +173,17 @@ def test_of_the_silent_services_a_consumer_is_killed_before_its_producers(
     assert found is not None and found[0].spec.key == "agent/agent0"
     last_beat = {"logger/logger0": now - 4.0}  # not past the timeout yet
     assert sup._longest_silent() is None
+
+
+def test_the_progress_line_of_an_autotune_start_counts_the_prefix_in_the_sim_time(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str],
+) -> None:
+    sc = _husky()
+    tuned = msgspec.structs.replace(sc, agent=msgspec.structs.replace(
+        sc.agent, initial_gains="autotune"))
+    for scenario, expected in ((sc, "  step 5/800 (sim time 5 s)  "),
+                               (tuned, "  step 5/800 (sim time 85 s; learning time starts at "
+                                       "80 s)  ")):
+        sup = Supervisor(scenario, tmp_path / scenario.agent.initial_gains, progress=True)
+        sup.progress.update({"agent0": _status(5)}, {}, force=True)
+        assert capsys.readouterr().out.startswith(expected)
