@@ -52,6 +52,16 @@ def gain_names(count: int, gain_param: str = "ki", dofs: Sequence[str] = DOF_NAM
     return [f"{k}[{d}]" for d in dofs for k in kinds]
 
 
+def learner_names(count: int, dofs: Sequence[str] = DOF_NAMES) -> list[str]:
+    """What each of `count` sub-learners tunes: one per DOF (its name), or one joint learner
+    ("both DOFs", "every DOF"); their indices when the count is neither."""
+    if count == len(dofs):
+        return list(dofs)
+    if count == 1:
+        return ["both DOFs" if len(dofs) == 2 else "every DOF"]
+    return [str(i) for i in range(count)]
+
+
 def segment_bounds(ref: Array) -> list[tuple[int, int]]:
     """[start, end) tick ranges over which the set point is constant."""
     n = len(ref)

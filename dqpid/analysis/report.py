@@ -44,7 +44,7 @@ from dqpid.analysis.from_recording import (
     summary_from_recording,
     trace_from_recording,
 )
-from dqpid.analysis.metrics import DOF_NAMES, depth_reached_times
+from dqpid.analysis.metrics import DOF_NAMES, depth_reached_times, learner_names
 from dqpid.analysis.recording import RunRecording, read_run
 from dqpid.errors import RecordingError
 from dqpid.recording import RECORDING_FILE
@@ -171,9 +171,8 @@ def refinement_events(statuses: list[AgentStatus], step_s: float,
             parent = depth_of.get((r.learner, r.parent), 1 if r.parent == 0 else None)
             depth_of[r.learner, r.child] = r.depth
             kind = "?" if parent is None else ("zoom" if r.depth > parent else "move")
-            n = len(s.tables)  # sub-learners: one per DOF, or one joint learner
-            tunes = dofs[r.learner] if n == len(dofs) and r.learner < n else (
-                ("both DOFs" if len(dofs) == 2 else "every DOF") if n == 1 else str(r.learner))
+            names = learner_names(len(s.tables), dofs)  # one per DOF, or one joint learner
+            tunes = names[r.learner] if r.learner < len(names) else str(r.learner)
             events.append({
                 "step": s.step - 1, "t_s": s.t_ns / 1e9 if s.t_ns else s.step * step_s,
                 "learner": r.learner, "tunes": tunes, "parent": r.parent, "child": r.child,

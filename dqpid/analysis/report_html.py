@@ -1,4 +1,5 @@
-"""The one-page report.html: warnings, metrics tables, figures, recording facts, run metadata.
+"""The one-page report.html: warnings, metrics tables, figures, recording facts, run metadata
+(the learner's section: report_learner.py).
 
 Figures are referenced by relative path (they sit beside the page), so the folder can be moved
 or copied as a whole. Every recorded string is escaped: the page shows a recording's contents,
@@ -15,7 +16,9 @@ from pathlib import Path
 from typing import Any
 
 from dqpid.analysis.figures import CAPTIONS
-from dqpid.analysis.metrics import gain_names
+from dqpid.analysis.report_cells import counts, num, table, tuned_dofs, unit
+from dqpid.analysis.report_learner import agent_table
+from dqpid.plants.autotune import autotune_span_text
 from dqpid.schemas.plant import CHANGE_DUE_EPS_S, PlantChange
 from dqpid.schemas.scenario import Scenario
 
@@ -44,54 +47,30 @@ _ROWS = (  # (label, key in the metrics dictionary, decimals, unit of a v_*, uni
 )
 
 
-def _num(x: Any, digits: int = 4) -> str:
-    if x is None:
-        return "—"
-    if isinstance(x, float):
-        return f"{x:.{digits}g}" if abs(x) < 1e-3 or abs(x) >= 1e4 else f"{x:.{digits}f}"
-    return escape(str(x))
-
-
-def _dofs(summary: dict[str, Any]) -> list[str]:
-    """The tuned DOFs, in order: the keys of the summary's per-DOF metrics."""
-    return list(summary["metrics"]["iae"])
-
-
-def _unit(units: list[str] | tuple[str, ...], dof: str) -> str:
-    """The unit of a DOF from a (linear, angular) pair."""
-    return units[0] if dof.startswith("v") else units[1]
-
-
-def _counts(counts: dict[str, int]) -> str:
-    """Counts by reason or channel: "none", or "reason: n, ..."."""
-    return (escape(", ".join(f"{k}: {v}" for k, v in sorted(counts.items())))
-            if counts else "none")
-
-
-def _table(header: list[str], rows: list[list[str]]) -> str:
-    head = "".join(f"<th class='l'>{h}</th>" if i == 0 else f"<th>{h}</th>"
-                   for i, h in enumerate(header))
-    body = "".join("<tr>" + "".join(f"<td class='l'>{c}</td>" if i == 0 else f"<td>{c}</td>"
-                                    for i, c in enumerate(r)) + "</tr>" for r in rows)
-    return f"<table><tr>{head}</tr>{body}</table>"
+def autotune_note(summary: dict[str, Any]) -> str:
+    """The relay prefix the run began with, as the console summary says it ("" if none)."""
+    autotune = summary.get("autotune")
+    if not autotune:
+        return ""
+    return f"<p>{escape(autotune_span_text(autotune['t1_s']))}.</p>"
 
 
 def tracking_table(summary: dict[str, Any]) -> str:
     """Per-DOF metrics on the filtered and the raw signal."""
-    m, raw, dofs = summary["metrics"], summary["metrics_raw"], _dofs(summary)
+    m, raw, dofs = summary["metrics"], summary["metrics_raw"], tuned_dofs(summary)
     header = ["metric"] + [f"{n} filtered" for n in dofs] + [f"{n} raw" for n in dofs]
     rows = []
     for label, key, digits, *units in _ROWS:  # decimals no finer than the quantity means
-        shown = dict.fromkeys(_unit(units, n) for n in dofs)
+        shown = dict.fromkeys(unit(units, n) for n in dofs)
         rows.append([f"{escape(label)} [{escape(' | '.join(shown))}]"]
-                    + [_num(m[key][n], digits) for n in dofs]
-                    + [_num(raw[key][n], digits) for n in dofs])
+                    + [num(m[key][n], digits) for n in dofs]
+                    + [num(raw[key][n], digits) for n in dofs])
     both = [["mean Euclidean distance ‖x_ref − x‖ [mixed units]",
-             _num(m["mean_euclidean"]), _num(raw["mean_euclidean"])],
+             num(m["mean_euclidean"]), num(raw["mean_euclidean"])],
             ["Mahalanobis, the original's figure (see note) [-]",
-             _num(m["mahalanobis_original"]), _num(raw["mahalanobis_original"])]]
+             num(m["mahalanobis_original"]), num(raw["mahalanobis_original"])]]
     together = "metric of both DOFs together" if len(dofs) == 2 else "metric of all DOFs together"
-    return (_table(header, rows) + _table([together, "filtered", "raw"], both)
+    return (table(header, rows) + table([together, "filtered", "raw"], both)
             + segment_table(summary)
             + f"<p class='note'>{escape(summary['mahalanobis_note'])}</p>"
             + "<p class='note'>Settling and overshoot of the raw signal count its sensor noise: "
@@ -99,56 +78,29 @@ def tracking_table(summary: dict[str, Any]) -> str:
               "is overshoot. The filtered columns are what the PID and the learner act on.</p>")
 
 
-def agent_table(summary: dict[str, Any], scenario: Scenario) -> str:
-    """Gains at the start and the end, how far they moved, depth and tree size."""
-    agent = summary.get("agent", {})
-    names = gain_names(scenario.n_dof * (2 if scenario.agent.gain_form == "pi" else 3),
-                       scenario.agent.gain_param, scenario.dofs)
-    rows = [[escape(n), _num(a), _num(b), _num(c)] for n, a, b, c in zip(
-        names, agent.get("initial_gains", []), agent.get("final_gains", []),
-        agent.get("gain_travel", []), strict=False)]
-    html = _table(["gain", "initial (first step)", "final (last step)", "final − initial"],
-                  rows)
-    facts = [["max depth", _num(agent.get("max_depth"))], ["tables", _num(agent.get("tables"))],
-             ["centroids", _num(agent.get("centroids"))],
-             ["refinement events recorded", _num(len(summary.get("refinements", [])))],
-             ["mean reward, first quarter", _num(agent.get("reward_first_quarter"))],
-             ["mean reward, last quarter", _num(agent.get("reward_last_quarter"))]]
-    per_dof = agent.get("depth_reached_s_per_dof")
-    if per_dof:  # each DOF's own tree: one DOF can refine long before the other
-        depths = sorted({int(d) for times in per_dof.values() for d in times})
-        facts += [[f"time to reach depth {d}, {' / '.join(per_dof)} [s]",
-                   " / ".join(_num(times.get(str(d))) for times in per_dof.values())]
-                  for d in depths if d > 1]
-    else:
-        facts += [[f"time to reach depth {d} [s]", _num(t)]
-                  for d, t in agent.get("depth_reached_s", {}).items()]
-    return html + _table(["learner", "value"], facts) + refinement_table(summary)
-
-
 def fleet_table(summary: dict[str, Any]) -> str:
     """Every recorded plant/agent pair of a fleet, whole-run IAE and what was recorded."""
     plants = summary.get("plants")
     if not plants:
         return ""
-    dofs = _dofs(summary)
+    dofs = tuned_dofs(summary)
     header = (["plant / agent"] + [f"IAE {n}" for n in dofs]
               + ["ticks recorded / expected", "skipped foreign", "final gains"])
     rows = []
     for pid, p in plants.items():
         iae = p.get("metrics", {}).get("iae", {})
         gains = ", ".join(f"{g:.3g}" for g in p.get("final_gains", []))
-        rows.append([escape(f"{pid} / {p['agent']}")] + [_num(iae.get(n)) for n in dofs]
-                    + [f"{_num(p['recording']['ticks_recorded'])} / "
-                       f"{_num(p['recording']['ticks_expected'])}",
-                       _num(p.get("skipped_foreign")), escape(gains or "—")])
+        rows.append([escape(f"{pid} / {p['agent']}")] + [num(iae.get(n)) for n in dofs]
+                    + [f"{num(p['recording']['ticks_recorded'])} / "
+                       f"{num(p['recording']['ticks_expected'])}",
+                       num(p.get("skipped_foreign")), escape(gains or "—")])
     shown = escape(f"{summary['plant_id']} / {summary['agent_id']}")
     if all("figures" in p for p in plants.values()):  # every pair drawn
-        return (f"<h2>Fleet ({len(plants)} pairs)</h2>{_table(header, rows)}"
+        return (f"<h2>Fleet ({len(plants)} pairs)</h2>{table(header, rows)}"
                 f"{side_by_side(plants, dofs)}<p class='note'>The tables above the fleet's are of "
                 f"{shown}; the figures below are of every pair, each file named with its plant "
                 f"id; <code>dqpid report RUN --plant ID</code> draws one pair alone.</p>")
-    return (f"<h2>Fleet ({len(plants)} pairs)</h2>{_table(header, rows)}<p class='note'>The "
+    return (f"<h2>Fleet ({len(plants)} pairs)</h2>{table(header, rows)}<p class='note'>The "
             f"figures and the tables above are of {shown}; <code>dqpid report RUN --plant "
             f"ID</code> draws another pair.</p>")
 
@@ -159,35 +111,22 @@ def side_by_side(plants: dict[str, Any], dofs: list[str]) -> str:
     rows = []
     for label, key, digits, *units in _ROWS:
         for name in dofs:
-            rows.append([f"{escape(label)}, {name} [{escape(_unit(units, name))}]"]
-                        + [_num(p["metrics"].get(key, {}).get(name), digits)
+            rows.append([f"{escape(label)}, {name} [{escape(unit(units, name))}]"]
+                        + [num(p["metrics"].get(key, {}).get(name), digits)
                            for p in plants.values()])
-    return _table(header, rows)
-
-
-def refinement_table(summary: dict[str, Any]) -> str:
-    """Every recorded refinement event (the learner's new tables)."""
-    events = summary.get("refinements", [])
-    if not events:
-        return "<p class='note'>No refinement events recorded.</p>"
-    rows = [[_num(e["step"]), _num(e["t_s"], 1), escape(str(e.get("tunes", e["learner"]))),
-             escape(e["kind"]),
-             f"{e['parent']} → {e['child']}", _num(e["depth"]),
-             escape(", ".join(f"{c:.3f}" for c in e["centre"]))] for e in events]
-    return _table(["learning step", "t [s]", "learner of", "kind (zoom: finer; move: recentred)",
-                   "table", "depth", "gain centre"], rows)
+    return table(header, rows)
 
 
 def segment_table(summary: dict[str, Any]) -> str:
     """Per set-point segment metrics of the filtered signal (folded: runs can have many)."""
-    rows, dofs = [], _dofs(summary)
+    rows, dofs = [], tuned_dofs(summary)
     for seg in summary["metrics"]["segments"]:
-        row = [_num(seg["t_start_s"], 1), _num(seg["duration_s"], 1)]
+        row = [num(seg["t_start_s"], 1), num(seg["duration_s"], 1)]
         for n in dofs:
             m = seg[n]
-            row += [_num(m["ref"], 3), _num(m["rmse"]), _num(m["iae"], 3)]
+            row += [num(m["ref"], 3), num(m["rmse"]), num(m["iae"], 3)]
             if m.get("stepped", True):
-                row += [_num(m["settling_time_s"], 2), _num(m["overshoot"], 3)]
+                row += [num(m["settling_time_s"], 2), num(m["overshoot"], 3)]
             else:  # segments start when any DOF's set point changes
                 row += ["no step", "no step"]
         rows.append(row)
@@ -196,7 +135,7 @@ def segment_table(summary: dict[str, Any]) -> str:
         for what in ("set point", "RMSE", "IAE", "settling [s]", "overshoot")]
     return (f"<details><summary>Per set-point segment ({len(rows)}; filtered signal, "
             f"settling '—' = never settled; 'no step': that DOF's set point did not change "
-            f"there)</summary>{_table(header, rows)}</details>")
+            f"there)</summary>{table(header, rows)}</details>")
 
 
 def phase_table(summary: dict[str, Any], changes: tuple[PlantChange, ...]) -> str:
@@ -210,12 +149,12 @@ def phase_table(summary: dict[str, Any], changes: tuple[PlantChange, ...]) -> st
         i = next((i for i, p in enumerate(phases) if p["t0_s"] >= c.t_s - CHANGE_DUE_EPS_S),
                  None)
         (unreached if i is None else starts[i]).append(text)
-    rows, dofs = [], _dofs(summary)
+    rows, dofs = [], tuned_dofs(summary)
     for p, r, begun in zip(phases, raw, starts, strict=True):
-        row = [escape("; ".join(begun)) or "—", _num(p["t0_s"], 1), _num(p["t1_s"], 1)]
+        row = [escape("; ".join(begun)) or "—", num(p["t0_s"], 1), num(p["t1_s"], 1)]
         for n in dofs:
-            row += [_num(p["iae"][n], 3), _num(r["iae"][n], 3), _num(p["rmse"][n]),
-                    _num(r["rmse"][n])]
+            row += [num(p["iae"][n], 3), num(r["iae"][n], 3), num(p["rmse"][n]),
+                    num(r["rmse"][n])]
         rows.append(row)
     header = ["plant changes at the start", "from [s]", "to [s]"] + [
         f"{n} {what}" for n in dofs
@@ -224,33 +163,33 @@ def phase_table(summary: dict[str, Any], changes: tuple[PlantChange, ...]) -> st
             "first tick whose start reaches the change's time (when the plant applies it).")
     if unreached:
         note += f" Not reached by this run: {'; '.join(unreached)}."
-    return (f"<h3>Per plant phase ({len(rows)})</h3>{_table(header, rows)}"
+    return (f"<h3>Per plant phase ({len(rows)})</h3>{table(header, rows)}"
             f"<p class='note'>{escape(note)}</p>")
 
 
 def recording_section(summary: dict[str, Any], warnings: list[str] | tuple[str, ...]) -> str:
     rec = summary["recording"]
     written = rec.get("recorder_counts") or {}
-    rows = [[escape(t), _num(n), _num(written.get(t)) if written else "— (unfinished)"]
+    rows = [[escape(t), num(n), num(written.get(t)) if written else "— (unfinished)"]
             for t, n in sorted(rec["messages_per_topic"].items())]
-    html = _table(["channel", "messages read", "recorder wrote"], rows)
-    facts = [["complete (footer present)", _num(rec["complete"])],
-             ["bytes lost after the last intact record", _num(rec["lost_bytes"])],
-             ["dropped by the recorder", _counts(rec["dropped"])],
-             ["rejected by services (summed)", _counts(summary["rejected"])],
-             ["undecodable messages", _counts(rec["undecodable"])],
+    html = table(["channel", "messages read", "recorder wrote"], rows)
+    facts = [["complete (footer present)", num(rec["complete"])],
+             ["bytes lost after the last intact record", num(rec["lost_bytes"])],
+             ["dropped by the recorder", counts(rec["dropped"])],
+             ["rejected by services (summed)", counts(summary["rejected"])],
+             ["undecodable messages", counts(rec["undecodable"])],
              ["plants recorded", escape(", ".join(rec.get("plants", [])))],
              ["parts", escape(", ".join(Path(p).name for p in rec["parts"]))]]
-    html += _table(["recording", "value"], facts)
-    services = [[escape(k), _num(v.get("state")), _num(v.get("exit_code")),
-                 _num(v.get("starts")), _num(v.get("stops")),
+    html += table(["recording", "value"], facts)
+    services = [[escape(k), num(v.get("state")), num(v.get("exit_code")),
+                 num(v.get("starts")), num(v.get("stops")),
                  escape("; ".join(v.get("events", ())) or "—"),
                  escape(json.dumps(v.get("rejected", {}))),
                  escape(json.dumps(v["counters"]) if v.get("counters") else v.get("detail", "")),
-                 _num(v.get("heartbeats")), _num(v.get("longest_silence_s"))]
+                 num(v.get("heartbeats")), num(v.get("longest_silence_s"))]
                 for k, v in sorted(summary["services"].items())]
     if services:
-        html += _table(["service", "final state", "exit code", "processes started",
+        html += table(["service", "final state", "exit code", "processes started",
                         "stops reported", "restarts came to", "rejected", "counters",
                         "heartbeats", "longest silence [s]"], services)
     else:
@@ -264,13 +203,13 @@ def metadata_table(summary: dict[str, Any]) -> str:
     started = (dt.datetime.fromtimestamp(run["wall_t_ns"] / 1e9, dt.UTC).isoformat(
         timespec="seconds") if run["wall_t_ns"] else "—")
     rows = [["run id", escape(run["run_id"])], ["scenario", escape(run["scenario_name"])],
-            ["seed", _num(run["seed"])], ["started (UTC)", escape(started)],
+            ["seed", num(run["seed"])], ["started (UTC)", escape(started)],
             ["git revision", escape(run["git_revision"] or "—")],
             ["schema version", f"{run['schema_version']} (reader {run['reader_schema_version']})"],
-            ["simulated time [s]", _num(summary["sim_time_s"])],
-            ["wall time, plant clock span [s]", _num(summary.get("wall_time_s"))]]
+            ["simulated time [s]", num(summary["sim_time_s"])],
+            ["wall time, plant clock span [s]", num(summary.get("wall_time_s"))]]
     rows += [[f"version of {escape(k)}", escape(v)] for k, v in sorted(run["versions"].items())]
-    return _table(["run", "value"], rows)
+    return table(["run", "value"], rows)
 
 
 def _caption(name: str) -> str:
@@ -289,7 +228,8 @@ def render_html(summary: dict[str, Any], scenario_toml: str, figures: list[Path]
 <html lang="en"><head><meta charset="utf-8"><title>DQPID report: {escape(title)}</title>
 <style>{_STYLE}</style></head><body>
 <h1>DQPID report: {escape(title)}</h1>{warn}
-<h2>Tracking metrics ({escape(summary.get("plant_id", "plant0"))})</h2>{tracking_table(summary)}
+<h2>Tracking metrics ({escape(summary.get("plant_id", "plant0"))})</h2>{autotune_note(summary)}
+{tracking_table(summary)}
 {phase_table(summary, scenario.plant.changes)}
 <h2>Learner ({escape(summary.get("agent_id", "agent0"))})</h2>{agent_table(summary, scenario)}
 {fleet_table(summary)}

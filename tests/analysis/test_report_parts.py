@@ -95,7 +95,7 @@ def test_finite_on_a_summary_like_dictionary() -> None:
 
 
 def test_the_agent_table_names_an_integral_time_gain_t_i() -> None:
-    from dqpid.analysis.report_html import agent_table
+    from dqpid.analysis.report_learner import agent_table
     from dqpid.schemas.scenario import scenario_from_dict
 
     summary = {"agent": {"initial_gains": [1.0, 0.5, 1.0, 0.4],
