@@ -3,13 +3,19 @@
 A run's ticks are numbered 0, 1, ... by the plant (PlantState.tick): the autotune prefix first
 (if the run began with one), then `ticks_per_step` per learning step. How far the plant got is
 attested by the recording itself: its StepResult k says k learning steps of ticks were run,
-its agent's AgentStatus k that StepResult k arrived, a recorded tick that the plant reached it.
+its agent's AgentStatus k that StepResult k arrived, a recorded tick that the plant reached it
+(and so completed the learning steps before it, not the one it belongs to: a realtime plant
+publishes each tick as it runs, so a stop in the middle of a step leaves that step's first
+ticks recorded and the rest never run; those are `cut` ticks, not missing ones).
 The supervisor, which heard the agents itself, may add how far they reported (`steps_done`),
 so a logger that died before the end cannot make the end of the run look like its planned end.
 
 Invariants:
 - `missing` lists inclusive [first, last] tick ranges, ascending and disjoint, whose lengths add
   up to `expected - recorded`; `recorded` counts distinct tick numbers.
+- `cut` counts the ticks past the last complete learning step up to the last tick recorded:
+  run (those recorded are in `recorded`), but of a step that never ended, so no StepResult,
+  no learning and no metrics came of them. Ticks the plant never ran are never `missing`.
 - A tick recorded twice (a PlantState sent twice, or a forged copy) counts once, in
   `duplicates`; the trace keeps the first one recorded, so no step is dropped for it.
 """
@@ -66,12 +72,13 @@ class TickCoverage:
     missing: tuple[Range, ...]
     duplicates: int  # PlantStates whose tick number was recorded already
     steps_reached: int  # learning steps the plant ran, as attested
+    cut: int = 0  # ticks run of a learning step the stop cut off (after `steps_reached`)
 
     def as_dict(self) -> dict[str, Any]:
         """The summary's `recording` keys for this plant."""
         return {"ticks_expected": self.expected, "ticks_recorded": self.recorded,
                 "missing_ticks": [list(r) for r in self.missing],
-                "duplicate_ticks": self.duplicates}
+                "duplicate_ticks": self.duplicates, "cut_step_ticks": self.cut}
 
     def text(self) -> str:
         return coverage_text(self.as_dict())
@@ -79,14 +86,18 @@ class TickCoverage:
 
 def coverage_text(cov: Mapping[str, Any]) -> str:
     """"recording: N of M ticks missing (ticks a–b, …)", or "recording: all M ticks recorded",
-    of a summary's `recording` keys."""
+    of a summary's `recording` keys; then what a step cut off by the stop ran, if any."""
     expected, missing = int(cov["ticks_expected"]), [tuple(r) for r in cov["missing_ticks"]]
     dup = cov.get("duplicate_ticks", 0)
     dup_text = f"; {dup} recorded twice, counted once" if dup else ""
+    cut = int(cov.get("cut_step_ticks", 0))
+    cut_text = (f"; the last {cut} ran in a step cut off before its end (none lost: "
+                f"the rest never ran; not in the metrics)" if cut else "")
     if not missing:
-        return f"recording: all {expected} ticks recorded{dup_text}"
+        return f"recording: all {expected} ticks recorded{dup_text}{cut_text}"
     lost = expected - int(cov["ticks_recorded"])
-    return f"recording: {lost} of {expected} ticks missing ({ranges_text(missing)}{dup_text})"
+    return (f"recording: {lost} of {expected} ticks missing ({ranges_text(missing)}{dup_text})"
+            f"{cut_text}")
 
 
 def steps_attested(states: Sequence[PlantState], results: Iterable[StepResult],
@@ -99,8 +110,8 @@ def steps_attested(states: Sequence[PlantState], results: Iterable[StepResult],
     for s in statuses:
         best = max(best, s.step)
     last_tick = max((s.tick for s in states), default=-1)
-    if last_tick >= prefix_ticks:
-        best = max(best, (last_tick - prefix_ticks) // ticks_per_step + 1)
+    if last_tick >= prefix_ticks:  # the steps it completed; the one it is in may have been cut
+        best = max(best, (last_tick - prefix_ticks + 1) // ticks_per_step)
     return best
 
 
@@ -111,13 +122,15 @@ def tick_coverage(states: Sequence[PlantState], results: Iterable[StepResult],
     statuses); `steps_done`: how far the run got by another account (the supervisor's)."""
     steps = steps_attested(states, results, statuses, prefix_ticks, ticks_per_step, steps_done)
     last_tick = max((s.tick for s in states), default=-1)
-    # A run with a prefix that got no learning step done still ran what it recorded.
-    expected = max(prefix_ticks + steps * ticks_per_step, last_tick + 1)
+    complete = prefix_ticks + steps * ticks_per_step
+    # It ran what it recorded: a prefix cut short, or the first ticks of a step cut off.
+    expected = max(complete, last_tick + 1)
     ticks = [s.tick for s in states]
     distinct = set(ticks)
     return TickCoverage(expected=expected, recorded=len(distinct),
                         missing=tuple(missing_ranges(distinct, expected)),
-                        duplicates=len(ticks) - len(distinct), steps_reached=steps)
+                        duplicates=len(ticks) - len(distinct), steps_reached=steps,
+                        cut=max(0, last_tick + 1 - complete))
 
 
 def first_per_tick(states: Iterable[PlantState]) -> list[PlantState]:

@@ -257,12 +257,14 @@ def viewer_lines(summary: dict[str, Any]) -> list[str]:
 
 def coverage_lines(summary: dict[str, Any]) -> list[str]:
     """"  recording: N of M ticks missing (ticks a–b, …)" for each plant whose recording has
-    holes or a tick twice (each plant of a fleet is named); the parts recovered, if any."""
+    holes, a tick twice or the ticks of a step the stop cut off (each plant of a fleet is
+    named); the parts recovered, if any."""
     plants = summary.get("plants", {})
     lines = []
     for pid, p in plants.items():
         cov = p.get("recording")
-        if cov and (cov["missing_ticks"] or cov.get("duplicate_ticks")):
+        if cov and (cov["missing_ticks"] or cov.get("duplicate_ticks")
+                    or cov.get("cut_step_ticks")):
             who = f" of {pid}" if len(plants) > 1 else ""
             lines.append(f"  {coverage_text(cov).replace('recording:', f'recording{who}:', 1)}")
     for r in summary.get("recording", {}).get("recovered", []):

@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from dqpid.analysis.coverage import coverage_text, missing_ranges, tick_ranges
+from dqpid.analysis.coverage import coverage_text, missing_ranges, tick_coverage, tick_ranges
 from dqpid.analysis.from_recording import summary_from_recording
 from dqpid.analysis.recording import RecordedMessage, read_run
 from dqpid.analysis.report import build_report
@@ -125,3 +125,64 @@ def test_a_recording_cut_before_the_end_expects_what_it_attests(
     assert rec["ticks_recorded"] == 120 and rec["missing_ticks"] == []
     report = build_report(cut, tmp_path / "report")
     assert any("reached learning step 12 of the scenario's 30" in w for w in report.warnings)
+
+
+def plant_states(ticks: range) -> list[PlantState]:
+    zero = (0.0, 0.0)
+    return [PlantState(plant_id="plant0", tick=t, t_ns=t * 100_000_000, wall_t_ns=0, ref=zero,
+                       y_raw=zero, y_filt=zero, u=zero, x_m=0.0, y_m=0.0, z_m=0.0, yaw_rad=0.0,
+                       gains=(1.0, 1.0, 1.0, 1.0)) for t in ticks]
+
+
+@pytest.mark.parametrize("prefix", [0, 800])
+def test_a_step_cut_off_by_the_stop_is_not_a_loss(prefix: int) -> None:
+    # A realtime plant stopped by Ctrl-C in learning step 50 (0-based): ticks are published
+    # as they run, so it recorded 8 of that step's 10 and never ran the other 2. The
+    # agents (the supervisor's account) got to step 50.
+    last = prefix + 50 * TPS + 7
+    cov = tick_coverage(plant_states(range(last + 1)), [], [], prefix_ticks=prefix,
+                        ticks_per_step=TPS, steps_done=50)
+    assert (cov.expected, cov.recorded, cov.missing) == (last + 1, last + 1, ())
+    assert (cov.steps_reached, cov.cut) == (50, 8)
+    assert cov.as_dict()["cut_step_ticks"] == 8
+    assert cov.text() == (f"recording: all {last + 1} ticks recorded; the last 8 ran in a step "
+                          "cut off before its end (none lost: the rest never ran; not in the "
+                          "metrics)")
+
+
+def test_the_last_tick_of_a_step_completes_it() -> None:
+    cov = tick_coverage(plant_states(range(50 * TPS)), [], [], prefix_ticks=0,
+                        ticks_per_step=TPS, steps_done=49)  # its StepResult not heard yet
+    assert (cov.expected, cov.missing, cov.steps_reached, cov.cut) == (500, (), 50, 0)
+    assert cov.text() == "recording: all 500 ticks recorded"
+
+
+def test_a_cut_step_does_not_hide_a_hole_before_it() -> None:
+    states = [s for s in plant_states(range(508)) if not 300 <= s.tick <= 304]
+    cov = tick_coverage(states, [], [], prefix_ticks=0, ticks_per_step=TPS, steps_done=50)
+    assert (cov.expected, cov.recorded, cov.missing, cov.cut) == (508, 503, ((300, 304),), 8)
+    assert cov.text().startswith("recording: 5 of 508 ticks missing (ticks 300–304); the last 8")
+
+
+def test_the_supervisors_account_past_the_last_tick_leaves_nothing_cut() -> None:
+    # The logger died in step 40; the agents went on to step 50: those ticks ran, and are lost.
+    cov = tick_coverage(plant_states(range(405)), [], [], prefix_ticks=0, ticks_per_step=TPS,
+                        steps_done=50)
+    assert (cov.expected, cov.missing, cov.cut) == (500, ((405, 499),), 0)
+
+
+def test_a_recording_stopped_in_the_middle_of_a_step_expects_only_what_ran(
+    whole: tuple[Path, Any], tmp_path: Path
+) -> None:
+    path, _ = whole
+    # As a realtime stop leaves it: ticks up to 124 (5 of step 12), results up to step 12.
+    cut = rewrite(path, tmp_path / "run.mcap",
+                  lambda r: [r] if r.message.__struct_config__.tag not in (
+                      "PlantState", "StepResult", "AgentStatus", "GainCommand")
+                  or getattr(r.message, "tick", getattr(r.message, "step", 0) * TPS) < 125
+                  else [])
+    summary = summary_from_recording(cut)
+    rec = summary["recording"]
+    assert (rec["ticks_expected"], rec["ticks_recorded"]) == (125, 125)
+    assert rec["missing_ticks"] == [] and rec["cut_step_ticks"] == 5
+    assert "metrics_note" not in summary and summary["sim_time_s"] == pytest.approx(12.0)

@@ -9,6 +9,7 @@ from typing import Any
 
 from dqpid.schemas.messages import Lifecycle
 from dqpid.services.supervisor.summary import (
+    coverage_lines,
     exits_text,
     final_line,
     merged_rejects,
@@ -144,3 +145,13 @@ def test_exits_say_each_process_and_never_none() -> None:
     assert exits_text([0], 0) == "exit 0"
     assert exits_text([-9, 0], 0) == "exits -9 (SIGKILL), 0"
     assert exits_text([], None) == "no exit code"  # never started here (or started elsewhere)
+
+
+def test_a_step_the_stop_cut_off_is_said_as_such_not_as_missing_ticks() -> None:
+    cut = {"ticks_expected": 508, "ticks_recorded": 508, "missing_ticks": [],
+           "duplicate_ticks": 0, "cut_step_ticks": 8}
+    whole = {**cut, "ticks_expected": 500, "ticks_recorded": 500, "cut_step_ticks": 0}
+    assert coverage_lines({"plants": {"plant0": {"recording": whole}}}) == []
+    assert coverage_lines({"plants": {"plant0": {"recording": cut}}}) == [
+        "  recording: all 508 ticks recorded; the last 8 ran in a step cut off before its end "
+        "(none lost: the rest never ran; not in the metrics)"]
