@@ -137,6 +137,8 @@ def cmd_recover(args: argparse.Namespace) -> int:
         print(f"dqpid recover: wrote {r.path}: a complete MCAP with {r.messages} messages on "
               f"{r.channels} channels and {r.metadata} metadata records; {r.lost_bytes} of "
               f"{r.source_bytes} bytes after the last intact record were lost{skipped}")
+        if r.torn_copy is not None:
+            print(f"dqpid recover: the torn original is kept as {r.torn_copy}")
     return 0
 
 
@@ -303,7 +305,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "indexed MCAP",
         description="Read FILE up to its last intact record and write it again with MCAP's "
                     "summary and footer, so every MCAP tool opens it (as `mcap recover` does). "
-                    "In place unless --out is given; a run folder recovers every torn part.")
+                    "In place unless --out is given, keeping the torn original as FILE.torn "
+                    "(FILE.torn2, ... if there is one already); a run folder recovers every "
+                    "torn part.")
     p.add_argument("file", type=Path, metavar="FILE", help="an MCAP file or a run folder")
     p.add_argument("--out", type=Path, default=None, help="write here instead of in place")
     p.set_defaults(func=cmd_recover)

@@ -5,22 +5,30 @@ to its last flush but which has no summary and no footer; readers that start fro
 (the mcap library's `make_reader`, most MCAP tools) cannot open it. `recover` reads it as a
 stream up to the first incomplete or corrupt record (CRCs checked), writes what it read with
 `McapWriter` into a complete, chunked and indexed MCAP, and adds one Metadata record
-"dqpid.recovered" (`source_bytes`, `lost_bytes`, `messages`) so the loss stays on record.
+"dqpid.recovered" (`source_bytes`, `lost_bytes`, `messages`, and in place `torn_copy`) so the
+loss stays on record.
 
 Invariants:
 - Nothing intact is left out: schemas, channels (their ids renumbered consistently), messages
   (times, sequence and bytes unchanged, in file order) and metadata records. Attachments are
   not carried over (DQPID writes none) and are counted.
 - In place, the original is replaced only once the new file is complete and fsynced
-  (temporary file in the same folder, then rename); a file that is complete already is left
-  untouched.
+  (temporary file in the same folder, then rename), and the torn original is kept beside it as
+  FILE.torn (FILE.torn2, FILE.torn3, ... when earlier copies are there: none is ever
+  overwritten): the bytes after the last intact record may be worth a look, and a recovery
+  that got something wrong can be undone. The copy is a hard link where the file system allows
+  (no room needed: a disk that filled up is a common reason to recover), else a copy; it is
+  made before the rewrite and removed again if the rewrite fails. A file that is complete
+  already is left untouched.
 - A file with no intact record at all (not MCAP, or cut inside its header) is a RecordingError.
 """
 
 from __future__ import annotations
 
+import itertools
 import logging
 import os
+import shutil
 import struct
 from dataclasses import dataclass
 from pathlib import Path
@@ -55,6 +63,7 @@ class Recovery:
     attachments_skipped: int
     source_bytes: int
     lost_bytes: int  # bytes after the source's last intact record
+    torn_copy: Path | None = None  # in place: where the torn original is kept
 
     def as_dict(self) -> dict[str, object]:
         return {"path": str(self.path), "messages": self.messages,
@@ -109,13 +118,16 @@ class _Copier:
 
 
 def recover(path: str | Path, out: str | Path | None = None) -> Recovery:
-    """Rewrite the torn MCAP `path` as a complete one at `out` (default: in place)."""
+    """Rewrite the torn MCAP `path` as a complete one at `out` (default: in place, keeping
+    the torn original as `path`.torn, see `keep_torn`)."""
     src = Path(path)
     size = src.stat().st_size
     if out is None and is_complete(src):
         return Recovery(src, False, 0, 0, 0, 0, size, 0)
     dest = Path(out) if out is not None else src
     tmp = dest.with_name(f".{dest.name}.recovering")
+    torn = keep_torn(src) if out is None else None
+    replaced = False
     try:
         with open(src, "rb") as f, open(tmp, "wb") as o:
             copier = _Copier(McapWriter(o))
@@ -123,16 +135,60 @@ def recover(path: str | Path, out: str | Path | None = None) -> Recovery:
             lost = size - good_end
             copier.writer.add_metadata(RECOVERED_METADATA, {
                 "source_bytes": str(size), "lost_bytes": str(lost),
-                "messages": str(copier.messages)})
+                "messages": str(copier.messages),
+                **({"torn_copy": torn.name} if torn is not None else {})})
             copier.writer.finish()
             o.flush()
             os.fsync(o.fileno())
         os.replace(tmp, dest)
+        replaced = True
     finally:
         tmp.unlink(missing_ok=True)
+        if torn is not None and not replaced:  # the original is still in place: no copy needed
+            torn.unlink(missing_ok=True)
     log.info("recovered %s into %s: %d messages, %d bytes lost", src, dest, copier.messages, lost)
     return Recovery(dest, True, copier.messages, len(copier.channels), copier.metadata,
-                    copier.skipped, size, lost)
+                    copier.skipped, size, lost, torn)
+
+
+TORN_SUFFIX = ".torn"
+
+
+def keep_torn(src: Path) -> Path:
+    """Keep `src` as it is at the first free name of FILE.torn, FILE.torn2, ...; that name.
+
+    The name is taken atomically (a hard link, or a file created exclusively), so an earlier
+    copy, or one another process is making, is never overwritten."""
+    for n in itertools.count(1):
+        torn = src.with_name(f"{src.name}{TORN_SUFFIX}{n if n > 1 else ''}")
+        try:
+            _link_or_copy(src, torn)
+        except FileExistsError:
+            continue
+        return torn
+    raise AssertionError("unreachable")
+
+
+def _link_or_copy(src: Path, dest: Path) -> None:
+    try:
+        os.link(src, dest)
+    except FileExistsError:
+        raise
+    except OSError:  # no hard links on this file system: copy the bytes
+        _copy_exclusive(src, dest)
+
+
+def _copy_exclusive(src: Path, dest: Path) -> None:
+    """Copy `src` to `dest`, which must not exist (FileExistsError); fsynced, or removed."""
+    with open(dest, "xb") as o:
+        try:
+            with open(src, "rb") as f:
+                shutil.copyfileobj(f, o)
+            o.flush()
+            os.fsync(o.fileno())
+        except BaseException:
+            dest.unlink(missing_ok=True)
+            raise
 
 
 def _copy(src: Path, f: object, size: int, copier: _Copier) -> int:

@@ -274,7 +274,11 @@ def read_run(path: str | Path) -> RunRecording:
 def _recovered(part: _Part) -> dict[str, object]:
     raw = part.metadata[RECOVERED_METADATA]
     try:
-        return {"path": str(part.path), "messages": int(raw.get("messages", "0")),
-                "lost_bytes": int(raw.get("lost_bytes", "0"))}
+        out: dict[str, object] = {"path": str(part.path),
+                                  "messages": int(raw.get("messages", "0")),
+                                  "lost_bytes": int(raw.get("lost_bytes", "0"))}
     except ValueError:
         raise RecordingError(f"{part.path}: bad {RECOVERED_METADATA!r} metadata: {raw}") from None
+    if raw.get("torn_copy"):  # recovered in place: the torn original, beside it
+        out["torn_copy"] = str(part.path.with_name(Path(raw["torn_copy"]).name))
+    return out

@@ -390,7 +390,9 @@ def loss_warnings(rec: RunRecording, data: ReportData,
                    f"complete chunks hold")
     for r in rec.recovered:
         out.append(f"{r['path']} was recovered (its writer died before finishing it): "
-                   f"{r['lost_bytes']} bytes after its last intact record were lost")
+                   f"{r['lost_bytes']} bytes after its last intact record were lost"
+                   + (f" (the torn original is kept as {r['torn_copy']})"
+                      if r.get("torn_copy") else ""))
     cov = (metrics or {}).get("recording", {})
     tps = data.scenario.timing.ticks_per_step
     prefix = round(data.autotune_s / data.scenario.timing.control_dt_s)

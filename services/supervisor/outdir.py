@@ -1,10 +1,10 @@
 """A run's output folder: what a run leaves there, and moving an earlier run's files aside.
 
 A new run never mixes with an earlier one in the same folder: before it starts, everything an
-earlier run left (RUN_FILES and the recording's part files) moves to `DIR/previous-<wall ns>/`,
-together, so that folder is one whole earlier run. Without this a restarted agent would resume
-from the earlier run's newest checkpoint, and logs would be appended to. Anything else in DIR
-stays put.
+earlier run left (RUN_FILES, the recording's part files and the torn originals `dqpid recover`
+kept of them) moves to `DIR/previous-<wall ns>/`, together, so that folder is one whole
+earlier run. Without this a restarted agent would resume from the earlier run's newest
+checkpoint, and logs would be appended to. Anything else in DIR stays put.
 """
 
 from __future__ import annotations
@@ -21,7 +21,9 @@ log = logging.getLogger("dqpid.supervisor")
 RUN_FILES = frozenset({RECORDING_FILE, "summary.json", "scenario.toml", "pids.json", "replay",
                        "checkpoints", "logs", "report", "credentials.json", "zenoh-users.txt",
                        "tls", "trace.npz"})  # trace.npz: what `dqpid sim` writes
-_PART = re.compile(r"run\.part\d+\.mcap|credentials-[A-Za-z0-9_.-]+\.json")
+# The recording's parts, the torn originals `dqpid recover` kept of them, role credentials.
+_PART = re.compile(r"run(\.part\d+)?\.mcap\.torn\d*|run\.part\d+\.mcap"
+                   r"|credentials-[A-Za-z0-9_.-]+\.json")
 
 
 def set_aside_earlier(out_dir: Path) -> Path | None:

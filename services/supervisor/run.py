@@ -259,8 +259,9 @@ class Supervisor(RunPhases):
         if self.scenario.services.logger:
             for r in recover_parts(self.out / RECORDING_FILE):
                 log.warning("%s was left unfinished by its logger: rewritten as a complete "
-                            "MCAP (%d messages; %d bytes after its last intact record lost)",
-                            r.path, r.messages, r.lost_bytes)
+                            "MCAP (%d messages; %d bytes after its last intact record lost); "
+                            "the torn original is kept as %s",
+                            r.path, r.messages, r.lost_bytes, r.torn_copy)
 
 
 def install_stop(sup: Supervisor) -> None:

@@ -268,9 +268,10 @@ def coverage_lines(summary: dict[str, Any]) -> list[str]:
             who = f" of {pid}" if len(plants) > 1 else ""
             lines.append(f"  {coverage_text(cov).replace('recording:', f'recording{who}:', 1)}")
     for r in summary.get("recording", {}).get("recovered", []):
+        kept = f"; the torn original is kept as {r['torn_copy']}" if r.get("torn_copy") else ""
         lines.append(f"  recovered {r['path']}: its logger did not finish it; rewritten as a "
                      f"complete MCAP with {r['messages']} messages ({r['lost_bytes']} bytes "
-                     "after its last intact record were lost)")
+                     f"after its last intact record were lost{kept})")
     return lines
 
 

@@ -43,7 +43,8 @@ def _husky(steps: int = 400) -> Scenario:
 
 
 def test_prepare_moves_an_earlier_runs_files_aside(tmp_path: Path) -> None:
-    for name in ("run.mcap", "run.part1.mcap", "summary.json", "scenario.toml", "notes.txt"):
+    for name in ("run.mcap", "run.part1.mcap", "run.mcap.torn", "run.part1.mcap.torn2",
+                 "summary.json", "scenario.toml", "notes.txt"):
         (tmp_path / name).write_text(name)
     for folder in ("replay", "checkpoints", "previous-1"):
         (tmp_path / folder).mkdir()
@@ -55,7 +56,8 @@ def test_prepare_moves_an_earlier_runs_files_aside(tmp_path: Path) -> None:
              if p.name.startswith("previous-") and p.name != "previous-1"]
     assert len(aside) == 1
     assert sorted(p.name for p in aside[0].iterdir()) == [
-        "checkpoints", "replay", "run.mcap", "run.part1.mcap", "scenario.toml", "summary.json"]
+        "checkpoints", "replay", "run.mcap", "run.mcap.torn", "run.part1.mcap",
+        "run.part1.mcap.torn2", "scenario.toml", "summary.json"]
     assert (aside[0] / "replay" / "f").read_text() == "replay"
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
         ["notes.txt", "previous-1", aside[0].name, "scenario.toml"])

@@ -155,3 +155,12 @@ def test_a_step_the_stop_cut_off_is_said_as_such_not_as_missing_ticks() -> None:
     assert coverage_lines({"plants": {"plant0": {"recording": cut}}}) == [
         "  recording: all 508 ticks recorded; the last 8 ran in a step cut off before its end "
         "(none lost: the rest never ran; not in the metrics)"]
+
+
+def test_a_part_recovered_in_place_names_its_torn_original() -> None:
+    summary = {"recording": {"recovered": [{"path": "d/run.mcap", "messages": 5,
+                                            "lost_bytes": 17, "torn_copy": "d/run.mcap.torn"}]}}
+    assert coverage_lines(summary) == [
+        "  recovered d/run.mcap: its logger did not finish it; rewritten as a complete MCAP with "
+        "5 messages (17 bytes after its last intact record were lost; the torn original is kept "
+        "as d/run.mcap.torn)"]
