@@ -4,7 +4,8 @@
 IAE (filtered, per DOF) of the run next to that of the same run with its initial gains held
 fixed (`dqpid sim --baseline fixed-initial`: the same plant, noise stream and initial gains).
 The baseline runs in process after the run, so it costs that run's in-process time (seconds).
-For a fleet the run's numbers are plant0's (the in-process runner has one plant).
+For a fleet the run's numbers are plant0's (the in-process runner has one plant). A stop signal
+while it runs abandons it (`BaselineAbandoned`): the run's own results stand without it.
 
 Like with like where it can: fixed-initial holds the gains the learner started from (its
 random draw, the scenario's list, or, with `initial_gains = "autotune"`, the same relay
@@ -15,17 +16,65 @@ prefix too, and the block says so under the ratio.
 
 from __future__ import annotations
 
+import signal
+from pathlib import Path
 from typing import Any
 
 from dqpid.cli_common import dof_header
-from dqpid.inprocess import Baseline, run_inprocess
+from dqpid.core.observation import StepObservation
+from dqpid.errors import DQPIDError
+from dqpid.inprocess import Baseline, RunObserver, run_inprocess
+from dqpid.learning.ports import NoOutbox
+from dqpid.plants.loop import StepResult
 from dqpid.schemas.scenario import Scenario
 
 
+class BaselineAbandoned(DQPIDError):
+    """A stop signal (SIGINT, SIGTERM) came while the baseline ran."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(f"the baseline was abandoned by {signal.Signals(signum).name}")
+        self.signum = signum
+
+
+class StepCount(NoOutbox):
+    """How far the baseline got: steps of its autotune prefix, then learning steps."""
+
+    def __init__(self) -> None:
+        self.prefix_steps = self.steps = 0
+
+    def autotuned(self, res: StepResult) -> None:
+        self.prefix_steps += 1
+
+    def started(self, obs: StepObservation, autotune_gains: tuple[float, ...]) -> None:
+        pass
+
+    def stepped(self, step: int, res: StepResult) -> None:
+        self.steps = step + 1
+
+
+def abandoned(baseline: Baseline, signum: int, count: StepCount, steps: int) -> dict[str, Any]:
+    """The summary's `against_abandoned`: which baseline, the signal, how far it got."""
+    return {"baseline": baseline, "signal": signal.Signals(signum).name,
+            "steps_done": count.steps, "steps": steps, "prefix_steps_done": count.prefix_steps}
+
+
+def abandoned_line(info: dict[str, Any], out: Path, code: int) -> str:
+    """The one line `dqpid run` ends with when its baseline was abandoned."""
+    where = (f"after {info['steps_done']} of {info['steps']} steps"
+             if info["steps_done"] or not info.get("prefix_steps_done")
+             else f"in its autotune prefix ({info['prefix_steps_done']} steps in)")
+    return (f"dqpid run: --against {info['baseline']} abandoned by {info['signal']} {where}; "
+            f"the run completed and its results are kept in {out / 'summary.json'}, without "
+            f"the comparison (exit code {code})")
+
+
 def compare_to_baseline(summary: dict[str, Any], scenario: Scenario,
-                        baseline: Baseline) -> dict[str, Any]:
-    """{"baseline", "iae", "baseline_iae", "ratio"} for a run's summary (filtered IAE)."""
-    theirs = run_inprocess(scenario, baseline=baseline).summary
+                        baseline: Baseline, observer: RunObserver | None = None
+                        ) -> dict[str, Any]:
+    """{"baseline", "iae", "baseline_iae", "ratio"} for a run's summary (filtered IAE);
+    `observer` sees the baseline's steps (e.g. a StepCount)."""
+    theirs = run_inprocess(scenario, baseline=baseline, observer=observer).summary
     other = theirs["metrics"]["iae"]
     ours, dofs = summary["metrics"]["iae"], scenario.dofs
     return {"baseline": baseline, "iae": {d: ours[d] for d in dofs},

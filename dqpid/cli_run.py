@@ -2,16 +2,22 @@
 
 A plain run starts every service here and supervises it (services/supervisor/run.py); with
 `--prepare` or `--external` someone else starts them (docker compose, other machines). Errors
-in the command or the scenario are one line and exit 2, before anything starts.
+in the command or the scenario are one line and exit 2, before anything starts. A stop signal
+ends a run with 128 + its number (130 SIGINT, 143 SIGTERM), during its `--against` baseline
+too: the baseline is abandoned and the run's results are kept.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import signal
 import socket
 import sys
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from types import FrameType
+from typing import TYPE_CHECKING, Any
 
 from dqpid.argtypes import endpoint
 from dqpid.cli_common import (
@@ -25,6 +31,9 @@ from dqpid.cli_common import (
 )
 from dqpid.errors import ConfigError, OutputError
 from dqpid.schemas.scenario import Scenario
+
+if TYPE_CHECKING:
+    from dqpid.inprocess import Baseline
 
 INSECURE_WARNING = ("warning: --insecure: the run's bus is open (no credentials, access rules or "
                     "TLS): anyone who reaches it can read it and publish on it")
@@ -107,10 +116,64 @@ def cmd_run(args: argparse.Namespace) -> int:
     code, summary = run_and_summarise(scenario, out, progress=not args.quiet,
                                       insecure=args.insecure)
     if args.against and code == 0 and "metrics" in summary:
-        from dqpid.baseline_comparison import compare_to_baseline
-
-        summary["against"] = compare_to_baseline(summary, scenario, args.against)
+        code = run_against(summary, scenario, args.against, out)
     return _report_run(summary, out, code)
+
+
+def run_against(summary: dict[str, Any], scenario: Scenario, baseline: Baseline,
+                out: Path) -> int:
+    """Run the baseline beside a completed run into summary["against"]; 0, or 128 + the signal
+    that abandoned it (then summary["against_abandoned"] says so)."""
+    from dqpid.baseline_comparison import (
+        BaselineAbandoned,
+        StepCount,
+        abandoned,
+        compare_to_baseline,
+    )
+
+    with contextlib.suppress(OutputError):  # _report_run writes it again and says why not
+        write_json(out / "summary.json", summary)  # the run's results, whatever comes next
+    print(f"against {baseline}: running the same scenario and seed in process "
+          f"({scenario.steps} steps; Ctrl-C abandons it and keeps the run's results)",
+          file=sys.stderr, flush=True)
+    count, result = StepCount(), None
+    try:
+        with stop_signals_abandon():
+            result = compare_to_baseline(summary, scenario, baseline, count)
+    except BaselineAbandoned as exc:
+        if result is None:  # (a signal just after it was done leaves it done)
+            summary["against_abandoned"] = abandoned(baseline, exc.signum, count,
+                                                     scenario.steps)
+            return 128 + exc.signum
+    summary["against"] = result
+    return 0
+
+
+@contextlib.contextmanager
+def stop_signals_abandon() -> Iterator[None]:
+    """SIGINT and SIGTERM raise BaselineAbandoned at once inside the block (the supervisor's
+    handler, still installed after the run, only notes a stop that nobody waits for any
+    more). At once, not at the next step: the baseline holds nothing to close, and
+    `fixed-tuned` may spend seconds in a grid search before its first step. The first signal
+    puts the handlers back as they were, so a second one cannot cut the first one's exit."""
+    from dqpid.baseline_comparison import BaselineAbandoned
+
+    before: dict[int, Any] = {}
+
+    def restore() -> None:
+        for signum, handler in before.items():
+            signal.signal(signum, handler)
+
+    def abandon(signum: int, frame: FrameType | None) -> None:
+        restore()
+        raise BaselineAbandoned(signum)
+
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        before[signum] = signal.signal(signum, abandon)
+    try:
+        yield
+    finally:
+        restore()
 
 
 def _add_external_args(p: argparse.ArgumentParser) -> None:
@@ -187,6 +250,11 @@ def _report_run(summary: dict[str, Any], out: Path, code: int) -> int:
 
         print("\n".join(comparison_lines(summary["against"])))
     print("\n".join(report_lines(summary, out)), flush=True)
-    if code != 0:  # the last line says what went wrong, whatever was printed before
+    if "against_abandoned" in summary and not summary.get("failed"):  # the baseline did not
+        from dqpid.baseline_comparison import abandoned_line
+
+        print(abandoned_line(summary["against_abandoned"], out, code), file=sys.stderr,
+              flush=True)
+    elif code != 0:  # the last line says what went wrong, whatever was printed before
         print(final_line(summary, out, code), file=sys.stderr, flush=True)
     return code
