@@ -47,6 +47,7 @@ from dqpid.analysis.recording import read_run
 from dqpid.bus import Subscription
 from dqpid.cli import main
 from dqpid.errors import RecordingError
+from dqpid.recovery import is_complete
 from dqpid.schemas.messages import (
     AgentStatus,
     GainCommand,
@@ -209,6 +210,9 @@ def test_killed_logger_leaves_a_readable_part_and_continues_in_a_new_one(
     assert rec.complete and [r["path"] for r in rec.recovered] == [str(mcap)]
     with open(mcap, "rb") as f:
         assert make_reader(f).get_summary() is not None
+    torn = run.out / "run.mcap.torn"  # the torn original, kept as the logger left it
+    assert rec.recovered[0]["torn_copy"] == str(torn) and not is_complete(torn)
+    assert f"the torn original is kept as {torn})" in run.stdout()
     ticks = [m.tick for m in rec.of_type(PlantState)]
     assert ticks[: len(kept)] == kept and ticks == sorted(set(ticks))
     assert ticks[-1] == steps * TPS - 1  # the restarted logger recorded to the end
