@@ -37,23 +37,36 @@ class BaselineAbandoned(DQPIDError):
         self.signum = signum
 
 
-class StepCount(NoOutbox):
-    """How far the baseline got: steps of its autotune prefix, then learning steps."""
+class BaselineWatch(NoOutbox):
+    """How far the baseline got (steps of its autotune prefix, then learning steps), and the
+    stop: once `signum` is set (by a signal handler), the next step raises BaselineAbandoned.
+
+    The handler raises at once as well; this catches the case where that exception landed in
+    code that swallows every exception (importlib.metadata, which the tuning cache's key
+    calls, has `suppress(Exception)` around a listdir), so a signal is never lost."""
 
     def __init__(self) -> None:
         self.prefix_steps = self.steps = 0
+        self.signum: int | None = None
+
+    def check(self) -> None:
+        if self.signum is not None:
+            raise BaselineAbandoned(self.signum)
 
     def autotuned(self, res: StepResult) -> None:
+        self.check()
         self.prefix_steps += 1
 
     def started(self, obs: StepObservation, autotune_gains: tuple[float, ...]) -> None:
-        pass
+        self.check()
 
     def stepped(self, step: int, res: StepResult) -> None:
+        self.check()
         self.steps = step + 1
 
 
-def abandoned(baseline: Baseline, signum: int, count: StepCount, steps: int) -> dict[str, Any]:
+def abandoned(baseline: Baseline, signum: int, count: BaselineWatch,
+              steps: int) -> dict[str, Any]:
     """The summary's `against_abandoned`: which baseline, the signal, how far it got."""
     return {"baseline": baseline, "signal": signal.Signals(signum).name,
             "steps_done": count.steps, "steps": steps, "prefix_steps_done": count.prefix_steps}
@@ -73,7 +86,7 @@ def compare_to_baseline(summary: dict[str, Any], scenario: Scenario,
                         baseline: Baseline, observer: RunObserver | None = None
                         ) -> dict[str, Any]:
     """{"baseline", "iae", "baseline_iae", "ratio"} for a run's summary (filtered IAE);
-    `observer` sees the baseline's steps (e.g. a StepCount)."""
+    `observer` sees the baseline's steps (e.g. a BaselineWatch)."""
     theirs = run_inprocess(scenario, baseline=baseline, observer=observer).summary
     other = theirs["metrics"]["iae"]
     ours, dofs = summary["metrics"]["iae"], scenario.dofs

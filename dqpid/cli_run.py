@@ -33,6 +33,7 @@ from dqpid.errors import ConfigError, OutputError
 from dqpid.schemas.scenario import Scenario
 
 if TYPE_CHECKING:
+    from dqpid.baseline_comparison import BaselineWatch
     from dqpid.inprocess import Baseline
 
 INSECURE_WARNING = ("warning: --insecure: the run's bus is open (no credentials, access rules or "
@@ -126,36 +127,37 @@ def run_against(summary: dict[str, Any], scenario: Scenario, baseline: Baseline,
     that abandoned it (then summary["against_abandoned"] says so)."""
     from dqpid.baseline_comparison import (
         BaselineAbandoned,
-        StepCount,
+        BaselineWatch,
         abandoned,
         compare_to_baseline,
     )
 
     with contextlib.suppress(OutputError):  # _report_run writes it again and says why not
         write_json(out / "summary.json", summary)  # the run's results, whatever comes next
-    print(f"against {baseline}: running the same scenario and seed in process "
-          f"({scenario.steps} steps; Ctrl-C abandons it and keeps the run's results)",
-          file=sys.stderr, flush=True)
-    count, result = StepCount(), None
+    watch = BaselineWatch()
     try:
-        with stop_signals_abandon():
-            result = compare_to_baseline(summary, scenario, baseline, count)
-    except BaselineAbandoned as exc:
-        if result is None:  # (a signal just after it was done leaves it done)
-            summary["against_abandoned"] = abandoned(baseline, exc.signum, count,
-                                                     scenario.steps)
-            return 128 + exc.signum
+        with stop_signals_abandon(watch):  # before the line: a signal after it is never missed
+            print(f"against {baseline}: running the same scenario and seed in process "
+                  f"({scenario.steps} steps; Ctrl-C abandons it and keeps the run's results)",
+                  file=sys.stderr, flush=True)
+            result = compare_to_baseline(summary, scenario, baseline, watch)
+    except BaselineAbandoned:
+        pass
+    if watch.signum is not None:  # (one that came as it ended abandons it too)
+        summary["against_abandoned"] = abandoned(baseline, watch.signum, watch, scenario.steps)
+        return 128 + watch.signum
     summary["against"] = result
     return 0
 
 
 @contextlib.contextmanager
-def stop_signals_abandon() -> Iterator[None]:
-    """SIGINT and SIGTERM raise BaselineAbandoned at once inside the block (the supervisor's
-    handler, still installed after the run, only notes a stop that nobody waits for any
-    more). At once, not at the next step: the baseline holds nothing to close, and
-    `fixed-tuned` may spend seconds in a grid search before its first step. The first signal
-    puts the handlers back as they were, so a second one cannot cut the first one's exit."""
+def stop_signals_abandon(watch: BaselineWatch) -> Iterator[None]:
+    """SIGINT and SIGTERM inside the block set `watch.signum` and raise BaselineAbandoned at
+    once (the supervisor's handler, still installed after the run, only notes a stop that
+    nobody waits for any more). At once, not only at the next step (where `watch` raises
+    too): the baseline holds nothing to close, and `fixed-tuned` may spend seconds in a grid
+    search before its first step. The first signal puts the handlers back as they were, so a
+    second one cannot cut the first one's exit."""
     from dqpid.baseline_comparison import BaselineAbandoned
 
     before: dict[int, Any] = {}
@@ -166,6 +168,7 @@ def stop_signals_abandon() -> Iterator[None]:
 
     def abandon(signum: int, frame: FrameType | None) -> None:
         restore()
+        watch.signum = signum
         raise BaselineAbandoned(signum)
 
     for signum in (signal.SIGINT, signal.SIGTERM):

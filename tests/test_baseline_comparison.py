@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 from pathlib import Path
@@ -10,7 +11,7 @@ import pytest
 
 from dqpid.baseline_comparison import (
     BaselineAbandoned,
-    StepCount,
+    BaselineWatch,
     abandoned,
     abandoned_line,
     compare_to_baseline,
@@ -23,28 +24,32 @@ from dqpid.plants.loop import StepResult
 ROOT = Path(__file__).resolve().parents[1]
 
 
-class SignalAt(StepCount):
-    """Sends this process `signum` once step `at` has run."""
+class SignalAt(BaselineWatch):
+    """Sends this process `signum` once step `at` has run; `swallowed`: from inside code that
+    swallows every exception, as importlib.metadata's `suppress(Exception)` does."""
 
-    def __init__(self, at: int, signum: int) -> None:
+    def __init__(self, at: int, signum: int, swallowed: bool = False) -> None:
         super().__init__()
-        self.at, self.signum = at, signum
+        self.at, self.signum_to_send, self.swallowed = at, signum, swallowed
 
     def stepped(self, step: int, res: StepResult) -> None:
         super().stepped(step, res)
         if self.steps == self.at:
-            os.kill(os.getpid(), self.signum)
+            with contextlib.suppress(Exception) if self.swallowed else contextlib.nullcontext():
+                os.kill(os.getpid(), self.signum_to_send)
 
 
+@pytest.mark.parametrize("swallowed", [False, True], ids=["raised", "swallowed"])
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
-def test_a_stop_signal_abandons_the_baseline_at_once(signum: int) -> None:
+def test_a_stop_signal_abandons_the_baseline_at_once(signum: int, swallowed: bool) -> None:
     sc = scenario_with_args(str(ROOT / "scenarios" / "husky-demo.toml"), None, 30, None)
     summary = run_inprocess(sc).summary
     before = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
-    count = SignalAt(5, signum)
-    with pytest.raises(BaselineAbandoned) as info, stop_signals_abandon():
-        compare_to_baseline(summary, sc, "fixed-initial", count)
-    assert info.value.signum == signum and count.steps == 5  # not one step more
+    watch = SignalAt(5, signum, swallowed)
+    with pytest.raises(BaselineAbandoned) as info, stop_signals_abandon(watch):
+        compare_to_baseline(summary, sc, "fixed-initial", watch)
+    # Raised in the handler, or (swallowed there) at the next step: not one step more.
+    assert info.value.signum == watch.signum == signum and watch.steps == 5
     assert {s: signal.getsignal(s) for s in before} == before  # put back as they were
 
 
@@ -58,7 +63,7 @@ def test_without_a_signal_the_comparison_is_made_and_nothing_abandoned(tmp_path:
 
 
 def test_the_abandoned_line_says_how_far_the_baseline_got(tmp_path: Path) -> None:
-    count = StepCount()
+    count = BaselineWatch()
     count.steps = 120
     info = abandoned("fixed-initial", signal.SIGINT, count, 300)
     assert abandoned_line(info, tmp_path, 130) == (

@@ -7,13 +7,17 @@ results are, and summary.json is the completed run's (metrics, services, recordi
 
 The baseline is held where it cannot finish before the signal, with no timing guess:
 `fixed-tuned` reads its grid-searched gains from the tuning cache (DQPID_CACHE_DIR), and the
-cache entry here is a FIFO that no one writes, so the baseline blocks opening it until the
-signal comes. (Before, the supervisor's handler, still installed, took the signal and the
-baseline went on: it was ignored.)
+cache entry here is a FIFO, so the baseline blocks opening it. A process-wide signal may be
+taken by another thread of the process (Zenoh's, say), and Python runs its handler in the main
+thread only once that is back from the blocking open; so after the signal the test feeds the
+FIFO (once the baseline has it open) bytes that are no cache entry: the open returns, and the
+baseline, had the signal not stopped it, would go on to seconds of grid search. (Before, the
+supervisor's handler, still installed, took the signal and the baseline went on: ignored.)
 """
 
 from __future__ import annotations
 
+import errno
 import os
 import signal
 import time
@@ -44,6 +48,22 @@ def wait_stderr_line(run: DqpidRun, prefix: str, timeout_s: float = 90.0) -> Non
     pytest.fail(f"no line {prefix!r} after {timeout_s} s:\n{run.stderr()}")
 
 
+def unblock(fifo: Path, run: DqpidRun) -> None:
+    """Once the baseline waits in its open of `fifo`, give it bytes that are no cache entry;
+    nothing if the run exits first (the signal reached its main thread in the open)."""
+    while run.popen.poll() is None:
+        try:
+            fd = os.open(fifo, os.O_WRONLY | os.O_NONBLOCK)  # ENXIO: no reader has it open
+        except OSError as exc:
+            if exc.errno != errno.ENXIO:
+                raise
+            time.sleep(0.01)
+            continue
+        os.write(fd, b"not a cache entry")
+        os.close(fd)
+        return
+
+
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_a_stop_signal_abandons_the_baseline_and_keeps_the_runs_results(
     tmp_path: Path, signum: signal.Signals, monkeypatch: pytest.MonkeyPatch
@@ -53,13 +73,14 @@ def test_a_stop_signal_abandons_the_baseline_and_keeps_the_runs_results(
     key = tuning_cache_key(scenario_with_args(str(path), None, STEPS, None), "grid")
     (cache / "tuning").mkdir(parents=True)
     entry = cache / "tuning" / f"grid-{key}.json"
-    os.mkfifo(entry)  # opening it blocks until a writer comes: none does
+    os.mkfifo(entry)  # opening it to read blocks until a writer comes
     monkeypatch.setenv("DQPID_CACHE_DIR", str(cache))
     run = start_run(path, tmp_path / "run", "--steps", str(STEPS), "--against", "fixed-tuned",
                     "--quiet")
     try:
         wait_stderr_line(run, STARTED)
         run.popen.send_signal(signum)
+        unblock(entry, run)
         assert run.wait(30) == 128 + signum, run.stderr()
     finally:
         run.kill_everything()
