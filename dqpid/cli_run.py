@@ -167,8 +167,8 @@ def stop_signals_abandon(watch: BaselineWatch) -> Iterator[None]:
             signal.signal(signum, handler)
 
     def abandon(signum: int, frame: FrameType | None) -> None:
-        restore()
         watch.signum = signum
+        restore()
         raise BaselineAbandoned(signum)
 
     for signum in (signal.SIGINT, signal.SIGTERM):
