@@ -8,6 +8,7 @@ read-only file system, permissions: exit 1), never a traceback.
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -31,7 +32,7 @@ from dqpid.cli_common import (
 )
 from dqpid.cli_run import _add_external_args, cmd_compose_secrets, cmd_run
 from dqpid.core.params import PresetName
-from dqpid.errors import DQPIDError, OutputError
+from dqpid.errors import DQPIDError, OutputError, Stopped
 from dqpid.schemas.scenario import Scenario
 
 # dqpid.inprocess.Baseline (not imported here: it loads MuJoCo; a test checks they agree)
@@ -88,23 +89,32 @@ def cmd_sim(args: argparse.Namespace) -> int:
     print(f"dqpid sim {args.scenario} -> {out}", flush=True)
     for note in scenario_notes(scenario):
         print(note, file=sys.stderr, flush=True)
-    if args.record:
-        from dqpid.inprocess_recording import record_inprocess
-        from dqpid.recording import RECORDING_FILE
+    previous = signal.signal(signal.SIGTERM, _raise_stopped)  # SIGTERM stops it as Ctrl-C does
+    try:
+        if args.record:
+            from dqpid.inprocess_recording import record_inprocess
+            from dqpid.recording import RECORDING_FILE
 
-        result = record_inprocess(scenario, out / RECORDING_FILE, baseline=args.baseline,
-                                  progress=progress)
-    else:
-        result = run_inprocess(scenario, baseline=args.baseline, progress=progress)
+            result = record_inprocess(scenario, out / RECORDING_FILE, baseline=args.baseline,
+                                      progress=progress)
+        else:
+            result = run_inprocess(scenario, baseline=args.baseline, progress=progress)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     out.mkdir(parents=True, exist_ok=True)
     write_json(out / "summary.json", result.summary)
     result.trace.save(out / "trace.npz")
     print(format_summary(result.summary))
     print(f"wrote {out / 'summary.json'} and {out / 'trace.npz'}"
           + (f" and {out / 'run.mcap'}" if args.record else ""))
-    if "stopped" in result.summary:  # Ctrl-C: what ran is kept and summarised
-        return fail(f"stopped {result.summary['stopped']} (the files cover those steps)", 130)
+    if "stopped" in result.summary:  # Ctrl-C or SIGTERM: what ran is kept and summarised
+        code = 143 if "SIGTERM" in result.summary["stopped"] else 130
+        return fail(f"stopped {result.summary['stopped']} (the files cover those steps)", code)
     return 0
+
+
+def _raise_stopped(signum: int, frame: object) -> None:
+    raise Stopped(signal.Signals(signum).name)
 
 
 def cmd_report(args: argparse.Namespace) -> int:
@@ -181,9 +191,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
     results = run_compare(scenario, variants, seeds, steps=args.steps, workers=args.workers,
                           dask=args.dask)
     agg = aggregate(results)
-    for signal, label in (("metrics", "filtered signal"), ("metrics_raw", "raw signal")):
+    for measure, label in (("metrics", "filtered signal"), ("metrics_raw", "raw signal")):
         print(f"\n{scenario.name}, {label} (mean ± std over seeds {seeds.start}..{seeds.stop - 1})")
-        print(markdown_table(agg, signal))
+        print(markdown_table(agg, measure))
     write_json(out / "compare.json", {"scenario": scenario.name, "aggregate": agg, "runs": results})
     print(f"\nwrote {out / 'compare.json'}")
     return 0

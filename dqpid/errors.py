@@ -67,3 +67,17 @@ class LearnerError(DQPIDError):
 
 class LiveViewError(DQPIDError):
     """The live view could not serve (e.g. its port is taken)."""
+
+
+class Stopped(KeyboardInterrupt):
+    """SIGTERM, raised where Ctrl-C raises KeyboardInterrupt, so that one path stops an
+    in-process run and keeps what ran (`dqpid sim` installs the handler)."""
+
+    def __init__(self, signame: str) -> None:
+        super().__init__(signame)
+        self.signame = signame
+
+
+def stop_signal(exc: KeyboardInterrupt) -> str:
+    """The signal a KeyboardInterrupt stands for: SIGINT unless a handler said otherwise."""
+    return exc.signame if isinstance(exc, Stopped) else "SIGINT"

@@ -19,6 +19,7 @@ from dqpid.analysis.trace import RunTrace, no_harm_info, summarize_run
 from dqpid.core.agent import Agent
 from dqpid.core.observation import StepObservation
 from dqpid.core.pid import to_gain_param
+from dqpid.errors import stop_signal
 from dqpid.learning.ports import LocalReplay, NoOutbox, Outbox
 from dqpid.learning.step import LearningStep
 from dqpid.plants.autotune import starts_with_autotune
@@ -128,18 +129,18 @@ def run_inprocess(
     if baseline is not None:
         fixed = (np.asarray(tuned.gains) if tuned is not None
                  else baseline_gains(scenario, baseline))
-        done = 0
+        done, stop = 0, ""
         try:
             for step in range(scenario.steps):
                 res = loop.step(fixed)
                 record_step(trace, res, 0, _fixed_step_extra(fixed))
                 seen.stepped(step, res)
                 done = step + 1
-        except KeyboardInterrupt:  # Ctrl-C: summarise the steps run, as `dqpid run` does
-            pass
+        except KeyboardInterrupt as exc:  # Ctrl-C: summarise the steps run, as `dqpid run` does
+            stop = stop_signal(exc)
         wall = time.perf_counter() - start
         summary = summarize_inprocess(scenario, trace, None, baseline, wall, loop)
-        return InprocessResult(_said_stopped(summary, done, scenario.steps), trace, None)
+        return InprocessResult(_said_stopped(summary, done, scenario.steps, stop), trace, None)
     agent = make_agent(scenario, local_replay=False)
     if tuned is not None:
         agent.start_from(tuned.gains)
@@ -147,28 +148,30 @@ def run_inprocess(
                            agent_id=AGENT_ID, plant_id=PLANT_ID)
     seen.started(obs, tuned.gains if tuned is not None else ())
     t_ns = sim_time_ns(loop.t_s)
-    done, t_ns = _learn(scenario, agent, learner, loop, trace, seen, obs, t_ns, progress)
+    done, t_ns, stop = _learn(scenario, agent, learner, loop, trace, seen, obs, t_ns, progress)
     learner.finish(done, t_ns)
     wall = time.perf_counter() - start
     summary = summarize_inprocess(scenario, trace, agent, baseline, wall, loop)
-    return InprocessResult(summary=_said_stopped(summary, done, scenario.steps), trace=trace,
-                           agent=agent)
+    return InprocessResult(summary=_said_stopped(summary, done, scenario.steps, stop),
+                           trace=trace, agent=agent)
 
 
-def _said_stopped(summary: dict[str, Any], done: int, steps: int) -> dict[str, Any]:
-    """A run cut short by Ctrl-C says so, and how far it got (metrics cover those steps)."""
-    if done < steps:
-        summary.update(steps_done=done, stopped=f"by SIGINT after {done} of {steps} steps")
+def _said_stopped(summary: dict[str, Any], done: int, steps: int, stop: str) -> dict[str, Any]:
+    """A run cut short by a signal (`stop`) says so, and how far it got (metrics cover those
+    steps)."""
+    if stop:
+        summary.update(steps_done=done, stopped=f"by {stop} after {done} of {steps} steps")
     return summary
 
 
 def _learn(scenario: Scenario, agent: Agent, learner: LearningStep, loop: ControlLoop,
            trace: RunTrace, seen: RunObserver, obs: StepObservation, t_ns: int,
-           progress: Progress | None) -> tuple[int, int]:
-    """The learning steps (act, step the plant, learn, record): how many were complete and
-    the sim time at the end of the last. Ctrl-C ends them early (`dqpid run` summarises the
-    steps run too); a step it cut is not counted."""
-    done, t_done = 0, t_ns
+           progress: Progress | None) -> tuple[int, int, str]:
+    """The learning steps (act, step the plant, learn, record): how many were complete, the
+    sim time at the end of the last, and the signal that ended them early ("" if none). Ctrl-C
+    or SIGTERM ends them (`dqpid run` summarises the steps run too); a step it cut is not
+    counted."""
+    done, t_done, stop = 0, t_ns, ""
     try:
         for step in range(scenario.steps):
             gains = learner.act(step, obs, t_ns)
@@ -189,9 +192,9 @@ def _learn(scenario: Scenario, agent: Agent, learner: LearningStep, loop: Contro
             done, t_done = step + 1, t_ns
             if progress is not None:
                 progress(step, extra)
-    except KeyboardInterrupt:
-        pass
-    return done, t_done
+    except KeyboardInterrupt as exc:
+        stop = stop_signal(exc)
+    return done, t_done, stop
 
 
 def run_autotune(loop: ControlLoop, trace: RunTrace,

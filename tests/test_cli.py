@@ -314,7 +314,9 @@ def test_against_with_a_plant_of_ones_own_is_refused_before_the_run(
     assert not out.exists()  # nothing was started
 
 
-def test_ctrl_c_in_dqpid_sim_writes_what_ran_and_exits_130(tmp_path: Path) -> None:
+@pytest.mark.parametrize("sig, code", [("SIGINT", 130), ("SIGTERM", 143)])
+def test_a_stop_signal_in_dqpid_sim_writes_what_ran(tmp_path: Path, sig: str, code: int) -> None:
+    """Ctrl-C (130) or SIGTERM (143, as a container stop sends): the steps run are kept."""
     import json
     import signal
 
@@ -326,13 +328,13 @@ def test_ctrl_c_in_dqpid_sim_writes_what_ran_and_exits_130(tmp_path: Path) -> No
     for line in proc.stdout:  # the first progress line: learning steps are running
         if line.strip().startswith("step"):
             break
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(getattr(signal, sig))
     _, err = proc.communicate(timeout=120)
-    assert proc.returncode == 130, err
+    assert proc.returncode == code, err
     summary = json.loads((out / "summary.json").read_text())
     done = summary["steps_done"]
     assert 200 <= done < 2000  # the progress line came at step 200, the signal after it
-    assert err.strip().splitlines()[-1] == (f"dqpid: stopped by SIGINT after {done} of 2000 "
+    assert err.strip().splitlines()[-1] == (f"dqpid: stopped by {sig} after {done} of 2000 "
                                             "steps (the files cover those steps)")
     assert (out / "trace.npz").is_file() and "Traceback" not in err
 
