@@ -55,21 +55,24 @@ def _add_run_args(p: argparse.ArgumentParser, default_out: str) -> None:
 def sim_progress(scenario: Scenario, baseline: str | None,
                  quiet: bool) -> Callable[[int, dict[str, Any]], None]:
     """`dqpid sim`'s progress: a line every tenth of the run, its sim time (an autotune prefix
-    included, and then where learning time starts) and the learner's state."""
+    included, and then where learning time starts) and the learner's state (a baseline has
+    none: its line names it instead)."""
     from dqpid.plants.autotune import autotune_prefix_s, sim_time_text
 
     every = max(1, scenario.steps // 10)
     prefix_s = autotune_prefix_s(scenario, baseline)  # the steps count learning time after it
 
     def progress(step: int, info: dict[str, Any]) -> None:
-        if not quiet and ((step + 1) % every == 0 or step + 1 == scenario.steps):
-            reward = sum(info["reward"]) / len(info["reward"])
-            print(
-                f"  step {step + 1:>5}/{scenario.steps} "
-                f"({sim_time_text(step + 1, scenario.step_s, prefix_s)})  reward {reward:+.3f}"
-                f"  eps {info['epsilon']:.3f}  depth {info['max_depth']}  tables {info['tables']}",
-                flush=True,
-            )
+        if quiet or not ((step + 1) % every == 0 or step + 1 == scenario.steps):
+            return
+        head = (f"  step {step + 1:>5}/{scenario.steps} "
+                f"({sim_time_text(step + 1, scenario.step_s, prefix_s)})")
+        if baseline is not None:
+            print(f"{head}  baseline {baseline}", flush=True)
+            return
+        reward = sum(info["reward"]) / len(info["reward"])
+        print(f"{head}  reward {reward:+.3f}  eps {info['epsilon']:.3f}"
+              f"  depth {info['max_depth']}  tables {info['tables']}", flush=True)
 
     return progress
 

@@ -117,7 +117,7 @@ def run_inprocess(
     if baseline == "adaptive":  # gains from an online model-based tuner, not held fixed
         from dqpid.inprocess_adaptive import run_adaptive
 
-        return run_adaptive(scenario, seen)
+        return run_adaptive(scenario, seen, progress=progress)
     loop = ControlLoop(scenario, seed=stream(scenario.seed, "plant"))
     trace = RunTrace()
     obs = loop.reset()
@@ -133,14 +133,16 @@ def run_inprocess(
         try:
             for step in range(scenario.steps):
                 res = loop.step(fixed)
-                record_step(trace, res, 0, _fixed_step_extra(fixed))
+                record_step(trace, res, 0, fixed_step_extra(fixed))
                 seen.stepped(step, res)
                 done = step + 1
+                if progress is not None:
+                    progress(step, fixed_step_extra(fixed))
         except KeyboardInterrupt as exc:  # Ctrl-C: summarise the steps run, as `dqpid run` does
             stop = stop_signal(exc)
         wall = time.perf_counter() - start
         summary = summarize_inprocess(scenario, trace, None, baseline, wall, loop)
-        return InprocessResult(_said_stopped(summary, done, scenario.steps, stop), trace, None)
+        return InprocessResult(said_stopped(summary, done, scenario.steps, stop), trace, None)
     agent = make_agent(scenario, local_replay=False)
     if tuned is not None:
         agent.start_from(tuned.gains)
@@ -152,11 +154,11 @@ def run_inprocess(
     learner.finish(done, t_ns)
     wall = time.perf_counter() - start
     summary = summarize_inprocess(scenario, trace, agent, baseline, wall, loop)
-    return InprocessResult(summary=_said_stopped(summary, done, scenario.steps, stop),
+    return InprocessResult(summary=said_stopped(summary, done, scenario.steps, stop),
                            trace=trace, agent=agent)
 
 
-def _said_stopped(summary: dict[str, Any], done: int, steps: int, stop: str) -> dict[str, Any]:
+def said_stopped(summary: dict[str, Any], done: int, steps: int, stop: str) -> dict[str, Any]:
     """A run cut short by a signal (`stop`) says so, and how far it got (metrics cover those
     steps)."""
     if stop:
@@ -219,7 +221,8 @@ def autotune_summary(loop: ControlLoop) -> dict[str, Any] | None:
             "gains": list(loop.autotune_result.gains)}
 
 
-def _fixed_step_extra(gains: np.ndarray) -> dict[str, Any]:
+def fixed_step_extra(gains: np.ndarray | None = None) -> dict[str, Any]:
+    """A step's learner fields in a run without a learner (a baseline)."""
     return {"reward": [0.0], "epsilon": 0.0, "max_depth": 0, "tables": 0, "centroids": 0}
 
 

@@ -14,17 +14,20 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
-from typing import Any
 
 import numpy as np
 
 from dqpid.analysis.trace import RunTrace
 from dqpid.core.pid import from_gain_param, to_gain_param
+from dqpid.errors import stop_signal
 from dqpid.inprocess import (
     InprocessResult,
+    Progress,
     RunObserver,
+    fixed_step_extra,
     record_step,
     run_autotune,
+    said_stopped,
     summarize_inprocess,
 )
 from dqpid.plants.adaptive import AdaptivePiTuner, AdaptiveSettings
@@ -44,8 +47,10 @@ def make_tuner(scenario: Scenario, gains: Sequence[float],
 
 
 def run_adaptive(scenario: Scenario, observer: RunObserver, *,
-                 settings: AdaptiveSettings | None = None) -> InprocessResult:
-    """Run `scenario.steps` learning steps with the adaptive tuner choosing each step's gains."""
+                 settings: AdaptiveSettings | None = None,
+                 progress: Progress | None = None) -> InprocessResult:
+    """Run `scenario.steps` learning steps with the adaptive tuner choosing each step's gains
+    (Ctrl-C or SIGTERM ends them early; the summary covers the steps run)."""
     loop = ControlLoop(scenario, seed=stream(scenario.seed, "plant"))
     trace = RunTrace()
     start = time.perf_counter()
@@ -58,17 +63,21 @@ def run_adaptive(scenario: Scenario, observer: RunObserver, *,
     for res in prefix:
         tuner.observe(res.y_filt, res.u)
     gains = tuner.gains.copy()
-    for step in range(scenario.steps):
-        res = loop.step(gains if param == "ki" else to_gain_param(gains, param, gain_max))
-        record_step(trace, res, 0, _step_extra())
-        observer.stepped(step, res)
-        tuner.observe(res.y_filt, res.u)
-        gains = tuner.retune()
+    done, stop = 0, ""
+    try:
+        for step in range(scenario.steps):
+            res = loop.step(gains if param == "ki" else to_gain_param(gains, param, gain_max))
+            record_step(trace, res, 0, fixed_step_extra())
+            observer.stepped(step, res)
+            tuner.observe(res.y_filt, res.u)
+            gains = tuner.retune()
+            done = step + 1
+            if progress is not None:
+                progress(step, fixed_step_extra())
+    except KeyboardInterrupt as exc:
+        stop = stop_signal(exc)
     wall = time.perf_counter() - start
     summary = summarize_inprocess(scenario, trace, None, BASELINE, wall, loop)
     summary["agent"]["retunes"] = tuner.retunes.tolist()
-    return InprocessResult(summary=summary, trace=trace, agent=None)
-
-
-def _step_extra() -> dict[str, Any]:
-    return {"reward": [0.0], "epsilon": 0.0, "max_depth": 0, "tables": 0, "centroids": 0}
+    return InprocessResult(summary=said_stopped(summary, done, scenario.steps, stop),
+                           trace=trace, agent=None)

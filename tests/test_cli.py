@@ -431,3 +431,43 @@ def test_sim_progress_says_the_sim_time_and_no_learning_start_without_a_prefix(
     lines = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("  step ")]
     assert [ln.split("  reward")[0] for ln in lines] == [
         f"  step     {k}/3 (sim time {k} s)" for k in (1, 2, 3)]
+
+
+@pytest.mark.parametrize("baseline", ["fixed-initial", "adaptive"])
+def test_a_baseline_sim_prints_progress_naming_it(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], baseline: str,
+) -> None:
+    """A baseline has no learner: its lines give the step, the sim time (the adaptive tuner's
+    relay prefix included) and the baseline's name."""
+    assert main(["sim", "scenarios/husky.toml", "--steps", "2", "--baseline", baseline,
+                 "--out", str(tmp_path)]) == 0
+    lines = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("  step ")]
+    if baseline == "adaptive":  # it starts from the run's relay autotune: 80 s of prefix
+        times = [f"sim time {80 + k} s; learning time starts at 80 s" for k in (1, 2)]
+    else:
+        times = [f"sim time {k} s" for k in (1, 2)]
+    assert lines == [f"  step     {k}/2 ({t})  baseline {baseline}"
+                     for k, t in zip((1, 2), times, strict=True)]
+
+
+def test_ctrl_c_in_an_adaptive_baseline_keeps_the_steps_run(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path, capsys: pytest.CaptureFixture[str],
+) -> None:
+    import json
+
+    from dqpid.plants.adaptive import AdaptivePiTuner
+
+    retune, calls = AdaptivePiTuner.retune, []
+
+    def interrupted(self: AdaptivePiTuner) -> object:
+        calls.append(1)
+        if len(calls) == 3:  # as Ctrl-C does during the third step
+            raise KeyboardInterrupt
+        return retune(self)
+
+    monkeypatch.setattr(AdaptivePiTuner, "retune", interrupted)
+    assert main(["sim", "scenarios/husky.toml", "--steps", "5", "--baseline", "adaptive",
+                 "--out", str(tmp_path), "--quiet"]) == 130
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["steps_done"] == 2 and summary["stopped"] == "by SIGINT after 2 of 5 steps"
+    assert "Traceback" not in capsys.readouterr().err
