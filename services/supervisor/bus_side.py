@@ -117,9 +117,11 @@ class BusSide:
             if creds.exists():  # secured: the role's file goes with the command
                 copy = f"copy {creds} (and {self.out / 'tls'}/, if any) there, then "
                 flag = f" --credentials {creds.name}"
+            # --index, not --id: the index picks the plant it drives and its seed stream (the
+            # id follows it), so `--id agent1` alone would drive plant0.
             print(f"waiting up to {wait_s:g} s for {agent_id} to join from its machine: "
-                  f"{copy}dqpid service agent --run {self.run_id} --id {agent_id} --scenario "
-                  f"SCENARIO.toml{flag}", flush=True)
+                  f"{copy}dqpid service agent --run {self.run_id} --index "
+                  f"{agent_id.removeprefix('agent')} --scenario SCENARIO.toml{flag}", flush=True)
         if self.external_plants:
             ids = ", ".join(k.split("/", 1)[1] for k in sorted(self.external_plants))
             print(f"waiting up to {wait_s:g} s for {ids} to "
@@ -138,8 +140,9 @@ class BusSide:
             return RunFailed(f"no learner joined within {timeout:g} s "
                              f"(services.startup_timeout_s): {', '.join(remote)} never reported "
                              f"ready; start each on its machine with `dqpid service agent --run "
-                             f"{self.run_id} --id ID --credentials credentials-ID.json ...` "
-                             f"(README: Learners on other machines)")
+                             f"{self.run_id} --index I --credentials credentials-agentI.json "
+                             f"...` (agentI drives plantI; README: Learners on other "
+                             f"machines)")
         return RunFailed(f"services not ready after {timeout} s: {', '.join(missing)}")
 
     def _check_external_plants(self) -> None:
