@@ -194,6 +194,15 @@ def _phase_lines(m: dict[str, Any]) -> list[str]:
     return lines
 
 
+def _learners_text(guard: dict[str, Any], dofs: list[str]) -> str:
+    """Which learner each of the guard's "a / b" counts is: one per DOF (factoring per_dof)
+    or one for them all (joint)."""
+    n = len(guard.get("reverts", ()))
+    if n == len(dofs) > 1:
+        return f"per learner: {' / '.join(dofs)}"
+    return "one learner, all DOFs" if n == 1 else "per learner"
+
+
 def _no_harm_lines(guard: dict[str, Any] | None, param: str, dofs: list[str]) -> list[str]:
     """What the no-harm guard did, per sub-learner, and the incumbent: the best gains it
     measured, the ones to keep."""
@@ -202,7 +211,7 @@ def _no_harm_lines(guard: dict[str, Any] | None, param: str, dofs: list[str]) ->
     per = " / ".join
     counts = "  ".join(f"{k} {per(str(n) for n in guard[k])}"
                        for k in ("reverts", "promotions", "restores", "changes") if k in guard)
-    lines = [f"  no-harm guard     {counts} (per learner)"]
+    lines = [f"  no-harm guard     {counts} ({_learners_text(guard, dofs)})"]
     if guard.get("incumbent") is not None:  # the best gains it measured: the ones to keep
         lines.append(f"  incumbent gains   {gains_text(guard['incumbent'], param, dofs)}")
     return lines

@@ -385,9 +385,12 @@ def test_the_summary_shows_the_autotune_start_and_what_the_no_harm_guard_did() -
     assert "autotune relay experiment 0–80 s (counted in the IAE); learning time starts at 80 s" \
         in text
     assert "  autotune gains    v_x kp 7.500 ki 38.900   w_z kp 8.600 ki 44.400" in text
-    assert "  no-harm guard     reverts 2 / 4  promotions 2 / 1  restores 0 / 0  changes 1 / 1" \
-        in text
+    assert ("  no-harm guard     reverts 2 / 4  promotions 2 / 1  restores 0 / 0  changes 1 / 1"
+            " (per learner: v_x / w_z)") in text
     assert "  incumbent gains   v_x kp 2.300 ki 5.700   w_z kp 1.100 ki 3.300" in text
+    joint = {k: v[:1] for k, v in summary["agent"]["no_harm"].items() if k != "incumbent"}
+    text = format_summary({**summary, "agent": {"final_gains": gains, "no_harm": joint}})
+    assert "changes 1 (one learner, all DOFs)" in text  # factoring = "joint"
     plain = format_summary({**summary, "autotune": None, "agent": {"final_gains": gains}})
     assert "autotune" not in plain and "no-harm" not in plain and "incumbent" not in plain
 
