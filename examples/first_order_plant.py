@@ -309,17 +309,20 @@ def read_run_dir(run_dir: Path, plant_id: str, wait_s: float, run: str | None = 
     """
     deadline = time.monotonic() + wait_s
     pids: dict[str, Any] = {}
+    state = ""  # of the run pids.json describes: an earlier one's, until a new run starts
     while not pids:
         if run is not None and (run_dir / "scenario.toml").exists():
             pids = {"run_id": run, "hub": connect}
             break
         try:
             record = json.loads((run_dir / "pids.json").read_text(encoding="utf-8"))
-            pids = record if record.get("state") in ("starting", "running") else {}
+            state = str(record.get("state", ""))
+            pids = record if state in ("starting", "running") else {}
         except (OSError, json.JSONDecodeError):
             pass
         if not pids and time.monotonic() > deadline:
-            raise SystemExit(f"first_order_plant: no run is starting in {run_dir} after "
+            over = f" (its pids.json is of a run that is over: {state})" if state else ""
+            raise SystemExit(f"first_order_plant: no run is starting in {run_dir}{over} after "
                              f"{wait_s:g} s (start `dqpid run ... --out {run_dir}` first; "
                              "for a run on another machine give --run ID)")
         time.sleep(0 if pids else 0.1)

@@ -216,6 +216,12 @@ def test_a_run_started_elsewhere_is_joined_by_its_id_and_endpoint(example: Modul
 def test_it_waits_for_a_run_and_then_says_so(example: ModuleType, tmp_path: Path) -> None:
     with pytest.raises(SystemExit, match=r"no run is starting in .* after 0.2 s"):
         example.read_run_dir(tmp_path, "plant0", 0.2)
+    # The folder of a finished run: the plant waits for the next one, and says what it found.
+    (tmp_path / "pids.json").write_text(json.dumps({"run_id": "r", "hub": "tcp/127.0.0.1:1",
+                                                    "state": "finished"}))
+    with pytest.raises(SystemExit, match=r"no run is starting in .* \(its pids.json is of a "
+                                         r"run that is over: finished\) after 0.2 s"):
+        example.read_run_dir(tmp_path, "plant0", 0.2)
 
 
 def role_file(folder: Path, name: str, user: str, ca: str | None) -> Path:
