@@ -20,7 +20,7 @@ import signal
 from pathlib import Path
 from typing import Any
 
-from dqpid.cli_common import dof_header
+from dqpid.cli_common import dof_header, iae_unit
 from dqpid.core.observation import StepObservation
 from dqpid.errors import DQPIDError
 from dqpid.inprocess import Baseline, RunObserver, run_inprocess
@@ -115,8 +115,8 @@ def comparison_lines(cmp: dict[str, Any]) -> list[str]:
     lines = [
         f"against {name} (the same scenario and seed in process, gains not learned):",
         dof_header(dofs),
-        row("IAE this run", cmp["iae"], ".4f"),
-        row(label, cmp["baseline_iae"], ".4f"),
+        row("IAE this run", cmp["iae"], ".4f") + f"   {iae_unit(dofs)}",
+        row(label, cmp["baseline_iae"], ".4f") + f"   {iae_unit(dofs)}",
         row("ratio", cmp["ratio"], ".2f", "x"),
     ]
     ours, theirs = cmp.get("prefix_s", 0.0), cmp.get("baseline_prefix_s", 0.0)

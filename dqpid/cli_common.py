@@ -150,6 +150,11 @@ def dof_header(dofs: Sequence[str]) -> str:
                                  for d in dofs)
 
 
+def iae_unit(dofs: Sequence[str]) -> str:
+    """The unit of an IAE row, per DOF (∫|e| dt of a velocity: not the column head's)."""
+    return "[" + " | ".join("m" if d.startswith("v") else "rad" for d in dofs) + "]"
+
+
 def _cell(x: float | str | None, spec: str = ".4f") -> str:
     if x is None:
         return f"{'—':>10}"
@@ -190,7 +195,9 @@ def _phase_lines(m: dict[str, Any]) -> list[str]:
     for label, key in (("RMSE", "rmse"), ("IAE", "iae")):
         for p in phases:
             span = f"  {label} {_seconds(p['t0_s'])}–{_seconds(p['t1_s'])} s"
-            lines.append(f"  {span:<17} " + "   ".join(_cell(v) for v in p[key].values()))
+            unit = f"   {iae_unit(list(p[key]))}" if key == "iae" else ""
+            lines.append(f"  {span:<17} " + "   ".join(_cell(v) for v in p[key].values())
+                         + unit)
     return lines
 
 
@@ -255,7 +262,8 @@ def format_summary(summary: dict[str, Any]) -> str:
         ("IAE (filtered)", "iae", m),
         ("IAE (raw)", "iae", raw),
     ):
-        lines.append(f"  {label:<17} " + "   ".join(_cell(src[key][d]) for d in dofs))
+        unit = f"   {iae_unit(dofs)}" if key == "iae" else ""
+        lines.append(f"  {label:<17} " + "   ".join(_cell(src[key][d]) for d in dofs) + unit)
     # Settling and overshoot are over the set-point steps (segments), not the whole run.
     lines.append(f"  {'steps settled':<17} " + "   ".join(_settled_cell(m, d) for d in dofs))
     lines.append(f"  {'settling [s] mean':<17} "

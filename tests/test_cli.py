@@ -345,6 +345,7 @@ def test_a_comparison_says_when_one_side_ran_the_relay_prefix_and_keeps_its_colu
            "ratio": {"v_x": 1.0, "w_z": 1.0}, "prefix_s": 0.0, "baseline_prefix_s": 80.0}
     lines = comparison_lines(cmp)
     assert lines[3].startswith("  IAE baseline      ") and len(lines[3]) == len(lines[2])
+    assert lines[2].endswith("   [m | rad]") and not lines[4].endswith("]")  # IAE's unit only
     assert lines[-1] == ("  note: fixed-autotune's IAE includes its 80 s relay autotune prefix "
                          "and the other's does not: they cover different spans")
     same = comparison_lines({**cmp, "baseline": "fixed-initial", "prefix_s": 80.0})
@@ -432,3 +433,17 @@ def test_sim_progress_says_the_sim_time_and_no_learning_start_without_a_prefix(
     lines = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("  step ")]
     assert [ln.split("  reward")[0] for ln in lines] == [
         f"  step     {k}/3 (sim time {k} s)" for k in (1, 2, 3)]
+
+
+def test_the_summary_gives_the_iae_rows_their_own_unit() -> None:
+    # The column heads are the velocities' units; an IAE (∫|e| dt) is in m or rad.
+    per = {"v_x": 0.1, "v_z": 0.2, "w_z": 0.3}
+    metrics = {"rmse": per, "rmse_final": per, "iae": per, "settling_time_s": per,
+               "overshoot": per, "segments": []}
+    summary = {"scenario": "s", "seed": 1, "steps": 10, "sim_time_s": 10.0, "wall_time_s": 1.0,
+               "metrics": metrics, "metrics_raw": metrics, "agent": {}}
+    lines = format_summary(summary).splitlines()
+    assert "v_x [m/s]   v_z [m/s]   w_z [rad/s]" in lines[2]
+    iae = [ln for ln in lines if ln.startswith("  IAE")]
+    assert len(iae) == 2 and all(ln.endswith("   [m | m | rad]") for ln in iae)
+    assert not any("[m |" in ln for ln in lines if not ln.startswith("  IAE"))

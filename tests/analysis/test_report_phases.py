@@ -103,10 +103,10 @@ def test_report_shows_the_phases_in_metrics_json_page_and_console(
         assert metrics[key]["phases"] == inprocess[key]["phases"]
     phases = metrics["metrics"]["phases"]
     lines = [line.split() for line in out.splitlines()]
-    for label in ("RMSE", "IAE"):
+    for label, unit in (("RMSE", []), ("IAE", ["[m", "|", "rad]"])):  # the IAE's own unit
         for p, span in zip(phases, ("0–12", "12–21.1", "21.1–30"), strict=True):
             assert [label, span, "s", f"{p[label.lower()]['v_x']:.4f}",
-                    f"{p[label.lower()]['w_z']:.4f}"] in lines, (label, span, out)
+                    f"{p[label.lower()]['w_z']:.4f}", *unit] in lines, (label, span, out)
     page = (folder / "report" / "report.html").read_text()
     for text in ("Per plant phase (3)", "friction 0.5 at 12 s", "payload 0.2 at 21.05 s",
                  "Not reached by this run: torque_derate 0.8 at 400 s",
