@@ -98,6 +98,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.against and scenario.plant.kind == "external":  # known before the run, not after
         return fail(f"--against {args.against} runs the baseline on a simulator of the plant; "
                     f"plant kind 'external' has none here")
+    if args.against and (args.prepare or args.external):  # it would be dropped unsaid
+        flag = "--prepare" if args.prepare else "--external"
+        return fail(f"--against is not taken with {flag} (the run's services are started "
+                    f"elsewhere); compare with `dqpid sim SCENARIO --baseline {args.against}`")
     if args.credentials is not None and (args.insecure or not args.external):
         return fail("--credentials FILE is for --external, without --insecure")
     if args.prepare or args.external:

@@ -178,6 +178,16 @@ def test_run_options_are_refused_when_the_agents_read_their_own_scenario(tmp_pat
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.parametrize("flag", ["--prepare", "--external"])
+def test_against_is_refused_where_no_run_is_started_here(tmp_path: Path, flag: str) -> None:
+    out = dqpid("run", "scenarios/husky.toml", flag, "--run-id", "lab-1", "--against",
+                "fixed-initial", "--out", str(tmp_path / "o"))
+    assert out.returncode == 2 and out.stderr.count("\n") == 1, out.stderr
+    assert (f"--against is not taken with {flag} (the run's services are started elsewhere); "
+            "compare with `dqpid sim SCENARIO --baseline fixed-initial`") in out.stderr
+    assert not (tmp_path / "o").exists()
+
+
 def test_a_service_that_finds_nothing_where_it_connects_says_so_in_one_line() -> None:
     from dqpid.bus import free_tcp_port
 
