@@ -162,6 +162,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
         markdown_table,
         resolve_variants,
         run_compare,
+        table_notes,
     )
 
     if args.list:
@@ -184,6 +185,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     for signal, label in (("metrics", "filtered signal"), ("metrics_raw", "raw signal")):
         print(f"\n{scenario.name}, {label} (mean ± std over seeds {seeds.start}..{seeds.stop - 1})")
         print(markdown_table(agg, signal))
+    print("\n" + "\n".join(table_notes(agg)))
     write_json(out / "compare.json", {"scenario": scenario.name, "aggregate": agg, "runs": results})
     print(f"\nwrote {out / 'compare.json'}")
     return 0

@@ -99,6 +99,19 @@ def test_compare_runs_every_standard_variant(tmp_path: Path) -> None:
     for runs in data["runs"].values():
         assert [r["seed"] for r in runs] == [1, 2]
         assert all(r["steps"] == 3 for r in runs)
+    assert "IAE in m (v_*) or rad (w_*), RMSE in m/s or rad/s" in out.stdout
+    assert "is not among the variants" not in out.stdout  # both references ran
+
+
+def test_compare_says_why_a_ratio_column_is_empty(tmp_path: Path) -> None:
+    out = dqpid("compare", "scenarios/husky.toml", "--seeds", "1", "--steps", "3",
+                "--variants", "recommended,fixed-initial", "--out", str(tmp_path), timeout=120)
+    assert out.returncode == 0, out.stderr
+    rows = [ln.split("|") for ln in out.stdout.splitlines() if ln.startswith("| recommended")]
+    assert rows and all(r[-2].strip() == "–" for r in rows)  # IAE / fixed-tuned
+    assert ("IAE / fixed-tuned –: fixed-tuned is not among the variants (add it to --variants "
+            "for that ratio)") in out.stdout
+    assert "IAE / fixed-initial –" not in out.stdout
 
 
 @pytest.mark.parametrize(("command", "fragment"), [

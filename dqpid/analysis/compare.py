@@ -264,3 +264,15 @@ def markdown_table(agg: dict[str, Any], signal: str = "metrics") -> str:
             + f" | {settle} | {ratio('vs_initial')} | {ratio('vs_tuned')} |"
         )
     return "\n".join(lines)
+
+
+def table_notes(agg: dict[str, Any]) -> list[str]:
+    """What the table's units are and why a ratio column is empty: said under it on the
+    console (the table heads stay short)."""
+    notes = ["IAE in m (v_*) or rad (w_*), RMSE in m/s or rad/s; ratios: the variant's mean IAE "
+             "over the reference's"]
+    for ref in ("fixed-initial", "fixed-tuned"):
+        if ref not in agg:
+            notes.append(f"IAE / {ref} –: {ref} is not among the variants (add it to "
+                         f"--variants for that ratio)")
+    return notes
