@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import re
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -104,3 +105,10 @@ def check_args(args: argparse.Namespace) -> None:
     """What the parser cannot check flag by flag (each flag's own range it checks)."""
     if args.resume and args.checkpoint_dir is None:
         raise ConfigError("--resume needs --checkpoint-dir DIR")
+    # The index, not the id, picks the plant and the seed stream: `--id agent1` alone would be
+    # agent1's role driving plant0 with agent0's seeds.
+    named = re.fullmatch(r"agent(\d+)", args.id)
+    if named and int(named.group(1)) != args.index:
+        raise ConfigError(f"--id {args.id} with --index {args.index}: agent<I> drives "
+                          f"plant<I> with seed stream I; give --index {int(named.group(1))} "
+                          f"(the id follows it)")
