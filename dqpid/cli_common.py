@@ -33,7 +33,7 @@ def scenario_notes(scenario: Scenario) -> list[str]:
     late = [c for c in scenario.plant.changes if c.t_s >= span]
     notes = []
     if late:
-        what = ", ".join(f"{c.kind} {c.value:g} at {c.t_s:g} s" for c in late)
+        what = ", ".join(f"{c.kind} {c.value_text} at {c.t_s:g} s" for c in late)
         notes.append(f"note: {len(late)} plant change(s) come after the run's {scenario.steps} "
                      f"steps ({span:g} s of learning time) and are not reached: {what}")
     if scenario.agent.no_harm and scenario.agent.initial_gains == "random":

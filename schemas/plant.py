@@ -58,6 +58,12 @@ class PlantChange(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fiel
     # payload: added chassis mass (and inertia) as a fraction of the chassis, > -1
     value: float
 
+    @property
+    def value_text(self) -> str:
+        """The value as a reader takes it: a delay in its unit (ticks), a factor or fraction
+        bare."""
+        return f"{int(self.value)} ticks" if self.kind == "delay" else f"{self.value:g}"
+
     def __post_init__(self) -> None:
         v = self.value
         if not math.isfinite(v):

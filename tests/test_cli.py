@@ -429,7 +429,7 @@ def test_notes_name_plant_changes_a_run_never_reaches_and_no_harm_on_random_gain
     assert scenario_notes(adapt) == []
     (note,) = scenario_notes(with_overrides(adapt, steps=300))
     assert note == ("note: 1 plant change(s) come after the run's 300 steps (300 s of learning "
-                    "time) and are not reached: delay 2 at 380 s")
+                    "time) and are not reached: delay 2 ticks at 380 s")
     guarded = msgspec.structs.replace(adapt, agent=msgspec.structs.replace(adapt.agent,
                                                                            no_harm=True))
     (note,) = scenario_notes(guarded)

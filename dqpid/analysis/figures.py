@@ -97,7 +97,7 @@ def _mark_plant_changes(ax: Axes, data: ReportData, per_step: bool = False) -> N
             continue
         x = at_s / step_s - 1.0 if per_step else at_s
         ax.axvline(x, color="tab:purple", lw=1.4, ls=":",
-                   label=f"plant change: {change.kind} {change.value:g}")
+                   label=f"plant change: {change.kind} {change.value_text}")
 
 
 def _time_on_top(ax: Axes, data: ReportData) -> None:

@@ -144,7 +144,7 @@ def phase_table(summary: dict[str, Any], changes: tuple[PlantChange, ...]) -> st
     starts: list[list[str]] = [[] for _ in phases]
     unreached: list[str] = []
     for c in sorted(changes, key=lambda c: c.t_s):
-        text = f"{c.kind} {c.value:g} at {c.t_s:g} s"
+        text = f"{c.kind} {c.value_text} at {c.t_s:g} s"
         # the phase beginning with the first tick whose start reaches the change's time
         i = next((i for i, p in enumerate(phases) if p["t0_s"] >= c.t_s - CHANGE_DUE_EPS_S),
                  None)

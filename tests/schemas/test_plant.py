@@ -48,3 +48,9 @@ def test_valid_changes_round_trip() -> None:
                                                                           value=0.5))
     config = PlantConfig(kind="quadrotor", changes=changes)
     assert msgspec.json.decode(msgspec.json.encode(config), type=PlantConfig) == config
+
+
+def test_a_change_reads_with_its_unit_where_it_has_one() -> None:
+    assert PlantChange(t_s=380.0, kind="delay", value=2).value_text == "2 ticks"
+    assert PlantChange(t_s=1.0, kind="friction", value=0.5).value_text == "0.5"  # a factor
+    assert PlantChange(t_s=1.0, kind="payload", value=0.2).value_text == "0.2"  # a fraction
