@@ -24,6 +24,7 @@ from dqpid.cli_common import (
     check_out_dir,
     fail,
     format_summary,
+    run_still_going,
     scenario_notes,
     scenario_with_args,
     variant_list,
@@ -116,6 +117,11 @@ def cmd_report(args: argparse.Namespace) -> int:
     except OSError as exc:  # an unreadable recording, an output folder that cannot be written
         return fail(f"{exc.filename or args.recording}: {exc.strerror or exc}", 1)
     print(f"dqpid report {args.recording} -> {report.out}")
+    src = Path(args.recording)
+    going = run_still_going(src if src.is_dir() else src.parent)
+    if going:  # the warnings below would read as if it had stopped where the file ends
+        print(f"  note: {going}: this report covers it up to the last chunk its logger "
+              f"flushed (about once a second)")
     for warning in report.warnings:
         print(f"  warning: {warning}")
     print(format_summary(report.metrics))

@@ -470,3 +470,24 @@ def test_the_summary_gives_the_iae_rows_their_own_unit() -> None:
     iae = [ln for ln in lines if ln.startswith("  IAE")]
     assert len(iae) == 2 and all(ln.endswith("   [m | m | rad]") for ln in iae)
     assert not any("[m |" in ln for ln in lines if not ln.startswith("  IAE"))
+
+
+def test_a_report_of_a_run_still_going_says_so(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    assert dqpid("sim", "scenarios/husky.toml", "--steps", "2", "--quiet", "--record",
+                 "--out", str(out)).returncode == 0
+    # The run's supervisor, as run_still_going recognises it: alive, on this host, DQPID's.
+    with subprocess.Popen([sys.executable, "-c", "import sys; sys.stdin.read()", "dqpid"],
+                          stdin=subprocess.PIPE) as supervisor:
+        (out / "pids.json").write_text(json.dumps({
+            "run_id": "r-1", "supervisor_pid": supervisor.pid, "state": "running",
+            "host": socket.gethostname()}))
+        going = dqpid("report", str(out))
+        done = dqpid("report", str(out / "run.mcap"))
+        supervisor.communicate(b"")
+    for printed in (going, done):
+        assert printed.returncode == 0, printed.stderr
+        assert (f"  note: the run r-1 is still going there (supervisor pid {supervisor.pid}): "
+                "this report covers it up to the last chunk its logger flushed") in printed.stdout
+    finished = dqpid("report", str(out))  # its supervisor gone: nothing to say
+    assert finished.returncode == 0 and "still going" not in finished.stdout
