@@ -6,7 +6,7 @@ import argparse
 import re
 
 from dqpid.schemas.live import live_address
-from dqpid.schemas.scenario_checks import ENDPOINT_PATTERN
+from dqpid.schemas.scenario_checks import ENDPOINT_PATTERN, MAX_STEPS
 
 
 def positive_int(text: str) -> int:
@@ -14,6 +14,14 @@ def positive_int(text: str) -> int:
     value = int(text)
     if value <= 0:
         raise argparse.ArgumentTypeError(f"must be an integer > 0, got {text}")
+    return value
+
+
+def step_count(text: str) -> int:
+    """--steps: learning steps, 1..MAX_STEPS (as the scenario's `steps`; said as the flag's)."""
+    value = positive_int(text)
+    if value > MAX_STEPS:
+        raise argparse.ArgumentTypeError(f"must be at most {MAX_STEPS} (MAX_STEPS), got {text}")
     return value
 
 

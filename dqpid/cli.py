@@ -19,6 +19,7 @@ from dqpid.argtypes import (
     non_negative_int,
     positive_float,
     positive_int,
+    step_count,
 )
 from dqpid.cli_common import (
     check_out_dir,
@@ -45,7 +46,7 @@ def _add_run_args(p: argparse.ArgumentParser, default_out: str) -> None:
                    help=f"output folder (default {default_out})")
     p.add_argument("--seed", type=non_negative_int, default=None,
                    help="override the scenario's seed")
-    p.add_argument("--steps", type=positive_int, default=None,
+    p.add_argument("--steps", type=step_count, default=None,
                    help="override the number of learning steps")
     p.add_argument(
         "--preset", choices=get_args(PresetName), default=None, help="learner preset"
@@ -283,7 +284,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="comma-separated variant names, or base+key=value (e.g. "
         "recommended+grid=additive); default: the standard set; see --list",
     )
-    p.add_argument("--steps", type=positive_int, default=None,
+    p.add_argument("--steps", type=step_count, default=None,
                    help="override the learning steps")
     p.add_argument("--workers", type=positive_int, default=None,
                    help="parallel processes (default: cores; with --dask local: its workers)")

@@ -139,6 +139,9 @@ def test_unknown_compare_variant_is_a_usage_error() -> None:
     [
         (["sim", "scenarios/husky.toml", "--seed", "-1"], "--seed: must be an integer >= 0"),
         (["run", "scenarios/husky.toml", "--steps", "0"], "--steps: must be an integer > 0"),
+        (["sim", "scenarios/husky.toml", "--steps", "20000000"],
+         "--steps: must be at most 10000000 (MAX_STEPS), got 20000000"),
+        (["compare", "scenarios/husky.toml", "--steps", "20000000"], "--steps: must be at most"),
         (["compare", "scenarios/husky.toml", "--seeds", "0"], "--seeds: must be an integer > 0"),
         (["compare", "scenarios/husky.toml", "--workers", "-1"], "--workers: must be an integer"),
         (["compare", "scenarios/husky.toml", "--variants", ""], "an empty variant name"),
