@@ -24,6 +24,7 @@ from dqpid.argtypes import (
 from dqpid.cli_common import (
     check_out_dir,
     fail,
+    fleet_lines,
     format_summary,
     run_still_going,
     scenario_notes,
@@ -126,6 +127,8 @@ def cmd_report(args: argparse.Namespace) -> int:
     for warning in report.warnings:
         print(f"  warning: {warning}")
     print(format_summary(report.metrics))
+    for line in fleet_lines(report.metrics):  # the pairs its first block points at
+        print(line)
     print(f"wrote {report.html}, {report.metrics_json.name} and {len(report.figures)} figures")
     return 0
 

@@ -224,6 +224,22 @@ def _no_harm_lines(guard: dict[str, Any] | None, param: str, dofs: list[str]) ->
     return lines
 
 
+def fleet_lines(summary: dict[str, Any]) -> list[str]:
+    """A fleet's pairs, one line each: the IAE the metrics block shows for one pair only
+    (a run's summary and a report's metrics.json alike)."""
+    plants = summary.get("plants", {})
+    if len(plants) < 2:
+        return []
+    lines = []
+    for pid, p in plants.items():
+        iae = p.get("metrics", {}).get("iae", {})
+        per_dof = " ".join(f"{d} {v:.4f}" for d, v in iae.items()) or "—"
+        lines.append(f"  {pid}/{p['agent']}: IAE {per_dof}, "
+                     f"{p.get('skipped_foreign', 0)} replayed transitions of other "
+                     "learners it could not map")
+    return lines
+
+
 def _plant_ahead(summary: dict[str, Any], done: int) -> str:
     """A stopped run's plant may have simulated the step its last command started, which the
     learner never saw: the sim time (and the metrics) then cover one step more than `done`."""

@@ -494,3 +494,30 @@ def test_a_report_of_a_run_still_going_says_so(tmp_path: Path) -> None:
                 "this report covers it up to the last chunk its logger flushed") in printed.stdout
     finished = dqpid("report", str(out))  # its supervisor gone: nothing to say
     assert finished.returncode == 0 and "still going" not in finished.stdout
+
+
+def test_a_fleet_report_lists_each_pair_its_metrics_block_points_at(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str],
+) -> None:
+    import types
+
+    import dqpid.analysis.report
+
+    per = {"v_x": 0.1, "w_z": 0.2}
+    metrics = {"rmse": per, "rmse_final": per, "iae": per, "settling_time_s": per,
+               "overshoot": per, "segments": []}
+    pair = {"metrics": {"iae": per}, "skipped_foreign": 3}
+    summary = {"scenario": "s", "seed": 1, "steps": 10, "sim_time_s": 10.0, "wall_time_s": 1.0,
+               "metrics": metrics, "metrics_raw": metrics, "agent": {},
+               "plants": {"plant0": {**pair, "agent": "agent0"},
+                          "plant1": {**pair, "agent": "agent1"}}}
+    built = types.SimpleNamespace(out=tmp_path / "report", warnings=[], metrics=summary,
+                                  html=tmp_path / "report" / "report.html",
+                                  metrics_json=tmp_path / "report" / "metrics.json", figures=[])
+    monkeypatch.setattr(dqpid.analysis.report, "build_report", lambda *a, **k: built)
+    assert main(["report", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "one of 2 plant/agent pairs (each pair's IAE is listed below)" in out
+    for i in (0, 1):
+        assert (f"  plant{i}/agent{i}: IAE v_x 0.1000 w_z 0.2000, 3 replayed transitions of "
+                "other learners it could not map") in out

@@ -30,6 +30,7 @@ from typing import Any
 from dqpid.analysis.coverage import coverage_text
 from dqpid.analysis.from_recording import pair_summary, summary_from_recording
 from dqpid.analysis.recording import read_run
+from dqpid.cli_common import fleet_lines
 from dqpid.errors import DQPIDError
 from dqpid.recording import RECORDING_FILE
 from dqpid.schemas.messages import RESUMED_AT
@@ -217,14 +218,7 @@ def report_lines(summary: dict[str, Any], out: Path) -> list[str]:
         f"restarts {v['restarts']}" + (f" (hung {v['hung']})" if v.get("hung") else "")
         for k, v in summary["services"].items())]
     lines += viewer_lines(summary)
-    plants = summary.get("plants", {})
-    if len(plants) > 1:
-        for pid, p in plants.items():
-            iae = p.get("metrics", {}).get("iae", {})
-            per_dof = " ".join(f"{d} {v:.4f}" for d, v in iae.items()) or "—"
-            lines.append(f"  {pid}/{p['agent']}: IAE {per_dof}, "
-                         f"{p.get('skipped_foreign', 0)} replayed transitions of other "
-                         "learners it could not map")
+    lines += fleet_lines(summary)
     if "recording" in summary:
         rec = summary["recording"]
         parts = f" in {len(rec['parts'])} parts" if len(rec["parts"]) > 1 else ""
