@@ -103,8 +103,8 @@ def cmd_sim(args: argparse.Namespace) -> int:
     write_json(out / "summary.json", result.summary)
     result.trace.save(out / "trace.npz")
     print(format_summary(result.summary))
-    print(f"wrote {out / 'summary.json'} and {out / 'trace.npz'}"
-          + (f" and {out / 'run.mcap'}" if args.record else ""))
+    files = [out / "summary.json", out / "trace.npz", *([out / "run.mcap"] if args.record else [])]
+    print(f"wrote {', '.join(map(str, files[:-1]))} and {files[-1]}")
     if "stopped" in result.summary:  # Ctrl-C: what ran is kept and summarised
         return fail(f"stopped {result.summary['stopped']} (the files cover those steps)", 130)
     return 0

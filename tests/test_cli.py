@@ -227,6 +227,8 @@ def test_sim_into_a_distributed_runs_folder_keeps_that_run(tmp_path: Path) -> No
     assert (aside / "run.mcap").read_text() == "earlier run.mcap"
     assert json.loads((out / "summary.json").read_text())["steps"] == 2
     assert f"dqpid sim: moved the earlier run's files in {out} to {aside}" in done.stdout
+    assert (f"wrote {out / 'summary.json'}, {out / 'trace.npz'} and {out / 'run.mcap'}"
+            in done.stdout)
 
 
 def test_a_second_sim_into_the_same_folder_keeps_the_first(tmp_path: Path) -> None:
