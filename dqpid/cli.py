@@ -8,6 +8,8 @@ read-only file system, permissions: exit 1), never a traceback.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import os
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -343,6 +345,14 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def stdout_closed() -> int:
+    """Exit as a pipeline's writer does when its reader has gone (128 + SIGPIPE), without a
+    second error when Python flushes the closed stdout at exit."""
+    with contextlib.suppress(OSError, ValueError):  # (a stdout without a descriptor: tests)
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    return 141  # 128 + SIGPIPE
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
@@ -351,6 +361,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return fail(str(exc), 1)
     except DQPIDError as exc:
         return fail(str(exc))
+    except BrokenPipeError:  # whoever read our output stopped (`| head`): nothing went wrong
+        return stdout_closed()
     except OSError as exc:  # one not foreseen: still one line, and the machine's fault
         return fail(f"{exc.filename or 'I/O'}: {exc.strerror or exc}", 1)
     except KeyboardInterrupt:

@@ -523,3 +523,13 @@ def test_a_fleet_report_lists_each_pair_its_metrics_block_points_at(
     for i in (0, 1):
         assert (f"  plant{i}/agent{i}: IAE v_x 0.1000 w_z 0.2000, 3 replayed transitions of "
                 "other learners it could not map") in out
+
+
+def test_a_reader_that_stops_reading_ends_the_command_quietly() -> None:
+    # `dqpid ... | head`: the pipe's writer exits as on SIGPIPE, with no error line.
+    proc = subprocess.Popen([sys.executable, "-m", "dqpid", "compare", "--list"], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    assert proc.stdout is not None
+    proc.stdout.close()
+    _, err = proc.communicate(timeout=60)
+    assert (proc.returncode, err) == (141, b"")
