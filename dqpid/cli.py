@@ -140,6 +140,11 @@ def cmd_recover(args: argparse.Namespace) -> int:
     from dqpid.recovery import Recovery, recover, recover_parts
 
     src: Path = args.file
+    going = run_still_going(src if src.is_dir() else src.parent)
+    if going and args.out is None:  # in place it would move the file its logger still writes
+        return fail(f"{src}: {going}: its logger is still writing the recording, which "
+                    f"`dqpid run` recovers itself at the end if need be; to read it now, "
+                    f"`dqpid report` it or recover a copy with --out FILE")
     if src.is_dir():
         if args.out is not None:
             return fail(f"--out: {src} is a folder; give one file to write elsewhere")

@@ -477,7 +477,9 @@ def test_the_summary_gives_the_iae_rows_their_own_unit() -> None:
     assert not any("[m |" in ln for ln in lines if not ln.startswith("  IAE"))
 
 
-def test_a_report_of_a_run_still_going_says_so(tmp_path: Path) -> None:
+def test_a_run_still_going_is_reported_as_such_and_not_recovered_in_place(
+    tmp_path: Path,
+) -> None:
     out = tmp_path / "run"
     assert dqpid("sim", "scenarios/husky.toml", "--steps", "2", "--quiet", "--record",
                  "--out", str(out)).returncode == 0
@@ -489,7 +491,16 @@ def test_a_report_of_a_run_still_going_says_so(tmp_path: Path) -> None:
             "host": socket.gethostname()}))
         going = dqpid("report", str(out))
         done = dqpid("report", str(out / "run.mcap"))
+        # Recovering in place would move aside the file its logger is writing.
+        refused = [dqpid("recover", str(p)) for p in (out, out / "run.mcap")]
+        copy = dqpid("recover", str(out / "run.mcap"), "--out", str(tmp_path / "copy.mcap"))
         supervisor.communicate(b"")
+    for printed in refused:
+        assert printed.returncode == 2 and printed.stderr.count("\n") == 1, printed.stderr
+        assert "the run r-1 is still going there" in printed.stderr
+        assert "recover a copy with --out FILE" in printed.stderr
+    assert not list(out.glob("*.torn*"))
+    assert copy.returncode == 0, copy.stderr  # reading it is harmless
     for printed in (going, done):
         assert printed.returncode == 0, printed.stderr
         assert (f"  note: the run r-1 is still going there (supervisor pid {supervisor.pid}): "
