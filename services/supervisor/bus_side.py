@@ -119,9 +119,11 @@ class BusSide:
                 flag = f" --credentials {creds.name}"
             # --index, not --id: the index picks the plant it drives and its seed stream (the
             # id follows it), so `--id agent1` alone would drive plant0.
+            # --checkpoint-dir: what --resume continues from if the agent stops mid-run.
             print(f"waiting up to {wait_s:g} s for {agent_id} to join from its machine: "
                   f"{copy}dqpid service agent --run {self.run_id} --index "
-                  f"{agent_id.removeprefix('agent')} --scenario SCENARIO.toml{flag}", flush=True)
+                  f"{agent_id.removeprefix('agent')} --scenario SCENARIO.toml{flag} "
+                  f"--checkpoint-dir ckpt", flush=True)
         if self.external_plants:
             ids = ", ".join(k.split("/", 1)[1] for k in sorted(self.external_plants))
             print(f"waiting up to {wait_s:g} s for {ids} to "

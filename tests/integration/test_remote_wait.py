@@ -29,7 +29,7 @@ def test_a_learner_that_never_joins_fails_the_run_naming_how_to_start_it(
         assert f"agent{i} to join from its machine" in line, run.stdout()
         assert f"copy {run.out / f'credentials-agent{i}.json'}" in line
         assert f"dqpid service agent --run lonely-1 --index {i} --scenario" in line
-        assert line.endswith(f"--credentials credentials-agent{i}.json")
+        assert line.endswith(f"--credentials credentials-agent{i}.json --checkpoint-dir ckpt")
     lines = [ln for ln in run.stderr().splitlines() if "no learner joined" in ln]
     assert lines, run.stderr()
     assert ("within 2 s (services.startup_timeout_s): agent0, agent1 never reported ready"
