@@ -8,6 +8,8 @@ read-only file system, permissions: exit 1), never a traceback.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import os
 import signal
 import sys
 from collections.abc import Callable, Sequence
@@ -20,11 +22,14 @@ from dqpid.argtypes import (
     non_negative_int,
     positive_float,
     positive_int,
+    step_count,
 )
 from dqpid.cli_common import (
     check_out_dir,
     fail,
+    fleet_lines,
     format_summary,
+    run_still_going,
     scenario_notes,
     scenario_with_args,
     variant_list,
@@ -45,7 +50,7 @@ def _add_run_args(p: argparse.ArgumentParser, default_out: str) -> None:
                    help=f"output folder (default {default_out})")
     p.add_argument("--seed", type=non_negative_int, default=None,
                    help="override the scenario's seed")
-    p.add_argument("--steps", type=positive_int, default=None,
+    p.add_argument("--steps", type=step_count, default=None,
                    help="override the number of learning steps")
     p.add_argument(
         "--preset", choices=get_args(PresetName), default=None, help="learner preset"
@@ -108,8 +113,8 @@ def cmd_sim(args: argparse.Namespace) -> int:
     write_json(out / "summary.json", result.summary)
     result.trace.save(out / "trace.npz")
     print(format_summary(result.summary))
-    print(f"wrote {out / 'summary.json'} and {out / 'trace.npz'}"
-          + (f" and {out / 'run.mcap'}" if args.record else ""))
+    files = [out / "summary.json", out / "trace.npz", *([out / "run.mcap"] if args.record else [])]
+    print(f"wrote {', '.join(map(str, files[:-1]))} and {files[-1]}")
     if "stopped" in result.summary:  # Ctrl-C or SIGTERM: what ran is kept and summarised
         code = 143 if "SIGTERM" in result.summary["stopped"] else 130
         return fail(f"stopped {result.summary['stopped']} (the files cover those steps)", code)
@@ -129,9 +134,16 @@ def cmd_report(args: argparse.Namespace) -> int:
     except OSError as exc:  # an unreadable recording, an output folder that cannot be written
         return fail(f"{exc.filename or args.recording}: {exc.strerror or exc}", 1)
     print(f"dqpid report {args.recording} -> {report.out}")
+    src = Path(args.recording)
+    going = run_still_going(src if src.is_dir() else src.parent)
+    if going:  # the warnings below would read as if it had stopped where the file ends
+        print(f"  note: {going}: this report covers it up to the last chunk its logger "
+              f"flushed (about once a second)")
     for warning in report.warnings:
         print(f"  warning: {warning}")
     print(format_summary(report.metrics))
+    for line in fleet_lines(report.metrics):  # the pairs its first block points at
+        print(line)
     print(f"wrote {report.html}, {report.metrics_json.name} and {len(report.figures)} figures")
     return 0
 
@@ -141,6 +153,11 @@ def cmd_recover(args: argparse.Namespace) -> int:
     from dqpid.recovery import Recovery, recover, recover_parts
 
     src: Path = args.file
+    going = run_still_going(src if src.is_dir() else src.parent)
+    if going and args.out is None:  # in place it would move the file its logger still writes
+        return fail(f"{src}: {going}: its logger is still writing the recording, which "
+                    f"`dqpid run` recovers itself at the end if need be; to read it now, "
+                    f"`dqpid report` it or recover a copy with --out FILE")
     if src.is_dir():
         if args.out is not None:
             return fail(f"--out: {src} is a folder; give one file to write elsewhere")
@@ -175,6 +192,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
         markdown_table,
         resolve_variants,
         run_compare,
+        table_notes,
     )
 
     if args.list:
@@ -197,6 +215,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     for measure, label in (("metrics", "filtered signal"), ("metrics_raw", "raw signal")):
         print(f"\n{scenario.name}, {label} (mean ± std over seeds {seeds.start}..{seeds.stop - 1})")
         print(markdown_table(agg, measure))
+    print("\n" + "\n".join(table_notes(agg)))
     write_json(out / "compare.json", {"scenario": scenario.name, "aggregate": agg, "runs": results})
     print(f"\nwrote {out / 'compare.json'}")
     return 0
@@ -288,7 +307,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="comma-separated variant names, or base+key=value (e.g. "
         "recommended+grid=additive); default: the standard set; see --list",
     )
-    p.add_argument("--steps", type=positive_int, default=None,
+    p.add_argument("--steps", type=step_count, default=None,
                    help="override the learning steps")
     p.add_argument("--workers", type=positive_int, default=None,
                    help="parallel processes (default: cores; with --dask local: its workers)")
@@ -344,6 +363,14 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def stdout_closed() -> int:
+    """Exit as a pipeline's writer does when its reader has gone (128 + SIGPIPE), without a
+    second error when Python flushes the closed stdout at exit."""
+    with contextlib.suppress(OSError, ValueError):  # (a stdout without a descriptor: tests)
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    return 141  # 128 + SIGPIPE
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
@@ -352,6 +379,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return fail(str(exc), 1)
     except DQPIDError as exc:
         return fail(str(exc))
+    except BrokenPipeError:  # whoever read our output stopped (`| head`): nothing went wrong
+        return stdout_closed()
     except OSError as exc:  # one not foreseen: still one line, and the machine's fault
         return fail(f"{exc.filename or 'I/O'}: {exc.strerror or exc}", 1)
     except KeyboardInterrupt:

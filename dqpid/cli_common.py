@@ -33,7 +33,7 @@ def scenario_notes(scenario: Scenario) -> list[str]:
     late = [c for c in scenario.plant.changes if c.t_s >= span]
     notes = []
     if late:
-        what = ", ".join(f"{c.kind} {c.value:g} at {c.t_s:g} s" for c in late)
+        what = ", ".join(f"{c.kind} {c.value_text} at {c.t_s:g} s" for c in late)
         notes.append(f"note: {len(late)} plant change(s) come after the run's {scenario.steps} "
                      f"steps ({span:g} s of learning time) and are not reached: {what}")
     if scenario.agent.no_harm and scenario.agent.initial_gains == "random":
@@ -150,6 +150,11 @@ def dof_header(dofs: Sequence[str]) -> str:
                                  for d in dofs)
 
 
+def iae_unit(dofs: Sequence[str]) -> str:
+    """The unit of an IAE row, per DOF (∫|e| dt of a velocity: not the column head's)."""
+    return "[" + " | ".join("m" if d.startswith("v") else "rad" for d in dofs) + "]"
+
+
 def _cell(x: float | str | None, spec: str = ".4f") -> str:
     if x is None:
         return f"{'—':>10}"
@@ -190,8 +195,19 @@ def _phase_lines(m: dict[str, Any]) -> list[str]:
     for label, key in (("RMSE", "rmse"), ("IAE", "iae")):
         for p in phases:
             span = f"  {label} {_seconds(p['t0_s'])}–{_seconds(p['t1_s'])} s"
-            lines.append(f"  {span:<17} " + "   ".join(_cell(v) for v in p[key].values()))
+            unit = f"   {iae_unit(list(p[key]))}" if key == "iae" else ""
+            lines.append(f"  {span:<17} " + "   ".join(_cell(v) for v in p[key].values())
+                         + unit)
     return lines
+
+
+def _learners_text(guard: dict[str, Any], dofs: list[str]) -> str:
+    """Which learner each of the guard's "a / b" counts is: one per DOF (factoring per_dof)
+    or one for them all (joint)."""
+    n = len(guard.get("reverts", ()))
+    if n == len(dofs) > 1:
+        return f"per learner: {' / '.join(dofs)}"
+    return "one learner, all DOFs" if n == 1 else "per learner"
 
 
 def _no_harm_lines(guard: dict[str, Any] | None, param: str, dofs: list[str]) -> list[str]:
@@ -202,9 +218,25 @@ def _no_harm_lines(guard: dict[str, Any] | None, param: str, dofs: list[str]) ->
     per = " / ".join
     counts = "  ".join(f"{k} {per(str(n) for n in guard[k])}"
                        for k in ("reverts", "promotions", "restores", "changes") if k in guard)
-    lines = [f"  no-harm guard     {counts} (per learner)"]
+    lines = [f"  no-harm guard     {counts} ({_learners_text(guard, dofs)})"]
     if guard.get("incumbent") is not None:  # the best gains it measured: the ones to keep
         lines.append(f"  incumbent gains   {gains_text(guard['incumbent'], param, dofs)}")
+    return lines
+
+
+def fleet_lines(summary: dict[str, Any]) -> list[str]:
+    """A fleet's pairs, one line each: the IAE the metrics block shows for one pair only
+    (a run's summary and a report's metrics.json alike)."""
+    plants = summary.get("plants", {})
+    if len(plants) < 2:
+        return []
+    lines = []
+    for pid, p in plants.items():
+        iae = p.get("metrics", {}).get("iae", {})
+        per_dof = " ".join(f"{d} {v:.4f}" for d, v in iae.items()) or "—"
+        lines.append(f"  {pid}/{p['agent']}: IAE {per_dof}, "
+                     f"{p.get('skipped_foreign', 0)} replayed transitions of other "
+                     "learners it could not map")
     return lines
 
 
@@ -246,7 +278,8 @@ def format_summary(summary: dict[str, Any]) -> str:
         ("IAE (filtered)", "iae", m),
         ("IAE (raw)", "iae", raw),
     ):
-        lines.append(f"  {label:<17} " + "   ".join(_cell(src[key][d]) for d in dofs))
+        unit = f"   {iae_unit(dofs)}" if key == "iae" else ""
+        lines.append(f"  {label:<17} " + "   ".join(_cell(src[key][d]) for d in dofs) + unit)
     # Settling and overshoot are over the set-point steps (segments), not the whole run.
     lines.append(f"  {'steps settled':<17} " + "   ".join(_settled_cell(m, d) for d in dofs))
     lines.append(f"  {'settling [s] mean':<17} "

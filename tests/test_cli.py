@@ -99,6 +99,19 @@ def test_compare_runs_every_standard_variant(tmp_path: Path) -> None:
     for runs in data["runs"].values():
         assert [r["seed"] for r in runs] == [1, 2]
         assert all(r["steps"] == 3 for r in runs)
+    assert "IAE in m (v_*) or rad (w_*), RMSE in m/s or rad/s" in out.stdout
+    assert "is not among the variants" not in out.stdout  # both references ran
+
+
+def test_compare_says_why_a_ratio_column_is_empty(tmp_path: Path) -> None:
+    out = dqpid("compare", "scenarios/husky.toml", "--seeds", "1", "--steps", "3",
+                "--variants", "recommended,fixed-initial", "--out", str(tmp_path), timeout=120)
+    assert out.returncode == 0, out.stderr
+    rows = [ln.split("|") for ln in out.stdout.splitlines() if ln.startswith("| recommended")]
+    assert rows and all(r[-2].strip() == "–" for r in rows)  # IAE / fixed-tuned
+    assert ("IAE / fixed-tuned –: fixed-tuned is not among the variants (add it to --variants "
+            "for that ratio)") in out.stdout
+    assert "IAE / fixed-initial –" not in out.stdout
 
 
 @pytest.mark.parametrize(("command", "fragment"), [
@@ -126,6 +139,9 @@ def test_unknown_compare_variant_is_a_usage_error() -> None:
     [
         (["sim", "scenarios/husky.toml", "--seed", "-1"], "--seed: must be an integer >= 0"),
         (["run", "scenarios/husky.toml", "--steps", "0"], "--steps: must be an integer > 0"),
+        (["sim", "scenarios/husky.toml", "--steps", "20000000"],
+         "--steps: must be at most 10000000 (MAX_STEPS), got 20000000"),
+        (["compare", "scenarios/husky.toml", "--steps", "20000000"], "--steps: must be at most"),
         (["compare", "scenarios/husky.toml", "--seeds", "0"], "--seeds: must be an integer > 0"),
         (["compare", "scenarios/husky.toml", "--workers", "-1"], "--workers: must be an integer"),
         (["compare", "scenarios/husky.toml", "--variants", ""], "an empty variant name"),
@@ -178,6 +194,16 @@ def test_run_options_are_refused_when_the_agents_read_their_own_scenario(tmp_pat
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.parametrize("flag", ["--prepare", "--external"])
+def test_against_is_refused_where_no_run_is_started_here(tmp_path: Path, flag: str) -> None:
+    out = dqpid("run", "scenarios/husky.toml", flag, "--run-id", "lab-1", "--against",
+                "fixed-initial", "--out", str(tmp_path / "o"))
+    assert out.returncode == 2 and out.stderr.count("\n") == 1, out.stderr
+    assert (f"--against is not taken with {flag} (the run's services are started elsewhere); "
+            "compare with `dqpid sim SCENARIO --baseline fixed-initial`") in out.stderr
+    assert not (tmp_path / "o").exists()
+
+
 def test_a_service_that_finds_nothing_where_it_connects_says_so_in_one_line() -> None:
     from dqpid.bus import free_tcp_port
 
@@ -201,6 +227,8 @@ def test_sim_into_a_distributed_runs_folder_keeps_that_run(tmp_path: Path) -> No
     assert (aside / "run.mcap").read_text() == "earlier run.mcap"
     assert json.loads((out / "summary.json").read_text())["steps"] == 2
     assert f"dqpid sim: moved the earlier run's files in {out} to {aside}" in done.stdout
+    assert (f"wrote {out / 'summary.json'}, {out / 'trace.npz'} and {out / 'run.mcap'}"
+            in done.stdout)
 
 
 def test_a_second_sim_into_the_same_folder_keeps_the_first(tmp_path: Path) -> None:
@@ -347,6 +375,7 @@ def test_a_comparison_says_when_one_side_ran_the_relay_prefix_and_keeps_its_colu
            "ratio": {"v_x": 1.0, "w_z": 1.0}, "prefix_s": 0.0, "baseline_prefix_s": 80.0}
     lines = comparison_lines(cmp)
     assert lines[3].startswith("  IAE baseline      ") and len(lines[3]) == len(lines[2])
+    assert lines[2].endswith("   [m | rad]") and not lines[4].endswith("]")  # IAE's unit only
     assert lines[-1] == ("  note: fixed-autotune's IAE includes its 80 s relay autotune prefix "
                          "and the other's does not: they cover different spans")
     same = comparison_lines({**cmp, "baseline": "fixed-initial", "prefix_s": 80.0})
@@ -387,9 +416,12 @@ def test_the_summary_shows_the_autotune_start_and_what_the_no_harm_guard_did() -
     assert "autotune relay experiment 0–80 s (counted in the IAE); learning time starts at 80 s" \
         in text
     assert "  autotune gains    v_x kp 7.500 ki 38.900   w_z kp 8.600 ki 44.400" in text
-    assert "  no-harm guard     reverts 2 / 4  promotions 2 / 1  restores 0 / 0  changes 1 / 1" \
-        in text
+    assert ("  no-harm guard     reverts 2 / 4  promotions 2 / 1  restores 0 / 0  changes 1 / 1"
+            " (per learner: v_x / w_z)") in text
     assert "  incumbent gains   v_x kp 2.300 ki 5.700   w_z kp 1.100 ki 3.300" in text
+    joint = {k: v[:1] for k, v in summary["agent"]["no_harm"].items() if k != "incumbent"}
+    text = format_summary({**summary, "agent": {"final_gains": gains, "no_harm": joint}})
+    assert "changes 1 (one learner, all DOFs)" in text  # factoring = "joint"
     plain = format_summary({**summary, "autotune": None, "agent": {"final_gains": gains}})
     assert "autotune" not in plain and "no-harm" not in plain and "incumbent" not in plain
 
@@ -404,7 +436,7 @@ def test_notes_name_plant_changes_a_run_never_reaches_and_no_harm_on_random_gain
     assert scenario_notes(adapt) == []
     (note,) = scenario_notes(with_overrides(adapt, steps=300))
     assert note == ("note: 1 plant change(s) come after the run's 300 steps (300 s of learning "
-                    "time) and are not reached: delay 2 at 380 s")
+                    "time) and are not reached: delay 2 ticks at 380 s")
     guarded = msgspec.structs.replace(adapt, agent=msgspec.structs.replace(adapt.agent,
                                                                            no_harm=True))
     (note,) = scenario_notes(guarded)
@@ -471,3 +503,86 @@ def test_ctrl_c_in_an_adaptive_baseline_keeps_the_steps_run(
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["steps_done"] == 2 and summary["stopped"] == "by SIGINT after 2 of 5 steps"
     assert "Traceback" not in capsys.readouterr().err
+
+
+def test_the_summary_gives_the_iae_rows_their_own_unit() -> None:
+    # The column heads are the velocities' units; an IAE (∫|e| dt) is in m or rad.
+    per = {"v_x": 0.1, "v_z": 0.2, "w_z": 0.3}
+    metrics = {"rmse": per, "rmse_final": per, "iae": per, "settling_time_s": per,
+               "overshoot": per, "segments": []}
+    summary = {"scenario": "s", "seed": 1, "steps": 10, "sim_time_s": 10.0, "wall_time_s": 1.0,
+               "metrics": metrics, "metrics_raw": metrics, "agent": {}}
+    lines = format_summary(summary).splitlines()
+    assert "v_x [m/s]   v_z [m/s]   w_z [rad/s]" in lines[2]
+    iae = [ln for ln in lines if ln.startswith("  IAE")]
+    assert len(iae) == 2 and all(ln.endswith("   [m | m | rad]") for ln in iae)
+    assert not any("[m |" in ln for ln in lines if not ln.startswith("  IAE"))
+
+
+def test_a_run_still_going_is_reported_as_such_and_not_recovered_in_place(
+    tmp_path: Path,
+) -> None:
+    out = tmp_path / "run"
+    assert dqpid("sim", "scenarios/husky.toml", "--steps", "2", "--quiet", "--record",
+                 "--out", str(out)).returncode == 0
+    # The run's supervisor, as run_still_going recognises it: alive, on this host, DQPID's.
+    with subprocess.Popen([sys.executable, "-c", "import sys; sys.stdin.read()", "dqpid"],
+                          stdin=subprocess.PIPE) as supervisor:
+        (out / "pids.json").write_text(json.dumps({
+            "run_id": "r-1", "supervisor_pid": supervisor.pid, "state": "running",
+            "host": socket.gethostname()}))
+        going = dqpid("report", str(out))
+        done = dqpid("report", str(out / "run.mcap"))
+        # Recovering in place would move aside the file its logger is writing.
+        refused = [dqpid("recover", str(p)) for p in (out, out / "run.mcap")]
+        copy = dqpid("recover", str(out / "run.mcap"), "--out", str(tmp_path / "copy.mcap"))
+        supervisor.communicate(b"")
+    for printed in refused:
+        assert printed.returncode == 2 and printed.stderr.count("\n") == 1, printed.stderr
+        assert "the run r-1 is still going there" in printed.stderr
+        assert "recover a copy with --out FILE" in printed.stderr
+    assert not list(out.glob("*.torn*"))
+    assert copy.returncode == 0, copy.stderr  # reading it is harmless
+    for printed in (going, done):
+        assert printed.returncode == 0, printed.stderr
+        assert (f"  note: the run r-1 is still going there (supervisor pid {supervisor.pid}): "
+                "this report covers it up to the last chunk its logger flushed") in printed.stdout
+    finished = dqpid("report", str(out))  # its supervisor gone: nothing to say
+    assert finished.returncode == 0 and "still going" not in finished.stdout
+
+
+def test_a_fleet_report_lists_each_pair_its_metrics_block_points_at(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str],
+) -> None:
+    import types
+
+    import dqpid.analysis.report
+
+    per = {"v_x": 0.1, "w_z": 0.2}
+    metrics = {"rmse": per, "rmse_final": per, "iae": per, "settling_time_s": per,
+               "overshoot": per, "segments": []}
+    pair = {"metrics": {"iae": per}, "skipped_foreign": 3}
+    summary = {"scenario": "s", "seed": 1, "steps": 10, "sim_time_s": 10.0, "wall_time_s": 1.0,
+               "metrics": metrics, "metrics_raw": metrics, "agent": {},
+               "plants": {"plant0": {**pair, "agent": "agent0"},
+                          "plant1": {**pair, "agent": "agent1"}}}
+    built = types.SimpleNamespace(out=tmp_path / "report", warnings=[], metrics=summary,
+                                  html=tmp_path / "report" / "report.html",
+                                  metrics_json=tmp_path / "report" / "metrics.json", figures=[])
+    monkeypatch.setattr(dqpid.analysis.report, "build_report", lambda *a, **k: built)
+    assert main(["report", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "one of 2 plant/agent pairs (each pair's IAE is listed below)" in out
+    for i in (0, 1):
+        assert (f"  plant{i}/agent{i}: IAE v_x 0.1000 w_z 0.2000, 3 replayed transitions of "
+                "other learners it could not map") in out
+
+
+def test_a_reader_that_stops_reading_ends_the_command_quietly() -> None:
+    # `dqpid ... | head`: the pipe's writer exits as on SIGPIPE, with no error line.
+    proc = subprocess.Popen([sys.executable, "-m", "dqpid", "compare", "--list"], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    assert proc.stdout is not None
+    proc.stdout.close()
+    _, err = proc.communicate(timeout=60)
+    assert (proc.returncode, err) == (141, b"")
