@@ -112,15 +112,20 @@ def test_the_supervisors_account_extends_what_is_expected(whole: tuple[Path, Any
     assert rec["missing_ticks"] == [[STEPS * TPS, (STEPS + 5) * TPS - 1]]
 
 
+def cut_at(path: Path, out: Path, tick: int) -> Path:
+    """The recording as if it ended before `tick`: the per-tick and per-step messages from
+    there on are left out (a step's are stamped with its first tick)."""
+    return rewrite(path, out,
+                   lambda r: [r] if r.message.__struct_config__.tag not in (
+                       "PlantState", "StepResult", "AgentStatus", "GainCommand")
+                   or getattr(r.message, "tick", getattr(r.message, "step", 0) * TPS) < tick
+                   else [])
+
+
 def test_a_recording_cut_before_the_end_expects_what_it_attests(
     whole: tuple[Path, Any], tmp_path: Path
 ) -> None:
-    path, _ = whole
-    cut = rewrite(path, tmp_path / "run.mcap",
-                  lambda r: [r] if r.message.__struct_config__.tag not in (
-                      "PlantState", "StepResult", "AgentStatus", "GainCommand")
-                  or getattr(r.message, "tick", getattr(r.message, "step", 0) * TPS) < 120
-                  else [])
+    cut = cut_at(whole[0], tmp_path / "run.mcap", 120)
     rec = summary_from_recording(cut)["recording"]
     assert rec["ticks_recorded"] == 120 and rec["missing_ticks"] == []
     report = build_report(cut, tmp_path / "report")
@@ -174,13 +179,8 @@ def test_the_supervisors_account_past_the_last_tick_leaves_nothing_cut() -> None
 def test_a_recording_stopped_in_the_middle_of_a_step_expects_only_what_ran(
     whole: tuple[Path, Any], tmp_path: Path
 ) -> None:
-    path, _ = whole
     # As a realtime stop leaves it: ticks up to 124 (5 of step 12), results up to step 12.
-    cut = rewrite(path, tmp_path / "run.mcap",
-                  lambda r: [r] if r.message.__struct_config__.tag not in (
-                      "PlantState", "StepResult", "AgentStatus", "GainCommand")
-                  or getattr(r.message, "tick", getattr(r.message, "step", 0) * TPS) < 125
-                  else [])
+    cut = cut_at(whole[0], tmp_path / "run.mcap", 125)
     summary = summary_from_recording(cut)
     rec = summary["recording"]
     assert (rec["ticks_expected"], rec["ticks_recorded"]) == (125, 125)
