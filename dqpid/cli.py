@@ -268,7 +268,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--record", action="store_true", help="also record the run to OUT/run.mcap (as `run` does)"
     )
-    p.set_defaults(func=cmd_sim)
+    p.set_defaults(func=cmd_sim, writes_run=True)
 
     p = sub.add_parser("run", help="run a scenario as separate processes over Zenoh")
     _add_run_args(p, "runs/<name>; an earlier run's files there move to OUT/previous-<ns>/")
@@ -294,7 +294,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="an open bus: no credentials, access rules or TLS (for third-party "
                         "tools on the bus); seals and step checks still guard the run")
     _add_external_args(p)
-    p.set_defaults(func=cmd_run)
+    p.set_defaults(func=cmd_run, writes_run=True)
 
     p = sub.add_parser("compare", help="compare presets and baselines over seeds (in-process)")
     p.add_argument("scenario", nargs="?", default=None, help="scenario TOML file")
@@ -373,8 +373,13 @@ def stdout_closed() -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    from dqpid.reader_gone import reader_may_leave
+
+    # a run goes on when the reader of its output leaves (`| head`): its files are the point
+    stdout = reader_may_leave() if getattr(args, "writes_run", False) else contextlib.nullcontext()
     try:
-        code: int = args.func(args)
+        with stdout:
+            code: int = args.func(args)
     except OutputError as exc:  # the machine (disk, permissions), not the input
         return fail(str(exc), 1)
     except DQPIDError as exc:
