@@ -208,7 +208,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
     variants = resolve_variants(names)
     seeds = range(args.seed_start, args.seed_start + args.seeds)
     out: Path = args.out or Path("runs") / f"{scenario.name}-compare"
-    print(f"dqpid compare {scenario.name}: {len(variants)} variants x {args.seeds} seeds")
+    print(f"dqpid compare {scenario.name}: {plural(len(variants), 'variant')} x "
+          f"{plural(args.seeds, 'seed')}")
     results = run_compare(scenario, variants, seeds, steps=args.steps, workers=args.workers,
                           dask=args.dask)
     agg = aggregate(results)
@@ -315,7 +316,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="run the runs as tasks on the Dask scheduler at ADDRESS (e.g. "
                         "tcp://10.0.0.1:8786; every worker needs DQPID installed), or 'local' "
                         "for a LocalCluster on this machine")
-    p.add_argument("--out", type=Path, default=None, help="output folder for compare.json")
+    p.add_argument("--out", type=Path, default=None,
+                   help="output folder for compare.json (default runs/<name>-compare)")
     p.set_defaults(func=cmd_compare)
     _add_service_parser(sub)
 
@@ -361,6 +363,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_bench_parser(sub)
     return parser
+
+
+def plural(n: int, word: str) -> str:
+    return f"{n} {word}" + ("" if n == 1 else "s")
 
 
 def stdout_closed() -> int:

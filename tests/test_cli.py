@@ -586,3 +586,10 @@ def test_a_reader_that_stops_reading_ends_the_command_quietly() -> None:
     proc.stdout.close()
     _, err = proc.communicate(timeout=60)
     assert (proc.returncode, err) == (141, b"")
+
+
+def test_compare_counts_its_runs_in_words(tmp_path: Path,
+                                          capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["compare", "scenarios/husky.toml", "--seeds", "1", "--steps", "2",
+                 "--variants", "fixed-initial", "--workers", "1", "--out", str(tmp_path)]) == 0
+    assert capsys.readouterr().out.splitlines()[0] == "dqpid compare husky: 1 variant x 1 seed"
