@@ -63,6 +63,24 @@ def live_view_line(address: str, out: Path, insecure: bool) -> str:
             f"{out / 'credentials.json'}; the certificate's CA: {out / 'tls' / 'ca.pem'}{hint})")
 
 
+def live_port_held(address: str) -> str:
+    """Why the live view could not listen at `address` ("" if it can): another program
+    holding the port is the common case, said before the run starts rather than by a failed
+    live service once it has. (It can still be taken in between; the service then fails.)"""
+    from dqpid.schemas.live import live_address
+
+    host, port = live_address(address)
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    with socket.socket(family, socket.SOCK_STREAM) as probe:
+        probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as a server binds
+        try:
+            probe.bind((host, port))
+        except OSError as exc:
+            return (f"--live {address}: cannot listen there ({exc.strerror or exc}); another "
+                    f"program may hold port {port}: choose another (--live {host}:PORT)")
+    return ""
+
+
 def _resolves_to_loopback_only(host: str) -> bool:
     from dqpid.services.supervisor.certificates import is_loopback
 
@@ -106,6 +124,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         return fail("--credentials FILE is for --external, without --insecure")
     if args.prepare or args.external:
         return cmd_run_external(args, scenario, out)
+    if scenario.services.live and (held := live_port_held(scenario.services.live)):
+        return fail(held)  # before anything starts or says where to connect
     print(f"dqpid run {args.scenario} ({scenario.mode}) -> {out}", flush=True)
     for note in scenario_notes(scenario):
         print(note, file=sys.stderr, flush=True)

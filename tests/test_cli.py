@@ -593,3 +593,22 @@ def test_compare_counts_its_runs_in_words(tmp_path: Path,
     assert main(["compare", "scenarios/husky.toml", "--seeds", "1", "--steps", "2",
                  "--variants", "fixed-initial", "--workers", "1", "--out", str(tmp_path)]) == 0
     assert capsys.readouterr().out.splitlines()[0] == "dqpid compare husky: 1 variant x 1 seed"
+
+
+def test_a_live_view_port_already_held_is_refused_before_the_run(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import socket
+
+    out = tmp_path / "run"
+    with socket.socket() as holder:  # another program listens on the port
+        holder.bind(("127.0.0.1", 0))
+        holder.listen()
+        port = holder.getsockname()[1]
+        code = main(["run", "scenarios/husky.toml", "--steps", "2", "--insecure",
+                     "--live", f"127.0.0.1:{port}", "--out", str(out)])
+    captured = capsys.readouterr()
+    assert code == 2 and captured.out == ""  # no URL to a view that never comes
+    err = captured.err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"dqpid: --live 127.0.0.1:{port}: cannot listen")
+    assert not out.exists()
