@@ -233,7 +233,8 @@ def fleet_lines(summary: dict[str, Any]) -> list[str]:
     lines = []
     for pid, p in plants.items():
         iae = p.get("metrics", {}).get("iae", {})
-        per_dof = " ".join(f"{d} {v:.4f}" for d, v in iae.items()) or "—"
+        unit = {d: iae_unit([d])[1:-1] for d in iae}
+        per_dof = " ".join(f"{d} {v:.4f} {unit[d]}" for d, v in iae.items()) or "—"
         lines.append(f"  {pid}/{p['agent']}: IAE {per_dof}, "
                      f"{p.get('skipped_foreign', 0)} replayed transitions of other "
                      "learners it could not map")

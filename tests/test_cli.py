@@ -574,7 +574,7 @@ def test_a_fleet_report_lists_each_pair_its_metrics_block_points_at(
     out = capsys.readouterr().out
     assert "one of 2 plant/agent pairs (each pair's IAE is listed below)" in out
     for i in (0, 1):
-        assert (f"  plant{i}/agent{i}: IAE v_x 0.1000 w_z 0.2000, 3 replayed transitions of "
+        assert (f"  plant{i}/agent{i}: IAE v_x 0.1000 m w_z 0.2000 rad, 3 replayed transitions of "
                 "other learners it could not map") in out
 
 

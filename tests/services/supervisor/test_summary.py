@@ -81,10 +81,10 @@ def test_report_lines_list_services_fleet_pairs_and_parts(tmp_path: Path) -> Non
     assert report_lines(summary, tmp_path) == [
         "  services: plant0 exit 0 restarts 0; agent0 exits -9 (SIGKILL), 0 restarts 1; "
         "replay0 exit -15 (SIGTERM) restarts 0 (hung 1)",
-        "  plant0/agent0: IAE v_x 1.0000 w_z 2.0000, 0 replayed transitions of other learners it "
-        "could not map",
-        "  plant1/agent1: IAE v_x 2.0000 w_z 2.0000, 3 replayed transitions of other learners it "
-        "could not map",
+        "  plant0/agent0: IAE v_x 1.0000 m w_z 2.0000 rad, 0 replayed transitions of other "
+        "learners it could not map",
+        "  plant1/agent1: IAE v_x 2.0000 m w_z 2.0000 rad, 3 replayed transitions of other "
+        "learners it could not map",
         "  recorded 11 messages in 2 parts, dropped 1, rejected 4 (plant0 duplicate_step 1, "
         "agent0 old_step 2, agent0 wrong_run 1)",
         "  recording of plant1: 1070 of 3000 ticks missing (ticks 940–2009)",
