@@ -38,6 +38,7 @@ from dqpid.cli_common import (
 from dqpid.cli_run import _add_external_args, cmd_compose_secrets, cmd_run
 from dqpid.core.params import PresetName
 from dqpid.errors import DQPIDError, OutputError, Stopped
+from dqpid.schemas.plant import EXTERNAL
 from dqpid.schemas.scenario import Scenario
 
 # dqpid.inprocess.Baseline (not imported here: it loads MuJoCo; a test checks they agree)
@@ -86,6 +87,10 @@ def cmd_sim(args: argparse.Namespace) -> int:
     from dqpid.inprocess import run_inprocess
 
     scenario = scenario_with_args(args.scenario, args.seed, args.steps, args.preset)
+    if scenario.plant.kind == EXTERNAL:  # before it says where it would write
+        from dqpid.plants.registry import NO_SIMULATOR
+
+        return fail(NO_SIMULATOR)
     out: Path = args.out or Path("runs") / f"{scenario.name}-sim"
     check_out_dir(out)  # before the work, not after it
     from dqpid.services.supervisor.outdir import set_aside_earlier
@@ -189,6 +194,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     from dqpid.analysis.compare import (
         STANDARD_VARIANTS,
         aggregate,
+        check_simulated,
         markdown_table,
         resolve_variants,
         run_compare,
@@ -208,6 +214,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     variants = resolve_variants(names)
     seeds = range(args.seed_start, args.seed_start + args.seeds)
     out: Path = args.out or Path("runs") / f"{scenario.name}-compare"
+    check_simulated(scenario)  # before it says what it will run
     print(f"dqpid compare {scenario.name}: {plural(len(variants), 'variant')} x "
           f"{plural(args.seeds, 'seed')}")
     results = run_compare(scenario, variants, seeds, steps=args.steps, workers=args.workers,

@@ -126,6 +126,7 @@ def test_an_external_plant_is_refused_where_there_is_no_run_to_join(
     errors = [line for line in out.stderr.splitlines() if line.startswith("dqpid: ")]
     assert len(errors) == 1 and fragment in errors[0], out.stderr
     assert "Traceback" not in out.stderr
+    assert out.stdout == ""  # nothing said of a run that does not start
 
 
 def test_unknown_compare_variant_is_a_usage_error() -> None:

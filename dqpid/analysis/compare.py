@@ -165,6 +165,13 @@ def _plain(obj: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
 
 
+def check_simulated(base: Scenario) -> None:
+    """compare runs the scenario's simulator: a plant of one's own has none (ConfigError)."""
+    if base.plant.kind == EXTERNAL:
+        raise ConfigError(f"{base.name}: $.plant.kind: compare runs simulated plants; an "
+                          "'external' plant joins a `dqpid run` (docs/plant-protocol.md)")
+
+
 def run_compare(
     base: Scenario,
     variants: Sequence[Variant],
@@ -178,9 +185,7 @@ def run_compare(
     scheduler to run them on ("local": a LocalCluster of `workers` processes); else a pool of
     `workers` local processes (default: one per core). `job`: what runs one (a module-level
     function, so that a worker can import it), by default `run_job`."""
-    if base.plant.kind == EXTERNAL:
-        raise ConfigError(f"{base.name}: $.plant.kind: compare runs simulated plants; an "
-                          "'external' plant joins a `dqpid run` (docs/plant-protocol.md)")
+    check_simulated(base)
     seeds = list(seeds)
     tomls = [scenario_to_toml(scenario_for(base, v, s, steps)) for v in variants for s in seeds]
     baselines = [v.baseline for v in variants for _ in seeds]

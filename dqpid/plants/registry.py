@@ -25,11 +25,14 @@ PLANTS: Mapping[str, SimulatorFactory] = MappingProxyType({
 })
 
 
+NO_SIMULATOR = ("plant kind 'external' has no simulator here: only `dqpid run` takes it, and "
+                "waits for the plant to join (docs/plant-protocol.md)")
+
+
 def make_simulator(config: PlantConfig, tick_s: float) -> Simulator:
     """The simulator of `config.kind`, ticking every `tick_s` simulated seconds."""
     if config.kind == EXTERNAL:
-        raise PlantError("plant kind 'external' has no simulator here: only `dqpid run` takes "
-                         "it, and waits for the plant to join (docs/plant-protocol.md)")
+        raise PlantError(NO_SIMULATOR)
     try:
         factory = PLANTS[config.kind]
     except KeyError:
