@@ -9,6 +9,7 @@ order, so every put was judged before the reply came.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -86,12 +87,17 @@ def test_an_agent_queries_the_replay_only_in_its_own_name(hub: tuple[str, list[s
         queryable = replay.declare_queryable(
             topics.replay_sample_all(RUN),
             lambda q: (asked.append(str(q.key_expr)), q.reply(q.key_expr, b"ok")))
-        own = list(agent.get(topics.replay_sample(RUN, "agent0"), timeout=5.0))
+        # the declaration reaches the router on its own time: ask until the replay answers
+        # (the event), then ask in another agent's name
+        deadline, own = time.monotonic() + 30.0, []
+        while not own and time.monotonic() < deadline:
+            own = [r for r in agent.get(topics.replay_sample(RUN, "agent0"), timeout=1.0)
+                   if r.ok is not None]
         other = list(agent.get(topics.replay_sample(RUN, "agent1"), timeout=5.0))
         queryable.undeclare()
-    assert [r.ok is not None for r in own] == [True]
+    assert len(own) == 1
     assert all(r.ok is None for r in other)
-    assert asked == [topics.replay_sample(RUN, "agent0")]
+    assert set(asked) == {topics.replay_sample(RUN, "agent0")}  # never agent1's
 
 
 def test_a_session_without_credentials_cannot_join(hub: tuple[str, list[str]]) -> None:
