@@ -47,12 +47,12 @@ class FoxgloveClient:
         deadline = time.monotonic() + timeout_s
         tls = {} if ssl is None else {"ssl": ssl}
         while True:
-            try:
+            try:  # one attempt may take all the time left: a busy server is waited for, not
+                # asked again (an abandoned attempt is one more connection the gate counts)
                 conn = connect(url, subprotocols=[SUBPROTOCOL],  # type: ignore[list-item]
-                               open_timeout=5.0, **tls)
+                               open_timeout=max(1.0, deadline - time.monotonic()), **tls)
                 break
-            # Not up yet, or too busy to answer within open_timeout; a certificate error
-            # (also an OSError) is an answer.
+            # Not up yet; a certificate error (also an OSError) is an answer.
             except (ConnectionRefusedError, ConnectionResetError, TimeoutError):
                 if time.monotonic() > deadline:
                     raise
