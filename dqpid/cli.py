@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import os
 import signal
 import sys
 from collections.abc import Callable, Sequence
@@ -379,8 +378,9 @@ def plural(n: int, word: str) -> str:
 def stdout_closed() -> int:
     """Exit as a pipeline's writer does when its reader has gone (128 + SIGPIPE), without a
     second error when Python flushes the closed stdout at exit."""
-    with contextlib.suppress(OSError, ValueError):  # (a stdout without a descriptor: tests)
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    from dqpid.reader_gone import to_devnull
+
+    to_devnull(sys.stdout)
     return 141  # 128 + SIGPIPE
 
 

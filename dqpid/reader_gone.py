@@ -47,8 +47,14 @@ class ReaderMayLeave(io.TextIOBase):
 
     def _left(self) -> None:
         self.gone = True
-        with contextlib.suppress(OSError, ValueError):  # (a stream without a descriptor)
-            os.dup2(os.open(os.devnull, os.O_WRONLY), self._stream.fileno())
+        to_devnull(self._stream)
+
+
+def to_devnull(stream: TextIO) -> None:
+    """Point `stream`'s descriptor at /dev/null, so that what is still buffered, flushed at
+    exit, raises no second BrokenPipeError (nothing for a stream without a descriptor)."""
+    with contextlib.suppress(OSError, ValueError):
+        os.dup2(os.open(os.devnull, os.O_WRONLY), stream.fileno())
 
 
 @contextlib.contextmanager
